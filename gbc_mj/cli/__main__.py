@@ -1,0 +1,3 @@
+from gbc_mj.cli import main
+
+raise SystemExit(main())

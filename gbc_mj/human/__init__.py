@@ -1,0 +1,1 @@
+"""Human side: skeleton definition, optional user-supplied SMPL+H model file, forward kinematics."""

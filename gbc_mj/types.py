@@ -335,6 +335,30 @@ class ClipReport:
             raise ValueError(f"verdict must be accepted/rejected/failed, got {self.verdict!r}")
         object.__setattr__(self, "reasons", tuple(self.reasons))
 
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> ClipReport:
+        """Inverse of :meth:`to_json` (null numbers come back as nan)."""
+
+        def num(v: Any) -> float:
+            return float("nan") if v is None else float(v)
+
+        checks = {
+            k: CheckResult(k, num(v.get("value")), num(v.get("threshold")), bool(v.get("passed")),
+                           v.get("worst_frame"), str(v.get("unit", "")),
+                           {dk: num(dv) for dk, dv in (v.get("details") or {}).items()})
+            for k, v in (data.get("checks") or {}).items()
+        }
+        retarget = data.get("retarget") or {}
+        kp = retarget.get("keypoint_error_cm")
+        return cls(
+            clip=data["clip"], verdict=data["verdict"], reasons=tuple(data.get("reasons", ())),
+            frames=int(data.get("frames", 0)), fps=float(data.get("fps", 0.0)), robot=str(data.get("robot", "")),
+            checks=checks, retarget_method=retarget.get("method"),
+            keypoint_error_cm=None if kp is None else {k: num(v) for k, v in kp.items()},
+            sim_vs_heuristic_agreement=(data.get("contacts") or {}).get("sim_vs_heuristic_agreement"),
+            timings_s=dict(data.get("timings_s") or {}), provenance=dict(data.get("provenance") or {}),
+        )
+
     def to_json(self) -> dict[str, Any]:
         kp = self.keypoint_error_cm
         return {

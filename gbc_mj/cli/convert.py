@@ -1,0 +1,118 @@
+"""``gbc-mj convert``: the main job (dataset -> accepted GBC files, reports, manifest, optional recordings)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+from pathlib import Path
+
+from gbc_mj.cli import emit
+
+_LOG = logging.getLogger(__name__)
+
+
+def add_robot_options(p: argparse.ArgumentParser) -> None:
+    """--package / --xacro-arg / --config, shared by every command that takes a robot."""
+    p.add_argument("--package", action="append", default=[], metavar="NAME=DIR",
+                   help="resolve package://NAME/ and $(find NAME) to DIR (repeatable)")
+    p.add_argument("--xacro-arg", action="append", default=[], metavar="K=V", help="xacro argument (repeatable)")
+    p.add_argument("--config", default=None, metavar="FILE", help="robot config (robot.toml schema)")
+
+
+def robot_options(args: argparse.Namespace) -> dict:
+    from gbc_mj.errors import ConfigError
+
+    def pairs(items: list[str], flag: str) -> dict[str, str]:
+        out = {}
+        for item in items:
+            if "=" not in item:
+                raise ConfigError(f"{flag} expects NAME=VALUE, got {item!r}")
+            k, v = item.split("=", 1)
+            out[k] = v
+        return out
+
+    opts: dict = {}
+    if args.package:
+        opts["packages"] = pairs(args.package, "--package")
+    if args.xacro_arg:
+        opts["xacro_args"] = pairs(args.xacro_arg, "--xacro-arg")
+    if args.config:
+        opts["config"] = args.config
+    return opts
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("convert", help="convert a dataset (default: the built-in samples) for a robot",
+                       description=__doc__)
+    p.add_argument("--robot", default=None, help="built-in robot name or description file (default: g1)")
+    method = p.add_mutually_exclusive_group()
+    method.add_argument("--ckpt", default=None, help="PoseTransformer checkpoint (default: the shipped one)")
+    method.add_argument("--method", choices=("ik",), default=None, help="use the IK reference retargeter")
+    p.add_argument("--refine", action="store_true", help="IK refinement after the network")
+    p.add_argument("--input", default=None, help="a motion file or dataset root (default: built-in samples)")
+    p.add_argument("--include", action="extend", nargs="+", default=[], metavar="GLOB",
+                   help="glob patterns relative to --input, matched recursively (e.g. 'ACCAD/*')")
+    p.add_argument("--exclude", action="extend", nargs="+", default=[], metavar="GLOB")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--fps", type=float, default=50.0, help="output frame rate [Hz] (default 50)")
+    p.add_argument("--flipped", action="store_true", help="also write TITLE_flipped.pkl (left/right mirror)")
+    p.add_argument("--rerun", action="store_true", help="write TITLE.rrd per clip and summary.rrd")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--pipeline-config", default=None, metavar="FILE",
+                   help="TOML overriding stage settings ([post], [replay], [checks], [amass])")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print the manifest as JSON on stdout")
+    add_robot_options(p)
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gbc_mj.config import PipelineConfig, load_pipeline_config
+    from gbc_mj.errors import ConfigError
+    from gbc_mj.pipeline import convert_dataset
+    from gbc_mj.robots import DEFAULT_ROBOT
+
+    overrides = dict(fps=args.fps, method=args.method or "network", flipped=args.flipped, rerun=args.rerun,
+                     refine=args.refine)
+    cfg = (load_pipeline_config(args.pipeline_config, **overrides) if args.pipeline_config
+           else PipelineConfig(**overrides))
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    input_path = Path(args.input) if args.input else builtin_samples_dir()
+    if not input_path.exists():
+        raise ConfigError(f"{input_path}: --input does not exist")
+    out = Path(args.out)
+    manifest = convert_dataset(input_path, out, robot=args.robot or DEFAULT_ROBOT, cfg=cfg, ckpt=args.ckpt,
+                               include=args.include, exclude=args.exclude, workers=args.workers,
+                               robot_options=robot_options(args), progress=not args.no_progress)
+    if args.rerun:
+        _summary_recording(out, manifest)
+    t = manifest["totals"]
+    emit(args, manifest,
+         f"{t['accepted']} accepted, {t['rejected']} rejected, {t['failed']} failed; {t['frames']} frames in "
+         f"{manifest['seconds']:.1f} s ({manifest['frames_per_s']} frames/s) -> {out / 'manifest.json'}")
+    return 0
+
+
+def builtin_samples_dir() -> Path:
+    """The built-in procedural sample clips, generated once into the cache (deterministic content)."""
+    import gbc_mj
+    from gbc_mj.samples import write_samples
+
+    cache = Path(os.environ.get("GBC_MJ_CACHE", Path.home() / ".cache" / "gbc_mj"))
+    folder = cache / f"samples-{gbc_mj.__version__}"
+    marker = folder / ".complete"
+    if not marker.exists():
+        write_samples(folder)
+        marker.write_text("ok\n")
+    return folder
+
+
+def _summary_recording(out: Path, manifest: dict) -> None:
+    from gbc_mj.types import ClipReport
+    from gbc_mj.viz.rerun_log import record_dataset_summary
+
+    reports = [ClipReport.from_json(json.loads((out / e["report"]).read_text())) for e in manifest["clips"]]
+    record_dataset_summary(out / "summary.rrd", reports)

@@ -1,0 +1,88 @@
+"""PipelineConfig: the per-stage configs composed into one frozen object, with a stable hash.
+
+Each stage owns its config dataclass next to its code (``AmassConfig`` in io/amass.py, ``PostConfig`` in
+post/process.py, ``ReplayConfig`` in sim/replay.py, ``CheckConfig`` in validate/checks.py). Defaults live in code.
+A TOML file can override any field: ``[post] cutoff_hz = 4.0`` etc. (the dataclasses are the schema).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gbc_mj.errors import ConfigError
+from gbc_mj.io.amass import AmassConfig
+from gbc_mj.post.process import PostConfig
+from gbc_mj.sim.replay import ReplayConfig
+from gbc_mj.validate.checks import CheckConfig
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Everything that decides a clip's outputs. Two runs with equal configs give identical files."""
+
+    fps: float = 50.0  # output rate [Hz]; upstream GBC default (interpolate_fps = 50)
+    method: str = "network"  # "network" (the shipped/given PoseTransformer) or "ik" (the reference solver)
+    refine: bool = False  # run the IK refine step after the network
+    flipped: bool = False  # also write the left/right mirrored copy TITLE_flipped.pkl
+    rerun: bool = False  # write TITLE.rrd per clip
+    min_duration_s: float = 1.0  # shorter clips fail with a reason (spec E7: check after resampling)
+    amass: AmassConfig = field(default_factory=AmassConfig)
+    post: PostConfig = field(default_factory=PostConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    checks: CheckConfig = field(default_factory=CheckConfig)
+
+    def __post_init__(self) -> None:
+        if not (0 < self.fps <= 1000):
+            raise ConfigError(f"fps must be in (0, 1000] Hz, got {self.fps}")
+        if self.method not in ("network", "ik"):
+            raise ConfigError(f"method must be 'network' or 'ik', got {self.method!r}")
+
+    def to_json(self) -> dict[str, Any]:
+        return _jsonable(dataclasses.asdict(self))
+
+    def hash(self) -> str:
+        """sha256 of the canonical JSON of every field (the output-affecting ones; ``rerun`` included)."""
+        blob = json.dumps(self.to_json(), sort_keys=True, separators=(",", ":")).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, float | int | str | bool) or o is None:
+        return o
+    return repr(o)
+
+
+def load_pipeline_config(path: str | Path, **overrides: Any) -> PipelineConfig:
+    """Read a TOML file whose tables are stage names (amass, post, replay, checks) and top-level keys."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read pipeline config: {exc}") from None
+    base = PipelineConfig()
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if not hasattr(base, key):
+            raise ConfigError(f"{path}: unknown key {key!r}; valid: {', '.join(f.name for f in dataclasses.fields(base))}")
+        current = getattr(base, key)
+        if dataclasses.is_dataclass(current):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{path}: [{key}] must be a table")
+            try:
+                kwargs[key] = dataclasses.replace(current, **value)
+            except TypeError as exc:
+                raise ConfigError(f"{path}: [{key}]: {exc}") from None
+        else:
+            kwargs[key] = value
+    kwargs.update(overrides)
+    return dataclasses.replace(base, **kwargs)

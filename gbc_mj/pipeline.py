@@ -1,0 +1,376 @@
+"""The main job: one clip through every stage (``ClipProcessor.run``) and whole datasets (``convert_dataset``).
+
+Per clip: load -> retarget -> post-process -> replay (simulator grounding + contacts) -> kinematic contacts ->
+loop closure -> feasibility checks -> export (accepted clips only) -> report. Every file is written atomically and
+the report last, so a report whose fingerprint matches the inputs marks a complete, up-to-date clip: re-running
+skips it, and a killed run resumes to the same files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import gbc_mj
+from gbc_mj.config import PipelineConfig
+from gbc_mj.errors import GbcError
+from gbc_mj.io.atomic import atomic_write_text, remove_partials
+from gbc_mj.types import ClipReport, HumanMotion, RobotMotion
+
+_LOG = logging.getLogger(__name__)
+
+REPORT_SUFFIX = ".report.json"
+
+
+@dataclass(frozen=True)
+class ClipJob:
+    """One input clip and where its outputs go. ``clip`` = "REL/TITLE" (posix), the id used in the manifest."""
+
+    path: Path
+    rel_dir: str
+    title: str
+
+    @property
+    def clip(self) -> str:
+        return f"{self.rel_dir}/{self.title}" if self.rel_dir not in ("", ".") else self.title
+
+    def out_base(self, out_dir: Path) -> Path:
+        return out_dir / self.rel_dir / self.title if self.rel_dir not in ("", ".") else out_dir / self.title
+
+
+@dataclass(frozen=True)
+class ClipOutcome:
+    clip: str
+    verdict: str
+    reasons: tuple[str, ...]
+    output: str | None  # relative path of TITLE.pkl (accepted clips) or None
+    report: str  # relative path of TITLE.report.json
+    frames: int
+    skipped: bool = False
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+class ClipProcessor:
+    """Holds what every clip of a run shares (compiled robot, network, config); ``run`` does one clip."""
+
+    def __init__(self, robot_src: str, cfg: PipelineConfig, *, ckpt: str | None = None,
+                 out_dir: str | Path, robot_options: dict[str, Any] | None = None) -> None:
+        from gbc_mj.robots import resolve_robot
+        from gbc_mj.sim.compile import compile_robot
+
+        self.cfg = cfg
+        self.out_dir = Path(out_dir)
+        self.robot = compile_robot(resolve_robot(robot_src, **(robot_options or {})))
+        self.ckpt_path: Path | None = None
+        self.network = None
+        if cfg.method == "network":
+            from gbc_mj.retarget.checkpoint import load_checkpoint
+
+            path = Path(ckpt) if ckpt else self.robot.spec.checkpoint
+            if path is None:
+                raise GbcError(f"robot {self.robot.name!r} has no shipped checkpoint; pass --ckpt or --method ik")
+            self.ckpt_path = Path(path)
+            self.network = load_checkpoint(self.ckpt_path, self.robot)
+        self.fingerprint_base = {
+            "tool_version": gbc_mj.__version__,
+            "config": cfg.hash(),
+            "robot_model": self.robot.model_hash,
+            "checkpoint": file_sha256(self.ckpt_path) if self.ckpt_path else None,
+        }
+
+    # -- resumability -------------------------------------------------------------------------------------------
+    def fingerprint(self, job: ClipJob) -> dict[str, Any]:
+        return {**self.fingerprint_base, "input_sha256": file_sha256(job.path)}
+
+    def expected_outputs(self, job: ClipJob, verdict: str) -> list[Path]:
+        base = job.out_base(self.out_dir)
+        outs = []
+        if verdict == "accepted":
+            outs.append(base.with_name(base.name + ".pkl"))
+            if self.cfg.flipped:
+                outs.append(base.with_name(base.name + "_flipped.pkl"))
+        if self.cfg.rerun and verdict != "failed":
+            outs.append(base.with_name(base.name + ".rrd"))
+        return outs
+
+    def up_to_date(self, job: ClipJob) -> ClipOutcome | None:
+        """The outcome recorded by an earlier run, if its report matches the inputs and its outputs exist."""
+        report_path = job.out_base(self.out_dir).with_name(job.title + REPORT_SUFFIX)
+        try:
+            data = json.loads(report_path.read_text())
+        except (OSError, ValueError):
+            return None
+        if data.get("provenance", {}).get("fingerprint") != self.fingerprint(job):
+            return None
+        verdict = data.get("verdict")
+        if not all(p.exists() for p in self.expected_outputs(job, verdict)):
+            return None
+        return self._outcome(job, verdict, data.get("reasons", []), int(data.get("frames", 0)), skipped=True)
+
+    def _outcome(self, job: ClipJob, verdict: str, reasons: Sequence[str], frames: int, *,
+                 skipped: bool = False) -> ClipOutcome:
+        rel = Path(job.rel_dir) if job.rel_dir not in ("", ".") else Path()
+        return ClipOutcome(
+            clip=job.clip, verdict=verdict, reasons=tuple(reasons),
+            output=(rel / f"{job.title}.pkl").as_posix() if verdict == "accepted" else None,
+            report=(rel / f"{job.title}{REPORT_SUFFIX}").as_posix(), frames=frames, skipped=skipped,
+        )
+
+    # -- one clip -------------------------------------------------------------------------------------------------
+    def run(self, job: ClipJob) -> ClipOutcome:
+        """Convert one clip; any GbcError or internal error becomes a ``failed`` report, never an exception."""
+        base = job.out_base(self.out_dir)
+        provenance = {"source": job.path.as_posix(), "fingerprint": self.fingerprint(job)}
+        timings: dict[str, float] = {}
+        try:
+            report = self._convert(job, base, timings, provenance)
+        except GbcError as exc:
+            report = self._failed(job, f"{job.path}: {exc}", timings, provenance)
+        except Exception as exc:  # an internal fault in one clip must not kill the batch
+            _LOG.exception("internal error on %s", job.path)
+            report = self._failed(job, f"internal error: {type(exc).__name__}: {exc}", timings, provenance)
+        atomic_write_text(base.with_name(job.title + REPORT_SUFFIX),
+                          json.dumps(report.to_json(), indent=2, sort_keys=False) + "\n")
+        return self._outcome(job, report.verdict, report.reasons, report.frames)
+
+    def _failed(self, job: ClipJob, reason: str, timings: dict[str, float],
+                provenance: dict[str, Any]) -> ClipReport:
+        for p in self.expected_outputs(job, "accepted") + [job.out_base(self.out_dir).with_name(job.title + ".rrd")]:
+            p.unlink(missing_ok=True)  # a failed clip leaves no stale outputs from an earlier run
+        return ClipReport(clip=job.clip, verdict="failed", reasons=(" ".join(reason.split()),), frames=0,
+                          fps=self.cfg.fps, robot=self.robot.name, timings_s=timings, provenance=provenance)
+
+    def _convert(self, job: ClipJob, base: Path, timings: dict[str, float],
+                 provenance: dict[str, Any]) -> ClipReport:
+        from gbc_mj.io.motion import load_motion
+
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        human = load_motion(job.path, target_fps=cfg.fps, cfg=cfg.amass)
+        if human.duration_s < cfg.min_duration_s:
+            raise GbcError(f"clip lasts {human.duration_s:.2f} s after resampling, below the minimum "
+                           f"{cfg.min_duration_s:.2f} s")
+        timings["load"] = time.perf_counter() - t0
+        motion, report, replay_result, human_pos = self.process(human, job, timings, provenance)
+        if report.verdict == "accepted":
+            self._export(motion, base, timings)
+        else:
+            for p in self.expected_outputs(job, "accepted"):
+                p.unlink(missing_ok=True)
+        if cfg.rerun:
+            from gbc_mj.viz.rerun_log import record_clip
+
+            t = time.perf_counter()
+            record_clip(base.with_name(base.name + ".rrd"), self.robot, motion, replay_result, report,
+                        human_pos_w=human_pos)
+            timings["rerun"] = time.perf_counter() - t
+        return dataclasses.replace(report, timings_s=dict(timings))
+
+    def process(self, human: HumanMotion, job: ClipJob, timings: dict[str, float],
+                provenance: dict[str, Any]) -> tuple[RobotMotion, ClipReport, Any, np.ndarray | None]:
+        """Retarget, post-process, replay, label contacts, find the loop, check. No files written."""
+        from gbc_mj.post.process import postprocess
+        from gbc_mj.retarget.api import keypoint_error_stats, retarget
+        from gbc_mj.validate.report import evaluate_clip
+
+        cfg = self.cfg
+        t = time.perf_counter()
+        motion = retarget(self.robot, human, method=cfg.method, ckpt=self.network, refine=cfg.refine)
+        motion = motion.replace(title=job.title, fpath=job.rel_dir, source_fps=human.source_fps)
+        timings["retarget"] = time.perf_counter() - t
+        kp_stats = keypoint_error_stats(motion.keypoint_error_m) if motion.keypoint_error_m is not None else None
+
+        t = time.perf_counter()
+        motion = postprocess(motion, self.robot, cfg.post)
+        timings["post"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        motion, replay_result = self.ground_and_label(motion)
+        timings["replay"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        report = evaluate_clip(self.robot, motion, replay_result, cfg.checks,
+                               retarget_method=cfg.method + ("+ik" if cfg.refine else ""),
+                               keypoint_error_cm=kp_stats, timings=timings)
+        report = dataclasses.replace(report, clip=job.clip, provenance={**report.provenance, **provenance})
+        timings["validate"] = time.perf_counter() - t
+        return motion, report, replay_result, None
+
+    def ground_and_label(self, motion: RobotMotion) -> tuple[RobotMotion, Any]:
+        """Replay in MuJoCo (grounding), then kinematic contacts and loop closure on the final trajectory."""
+        from gbc_mj.post.contacts import kinematic_contacts
+        from gbc_mj.post.derivatives import finite_difference
+        from gbc_mj.post.loops import find_cyclic_subseq
+        from gbc_mj.sim.replay import replay
+
+        result = replay(self.robot, motion, self.cfg.replay)
+        root = motion.root_pos_w + np.array([0.0, 0.0, result.root_z_offset_m])
+        contacts = kinematic_contacts(result.foot_pos_w, result.foot_floor_dist, motion.dt, self.cfg.post.contacts)
+        span = find_cyclic_subseq(motion.joint_pos, motion.dt, self.cfg.post.loops,
+                                  root_lin_vel_w=finite_difference(root, motion.dt))
+        motion = motion.replace(root_pos_w=root, foot_names=self.robot.foot_names, foot_contact=contacts,
+                                foot_contact_sim=result.foot_contact_sim, cyclic_subseq=span)
+        return motion, result
+
+    def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float]) -> None:
+        from gbc_mj.io.gbc import save_gbc
+        from gbc_mj.post.mirror import mirror_motion
+
+        t = time.perf_counter()
+        meta = {"config_hash": self.cfg.hash(), "tool_version": gbc_mj.__version__,
+                "robot_model_hash": self.robot.model_hash, "retarget_method": self.cfg.method}
+        save_gbc(base.with_name(base.name + ".pkl"), motion, robot_name=self.robot.name, extra_meta=meta)
+        if self.cfg.flipped:
+            mirrored = mirror_motion(motion, self.robot.mirror)
+            mirrored, _ = self.ground_and_label(mirrored)
+            save_gbc(base.with_name(base.name + "_flipped.pkl"), mirrored, robot_name=self.robot.name,
+                     extra_meta={**meta, "mirrored": True})
+        timings["export"] = time.perf_counter() - t
+
+
+# -- datasets -------------------------------------------------------------------------------------------------------
+
+def discover_jobs(input_path: Path, include: Sequence[str] = (), exclude: Sequence[str] = ()) -> tuple[
+        list[ClipJob], list[tuple[str, str]]]:
+    """Clips under ``input_path`` (a file or a dataset root), in deterministic order, plus skipped files."""
+    from gbc_mj.io.motion import discover_motions
+
+    entries, skipped = discover_motions(input_path, include=include, exclude=exclude)
+    jobs = [ClipJob(path=Path(e.path), rel_dir=e.rel_dir, title=e.title) for e in entries]
+    return jobs, [(str(p), why) for p, why in skipped]
+
+
+def _worker_init(args: tuple[Any, ...]) -> None:
+    import torch
+
+    torch.set_num_threads(1)  # one core per worker; also makes float results independent of the worker count
+    global _PROCESSOR
+    robot_src, cfg, ckpt, out_dir, robot_options = args
+    _PROCESSOR = ClipProcessor(robot_src, cfg, ckpt=ckpt, out_dir=out_dir, robot_options=robot_options)
+
+
+_PROCESSOR: ClipProcessor | None = None
+
+
+def _worker_run(job: ClipJob) -> ClipOutcome:
+    assert _PROCESSOR is not None
+    return _PROCESSOR.up_to_date(job) or _PROCESSOR.run(job)
+
+
+def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: int) -> Iterator[ClipOutcome]:
+    """Run jobs on ``workers`` processes (or in-process for 1), yielding outcomes as they complete.
+
+    At most ``2 * workers`` clips are in flight, so memory stays bounded whatever the dataset size.
+    """
+    if workers <= 1:
+        _worker_init(init_args)
+        for job in jobs:
+            yield _worker_run(job)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    ctx = mp.get_context("spawn")  # no fork after torch/mujoco threads exist
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                             initargs=(init_args,)) as pool:
+        pending: set[Any] = set()
+        it = iter(jobs)
+        for job in it:
+            pending.add(pool.submit(_worker_run, job))
+            if len(pending) >= 2 * workers:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                yield from (f.result() for f in done)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            yield from (f.result() for f in done)
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+def convert_dataset(input_path: str | Path, out_dir: str | Path, *, robot: str, cfg: PipelineConfig,
+                    ckpt: str | None = None, include: Sequence[str] = (), exclude: Sequence[str] = (),
+                    workers: int | None = None, robot_options: dict[str, Any] | None = None,
+                    progress: bool = True) -> dict[str, Any]:
+    """Convert every clip under ``input_path`` into ``out_dir``; returns the manifest (also written)."""
+    from tqdm import tqdm
+
+    input_path = Path(input_path)
+    out_dir = Path(out_dir)
+    check_writable(out_dir)
+    if (n := remove_partials(out_dir)):
+        _LOG.info("removed %d partial file(s) left by an interrupted run", n)
+    jobs, skipped = discover_jobs(input_path, include, exclude)
+    for path, why in skipped:
+        _LOG.info("skipped %s: %s", path, why)
+    if not jobs:
+        raise GbcError(f"{input_path}: no motion files (.npz with 'poses', .bvh) found"
+                       + (f" matching include={list(include)} exclude={list(exclude)}" if include or exclude else ""))
+    workers = min(workers or default_workers(), len(jobs))
+    init_args = (robot, cfg, ckpt, str(out_dir), robot_options)
+    start = time.perf_counter()
+    outcomes: dict[str, ClipOutcome] = {}
+    frames_done = 0
+    with tqdm(total=len(jobs), unit="clip", disable=not progress, dynamic_ncols=True) as bar:
+        for outcome in iter_outcomes(jobs, init_args, workers):
+            outcomes[outcome.clip] = outcome
+            frames_done += outcome.frames
+            elapsed = max(time.perf_counter() - start, 1e-9)
+            bar.set_postfix(frames=frames_done, fps=f"{frames_done / elapsed:,.0f}",
+                            rejected=sum(o.verdict == "rejected" for o in outcomes.values()),
+                            failed=sum(o.verdict == "failed" for o in outcomes.values()), refresh=False)
+            bar.update(1)
+    seconds = time.perf_counter() - start
+    manifest = build_manifest([outcomes[j.clip] for j in jobs], seconds)
+    manifest["skipped_files"] = [{"path": p, "reason": r} for p, r in skipped]
+    atomic_write_text(out_dir / "manifest.json", json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def build_manifest(outcomes: Sequence[ClipOutcome], seconds: float) -> dict[str, Any]:
+    totals = {"accepted": 0, "rejected": 0, "failed": 0, "frames": 0}
+    reason_counts: dict[str, int] = {}
+    for o in outcomes:
+        totals[o.verdict] += 1
+        totals["frames"] += o.frames
+        for r in o.reasons:
+            key = r.split(":")[0] if o.verdict == "rejected" else r.split(":")[-1].strip()[:80]
+            reason_counts[key] = reason_counts.get(key, 0) + 1
+    return {
+        "clips": [{"clip": o.clip, "verdict": o.verdict, "reasons": list(o.reasons), "output": o.output,
+                   "report": o.report} for o in outcomes],
+        "totals": totals,
+        "seconds": round(seconds, 3),
+        "frames_per_s": round(totals["frames"] / seconds, 1) if seconds > 0 else None,
+        "resumed_clips": sum(o.skipped for o in outcomes),
+        "top_reasons": sorted(reason_counts.items(), key=lambda kv: (-kv[1], kv[0]))[:10],
+    }
+
+
+def check_writable(out_dir: Path) -> None:
+    """Fail early, with a clear message, when the output folder cannot be written."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / f".gbc_mj_write_test.{os.getpid()}"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as exc:
+        raise GbcError(f"{out_dir}: output folder is not writable ({exc.strerror or exc})") from None

@@ -1,0 +1,155 @@
+"""The main job end to end: determinism across worker counts, SIGKILL + resume, fault isolation, bad output dirs."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gbc_mj.cli import main
+
+# Wall-clock fields differ between runs by nature; everything else must be byte-identical.
+_VOLATILE_REPORT_KEYS = ("timings_s",)
+
+
+def _small_dataset(root: Path, n_clips: int = 3, seconds: float = 2.0) -> Path:
+    from gbc_mj.samples import sample_clips
+
+    clips = sample_clips()
+    names = sorted(clips)[:n_clips]
+    for k, name in enumerate(names):
+        arrays = dict(clips[name])
+        fps = float(arrays["mocap_framerate"])
+        n = int(seconds * fps)
+        for key in ("poses", "trans"):
+            arrays[key] = arrays[key][:n]
+        sub = root / "DS" / f"subject{k % 2}"
+        sub.mkdir(parents=True, exist_ok=True)
+        np.savez(sub / f"{name}_poses.npz", **arrays)
+    return root
+
+
+def _digest_tree(out: Path) -> dict[str, str]:
+    digests = {}
+    for p in sorted(out.rglob("*")):
+        if not p.is_file() or p.name.startswith("."):
+            continue
+        rel = p.relative_to(out).as_posix()
+        if p.name == "manifest.json":
+            data = json.loads(p.read_text())
+            for k in ("seconds", "frames_per_s", "resumed_clips"):
+                data.pop(k, None)
+            blob = json.dumps(data, sort_keys=True).encode()
+        elif p.name.endswith(".report.json"):
+            data = json.loads(p.read_text())
+            for k in _VOLATILE_REPORT_KEYS:
+                data.pop(k, None)
+            blob = json.dumps(data, sort_keys=True).encode()
+        else:
+            blob = p.read_bytes()
+        digests[rel] = hashlib.sha256(blob).hexdigest()
+    return digests
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _small_dataset(tmp_path_factory.mktemp("ds"))
+
+
+@pytest.fixture(scope="module")
+def reference_run(dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ref")
+    assert main(["convert", "--input", str(dataset), "--out", str(out), "--workers", "1", "--flipped",
+                 "--no-progress"]) == 0
+    return out
+
+
+def test_outputs_follow_the_contract(reference_run: Path) -> None:
+    manifest = json.loads((reference_run / "manifest.json").read_text())
+    assert set(manifest) >= {"clips", "totals", "seconds", "frames_per_s"}
+    assert set(manifest["totals"]) == {"accepted", "rejected", "failed", "frames"}
+    assert len(manifest["clips"]) == 3
+    for entry in manifest["clips"]:
+        assert set(entry) >= {"clip", "verdict", "reasons", "output", "report"}
+        report = json.loads((reference_run / entry["report"]).read_text())
+        assert report["clip"] == entry["clip"]
+        assert set(report) >= {"clip", "verdict", "reasons", "frames", "fps", "robot", "checks", "retarget",
+                               "contacts", "timings_s"}
+        if entry["verdict"] == "accepted":
+            assert (reference_run / entry["output"]).exists()
+            assert (reference_run / entry["output"].replace(".pkl", "_flipped.pkl")).exists()
+        else:
+            assert entry["output"] is None
+            assert entry["reasons"]
+
+
+def test_one_and_two_workers_give_identical_files(dataset: Path, reference_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "two"
+    assert main(["convert", "--input", str(dataset), "--out", str(out), "--workers", "2", "--flipped",
+                 "--no-progress"]) == 0
+    assert _digest_tree(out) == _digest_tree(reference_run)
+
+
+def test_rerun_skips_up_to_date_clips(dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "again"
+    args = ["convert", "--input", str(dataset), "--out", str(out), "--workers", "1", "--no-progress", "--json"]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main(args) == 0
+    manifest = json.loads(capsys.readouterr().out)
+    assert manifest["resumed_clips"] == 3
+
+
+@pytest.mark.parametrize("kill_at_write", [1, 4, 7])
+def test_sigkill_then_resume_equals_uninterrupted(dataset: Path, reference_run: Path, tmp_path: Path,
+                                                  kill_at_write: int) -> None:
+    """SIGKILL in the middle of the k-th file write (temp file done, rename pending), then rerun."""
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "gbc_mj", "convert", "--input", str(dataset), "--out", str(out),
+           "--workers", "1", "--flipped", "--no-progress"]
+    env = {**os.environ, "MUJOCO_GL": "disable"}
+    killed = subprocess.run(cmd, env={**env, "GBC_MJ_KILL_AT_WRITE": str(kill_at_write)}, capture_output=True)
+    assert killed.returncode == -signal.SIGKILL
+    assert not (out / "manifest.json").exists()
+    resumed = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    assert not list(out.rglob(".*.gbcmj-partial"))  # the killed write's temp file was cleaned up
+    assert _digest_tree(out) == _digest_tree(reference_run)
+
+
+def test_bad_clip_is_recorded_and_run_goes_on(dataset: Path, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    root = tmp_path / "mixed"
+    _small_dataset(root, n_clips=1)
+    (root / "DS" / "subject0" / "broken_poses.npz").write_bytes(b"PK\x03\x04 this is not a zip")
+    np.savez(root / "DS" / "subject0" / "nan_poses.npz", poses=np.full((200, 156), np.nan),
+             trans=np.zeros((200, 3)), mocap_framerate=120.0, betas=np.zeros(16), gender="male")
+    out = tmp_path / "out"
+    assert main(["convert", "--input", str(root), "--out", str(out), "--workers", "1", "--no-progress",
+                 "--json"]) == 0
+    manifest = json.loads(capsys.readouterr().out)
+    verdicts = {e["clip"].split("/")[-1]: e for e in manifest["clips"]}
+    assert verdicts["broken_poses"]["verdict"] == "failed"
+    assert "broken_poses.npz" in verdicts["broken_poses"]["reasons"][0]
+    assert verdicts["nan_poses"]["verdict"] == "failed"
+    assert manifest["totals"]["failed"] == 2
+    assert not list(out.rglob("broken_poses.pkl"))
+
+
+def test_unwritable_output_is_exit_2(dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main(["convert", "--input", str(dataset), "--out", str(blocker / "sub"), "--no-progress"]) == 2
+    assert "not writable" in capsys.readouterr().err
+
+
+def test_missing_input_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["convert", "--input", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -62,6 +62,23 @@ def _jsonable(o: Any) -> Any:
     return repr(o)
 
 
+def _merge(current: Any, value: Any, where: str) -> Any:
+    """``current`` (a dataclass) with the fields of the TOML table ``value`` replaced, recursively."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where} must be a table")
+    names = {f.name for f in dataclasses.fields(current)}
+    changes = {}
+    for k, v in value.items():
+        if k not in names:
+            raise ConfigError(f"{where}: unknown key {k!r}; valid: {', '.join(sorted(names))}")
+        sub = getattr(current, k)
+        changes[k] = _merge(sub, v, f"{where}.{k}") if dataclasses.is_dataclass(sub) else v
+    try:
+        return dataclasses.replace(current, **changes)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
 def load_pipeline_config(path: str | Path, **overrides: Any) -> PipelineConfig:
     """Read a TOML file whose tables are stage names (amass, post, replay, checks) and top-level keys."""
     path = Path(path)
@@ -75,14 +92,6 @@ def load_pipeline_config(path: str | Path, **overrides: Any) -> PipelineConfig:
         if not hasattr(base, key):
             raise ConfigError(f"{path}: unknown key {key!r}; valid: {', '.join(f.name for f in dataclasses.fields(base))}")
         current = getattr(base, key)
-        if dataclasses.is_dataclass(current):
-            if not isinstance(value, dict):
-                raise ConfigError(f"{path}: [{key}] must be a table")
-            try:
-                kwargs[key] = dataclasses.replace(current, **value)
-            except TypeError as exc:
-                raise ConfigError(f"{path}: [{key}]: {exc}") from None
-        else:
-            kwargs[key] = value
+        kwargs[key] = _merge(current, value, f"{path}: [{key}]") if dataclasses.is_dataclass(current) else value
     kwargs.update(overrides)
     return dataclasses.replace(base, **kwargs)

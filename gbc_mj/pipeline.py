@@ -77,7 +77,14 @@ class ClipProcessor:
 
         self.cfg = cfg
         self.out_dir = Path(out_dir)
-        self.robot = compile_robot(resolve_robot(robot_src, **(robot_options or {})))
+        opts = dict(robot_options or {})
+        site_overrides = opts.pop("foot_site_overrides", None)
+        spec = resolve_robot(robot_src, **opts)
+        if site_overrides:  # the spec API's floor_contact_offset_map: move foot reference points
+            spec = dataclasses.replace(spec, feet=tuple(
+                dataclasses.replace(f, site_pos=np.asarray(site_overrides[f.name], dtype=float))
+                if f.name in site_overrides else f for f in spec.feet))
+        self.robot = compile_robot(spec)
         self.ckpt_path: Path | None = None
         self.network = None
         if cfg.method == "network":

@@ -239,6 +239,7 @@ class ReplayResult:
     root_z_offset_m: float
     dt: float
     self_collision_pair: np.ndarray | None = None  # (T, 2) body ids of the deepest pair, -1 if none
+    qfrc_inverse: np.ndarray | None = None  # (T, V) inverse-dynamics generalized forces (no contacts), or None
 
     def __post_init__(self) -> None:
         own = "ReplayResult"
@@ -270,6 +271,8 @@ class ReplayResult:
         if self.self_collision_pair is not None:
             set_(self, "self_collision_pair", _arr("self_collision_pair", self.self_collision_pair, (t, 2),
                                                    owner=own, dtype=np.int64))
+        if self.qfrc_inverse is not None:
+            set_(self, "qfrc_inverse", _arr("qfrc_inverse", self.qfrc_inverse, (t, None), owner=own))
 
     @property
     def num_frames(self) -> int:

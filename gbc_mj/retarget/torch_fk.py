@@ -96,7 +96,7 @@ class TorchFK:
         if keypoint_bodies is not None:
             kb = np.asarray(keypoint_bodies, dtype=np.int64)
             ko = np.zeros((len(kb), 3)) if keypoint_offsets is None else np.asarray(keypoint_offsets, np.float64)
-            self.keypoint_bodies = torch.as_tensor(kb)
+            self.keypoint_bodies = torch.as_tensor(kb.copy())
             self.keypoint_offsets = torch.as_tensor(ko, dtype=dtype)
         else:
             self.keypoint_bodies = None

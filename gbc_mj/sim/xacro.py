@@ -141,6 +141,9 @@ def _run_xacro(xacro_mod: object, real: Path, entry: Path, args: dict[str, str],
             msg = msg.replace(mirror_dir, real_dir)
         if "substitution args not supported" in msg or "ament_index_python" in msg:
             missing = sorted({n for n in _FIND.findall(real.read_text(errors="replace")) if n not in pk})
+            if not missing and back:
+                missing = sorted({n for d in back for f in Path(d).rglob("*.xacro")
+                                  for n in _FIND.findall(f.read_text(errors="replace")) if n not in pk})
             names = ", ".join(missing) or "?"
             raise CompileError(f"{real}: xacro $(find {names}): package not mapped; pass --package "
                                f"{missing[0] if missing else 'NAME'}=DIR (known: {', '.join(sorted(pk)) or 'none'})"

@@ -1,0 +1,42 @@
+"""``gbc-mj motion info SRC [--json]`` and ``gbc-mj motion sample --out DIR [--json]``."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from gbc_mj.cli import emit
+
+
+def _info(args: argparse.Namespace) -> int:
+    from gbc_mj.io.motion import motion_info
+
+    info = motion_info(args.src)
+    human = (f"{args.src}: {info['format']}, {info['frames']} frames at {info['fps']:g} Hz "
+             f"({info['duration_s']:.2f} s), pose dims {info['pose_dims']}, gender {info['gender']}")
+    if info["problems"]:
+        human += "\n  problems: " + "; ".join(info["problems"])
+    emit(args, info, human)
+    return 0
+
+
+def _sample(args: argparse.Namespace) -> int:
+    from gbc_mj.samples import write_samples
+
+    paths = write_samples(args.out)
+    result: dict[str, Any] = {"out": str(args.out), "files": [str(p) for p in paths], "count": len(paths)}
+    emit(args, result, f"wrote {len(paths)} sample clips to {args.out}")
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("motion", help="inspect motion files, write the built-in sample clips")
+    sub = p.add_subparsers(dest="motion_command", required=True)
+    info = sub.add_parser("info", help="summary of an AMASS-layout .npz or a .bvh file")
+    info.add_argument("src", help="motion file (.npz AMASS layout or .bvh)")
+    info.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    info.set_defaults(handler=_info)
+    sample = sub.add_parser("sample", help="write the built-in procedural sample clips (AMASS layout)")
+    sample.add_argument("--out", required=True, help="output folder")
+    sample.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    sample.set_defaults(handler=_sample)

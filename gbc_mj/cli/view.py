@@ -1,0 +1,150 @@
+"""``gbc-mj view PATH [--robot R] [--save OUT.rrd]``: open (or save) a Rerun recording of a GBC file or an .rrd.
+
+A GBC ``.pkl`` is replayed in MuJoCo on its robot, checked, and recorded (robot, human skeleton, contacts,
+penetrations, timelines, verdict). An ``.rrd`` is opened as it is. With ``--save`` nothing is opened (headless
+use): the recording is written to OUT (an ``.rrd`` input is copied there). Without ``--save`` the recording goes
+to a temporary file and the Rerun viewer (the ``rerun`` executable of rerun-sdk) is spawned on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gbc_mj.cli import emit
+from gbc_mj.cli.convert import add_robot_options, robot_options
+from gbc_mj.errors import ConfigError, FormatError, GbcError
+
+_LOG = logging.getLogger(__name__)
+_RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("view", help="open or save a Rerun recording of a GBC .pkl or an .rrd", description=__doc__)
+    p.add_argument("path", metavar="PATH", help="a GBC .pkl file or a Rerun .rrd recording")
+    p.add_argument("--robot", default=None,
+                   help="robot name or description file (default: the robot named in the .pkl)")
+    p.add_argument("--save", default=None, metavar="OUT.rrd", help="write the recording here; never open a viewer")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_robot_options(p)
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    src = Path(args.path)
+    if not src.is_file():
+        raise ConfigError(f"{src}: no such file (expected a GBC .pkl or a Rerun .rrd)")
+    save = Path(args.save) if args.save else None
+    if save is not None and save.suffix != ".rrd":
+        raise ConfigError(f"--save {save}: the output must end in .rrd")
+    t0 = time.perf_counter()
+    if _is_rrd(src):
+        out = src
+        if save is not None:
+            save.parent.mkdir(parents=True, exist_ok=True)
+            if save.resolve() != src.resolve():
+                shutil.copyfile(src, save)
+            out = save
+        result: dict[str, Any] = {"input": str(src), "kind": "rrd", "output": str(out)}
+    else:
+        out = save if save is not None else Path(tempfile.mkdtemp(prefix="gbc_mj_view_")) / f"{src.stem}.rrd"
+        result = {"input": str(src), "kind": "gbc", "output": str(out), **record_gbc(src, out, args)}
+    result["seconds"] = round(time.perf_counter() - t0, 3)
+    if save is None:
+        result["viewer_pid"] = spawn_viewer(out)
+    emit(args, result, f"recording: {out}" + ("" if save is not None else " (viewer started)"))
+    return 0
+
+
+def _is_rrd(path: Path) -> bool:
+    if path.suffix == ".rrd":
+        return True
+    with open(path, "rb") as fh:
+        return fh.read(3) == _RRD_MAGIC
+
+
+def spawn_viewer(path: Path) -> int:
+    """Start the Rerun viewer on ``path`` in the background; returns its pid."""
+    exe = shutil.which("rerun")
+    cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
+    try:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)  # noqa: S603 (a fixed program + a path)
+    except OSError as exc:
+        raise GbcError(f"cannot start the Rerun viewer ({cmd[0]}): {exc}; use --save OUT.rrd instead") from None
+    return proc.pid
+
+
+def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """Load a GBC file, replay and check it on its robot, and record it to ``out``. Returns a small summary."""
+    from gbc_mj.io.gbc import gbc_to_motion, load_gbc
+    from gbc_mj.robots import resolve_robot
+    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.sim.replay import ReplayConfig, replay
+    from gbc_mj.viz.rerun_log import record_clip
+
+    data = load_gbc(src)
+    robot_src = args.robot or data.get("robot")
+    if not robot_src:
+        raise FormatError(f"{src}: the file names no robot; pass --robot NAME")
+    robot = compile_robot(resolve_robot(str(robot_src), **robot_options(args)))
+    motion = gbc_to_motion(data, robot)
+    if not motion.title:
+        motion = motion.replace(title=src.stem)
+    rep = replay(robot, motion, ReplayConfig())
+    motion = motion.replace(root_pos_w=motion.root_pos_w + np.array([0.0, 0.0, rep.root_z_offset_m]),
+                            foot_names=robot.foot_names, foot_contact_sim=rep.foot_contact_sim)
+    report = _evaluate(robot, motion, rep)
+    human = _human_positions(motion, robot, rep)
+    torques = _torques(robot, rep)
+    record_clip(out, robot, motion, rep, report, human, torques=torques)
+    return {"robot": robot.name, "frames": motion.num_frames,
+            "verdict": None if report is None else report.verdict,
+            "reasons": [] if report is None else list(report.reasons)}
+
+
+def _evaluate(robot: Any, motion: Any, rep: Any) -> Any:
+    try:
+        from gbc_mj.validate.checks import CheckConfig
+        from gbc_mj.validate.report import evaluate_clip
+    except ImportError:  # validation not installed in this build: record without a verdict
+        _LOG.warning("gbc_mj.validate is not available; recording without a report")
+        return None
+    report = evaluate_clip(robot, motion, rep, CheckConfig())
+    return dataclasses.replace(report, clip=report.clip or motion.title)
+
+
+def _torques(robot: Any, rep: Any) -> np.ndarray | None:
+    """Inverse-dynamics joint torques (T, N) [N·m] with the weight carried by the feet in contact, or None."""
+    from gbc_mj.sim.dynamics import inverse_dynamics
+
+    try:
+        return inverse_dynamics(robot, rep.qpos, rep.dt, body_pos_w=rep.body_pos_w, body_quat_w=rep.body_quat_w,
+                                support=rep.foot_contact_sim, foot_pos_w=rep.foot_pos_w).joint_torque
+    except (GbcError, ValueError) as exc:  # a recording without torque plots is still worth having
+        _LOG.warning("torques unavailable: %s", exc)
+        return None
+
+
+def _human_positions(motion: Any, robot: Any, rep: Any) -> np.ndarray:
+    """The file's human pose (``poses``) as a skeleton over the robot: scaled to its size, on its root path."""
+    from gbc_mj.human.fk import human_fk
+    from gbc_mj.human.skeleton import builtin_skeleton
+    from gbc_mj.viz.rerun_log import align_human_to_robot, heading_offset
+
+    poses = motion.human_pose_aa
+    t = poses.shape[0]
+    pos, quat = human_fk(poses[:, :3], poses[:, 3:].reshape(t, 21, 3), np.zeros((t, 3)), builtin_skeleton())
+    root = rep.body_pos_w[:, robot.root_body_id]
+    yaw = heading_offset(quat[:, 0], rep.body_quat_w[:, robot.root_body_id])
+    return align_human_to_robot(pos, root, standing_root_height_m=float(robot.standing_root_height_m),
+                                yaw_rad=yaw, per_frame=True)

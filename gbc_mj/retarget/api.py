@@ -1,0 +1,196 @@
+"""``retarget(robot, motion)``: one human clip -> robot joint angles and root pose (stage 2 of the pipeline).
+
+Joint angles come from the per-robot PoseTransformer (``method="network"``, the checkpoint given or the one shipped
+with a built-in robot) or the IK reference (``method="ik"``); ``refine=True`` runs IK warm-started from the network.
+The root follows the human pelvis: position = trans_scale · pelvis_w (the shape fit's leg-length ratio, so a small
+robot takes proportionally shorter strides) minus the root pair's offset, orientation R_robot = R_pelvis · R_cᵀ
+(upstream-gbc-facts §2). ``keypoint_error_m`` is the per-frame, per-keypoint distance between the robot's mapped
+points and the scaled human joints, both relative to mapping entry 0 (the root pair), so column 0 is always 0.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from gbc_mj.errors import CheckpointError, ConfigError, InvalidMotion
+from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+from gbc_mj.retarget.checkpoint import load_checkpoint
+from gbc_mj.retarget.fit import ShapeFit, fit_skeleton, human_keypoints_robot_frame
+from gbc_mj.retarget.ik import IKConfig, solve_ik
+from gbc_mj.retarget.network import PoseTransformer, predict
+from gbc_mj.retarget.torch_fk import TorchFK
+from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_continuity, quat_mul, quat_rotate, rotvec_to_quat
+from gbc_mj.types import HumanMotion, RobotMotion
+
+_LOG = logging.getLogger(__name__)
+METHODS = ("network", "ik")
+
+
+# ----------------------------------------------------------------------------------------- caches per robot
+_FK_CACHE: dict[tuple[str, str], TorchFK] = {}
+_NET_CACHE: dict[tuple[str, str, float], tuple[PoseTransformer, dict[str, Any]]] = {}
+
+
+def robot_fk(robot: Any, dtype: torch.dtype = torch.float64) -> TorchFK:
+    """A cached TorchFK of ``robot`` (per model hash and dtype)."""
+    key = (str(robot.model_hash), str(dtype))
+    fk = _FK_CACHE.get(key)
+    if fk is None:
+        fk = _FK_CACHE[key] = TorchFK(robot, dtype)
+    return fk
+
+
+_FIT_CACHE: dict[tuple[str, bytes], ShapeFit] = {}
+
+
+def shape_fit(robot: Any, skeleton: Skeleton) -> ShapeFit:
+    """Cached :func:`fit_skeleton` of ``skeleton`` to ``robot`` (per model hash and rest joints)."""
+    key = (str(robot.model_hash), np.ascontiguousarray(skeleton.rest_joints_smpl).tobytes())
+    fit = _FIT_CACHE.get(key)
+    if fit is None:
+        fit = _FIT_CACHE[key] = fit_skeleton(robot, skeleton, fk=robot_fk(robot))
+    return fit
+
+
+def default_checkpoint(robot: Any) -> Path:
+    """The checkpoint shipped with a built-in robot (``RobotSpec.checkpoint``), or CheckpointError."""
+    ck = getattr(robot.spec, "checkpoint", None)
+    if ck is None:
+        raise CheckpointError(f"robot {robot.name!r} has no shipped checkpoint; pass --ckpt FILE (train one with "
+                              f"`gbc-mj train --robot {robot.name}`) or use --method ik")
+    path = Path(ck)
+    if not path.is_absolute() and getattr(robot.spec, "config_path", None):
+        path = Path(robot.spec.config_path).parent / path
+    if not path.is_file():
+        raise CheckpointError(f"{path}: the checkpoint of robot {robot.name!r} is missing; pass --ckpt FILE or "
+                              "use --method ik")
+    return path
+
+
+def load_network(robot: Any, ckpt: str | Path | None = None) -> tuple[PoseTransformer, dict[str, Any]]:
+    """Load (cached by path + mtime) the network for ``robot``."""
+    path = Path(ckpt) if ckpt is not None else default_checkpoint(robot)
+    try:
+        mtime = path.stat().st_mtime
+    except OSError:
+        raise CheckpointError(f"{path}: checkpoint file not found") from None
+    key = (str(path.resolve()), str(robot.model_hash), mtime)
+    hit = _NET_CACHE.get(key)
+    if hit is None:
+        hit = _NET_CACHE[key] = load_checkpoint(path, robot)
+    return hit
+
+
+# ------------------------------------------------------------------------------------------------- helpers
+def human_targets(robot: Any, motion: HumanMotion, fit: ShapeFit) -> np.ndarray:
+    """(T, K, 3) scaled root-relative human keypoints in the robot base frame [m]."""
+    return human_keypoints_robot_frame(motion.pose_body_aa, fit.skeleton, np.asarray(robot.mapping_human_idx),
+                                       fit.scale)
+
+
+def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192) -> np.ndarray:
+    """(T, K, 3) robot mapping keypoints relative to keypoint 0, root at identity [m]."""
+    fk = robot_fk(robot)
+    out = []
+    with torch.inference_mode():
+        for s in range(0, joint_pos.shape[0], batch):
+            kp = fk.keypoints(torch.as_tensor(joint_pos[s:s + batch], dtype=fk.dtype))
+            out.append((kp - kp[:, :1]).numpy())
+    return np.concatenate(out) if out else np.zeros((0, len(robot.mapping_body_ids), 3))
+
+
+def keypoint_errors(robot: Any, joint_pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(T, K) distances [m] between robot keypoints and targets, both root-relative."""
+    return np.linalg.norm(robot_keypoints_rel(robot, joint_pos) - targets, axis=-1)
+
+
+def keypoint_error_stats(err: np.ndarray, *, skip_root: bool = True) -> dict[str, float]:
+    """{mean, median, p95, max} of keypoint errors [cm] over frames and keypoints.
+
+    Args:
+        err: (T, K) errors [m] (``RobotMotion.keypoint_error_m``).
+        skip_root: drop column 0 (the root pair, 0 by construction) so it does not dilute the statistics.
+    """
+    e = np.asarray(err, dtype=np.float64)
+    if skip_root and e.ndim == 2 and e.shape[1] > 1:
+        e = e[:, 1:]
+    e = e[np.isfinite(e)] * 100.0
+    if e.size == 0:
+        return {"mean": float("nan"), "median": float("nan"), "p95": float("nan"), "max": float("nan")}
+    return {"mean": float(e.mean()), "median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
+            "max": float(e.max())}
+
+
+def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarray, np.ndarray]:
+    """Robot root position (T, 3) [m] and orientation (T, 4) wxyz from the human pelvis."""
+    q_h = rotvec_to_quat(motion.root_orient_aa)
+    q_r = quat_continuity(quat_mul(q_h, quat_conj(QUAT_SMPL_TO_ROBOT)[None]))
+    q_r = q_r / np.linalg.norm(q_r, axis=-1, keepdims=True)
+    pelvis_w = fit.skeleton.rest_joints_smpl[0][None] + np.asarray(motion.trans_w)
+    off0 = np.asarray(robot.mapping_offsets[0], dtype=np.float64)
+    pos = fit.trans_scale * pelvis_w - quat_rotate(q_r, np.broadcast_to(off0, pelvis_w.shape))
+    return pos, q_r
+
+
+# --------------------------------------------------------------------------------------------------- main
+def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: str | Path | None = None,
+             refine: bool = False, *, skeleton: Skeleton | None = None, ik_cfg: IKConfig = IKConfig()
+             ) -> RobotMotion:
+    """Retarget one clip.
+
+    Args:
+        robot: the ``CompiledRobot``.
+        motion: the human clip (resampled).
+        method: "network" (PoseTransformer) or "ik" (the IK reference).
+        ckpt: checkpoint file for "network"; None = the robot's shipped checkpoint.
+        refine: after the network, run the IK warm-started from its output.
+        skeleton: rest skeleton when the clip carries none (built-in 1.70 m when None).
+        ik_cfg: IK settings.
+
+    Returns:
+        A :class:`RobotMotion` (joint_pos clamped to the limits, joint_pos_raw before the clamp, keypoint errors).
+
+    Raises:
+        ConfigError: unknown method. CheckpointError: bad or foreign checkpoint. InvalidMotion: no frames.
+    """
+    if method not in METHODS:
+        raise ConfigError(f"unknown retarget method {method!r}; valid: {', '.join(METHODS)}")
+    if motion.num_frames < 2:
+        raise InvalidMotion(f"{motion.source_path or '<motion>'}: no usable frames to retarget")
+    t0 = time.perf_counter()
+    sk = Skeleton.from_motion(motion, skeleton or builtin_skeleton())
+    fit = shape_fit(robot, sk)
+    targets = human_targets(robot, motion, fit)
+    lim = np.asarray(robot.joint_limits, dtype=np.float64)
+    meta: dict[str, Any] = {"retarget_method": method, "scale": fit.scale, "trans_scale": fit.trans_scale,
+                            "skeleton": sk.name}
+    q_init = None
+    if method == "network":
+        net, nmeta = load_network(robot, ckpt)
+        raw = predict(net, motion.pose_body_aa.reshape(motion.num_frames, 63))
+        meta["checkpoint"] = str(ckpt) if ckpt is not None else str(default_checkpoint(robot))
+        meta["checkpoint_robot"] = nmeta.get("robot")
+        q_init = raw
+    if method == "ik" or refine:
+        raw = solve_ik(robot_fk(robot), targets, weights=np.asarray(robot.mapping_weights), joint_limits=lim,
+                       velocity_limits=np.asarray(robot.velocity_limits), dt=motion.dt, q_init=q_init,
+                       default_pose=np.asarray(robot.default_joint_pos), cfg=ik_cfg)
+        if refine and method == "network":
+            meta["retarget_method"] = "network+ik"
+    joint_pos = np.clip(raw, lim[:, 0], lim[:, 1])
+    err = keypoint_errors(robot, joint_pos, targets)
+    root_pos, root_quat = root_pose(robot, motion, fit)
+    seconds = time.perf_counter() - t0
+    meta["retarget_seconds"] = seconds
+    title = Path(motion.source_path).stem if motion.source_path else ""
+    return RobotMotion(
+        robot=robot.name, dof_names=tuple(robot.dof_names), dt=motion.dt, joint_pos=joint_pos,
+        joint_pos_raw=raw, root_pos_w=root_pos, root_quat_w=root_quat, human_pose_aa=motion.poses66,
+        foot_names=tuple(robot.foot_names), title=title, source_fps=motion.source_fps, keypoint_error_m=err,
+        meta=meta)

@@ -1,0 +1,201 @@
+"""IK reference retargeter: batched Levenberg–Marquardt on the torch FK, hard limits, velocity limits, warm starts.
+
+Why this and not mink: the objective here is a small dense least-squares problem per frame (K ≤ ~20 keypoints × 3,
+N ≤ ~30 dofs) whose analytic Jacobian the torch FK gives for every frame of a batch at once
+(:meth:`TorchFK.keypoints_and_jacobian`), so one LM iteration for hundreds of frames costs about as much as one
+frame's QP in mink (which builds a MuJoCo Jacobian per task and calls a QP solver per frame). LM on the exact
+root-relative keypoint error converges in a few iterations from a warm start, it is the same loss the network is
+trained on (so it is the right accuracy oracle), and box constraints are enforced exactly by projection.
+
+Warm starts frame to frame are kept while batching: the clip is cut into S contiguous segments solved side by side;
+within a segment frame t starts from frame t−1's solution (few iterations) and is boxed by the joint-velocity limits
+``|q_t − q_{t−1}| ≤ v_max·dt``; each segment's first frame is solved cold (more iterations). A final sequential
+projection pass enforces the velocity limits across segment boundaries too, so the result always satisfies both
+the joint limits and the velocity limits.
+
+``mink_ik_per_frame`` is the GMR-style per-frame differential IK (mink FrameTask per keypoint, ConfigurationLimit,
+``solve_ik`` with daqp), used only as the speed baseline in ``validation/bench_retarget.py``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from gbc_mj.retarget.torch_fk import TorchFK
+
+_LOG = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Settings of :func:`solve_ik`."""
+
+    iters_cold: int = 40  # LM iterations for a segment's first frame (from the init pose)
+    iters_warm: int = 8  # per warm-started frame; converged to < 1 mm change in tests
+    damping: float = 1e-4  # LM damping λ [m²] added to JᵀWJ; small: the problem is well scaled in metres
+    posture_weight: float = 1e-4  # pull towards the previous frame / init [m²/rad²]: fixes redundant dofs
+    segment_frames: int = 24  # frames per warm-started segment (≈0.5 s at 50 fps)
+    enforce_velocity: bool = True  # box each frame by the joint-velocity limits of the robot
+    velocity_margin: float = 1.0  # multiplies the velocity limits [-]
+
+
+def _lm_iterations(fk: TorchFK, q: torch.Tensor, target: torch.Tensor, w: torch.Tensor, lo: torch.Tensor,
+                   hi: torch.Tensor, q_ref: torch.Tensor, iters: int, cfg: IKConfig) -> torch.Tensor:
+    """Projected LM: q (B, N), target (B, K, 3) root-relative, w (K,), lo/hi (B, N) boxes."""
+    n = q.shape[1]
+    eye = torch.eye(n, dtype=q.dtype)
+    sw = w[None, :, None, None]
+    for _ in range(iters):
+        kp, jac = fk.keypoints_and_jacobian(q)
+        r = (kp - kp[:, :1]) - target  # (B, K, 3)
+        jr = jac - jac[:, :1]  # (B, K, 3, N)
+        jw = (jr * sw).flatten(1, 2)  # (B, 3K, N) weighted
+        jf = jr.flatten(1, 2)
+        h = jf.transpose(1, 2) @ jw + (cfg.damping + cfg.posture_weight) * eye
+        g = (jw.transpose(1, 2) @ r.flatten(1, 2)[..., None])[..., 0] + cfg.posture_weight * (q - q_ref)
+        dq = torch.linalg.solve(h, -g[..., None])[..., 0]
+        q = torch.minimum(torch.maximum(q + dq, lo), hi)
+    return q
+
+
+def velocity_project(q: np.ndarray, vel_limits: np.ndarray, dt: float, limits: np.ndarray) -> np.ndarray:
+    """Sequentially clip q_t into [q_{t−1} − v·dt, q_{t−1} + v·dt] ∩ limits (nan limits = unbounded)."""
+    out = np.array(q, dtype=np.float64, copy=True)
+    v = np.where(np.isfinite(vel_limits), vel_limits, np.inf) * dt
+    lo, hi = limits[:, 0], limits[:, 1]
+    for t in range(1, out.shape[0]):
+        out[t] = np.clip(out[t], np.maximum(out[t - 1] - v, lo), np.minimum(out[t - 1] + v, hi))
+    return out
+
+
+def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_limits: np.ndarray,
+             velocity_limits: np.ndarray | None = None, dt: float = 0.02, q_init: np.ndarray | None = None,
+             default_pose: np.ndarray | None = None, cfg: IKConfig = IKConfig()) -> np.ndarray:
+    """Joint angles that reproduce root-relative keypoint targets.
+
+    Args:
+        fk: TorchFK of the robot (float64 recommended) with its mapping keypoints.
+        targets: (T, K, 3) [m] scaled human keypoints relative to keypoint 0, robot base frame.
+        weights: (K,) keypoint weights.
+        joint_limits: (N, 2) [rad] hard limits (±inf allowed).
+        velocity_limits: (N,) [rad/s] (nan/inf = none), enforced between consecutive frames.
+        dt: frame period [s].
+        q_init: (T, N) initial guesses (e.g. the network output); else ``default_pose`` for every frame.
+        default_pose: (N,) used without q_init (zeros when None).
+        cfg: solver settings.
+
+    Returns:
+        (T, N) joint angles inside the limits (and the velocity limits when enabled).
+    """
+    tgt = np.asarray(targets, dtype=np.float64)
+    t_len, _, _ = tgt.shape
+    n = fk.num_dofs
+    lim = np.asarray(joint_limits, dtype=np.float64)
+    dtype = fk.dtype
+    if q_init is None:
+        p0 = np.zeros(n) if default_pose is None else np.asarray(default_pose, np.float64)
+        q_init = np.broadcast_to(p0, (t_len, n))
+    q_init = np.clip(np.asarray(q_init, np.float64), lim[:, 0], lim[:, 1])
+    seg = max(1, int(cfg.segment_frames))
+    s_num = max(1, math.ceil(t_len / seg))
+    seg_len = math.ceil(t_len / s_num)
+    idx = np.minimum(np.arange(s_num * seg_len).reshape(s_num, seg_len), t_len - 1)
+    w = torch.as_tensor(np.asarray(weights, np.float64), dtype=dtype)
+    lo_t = torch.as_tensor(lim[:, 0], dtype=dtype)
+    hi_t = torch.as_tensor(lim[:, 1], dtype=dtype)
+    if velocity_limits is not None and cfg.enforce_velocity:
+        vl = np.asarray(velocity_limits, np.float64) * cfg.velocity_margin
+        vstep = torch.as_tensor(np.where(np.isfinite(vl), vl * dt, np.inf), dtype=dtype)
+    else:
+        vstep = None
+    tgt_t = torch.as_tensor(tgt, dtype=dtype)
+    init_t = torch.as_tensor(q_init, dtype=dtype)
+    out = torch.empty(t_len, n, dtype=dtype)
+    prev: torch.Tensor | None = None
+    for i in range(seg_len):
+        frames = torch.as_tensor(idx[:, i])
+        if prev is None:
+            q0 = init_t[frames]
+            lo = lo_t.expand_as(q0)
+            hi = hi_t.expand_as(q0)
+            q = _lm_iterations(fk, q0, tgt_t[frames], w, lo, hi, q0, cfg.iters_cold, cfg)
+        else:
+            if vstep is not None:
+                lo = torch.maximum(lo_t, prev - vstep)
+                hi = torch.minimum(hi_t, prev + vstep)
+            else:
+                lo, hi = lo_t.expand_as(prev), hi_t.expand_as(prev)
+            q = _lm_iterations(fk, prev.clone(), tgt_t[frames], w, lo, hi, prev, cfg.iters_warm, cfg)
+        out[frames] = q
+        prev = q
+    res = out.numpy().astype(np.float64)
+    if vstep is not None:
+        res = velocity_project(res, np.asarray(velocity_limits, np.float64) * cfg.velocity_margin, dt, lim)
+    return res
+
+
+# ---------------------------------------------------------------------------------------------- mink baseline
+def mink_ik_per_frame(robot: Any, targets: np.ndarray, *, iters: int = 2, dt: float = 0.02,
+                      solver: str = "daqp", q_init: np.ndarray | None = None) -> np.ndarray:
+    """GMR-style per-frame differential IK with mink, root fixed at the origin (benchmark baseline).
+
+    One mink ``FrameTask`` (position only) per mapping keypoint on a site at its offset, a ``ConfigurationLimit``,
+    and ``solve_ik`` integrated ``iters`` times per frame, warm-started from the previous frame (as GMR does).
+
+    Args:
+        robot: a ``CompiledRobot`` (its ``mjcf_path`` is reloaded with keypoint sites added) or any object with
+            ``mjcf_path``, ``mapping_body_ids``, ``mapping_offsets``, ``dof_names``, ``model``.
+        targets: (T, K, 3) [m] keypoints relative to keypoint 0, robot base frame; the root stays at the origin.
+        iters: IK integrations per frame (GMR uses a few).
+        dt: integration step [s] of mink.
+        solver: QP solver name for qpsolvers.
+        q_init: (N,) starting joint angles.
+
+    Returns:
+        (T, N) joint angles.
+    """
+    import mink
+    import mujoco
+
+    spec = mujoco.MjSpec.from_file(str(robot.mjcf_path))
+    names = []
+    for k, (b, off) in enumerate(zip(robot.mapping_body_ids, robot.mapping_offsets, strict=True)):
+        bname = mujoco.mj_id2name(robot.model, mujoco.mjtObj.mjOBJ_BODY, int(b))
+        name = f"_kp{k}"
+        spec.body(bname).add_site(name=name, pos=[float(v) for v in off])
+        names.append(name)
+    model = spec.compile()
+    cfg = mink.Configuration(model)
+    qpos_adr = [int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, d)])
+                for d in robot.dof_names]
+    q = model.qpos0.copy()
+    q[:3] = 0.0
+    q[3:7] = (1.0, 0.0, 0.0, 0.0)
+    if q_init is not None:
+        q[qpos_adr] = q_init
+    cfg.update(q)
+    tasks = [mink.FrameTask(n, "site", position_cost=1.0, orientation_cost=0.0, lm_damping=1e-3) for n in names]
+    # The root is held in place: a high-cost frame task on the root body (GMR moves it; here it is given).
+    root_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(robot.mapping_body_ids[0]))
+    root_task = mink.FrameTask(root_name, "body", position_cost=100.0, orientation_cost=100.0)
+    root_task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.identity(), np.zeros(3)))
+    limits = [mink.ConfigurationLimit(model)]
+    tgt = np.asarray(targets, np.float64)
+    out = np.zeros((tgt.shape[0], len(qpos_adr)))
+    kp0 = None
+    for t in range(tgt.shape[0]):
+        if kp0 is None:
+            kp0 = cfg.data.site_xpos[model.site(names[0]).id].copy()
+        for k, task in enumerate(tasks):
+            task.set_target(mink.SE3.from_translation(kp0 + tgt[t, k]))
+        for _ in range(iters):
+            vel = mink.solve_ik(cfg, [root_task, *tasks], dt, solver, damping=1e-3, limits=limits)
+            cfg.integrate_inplace(vel, dt)
+        out[t] = cfg.q[qpos_adr]
+    return out

@@ -1,0 +1,453 @@
+"""Robot registry and robot configs (``models/<name>/robot.toml``, the schema of docs/interfaces.md).
+
+A :class:`RobotSpec` says *what* to compile (the description file, xacro args, packages) and how the robot is
+used (root body, feet, SMPL+H mapping table, mirror overrides, default pose). :func:`gbc_mj.sim.compile.compile_robot`
+turns it into a :class:`~gbc_mj.sim.compile.CompiledRobot`.
+
+The models folder is ``models/`` next to the package (the repository's), or ``$GBC_MJ_MODELS``.
+
+Configs for a bare description file (no ``--config``) are derived by :func:`derive_spec`:
+- root body: the root link of the URDF tree (a leading ``world`` link is skipped) / the first MJCF body;
+- feet: per side (left/right by name tokens ``left``/``l``/``L``), the deepest body whose name contains
+  ``foot``, ``ankle`` or ``sole``; ``geoms = []`` (at compile time: that body's collision geoms whose lowest point
+  is within 1 cm of the body's lowest collision point at the default pose) and the site at their lowest point;
+- mapping: Pelvis -> root, then by name patterns per side (hip, knee, ankle/foot, shoulder, elbow,
+  wrist/hand) and centre (torso/waist, head); only matches are kept.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gbc_mj.errors import ConfigError, UnknownRobot
+from gbc_mj.human.joints import body_joint_index
+
+_LOG = logging.getLogger(__name__)
+
+DEFAULT_ROBOT = "g1"
+DESCRIPTION_SUFFIXES = (".urdf", ".xacro", ".xml")  # .urdf.xacro ends in .xacro
+_TOP_KEYS = frozenset({"name", "description", "root_body", "checkpoint", "xacro_args", "packages", "feet",
+                       "mapping", "mirror", "default_pose", "contact_exclusions"})
+
+
+@dataclass(frozen=True)
+class FootSpec:
+    """One foot: ``name`` (-> site ``<name>_site``), its body, contact geoms (``()`` = derived) and site [m]."""
+
+    name: str
+    body: str
+    geoms: tuple[str, ...] = ()
+    site_pos: tuple[float, float, float] | None = None  # body frame [m]; None = lowest point of the geoms
+
+
+@dataclass(frozen=True)
+class MappingEntry:
+    """One row of the SMPL+H -> robot mapping table: human joint, robot body, point offset [m] in the body."""
+
+    human: str
+    robot: str
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Everything needed to compile and use one robot (see module docstring)."""
+
+    name: str
+    source: Path
+    root_body: str
+    feet: tuple[FootSpec, ...] = ()
+    mapping: tuple[MappingEntry, ...] = ()
+    packages: dict[str, Path] = field(default_factory=dict)
+    xacro_args: dict[str, str] = field(default_factory=dict)
+    mirror_pairs: tuple[tuple[str, str], ...] = ()
+    mirror_signs: dict[str, int] = field(default_factory=dict)
+    default_pose: dict[str, float] = field(default_factory=dict)
+    contact_exclusions: tuple[tuple[str, str], ...] = ()
+    checkpoint: Path | None = None
+    config_path: Path | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-able view (used in the compile cache key and provenance)."""
+        return {
+            "name": self.name, "source": str(self.source), "root_body": self.root_body,
+            "feet": [[f.name, f.body, list(f.geoms), None if f.site_pos is None else list(f.site_pos)]
+                     for f in self.feet],
+            "mapping": [[m.human, m.robot, list(m.offset), m.weight] for m in self.mapping],
+            "packages": {k: str(v) for k, v in sorted(self.packages.items())},
+            "xacro_args": dict(sorted(self.xacro_args.items())),
+            "mirror_pairs": [list(p) for p in self.mirror_pairs],
+            "mirror_signs": dict(sorted(self.mirror_signs.items())),
+            "default_pose": dict(sorted(self.default_pose.items())),
+            "contact_exclusions": [list(p) for p in self.contact_exclusions],
+        }
+
+
+# ----------------------------------------------------------------------------------------------- schema
+def _err(path: Path | str, key: str, msg: str) -> ConfigError:
+    return ConfigError(f"{path}: key '{key}': {msg}")
+
+
+def _str(d: Mapping[str, Any], key: str, path: Path | str, *, required: bool = True, default: str = "") -> str:
+    if key not in d:
+        if required:
+            raise _err(path, key, "is required (a string)")
+        return default
+    v = d[key]
+    if not isinstance(v, str) or not v:
+        raise _err(path, key, f"must be a non-empty string, got {v!r}")
+    return v
+
+
+def _vec3(v: Any, path: Path | str, key: str) -> tuple[float, float, float]:
+    if (not isinstance(v, (list, tuple)) or len(v) != 3
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
+        raise _err(path, key, f"must be 3 finite numbers [m], got {v!r}")
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _str_table(v: Any, path: Path | str, key: str) -> dict[str, str]:
+    if not isinstance(v, dict):
+        raise _err(path, key, f"must be a table of NAME = \"value\", got {type(v).__name__}")
+    out = {}
+    for k, x in v.items():
+        if not isinstance(x, (str, int, float, bool)):
+            raise _err(path, f"{key}.{k}", f"must be a string, got {x!r}")
+        out[str(k)] = str(x).lower() if isinstance(x, bool) else str(x)
+    return out
+
+
+def _pairs(v: Any, path: Path | str, key: str) -> tuple[tuple[str, str], ...]:
+    if not isinstance(v, list) or not all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(s, str) and s for s in p) for p in v):
+        raise _err(path, key, f"must be a list of [\"a\", \"b\"] name pairs, got {v!r}")
+    return tuple((p[0], p[1]) for p in v)
+
+
+def _feet(v: Any, path: Path | str) -> tuple[FootSpec, ...]:
+    if not isinstance(v, list):
+        raise _err(path, "feet", "must be an array of tables [[feet]]")
+    feet = []
+    for i, f in enumerate(v):
+        k = f"feet[{i}]"
+        if not isinstance(f, dict):
+            raise _err(path, k, "must be a table")
+        extra = set(f) - {"name", "body", "geoms", "site_pos"}
+        if extra:
+            raise _err(path, f"{k}.{sorted(extra)[0]}", "unknown (valid: name, body, geoms, site_pos)")
+        geoms = f.get("geoms", [])
+        if not isinstance(geoms, list) or not all(isinstance(g, str) and g for g in geoms):
+            raise _err(path, f"{k}.geoms", f"must be a list of geom names, got {geoms!r}")
+        site = _vec3(f["site_pos"], path, f"{k}.site_pos") if "site_pos" in f else None
+        feet.append(FootSpec(name=_str(f, "name", path), body=_str(f, "body", path), geoms=tuple(geoms),
+                             site_pos=site))
+    names = [f.name for f in feet]
+    if len(set(names)) != len(names):
+        raise _err(path, "feet", f"foot names must be unique, got {names}")
+    return tuple(feet)
+
+
+def _mapping(v: Any, path: Path | str) -> tuple[MappingEntry, ...]:
+    if not isinstance(v, list):
+        raise _err(path, "mapping", "must be an array of tables [[mapping]]")
+    out = []
+    for i, m in enumerate(v):
+        k = f"mapping[{i}]"
+        if not isinstance(m, dict):
+            raise _err(path, k, "must be a table")
+        extra = set(m) - {"human", "robot", "offset", "weight"}
+        if extra:
+            raise _err(path, f"{k}.{sorted(extra)[0]}", "unknown (valid: human, robot, offset, weight)")
+        human = _str(m, "human", path)
+        try:
+            body_joint_index(human)
+        except ConfigError as exc:
+            raise _err(path, f"{k}.human", str(exc)) from None
+        w = m.get("weight", 1.0)
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+            raise _err(path, f"{k}.weight", f"must be a finite number >= 0, got {w!r}")
+        off = _vec3(m["offset"], path, f"{k}.offset") if "offset" in m else (0.0, 0.0, 0.0)
+        out.append(MappingEntry(human=human, robot=_str(m, "robot", path), offset=off, weight=float(w)))
+    if out and body_joint_index(out[0].human) != 0:
+        raise _err(path, "mapping[0].human", f"entry 0 must be the pelvis/root pair, got {out[0].human!r}")
+    return tuple(out)
+
+
+def _resolve_rel(base: Path, p: str) -> Path:
+    q = Path(os.path.expanduser(p))
+    return q if q.is_absolute() else (base / q).resolve()
+
+
+def parse_robot_config(data: Mapping[str, Any], path: Path, *, source: Path | None = None,
+                       root_body: str | None = None, override_source: bool = False) -> RobotSpec:
+    """Build a RobotSpec from a parsed robot.toml table (``source``/``root_body`` fill missing keys)."""
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise _err(path, unknown[0], f"unknown key (valid: {', '.join(sorted(_TOP_KEYS))})")
+    base = path.parent
+    if "description" in data and not (override_source and source is not None):
+        src = _resolve_rel(base, _str(data, "description", path))
+    elif source is not None:
+        src = source
+    else:
+        raise _err(path, "description", "is required: the .urdf/.urdf.xacro/.xml file, relative to this file")
+    if not src.name.endswith(DESCRIPTION_SUFFIXES):
+        raise _err(path, "description", f"{src.name}: must end in .urdf, .urdf.xacro, .xacro or .xml")
+    name = _str(data, "name", path, required=False) or description_stem(src)
+    root = _str(data, "root_body", path, required=root_body is None, default=root_body or "")
+    mirror = data.get("mirror", {})
+    if not isinstance(mirror, dict) or set(mirror) - {"pairs", "signs"}:
+        raise _err(path, "mirror", "must be a table with optional 'pairs' and 'signs'")
+    signs_raw = mirror.get("signs", {})
+    if not isinstance(signs_raw, dict) or not all(s in (-1, 1) and not isinstance(s, bool)
+                                                  for s in signs_raw.values()):
+        raise _err(path, "mirror.signs", f"must be a table joint = 1 or -1, got {signs_raw!r}")
+    pose_raw = data.get("default_pose", {})
+    if not isinstance(pose_raw, dict) or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in pose_raw.values()):
+        raise _err(path, "default_pose", f"must be a table joint = angle [rad], got {pose_raw!r}")
+    ckpt = data.get("checkpoint")
+    if ckpt is not None and (not isinstance(ckpt, str) or not ckpt):
+        raise _err(path, "checkpoint", f"must be a file name, got {ckpt!r}")
+    feet = _feet(data.get("feet", []), path)
+    mapping = _mapping(data.get("mapping", []), path)
+    return RobotSpec(
+        name=name, source=src, root_body=root, feet=feet, mapping=mapping,
+        packages={k: _resolve_rel(base, v) for k, v in _str_table(data.get("packages", {}), path, "packages").items()},
+        xacro_args=_str_table(data.get("xacro_args", {}), path, "xacro_args"),
+        mirror_pairs=_pairs(mirror.get("pairs", []), path, "mirror.pairs"),
+        mirror_signs={str(k): int(v) for k, v in signs_raw.items()},
+        default_pose={str(k): float(v) for k, v in pose_raw.items()},
+        contact_exclusions=_pairs(data.get("contact_exclusions", []), path, "contact_exclusions"),
+        checkpoint=None if ckpt is None else _resolve_rel(base, ckpt),
+        config_path=path,
+    )
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: robot config not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_robot_config(path: str | os.PathLike[str], *, source: Path | None = None,
+                      override_source: bool = False) -> RobotSpec:
+    """Read a robot.toml (the schema of docs/interfaces.md).
+
+    Args:
+        path: the TOML file.
+        source: the description file to use when the config has no ``description`` key.
+        override_source: use ``source`` even when the config names a description.
+
+    Raises:
+        ConfigError: unreadable TOML or any invalid key (the message names the file and the key).
+    """
+    from dataclasses import replace
+
+    p = Path(path).resolve()
+    data = _read_toml(p)
+    if "root_body" in data or ("description" not in data and source is None):
+        return parse_robot_config(data, p, source=source, override_source=override_source)
+    spec = parse_robot_config(data, p, source=source, root_body="", override_source=override_source)
+    # No root_body: the root of the description's tree (derived with the config's own packages/args).
+    root, _ = _bodies_of(spec.source, spec.packages, spec.xacro_args)
+    return replace(spec, root_body=root)
+
+
+# ----------------------------------------------------------------------------------------------- registry
+def models_dir() -> Path:
+    """The built-in models folder: ``$GBC_MJ_MODELS`` or ``models/`` next to the package."""
+    env = os.environ.get("GBC_MJ_MODELS")
+    return Path(env).resolve() if env else Path(__file__).resolve().parent.parent / "models"
+
+
+def list_robots() -> tuple[str, ...]:
+    """Names of the built-in robots (folders of the models dir holding a robot.toml), sorted."""
+    d = models_dir()
+    if not d.is_dir():
+        return ()
+    return tuple(sorted(p.parent.name for p in d.glob("*/robot.toml")))
+
+
+def get_robot(name: str) -> RobotSpec:
+    """The built-in robot ``name``.
+
+    Raises:
+        UnknownRobot: no such robot (the message lists the available ones).
+    """
+    path = models_dir() / name / "robot.toml"
+    if not path.is_file():
+        avail = ", ".join(list_robots()) or "none"
+        raise UnknownRobot(f"unknown robot {name!r}; available: {avail} (in {models_dir()})")
+    return load_robot_config(path)
+
+
+def description_stem(path: Path) -> str:
+    """``h1.urdf`` -> ``h1``; ``op3.urdf.xacro`` -> ``op3``."""
+    n = path.name
+    for suf in (".urdf.xacro", ".xacro", ".urdf", ".xml"):
+        if n.endswith(suf):
+            return n[: -len(suf)]
+    return path.stem
+
+
+def resolve_robot(src: str | os.PathLike[str] | None = None, *, packages: Mapping[str, Any] | None = None,
+                  xacro_args: Mapping[str, str] | None = None,
+                  config: str | os.PathLike[str] | None = None) -> RobotSpec:
+    """A RobotSpec from a built-in name or a description path, plus optional config/packages/args.
+
+    Args:
+        src: built-in robot name, or a path to ``.urdf`` / ``.urdf.xacro`` / ``.xacro`` / ``.xml``; None = the
+            config's description, or the default robot.
+        packages: extra package -> folder entries (override the config's).
+        xacro_args: extra xacro args (override the config's).
+        config: a robot.toml; without it, a built-in's own config, or one derived from the file
+            (see module docstring).
+
+    Raises:
+        UnknownRobot: ``src`` is neither a file nor a built-in name. ConfigError: a bad config.
+    """
+    from dataclasses import replace
+
+    pk = {str(k): Path(v).resolve() for k, v in (packages or {}).items()}
+    xa = {str(k): str(v) for k, v in (xacro_args or {}).items()}
+    spec: RobotSpec
+    s = None if src is None else str(src)
+    is_path = s is not None and (s.endswith(DESCRIPTION_SUFFIXES) or os.sep in s or Path(s).is_file())
+    if s is not None and is_path:
+        p = Path(s).expanduser().resolve()
+        if not p.is_file():
+            raise UnknownRobot(f"{p}: robot description not found (a .urdf/.urdf.xacro/.xacro/.xml path or one "
+                               f"of: {', '.join(list_robots()) or 'none'})")
+        if not p.name.endswith(DESCRIPTION_SUFFIXES):
+            raise UnknownRobot(f"{p}: not a robot description (.urdf, .urdf.xacro, .xacro or .xml)")
+        if config is not None:
+            spec = load_robot_config(config, source=p, override_source=True)
+        else:
+            spec = derive_spec(p, packages=pk, xacro_args=xa)
+    elif config is not None:
+        spec = load_robot_config(config, source=get_robot(s).source if s else None)
+    else:
+        spec = get_robot(s or DEFAULT_ROBOT)
+    if pk or xa:
+        spec = replace(spec, packages={**spec.packages, **pk}, xacro_args={**spec.xacro_args, **xa})
+    return spec
+
+
+# ----------------------------------------------------------------------------------------------- derivation
+_SIDE_TOKENS = {"left": "L", "l": "L", "right": "R", "r": "R"}
+
+
+def name_tokens(name: str) -> list[str]:
+    """Lower-case tokens of a joint/body name (split on ``_ - .`` and camelCase)."""
+    parts = re.split(r"[_\-.\s]+", name)
+    out: list[str] = []
+    for part in parts:
+        out.extend(t.lower() for t in re.findall(r"[A-Z]+(?=[A-Z][a-z]|\d|$)|[A-Z]?[a-z]+|[A-Z]+|\d+", part))
+    return out
+
+
+def side_of(name: str) -> str | None:
+    """"L", "R" or None (centre line) from a name's tokens."""
+    for t in name_tokens(name):
+        if t in _SIDE_TOKENS:
+            return _SIDE_TOKENS[t]
+    return None
+
+
+def _bodies_of(path: Path, packages: Mapping[str, Path], xacro_args: Mapping[str, str]
+               ) -> tuple[str, list[tuple[str, bool]]]:
+    """(root body, [(body, attached by a moving joint)] depth-first) of a description file."""
+    if path.name.endswith(".xml"):
+        import mujoco
+
+        from gbc_mj.errors import CompileError
+
+        try:
+            spec = mujoco.MjSpec.from_file(str(path))
+        except Exception as exc:
+            raise CompileError(f"{path}: MJCF does not load: {' '.join(str(exc).split())}") from None
+        first = spec.worldbody.first_body()
+        if first is None:
+            raise CompileError(f"{path}: MJCF has no body under <worldbody>")
+        out: list[tuple[str, bool]] = []
+        stack = [first]
+        while stack:
+            b = stack.pop()
+            out.append((b.name, len(list(b.joints)) > 0))
+            kids = []
+            c = b.first_body()
+            while c is not None:
+                kids.append(c)
+                c = b.next_body(c)
+            stack.extend(reversed(kids))
+        return first.name, out
+    from gbc_mj.sim.compile import description_text
+    from gbc_mj.sim.urdf import parse_urdf, strip_world_link
+
+    text = description_text(path, packages, xacro_args)
+    root_el, tree = parse_urdf(text, path)
+    tree = strip_world_link(root_el, tree, path)
+    pj = tree.parent_joint()
+    return tree.root, [(lk, lk in pj and pj[lk].type != "fixed") for lk in tree.depth_first()]
+
+
+_MAP_PATTERNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
+    # (human joint, name substrings, pick "first"/"last" along the chain)
+    ("Hip", ("hip",), "last"), ("Knee", ("knee",), "first"), ("Ankle", ("ankle", "ank", "foot"), "last"),
+    ("Shoulder", ("shoulder", "sho"), "last"), ("Elbow", ("elbow", "el"), "first"),
+    ("Wrist", ("wrist", "hand"), "last"),
+)
+_FOOT_WORDS = ("foot", "ankle", "ank", "sole")
+
+
+def _matches(name: str, words: Sequence[str]) -> bool:
+    """A name token equals one of ``words`` or (for words of 4+ letters) starts with it."""
+    return any(t == w or (len(w) >= 4 and t.startswith(w)) for t in name_tokens(name) for w in words)
+
+
+def derive_spec(path: Path, *, packages: Mapping[str, Path] | None = None,
+                xacro_args: Mapping[str, str] | None = None) -> RobotSpec:
+    """A RobotSpec for a bare description file (rules in the module docstring)."""
+    root, bodies = _bodies_of(path, packages or {}, xacro_args or {})
+
+    def pick(side: str | None, subs: Sequence[str], which: str) -> str | None:
+        hits = [(n, moving) for n, moving in bodies if side_of(n) == side and _matches(n, subs)]
+        # Prefer bodies on a moving joint (torso_link over imu_in_torso, wrist_yaw_link over rubber_hand).
+        hits = [n for n, moving in hits if moving] or [n for n, _ in hits]
+        if not hits:
+            return None
+        return hits[-1] if which == "last" else hits[0]
+
+    feet = []
+    for side, fname in (("L", "left_foot"), ("R", "right_foot")):
+        body = pick(side, _FOOT_WORDS, "last")
+        if body is not None:
+            feet.append(FootSpec(name=fname, body=body))
+    mapping = [MappingEntry("Pelvis", root)]
+    for side in ("L", "R"):
+        for human, subs, which in _MAP_PATTERNS:
+            body = pick(side, subs, which)
+            if body is not None:
+                mapping.append(MappingEntry(f"{side}_{human}", body))
+    for human, subs in (("Spine", ("torso", "waist", "chest")), ("Head", ("head",))):
+        body = pick(None, subs, "last")
+        if body is not None and body != root:
+            mapping.append(MappingEntry(human, body))
+    _LOG.info("%s: derived config: root %s, feet %s, %d mapping rows", path, root,
+              [f.body for f in feet], len(mapping))
+    return RobotSpec(name=description_stem(path), source=path, root_body=root, feet=tuple(feet),
+                     mapping=tuple(mapping), packages=dict(packages or {}), xacro_args=dict(xacro_args or {}))

@@ -1,0 +1,219 @@
+"""Inverse dynamics of a kinematic trajectory: joint torques, the root residual wrench, CoP/ZMP.
+
+qvel and qacc come from finite differences of qpos (:func:`gbc_mj.post.derivatives.finite_difference`), in
+MuJoCo's velocity conventions: hinge/slide rates; free joint = world-frame linear velocity of the body origin and
+**body-frame** angular velocity; ball joint = angular velocity in the child frame (the same as
+``mj_differentiatePos``). ``mj_inverse`` (contacts disabled) then gives the generalized forces; its first six
+entries are the external wrench the environment must supply at the root: force (world) and torque (root body
+frame, about the root origin).
+
+Contact distribution: the residual wrench is handed to the feet in contact (split along the line between two
+feet at the centre of pressure, or by inverse distance), and the joint torques are corrected by Jᵀ·w of those foot
+wrenches, so a standing robot carries its weight through its legs. The root rows of the corrected forces vanish.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
+from gbc_mj.transforms import quat_rotate, quat_rotate_inverse, quat_to_mat
+
+_J = mujoco.mjtJoint
+_MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: the centre of pressure is undefined (near flight)
+
+
+def qvel_from_qpos(model: mujoco.MjModel, qpos: np.ndarray, dt: float) -> np.ndarray:
+    """(T, V) joint velocities by central differences of (T, Q) qpos, in MuJoCo's qvel conventions [SI]."""
+    qpos = np.asarray(qpos, dtype=np.float64)
+    out = np.zeros((qpos.shape[0], model.nv))
+    for j in range(model.njnt):
+        qa, da, typ = int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]), int(model.jnt_type[j])
+        if typ == _J.mjJNT_FREE:
+            out[:, da:da + 3] = finite_difference(qpos[:, qa:qa + 3], dt)
+            q = qpos[:, qa + 3:qa + 7]
+            out[:, da + 3:da + 6] = quat_rotate_inverse(q, angular_velocity_world(q, dt))
+        elif typ == _J.mjJNT_BALL:
+            q = qpos[:, qa:qa + 4]
+            out[:, da:da + 3] = quat_rotate_inverse(q, angular_velocity_world(q, dt))
+        else:
+            out[:, da] = finite_difference(qpos[:, qa], dt)
+    return out
+
+
+def qacc_from_qvel(qvel: np.ndarray, dt: float) -> np.ndarray:
+    """(T, V) accelerations: d(qvel)/dt. For free/ball joints d(ω_b)/dt = Rᵀ·α_w, MuJoCo's qacc convention."""
+    return finite_difference(qvel, dt)
+
+
+def rne_to_inverse(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray,
+                   rne: np.ndarray) -> np.ndarray:
+    """``qfrc_inverse`` from ``mj_rne(flg_acc=1)`` output: + armature·qacc − passive (damping, joint springs)."""
+    out = rne + model.dof_armature * qacc + model.dof_damping * qvel
+    for j in np.flatnonzero(model.jnt_stiffness):
+        typ = int(model.jnt_type[j])
+        if typ in (_J.mjJNT_HINGE, _J.mjJNT_SLIDE):
+            qa, da = int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j])
+            out[:, da] += model.jnt_stiffness[j] * (qpos[:, qa] - model.qpos_spring[qa])
+    return out
+
+
+def inverse_qfrc(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray) -> np.ndarray:
+    """(T, V) ``mj_inverse`` generalized forces per frame, with contacts and constraints disabled."""
+    m = copy.copy(model)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    d = mujoco.MjData(m)
+    out = np.empty((qpos.shape[0], m.nv))
+    q, v, a, f = d.qpos, d.qvel, d.qacc, d.qfrc_inverse
+    inv = mujoco.mj_inverse
+    for t in range(qpos.shape[0]):
+        q[:] = qpos[t]
+        v[:] = qvel[t]
+        a[:] = qacc[t]
+        inv(m, d)
+        out[t] = f
+    return out
+
+
+@dataclass(frozen=True)
+class InverseDynamics:
+    """Inverse-dynamics quantities per frame.
+
+    Attributes:
+        qvel: (T, V), qacc: (T, V) finite-difference velocities / accelerations (MuJoCo conventions).
+        qfrc: (T, V) ``mj_inverse`` generalized forces (root-supported: the environment acts on the root only).
+        root_force_w: (T, 3) residual force the environment supplies [N], world.
+        root_torque_w: (T, 3) residual torque about the root origin [N·m], world.
+        cop_w: (T, 3) centre of pressure (= ZMP on flat ground) of the residual on the floor plane z = 0 [m];
+            nan where |F_z| < 5 % of m·g.
+        joint_torque: (T, N) joint torques [N·m] after handing the residual to the feet in contact.
+        foot_force_w: (T, F, 3) force per foot [N] of that distribution (0 for feet not in contact).
+        distributed_residual: (T, 6) root rows left after the distribution (≈ 0 where feet are in contact).
+    """
+
+    qvel: np.ndarray
+    qacc: np.ndarray
+    qfrc: np.ndarray
+    root_force_w: np.ndarray
+    root_torque_w: np.ndarray
+    cop_w: np.ndarray
+    joint_torque: np.ndarray
+    foot_force_w: np.ndarray
+    distributed_residual: np.ndarray
+
+
+def centre_of_pressure(force_w: np.ndarray, torque_w: np.ndarray, point_w: np.ndarray,
+                       min_fz: float) -> np.ndarray:
+    """(T, 3) point on z = 0 where a wrench (force, torque about ``point_w``) has no horizontal moment [m].
+
+    c_x = p_x − (M_y + p_z F_x)/F_z, c_y = p_y + (M_x − p_z F_y)/F_z; nan where F_z < ``min_fz`` [N].
+    """
+    fx, fy, fz = force_w[:, 0], force_w[:, 1], force_w[:, 2]
+    ok = fz >= min_fz
+    safe = np.where(ok, fz, 1.0)
+    px, py, pz = point_w[:, 0], point_w[:, 1], point_w[:, 2]
+    cop = np.stack((px - (torque_w[:, 1] + pz * fx) / safe, py + (torque_w[:, 0] - pz * fy) / safe,
+                    np.zeros_like(px)), axis=1)
+    cop[~ok] = np.nan
+    return cop
+
+
+def _foot_weights(cop_xy: np.ndarray, feet_xy: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """(T, F) split of the residual over the feet in contact (rows sum to 1 where any foot is in contact)."""
+    t, f = support.shape
+    w = np.zeros((t, f))
+    centre = np.where(np.isfinite(cop_xy), cop_xy, 0.0)
+    no_cop = ~np.isfinite(cop_xy).all(axis=1)
+    n = support.sum(axis=1)
+    inv = 1.0 / (np.linalg.norm(feet_xy - centre[:, None], axis=-1) + 1e-3)
+    w = np.where(support, inv, 0.0)
+    w[no_cop] = support[no_cop]
+    if f == 2:  # two feet: position of the CoP along the segment between them (the classic ZMP split)
+        both = (n == 2) & ~no_cop
+        seg = feet_xy[:, 1] - feet_xy[:, 0]
+        s = np.einsum("ti,ti->t", centre - feet_xy[:, 0], seg) / np.maximum(np.einsum("ti,ti->t", seg, seg), 1e-12)
+        s = np.clip(s, 0.0, 1.0)
+        w[both, 0], w[both, 1] = 1.0 - s[both], s[both]
+    tot = w.sum(axis=1, keepdims=True)
+    return np.where(tot > 0, w / np.where(tot > 0, tot, 1.0), 0.0)
+
+
+def _wrench_qfrc(model: mujoco.MjModel, body: int, point_w: np.ndarray, force_w: np.ndarray, torque_w: np.ndarray,
+                 body_pos: np.ndarray, body_quat: np.ndarray) -> np.ndarray:
+    """(T, V) generalized force Jᵀ·[F; M] of a wrench (F at ``point_w``, moment M) on ``body``, in bulk."""
+    t = point_w.shape[0]
+    out = np.zeros((t, model.nv))
+    b = body
+    while b > 0:
+        r = quat_to_mat(body_quat[:, b])
+        for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
+            da, typ = int(model.jnt_dofadr[j]), int(model.jnt_type[j])
+            anchor = body_pos[:, b] + r @ model.jnt_pos[j]
+            moment = torque_w + np.cross(point_w - anchor, force_w)
+            if typ == _J.mjJNT_FREE:
+                out[:, da:da + 3] = force_w
+                out[:, da + 3:da + 6] = np.einsum("tji,tj->ti", r, moment)
+            elif typ == _J.mjJNT_BALL:
+                out[:, da:da + 3] = np.einsum("tji,tj->ti", r, moment)
+            elif typ == _J.mjJNT_HINGE:
+                out[:, da] = np.einsum("ti,ti->t", r @ model.jnt_axis[j], moment)
+            else:
+                out[:, da] = np.einsum("ti,ti->t", r @ model.jnt_axis[j], force_w)
+        b = int(model.body_parentid[b])
+    return out
+
+
+def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
+                     body_quat_w: np.ndarray, support: np.ndarray | None = None,
+                     foot_pos_w: np.ndarray | None = None, qfrc: np.ndarray | None = None) -> InverseDynamics:
+    """Joint torques and the root residual of a trajectory.
+
+    Args:
+        robot: a :class:`gbc_mj.sim.compile.CompiledRobot`.
+        qpos: (T, Q) states. dt: frame period [s].
+        body_pos_w: (T, B, 3), body_quat_w: (T, B, 4) body poses of those states (from the replay).
+        support: (T, F) feet in contact (simulator), or None for no distribution.
+        foot_pos_w: (T, F, 3) foot sites [m] where the foot wrenches act (required with ``support``).
+        qfrc: (T, V) precomputed ``mj_inverse`` forces (e.g. ``ReplayResult.qfrc_inverse``), or None to run
+            ``mj_inverse`` here.
+
+    Returns:
+        :class:`InverseDynamics`.
+    """
+    model = robot.model
+    qvel = qvel_from_qpos(model, qpos, dt)
+    qacc = qacc_from_qvel(qvel, dt)
+    if qfrc is None:
+        qfrc = inverse_qfrc(model, qpos, qvel, qacc)
+    root_jnt = int(model.body_jntadr[robot.root_body_id])
+    da = int(model.jnt_dofadr[root_jnt])
+    root_pos, root_quat = body_pos_w[:, robot.root_body_id], body_quat_w[:, robot.root_body_id]
+    force = qfrc[:, da:da + 3]
+    torque = quat_rotate(root_quat, qfrc[:, da + 3:da + 6])
+    weight = float(robot.mass_kg) * float(np.linalg.norm(model.opt.gravity))
+    cop = centre_of_pressure(force, torque, root_pos, _MIN_FZ_FRAC * weight)
+    dof = np.asarray(robot.dof_adr, dtype=np.int64)
+    t = qpos.shape[0]
+    nf = 0 if support is None else support.shape[1]
+    foot_force = np.zeros((t, nf, 3))
+    corr = np.zeros_like(qfrc)
+    if support is not None and foot_pos_w is not None and support.any():
+        w = _foot_weights(cop[:, :2], foot_pos_w[..., :2], support)
+        centre = np.where(np.isfinite(cop), cop, np.nan)
+        fallback = (foot_pos_w * support[..., None]).sum(axis=1) / np.maximum(support.sum(axis=1), 1)[:, None]
+        centre = np.where(np.isfinite(centre), centre, fallback)
+        m_c = torque - np.cross(centre - root_pos, force)               # residual moment about the CoP
+        for f in range(nf):
+            body = int(model.site_bodyid[robot.foot_site_ids[f]])
+            ff = w[:, f:f + 1] * force
+            mf = w[:, f:f + 1] * m_c + np.cross(centre - foot_pos_w[:, f], ff)
+            foot_force[:, f] = ff
+            corr += _wrench_qfrc(model, body, foot_pos_w[:, f], ff, mf, body_pos_w, body_quat_w)
+    return InverseDynamics(qvel=qvel, qacc=qacc, qfrc=qfrc, root_force_w=force, root_torque_w=torque, cop_w=cop,
+                           joint_torque=(qfrc - corr)[:, dof], foot_force_w=foot_force,
+                           distributed_residual=(qfrc - corr)[:, da:da + 6])

@@ -1,0 +1,379 @@
+"""Rerun recordings: written headless to tmp_path, checked with the ``rerun rrd`` CLI (verify + entity listing)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+from types import SimpleNamespace
+
+import mujoco
+import numpy as np
+import pytest
+
+from gbc_mj.errors import ConfigError
+from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
+from gbc_mj.viz import rerun_log as rl
+
+RERUN = shutil.which("rerun")
+pytestmark = pytest.mark.skipif(RERUN is None, reason="the rerun CLI (rerun-sdk) is not on PATH")
+
+# A tiny robot with one geom of every drawable primitive type plus an inline mesh, two feet and a floor.
+MJCF = """
+<mujoco model="tiny">
+  <asset><mesh name="tet" vertex="0 0 0  0.1 0 0  0 0.1 0  0 0 0.1"/></asset>
+  <worldbody>
+    <geom name="floor" type="plane" size="0 0 1"/>
+    <body name="pelvis" pos="0 0 0.6">
+      <freejoint name="root"/>
+      <geom name="torso" type="box" size="0.1 0.08 0.12" pos="0 0 0.1" quat="0.9659 0 0 0.2588"/>
+      <geom name="head" type="sphere" size="0.06" pos="0 0 0.3"/>
+      <geom name="belt" type="ellipsoid" size="0.12 0.1 0.04"/>
+      <geom name="hat" type="mesh" mesh="tet" pos="0 0 0.38"/>
+      <body name="imu" pos="0 0 0.2"><site name="imu_site"/></body>
+      <body name="left leg" pos="0 0.06 -0.05">
+        <joint name="left_hip" type="hinge" axis="0 1 0" range="-1.5 1.5"/>
+        <geom name="left_thigh" type="capsule" size="0.03 0.2" pos="0 0 -0.2"/>
+        <body name="left_foot" pos="0 0 -0.45">
+          <joint name="left_knee" type="hinge" axis="0 1 0" range="0 2.5"/>
+          <geom name="left_sole" type="box" size="0.08 0.03 0.01"/>
+          <site name="left_foot_site" pos="0 0 -0.01"/>
+        </body>
+      </body>
+      <body name="right_leg" pos="0 -0.06 -0.05">
+        <joint name="right_hip" type="hinge" axis="0 1 0" range="-1.5 1.5"/>
+        <geom name="right_thigh" type="cylinder" size="0.03 0.2" pos="0 0 -0.2"/>
+        <body name="right_foot" pos="0 0 -0.45">
+          <joint name="right_knee" type="hinge" axis="0 1 0" range="0 2.5"/>
+          <geom name="right_sole" type="box" size="0.08 0.03 0.01"/>
+          <site name="right_foot_site" pos="0 0 -0.01"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+DOFS = ("left_hip", "left_knee", "right_hip", "right_knee")
+FEET = ("left_foot", "right_foot")
+T = 40
+DT = 0.02
+
+
+def _robot() -> SimpleNamespace:
+    """The CompiledRobot attributes the recorder reads, on the inline model."""
+    model = mujoco.MjModel.from_xml_string(MJCF)
+    return SimpleNamespace(
+        name="tiny", model=model, dof_names=DOFS,
+        joint_limits=np.array([[-1.5, 1.5], [0.0, 2.5], [-1.5, 1.5], [0.0, 2.5]]),
+        velocity_limits=np.array([10.0, 10.0, np.nan, 10.0]),
+        effort_limits=np.array([50.0, 50.0, 50.0, 0.0]),
+        foot_names=FEET, root_body_id=1, standing_root_height_m=0.6,
+    )
+
+
+def _replay(robot: SimpleNamespace) -> tuple[RobotMotion, ReplayResult]:
+    """A swinging-legs clip replayed with mj_kinematics, plus contact points with a penetration at frame 5."""
+    m = robot.model
+    d = mujoco.MjData(m)
+    t = np.arange(T) * DT
+    q = np.column_stack((0.5 * np.sin(2 * np.pi * t), 0.8 + 0.3 * np.sin(2 * np.pi * t),
+                         -0.5 * np.sin(2 * np.pi * t), 0.8 - 0.3 * np.sin(2 * np.pi * t)))
+    root = np.column_stack((0.5 * t, np.zeros(T), np.full(T, 0.6)))
+    yaw = 0.2 * t
+    quat = np.column_stack((np.cos(yaw / 2), np.zeros(T), np.zeros(T), np.sin(yaw / 2)))
+    qpos = np.concatenate((root, quat, q), axis=1)
+    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{f}_site") for f in FEET]
+    xpos, xquat, foot = [], [], []
+    for k in range(T):
+        d.qpos[:] = qpos[k]
+        mujoco.mj_kinematics(m, d)
+        xpos.append(d.xpos.copy())
+        xquat.append(d.xquat.copy())
+        foot.append(d.site_xpos[sites].copy())
+    foot_pos = np.asarray(foot)
+    floor_dist = foot_pos[:, :, 2] - 0.0
+    contact_sim = floor_dist < 0.05
+    c_frame = np.array([0, 0, 5, 5, 5, 30], np.int64)
+    c_pos = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0.1, -0.01], [0.2, -0.1, 0.0], [0.3, 0, -0.02], [1, 0, 0]])
+    c_dist = np.array([0.001, 0.002, -0.01, 0.0005, -0.02, 0.003])
+    c_foot = np.array([0, 1, 0, 1, -1, 0], np.int64)
+    sc = np.zeros(T)
+    sc[10] = 0.004
+    pair = np.full((T, 2), -1, np.int64)
+    pair[10] = (3, 5)
+    replay = ReplayResult(
+        qpos=qpos, body_pos_w=np.asarray(xpos), body_quat_w=np.asarray(xquat), foot_pos_w=foot_pos,
+        foot_floor_dist=floor_dist, foot_contact_sim=contact_sim, min_floor_dist=floor_dist.min(axis=1),
+        self_collision_depth=sc, com_pos_w=np.asarray(xpos)[:, 1], contact_frame=c_frame, contact_pos_w=c_pos,
+        contact_dist=c_dist, contact_foot=c_foot, root_z_offset_m=0.0, dt=DT, self_collision_pair=pair)
+    motion = RobotMotion(
+        robot="tiny", dof_names=DOFS, dt=DT, joint_pos=q, joint_pos_raw=q, root_pos_w=root, root_quat_w=quat,
+        human_pose_aa=np.zeros((T, 66)), foot_names=FEET, foot_contact=floor_dist < 0.04,
+        foot_contact_sim=contact_sim, title="tiny_walk", keypoint_error_m=np.full((T, 3), 0.02))
+    return motion, replay
+
+
+def _report(passed: bool = False) -> ClipReport:
+    checks = {
+        "penetration": CheckResult("penetration", 0.02, 0.01, passed, 5, "m"),
+        "joint_limits": CheckResult("joint_limits", 0.0, 0.0, True, None, "rad"),
+        "flight": CheckResult("flight", 0.1, 0.3, True, 12, "s"),
+    }
+    return ClipReport(clip="tiny/tiny_walk", verdict="accepted" if passed else "rejected",
+                      reasons=() if passed else ("penetration 0.02 m > 0.01 m at frame 5",), frames=T,
+                      fps=1 / DT, robot="tiny", checks=checks, keypoint_error_cm={"mean": 2.0, "median": 2.0,
+                                                                                   "p95": 2.0, "max": 2.0})
+
+
+def _verify(path: Path) -> None:
+    out = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "verified without error" in out.stdout + out.stderr
+
+
+def _entities(path: Path) -> dict[str, str]:
+    """Entity path -> the data columns printed by ``rerun rrd print`` (one line per chunk)."""
+    out = subprocess.run([RERUN, "rrd", "print", str(path)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    found: dict[str, str] = {}
+    for m in re.finditer(r"^Chunk\(.*?\) with (\d+) rows .*? - (/\S*) - data columns: \[(.*)\]$",
+                         out.stdout + out.stderr, re.M):
+        found[m.group(2)] = found.get(m.group(2), "") + " " + m.group(3) + f" rows={m.group(1)}"
+    return found
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SimpleNamespace]:
+    robot = _robot()
+    motion, replay = _replay(robot)
+    human = rl.align_human_to_robot(np.random.default_rng(0).normal(size=(T, 22, 3)) * 0.3, replay.body_pos_w[:, 1],
+                                    standing_root_height_m=0.6)
+    torques = np.tile([10.0, -20.0, 5.0, 1.0], (T, 1))
+    path = tmp_path_factory.mktemp("rrd") / "sub" / "clip.rrd"
+    out = rl.record_clip(path, robot, motion, replay, _report(), human, torques=torques)
+    assert out == path
+    return path, robot
+
+
+def test_clip_recording_verifies(clip: tuple[Path, SimpleNamespace]) -> None:
+    path, _ = clip
+    assert path.stat().st_size > 0
+    assert not list(path.parent.glob(".*.tmp"))  # the atomic temp file is gone
+    _verify(path)
+
+
+def test_clip_recording_entities(clip: tuple[Path, SimpleNamespace]) -> None:
+    path, robot = clip
+    ents = _entities(path)
+    expected_geoms = {
+        "/world/robot/pelvis/torso": "Boxes3D", "/world/robot/pelvis/head": "Ellipsoids3D",
+        "/world/robot/pelvis/belt": "Ellipsoids3D", "/world/robot/pelvis/hat": "Mesh3D",
+        "/world/robot/left_leg/left_thigh": "Capsules3D", "/world/robot/right_leg/right_thigh": "Cylinders3D",
+        "/world/robot/left_foot/left_sole": "Boxes3D", "/world/floor": "Boxes3D",
+    }
+    for ent, arch in expected_geoms.items():
+        assert ent in ents and arch in ents[ent], (ent, sorted(ents))
+    assert "Transform3D" in ents["/world/robot/pelvis/torso"]  # the geom's local pose
+    for body in ("pelvis", "left_leg", "left_foot", "right_leg", "right_foot"):
+        cols = ents[f"/world/robot/{body}"]
+        assert "Transform3D:translation" in cols and "Transform3D:quaternion" in cols and f"rows={T}" in cols
+    assert "/world/robot/imu" not in ents  # a body without geometry needs no transform
+    assert "/world" in ents and "ViewCoordinates" in ents["/world"]
+    for ent in ("/world/human/joints", "/world/human/bones", "/world/contacts/sim", "/world/contacts/kinematic",
+                "/world/contacts/floor_points", "/world/penetration/floor", "/world/penetration/self",
+                "/report/summary", "/report/events", "/plots/root/height", "/plots/floor/min_floor_dist",
+                "/plots/keypoint_error_cm", "/plots/contacts/left_foot", "/plots/limit_ratios/max",
+                "/plots/limit_ratios/limit", "/plots/joint_vel/qd", "/plots/torque_ratio/joints"):
+        assert ent in ents, (ent, sorted(ents))
+    for chain in ("left_leg", "right_leg"):  # one entity per kinematic chain, limits as a 2-row series
+        assert f"rows={T}" in ents[f"/plots/joint_pos/{chain}"]
+        assert "rows=2" in ents[f"/plots/joint_pos/{chain}/limits"]
+    assert "TextLog" in ents["/report/events"] and "TextDocument" in ents["/report/summary"]
+    # the blueprint travels with the recording
+    assert any(e.startswith("/viewport") or e.startswith("/container") for e in ents)
+
+
+def test_record_clip_without_optional_parts(tmp_path: Path) -> None:
+    robot = _robot()
+    motion, replay = _replay(robot)
+    motion = motion.replace(foot_contact=None, keypoint_error_m=None)
+    replay = ReplayResult(**{**replay.__dict__, "contact_frame": np.zeros(0, np.int64),
+                             "contact_pos_w": np.zeros((0, 3)), "contact_dist": np.zeros(0),
+                             "contact_foot": np.zeros(0, np.int64), "self_collision_pair": None})
+    path = rl.record_clip(tmp_path / "bare.rrd", robot, motion, replay)
+    _verify(path)
+    ents = _entities(path)
+    assert "/world/human/joints" not in ents and "/report/summary" not in ents
+    assert "/world/contacts/kinematic" not in ents and "/plots/torque_ratio/joints" not in ents
+
+
+def test_record_clip_rejects_mismatched_inputs(tmp_path: Path) -> None:
+    robot = _robot()
+    motion, replay = _replay(robot)
+    with pytest.raises(ConfigError, match="human_pos_w has shape"):
+        rl.record_clip(tmp_path / "x.rrd", robot, motion, replay, human_pos_w=np.zeros((T, 21, 3)))
+    with pytest.raises(ConfigError, match="torques has shape"):
+        rl.record_clip(tmp_path / "x.rrd", robot, motion, replay, torques=np.zeros((T, 3)))
+    short = motion.replace(joint_pos=motion.joint_pos[:-1], joint_pos_raw=motion.joint_pos_raw[:-1],
+                           root_pos_w=motion.root_pos_w[:-1], root_quat_w=motion.root_quat_w[:-1],
+                           human_pose_aa=motion.human_pose_aa[:-1], foot_contact=None, foot_contact_sim=None,
+                           keypoint_error_m=None)
+    with pytest.raises(ConfigError, match="frames"):
+        rl.record_clip(tmp_path / "x.rrd", robot, short, replay)
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_quaternion_and_chains() -> None:
+    q = np.array([[1.0, 0.0, 0.0, 0.0], [0.1, 0.2, 0.3, 0.4]])
+    np.testing.assert_array_equal(rl.wxyz_to_xyzw(q), [[0, 0, 0, 1], [0.2, 0.3, 0.4, 0.1]])
+    from gbc_mj.human.joints import BODY_PARENTS
+    chains = rl.skeleton_chains(BODY_PARENTS)
+    assert len(chains) == 5
+    bones = {(c[i], c[i + 1]) for c in chains for i in range(len(c) - 1)}
+    # every SMPL bone (parent, child) exactly once, and nothing else: slow reference from the parent table
+    assert sorted(bones) == sorted((p, j) for j, p in enumerate(BODY_PARENTS) if p >= 0)
+    assert sum(len(c) - 1 for c in chains) == 21
+    pos = np.random.default_rng(1).normal(size=(3, 22, 3))
+    strips = rl._chain_strips(pos, chains).reshape(3, 5, -1, 3)
+    for k, c in enumerate(chains):
+        np.testing.assert_array_equal(strips[:, k, :len(c)], pos[:, c])
+        np.testing.assert_array_equal(strips[:, k, len(c):], np.repeat(pos[:, c[-1:]], strips.shape[2] - len(c), 1))
+
+
+def test_align_human_to_robot() -> None:
+    rng = np.random.default_rng(2)
+    human = rng.normal(size=(10, 22, 3)) * 0.2
+    human[:, 0, 2] = 1.0  # pelvis 1 m above ...
+    human[:, 1:, 2] = np.clip(human[:, 1:, 2], 0.0, 0.9)
+    human[:, 10, 2] = 0.0  # ... the lowest joint
+    root = np.column_stack((np.linspace(0, 1, 10), np.zeros(10), np.full(10, 0.7)))
+    out = rl.align_human_to_robot(human, root, standing_root_height_m=0.7)
+    np.testing.assert_allclose(out[:, 0] - out[:, 0].mean(0), 0.7 * (human[:, 0] - human[:, 0].mean(0)),
+                               atol=1e-12)  # uniform scale 0.7, rigid shift
+    np.testing.assert_allclose(np.median(out[:, 0] - root, axis=0), 0.0, atol=1e-12)
+    beside = rl.align_human_to_robot(human, root, scale=0.7, offset_w=(0, 1, 0))
+    np.testing.assert_allclose(beside - out, np.broadcast_to([0, 1, 0], out.shape), atol=1e-12)
+    pinned = rl.align_human_to_robot(human, root, scale=0.7, per_frame=True, yaw_rad=np.pi / 2)
+    np.testing.assert_allclose(pinned[:, 0], root, atol=1e-12)
+    rel, rel0 = pinned - pinned[:, :1], 0.7 * (human - human[:, :1])
+    np.testing.assert_allclose(rel[..., 0], -rel0[..., 1], atol=1e-12)  # +90 deg about Z: x' = -y, y' = x
+    np.testing.assert_allclose(rel[..., 1], rel0[..., 0], atol=1e-12)
+    np.testing.assert_allclose(rel[..., 2], rel0[..., 2], atol=1e-12)
+    with pytest.raises(ConfigError, match="22, 3"):
+        rl.align_human_to_robot(human[:, :5], root)
+
+
+def test_joint_groups_follow_chains() -> None:
+    robot = _robot()
+    assert rl.joint_groups(robot.model, DOFS) == {"left_leg": [0, 1], "right_leg": [2, 3]}
+    assert rl.joint_groups(robot.model, ("right_knee", "nope")) == {"right_leg": [0], "other": [1]}
+
+
+def test_report_markdown_lists_failed_first() -> None:
+    md = rl.report_markdown(_report())
+    assert "REJECTED" in md and "penetration 0.02 m > 0.01 m" in md
+    assert md.index("| penetration |") < md.index("| flight |")
+
+
+def test_dataset_summary(tmp_path: Path) -> None:
+    good = _report(passed=True)
+    bad = _report(passed=False)
+    worse = ClipReport(clip="c/worst", verdict="rejected", reasons=("two checks",), frames=T, fps=50, robot="tiny",
+                       checks={**bad.checks, "flight": CheckResult("flight", 0.9, 0.3, False, 3, "s")})
+    failed = ClipReport(clip="c/broken", verdict="failed", reasons=("bad file",), frames=0, fps=50, robot="tiny")
+    reports = [good, bad, worse, failed]
+    assert rl.severity_order(reports) == [3, 2, 1, 0]
+    md = rl.summary_markdown(reports)
+    rows = [ln for ln in md.splitlines() if ln.startswith("| ") and not ln.startswith("| rank")]
+    assert [r.split(" | ")[1] for r in rows] == ["c/broken", "c/worst", "tiny/tiny_walk", "tiny/tiny_walk"]
+    path = rl.record_dataset_summary(tmp_path / "summary.rrd", reports)
+    _verify(path)
+    ents = _entities(path)
+    for ent in ("/summary/table", "/summary/clips", "/summary/bars/verdicts", "/summary/bars/penetration",
+                "/summary/metrics/penetration", "/summary/metrics/flight"):
+        assert ent in ents, (ent, sorted(ents))
+    assert "rows=4" in ents["/summary/metrics/penetration"]
+
+
+def test_only_viz_imports_rerun(repo_root: Path) -> None:
+    pattern = re.compile(r"^\s*(import\s+rerun\b|from\s+rerun\b)", re.M)
+    offenders = [p.relative_to(repo_root).as_posix() for p in sorted((repo_root / "gbc_mj").rglob("*.py"))
+                 if pattern.search(p.read_text(encoding="utf-8"))]
+    assert offenders == ["gbc_mj/viz/rerun_log.py"]
+
+
+# -- integration: the real robot, replay, GBC io and the view command ---------------------------------------------
+
+def _g1_clip(frames: int = 60) -> tuple[object, RobotMotion, ReplayResult]:
+    pytest.importorskip("gbc_mj.sim.replay")
+    from gbc_mj.robots import get_robot
+    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.sim.replay import ReplayConfig, replay
+
+    robot = compile_robot(get_robot("g1"))
+    t = np.arange(frames) * DT
+    q = robot.default_joint_pos + 0.15 * np.sin(2 * np.pi * t)[:, None]
+    q = np.clip(q, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+    root = np.column_stack((0.4 * t, np.zeros(frames), np.full(frames, robot.standing_root_height_m)))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1))
+    pose = np.zeros((frames, 66))
+    pose[:, 0] = np.pi / 2  # SMPL Y-up body frame standing in the Z-up world
+    motion = RobotMotion(robot=robot.name, dof_names=robot.dof_names, dt=DT, joint_pos=q, joint_pos_raw=q,
+                         root_pos_w=root, root_quat_w=quat, human_pose_aa=pose, foot_names=robot.foot_names,
+                         title="g1_sway")
+    rep = replay(robot, motion, ReplayConfig())
+    motion = motion.replace(root_pos_w=root + [0.0, 0.0, rep.root_z_offset_m], foot_contact=rep.foot_contact_sim,
+                            foot_contact_sim=rep.foot_contact_sim)
+    return robot, motion, rep
+
+
+def test_record_clip_real_replay(tmp_path: Path) -> None:
+    robot, motion, rep = _g1_clip()
+    path = rl.record_clip(tmp_path / "g1.rrd", robot, motion, rep, _report())
+    _verify(path)
+    ents = _entities(path)
+    assert "/world/robot/pelvis" in ents and "/plots/joint_pos/left_hip_pitch/limits" in ents
+    geoms = [e for e in ents if e.startswith("/world/robot/") and e.count("/") == 4]
+    drawn = sum(1 for g in range(robot.model.ngeom) if robot.model.geom_bodyid[g] > 0)
+    assert len(geoms) == drawn  # every robot geom of the compiled model, each under its body
+
+
+def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import argparse
+
+    pytest.importorskip("gbc_mj.io.gbc")
+    from gbc_mj.cli import view
+    from gbc_mj.io.gbc import save_gbc
+
+    robot, motion, _ = _g1_clip()
+    pkl = save_gbc(tmp_path / "g1_sway.pkl", motion, robot)
+    monkeypatch.setattr(view, "spawn_viewer", lambda p: pytest.fail("--save must never open a viewer"))
+    parser = argparse.ArgumentParser()
+    view.register(parser.add_subparsers())
+    out = tmp_path / "out" / "g1_sway.rrd"
+    args = parser.parse_args(["view", str(pkl), "--save", str(out)])
+    assert args.handler(args) == 0
+    _verify(out)
+    ents = _entities(out)
+    for ent in ("/world/robot/pelvis", "/world/human/bones", "/plots/torque_ratio/joints", "/world/contacts/sim"):
+        assert ent in ents, ent
+    copy = tmp_path / "copy.rrd"
+    args = parser.parse_args(["view", str(out), "--save", str(copy)])
+    assert args.handler(args) == 0
+    assert copy.read_bytes() == out.read_bytes()
+    args = parser.parse_args(["view", str(pkl), "--save", str(tmp_path / "bad.txt")])
+    with pytest.raises(ConfigError, match=r"\.rrd"):
+        args.handler(args)
+
+
+def test_heading_offset() -> None:
+    from gbc_mj.transforms import quat_mul
+
+    # SMPL standing in the Z-up world (Rx(+90 deg)) faces -Y; a robot facing +X is 90 deg to its left
+    stand = np.tile([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0], (5, 1))
+    ident = np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
+    assert rl.heading_offset(stand, ident) == pytest.approx(np.pi / 2)
+    yaw = 0.7
+    turned = quat_mul(np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]), ident)
+    assert rl.heading_offset(stand, turned) == pytest.approx(np.pi / 2 + yaw)

@@ -1,0 +1,213 @@
+"""Benchmark: Rerun recording cost per clip, against that clip's conversion time, and file size per minute.
+
+For every built-in sample clip (``gbc_mj.samples``, 50 fps): convert it (load + retarget + post-process + replay +
+contacts + loop + checks, through ``gbc_mj.pipeline.ClipProcessor.process``; when a stage's module is missing
+the script falls back to the stages that exist and says which ran), then record it with
+``gbc_mj.viz.rerun_log.record_clip`` exactly as ``convert --rerun`` does, plus the human skeleton (human FK,
+scaling and alignment counted as recording time) and inverse-dynamics torques (computed outside the timing,
+as the torque check has them). Reports, per clip and as medians: recording time / conversion time (target
+<= 0.2), recording time [s], and file size per minute of motion [MB/min].
+
+Usage: ``python validation/bench_rerun.py [--robot g1] [--repeat 3]``; writes
+``validation/reports/bench_rerun.{md,json}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+REPORTS = Path(__file__).resolve().parent / "reports"
+TARGET_RATIO = 0.2  # issue 7: recording time <= 0.2 x conversion time
+
+
+def _convert_full(robot_name: str, path: Path, out_dir: Path, method: str) -> tuple[Any, ...]:
+    from gbc_mj.config import PipelineConfig
+    from gbc_mj.io.motion import load_motion
+    from gbc_mj.pipeline import ClipJob, ClipProcessor
+
+    cfg = PipelineConfig(method=method)
+    proc = _convert_full.cache.get((robot_name, method))  # type: ignore[attr-defined]
+    if proc is None:
+        proc = ClipProcessor(robot_name, cfg, out_dir=out_dir)
+        _convert_full.cache[(robot_name, method)] = proc  # type: ignore[attr-defined]
+    t0 = time.perf_counter()
+    human = load_motion(path, target_fps=cfg.fps, cfg=cfg.amass)
+    timings: dict[str, float] = {"load": time.perf_counter() - t0}
+    job = ClipJob(path=path, rel_dir="", title=path.stem)
+    motion, report, rep, _ = proc.process(human, job, timings, {})
+    return proc.robot, human, motion, rep, report, time.perf_counter() - t0, sorted(timings)
+
+
+_convert_full.cache = {}  # type: ignore[attr-defined]
+
+
+def _convert_partial(robot_name: str, path: Path, method: str) -> tuple[Any, ...]:
+    """The stages that exist, in pipeline order (used when the full pipeline cannot run yet)."""
+    from gbc_mj.io.motion import load_motion
+    from gbc_mj.robots import resolve_robot
+    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.sim.replay import ReplayConfig, replay
+
+    robot = compile_robot(resolve_robot(robot_name))
+    stages = ["load"]
+    t0 = time.perf_counter()
+    human = load_motion(path, target_fps=50.0)
+    from gbc_mj.retarget.api import retarget
+
+    motion = retarget(robot, human, method=method)
+    stages.append(f"retarget({method})")
+    try:
+        from gbc_mj.post.process import PostConfig, postprocess
+
+        motion = postprocess(motion, robot, PostConfig())
+        stages.append("post")
+    except ImportError:
+        pass
+    rep = replay(robot, motion, ReplayConfig())
+    stages.append("replay")
+    motion = motion.replace(root_pos_w=motion.root_pos_w + [0.0, 0.0, rep.root_z_offset_m],
+                            foot_names=robot.foot_names, foot_contact_sim=rep.foot_contact_sim)
+    try:
+        from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
+
+        motion = motion.replace(foot_contact=kinematic_contacts(rep.foot_pos_w, rep.foot_floor_dist, motion.dt,
+                                                                ContactConfig()))
+        stages.append("contacts")
+    except ImportError:
+        pass
+    report = None
+    try:
+        from gbc_mj.validate.checks import CheckConfig
+        from gbc_mj.validate.report import evaluate_clip
+
+        report = evaluate_clip(robot, motion, rep, CheckConfig())
+        stages.append("checks")
+    except ImportError:
+        pass
+    return robot, human, motion, rep, report, time.perf_counter() - t0, stages
+
+
+def _method(robot_name: str) -> str:
+    try:
+        from gbc_mj.retarget.api import default_checkpoint
+        from gbc_mj.robots import resolve_robot
+        from gbc_mj.sim.compile import compile_robot
+
+        return "network" if Path(default_checkpoint(compile_robot(resolve_robot(robot_name)))).is_file() else "ik"
+    except Exception:  # no checkpoint machinery yet: the IK reference retargeter
+        return "ik"
+
+
+def _record(robot: Any, human: Any, motion: Any, rep: Any, report: Any, out: Path,
+            torques: np.ndarray | None) -> float:
+    from gbc_mj.human.fk import motion_fk
+    from gbc_mj.viz.rerun_log import align_human_to_robot, heading_offset, record_clip
+
+    t0 = time.perf_counter()
+    pos, quat = motion_fk(human)
+    t = min(pos.shape[0], rep.num_frames)
+    root_id = robot.root_body_id
+    human_pos = align_human_to_robot(pos[:t], rep.body_pos_w[:t, root_id],
+                                     standing_root_height_m=float(robot.standing_root_height_m),
+                                     yaw_rad=heading_offset(quat[:t, 0], rep.body_quat_w[:t, root_id]))
+    if t != rep.num_frames:
+        human_pos = None
+    record_clip(out, robot, motion, rep, report, human_pos, torques=torques)
+    return time.perf_counter() - t0
+
+
+def _torques(robot: Any, rep: Any) -> np.ndarray | None:
+    try:
+        from gbc_mj.sim.dynamics import inverse_dynamics
+
+        return inverse_dynamics(robot, rep.qpos, rep.dt, body_pos_w=rep.body_pos_w, body_quat_w=rep.body_quat_w,
+                                support=rep.foot_contact_sim, foot_pos_w=rep.foot_pos_w).joint_torque
+    except Exception:  # torque plots are optional in a recording
+        return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robot", default="g1")
+    ap.add_argument("--repeat", type=int, default=3, help="recording repetitions per clip (median)")
+    args = ap.parse_args(argv)
+    from gbc_mj.samples import write_samples
+
+    method = _method(args.robot)
+    rows: list[dict[str, Any]] = []
+    pipeline_mode = "full"
+    with tempfile.TemporaryDirectory(prefix="bench_rerun_") as tmp:
+        tmp_path = Path(tmp)
+        clips = write_samples(tmp_path / "in")
+        for path in clips:
+            try:
+                robot, human, motion, rep, report, conv_s, stages = _convert_full(args.robot, path, tmp_path / "out",
+                                                                                 method)
+                stages = [s for s in stages if s != "rerun"]
+            except ImportError as exc:
+                pipeline_mode = f"partial (full pipeline unavailable: {exc})"
+                robot, human, motion, rep, report, conv_s, stages = _convert_partial(args.robot, path, method)
+            torques = _torques(robot, rep)
+            out = tmp_path / "rrd" / f"{path.stem}.rrd"
+            rec = [_record(robot, human, motion, rep, report, out, torques) for _ in range(args.repeat)]
+            rec_s = statistics.median(rec)
+            size = out.stat().st_size
+            minutes = motion.num_frames * motion.dt / 60.0
+            rows.append({"clip": path.stem, "frames": motion.num_frames, "duration_s": round(minutes * 60, 3),
+                         "conversion_s": round(conv_s, 4), "recording_s": round(rec_s, 4),
+                         "ratio": round(rec_s / conv_s, 4), "size_mb": round(size / 1e6, 4),
+                         "mb_per_min": round(size / 1e6 / minutes, 3), "stages": stages,
+                         "verdict": None if report is None else report.verdict, "torques": torques is not None})
+    ratios = [r["ratio"] for r in rows]
+    summary = {
+        "robot": args.robot, "retarget_method": method, "pipeline": pipeline_mode, "clips": len(rows),
+        "median_ratio": statistics.median(ratios), "max_ratio": max(ratios), "target_ratio": TARGET_RATIO,
+        "clips_within_target": sum(r <= TARGET_RATIO for r in ratios),
+        "median_recording_s": statistics.median(r["recording_s"] for r in rows),
+        "median_conversion_s": statistics.median(r["conversion_s"] for r in rows),
+        "median_mb_per_min": statistics.median(r["mb_per_min"] for r in rows),
+        "max_mb_per_min": max(r["mb_per_min"] for r in rows),
+        "machine": f"{platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}",
+        "note": "measured on a busy shared machine (2 cores, several engineers); ratios from the same run",
+    }
+    REPORTS.mkdir(parents=True, exist_ok=True)
+    (REPORTS / "bench_rerun.json").write_text(json.dumps({"summary": summary, "clips": rows}, indent=2) + "\n")
+    lines = [
+        "# Rerun recording benchmark", "",
+        f"Robot `{args.robot}`, retarget `{method}`, pipeline: {pipeline_mode}. {summary['note']}.", "",
+        "Conversion = load + retarget + post-process + replay + contacts + loop + checks (the stages listed per "
+        "clip). Recording = human FK/alignment + `record_clip` (geometry, transforms, skeleton, contacts, "
+        "penetrations, time series, report, blueprint) to an `.rrd`; median of "
+        f"{args.repeat} runs. Torques from inverse dynamics are passed in (computed outside the timing).", "",
+        f"- median recording / conversion ratio: **{summary['median_ratio']:.3f}** (max {summary['max_ratio']:.3f};"
+        f" target <= {TARGET_RATIO}; {summary['clips_within_target']}/{len(rows)} clips within target)",
+        f"- median recording time: {summary['median_recording_s']:.3f} s; median conversion time: "
+        f"{summary['median_conversion_s']:.3f} s",
+        f"- file size per minute of motion: median **{summary['median_mb_per_min']:.2f} MB/min** "
+        f"(max {summary['max_mb_per_min']:.2f})", "",
+        "| clip | frames | conversion [s] | recording [s] | ratio | size [MB] | MB/min | verdict |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['clip']} | {r['frames']} | {r['conversion_s']:.3f} | {r['recording_s']:.3f} | "
+                     f"{r['ratio']:.3f} | {r['size_mb']:.2f} | {r['mb_per_min']:.2f} | {r['verdict']} |")
+    lines += ["", f"Stages timed as conversion: {', '.join(rows[0]['stages'])}.", ""]
+    (REPORTS / "bench_rerun.md").write_text("\n".join(lines))
+    print("\n".join(lines[:12]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

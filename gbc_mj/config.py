@@ -2,7 +2,8 @@
 
 Each stage owns its config dataclass next to its code (``AmassConfig`` in io/amass.py, ``PostConfig`` in
 post/process.py, ``ReplayConfig`` in sim/replay.py, ``CheckConfig`` in validate/checks.py). Defaults live in code.
-A TOML file can override any field: ``[post] cutoff_hz = 4.0`` etc. (the dataclasses are the schema).
+A TOML file can override any field, nested tables included: ``[post.filter] cutoff_hz = 4.0`` (the dataclasses
+are the schema).
 """
 
 from __future__ import annotations

@@ -212,6 +212,11 @@ def parse_robot_config(data: Mapping[str, Any], path: Path, *, source: Path | No
                                                   for s in signs_raw.values()):
         raise _err(path, "mirror.signs", f"must be a table joint = 1 or -1, got {signs_raw!r}")
     pose_raw = data.get("default_pose", {})
+    excl_raw = data.get("contact_exclusions", [])
+    if isinstance(pose_raw, dict) and "contact_exclusions" in pose_raw:
+        # docs/interfaces.md's example writes this line after [default_pose], where TOML puts it inside.
+        pose_raw = dict(pose_raw)
+        excl_raw = list(excl_raw) + list(pose_raw.pop("contact_exclusions") or [])
     if not isinstance(pose_raw, dict) or not all(
             isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in pose_raw.values()):
         raise _err(path, "default_pose", f"must be a table joint = angle [rad], got {pose_raw!r}")
@@ -227,7 +232,7 @@ def parse_robot_config(data: Mapping[str, Any], path: Path, *, source: Path | No
         mirror_pairs=_pairs(mirror.get("pairs", []), path, "mirror.pairs"),
         mirror_signs={str(k): int(v) for k, v in signs_raw.items()},
         default_pose={str(k): float(v) for k, v in pose_raw.items()},
-        contact_exclusions=_pairs(data.get("contact_exclusions", []), path, "contact_exclusions"),
+        contact_exclusions=_pairs(excl_raw, path, "contact_exclusions"),
         checkpoint=None if ckpt is None else _resolve_rel(base, ckpt),
         config_path=path,
     )

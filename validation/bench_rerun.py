@@ -43,7 +43,7 @@ def _convert_full(robot_name: str, path: Path, out_dir: Path, method: str) -> tu
         proc = ClipProcessor(robot_name, cfg, out_dir=out_dir)
         _convert_full.cache[(robot_name, method)] = proc  # type: ignore[attr-defined]
     t0 = time.perf_counter()
-    human = load_motion(path, target_fps=cfg.fps, cfg=cfg.amass)
+    human = load_motion(path, target_fps=cfg.fps)
     timings: dict[str, float] = {"load": time.perf_counter() - t0}
     job = ClipJob(path=path, rel_dir="", title=path.stem)
     motion, report, rep, _ = proc.process(human, job, timings, {})

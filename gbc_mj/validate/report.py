@@ -1,0 +1,192 @@
+"""Clip verdicts: all checks on a replayed motion -> :class:`ClipReport`; validation of existing GBC files."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gbc_mj.errors import FormatError, GbcError
+from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
+from gbc_mj.sim.dynamics import inverse_dynamics
+from gbc_mj.sim.replay import ReplayConfig, replay
+from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
+from gbc_mj.validate.checks import CheckConfig, all_checks, keypoint_error
+
+log = logging.getLogger(__name__)
+
+CONSISTENCY_TOL = 1e-6  # replayed root velocities vs motion-derived ones [m/s, rad/s]: same states, same scheme
+
+
+def keypoint_stats_cm(keypoint_error_m: np.ndarray) -> dict[str, float]:
+    """mean, median, p95, max [cm] of a (T, K) keypoint-error array [m]."""
+    e = np.asarray(keypoint_error_m, dtype=np.float64).ravel() * 100.0
+    return {"mean": float(e.mean()), "median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
+            "max": float(e.max())}
+
+
+def contact_agreement(motion: RobotMotion, replay_res: ReplayResult) -> float | None:
+    """Fraction of frames × feet where the kinematic ``foot_contact`` equals the simulator's; None if absent."""
+    if motion.foot_contact is None or motion.foot_contact.shape != replay_res.foot_contact_sim.shape:
+        return None
+    return float(np.mean(motion.foot_contact == replay_res.foot_contact_sim))
+
+
+def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: Any = None) -> CheckResult:
+    """Root velocities recomputed from the replayed root body states vs those derived from the motion.
+
+    Both use :mod:`gbc_mj.post.derivatives` (central differences): linear velocity (world) from positions,
+    angular velocity (world) from orientations. The grounding shift is a constant, so they must agree to
+    rounding; a mismatch means the replay did not play the motion's root (wrong joint, frame or order).
+    """
+    root = 1 if robot is None else int(robot.root_body_id)
+    v_r = finite_difference(replay_res.body_pos_w[:, root], replay_res.dt)
+    v_m = finite_difference(motion.root_pos_w, motion.dt)
+    w_r = angular_velocity_world(replay_res.body_quat_w[:, root], replay_res.dt)
+    w_m = angular_velocity_world(motion.root_quat_w, motion.dt)
+    err_v = np.linalg.norm(v_r - v_m, axis=1)
+    err_w = np.linalg.norm(w_r - w_m, axis=1)
+    err = np.maximum(err_v, err_w)
+    worst = int(np.argmax(err))
+    return CheckResult("replay_consistency", float(err[worst]), CONSISTENCY_TOL, bool(err[worst] <= CONSISTENCY_TOL),
+                       worst, "m/s", {"max_lin_vel_err_mps": float(err_v.max()),
+                                      "max_ang_vel_err_rad_s": float(err_w.max())})
+
+
+def _reason(c: CheckResult) -> str:
+    text = f"{c.name}: {c.value:.4g} {c.unit} vs threshold {c.threshold:.4g}"
+    if c.worst_frame is not None:
+        text += f" (worst frame {c.worst_frame})"
+    extra = {k: v for k, v in c.details.items() if k.endswith("fraction") or k.startswith(("longest", "nonballistic",
+                                                                                           "max_ang", "flagged"))}
+    if extra:
+        text += "; " + ", ".join(f"{k}={v:.3g}" for k, v in extra.items())
+    return text
+
+
+def config_hash(cfg: CheckConfig) -> str:
+    """Short hash of the thresholds used (provenance)."""
+    return hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True).encode()).hexdigest()[:12]
+
+
+def evaluate_clip(robot: Any, motion: RobotMotion, replay_res: ReplayResult, cfg: CheckConfig | None = None, *,
+                  retarget_method: str | None = None, keypoint_error_cm: dict[str, float] | None = None,
+                  timings: dict[str, float] | None = None) -> ClipReport:
+    """Run every check on a replayed clip and decide accepted / rejected.
+
+    Args:
+        robot: the :class:`gbc_mj.sim.compile.CompiledRobot` replayed.
+        motion: the motion (its ``joint_pos_raw`` feeds ``joint_limits``; ``foot_contact`` the agreement).
+        replay_res: :func:`gbc_mj.sim.replay.replay` of that motion.
+        cfg: thresholds (defaults: :class:`CheckConfig`).
+        retarget_method: "network" / "ik" / None. keypoint_error_cm: mean/median/p95/max [cm], or None to take
+            them from ``motion.keypoint_error_m``.
+        timings: stage timings [s] to put in the report (``validate`` is added).
+
+    Returns:
+        A :class:`ClipReport`; ``reasons`` names each failed check with its value and threshold.
+    """
+    cfg = cfg or CheckConfig()
+    t0 = time.perf_counter()
+    dyn = inverse_dynamics(robot, replay_res.qpos, replay_res.dt, body_pos_w=replay_res.body_pos_w,
+                           body_quat_w=replay_res.body_quat_w, support=replay_res.foot_contact_sim,
+                           foot_pos_w=replay_res.foot_pos_w, qfrc=replay_res.qfrc_inverse)
+    checks = all_checks(robot, motion, replay_res, dyn, cfg)
+    if keypoint_error_cm is None and motion.keypoint_error_m is not None:
+        keypoint_error_cm = keypoint_stats_cm(motion.keypoint_error_m)
+    if keypoint_error_cm is not None:
+        checks["keypoint_error"] = keypoint_error(keypoint_error_cm, cfg)
+    checks["replay_consistency"] = replay_consistency(motion, replay_res, robot)
+    reasons = tuple(_reason(c) for c in checks.values() if not c.passed)
+    agreement = contact_agreement(motion, replay_res)
+    if agreement is not None and agreement < cfg.agreement_warn:
+        log.info("%s: simulator vs kinematic contact agreement %.3f < %.2f", motion.title, agreement,
+                 cfg.agreement_warn)
+    tim = dict(timings or {})
+    tim["validate"] = tim.get("validate", 0.0) + time.perf_counter() - t0
+    return ClipReport(
+        clip=motion.title or "<untitled>", verdict="rejected" if reasons else "accepted", reasons=reasons,
+        frames=motion.num_frames, fps=motion.fps, robot=str(robot.name), checks=checks,
+        retarget_method=retarget_method, keypoint_error_cm=keypoint_error_cm, sim_vs_heuristic_agreement=agreement,
+        timings_s=tim,
+        provenance={"source": motion.fpath, "robot_model_hash": str(getattr(robot, "model_hash", "")),
+                    "check_config_hash": config_hash(cfg), "root_z_offset_m": float(replay_res.root_z_offset_m)})
+
+
+def validate_gbc_file(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig | None = None,
+                      replay_cfg: ReplayConfig | None = None) -> ClipReport:
+    """Validate one existing GBC ``.pkl`` against a robot (the file is judged as it is: grounding off).
+
+    Raises:
+        FormatError: the file is not valid GBC data for this robot (missing keys, NaN, wrong shapes, dof names
+            that do not match the robot), naming the file and the reason.
+    """
+    from gbc_mj.io.gbc import gbc_to_motion, load_gbc
+
+    path = Path(path)
+    t0 = time.perf_counter()
+    d = load_gbc(path)
+    try:
+        motion = gbc_to_motion(d, robot)
+    except FormatError as exc:
+        raise FormatError(f"{path}: {exc}") from None
+    except GbcError as exc:  # InvalidMotion from the container checks
+        raise FormatError(f"{path}: {exc}") from None
+    if motion.foot_contact is not None and motion.foot_contact.shape[1] != len(robot.foot_site_ids):
+        raise FormatError(f"{path}: foot_contact has {motion.foot_contact.shape[1]} feet, robot {robot.name!r} has "
+                          f"{len(robot.foot_site_ids)} ({list(robot.foot_names)})")
+    t1 = time.perf_counter()
+    rcfg = replay_cfg or ReplayConfig(grounding=False)
+    rep = replay(robot, motion, rcfg)
+    t2 = time.perf_counter()
+    report = evaluate_clip(robot, motion, rep, cfg, retarget_method=None,
+                           timings={"load": t1 - t0, "replay": t2 - t1})
+    prov = dict(report.provenance)
+    prov["file"] = str(path)
+    return _replace_report(report, provenance=prov)
+
+
+def _replace_report(report: ClipReport, **changes: Any) -> ClipReport:
+    from dataclasses import replace
+
+    return replace(report, **changes)
+
+
+def failed_report(path: Path, robot: Any, reason: str) -> ClipReport:
+    """The ``failed`` record of a file that could not be processed."""
+    return ClipReport(clip=path.stem, verdict="failed", reasons=(reason,), frames=0, fps=0.0, robot=str(robot.name),
+                      provenance={"file": str(path)})
+
+
+def validate_gbc_path(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig | None = None) -> list[ClipReport]:
+    """Validate a GBC ``.pkl`` or every ``.pkl`` under a folder (sorted).
+
+    A single file that cannot be read raises :class:`FormatError`; in a folder each such file becomes a report
+    with verdict ``failed`` and the reason.
+
+    Raises:
+        FormatError: ``path`` does not exist, a single file is invalid, or a folder has no ``.pkl`` files.
+    """
+    path = Path(path)
+    if path.is_file():
+        return [validate_gbc_file(path, robot, cfg)]
+    if not path.is_dir():
+        raise FormatError(f"{path}: no such file or folder (expected a GBC .pkl or a folder of them)")
+    files = sorted(p for p in path.rglob("*.pkl") if p.is_file())
+    if not files:
+        raise FormatError(f"{path}: no .pkl files in this folder")
+    out = []
+    for f in files:
+        try:
+            out.append(validate_gbc_file(f, robot, cfg))
+        except GbcError as exc:
+            log.warning("%s: %s", f, exc)
+            out.append(failed_report(f, robot, " ".join(str(exc).split())))
+    return out

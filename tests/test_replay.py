@@ -1,0 +1,121 @@
+"""Replay fast path vs a plain per-frame mj_forward loop; threads; grounding."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from gbc_mj.sim.replay import ReplayConfig, motion_qpos, replay, replay_many, replay_model
+
+from _replay_fixtures import clean_motion, g1_robot
+
+
+@pytest.fixture(scope="module")
+def g1(tmp_path_factory):
+    return g1_robot(tmp_path_factory.mktemp("robots"))
+
+
+def _walkish(robot, frames=120):
+    """A clip with varied contacts: one leg lifting and landing, the root bobbing, arms swinging."""
+    m = clean_motion(robot, frames)
+    names = list(robot.dof_names)
+    t = np.arange(frames) * m.dt
+    jp = m.joint_pos.copy()
+    lift = np.clip(np.sin(2 * np.pi * 0.8 * t), 0, None)
+    jp[:, names.index("left_hip_pitch_joint")] -= 0.6 * lift
+    jp[:, names.index("left_knee_joint")] += 1.0 * lift
+    jp[:, names.index("left_shoulder_roll_joint")] += 0.5 * lift
+    pos = m.root_pos_w.copy()
+    pos[:, 2] += 0.01 * np.sin(2 * np.pi * 1.3 * t) - 0.005
+    return m.replace(joint_pos=jp, joint_pos_raw=jp, root_pos_w=pos)
+
+
+def _reference(robot, qpos, margin):
+    """Slow oracle: mj_forward per frame on the same margin model, contacts read one by one."""
+    model = replay_model(robot.model, robot.floor_geom_id, margin)
+    d = mujoco.MjData(model)
+    floor, self_c, com, foot = [], [], [], []
+    for t in range(qpos.shape[0]):
+        d.qpos[:] = qpos[t]
+        d.qvel[:] = 0
+        mujoco.mj_forward(model, d)
+        deepest = 0.0
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if robot.floor_geom_id in (g1, g2):
+                floor.append((t, g2 if g1 == robot.floor_geom_id else g1, c.dist, *c.pos))
+            elif c.dist < 0:
+                deepest = max(deepest, -c.dist)
+        self_c.append(deepest)
+        com.append(d.subtree_com[robot.root_body_id].copy())
+        fd = []
+        for geoms in robot.foot_geom_ids:
+            fd.append(min(mujoco.mj_geomDistance(model, d, g, robot.floor_geom_id, 1.0, None) for g in geoms))
+        foot.append(fd)
+    return np.array(floor), np.array(self_c), np.array(com), np.array(foot), d
+
+
+def test_fast_path_matches_mj_forward_loop(g1):
+    cfg = ReplayConfig(grounding=False)
+    m = _walkish(g1)
+    res = replay(g1, m, cfg)
+    floor, self_c, com, foot, _ = _reference(g1, res.qpos, cfg.geom_margin_m)
+    assert len(floor) > 0 and res.contact_frame.shape[0] == len(floor)
+    mine = np.column_stack((res.contact_frame, np.zeros(len(floor)), res.contact_dist, res.contact_pos_w))
+    ref = floor.copy()
+    ref[:, 1] = 0
+    key = lambda a: a[np.lexsort((a[:, 5], a[:, 4], a[:, 3], a[:, 2], a[:, 0]))]  # noqa: E731
+    np.testing.assert_allclose(key(mine), key(ref), atol=1e-9)
+    np.testing.assert_allclose(res.self_collision_depth, self_c, atol=1e-9)
+    np.testing.assert_allclose(res.com_pos_w, com, atol=1e-9)
+    np.testing.assert_allclose(res.foot_floor_dist, foot, atol=1e-9)
+    # min_floor_dist is exact wherever a floor contact lies within the margin
+    has = np.zeros(m.num_frames, bool)
+    has[res.contact_frame] = True
+    ref_min = np.full(m.num_frames, np.inf)
+    np.minimum.at(ref_min, floor[:, 0].astype(int), floor[:, 2])
+    np.testing.assert_allclose(res.min_floor_dist[has], ref_min[has], atol=1e-9)
+    assert res.foot_contact_sim.any() and not res.foot_contact_sim.all()  # the lifted foot leaves the floor
+
+
+def test_threads_and_replay_many_identical(g1):
+    m = _walkish(g1, 300)
+    a = replay(g1, m, ReplayConfig(threads=1))
+    b = replay(g1, m, ReplayConfig(threads=2))
+    for name in ("qpos", "body_pos_w", "foot_floor_dist", "contact_frame", "contact_pos_w", "contact_dist",
+                 "contact_foot", "self_collision_depth", "com_pos_w", "qfrc_inverse"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    many = replay_many(g1, [m, clean_motion(g1)], threads=2)
+    np.testing.assert_array_equal(many[0].contact_pos_w, a.contact_pos_w)
+    assert many[1].num_frames == 200
+
+
+@pytest.mark.parametrize("lift", [0.03, -0.02, -0.3])
+def test_grounding_recovers_a_vertical_offset(g1, lift):
+    m = _walkish(g1)
+    base = replay(g1, m, ReplayConfig())
+    shifted = m.replace(root_pos_w=m.root_pos_w + [0, 0, lift])
+    res = replay(g1, shifted, ReplayConfig())
+    assert res.root_z_offset_m == pytest.approx(base.root_z_offset_m - lift, abs=1e-9)
+    np.testing.assert_allclose(res.qpos, base.qpos, atol=1e-9)
+    np.testing.assert_allclose(res.contact_dist, base.contact_dist, atol=1e-9)
+    np.testing.assert_allclose(res.contact_pos_w, base.contact_pos_w, atol=1e-9)
+    # the shift path equals a fresh pass on the grounded states
+    fresh = replay(g1, m.replace(root_pos_w=res.qpos[:, :3]), ReplayConfig(grounding=False))
+    np.testing.assert_allclose(res.contact_dist, fresh.contact_dist, atol=1e-9)
+    np.testing.assert_allclose(res.foot_floor_dist, fresh.foot_floor_dist, atol=1e-9)
+
+
+def test_joints_mapped_by_name(g1):
+    m = clean_motion(g1, 20)
+    perm = np.arange(len(g1.dof_names))[::-1]
+    rev = m.replace(dof_names=tuple(np.array(g1.dof_names)[perm]), joint_pos=m.joint_pos[:, perm],
+                    joint_pos_raw=m.joint_pos_raw[:, perm])
+    np.testing.assert_array_equal(motion_qpos(g1, rev), motion_qpos(g1, m))
+    from gbc_mj.errors import InvalidMotion
+
+    bad = m.replace(dof_names=("x",) + m.dof_names[1:])
+    with pytest.raises(InvalidMotion, match="lacks joints"):
+        replay(g1, bad)

@@ -1,16 +1,17 @@
 """Robot registry and robot configs (``models/<name>/robot.toml``, the schema of docs/interfaces.md).
 
 A :class:`RobotSpec` says *what* to compile (the description file, xacro args, packages) and how the robot is
-used (root body, feet, SMPL+H mapping table, mirror overrides, default pose). :func:`gbc_mj.sim.compile.compile_robot`
-turns it into a :class:`~gbc_mj.sim.compile.CompiledRobot`.
+used (root body, feet, SMPL+H mapping table, mirror overrides, default pose).
+:func:`gbc_mj.sim.compile.compile_robot` turns it into a :class:`~gbc_mj.sim.compile.CompiledRobot`.
 
 The models folder is ``models/`` next to the package (the repository's), or ``$GBC_MJ_MODELS``.
 
 Configs for a bare description file (no ``--config``) are derived by :func:`derive_spec`:
 - root body: the root link of the URDF tree (a leading ``world`` link is skipped) / the first MJCF body;
 - feet: per side (left/right by name tokens ``left``/``l``/``L``), the deepest body whose name contains
-  ``foot``, ``ankle`` or ``sole``; ``geoms = []`` (at compile time: that body's collision geoms whose lowest point
-  is within 1 cm of the body's lowest collision point at the default pose) and the site at their lowest point;
+  ``foot``, ``ankle`` or ``sole``; ``geoms = []`` (at compile time: that body's collision geoms whose lowest
+  point is within 1 cm of the body's lowest collision point at the default pose) and the site at their lowest
+  point;
 - mapping: Pelvis -> root, then by name patterns per side (hip, knee, ankle/foot, shoulder, elbow,
   wrist/hand) and centre (torso/waist, head); only matches are kept.
 """
@@ -23,7 +24,7 @@ import os
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,13 +35,26 @@ _LOG = logging.getLogger(__name__)
 
 DEFAULT_ROBOT = "g1"
 DESCRIPTION_SUFFIXES = (".urdf", ".xacro", ".xml")  # .urdf.xacro ends in .xacro
-_TOP_KEYS = frozenset({"name", "description", "root_body", "checkpoint", "xacro_args", "packages", "feet",
-                       "mapping", "mirror", "default_pose", "contact_exclusions"})
+_TOP_KEYS = frozenset(
+    {
+        "name",
+        "description",
+        "root_body",
+        "checkpoint",
+        "xacro_args",
+        "packages",
+        "feet",
+        "mapping",
+        "mirror",
+        "default_pose",
+        "contact_exclusions",
+    }
+)
 
 
 @dataclass(frozen=True)
 class FootSpec:
-    """One foot: ``name`` (-> site ``<name>_site``), its body, contact geoms (``()`` = derived) and site [m]."""
+    """One foot: ``name`` (-> site ``<name>_site``), its body, contact geoms (``()`` = derived), site [m]."""
 
     name: str
     body: str
@@ -79,9 +93,13 @@ class RobotSpec:
     def to_json(self) -> dict[str, Any]:
         """A JSON-able view (used in the compile cache key and provenance)."""
         return {
-            "name": self.name, "source": str(self.source), "root_body": self.root_body,
-            "feet": [[f.name, f.body, list(f.geoms), None if f.site_pos is None else list(f.site_pos)]
-                     for f in self.feet],
+            "name": self.name,
+            "source": str(self.source),
+            "root_body": self.root_body,
+            "feet": [
+                [f.name, f.body, list(f.geoms), None if f.site_pos is None else list(f.site_pos)]
+                for f in self.feet
+            ],
             "mapping": [[m.human, m.robot, list(m.offset), m.weight] for m in self.mapping],
             "packages": {k: str(v) for k, v in sorted(self.packages.items())},
             "xacro_args": dict(sorted(self.xacro_args.items())),
@@ -97,7 +115,9 @@ def _err(path: Path | str, key: str, msg: str) -> ConfigError:
     return ConfigError(f"{path}: key '{key}': {msg}")
 
 
-def _str(d: Mapping[str, Any], key: str, path: Path | str, *, required: bool = True, default: str = "") -> str:
+def _str(
+    d: Mapping[str, Any], key: str, path: Path | str, *, required: bool = True, default: str = ""
+) -> str:
     if key not in d:
         if required:
             raise _err(path, key, "is required (a string)")
@@ -109,15 +129,18 @@ def _str(d: Mapping[str, Any], key: str, path: Path | str, *, required: bool = T
 
 
 def _vec3(v: Any, path: Path | str, key: str) -> tuple[float, float, float]:
-    if (not isinstance(v, (list, tuple)) or len(v) != 3
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
+    if (
+        not isinstance(v, (list, tuple))
+        or len(v) != 3
+        or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+    ):
         raise _err(path, key, f"must be 3 finite numbers [m], got {v!r}")
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _str_table(v: Any, path: Path | str, key: str) -> dict[str, str]:
     if not isinstance(v, dict):
-        raise _err(path, key, f"must be a table of NAME = \"value\", got {type(v).__name__}")
+        raise _err(path, key, f'must be a table of NAME = "value", got {type(v).__name__}')
     out = {}
     for k, x in v.items():
         if not isinstance(x, (str, int, float, bool)):
@@ -128,8 +151,9 @@ def _str_table(v: Any, path: Path | str, key: str) -> dict[str, str]:
 
 def _pairs(v: Any, path: Path | str, key: str) -> tuple[tuple[str, str], ...]:
     if not isinstance(v, list) or not all(
-            isinstance(p, list) and len(p) == 2 and all(isinstance(s, str) and s for s in p) for p in v):
-        raise _err(path, key, f"must be a list of [\"a\", \"b\"] name pairs, got {v!r}")
+        isinstance(p, list) and len(p) == 2 and all(isinstance(s, str) and s for s in p) for p in v
+    ):
+        raise _err(path, key, f'must be a list of ["a", "b"] name pairs, got {v!r}')
     return tuple((p[0], p[1]) for p in v)
 
 
@@ -148,8 +172,11 @@ def _feet(v: Any, path: Path | str) -> tuple[FootSpec, ...]:
         if not isinstance(geoms, list) or not all(isinstance(g, str) and g for g in geoms):
             raise _err(path, f"{k}.geoms", f"must be a list of geom names, got {geoms!r}")
         site = _vec3(f["site_pos"], path, f"{k}.site_pos") if "site_pos" in f else None
-        feet.append(FootSpec(name=_str(f, "name", path), body=_str(f, "body", path), geoms=tuple(geoms),
-                             site_pos=site))
+        feet.append(
+            FootSpec(
+                name=_str(f, "name", path), body=_str(f, "body", path), geoms=tuple(geoms), site_pos=site
+            )
+        )
     names = [f.name for f in feet]
     if len(set(names)) != len(names):
         raise _err(path, "feet", f"foot names must be unique, got {names}")
@@ -187,8 +214,14 @@ def _resolve_rel(base: Path, p: str) -> Path:
     return q if q.is_absolute() else (base / q).resolve()
 
 
-def parse_robot_config(data: Mapping[str, Any], path: Path, *, source: Path | None = None,
-                       root_body: str | None = None, override_source: bool = False) -> RobotSpec:
+def parse_robot_config(
+    data: Mapping[str, Any],
+    path: Path,
+    *,
+    source: Path | None = None,
+    root_body: str | None = None,
+    override_source: bool = False,
+) -> RobotSpec:
     """Build a RobotSpec from a parsed robot.toml table (``source``/``root_body`` fill missing keys)."""
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
@@ -208,8 +241,9 @@ def parse_robot_config(data: Mapping[str, Any], path: Path, *, source: Path | No
     if not isinstance(mirror, dict) or set(mirror) - {"pairs", "signs"}:
         raise _err(path, "mirror", "must be a table with optional 'pairs' and 'signs'")
     signs_raw = mirror.get("signs", {})
-    if not isinstance(signs_raw, dict) or not all(s in (-1, 1) and not isinstance(s, bool)
-                                                  for s in signs_raw.values()):
+    if not isinstance(signs_raw, dict) or not all(
+        s in (-1, 1) and not isinstance(s, bool) for s in signs_raw.values()
+    ):
         raise _err(path, "mirror.signs", f"must be a table joint = 1 or -1, got {signs_raw!r}")
     pose_raw = data.get("default_pose", {})
     excl_raw = data.get("contact_exclusions", [])
@@ -218,7 +252,9 @@ def parse_robot_config(data: Mapping[str, Any], path: Path, *, source: Path | No
         pose_raw = dict(pose_raw)
         excl_raw = list(excl_raw) + list(pose_raw.pop("contact_exclusions") or [])
     if not isinstance(pose_raw, dict) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in pose_raw.values()):
+        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+        for x in pose_raw.values()
+    ):
         raise _err(path, "default_pose", f"must be a table joint = angle [rad], got {pose_raw!r}")
     ckpt = data.get("checkpoint")
     if ckpt is not None and (not isinstance(ckpt, str) or not ckpt):
@@ -226,8 +262,15 @@ def parse_robot_config(data: Mapping[str, Any], path: Path, *, source: Path | No
     feet = _feet(data.get("feet", []), path)
     mapping = _mapping(data.get("mapping", []), path)
     return RobotSpec(
-        name=name, source=src, root_body=root, feet=feet, mapping=mapping,
-        packages={k: _resolve_rel(base, v) for k, v in _str_table(data.get("packages", {}), path, "packages").items()},
+        name=name,
+        source=src,
+        root_body=root,
+        feet=feet,
+        mapping=mapping,
+        packages={
+            k: _resolve_rel(base, v)
+            for k, v in _str_table(data.get("packages", {}), path, "packages").items()
+        },
         xacro_args=_str_table(data.get("xacro_args", {}), path, "xacro_args"),
         mirror_pairs=_pairs(mirror.get("pairs", []), path, "mirror.pairs"),
         mirror_signs={str(k): int(v) for k, v in signs_raw.items()},
@@ -248,8 +291,9 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
-def load_robot_config(path: str | os.PathLike[str], *, source: Path | None = None,
-                      override_source: bool = False) -> RobotSpec:
+def load_robot_config(
+    path: str | os.PathLike[str], *, source: Path | None = None, override_source: bool = False
+) -> RobotSpec:
     """Read a robot.toml (the schema of docs/interfaces.md).
 
     Args:
@@ -260,7 +304,6 @@ def load_robot_config(path: str | os.PathLike[str], *, source: Path | None = Non
     Raises:
         ConfigError: unreadable TOML or any invalid key (the message names the file and the key).
     """
-    from dataclasses import replace
 
     p = Path(path).resolve()
     data = _read_toml(p)
@@ -309,9 +352,13 @@ def description_stem(path: Path) -> str:
     return path.stem
 
 
-def resolve_robot(src: str | os.PathLike[str] | None = None, *, packages: Mapping[str, Any] | None = None,
-                  xacro_args: Mapping[str, str] | None = None,
-                  config: str | os.PathLike[str] | None = None) -> RobotSpec:
+def resolve_robot(
+    src: str | os.PathLike[str] | None = None,
+    *,
+    packages: Mapping[str, Any] | None = None,
+    xacro_args: Mapping[str, str] | None = None,
+    config: str | os.PathLike[str] | None = None,
+) -> RobotSpec:
     """A RobotSpec from a built-in name or a description path, plus optional config/packages/args.
 
     Args:
@@ -325,7 +372,6 @@ def resolve_robot(src: str | os.PathLike[str] | None = None, *, packages: Mappin
     Raises:
         UnknownRobot: ``src`` is neither a file nor a built-in name. ConfigError: a bad config.
     """
-    from dataclasses import replace
 
     pk = {str(k): Path(v).resolve() for k, v in (packages or {}).items()}
     xa = {str(k): str(v) for k, v in (xacro_args or {}).items()}
@@ -335,8 +381,10 @@ def resolve_robot(src: str | os.PathLike[str] | None = None, *, packages: Mappin
     if s is not None and is_path:
         p = Path(s).expanduser().resolve()
         if not p.is_file():
-            raise UnknownRobot(f"{p}: robot description not found (a .urdf/.urdf.xacro/.xacro/.xml path or one "
-                               f"of: {', '.join(list_robots()) or 'none'})")
+            raise UnknownRobot(
+                f"{p}: robot description not found (a .urdf/.urdf.xacro/.xacro/.xml path or one "
+                f"of: {', '.join(list_robots()) or 'none'})"
+            )
         if not p.name.endswith(DESCRIPTION_SUFFIXES):
             raise UnknownRobot(f"{p}: not a robot description (.urdf, .urdf.xacro, .xacro or .xml)")
         if config is not None:
@@ -366,20 +414,21 @@ def name_tokens(name: str) -> list[str]:
 
 
 def side_of(name: str) -> str | None:
-    """"L", "R" or None (centre line) from a name's tokens."""
+    """ "L", "R" or None (centre line) from a name's tokens."""
     for t in name_tokens(name):
         if t in _SIDE_TOKENS:
             return _SIDE_TOKENS[t]
     return None
 
 
-def _bodies_of(path: Path, packages: Mapping[str, Path], xacro_args: Mapping[str, str]
-               ) -> tuple[str, list[tuple[str, bool]]]:
+def _bodies_of(
+    path: Path, packages: Mapping[str, Path], xacro_args: Mapping[str, str]
+) -> tuple[str, list[tuple[str, bool]]]:
     """(root body, [(body, attached by a moving joint)] depth-first) of a description file."""
     if path.name.endswith(".xml"):
-        import mujoco
+        import mujoco  # noqa: PLC0415  (only for MJCF sources; keeps the registry import light)
 
-        from gbc_mj.errors import CompileError
+        from gbc_mj.errors import CompileError  # noqa: PLC0415
 
         try:
             spec = mujoco.MjSpec.from_file(str(path))
@@ -400,8 +449,8 @@ def _bodies_of(path: Path, packages: Mapping[str, Path], xacro_args: Mapping[str
                 c = b.next_body(c)
             stack.extend(reversed(kids))
         return first.name, out
-    from gbc_mj.sim.compile import description_text
-    from gbc_mj.sim.urdf import parse_urdf, strip_world_link
+    from gbc_mj.sim.compile import description_text  # noqa: PLC0415  (sim.compile imports this module)
+    from gbc_mj.sim.urdf import parse_urdf, strip_world_link  # noqa: PLC0415
 
     text = description_text(path, packages, xacro_args)
     root_el, tree = parse_urdf(text, path)
@@ -412,8 +461,11 @@ def _bodies_of(path: Path, packages: Mapping[str, Path], xacro_args: Mapping[str
 
 _MAP_PATTERNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     # (human joint, name substrings, pick "first"/"last" along the chain)
-    ("Hip", ("hip",), "last"), ("Knee", ("knee",), "first"), ("Ankle", ("ankle", "ank", "foot"), "last"),
-    ("Shoulder", ("shoulder", "sho"), "last"), ("Elbow", ("elbow", "el"), "first"),
+    ("Hip", ("hip",), "last"),
+    ("Knee", ("knee",), "first"),
+    ("Ankle", ("ankle", "ank", "foot"), "last"),
+    ("Shoulder", ("shoulder", "sho"), "last"),
+    ("Elbow", ("elbow", "el"), "first"),
     ("Wrist", ("wrist", "hand"), "last"),
 )
 _FOOT_WORDS = ("foot", "ankle", "ank", "sole")
@@ -424,8 +476,9 @@ def _matches(name: str, words: Sequence[str]) -> bool:
     return any(t == w or (len(w) >= 4 and t.startswith(w)) for t in name_tokens(name) for w in words)
 
 
-def derive_spec(path: Path, *, packages: Mapping[str, Path] | None = None,
-                xacro_args: Mapping[str, str] | None = None) -> RobotSpec:
+def derive_spec(
+    path: Path, *, packages: Mapping[str, Path] | None = None, xacro_args: Mapping[str, str] | None = None
+) -> RobotSpec:
     """A RobotSpec for a bare description file (rules in the module docstring)."""
     root, bodies = _bodies_of(path, packages or {}, xacro_args or {})
 
@@ -452,7 +505,19 @@ def derive_spec(path: Path, *, packages: Mapping[str, Path] | None = None,
         body = pick(None, subs, "last")
         if body is not None and body != root:
             mapping.append(MappingEntry(human, body))
-    _LOG.info("%s: derived config: root %s, feet %s, %d mapping rows", path, root,
-              [f.body for f in feet], len(mapping))
-    return RobotSpec(name=description_stem(path), source=path, root_body=root, feet=tuple(feet),
-                     mapping=tuple(mapping), packages=dict(packages or {}), xacro_args=dict(xacro_args or {}))
+    _LOG.info(
+        "%s: derived config: root %s, feet %s, %d mapping rows",
+        path,
+        root,
+        [f.body for f in feet],
+        len(mapping),
+    )
+    return RobotSpec(
+        name=description_stem(path),
+        source=path,
+        root_body=root,
+        feet=tuple(feet),
+        mapping=tuple(mapping),
+        packages=dict(packages or {}),
+        xacro_args=dict(xacro_args or {}),
+    )

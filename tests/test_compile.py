@@ -18,21 +18,33 @@ from gbc_mj.sim.compile import compile_robot, write_mjcf
 from gbc_mj.sim.robot_model import mirror_name
 
 THIGH, SHIN, SOLE_H, ANKLE_DROP = 0.30, 0.28, 0.04, 0.03  # [m] of the fixture biped
-CONTRACT_INFO_KEYS = {"name", "mjcf", "nq", "nv", "dof_names", "joint_limits", "velocity_limits", "effort_limits",
-                      "feet", "mass_kg", "standing_root_height_m"}
+CONTRACT_INFO_KEYS = {
+    "name",
+    "mjcf",
+    "nq",
+    "nv",
+    "dof_names",
+    "joint_limits",
+    "velocity_limits",
+    "effort_limits",
+    "feet",
+    "mass_kg",
+    "standing_root_height_m",
+}
 
 
 def _inertial(mass: float = 1.0) -> str:
-    return (f'<inertial><mass value="{mass}"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" '
-            'iyz="0"/></inertial>')
+    return (
+        f'<inertial><mass value="{mass}"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" '
+        'iyz="0"/></inertial>'
+    )
 
 
 def biped_urdf(*, extra: str = "", sole_mesh: str | None = None, foot_inertial: bool = True) -> str:
     """Pelvis + waist yaw torso + two legs (hip roll, hip pitch, knee, ankle roll) with box soles."""
     legs = []
     for side, y in (("left", 0.1), ("right", -0.1)):
-        sole = (f'<mesh filename="{sole_mesh}"/>' if sole_mesh else
-                f'<box size="0.2 0.08 {SOLE_H}"/>')
+        sole = f'<mesh filename="{sole_mesh}"/>' if sole_mesh else f'<box size="0.2 0.08 {SOLE_H}"/>'
         legs.append(f"""
   <link name="{side}_hip_link">{_inertial(0.5)}</link>
   <link name="{side}_thigh_link">{_inertial()}<collision><origin xyz="0 0 -0.15"/>
@@ -62,19 +74,26 @@ def biped_urdf(*, extra: str = "", sole_mesh: str | None = None, foot_inertial: 
     </geometry></collision></link>
   <joint name="waist_yaw_joint" type="revolute"><parent link="pelvis"/><child link="torso_link"/>
     <origin xyz="0 0 0.05"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="50" velocity="10"/></joint>
-  {''.join(legs)}
+  {"".join(legs)}
   {extra}
 </robot>"""
 
 
 def biped_spec(path: Path, **kw: object) -> RobotSpec:
     base = dict(
-        name="biped", source=path, root_body="pelvis",
-        feet=(FootSpec("left_foot", "left_foot_link", ("left_sole",), (0.03, 0.0, -0.05)),
-              FootSpec("right_foot", "right_foot_link", ("right_sole",), (0.03, 0.0, -0.05))),
-        mapping=(MappingEntry("Pelvis", "pelvis"), MappingEntry("L_Knee", "left_shin_link"),
-                 MappingEntry("R_Knee", "right_shin_link", weight=2.0),
-                 MappingEntry("L_Ankle", "left_foot_link", offset=(0.0, 0.0, -0.03))),
+        name="biped",
+        source=path,
+        root_body="pelvis",
+        feet=(
+            FootSpec("left_foot", "left_foot_link", ("left_sole",), (0.03, 0.0, -0.05)),
+            FootSpec("right_foot", "right_foot_link", ("right_sole",), (0.03, 0.0, -0.05)),
+        ),
+        mapping=(
+            MappingEntry("Pelvis", "pelvis"),
+            MappingEntry("L_Knee", "left_shin_link"),
+            MappingEntry("R_Knee", "right_shin_link", weight=2.0),
+            MappingEntry("L_Ankle", "left_foot_link", offset=(0.0, 0.0, -0.03)),
+        ),
     )
     base.update(kw)
     return RobotSpec(**base)  # type: ignore[arg-type]
@@ -102,8 +121,11 @@ def _foot_contacts(robot: object, qpos: np.ndarray) -> list[int]:
     counts = []
     for gids in robot.foot_geom_ids:  # type: ignore[attr-defined]
         c = d.contact[: d.ncon]
-        hit = [(c.geom1[i] == robot.floor_geom_id and c.geom2[i] in gids)  # type: ignore[attr-defined]
-               or (c.geom2[i] == robot.floor_geom_id and c.geom1[i] in gids) for i in range(d.ncon)]
+        hit = [
+            (c.geom1[i] == robot.floor_geom_id and c.geom2[i] in gids)  # type: ignore[attr-defined]
+            or (c.geom2[i] == robot.floor_geom_id and c.geom1[i] in gids)
+            for i in range(d.ncon)
+        ]
         counts.append(int(sum(hit)))
     return counts
 
@@ -114,8 +136,11 @@ def _min_foot_dist(robot: object, qpos: np.ndarray) -> float:
     d.qpos[:] = qpos
     mujoco.mj_kinematics(m, d)
     ft = np.zeros(6)
-    return min(mujoco.mj_geomDistance(m, d, robot.floor_geom_id, g, 10.0, ft)  # type: ignore[attr-defined]
-               for gs in robot.foot_geom_ids for g in gs)  # type: ignore[attr-defined]
+    return min(
+        mujoco.mj_geomDistance(m, d, robot.floor_geom_id, g, 10.0, ft)  # type: ignore[attr-defined]
+        for gs in robot.foot_geom_ids
+        for g in gs
+    )  # type: ignore[attr-defined]
 
 
 def assert_stands(robot: object) -> None:
@@ -143,8 +168,9 @@ def assert_mirror_fk(robot: object, rng: np.random.Generator, n: int = 5, atol: 
             mujoco.mj_kinematics(m, d)
             pos.append(d.xpos.copy())
         reflected = pos[0] * np.array([1.0, -1.0, 1.0])
-        np.testing.assert_allclose(pos[1][partner[moving]], reflected[moving], atol=atol,
-                                   err_msg=str([names[b] for b in moving]))
+        np.testing.assert_allclose(
+            pos[1][partner[moving]], reflected[moving], atol=atol, err_msg=str([names[b] for b in moving])
+        )
 
 
 # ----------------------------------------------------------------------------------------------- inline biped
@@ -152,7 +178,10 @@ def test_biped_compiles_with_contract_elements(biped: Path, cache: Path) -> None
     r = compile_robot(biped_spec(biped), cache_dir=cache)
     m = r.model
     assert m.nq == 7 + 9 and m.nv == 6 + 9
-    assert m.joint("root").type == mujoco.mjtJoint.mjJNT_FREE and m.jnt_bodyid[m.joint("root").id] == r.root_body_id
+    assert (
+        m.joint("root").type == mujoco.mjtJoint.mjJNT_FREE
+        and m.jnt_bodyid[m.joint("root").id] == r.root_body_id
+    )
     assert m.geom("floor").type == mujoco.mjtGeom.mjGEOM_PLANE
     assert [m.site(i).name for i in r.foot_site_ids] == ["left_foot_site", "right_foot_site"]
     assert r.dof_names[0] == "waist_yaw_joint" and len(r.dof_names) == 9
@@ -161,7 +190,9 @@ def test_biped_compiles_with_contract_elements(biped: Path, cache: Path) -> None
     assert tuple(r.joint_limits[i]) == (0.0, 2.4)
     assert r.velocity_limits[i] == 14.0 and r.effort_limits[i] == 120.0
     np.testing.assert_allclose(m.jnt_actfrcrange[m.joint("left_knee_joint").id], [-120, 120])
-    assert r.mass_kg == pytest.approx(3 + 5 + 2 * (0.5 + 1 + 1 + 0.3) + 2 * 1e-3, rel=1e-12)  # toes: repaired 1 g
+    assert r.mass_kg == pytest.approx(
+        3 + 5 + 2 * (0.5 + 1 + 1 + 0.3) + 2 * 1e-3, rel=1e-12
+    )  # toes: repaired 1 g
     np.testing.assert_array_equal(r.mapping_human_idx, [0, 4, 5, 7])
     np.testing.assert_allclose(r.mapping_weights, [1, 1, 2, 1])
     np.testing.assert_allclose(r.mapping_offsets[3], [0, 0, -0.03])
@@ -183,8 +214,12 @@ def test_standing_height_analytic(biped: Path, cache: Path) -> None:
 
 def test_standing_height_with_default_pose(biped: Path, cache: Path) -> None:
     a = 0.4
-    pose = {"left_hip_pitch_joint": -a, "left_knee_joint": 2 * a, "right_hip_pitch_joint": -a,
-            "right_knee_joint": 2 * a}
+    pose = {
+        "left_hip_pitch_joint": -a,
+        "left_knee_joint": 2 * a,
+        "right_hip_pitch_joint": -a,
+        "right_knee_joint": 2 * a,
+    }
     r = compile_robot(biped_spec(biped, default_pose=pose), cache_dir=cache)
     # Knee at -(THIGH cos a), ankle below it by SHIN cos a; the foot pitches by -a + 2a = a, so the sole
     # box corner drops further: lowest corner of a box (0.2 x 0.04) centred 0.03 forward, ANKLE_DROP down.
@@ -242,9 +277,17 @@ def test_mirror_rules_biped(biped: Path, cache: Path, rng: np.random.Generator) 
     q = rng.normal(size=9)
     np.testing.assert_allclose(r.mirror.apply(r.mirror.apply(q)), q)
     assert_mirror_fk(r, rng)
-    r2 = compile_robot(biped_spec(biped, mirror_signs={"waist_yaw_joint": 1},
-                                  mirror_pairs=(("left_knee_joint", "right_hip_pitch_joint"),
-                                                ("left_hip_pitch_joint", "right_knee_joint"))), cache_dir=cache)
+    r2 = compile_robot(
+        biped_spec(
+            biped,
+            mirror_signs={"waist_yaw_joint": 1},
+            mirror_pairs=(
+                ("left_knee_joint", "right_hip_pitch_joint"),
+                ("left_hip_pitch_joint", "right_knee_joint"),
+            ),
+        ),
+        cache_dir=cache,
+    )
     s2 = dict(zip(r2.dof_names, r2.mirror.sign, strict=True))
     assert s2["waist_yaw_joint"] == 1
     assert r2.dof_names[r2.mirror.perm[r2.dof_names.index("left_knee_joint")]] == "right_hip_pitch_joint"
@@ -265,7 +308,9 @@ def test_qpos_from(biped: Path, cache: Path, rng: np.random.Generator) -> None:
 def test_fusestatic_keeps_configured_fixed_links(biped: Path, cache: Path) -> None:
     fused = compile_robot(biped_spec(biped), cache_dir=cache)
     assert mujoco.mj_name2id(fused.model, mujoco.mjtObj.mjOBJ_BODY, "left_toe_link") < 0
-    spec = biped_spec(biped, mapping=(MappingEntry("Pelvis", "pelvis"), MappingEntry("L_Toe", "left_toe_link")))
+    spec = biped_spec(
+        biped, mapping=(MappingEntry("Pelvis", "pelvis"), MappingEntry("L_Toe", "left_toe_link"))
+    )
     kept = compile_robot(spec, cache_dir=cache)
     toe = kept.model.body("left_toe_link").id
     assert kept.mapping_body_ids[1] == toe
@@ -275,21 +320,39 @@ def test_fusestatic_keeps_configured_fixed_links(biped: Path, cache: Path) -> No
 def test_inertia_repair_and_derived_feet(tmp_path: Path, cache: Path) -> None:
     p = tmp_path / "b.urdf"
     p.write_text(biped_urdf(foot_inertial=False))
-    spec = biped_spec(p, feet=(FootSpec("left_foot", "left_foot_link"), FootSpec("right_foot", "right_foot_link")))
+    spec = biped_spec(
+        p, feet=(FootSpec("left_foot", "left_foot_link"), FootSpec("right_foot", "right_foot_link"))
+    )
     r = compile_robot(spec, cache_dir=cache)
     foot = r.model.body("left_foot_link").id
-    assert r.model.body_mass[foot] == pytest.approx(2e-3)  # foot + fused toe: 1 g each, not a 0.64 kg box of water
+    assert r.model.body_mass[foot] == pytest.approx(
+        2e-3
+    )  # foot + fused toe: 1 g each, not a 0.64 kg box of water
     assert [r.model.geom(g).name for g in r.foot_geom_ids[0]] == ["left_sole"]
     # Derived site: centre of the sole in x-y, at its lowest point.
-    np.testing.assert_allclose(r.model.site_pos[r.foot_site_ids[0]], [0.03, 0, -ANKLE_DROP - SOLE_H / 2], atol=1e-9)
+    np.testing.assert_allclose(
+        r.model.site_pos[r.foot_site_ids[0]], [0.03, 0, -ANKLE_DROP - SOLE_H / 2], atol=1e-9
+    )
     assert_stands(r)
 
 
 def _write_stl_box(path: Path, size: tuple[float, float, float]) -> None:
     hx, hy, hz = (s / 2 for s in size)
     v = np.array([[x, y, z] for x in (-hx, hx) for y in (-hy, hy) for z in (-hz, hz)])
-    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1), (2, 3, 7), (2, 7, 6),
-             (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+    faces = [
+        (0, 1, 3),
+        (0, 3, 2),
+        (4, 6, 7),
+        (4, 7, 5),
+        (0, 4, 5),
+        (0, 5, 1),
+        (2, 3, 7),
+        (2, 7, 6),
+        (0, 2, 6),
+        (0, 6, 4),
+        (1, 5, 7),
+        (1, 7, 3),
+    ]
     data = bytearray(b"\0" * 80 + struct.pack("<I", len(faces)))
     for f in faces:
         data += struct.pack("<12fH", 0, 0, 0, *v[f[0]], *v[f[1]], *v[f[2]], 0)
@@ -324,10 +387,18 @@ _BAD_URDF = [
     ("malformed", "<robot name='x'><link name='a'></robot>", r"bad\.urdf: malformed XML"),
     ("two roots", "<robot name='x'><link name='a'/><link name='b'/></robot>", r"several root links \(a, b\)"),
     ("loop", _LOOP, r"joint 'j3': link 'b' already has parent 'a'"),
-    ("joint type", "<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='screw'><parent link='a'/>"
-                   "<child link='b'/></joint></robot>", r"joint 'j': unknown type 'screw'"),
-    ("missing link", "<robot name='x'><link name='a'/><joint name='j' type='fixed'><parent link='a'/>"
-                     "<child link='zz'/></joint></robot>", r"joint 'j': <child link='zz'> names no <link>"),
+    (
+        "joint type",
+        "<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='screw'><parent link='a'/>"
+        "<child link='b'/></joint></robot>",
+        r"joint 'j': unknown type 'screw'",
+    ),
+    (
+        "missing link",
+        "<robot name='x'><link name='a'/><joint name='j' type='fixed'><parent link='a'/>"
+        "<child link='zz'/></joint></robot>",
+        r"joint 'j': <child link='zz'> names no <link>",
+    ),
     ("not urdf", "<mujoco/>", r"root element is <mujoco>"),
 ]
 
@@ -342,10 +413,16 @@ def test_bad_urdf(tmp_path: Path, cache: Path, label: str, text: str, match: str
 
 
 _BAD_SPEC = [
-    ("mapping body", dict(mapping=(MappingEntry("Pelvis", "pelvis"), MappingEntry("L_Knee", "no_such_link"))),
-     r"biped\.urdf: mapping 'L_Knee' names body 'no_such_link'"),
-    ("foot geom", dict(feet=(FootSpec("left_foot", "left_foot_link", ("no_sole",)),)),
-     r"foot 'left_foot' geom 'no_sole' does not exist \(geoms of body 'left_foot_link': left_sole\)"),
+    (
+        "mapping body",
+        dict(mapping=(MappingEntry("Pelvis", "pelvis"), MappingEntry("L_Knee", "no_such_link"))),
+        r"biped\.urdf: mapping 'L_Knee' names body 'no_such_link'",
+    ),
+    (
+        "foot geom",
+        dict(feet=(FootSpec("left_foot", "left_foot_link", ("no_sole",)),)),
+        r"foot 'left_foot' geom 'no_sole' does not exist \(geoms of body 'left_foot_link': left_sole\)",
+    ),
     ("foot body", dict(feet=(FootSpec("left_foot", "no_body"),)), r"foot 'left_foot' body 'no_body'"),
     ("root body", dict(root_body="left_shin_link"), r"root_body 'left_shin_link' is not the root"),
     ("root missing", dict(root_body="base"), r"root_body 'base' is not a body"),
@@ -353,8 +430,11 @@ _BAD_SPEC = [
     ("pose range", dict(default_pose={"left_knee_joint": -1.0}), r"left_knee_joint = -1.0 outside its range"),
     ("exclusion", dict(contact_exclusions=(("pelvis", "nope"),)), r"contact_exclusions names body 'nope'"),
     ("mirror", dict(mirror_pairs=(("left_knee_joint", "nope"),)), r"mirror pair names unknown joint 'nope'"),
-    ("mirror asym", dict(mirror_pairs=(("left_knee_joint", "right_hip_pitch_joint"),)),
-     r"mirror pairs are not symmetric for left_hip_pitch_joint, right_knee_joint"),
+    (
+        "mirror asym",
+        dict(mirror_pairs=(("left_knee_joint", "right_hip_pitch_joint"),)),
+        r"mirror pairs are not symmetric for left_hip_pitch_joint, right_knee_joint",
+    ),
     ("mirror sign", dict(mirror_signs={"nope": 1}), r"mirror sign names unknown joint 'nope'"),
 ]
 
@@ -369,19 +449,26 @@ def test_bad_spec(biped: Path, cache: Path, label: str, changes: dict, match: st
 def test_missing_mesh_and_visuals(tmp_path: Path, cache: Path) -> None:
     p = tmp_path / "b.urdf"
     p.write_text(biped_urdf(sole_mesh="package://biped_pkg/meshes/absent.stl"))
-    with pytest.raises(CompileError, match=r"b\.urdf: link 'left_foot_link' collision mesh "
-                                           r"'package://biped_pkg/meshes/absent\.stl' not found"):
+    with pytest.raises(
+        CompileError,
+        match=r"b\.urdf: link 'left_foot_link' collision mesh "
+        r"'package://biped_pkg/meshes/absent\.stl' not found",
+    ):
         compile_robot(biped_spec(p), cache_dir=cache)
     q = tmp_path / "v.urdf"
     q.write_text(biped_urdf())  # visual meshes are absent: fine unless they are kept
     compile_robot(biped_spec(q), cache_dir=cache)
-    with pytest.raises(CompileError, match=r"visual mesh 'package://nowhere/meshes/left_foot\.stl' not found"):
+    with pytest.raises(
+        CompileError, match=r"visual mesh 'package://nowhere/meshes/left_foot\.stl' not found"
+    ):
         compile_robot(biped_spec(q), keep_visual=True, cache_dir=cache)
 
 
 def test_world_link_and_floating_joint_stripped(tmp_path: Path, cache: Path) -> None:
-    extra = ('<link name="world"/><joint name="floating_base_joint" type="floating"><parent link="world"/>'
-             '<child link="pelvis"/></joint>')
+    extra = (
+        '<link name="world"/><joint name="floating_base_joint" type="floating"><parent link="world"/>'
+        '<child link="pelvis"/></joint>'
+    )
     p = tmp_path / "w.urdf"
     p.write_text(biped_urdf(extra=extra))
     r = compile_robot(biped_spec(p), cache_dir=cache)
@@ -400,8 +487,9 @@ def test_mjcf_input(biped: Path, cache: Path, tmp_path: Path) -> None:
     np.testing.assert_allclose(r2.effort_limits, r.effort_limits)  # from the joints' actuatorfrcrange
     assert r2.standing_root_height_m == pytest.approx(r.standing_root_height_m, abs=1e-9)
     bad = tmp_path / "bad.xml"
-    bad.write_text('<mujoco><worldbody><body name="pelvis"><geom type="mesh" mesh="nope"/></body></worldbody>'
-                   "</mujoco>")
+    bad.write_text(
+        '<mujoco><worldbody><body name="pelvis"><geom type="mesh" mesh="nope"/></body></worldbody></mujoco>'
+    )
     with pytest.raises(CompileError, match=r"bad\.xml: MJCF does not load|bad\.xml: MuJoCo compile failed"):
         compile_robot(RobotSpec(name="bad", source=bad, root_body="pelvis"), cache_dir=cache)
 
@@ -420,9 +508,17 @@ G1_FEET = (FootSpec("left_foot", "left_ankle_roll_link"), FootSpec("right_foot",
 
 def test_shared_h1(shared_dir: Path, cache: Path, rng: np.random.Generator) -> None:
     src = shared_dir / "models/unitree_h1/urdf/h1.urdf"
-    spec = RobotSpec(name="h1_shared", source=src, root_body="pelvis", feet=H1_FEET,
-                     mapping=(MappingEntry("Pelvis", "pelvis"), MappingEntry("L_Knee", "left_knee_link"),
-                              MappingEntry("R_Knee", "right_knee_link")))
+    spec = RobotSpec(
+        name="h1_shared",
+        source=src,
+        root_body="pelvis",
+        feet=H1_FEET,
+        mapping=(
+            MappingEntry("Pelvis", "pelvis"),
+            MappingEntry("L_Knee", "left_knee_link"),
+            MappingEntry("R_Knee", "right_knee_link"),
+        ),
+    )
     r = compile_robot(spec, cache_dir=cache)
     assert len(r.dof_names) == 19 and r.model.nq == 26
     assert r.velocity_limits[r.dof_names.index("left_knee_joint")] == 14.0
@@ -436,12 +532,23 @@ def test_shared_h1(shared_dir: Path, cache: Path, rng: np.random.Generator) -> N
 
 def test_shared_g1(shared_dir: Path, cache: Path, rng: np.random.Generator) -> None:
     src = shared_dir / "models/unitree_g1/g1_29dof_rev_1_0.urdf"
-    spec = RobotSpec(name="g1_shared", source=src, root_body="pelvis", feet=G1_FEET,
-                     mapping=(MappingEntry("Pelvis", "pelvis"), MappingEntry("Head", "head_link")))
+    spec = RobotSpec(
+        name="g1_shared",
+        source=src,
+        root_body="pelvis",
+        feet=G1_FEET,
+        mapping=(MappingEntry("Pelvis", "pelvis"), MappingEntry("Head", "head_link")),
+    )
     r = compile_robot(spec, cache_dir=cache)
     assert len(r.dof_names) == 29 and r.model.nq == 36
-    assert r.dof_names[:6] == ("left_hip_pitch_joint", "left_hip_roll_joint", "left_hip_yaw_joint",
-                               "left_knee_joint", "left_ankle_pitch_joint", "left_ankle_roll_joint")
+    assert r.dof_names[:6] == (
+        "left_hip_pitch_joint",
+        "left_hip_roll_joint",
+        "left_hip_yaw_joint",
+        "left_knee_joint",
+        "left_ankle_pitch_joint",
+        "left_ankle_roll_joint",
+    )
     assert r.model.body("head_link")  # a fixed link kept because the mapping names it
     assert sum(r.model.geom_type == mujoco.mjtGeom.mjGEOM_MESH) > 0
     assert [len(g) for g in r.foot_geom_ids] == [4, 4]  # the four sole spheres
@@ -453,15 +560,23 @@ def test_shared_g1(shared_dir: Path, cache: Path, rng: np.random.Generator) -> N
 def test_shared_op3_xacro(shared_dir: Path, cache: Path) -> None:
     src = shared_dir / "models/robotis_op3_xacro/urdf/robotis_op3.urdf.xacro"
     spec = resolve_robot(src)  # op3_description found by its package.xml; feet from l_/r_ank_roll_link
-    assert spec.root_body == "body_link" and [f.body for f in spec.feet] == ["l_ank_roll_link", "r_ank_roll_link"]
-    with pytest.raises(CompileError, match=r"robotis_op3\.urdf\.xacro: link '\w+' collision mesh "
-                                           r"'package://op3_description/meshes/\w+\.stl' not found"):
+    assert spec.root_body == "body_link" and [f.body for f in spec.feet] == [
+        "l_ank_roll_link",
+        "r_ank_roll_link",
+    ]
+    with pytest.raises(
+        CompileError,
+        match=r"robotis_op3\.urdf\.xacro: link '\w+' collision mesh "
+        r"'package://op3_description/meshes/\w+\.stl' not found",
+    ):
         compile_robot(spec, cache_dir=cache)
 
 
 # ----------------------------------------------------------------------------------------------- built-in robots
 @pytest.mark.parametrize(("name", "ndof"), [("g1", 29), ("h1", 19)])
-def test_builtin_robot_compiles_and_stands(name: str, ndof: int, cache: Path, rng: np.random.Generator) -> None:
+def test_builtin_robot_compiles_and_stands(
+    name: str, ndof: int, cache: Path, rng: np.random.Generator
+) -> None:
     if name not in list_robots():
         pytest.skip(f"models/{name} not written yet")
     r = compile_robot(get_robot(name), cache_dir=cache)

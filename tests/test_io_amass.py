@@ -103,6 +103,7 @@ def test_nan_long_gap_rejected(tmp_path):
     with pytest.raises(InvalidMotion, match="'poses' has 30 consecutive"):
         load_amass(p)
     assert load_amass(p, cfg=AmassConfig(max_gap_s=0.5)).problems
+    assert load_motion(p, 50.0, AmassConfig(max_gap_s=0.5)).problems  # a bare stage config is accepted
     all_nan = _write(tmp_path / "all.npz", t=10, trans=np.full((10, 3), np.nan))
     with pytest.raises(InvalidMotion, match="no finite frame"):
         load_amass(all_nan)

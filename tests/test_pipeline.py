@@ -23,7 +23,7 @@ def _small_dataset(root: Path, n_clips: int = 3, seconds: float = 2.0) -> Path:
     from gbc_mj.samples import sample_clips
 
     clips = sample_clips()
-    names = sorted(clips)[:n_clips]
+    names = ["walk", "jump", "squat", "turn_left"][:n_clips]
     for k, name in enumerate(names):
         arrays = dict(clips[name])
         fps = float(arrays["mocap_framerate"])

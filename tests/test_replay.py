@@ -92,7 +92,7 @@ def test_threads_and_replay_many_identical(g1):
     assert many[1].num_frames == 200
 
 
-@pytest.mark.parametrize("lift", [0.03, -0.02, -0.3])
+@pytest.mark.parametrize("lift", [0.03, -0.02, -0.3, 0.3])
 def test_grounding_recovers_a_vertical_offset(g1, lift):
     m = _walkish(g1)
     base = replay(g1, m, ReplayConfig())

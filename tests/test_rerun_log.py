@@ -1,4 +1,4 @@
-"""Rerun recordings: written headless to tmp_path, checked with the ``rerun rrd`` CLI (verify + entity listing)."""
+"""Rerun recordings: written headless to tmp_path, checked with the ``rerun rrd`` CLI (verify, entities)."""
 
 from __future__ import annotations
 
@@ -95,7 +95,8 @@ def _replay(robot: SimpleNamespace) -> tuple[RobotMotion, ReplayResult]:
     floor_dist = foot_pos[:, :, 2] - 0.0
     contact_sim = floor_dist < 0.05
     c_frame = np.array([0, 0, 5, 5, 5, 30], np.int64)
-    c_pos = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0.1, -0.01], [0.2, -0.1, 0.0], [0.3, 0, -0.02], [1, 0, 0]])
+    c_pos = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0.1, -0.01], [0.2, -0.1, 0.0], [0.3, 0, -0.02],
+                      [1, 0, 0]])
     c_dist = np.array([0.001, 0.002, -0.01, 0.0005, -0.02, 0.003])
     c_foot = np.array([0, 1, 0, 1, -1, 0], np.int64)
     sc = np.zeros(T)
@@ -147,8 +148,8 @@ def _entities(path: Path) -> dict[str, str]:
 def clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SimpleNamespace]:
     robot = _robot()
     motion, replay = _replay(robot)
-    human = rl.align_human_to_robot(np.random.default_rng(0).normal(size=(T, 22, 3)) * 0.3, replay.body_pos_w[:, 1],
-                                    standing_root_height_m=0.6)
+    raw = np.random.default_rng(0).normal(size=(T, 22, 3)) * 0.3
+    human = rl.align_human_to_robot(raw, replay.body_pos_w[:, 1], standing_root_height_m=0.6)
     torques = np.tile([10.0, -20.0, 5.0, 1.0], (T, 1))
     path = tmp_path_factory.mktemp("rrd") / "sub" / "clip.rrd"
     out = rl.record_clip(path, robot, motion, replay, _report(), human, torques=torques)
@@ -180,8 +181,9 @@ def test_clip_recording_entities(clip: tuple[Path, SimpleNamespace]) -> None:
         assert "Transform3D:translation" in cols and "Transform3D:quaternion" in cols and f"rows={T}" in cols
     assert "/world/robot/imu" not in ents  # a body without geometry needs no transform
     assert "/world" in ents and "ViewCoordinates" in ents["/world"]
-    for ent in ("/world/human/joints", "/world/human/bones", "/world/contacts/sim", "/world/contacts/kinematic",
-                "/world/contacts/floor_points", "/world/penetration/floor", "/world/penetration/self",
+    for ent in ("/world/human/joints", "/world/human/bones", "/world/contacts/sim",
+                "/world/contacts/kinematic", "/world/contacts/floor_points", "/world/penetration/floor",
+                "/world/penetration/self",
                 "/report/summary", "/report/events", "/plots/root/height", "/plots/floor/min_floor_dist",
                 "/plots/keypoint_error_cm", "/plots/contacts/left_foot", "/plots/limit_ratios/max",
                 "/plots/limit_ratios/limit", "/plots/joint_vel/qd", "/plots/torque_ratio/joints"):
@@ -238,7 +240,8 @@ def test_quaternion_and_chains() -> None:
     strips = rl._chain_strips(pos, chains).reshape(3, 5, -1, 3)
     for k, c in enumerate(chains):
         np.testing.assert_array_equal(strips[:, k, :len(c)], pos[:, c])
-        np.testing.assert_array_equal(strips[:, k, len(c):], np.repeat(pos[:, c[-1:]], strips.shape[2] - len(c), 1))
+        pad = np.repeat(pos[:, c[-1:]], strips.shape[2] - len(c), 1)
+        np.testing.assert_array_equal(strips[:, k, len(c):], pad)
 
 
 def test_align_human_to_robot() -> None:
@@ -279,9 +282,11 @@ def test_report_markdown_lists_failed_first() -> None:
 def test_dataset_summary(tmp_path: Path) -> None:
     good = _report(passed=True)
     bad = _report(passed=False)
-    worse = ClipReport(clip="c/worst", verdict="rejected", reasons=("two checks",), frames=T, fps=50, robot="tiny",
+    worse = ClipReport(clip="c/worst", verdict="rejected", reasons=("two checks",), frames=T, fps=50,
+                       robot="tiny",
                        checks={**bad.checks, "flight": CheckResult("flight", 0.9, 0.3, False, 3, "s")})
-    failed = ClipReport(clip="c/broken", verdict="failed", reasons=("bad file",), frames=0, fps=50, robot="tiny")
+    failed = ClipReport(clip="c/broken", verdict="failed", reasons=("bad file",), frames=0, fps=50,
+                        robot="tiny")
     reports = [good, bad, worse, failed]
     assert rl.severity_order(reports) == [3, 2, 1, 0]
     md = rl.summary_markdown(reports)
@@ -303,7 +308,7 @@ def test_only_viz_imports_rerun(repo_root: Path) -> None:
     assert offenders == ["gbc_mj/viz/rerun_log.py"]
 
 
-# -- integration: the real robot, replay, GBC io and the view command ---------------------------------------------
+# -- integration: the real robot, replay, GBC io and the view command ----------------------------------------
 
 def _g1_clip(frames: int = 60) -> tuple[object, RobotMotion, ReplayResult]:
     pytest.importorskip("gbc_mj.sim.replay")
@@ -323,8 +328,8 @@ def _g1_clip(frames: int = 60) -> tuple[object, RobotMotion, ReplayResult]:
                          root_pos_w=root, root_quat_w=quat, human_pose_aa=pose, foot_names=robot.foot_names,
                          title="g1_sway")
     rep = replay(robot, motion, ReplayConfig())
-    motion = motion.replace(root_pos_w=root + [0.0, 0.0, rep.root_z_offset_m], foot_contact=rep.foot_contact_sim,
-                            foot_contact_sim=rep.foot_contact_sim)
+    motion = motion.replace(root_pos_w=root + [0.0, 0.0, rep.root_z_offset_m],
+                            foot_contact=rep.foot_contact_sim, foot_contact_sim=rep.foot_contact_sim)
     return robot, motion, rep
 
 
@@ -356,7 +361,8 @@ def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert args.handler(args) == 0
     _verify(out)
     ents = _entities(out)
-    for ent in ("/world/robot/pelvis", "/world/human/bones", "/plots/torque_ratio/joints", "/world/contacts/sim"):
+    for ent in ("/world/robot/pelvis", "/world/human/bones", "/plots/torque_ratio/joints",
+                "/world/contacts/sim"):
         assert ent in ents, ent
     copy = tmp_path / "copy.rrd"
     args = parser.parse_args(["view", str(out), "--save", str(copy)])

@@ -87,7 +87,9 @@ def models(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     write_leg(d / "legbot")
     (d / "legbot" / "robot.toml").write_text(FULL_TOML)
     write_leg(d / "other")
-    (d / "other" / "robot.toml").write_text('description = "leg.urdf"\n[[feet]]\nname = "l"\nbody = "left_ankle_link"\n')
+    (d / "other" / "robot.toml").write_text(
+        'description = "leg.urdf"\n[[feet]]\nname = "l"\nbody = "left_ankle_link"\n'
+    )
     monkeypatch.setenv("GBC_MJ_MODELS", str(d))
     monkeypatch.setenv("GBC_MJ_CACHE", str(tmp_path / "cache"))
     return d
@@ -100,10 +102,14 @@ def test_full_config_parsed(models: Path) -> None:
     assert spec.checkpoint == models / "legbot" / "legbot.pt"
     assert spec.packages == {"meshes_pkg": models / "legbot" / "assets"}
     assert spec.xacro_args == {"flag": "true"}
-    assert spec.feet == (FootSpec("left_foot", "left_ankle_link", ("left_sole",), (0.0, 0.0, -0.04)),
-                         FootSpec("right_foot", "right_ankle_link", (), None))
-    assert spec.mapping == (MappingEntry("Pelvis", "base_link"),
-                            MappingEntry("left_knee", "left_knee_link", (0.0, 0.01, 0.0), 2.0))
+    assert spec.feet == (
+        FootSpec("left_foot", "left_ankle_link", ("left_sole",), (0.0, 0.0, -0.04)),
+        FootSpec("right_foot", "right_ankle_link", (), None),
+    )
+    assert spec.mapping == (
+        MappingEntry("Pelvis", "base_link"),
+        MappingEntry("left_knee", "left_knee_link", (0.0, 0.01, 0.0), 2.0),
+    )
     assert spec.mirror_pairs == (("left_knee_joint", "right_knee_joint"),)
     assert spec.mirror_signs == {"left_ankle_joint": -1}
     assert spec.default_pose == {"left_knee_joint": 0.3}
@@ -118,27 +124,70 @@ def test_root_body_derived_when_absent(models: Path) -> None:
 
 _BAD = [
     ("toml", "name = ", r"robot\.toml: not valid TOML"),
-    ("unknown key", 'description = "leg.urdf"\nroot_body = "b"\nfeets = []', r"robot\.toml: key 'feets': unknown key"),
+    (
+        "unknown key",
+        'description = "leg.urdf"\nroot_body = "b"\nfeets = []',
+        r"robot\.toml: key 'feets': unknown key",
+    ),
     ("no description", 'root_body = "b"', r"robot\.toml: key 'description': is required"),
-    ("suffix", 'description = "leg.stl"\nroot_body = "b"', r"key 'description': leg\.stl: must end in \.urdf"),
-    ("name type", 'description = "leg.urdf"\nroot_body = "b"\nname = 3', r"key 'name': must be a non-empty string"),
-    ("foot key", 'description = "leg.urdf"\nroot_body = "b"\n[[feet]]\nname = "l"\nbody = "x"\nsite = 1',
-     r"key 'feet\[0\]\.site': unknown"),
-    ("foot body", 'description = "leg.urdf"\nroot_body = "b"\n[[feet]]\nname = "l"', r"key 'body': is required"),
-    ("site_pos", 'description = "leg.urdf"\nroot_body = "b"\n[[feet]]\nname = "l"\nbody = "x"\nsite_pos = [1, 2]',
-     r"key 'feet\[0\]\.site_pos': must be 3 finite numbers"),
-    ("foot dup", 'description = "leg.urdf"\nroot_body = "b"\n[[feet]]\nname = "l"\nbody = "x"\n[[feet]]\nname = "l"\n'
-                 'body = "y"', r"key 'feet': foot names must be unique"),
-    ("human", 'description = "leg.urdf"\nroot_body = "b"\n[[mapping]]\nhuman = "Tail"\nrobot = "b"',
-     r"key 'mapping\[0\]\.human': unknown human joint 'Tail'"),
-    ("root first", 'description = "leg.urdf"\nroot_body = "b"\n[[mapping]]\nhuman = "L_Knee"\nrobot = "b"',
-     r"key 'mapping\[0\]\.human': entry 0 must be the pelvis/root pair"),
-    ("weight", 'description = "leg.urdf"\nroot_body = "b"\n[[mapping]]\nhuman = "Pelvis"\nrobot = "b"\nweight = -1',
-     r"key 'mapping\[0\]\.weight': must be a finite number >= 0"),
-    ("signs", 'description = "leg.urdf"\nroot_body = "b"\n[mirror]\nsigns = { a = 2 }', r"key 'mirror\.signs'"),
+    (
+        "suffix",
+        'description = "leg.stl"\nroot_body = "b"',
+        r"key 'description': leg\.stl: must end in \.urdf",
+    ),
+    (
+        "name type",
+        'description = "leg.urdf"\nroot_body = "b"\nname = 3',
+        r"key 'name': must be a non-empty string",
+    ),
+    (
+        "foot key",
+        'description = "leg.urdf"\nroot_body = "b"\n[[feet]]\nname = "l"\nbody = "x"\nsite = 1',
+        r"key 'feet\[0\]\.site': unknown",
+    ),
+    (
+        "foot body",
+        'description = "leg.urdf"\nroot_body = "b"\n[[feet]]\nname = "l"',
+        r"key 'body': is required",
+    ),
+    (
+        "site_pos",
+        'description = "leg.urdf"\nroot_body = "b"\n[[feet]]\nname = "l"\nbody = "x"\nsite_pos = [1, 2]',
+        r"key 'feet\[0\]\.site_pos': must be 3 finite numbers",
+    ),
+    (
+        "foot dup",
+        'description = "leg.urdf"\nroot_body = "b"\n[[feet]]\nname = "l"\nbody = "x"\n[[feet]]\nname = "l"\n'
+        'body = "y"',
+        r"key 'feet': foot names must be unique",
+    ),
+    (
+        "human",
+        'description = "leg.urdf"\nroot_body = "b"\n[[mapping]]\nhuman = "Tail"\nrobot = "b"',
+        r"key 'mapping\[0\]\.human': unknown human joint 'Tail'",
+    ),
+    (
+        "root first",
+        'description = "leg.urdf"\nroot_body = "b"\n[[mapping]]\nhuman = "L_Knee"\nrobot = "b"',
+        r"key 'mapping\[0\]\.human': entry 0 must be the pelvis/root pair",
+    ),
+    (
+        "weight",
+        'description = "leg.urdf"\nroot_body = "b"\n[[mapping]]\nhuman = "Pelvis"\nrobot = "b"\nweight = -1',
+        r"key 'mapping\[0\]\.weight': must be a finite number >= 0",
+    ),
+    (
+        "signs",
+        'description = "leg.urdf"\nroot_body = "b"\n[mirror]\nsigns = { a = 2 }',
+        r"key 'mirror\.signs'",
+    ),
     ("pairs", 'description = "leg.urdf"\nroot_body = "b"\n[mirror]\npairs = [["a"]]', r"key 'mirror\.pairs'"),
     ("pose", 'description = "leg.urdf"\nroot_body = "b"\n[default_pose]\na = "x"', r"key 'default_pose'"),
-    ("excl", 'description = "leg.urdf"\nroot_body = "b"\ncontact_exclusions = ["a"]', r"key 'contact_exclusions'"),
+    (
+        "excl",
+        'description = "leg.urdf"\nroot_body = "b"\ncontact_exclusions = ["a"]',
+        r"key 'contact_exclusions'",
+    ),
 ]
 
 
@@ -169,13 +218,20 @@ def test_resolve_robot_variants(models: Path, tmp_path: Path) -> None:
     leg = write_leg(tmp_path / "loose")
     derived = resolve_robot(str(leg))
     assert derived.name == "leg" and derived.root_body == "base_link"
-    assert [(f.name, f.body) for f in derived.feet] == [("left_foot", "left_ankle_link"),
-                                                         ("right_foot", "right_ankle_link")]
+    assert [(f.name, f.body) for f in derived.feet] == [
+        ("left_foot", "left_ankle_link"),
+        ("right_foot", "right_ankle_link"),
+    ]
     assert [(m.human, m.robot) for m in derived.mapping] == [
-        ("Pelvis", "base_link"), ("L_Knee", "left_knee_link"), ("L_Ankle", "left_ankle_link"),
-        ("R_Knee", "right_knee_link"), ("R_Ankle", "right_ankle_link")]
-    with_cfg = resolve_robot(leg, config=models / "legbot" / "robot.toml", packages={"extra": tmp_path},
-                             xacro_args={"k": "v"})
+        ("Pelvis", "base_link"),
+        ("L_Knee", "left_knee_link"),
+        ("L_Ankle", "left_ankle_link"),
+        ("R_Knee", "right_knee_link"),
+        ("R_Ankle", "right_ankle_link"),
+    ]
+    with_cfg = resolve_robot(
+        leg, config=models / "legbot" / "robot.toml", packages={"extra": tmp_path}, xacro_args={"k": "v"}
+    )
     assert with_cfg.source == leg.resolve() and with_cfg.name == "legbot"  # SRC wins over the config's file
     assert with_cfg.packages["extra"] == tmp_path and with_cfg.xacro_args == {"flag": "true", "k": "v"}
     by_name = resolve_robot("legbot", config=models / "other" / "robot.toml")
@@ -192,19 +248,34 @@ def test_default_robot_is_builtin() -> None:
     assert resolve_robot().name == DEFAULT_ROBOT
 
 
-@pytest.mark.parametrize(("name", "tokens", "side"), [
-    ("left_hip_yaw_joint", ["left", "hip", "yaw", "joint"], "L"), ("r_ank_roll", ["r", "ank", "roll"], "R"),
-    ("LHipPitch", ["l", "hip", "pitch"], "L"), ("waist_yaw_joint", ["waist", "yaw", "joint"], None),
-    ("RShoulderRoll", ["r", "shoulder", "roll"], "R"), ("torso", ["torso"], None),
-])
+@pytest.mark.parametrize(
+    ("name", "tokens", "side"),
+    [
+        ("left_hip_yaw_joint", ["left", "hip", "yaw", "joint"], "L"),
+        ("r_ank_roll", ["r", "ank", "roll"], "R"),
+        ("LHipPitch", ["l", "hip", "pitch"], "L"),
+        ("waist_yaw_joint", ["waist", "yaw", "joint"], None),
+        ("RShoulderRoll", ["r", "shoulder", "roll"], "R"),
+        ("torso", ["torso"], None),
+    ],
+)
 def test_name_rules(name: str, tokens: list[str], side: str | None) -> None:
     assert name_tokens(name) == tokens and side_of(name) == side
 
 
-@pytest.mark.parametrize(("name", "partner"), [
-    ("left_knee", "right_knee"), ("hip_l", "hip_r"), ("LHip", "RHip"), ("Left_Arm", "Right_Arm"),
-    ("l_el", "r_el"), ("waist", "waist"), ("leg_left_1", "leg_right_1"), ("roll", "roll"),
-])
+@pytest.mark.parametrize(
+    ("name", "partner"),
+    [
+        ("left_knee", "right_knee"),
+        ("hip_l", "hip_r"),
+        ("LHip", "RHip"),
+        ("Left_Arm", "Right_Arm"),
+        ("l_el", "r_el"),
+        ("waist", "waist"),
+        ("leg_left_1", "leg_right_1"),
+        ("roll", "roll"),
+    ],
+)
 def test_mirror_name(name: str, partner: str) -> None:
     pool = {"right_knee", "hip_r", "RHip", "Right_Arm", "r_el", "waist", "leg_right_1", "roll"}
     assert mirror_name(name, pool | {name}) == partner
@@ -238,13 +309,28 @@ def test_cli_info_and_compile(models: Path, tmp_path: Path, run_cli) -> None:  #
     code, out, _ = run_cli("robot", "info", "legbot", "--json")
     assert code == 0
     info = json.loads(out)
-    assert {"name", "mjcf", "nq", "nv", "dof_names", "joint_limits", "velocity_limits", "effort_limits", "feet",
-            "mass_kg", "standing_root_height_m"} <= set(info)
+    assert {
+        "name",
+        "mjcf",
+        "nq",
+        "nv",
+        "dof_names",
+        "joint_limits",
+        "velocity_limits",
+        "effort_limits",
+        "feet",
+        "mass_kg",
+        "standing_root_height_m",
+    } <= set(info)
     assert info["nq"] == 11 and info["feet"] == ["left_foot", "right_foot"]
-    assert info["velocity_limits"]["left_knee_joint"] == 10.0 and info["effort_limits"]["left_ankle_joint"] == 20.0
+    assert (
+        info["velocity_limits"]["left_knee_joint"] == 10.0
+        and info["effort_limits"]["left_ankle_joint"] == 20.0
+    )
     leg = write_leg(tmp_path / "loose")
-    code, out, _ = run_cli("robot", "compile", str(leg), "--out", str(tmp_path / "out"), "--json",
-                           "--package", f"x={tmp_path}")
+    code, out, _ = run_cli(
+        "robot", "compile", str(leg), "--out", str(tmp_path / "out"), "--json", "--package", f"x={tmp_path}"
+    )
     assert code == 0
     xml = tmp_path / "out" / "leg.xml"
     assert json.loads(out)["mjcf"] == str(xml)
@@ -254,12 +340,15 @@ def test_cli_info_and_compile(models: Path, tmp_path: Path, run_cli) -> None:  #
     assert code == 0 and "4 dof" in out
 
 
-@pytest.mark.parametrize(("argv", "match"), [
-    (("robot", "info", "nobot"), r"unknown robot 'nobot'"),
-    (("robot", "info", "/nonexistent/x.urdf"), r"x\.urdf: robot description not found"),
-    (("robot", "info", "legbot", "--package", "novalue"), r"expected NAME=VALUE"),
-    (("robot", "compile", "legbot"), r"--out"),
-])
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (("robot", "info", "nobot"), r"unknown robot 'nobot'"),
+        (("robot", "info", "/nonexistent/x.urdf"), r"x\.urdf: robot description not found"),
+        (("robot", "info", "legbot", "--package", "novalue"), r"expected NAME=VALUE"),
+        (("robot", "compile", "legbot"), r"--out"),
+    ],
+)
 def test_cli_errors(models: Path, run_cli, argv: tuple[str, ...], match: str) -> None:  # type: ignore[no-untyped-def]
     import re
 

@@ -71,8 +71,14 @@ def test_find_across_packages(packages: dict[str, Path]) -> None:
     text = xacro_to_urdf(_entry(packages), packages={"leg_pkg": packages["leg_pkg"]})
     root = ET.fromstring(text)
     assert root.get("name") == "twoleg"
-    assert sorted(lk.get("name") for lk in root.findall("link")) == ["base", "left_foot", "left_shin", "marker",
-                                                                     "right_foot", "right_shin"]
+    assert sorted(lk.get("name") for lk in root.findall("link")) == [
+        "base",
+        "left_foot",
+        "left_shin",
+        "marker",
+        "right_foot",
+        "right_shin",
+    ]
     meshes = [m.get("filename") for m in root.iter("mesh")]
     # $(find) points into the real package (not the temporary mirror); package:// passes through untouched.
     assert str(packages["leg_pkg"] / "meshes" / "left.stl") in meshes
@@ -81,8 +87,11 @@ def test_find_across_packages(packages: dict[str, Path]) -> None:
 
 
 def test_args(packages: dict[str, Path]) -> None:
-    text = xacro_to_urdf(_entry(packages), packages={"leg_pkg": packages["leg_pkg"]},
-                         args={"prefix": "p_", "leg_length": "0.55"})
+    text = xacro_to_urdf(
+        _entry(packages),
+        packages={"leg_pkg": packages["leg_pkg"]},
+        args={"prefix": "p_", "leg_length": "0.55"},
+    )
     root = ET.fromstring(text)
     assert "p_marker" in [lk.get("name") for lk in root.findall("link")]
     ankle = next(j for j in root.findall("joint") if j.get("name") == "left_ankle_joint")
@@ -93,7 +102,8 @@ def test_own_package_found_by_package_xml(packages: dict[str, Path]) -> None:
     assert own_package(_entry(packages)) == ("robot_pkg", packages["robot_pkg"])
     # robot_pkg's own $(find robot_pkg) works with no map at all.
     (packages["robot_pkg"] / "urdf" / "self.urdf.xacro").write_text(
-        f'<robot {_NS} name="s"><xacro:include filename="$(find robot_pkg)/urdf/inc.xacro"/></robot>')
+        f'<robot {_NS} name="s"><xacro:include filename="$(find robot_pkg)/urdf/inc.xacro"/></robot>'
+    )
     (packages["robot_pkg"] / "urdf" / "inc.xacro").write_text(f'<robot {_NS}><link name="only"/></robot>')
     text = xacro_to_urdf(packages["robot_pkg"] / "urdf" / "self.urdf.xacro")
     assert [lk.get("name") for lk in ET.fromstring(text).findall("link")] == ["only"]
@@ -101,23 +111,39 @@ def test_own_package_found_by_package_xml(packages: dict[str, Path]) -> None:
 
 def test_plain_xacro_without_find(tmp_path: Path) -> None:
     p = tmp_path / "plain.xacro"
-    p.write_text(f'<robot {_NS} name="p"><xacro:property name="n" value="3"/><link name="l${{n*2}}"/></robot>')
+    p.write_text(
+        f'<robot {_NS} name="p"><xacro:property name="n" value="3"/><link name="l${{n*2}}"/></robot>'
+    )
     assert ET.fromstring(xacro_to_urdf(p)).find("link").get("name") == "l6"  # type: ignore[union-attr]
 
 
 def test_missing_package(packages: dict[str, Path]) -> None:
-    with pytest.raises(CompileError, match=r"robot\.urdf\.xacro: xacro \$\(find leg_pkg\): package not mapped; "
-                                           r"pass --package leg_pkg=DIR"):
+    with pytest.raises(
+        CompileError,
+        match=r"robot\.urdf\.xacro: xacro \$\(find leg_pkg\): package not mapped; "
+        r"pass --package leg_pkg=DIR",
+    ):
         xacro_to_urdf(_entry(packages))
 
 
-@pytest.mark.parametrize(("label", "body", "match"), [
-    ("missing arg", '<link name="$(arg nope)"/>', r"bad\.xacro: xacro: Undefined substitution argument nope; "
-                                                  r"pass it with --xacro-arg"),
-    ("missing include", '<xacro:include filename="gone.xacro"/>', r"bad\.xacro: xacro failed: .*gone\.xacro"),
-    ("bad expression", '<link name="${1/0}"/>', r"bad\.xacro: xacro failed"),
-    ("malformed", "<link name='a'>", r"bad\.xacro: xacro failed"),
-])
+@pytest.mark.parametrize(
+    ("label", "body", "match"),
+    [
+        (
+            "missing arg",
+            '<link name="$(arg nope)"/>',
+            r"bad\.xacro: xacro: Undefined substitution argument nope; "
+            r"pass it with --xacro-arg",
+        ),
+        (
+            "missing include",
+            '<xacro:include filename="gone.xacro"/>',
+            r"bad\.xacro: xacro failed: .*gone\.xacro",
+        ),
+        ("bad expression", '<link name="${1/0}"/>', r"bad\.xacro: xacro failed"),
+        ("malformed", "<link name='a'>", r"bad\.xacro: xacro failed"),
+    ],
+)
 def test_xacro_errors(tmp_path: Path, label: str, body: str, match: str) -> None:
     p = tmp_path / "bad.xacro"
     p.write_text(f'<robot {_NS} name="b">{body}</robot>')
@@ -133,18 +159,29 @@ def test_missing_file(tmp_path: Path) -> None:
 def test_xacro_leg_compiles_and_arg_changes_height(packages: dict[str, Path], tmp_path: Path) -> None:
     def spec(length: float) -> RobotSpec:
         return RobotSpec(
-            name="twoleg", source=_entry(packages), root_body="base",
-            feet=(FootSpec("left_foot", "left_foot", ("left_sole",)), FootSpec("right_foot", "right_foot",
-                                                                              ("right_sole",))),
-            mapping=(MappingEntry("Pelvis", "base"),), packages={"leg_pkg": packages["leg_pkg"]},
-            xacro_args={"leg_length": str(length)})
+            name="twoleg",
+            source=_entry(packages),
+            root_body="base",
+            feet=(
+                FootSpec("left_foot", "left_foot", ("left_sole",)),
+                FootSpec("right_foot", "right_foot", ("right_sole",)),
+            ),
+            mapping=(MappingEntry("Pelvis", "base"),),
+            packages={"leg_pkg": packages["leg_pkg"]},
+            xacro_args={"leg_length": str(length)},
+        )
 
     a = compile_robot(spec(0.4), cache_dir=tmp_path / "c")
     b = compile_robot(spec(0.5), cache_dir=tmp_path / "c")
     assert a.model_hash != b.model_hash
     assert a.standing_root_height_m == pytest.approx(0.4 + 0.04, abs=1e-9)
     assert b.standing_root_height_m - a.standing_root_height_m == pytest.approx(0.1, abs=1e-9)
-    assert a.dof_names == ("left_hip_pitch_joint", "left_ankle_joint", "right_hip_pitch_joint", "right_ankle_joint")
+    assert a.dof_names == (
+        "left_hip_pitch_joint",
+        "left_ankle_joint",
+        "right_hip_pitch_joint",
+        "right_ankle_joint",
+    )
 
 
 def test_op3_xacro_to_urdf(shared_dir: Path) -> None:
@@ -157,3 +194,26 @@ def test_op3_xacro_to_urdf(shared_dir: Path) -> None:
     assert "package://op3_description/meshes/body.stl" in meshes
     text = xacro_to_urdf(src, packages={"op3_description": src.parents[1]})  # explicit map: same result
     assert len(ET.fromstring(text).findall("link")) == 23
+
+
+def test_disk_cache_follows_included_files(
+    packages: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+
+    from gbc_mj.sim import xacro as xmod
+
+    pk = {"leg_pkg": packages["leg_pkg"]}
+    cache = tmp_path / "xc"
+    first = xacro_to_urdf(_entry(packages), packages=pk, cache_dir=cache)
+    assert len(list(cache.glob("*.json"))) == 1
+    xmod._expand_cached.cache_clear()
+    monkeypatch.setattr(xmod, "_expand", lambda *a: (_ for _ in ()).throw(AssertionError("re-expanded")))
+    assert xacro_to_urdf(_entry(packages), packages=pk, cache_dir=cache) == first  # disk hit, no xacro run
+    monkeypatch.undo()
+    parts = packages["robot_pkg"] / "urdf" / "parts.xacro"  # an included file changes: the entry is stale
+    parts.write_text(parts.read_text().replace('size="0.1 0.3 0.1"', 'size="0.1 0.3 0.2"'))
+    os.utime(parts, ns=(parts.stat().st_atime_ns, parts.stat().st_mtime_ns + 10**9))
+    second = xacro_to_urdf(_entry(packages), packages=pk, cache_dir=cache)
+    assert 'size="0.1 0.3 0.2"' in second and second != first
+    assert xacro_to_urdf(_entry(packages), packages=pk) == second  # the in-process memo sees it too

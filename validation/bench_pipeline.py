@@ -30,21 +30,23 @@ AMASS_HOURS = 40.0  # AMASS: ~11,000 clips, ~40 h (AMASS paper / project brief)
 
 
 def make_dataset(root: Path, hours: float, seed: int = 0) -> tuple[int, float]:
-    """Write clips until their total duration reaches ``hours``; returns (clips, seconds)."""
-    from gbc_mj.samples import generate_clip, sample_names
+    """Write varied procedural clips until their total duration reaches ``hours``; returns (clips, seconds)."""
+    from gbc_mj.samples import DEFAULT_SPECS, sample_clips, varied_specs
 
-    rng = np.random.default_rng(seed)
     total = 0.0
     n = 0
-    names = sample_names()
+    batch = 0
     while total < hours * 3600.0:
-        name = names[n % len(names)]
-        arrays = generate_clip(name, rng=rng)
-        sub = root / f"BENCH{n % 7}" / f"subject{n % 13:02d}"
-        sub.mkdir(parents=True, exist_ok=True)
-        np.savez(sub / f"{name}_{n:05d}_poses.npz", **arrays)
-        total += (arrays["poses"].shape[0] - 1) / float(arrays["mocap_framerate"])
-        n += 1
+        specs = DEFAULT_SPECS if batch == 0 else varied_specs(24, seed=seed + batch)
+        for name, arrays in sample_clips(seed=seed + batch, specs=specs).items():
+            sub = root / f"BENCH{n % 7}" / f"subject{n % 13:02d}"
+            sub.mkdir(parents=True, exist_ok=True)
+            np.savez(sub / f"{name}_{n:05d}_poses.npz", **arrays)
+            total += (arrays["poses"].shape[0] - 1) / float(arrays["mocap_framerate"])
+            n += 1
+            if total >= hours * 3600.0:
+                break
+        batch += 1
     return n, total
 
 

@@ -1,8 +1,8 @@
 """Benchmark: Rerun recording cost per clip, against that clip's conversion time, and file size per minute.
 
-For every built-in sample clip (``gbc_mj.samples``, 50 fps): convert it (load + retarget + post-process + replay +
-contacts + loop + checks, through ``gbc_mj.pipeline.ClipProcessor.process``; when a stage's module is missing
-the script falls back to the stages that exist and says which ran), then record it with
+For every built-in sample clip (``gbc_mj.samples``, 50 fps): convert it (load + retarget + post-process +
+replay + contacts + loop + checks, through ``gbc_mj.pipeline.ClipProcessor.process``; when a stage's module is
+missing the script falls back to the stages that exist and says which ran), then record it with
 ``gbc_mj.viz.rerun_log.record_clip`` exactly as ``convert --rerun`` does, plus the human skeleton (human FK,
 scaling and alignment counted as recording time) and inverse-dynamics torques (computed outside the timing,
 as the torque check has them). Reports, per clip and as medians: recording time / conversion time (target
@@ -82,8 +82,8 @@ def _convert_partial(robot_name: str, path: Path, method: str) -> tuple[Any, ...
     try:
         from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
 
-        motion = motion.replace(foot_contact=kinematic_contacts(rep.foot_pos_w, rep.foot_floor_dist, motion.dt,
-                                                                ContactConfig()))
+        contacts = kinematic_contacts(rep.foot_pos_w, rep.foot_floor_dist, motion.dt, ContactConfig())
+        motion = motion.replace(foot_contact=contacts)
         stages.append("contacts")
     except ImportError:
         pass
@@ -105,7 +105,8 @@ def _method(robot_name: str) -> str:
         from gbc_mj.robots import resolve_robot
         from gbc_mj.sim.compile import compile_robot
 
-        return "network" if Path(default_checkpoint(compile_robot(resolve_robot(robot_name)))).is_file() else "ik"
+        ckpt = Path(default_checkpoint(compile_robot(resolve_robot(robot_name))))
+        return "network" if ckpt.is_file() else "ik"
     except Exception:  # no checkpoint machinery yet: the IK reference retargeter
         return "ik"
 
@@ -132,8 +133,9 @@ def _torques(robot: Any, rep: Any) -> np.ndarray | None:
     try:
         from gbc_mj.sim.dynamics import inverse_dynamics
 
-        return inverse_dynamics(robot, rep.qpos, rep.dt, body_pos_w=rep.body_pos_w, body_quat_w=rep.body_quat_w,
-                                support=rep.foot_contact_sim, foot_pos_w=rep.foot_pos_w).joint_torque
+        return inverse_dynamics(robot, rep.qpos, rep.dt, body_pos_w=rep.body_pos_w,
+                                body_quat_w=rep.body_quat_w, support=rep.foot_contact_sim,
+                                foot_pos_w=rep.foot_pos_w).joint_torque
     except Exception:  # torque plots are optional in a recording
         return None
 
@@ -153,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         clips = write_samples(tmp_path / "in")
         for path in clips:
             try:
-                robot, human, motion, rep, report, conv_s, stages = _convert_full(args.robot, path, tmp_path / "out",
+                out_dir = tmp_path / "out"
+                robot, human, motion, rep, report, conv_s, stages = _convert_full(args.robot, path, out_dir,
                                                                                  method)
                 stages = [s for s in stages if s != "rerun"]
             except ImportError as exc:
@@ -169,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
                          "conversion_s": round(conv_s, 4), "recording_s": round(rec_s, 4),
                          "ratio": round(rec_s / conv_s, 4), "size_mb": round(size / 1e6, 4),
                          "mb_per_min": round(size / 1e6 / minutes, 3), "stages": stages,
-                         "verdict": None if report is None else report.verdict, "torques": torques is not None})
+                         "verdict": None if report is None else report.verdict,
+                         "torques": torques is not None})
     ratios = [r["ratio"] for r in rows]
     summary = {
         "robot": args.robot, "retarget_method": method, "pipeline": pipeline_mode, "clips": len(rows),
@@ -183,16 +187,18 @@ def main(argv: list[str] | None = None) -> int:
         "note": "measured on a busy shared machine (2 cores, several engineers); ratios from the same run",
     }
     REPORTS.mkdir(parents=True, exist_ok=True)
-    (REPORTS / "bench_rerun.json").write_text(json.dumps({"summary": summary, "clips": rows}, indent=2) + "\n")
+    report_json = json.dumps({"summary": summary, "clips": rows}, indent=2) + "\n"
+    (REPORTS / "bench_rerun.json").write_text(report_json)
     lines = [
         "# Rerun recording benchmark", "",
         f"Robot `{args.robot}`, retarget `{method}`, pipeline: {pipeline_mode}. {summary['note']}.", "",
-        "Conversion = load + retarget + post-process + replay + contacts + loop + checks (the stages listed per "
-        "clip). Recording = human FK/alignment + `record_clip` (geometry, transforms, skeleton, contacts, "
-        "penetrations, time series, report, blueprint) to an `.rrd`; median of "
+        "Conversion = load + retarget + post-process + replay + contacts + loop + checks (the stages "
+        "listed per clip). Recording = human FK/alignment + `record_clip` (geometry, transforms, skeleton, "
+        "contacts, penetrations, time series, report, blueprint) to an `.rrd`; median of "
         f"{args.repeat} runs. Torques from inverse dynamics are passed in (computed outside the timing).", "",
-        f"- median recording / conversion ratio: **{summary['median_ratio']:.3f}** (max {summary['max_ratio']:.3f};"
-        f" target <= {TARGET_RATIO}; {summary['clips_within_target']}/{len(rows)} clips within target)",
+        f"- median recording / conversion ratio: **{summary['median_ratio']:.3f}** "
+        f"(max {summary['max_ratio']:.3f}; target <= {TARGET_RATIO}; "
+        f"{summary['clips_within_target']}/{len(rows)} clips within target)",
         f"- median recording time: {summary['median_recording_s']:.3f} s; median conversion time: "
         f"{summary['median_conversion_s']:.3f} s",
         f"- file size per minute of motion: median **{summary['median_mb_per_min']:.2f} MB/min** "

@@ -16,13 +16,31 @@ def _kv(text: str) -> tuple[str, str]:
 
 
 def _add_source_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("src", metavar="SRC", help="built-in robot name, or a .urdf / .urdf.xacro / .xacro / .xml file")
-    p.add_argument("--package", action="append", type=_kv, default=[], metavar="NAME=DIR",
-                   help="resolve package://NAME/ and $(find NAME) to DIR (repeatable)")
-    p.add_argument("--xacro-arg", action="append", type=_kv, default=[], metavar="K=V",
-                   help="xacro argument (repeatable)")
-    p.add_argument("--config", default=None, metavar="FILE",
-                   help="robot config (robot.toml schema: mapping table, feet, mirror rules)")
+    p.add_argument(
+        "src", metavar="SRC", help="built-in robot name, or a .urdf / .urdf.xacro / .xacro / .xml file"
+    )
+    p.add_argument(
+        "--package",
+        action="append",
+        type=_kv,
+        default=[],
+        metavar="NAME=DIR",
+        help="resolve package://NAME/ and $(find NAME) to DIR (repeatable)",
+    )
+    p.add_argument(
+        "--xacro-arg",
+        action="append",
+        type=_kv,
+        default=[],
+        metavar="K=V",
+        help="xacro argument (repeatable)",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="robot config (robot.toml schema: mapping table, feet, mirror rules)",
+    )
     p.add_argument("--keep-visual", action="store_true", help="keep visual geoms (their meshes must exist)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
@@ -46,8 +64,9 @@ def _compiled(args: argparse.Namespace) -> Any:
     from gbc_mj.robots import resolve_robot
     from gbc_mj.sim.compile import compile_robot
 
-    spec = resolve_robot(args.src, packages=dict(args.package), xacro_args=dict(args.xacro_arg),
-                         config=args.config)
+    spec = resolve_robot(
+        args.src, packages=dict(args.package), xacro_args=dict(args.xacro_arg), config=args.config
+    )
     return compile_robot(spec, keep_visual=args.keep_visual)
 
 
@@ -58,7 +77,12 @@ def _list(args: argparse.Namespace) -> int:
 
     rows = []
     for name in list_robots():
-        row: dict[str, Any] = {"name": name, "dof_count": None, "source": None, "default": name == DEFAULT_ROBOT}
+        row: dict[str, Any] = {
+            "name": name,
+            "dof_count": None,
+            "source": None,
+            "default": name == DEFAULT_ROBOT,
+        }
         try:
             spec = get_robot(name)
             try:
@@ -69,9 +93,12 @@ def _list(args: argparse.Namespace) -> int:
         except GbcError as exc:
             row["error"] = " ".join(str(exc).split())
         rows.append(row)
-    lines = [f"{r['name']:<12} {r['dof_count'] if r['dof_count'] is not None else '?':>4} dof  {r['source']}"
-             + ("  (default)" if r["default"] else "") + (f"  ERROR: {r['error']}" if "error" in r else "")
-             for r in rows]
+    lines = [
+        f"{r['name']:<12} {r['dof_count'] if r['dof_count'] is not None else '?':>4} dof  {r['source']}"
+        + ("  (default)" if r["default"] else "")
+        + (f"  ERROR: {r['error']}" if "error" in r else "")
+        for r in rows
+    ]
     emit(args, {"robots": rows, "default": DEFAULT_ROBOT}, "\n".join(lines) or "no built-in robots")
     return 0
 
@@ -81,11 +108,16 @@ def _info(args: argparse.Namespace) -> int:
 
     robot = _compiled(args)
     info = robot.info_json()
-    human = (f"{info['name']}: {len(info['dof_names'])} dof (nq {info['nq']}, nv {info['nv']}), "
-             f"mass {info['mass_kg']:.2f} kg, standing root height {info['standing_root_height_m']:.4f} m, "
-             f"feet {', '.join(info['feet']) or 'none'}\nmjcf: {info['mjcf']}\n"
-             + "\n".join(f"  {n:<32} [{lo:+.3f}, {hi:+.3f}]" for n, (lo, hi) in info["joint_limits"].items()
-                         if lo is not None and hi is not None))
+    human = (
+        f"{info['name']}: {len(info['dof_names'])} dof (nq {info['nq']}, nv {info['nv']}), "
+        f"mass {info['mass_kg']:.2f} kg, standing root height {info['standing_root_height_m']:.4f} m, "
+        f"feet {', '.join(info['feet']) or 'none'}\nmjcf: {info['mjcf']}\n"
+        + "\n".join(
+            f"  {n:<32} [{lo:+.3f}, {hi:+.3f}]"
+            for n, (lo, hi) in info["joint_limits"].items()
+            if lo is not None and hi is not None
+        )
+    )
     emit(args, info, human)
     return 0
 
@@ -101,8 +133,12 @@ def _compile(args: argparse.Namespace) -> int:
         raise _OutError(f"{args.out}: cannot write the MJCF: {exc.strerror}") from None
     info = robot.info_json()
     info["mjcf"] = str(out.resolve())
-    emit(args, info, f"wrote {out} ({len(info['dof_names'])} dof, standing root height "
-                     f"{info['standing_root_height_m']:.4f} m)")
+    emit(
+        args,
+        info,
+        f"wrote {out} ({len(info['dof_names'])} dof, standing root height "
+        f"{info['standing_root_height_m']:.4f} m)",
+    )
     return 0
 
 

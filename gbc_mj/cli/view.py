@@ -1,9 +1,10 @@
-"""``gbc-mj view PATH [--robot R] [--save OUT.rrd]``: open (or save) a Rerun recording of a GBC file or an .rrd.
+"""``gbc-mj view PATH [--robot R] [--save OUT.rrd]``: open or save a Rerun recording of a GBC file or .rrd.
 
 A GBC ``.pkl`` is replayed in MuJoCo on its robot, checked, and recorded (robot, human skeleton, contacts,
-penetrations, timelines, verdict). An ``.rrd`` is opened as it is. With ``--save`` nothing is opened (headless
-use): the recording is written to OUT (an ``.rrd`` input is copied there). Without ``--save`` the recording goes
-to a temporary file and the Rerun viewer (the ``rerun`` executable of rerun-sdk) is spawned on it.
+penetrations, timelines, verdict). An ``.rrd`` is opened as it is. With ``--save`` nothing is opened
+(headless use): the recording is written to OUT (an ``.rrd`` input is copied there). Without ``--save`` the
+recording goes to a temporary file and the Rerun viewer (the ``rerun`` executable of rerun-sdk) is spawned
+on it.
 """
 
 from __future__ import annotations
@@ -30,11 +31,13 @@ _RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("view", help="open or save a Rerun recording of a GBC .pkl or an .rrd", description=__doc__)
+    p = sub.add_parser("view", help="open or save a Rerun recording of a GBC .pkl or an .rrd",
+                       description=__doc__)
     p.add_argument("path", metavar="PATH", help="a GBC .pkl file or a Rerun .rrd recording")
     p.add_argument("--robot", default=None,
                    help="robot name or description file (default: the robot named in the .pkl)")
-    p.add_argument("--save", default=None, metavar="OUT.rrd", help="write the recording here; never open a viewer")
+    p.add_argument("--save", default=None, metavar="OUT.rrd",
+                   help="write the recording here; never open a viewer")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_robot_options(p)
     p.set_defaults(handler=run)
@@ -80,12 +83,13 @@ def spawn_viewer(path: Path) -> int:
     try:
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)  # noqa: S603 (a fixed program + a path)
     except OSError as exc:
-        raise GbcError(f"cannot start the Rerun viewer ({cmd[0]}): {exc}; use --save OUT.rrd instead") from None
+        raise GbcError(f"cannot start the Rerun viewer ({cmd[0]}): {exc}; "
+                       "use --save OUT.rrd instead") from None
     return proc.pid
 
 
 def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]:
-    """Load a GBC file, replay and check it on its robot, and record it to ``out``. Returns a small summary."""
+    """Load a GBC file, replay and check it on its robot, record it to ``out``; returns a small summary."""
     from gbc_mj.io.gbc import gbc_to_motion, load_gbc
     from gbc_mj.robots import resolve_robot
     from gbc_mj.sim.compile import compile_robot
@@ -124,19 +128,20 @@ def _evaluate(robot: Any, motion: Any, rep: Any) -> Any:
 
 
 def _torques(robot: Any, rep: Any) -> np.ndarray | None:
-    """Inverse-dynamics joint torques (T, N) [N·m] with the weight carried by the feet in contact, or None."""
+    """Inverse-dynamics joint torques (T, N) [N·m], the weight carried by the feet in contact; or None."""
     from gbc_mj.sim.dynamics import inverse_dynamics
 
     try:
-        return inverse_dynamics(robot, rep.qpos, rep.dt, body_pos_w=rep.body_pos_w, body_quat_w=rep.body_quat_w,
-                                support=rep.foot_contact_sim, foot_pos_w=rep.foot_pos_w).joint_torque
+        return inverse_dynamics(robot, rep.qpos, rep.dt, body_pos_w=rep.body_pos_w,
+                                body_quat_w=rep.body_quat_w, support=rep.foot_contact_sim,
+                                foot_pos_w=rep.foot_pos_w).joint_torque
     except (GbcError, ValueError) as exc:  # a recording without torque plots is still worth having
         _LOG.warning("torques unavailable: %s", exc)
         return None
 
 
 def _human_positions(motion: Any, robot: Any, rep: Any) -> np.ndarray:
-    """The file's human pose (``poses``) as a skeleton over the robot: scaled to its size, on its root path."""
+    """The file's human pose (``poses``) as a skeleton over the robot: scaled to it, on its root path."""
     from gbc_mj.human.fk import human_fk
     from gbc_mj.human.skeleton import builtin_skeleton
     from gbc_mj.viz.rerun_log import align_human_to_robot, heading_offset

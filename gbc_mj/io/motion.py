@@ -30,14 +30,27 @@ class MotionConfig:
     bvh: BvhConfig = field(default_factory=BvhConfig)
 
 
+def _as_config(cfg: MotionConfig | AmassConfig | BvhConfig | None) -> MotionConfig:
+    if isinstance(cfg, AmassConfig):
+        return MotionConfig(amass=cfg)
+    if isinstance(cfg, BvhConfig):
+        return MotionConfig(bvh=cfg)
+    return cfg or MotionConfig()
+
+
 def load_motion(path: str | os.PathLike[str], target_fps: float | None = 50.0,
-                cfg: MotionConfig | None = None) -> HumanMotion:
+                cfg: MotionConfig | AmassConfig | BvhConfig | None = None) -> HumanMotion:
     """Load ``.npz`` (AMASS layout) or ``.bvh`` as a HumanMotion resampled to ``target_fps`` [Hz].
+
+    Args:
+        path: the motion file.
+        target_fps: output rate [Hz]; None keeps the source rate.
+        cfg: a :class:`MotionConfig`, or just the :class:`AmassConfig` / :class:`BvhConfig` of one format.
 
     Raises:
         InvalidMotion: unknown suffix or bad content (the message names the file and the key).
     """
-    cfg = cfg or MotionConfig()
+    cfg = _as_config(cfg)
     p = Path(path)
     suf = p.suffix.lower()
     if suf == ".npz":
@@ -47,7 +60,8 @@ def load_motion(path: str | os.PathLike[str], target_fps: float | None = 50.0,
     raise InvalidMotion(f"{p}: unsupported motion file type {p.suffix!r}; valid: .npz (AMASS layout), .bvh")
 
 
-def motion_info(path: str | os.PathLike[str], cfg: MotionConfig | None = None) -> dict[str, Any]:
+def motion_info(path: str | os.PathLike[str], cfg: MotionConfig | AmassConfig | BvhConfig | None = None,
+                ) -> dict[str, Any]:
     """The contract's ``motion info --json`` keys for one file, at its source rate.
 
     Returns:

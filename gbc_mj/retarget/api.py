@@ -73,8 +73,13 @@ def default_checkpoint(robot: Any) -> Path:
     return path
 
 
-def load_network(robot: Any, ckpt: str | Path | None = None) -> tuple[PoseTransformer, dict[str, Any]]:
-    """Load (cached by path + mtime) the network for ``robot``."""
+def load_network(robot: Any, ckpt: Any = None) -> tuple[PoseTransformer, dict[str, Any]]:
+    """The network for ``robot``: ``ckpt`` is a file (loaded, cached by path + mtime), None (the shipped one),
+    an already loaded ``(net, meta)`` pair from :func:`load_checkpoint`, or a bare PoseTransformer."""
+    if isinstance(ckpt, PoseTransformer):
+        return ckpt, {}
+    if isinstance(ckpt, tuple) and len(ckpt) == 2 and isinstance(ckpt[0], PoseTransformer):
+        return ckpt[0], dict(ckpt[1])
     path = Path(ckpt) if ckpt is not None else default_checkpoint(robot)
     try:
         mtime = path.stat().st_mtime
@@ -139,7 +144,7 @@ def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarra
 
 
 # --------------------------------------------------------------------------------------------------- main
-def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: str | Path | None = None,
+def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any = None,
              refine: bool = False, *, skeleton: Skeleton | None = None, ik_cfg: IKConfig = IKConfig()
              ) -> RobotMotion:
     """Retarget one clip.
@@ -148,7 +153,8 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: str
         robot: the ``CompiledRobot``.
         motion: the human clip (resampled).
         method: "network" (PoseTransformer) or "ik" (the IK reference).
-        ckpt: checkpoint file for "network"; None = the robot's shipped checkpoint.
+        ckpt: checkpoint file for "network"; None = the robot's shipped checkpoint; or a loaded
+            ``(net, meta)`` pair / PoseTransformer (see :func:`load_network`).
         refine: after the network, run the IK warm-started from its output.
         skeleton: rest skeleton when the clip carries none (built-in 1.70 m when None).
         ik_cfg: IK settings.
@@ -174,7 +180,8 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: str
     if method == "network":
         net, nmeta = load_network(robot, ckpt)
         raw = predict(net, motion.pose_body_aa.reshape(motion.num_frames, 63))
-        meta["checkpoint"] = str(ckpt) if ckpt is not None else str(default_checkpoint(robot))
+        meta["checkpoint"] = str(ckpt) if isinstance(ckpt, (str, Path)) else \
+            (str(default_checkpoint(robot)) if ckpt is None else "<in-memory>")
         meta["checkpoint_robot"] = nmeta.get("robot")
         q_init = raw
     if method == "ik" or refine:

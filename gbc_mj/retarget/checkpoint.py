@@ -46,7 +46,7 @@ def _versions() -> dict[str, str]:
 
     from gbc_mj import __version__ as gv
 
-    return {"gbc_mj": str(gv), "torch": torch.__version__, "mujoco": mujoco.__version__}
+    return {"gbc_mj": str(gv), "torch": str(torch.__version__), "mujoco": str(mujoco.__version__)}
 
 
 def make_meta(robot: Any, net_cfg: NetConfig, *, scale: float, trans_scale: float, skeleton_rest: np.ndarray,
@@ -82,8 +82,14 @@ def plain(x: Any) -> Any:
         return plain(x.tolist())
     if isinstance(x, np.generic):
         return x.item()
-    if isinstance(x, (str, int, float, bool)) or x is None:
+    if isinstance(x, bool) or x is None:
         return x
+    if isinstance(x, str):
+        return str(x)  # str subclasses (torch's TorchVersion) are not weights_only-safe
+    if isinstance(x, int):
+        return int(x)
+    if isinstance(x, float):
+        return float(x)
     return str(x)
 
 

@@ -95,7 +95,7 @@ class TorchFK:
             keypoint_offsets = np.asarray(robot.mapping_offsets, dtype=np.float64)
         if keypoint_bodies is not None:
             kb = np.asarray(keypoint_bodies, dtype=np.int64)
-            ko = np.zeros((len(kb), 3)) if keypoint_offsets is None else np.asarray(keypoint_offsets, np.float64)
+            ko = np.zeros((len(kb), 3)) if keypoint_offsets is None else np.array(keypoint_offsets, np.float64)
             self.keypoint_bodies = torch.as_tensor(kb.copy())
             self.keypoint_offsets = torch.as_tensor(ko, dtype=dtype)
         else:

@@ -69,7 +69,8 @@ class TrainConfig:
     weight_decay: float = 0.01  # AdamW default (upstream)
     val_fraction: float = 0.2  # clips held out for validation
     augment_factor: float = 1.0  # augmented poses per real (and mirrored) training pose
-    augment_sigma: float = 0.2  # [rad] Gaussian perturbation of augmented poses
+    augment_sigma: float = 0.3  # [rad] Gaussian perturbation of augmented poses
+    augment_uniform_frac: float = 0.3  # fraction of augmented poses drawn uniformly within the human ranges
     mirror_data: bool = True  # add mirrored training frames (they are valid human poses)
     noise_sigma: float = 0.03  # [rad] input noise for robustness (upstream disturbance uses 0.1 on raw AMASS)
     noise_fraction: float = 0.25  # fraction of each batch that gets input noise
@@ -107,10 +108,21 @@ def mirror_human_pose(pose: np.ndarray | torch.Tensor) -> Any:
     return np.asarray(pose)[..., perm, :] * sign
 
 
-def augment_poses(base: np.ndarray, count: int, rng: np.random.Generator, sigma: float) -> np.ndarray:
-    """``count`` poses (count, 21, 3): random rows of ``base`` + N(0, σ²), clipped to :data:`HUMAN_POSE_RANGES`."""
+def augment_poses(base: np.ndarray, count: int, rng: np.random.Generator, sigma: float,
+                  uniform_frac: float = 0.0) -> np.ndarray:
+    """``count`` poses (count, 21, 3): random rows of ``base`` + N(0, σ²), clipped to :data:`HUMAN_POSE_RANGES`;
+    a ``uniform_frac`` share instead mixes, per joint, a real pose's rotation or a uniform draw within the ranges
+    (half of the joints each), which covers poses the procedural clips never show."""
     if count <= 0 or len(base) == 0:
         return np.zeros((0, 21, 3))
+    n_uni = int(round(uniform_frac * count))
+    if n_uni:
+        lo, hi = HUMAN_POSE_RANGES[..., 0], HUMAN_POSE_RANGES[..., 1]
+        uni = lo + (hi - lo) * rng.uniform(size=(n_uni, 21, 3))
+        real = base[rng.integers(0, len(base), size=n_uni)]
+        keep = rng.uniform(size=(n_uni, 21, 1)) < 0.5
+        mixed = np.where(keep, real, uni)
+        return np.concatenate((augment_poses(base, count - n_uni, rng, sigma), mixed))
     idx = rng.integers(0, len(base), size=count)
     # per-sample noise scale so some poses stay close to real ones and some move far
     scale = rng.uniform(0.3, 1.5, size=(count, 1, 1)) * sigma
@@ -198,7 +210,7 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
         tgt = np.concatenate((tgt, human_keypoints_robot_frame(mp, fit.skeleton, hidx, fit.scale)))
     n_aug = int(cfg.augment_factor * len(poses))
     if n_aug:
-        ap = augment_poses(poses, n_aug, rng, cfg.augment_sigma)
+        ap = augment_poses(poses, n_aug, rng, cfg.augment_sigma, cfg.augment_uniform_frac)
         poses = np.concatenate((poses, ap))
         tgt = np.concatenate((tgt, human_keypoints_robot_frame(ap, fit.skeleton, hidx, fit.scale)))
     if len(poses) == 0:

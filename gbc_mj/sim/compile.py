@@ -1,11 +1,11 @@
 """Compile a robot description (URDF / xacro / MJCF) into a replay-ready MuJoCo model, cached by content hash.
 
-Flow (style.md convention 10): xacro -> URDF text -> :func:`gbc_mj.sim.urdf.prepare_urdf` (tree checks, absolute
-mesh paths, visuals dropped unless asked, inertia repair, explicit ``<mujoco><compiler>`` block) -> ``MjSpec`` ->
-typed edits (free joint ``root`` on the root body, ``floor`` plane, ``<foot>_site`` per foot, foot geom names,
-contact exclusions, joint ``actuatorfrcrange`` from URDF efforts, keyframe ``stand``) -> compile -> checks
-(limits equal the URDF's; configured bodies and geoms exist) -> ``to_xml()`` artifact -> reloaded from that file
-(so the returned model *is* the artifact).
+Flow (style.md convention 10): xacro -> URDF text -> :func:`gbc_mj.sim.urdf.prepare_urdf` (tree checks,
+absolute mesh paths, visuals dropped unless asked, inertia repair, explicit ``<mujoco><compiler>`` block) ->
+``MjSpec`` -> typed edits (free joint ``root`` on the root body, ``floor`` plane, ``<foot>_site`` per foot,
+foot geom names, contact exclusions, joint ``actuatorfrcrange`` from URDF efforts, keyframe ``stand``) ->
+compile -> checks (limits equal the URDF's; configured bodies and geoms exist) -> ``to_xml()`` artifact ->
+reloaded from that file (so the returned model *is* the artifact).
 
 ``fusestatic``: fusing static links shrinks the model (H1 26 -> 21 bodies) but removes frames. We set
 ``fusestatic="true"`` only when no configured body (root, feet, mapping, exclusions) hangs off a fixed joint;
@@ -43,7 +43,7 @@ from gbc_mj.sim.robot_model import (
     geom_floor_dist,
     is_collision_geom,
 )
-from gbc_mj.sim.urdf import parse_urdf, prepare_urdf
+from gbc_mj.sim.urdf import parse_urdf, parse_xml, prepare_urdf
 from gbc_mj.sim.xacro import xacro_to_urdf
 
 _LOG = logging.getLogger(__name__)
@@ -65,10 +65,16 @@ def cache_root(cache_dir: str | os.PathLike[str] | None = None) -> Path:
     return Path(env) if env else Path.home() / ".cache" / "gbc_mj" / "robots"
 
 
-def description_text(path: Path, packages: Mapping[str, Path], xacro_args: Mapping[str, str]) -> str:
-    """URDF text of a ``.urdf`` or xacro file."""
+def description_text(
+    path: Path,
+    packages: Mapping[str, Path],
+    xacro_args: Mapping[str, str],
+    cache_dir: str | os.PathLike[str] | None = None,
+) -> str:
+    """URDF text of a ``.urdf`` or xacro file (xacro output cached under ``<cache>/xacro`` when given)."""
     if path.name.endswith(".xacro"):
-        return xacro_to_urdf(path, packages=packages, args=xacro_args)
+        xc = None if cache_dir is None else Path(cache_dir) / "xacro"
+        return xacro_to_urdf(path, packages=packages, args=xacro_args, cache_dir=xc)
     try:
         return path.read_text()
     except OSError as exc:
@@ -97,8 +103,6 @@ def _load_mjcf_spec(path: Path) -> tuple[mujoco.MjSpec, str, list[Path]]:
         text = path.read_text()
     except OSError as exc:
         raise CompileError(f"{path}: cannot read MJCF: {exc.strerror}") from None
-    from gbc_mj.sim.urdf import parse_xml
-
     parse_xml(text, path)
     try:
         mjs = mujoco.MjSpec.from_file(str(path))
@@ -122,8 +126,9 @@ def _load_mjcf_spec(path: Path) -> tuple[mujoco.MjSpec, str, list[Path]]:
     return mjs, text, files
 
 
-def compile_robot(spec: RobotSpec, *, keep_visual: bool = False,
-                  cache_dir: str | os.PathLike[str] | None = None) -> CompiledRobot:
+def compile_robot(
+    spec: RobotSpec, *, keep_visual: bool = False, cache_dir: str | os.PathLike[str] | None = None
+) -> CompiledRobot:
     """Compile ``spec`` (cached by content hash).
 
     Args:
@@ -144,7 +149,7 @@ def compile_robot(spec: RobotSpec, *, keep_visual: bool = False,
     if src.name.endswith(".xml"):
         mjs, text, files = _load_mjcf_spec(src)
     else:
-        raw = description_text(src, spec.packages, spec.xacro_args)
+        raw = description_text(src, spec.packages, spec.xacro_args, cache_root(cache_dir))
         _, tree = parse_urdf(raw, src)
         fixed_children = {j.child for j in tree.joints if j.type == "fixed"}
         protect = sorted(_configured_bodies(spec) & fixed_children)
@@ -153,8 +158,14 @@ def compile_robot(spec: RobotSpec, *, keep_visual: bool = False,
         urdf_info = prepare_urdf(raw, src, spec.packages, keep_visual=keep_visual, fusestatic=not protect)
         text, files = urdf_info.text, list(urdf_info.mesh_files)
         mjs = None
-    key_doc = {"v": COMPILER_VERSION, "mujoco": mujoco.__version__, "text": text, "keep_visual": keep_visual,
-               "spec": {k: v for k, v in spec.to_json().items()}, "files": _stat_key(files)}
+    key_doc = {
+        "v": COMPILER_VERSION,
+        "mujoco": mujoco.__version__,
+        "text": text,
+        "keep_visual": keep_visual,
+        "spec": {k: v for k, v in spec.to_json().items()},
+        "files": _stat_key(files),
+    }
     digest = hashlib.sha256(json.dumps(key_doc, sort_keys=True).encode()).hexdigest()[:20]
     cdir = cache_root(cache_dir) / digest
     cached = _load_cached(spec, cdir, digest)
@@ -168,7 +179,9 @@ def compile_robot(spec: RobotSpec, *, keep_visual: bool = False,
     meta = _build(spec, mjs, src, urdf_info, cdir, digest)
     try:
         robot = _assemble(spec, _load_model(cdir, spec.name), meta, cdir / f"{spec.name}.xml", digest)
-        atomic_write_text(cdir / _META, json.dumps(meta, indent=1))  # last: its presence marks a complete entry
+        atomic_write_text(
+            cdir / _META, json.dumps(meta, indent=1)
+        )  # last: its presence marks a complete entry
     except BaseException:
         shutil.rmtree(cdir, ignore_errors=True)
         raise
@@ -190,14 +203,18 @@ def _edit_spec(spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any) -
     root = mjs.body(spec.root_body) if spec.root_body else None
     if root is None or root.name not in names:
         where = "is not a body" if root is None else "is not the root of the tree"
-        raise CompileError(f"{src}: root_body '{spec.root_body}' {where} (top-level bodies: {', '.join(names)})")
+        raise CompileError(
+            f"{src}: root_body '{spec.root_body}' {where} (top-level bodies: {', '.join(names)})"
+        )
     joints = list(root.joints)
     free = [j for j in joints if j.type == mujoco.mjtJoint.mjJNT_FREE]
     if free and len(joints) == 1:
         free[0].name = ROOT_JOINT
     elif joints:
-        raise CompileError(f"{src}: root body '{root.name}' already has joints "
-                           f"{', '.join(j.name for j in joints)}; it needs none (a free joint is added)")
+        raise CompileError(
+            f"{src}: root body '{root.name}' already has joints "
+            f"{', '.join(j.name for j in joints)}; it needs none (a free joint is added)"
+        )
     else:
         root.add_freejoint(name=ROOT_JOINT)
         for key in list(mjs.keys):  # keyframes of the fixed-base model no longer match nq
@@ -215,14 +232,18 @@ def _edit_spec(spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any) -
         for gname in foot.geoms:
             if mjs.geom(gname) is None:
                 have = ", ".join(g.name for g in body.geoms if g.name) or "none named"
-                raise CompileError(f"{src}: foot '{foot.name}' geom '{gname}' does not exist "
-                                   f"(geoms of body '{foot.body}': {have})")
+                raise CompileError(
+                    f"{src}: foot '{foot.name}' geom '{gname}' does not exist "
+                    f"(geoms of body '{foot.body}': {have})"
+                )
         site = mjs.site(f"{foot.name}_site")
         if site is None:
             site = body.add_site(name=f"{foot.name}_site", size=[0.01, 0.01, 0.01], group=3)
         elif site.parent.name != foot.body:
-            raise CompileError(f"{src}: site '{site.name}' exists on body '{site.parent.name}', not on foot "
-                               f"body '{foot.body}'")
+            raise CompileError(
+                f"{src}: site '{site.name}' exists on body '{site.parent.name}', not on foot "
+                f"body '{foot.body}'"
+            )
         if foot.site_pos is not None or not np.any(site.pos):
             site.pos = list(foot.site_pos or (0.0, 0.0, 0.0))
     for m in spec.mapping:
@@ -248,8 +269,10 @@ def _dofs(model: mujoco.MjModel, src: Path) -> list[int]:
         if jt == mujoco.mjtJoint.mjJNT_FREE:
             continue
         if jt == mujoco.mjtJoint.mjJNT_BALL:
-            raise CompileError(f"{src}: joint '{model.joint(j).name}' is a ball/spherical joint; only hinge and "
-                               "slide joints (revolute/continuous/prismatic) can be actions")
+            raise CompileError(
+                f"{src}: joint '{model.joint(j).name}' is a ball/spherical joint; only hinge and "
+                "slide joints (revolute/continuous/prismatic) can be actions"
+            )
         ids.append(j)
     return ids
 
@@ -259,28 +282,34 @@ def _default_pose(spec: RobotSpec, model: mujoco.MjModel, jids: list[int], src: 
     q = np.array([model.qpos0[model.jnt_qposadr[j]] for j in jids], dtype=np.float64)
     for n, v in spec.default_pose.items():
         if n not in names:
-            raise CompileError(f"{src}: default_pose names joint '{n}' that does not exist "
-                               f"(joints: {', '.join(names)})")
+            raise CompileError(
+                f"{src}: default_pose names joint '{n}' that does not exist (joints: {', '.join(names)})"
+            )
         i = names.index(n)
         j = jids[i]
         if model.jnt_limited[j] and not (model.jnt_range[j, 0] - 1e-9 <= v <= model.jnt_range[j, 1] + 1e-9):
-            raise CompileError(f"{src}: default_pose {n} = {v} outside its range {model.jnt_range[j].tolist()}")
+            raise CompileError(
+                f"{src}: default_pose {n} = {v} outside its range {model.jnt_range[j].tolist()}"
+            )
         q[i] = v
     return q
 
 
-def _pose_data(model: mujoco.MjModel, root_jnt: int, jids: list[int], jpos: np.ndarray, z: float) -> mujoco.MjData:
+def _pose_data(
+    model: mujoco.MjModel, root_jnt: int, jids: list[int], jpos: np.ndarray, z: float
+) -> mujoco.MjData:
     d = mujoco.MjData(model)
     d.qpos[:] = model.qpos0
     a = model.jnt_qposadr[root_jnt]
-    d.qpos[a:a + 7] = [0.0, 0.0, z, 1.0, 0.0, 0.0, 0.0]
+    d.qpos[a : a + 7] = [0.0, 0.0, z, 1.0, 0.0, 0.0, 0.0]
     d.qpos[model.jnt_qposadr[jids]] = jpos
     mujoco.mj_kinematics(model, d)
     return d
 
 
-def _foot_geoms(spec: RobotSpec, model: mujoco.MjModel, d: mujoco.MjData, floor: int, src: Path
-                ) -> list[list[str]]:
+def _foot_geoms(
+    spec: RobotSpec, model: mujoco.MjModel, d: mujoco.MjData, floor: int, src: Path
+) -> list[list[str]]:
     out = []
     for foot in spec.feet:
         if foot.geoms:
@@ -289,27 +318,36 @@ def _foot_geoms(spec: RobotSpec, model: mujoco.MjModel, d: mujoco.MjData, floor:
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, foot.body)
         gids = [g for g in range(model.ngeom) if model.geom_bodyid[g] == bid and is_collision_geom(model, g)]
         if not gids:
-            raise CompileError(f"{src}: foot '{foot.name}' body '{foot.body}' has no collision geoms; "
-                               "list geoms = [...] in the config")
+            raise CompileError(
+                f"{src}: foot '{foot.name}' body '{foot.body}' has no collision geoms; "
+                "list geoms = [...] in the config"
+            )
         dist = geom_floor_dist(model, d, floor, gids)
-        out.append([model.geom(g).name for g, z in zip(gids, dist, strict=True)
-                    if z <= dist.min() + FOOT_LOWEST_BAND_M])
+        out.append(
+            [
+                model.geom(g).name
+                for g, z in zip(gids, dist, strict=True)
+                if z <= dist.min() + FOOT_LOWEST_BAND_M
+            ]
+        )
     return out
 
 
-def _build(spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any, cdir: Path, digest: str
-           ) -> dict[str, Any]:
+def _build(
+    spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any, cdir: Path, digest: str
+) -> dict[str, Any]:
     """Edit, compile, derive standing pose / foot geoms / sites, write XML + mjb; return the metadata.
 
-    The caller writes ``meta.json`` once the reloaded artifact assembled (its presence marks a complete entry).
+    The caller writes ``meta.json`` once the reloaded artifact assembled (it marks a complete entry).
     """
     _edit_spec(spec, mjs, src, urdf_info)
     try:
         model = mjs.compile()
     except Exception as exc:
         raise CompileError(f"{src}: MuJoCo compile failed: {_mj_msg(exc)}") from None
-    missing = sorted(b for b in _configured_bodies(spec)
-                     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) < 0)
+    missing = sorted(
+        b for b in _configured_bodies(spec) if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) < 0
+    )
     if missing:
         raise CompileError(f"{src}: bodies {', '.join(missing)} vanished in compilation (fused static links)")
     jids = _dofs(model, src)
@@ -331,8 +369,11 @@ def _build(spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any, cdir:
         p_b = d.xmat[bid].reshape(3, 3).T @ (p_w - d.xpos[bid])
         mjs.site(f"{foot.name}_site").pos = p_b.tolist()
     all_feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for gs in foot_geoms for g in gs]
-    height = -float(geom_floor_dist(model, d, floor, all_feet).min()) if all_feet else float(
-        model.body_pos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, spec.root_body)][2])
+    height = (
+        -float(geom_floor_dist(model, d, floor, all_feet).min())
+        if all_feet
+        else float(model.body_pos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, spec.root_body)][2])
+    )
     qpos = np.array(d.qpos)
     qpos[model.jnt_qposadr[root_jnt] + 2] = height
     key = mjs.key(STAND_KEY)
@@ -355,9 +396,15 @@ def _build(spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any, cdir:
         elif model.jnt_actfrclimited[j]:
             effort[i] = float(np.abs(model.jnt_actfrcrange[j]).max())
     meta = {
-        "version": COMPILER_VERSION, "hash": digest, "name": spec.name, "source": str(src),
-        "dof_names": [model.joint(j).name for j in jids], "velocity_limits": _nan_list(velocity),
-        "effort_limits": _nan_list(effort), "foot_geoms": foot_geoms, "default_joint_pos": jpos.tolist(),
+        "version": COMPILER_VERSION,
+        "hash": digest,
+        "name": spec.name,
+        "source": str(src),
+        "dof_names": [model.joint(j).name for j in jids],
+        "velocity_limits": _nan_list(velocity),
+        "effort_limits": _nan_list(effort),
+        "foot_geoms": foot_geoms,
+        "default_joint_pos": jpos.tolist(),
         "repaired_links": list(urdf_info.repaired_links) if urdf_info is not None else [],
     }
     cdir.mkdir(parents=True, exist_ok=True)
@@ -386,8 +433,10 @@ def _check_limits(model: mujoco.MjModel, urdf_info: Any, src: Path) -> None:
             continue
         rng = model.jnt_range[jid]
         if not model.jnt_limited[jid] or not np.allclose(rng, [uj.lower, uj.upper], atol=1e-9):
-            raise CompileError(f"{src}: joint '{uj.name}' compiled range {rng.tolist()} differs from the URDF "
-                               f"<limit lower={uj.lower} upper={uj.upper}>")
+            raise CompileError(
+                f"{src}: joint '{uj.name}' compiled range {rng.tolist()} differs from the URDF "
+                f"<limit lower={uj.lower} upper={uj.upper}>"
+            )
 
 
 def _load_model(cdir: Path, name: str) -> mujoco.MjModel:
@@ -412,8 +461,9 @@ def _load_cached(spec: RobotSpec, cdir: Path, digest: str) -> CompiledRobot | No
         return None
 
 
-def _assemble(spec: RobotSpec, model: mujoco.MjModel, meta: dict[str, Any], mjcf_path: Path, digest: str
-              ) -> CompiledRobot:
+def _assemble(
+    spec: RobotSpec, model: mujoco.MjModel, meta: dict[str, Any], mjcf_path: Path, digest: str
+) -> CompiledRobot:
     src = spec.source
 
     def oid(kind: mujoco.mjtObj, name: str) -> int:
@@ -429,7 +479,9 @@ def _assemble(spec: RobotSpec, model: mujoco.MjModel, meta: dict[str, Any], mjcf
     limits = np.array(model.jnt_range[jids], dtype=np.float64)
     for i, j in enumerate(jids):
         if not model.jnt_limited[j]:
-            limits[i] = (-np.pi, np.pi) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else (-np.inf, np.inf)
+            limits[i] = (
+                (-np.pi, np.pi) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else (-np.inf, np.inf)
+            )
     foot_geom_ids = tuple(tuple(oid(mujoco.mjtObj.mjOBJ_GEOM, g) for g in gs) for gs in meta["foot_geoms"])
     jpos = np.array(meta["default_joint_pos"], dtype=np.float64)
     d = _pose_data(model, root_jnt, list(jids), jpos, 0.0)
@@ -438,26 +490,47 @@ def _assemble(spec: RobotSpec, model: mujoco.MjModel, meta: dict[str, Any], mjcf
     height = -float(geom_floor_dist(model, d, floor, all_feet).min()) if all_feet else 0.0
     default_qpos = np.array(d.qpos)
     default_qpos[model.jnt_qposadr[root_jnt] + 2] = height
-    mirror: MirrorRules = derive_mirror(model, list(jids), dof_names, [f.name for f in spec.feet],
-                                        spec.mirror_pairs, spec.mirror_signs, str(src))
+    mirror: MirrorRules = derive_mirror(
+        model,
+        list(jids),
+        dof_names,
+        [f.name for f in spec.feet],
+        spec.mirror_pairs,
+        spec.mirror_signs,
+        str(src),
+    )
     try:
         human_idx = [body_joint_index(m.human) for m in spec.mapping]
     except ConfigError as exc:
         raise CompileError(f"{spec.config_path or src}: {exc}") from None
     return CompiledRobot(
-        spec=spec, name=spec.name, model=model, mjcf_path=mjcf_path, model_hash=digest, dof_names=dof_names,
-        qpos_adr=_ro(model.jnt_qposadr[jids], np.int64), dof_adr=_ro(model.jnt_dofadr[jids], np.int64),
-        joint_limits=_ro(limits), velocity_limits=_ro([np.nan if v is None else v for v in meta["velocity_limits"]]),
+        spec=spec,
+        name=spec.name,
+        model=model,
+        mjcf_path=mjcf_path,
+        model_hash=digest,
+        dof_names=dof_names,
+        qpos_adr=_ro(model.jnt_qposadr[jids], np.int64),
+        dof_adr=_ro(model.jnt_dofadr[jids], np.int64),
+        joint_limits=_ro(limits),
+        velocity_limits=_ro([np.nan if v is None else v for v in meta["velocity_limits"]]),
         effort_limits=_ro([np.nan if v is None else v for v in meta["effort_limits"]]),
         foot_names=tuple(f.name for f in spec.feet),
         foot_site_ids=_ro([oid(mujoco.mjtObj.mjOBJ_SITE, f"{f.name}_site") for f in spec.feet], np.int64),
-        foot_geom_ids=foot_geom_ids, floor_geom_id=floor, root_body_id=root_body, root_joint_id=root_jnt,
-        mass_kg=float(model.body_subtreemass[root_body]), standing_root_height_m=height,
-        default_joint_pos=_ro(jpos), default_qpos=_ro(default_qpos), mirror=mirror,
+        foot_geom_ids=foot_geom_ids,
+        floor_geom_id=floor,
+        root_body_id=root_body,
+        root_joint_id=root_jnt,
+        mass_kg=float(model.body_subtreemass[root_body]),
+        standing_root_height_m=height,
+        default_joint_pos=_ro(jpos),
+        default_qpos=_ro(default_qpos),
+        mirror=mirror,
         mapping_body_ids=_ro([oid(mujoco.mjtObj.mjOBJ_BODY, m.robot) for m in spec.mapping], np.int64),
         mapping_offsets=_ro(np.array([m.offset for m in spec.mapping], dtype=np.float64).reshape(-1, 3)),
         mapping_weights=_ro([m.weight for m in spec.mapping]),
-        mapping_human_idx=_ro(human_idx, np.int64), joint_ids=_ro(jids, np.int64),
+        mapping_human_idx=_ro(human_idx, np.int64),
+        joint_ids=_ro(jids, np.int64),
     )
 
 
@@ -468,5 +541,12 @@ def write_mjcf(robot: CompiledRobot, out_dir: str | os.PathLike[str]) -> Path:
     return out
 
 
-__all__ = ["CompiledRobot", "MirrorRules", "cache_root", "compile_robot", "description_text", "write_mjcf",
-           "COMPILER_VERSION"]
+__all__ = [
+    "CompiledRobot",
+    "MirrorRules",
+    "cache_root",
+    "compile_robot",
+    "description_text",
+    "write_mjcf",
+    "COMPILER_VERSION",
+]

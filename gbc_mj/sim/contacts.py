@@ -167,13 +167,14 @@ def per_frame_min(num_frames: int, frame: np.ndarray, values: np.ndarray, fill: 
 
 
 def support_signed_distance(points_xy: np.ndarray, frame: np.ndarray, query_xy: np.ndarray,
-                            num_dirs: int = 90) -> np.ndarray:
+                            num_dirs: int = 360) -> np.ndarray:
     """Signed distance [m] of ``query_xy`` (T, 2) to the convex hull of each frame's ``points_xy`` (C, 2).
 
     Uses the support-function identity dist(p, conv S) = max_u (u·p − max_s u·s) over unit directions u
     (positive outside: the Euclidean distance; negative inside: minus the distance to the boundary), evaluated on
-    ``num_dirs`` directions, which makes it a lower bound within a factor cos(π/num_dirs) (0.06 % at 90), and
-    fully vectorised (no per-frame hull). Frames without points get +inf.
+    ``num_dirs`` directions, fully vectorised (no per-frame hull). The discretisation makes it a lower bound that
+    is off by at most about (π/num_dirs)·diameter of the point set (1 mm for a 0.3 m foot print at 360), well
+    below the 0.05-0.1 m thresholds it feeds. Frames without points get +inf.
 
     Args:
         points_xy: (C, 2) support points. frame: (C,) their frame indices. query_xy: (T, 2) points to test.

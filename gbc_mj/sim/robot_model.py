@@ -1,4 +1,4 @@
-"""The compiled robot (:class:`CompiledRobot`), its mirror rules and the geometry helpers the compiler uses."""
+"""The compiled robot (:class:`CompiledRobot`), its mirror rules, and geometry helpers of the compiler."""
 
 from __future__ import annotations
 
@@ -42,7 +42,14 @@ class MirrorRules:
 
 
 _LR_WORD = re.compile(r"left|right|Left|Right|LEFT|RIGHT")
-_WORD_SWAP = {"left": "right", "right": "left", "Left": "Right", "Right": "Left", "LEFT": "RIGHT", "RIGHT": "LEFT"}
+_WORD_SWAP = {
+    "left": "right",
+    "right": "left",
+    "Left": "Right",
+    "Right": "Left",
+    "LEFT": "RIGHT",
+    "RIGHT": "LEFT",
+}
 _LR_LETTER = re.compile(r"(?:(?<=^)|(?<=[_\-.]))([lLrR])(?=[_\-.]|$|(?<=[LR])[A-Z])")
 _LETTER_SWAP = {"l": "r", "r": "l", "L": "R", "R": "L"}
 
@@ -50,20 +57,29 @@ _LETTER_SWAP = {"l": "r", "r": "l", "L": "R", "R": "L"}
 def mirror_name(name: str, names: Sequence[str] | set[str]) -> str:
     """The left/right partner of ``name`` among ``names`` (``name`` itself on the centre line)."""
     pool = set(names)
-    for cand in (_LR_WORD.sub(lambda m: _WORD_SWAP[m.group(0)], name),
-                 _LR_LETTER.sub(lambda m: _LETTER_SWAP[m.group(1)], name)):
+    for cand in (
+        _LR_WORD.sub(lambda m: _WORD_SWAP[m.group(0)], name),
+        _LR_LETTER.sub(lambda m: _LETTER_SWAP[m.group(1)], name),
+    ):
         if cand != name and cand in pool:
             return cand
     return name
 
 
-def derive_mirror(model: mujoco.MjModel, joint_ids: Sequence[int], dof_names: Sequence[str],
-                  foot_names: Sequence[str], pair_overrides: Sequence[tuple[str, str]],
-                  sign_overrides: Mapping[str, int], where: str) -> MirrorRules:
+def derive_mirror(
+    model: mujoco.MjModel,
+    joint_ids: Sequence[int],
+    dof_names: Sequence[str],
+    foot_names: Sequence[str],
+    pair_overrides: Sequence[tuple[str, str]],
+    sign_overrides: Mapping[str, int],
+    where: str,
+) -> MirrorRules:
     """Pairs from names, signs from joint axes in world at qpos0 (root at identity).
 
-    A hinge with world axis ``a`` mirrored by M = diag(1, -1, 1) rotates about ``-M a`` (M is a reflection), so
-    its partner's angle is ``round(dot(-M a, a_partner))`` times its own; a slide's is ``round(dot(M a, a_p))``.
+    A hinge with world axis ``a`` mirrored by M = diag(1, -1, 1) rotates about ``-M a`` (M is a reflection),
+    so its partner's angle is ``round(dot(-M a, a_partner))`` times its own; a slide's is
+    ``round(dot(M a, a_partner))``.
     """
     names = list(dof_names)
     idx = {n: i for i, n in enumerate(names)}
@@ -71,7 +87,9 @@ def derive_mirror(model: mujoco.MjModel, joint_ids: Sequence[int], dof_names: Se
     for a, b in pair_overrides:
         for n in (a, b):
             if n not in idx:
-                raise CompileError(f"{where}: mirror pair names unknown joint '{n}' (joints: {', '.join(names)})")
+                raise CompileError(
+                    f"{where}: mirror pair names unknown joint '{n}' (joints: {', '.join(names)})"
+                )
         partner[a], partner[b] = b, a
     for n in sign_overrides:
         if n not in idx:
@@ -79,7 +97,9 @@ def derive_mirror(model: mujoco.MjModel, joint_ids: Sequence[int], dof_names: Se
     perm = np.array([idx[partner[n]] for n in names], dtype=np.int64)
     if not np.array_equal(perm[perm], np.arange(len(names))):
         bad = [names[i] for i in range(len(names)) if perm[perm[i]] != i]
-        raise CompileError(f"{where}: mirror pairs are not symmetric for {', '.join(bad)}; fix [mirror] pairs")
+        raise CompileError(
+            f"{where}: mirror pairs are not symmetric for {', '.join(bad)}; fix [mirror] pairs"
+        )
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     axes = data.xaxis[np.asarray(joint_ids, dtype=np.int64)]
@@ -92,22 +112,34 @@ def derive_mirror(model: mujoco.MjModel, joint_ids: Sequence[int], dof_names: Se
         refl = -_MIRROR @ axes[i] if jt == mujoco.mjtJoint.mjJNT_HINGE else _MIRROR @ axes[i]
         s = float(refl @ axes[perm[i]])
         if abs(s) < 0.5:
-            _LOG.warning("%s: joint %s and mirror %s axes are not mirror images (dot %.2f); sign +1, "
-                         "override with [mirror] signs", where, n, names[perm[i]], s)
+            _LOG.warning(
+                "%s: joint %s and mirror %s axes are not mirror images (dot %.2f); sign +1, "
+                "override with [mirror] signs",
+                where,
+                n,
+                names[perm[i]],
+                s,
+            )
             s = 1.0
         sign[i] = 1.0 if s > 0 else -1.0
     fidx = {n: i for i, n in enumerate(foot_names)}
     foot_perm = np.array([fidx[mirror_name(f, fidx)] for f in foot_names], dtype=np.int64)
-    return MirrorRules(perm=_ro(perm, np.int64), sign=_ro(sign), foot_perm=_ro(foot_perm, np.int64),
-                       pairs=tuple((n, partner[n]) for n in names))
+    return MirrorRules(
+        perm=_ro(perm, np.int64),
+        sign=_ro(sign),
+        foot_perm=_ro(foot_perm, np.int64),
+        pairs=tuple((n, partner[n]) for n in names),
+    )
 
 
-def geom_floor_dist(model: mujoco.MjModel, data: mujoco.MjData, floor_id: int, geom_ids: Sequence[int]
-                    ) -> np.ndarray:
+def geom_floor_dist(
+    model: mujoco.MjModel, data: mujoco.MjData, floor_id: int, geom_ids: Sequence[int]
+) -> np.ndarray:
     """Signed distance [m] of each geom to the floor (negative = penetrating), kinematics already done."""
     fromto = np.zeros(6)
-    return np.array([mujoco.mj_geomDistance(model, data, floor_id, int(g), _DIST_MAX, fromto)
-                     for g in geom_ids])
+    return np.array(
+        [mujoco.mj_geomDistance(model, data, floor_id, int(g), _DIST_MAX, fromto) for g in geom_ids]
+    )
 
 
 def is_collision_geom(model: mujoco.MjModel, g: int) -> bool:
@@ -116,7 +148,7 @@ def is_collision_geom(model: mujoco.MjModel, g: int) -> bool:
 
 @dataclass(frozen=True)
 class CompiledRobot:
-    """A robot compiled for replay (docs/interfaces.md). ``model`` is shared read-only; make your own MjData."""
+    """A robot compiled for replay (docs/interfaces.md); ``model`` is shared read-only (own MjData each)."""
 
     spec: RobotSpec
     name: str
@@ -156,6 +188,7 @@ class CompiledRobot:
 
     def info_json(self) -> dict[str, Any]:
         """The ``robot info --json`` document (shared/spec/cli-contract.md keys, plus a few extras)."""
+
         def num(v: float) -> float | None:
             return float(v) if np.isfinite(v) else None
 
@@ -165,8 +198,9 @@ class CompiledRobot:
             "nq": int(self.model.nq),
             "nv": int(self.model.nv),
             "dof_names": list(self.dof_names),
-            "joint_limits": {n: [num(lo), num(hi)] for n, (lo, hi) in zip(self.dof_names, self.joint_limits,
-                                                                         strict=True)},
+            "joint_limits": {
+                n: [num(lo), num(hi)] for n, (lo, hi) in zip(self.dof_names, self.joint_limits, strict=True)
+            },
             "velocity_limits": {n: num(v) for n, v in zip(self.dof_names, self.velocity_limits, strict=True)},
             "effort_limits": {n: num(v) for n, v in zip(self.dof_names, self.effort_limits, strict=True)},
             "feet": list(self.foot_names),
@@ -194,13 +228,19 @@ class CompiledRobot:
         jp = np.asarray(joint_pos, dtype=np.float64)
         single = jp.ndim == 1
         rp, rq, jp = np.atleast_2d(rp), np.atleast_2d(rq), np.atleast_2d(jp)
-        if rp.shape[1:] != (3,) or rq.shape[1:] != (4,) or jp.shape[1:] != (self.num_dofs,) \
-                or not (rp.shape[0] == rq.shape[0] == jp.shape[0]):
-            raise ValueError(f"qpos_from: shapes {rp.shape}, {rq.shape}, {jp.shape}; expected (T, 3), (T, 4), "
-                             f"(T, {self.num_dofs})")
+        if (
+            rp.shape[1:] != (3,)
+            or rq.shape[1:] != (4,)
+            or jp.shape[1:] != (self.num_dofs,)
+            or not (rp.shape[0] == rq.shape[0] == jp.shape[0])
+        ):
+            raise ValueError(
+                f"qpos_from: shapes {rp.shape}, {rq.shape}, {jp.shape}; expected (T, 3), (T, 4), "
+                f"(T, {self.num_dofs})"
+            )
         q = np.tile(self.model.qpos0, (jp.shape[0], 1))
         a = self.root_qpos_adr
-        q[:, a:a + 3] = rp
-        q[:, a + 3:a + 7] = rq
+        q[:, a : a + 3] = rp
+        q[:, a + 3 : a + 7] = rq
         q[:, self.qpos_adr] = jp
         return q[0] if single else q

@@ -1,10 +1,10 @@
 """URDF reading and pre-processing before MuJoCo sees it (xml.etree; no regex editing).
 
-MuJoCo's URDF importer drops joint velocity limits, resolves mesh paths in ways that changed across versions and
-silently fixes broken trees in surprising ways, so :func:`parse_urdf` validates the tree itself (one root, no loop,
-known joint types), keeps ``<limit velocity effort>``, and :func:`prepare_urdf` rewrites every mesh filename to an
-absolute path, drops visuals unless asked, repairs invalid inertials and writes an explicit ``<mujoco><compiler>``
-block.
+MuJoCo's URDF importer drops joint velocity limits, resolves mesh paths in ways that changed across versions
+and silently fixes broken trees in surprising ways, so :func:`parse_urdf` validates the tree itself (one root,
+no loop, known joint types), keeps ``<limit velocity effort>``, and :func:`prepare_urdf` rewrites every mesh
+filename to an absolute path, drops visuals unless asked, repairs invalid inertials and writes an explicit
+``<mujoco><compiler>`` block.
 """
 
 from __future__ import annotations
@@ -149,26 +149,38 @@ def parse_urdf(text: str, path: str | os.PathLike[str]) -> tuple[ET.Element, Urd
             if link not in known:
                 raise CompileError(f"{where}: <{role} link='{link}'> names no <link>")
         if child in parent_of:
-            raise CompileError(f"{where}: link '{child}' already has parent '{parent_of[child]}' "
-                               "(a link can have one parent joint; loops are not supported)")
+            raise CompileError(
+                f"{where}: link '{child}' already has parent '{parent_of[child]}' "
+                "(a link can have one parent joint; loops are not supported)"
+            )
         parent_of[child] = parent
         ax = el.find("axis")
         axis = _floats(ax.get("xyz") if ax is not None else None, 3, (1.0, 0.0, 0.0), f"{where} <axis xyz>")
         lim = el.find("limit")
         if lim is None and jtype in ("revolute", "prismatic"):
             _LOG.warning("%s: %s joint without <limit>; treated as unlimited", where, jtype)
-        joints.append(UrdfJoint(
-            name=name, type=jtype, parent=parent, child=child, axis=axis,  # type: ignore[arg-type]
-            lower=_opt_float(lim, "lower", where, 0.0), upper=_opt_float(lim, "upper", where, 0.0),
-            effort=_opt_float(lim, "effort", where), velocity=_opt_float(lim, "velocity", where),
-            has_limit=lim is not None and jtype in ("revolute", "prismatic"),
-        ))
+        joints.append(
+            UrdfJoint(
+                name=name,
+                type=jtype,
+                parent=parent,
+                child=child,
+                axis=axis,  # type: ignore[arg-type]
+                lower=_opt_float(lim, "lower", where, 0.0),
+                upper=_opt_float(lim, "upper", where, 0.0),
+                effort=_opt_float(lim, "effort", where),
+                velocity=_opt_float(lim, "velocity", where),
+                has_limit=lim is not None and jtype in ("revolute", "prismatic"),
+            )
+        )
     roots = [lk for lk in links if lk not in parent_of]
     if len(roots) > 1:
         raise CompileError(f"{path}: several root links ({', '.join(roots)}); a robot needs one tree")
     if not roots:
         raise CompileError(f"{path}: every link has a parent: the joints form a loop")
-    tree = UrdfTree(name=root.get("name", Path(path).stem), root=roots[0], links=tuple(links), joints=tuple(joints))
+    tree = UrdfTree(
+        name=root.get("name", Path(path).stem), root=roots[0], links=tuple(links), joints=tuple(joints)
+    )
     reached = set(tree.depth_first())
     if len(reached) != len(links):
         lost = sorted(known - reached)
@@ -182,19 +194,29 @@ def strip_world_link(root: ET.Element, tree: UrdfTree, path: str | os.PathLike[s
         return tree
     kids = [j for j in tree.joints if j.parent == "world"]
     if len(kids) != 1:
-        raise CompileError(f"{path}: link 'world' has {len(kids)} child joints; expected one to the robot root")
+        raise CompileError(
+            f"{path}: link 'world' has {len(kids)} child joints; expected one to the robot root"
+        )
     joint = kids[0]
     if joint.type not in ("fixed", "floating"):
-        raise CompileError(f"{path}: joint '{joint.name}' from 'world' is {joint.type}; expected fixed/floating")
+        raise CompileError(
+            f"{path}: joint '{joint.name}' from 'world' is {joint.type}; expected fixed/floating"
+        )
     for el in list(root):
-        if (el.tag == "link" and el.get("name") == "world") or (el.tag == "joint" and el.get("name") == joint.name):
+        if (el.tag == "link" and el.get("name") == "world") or (
+            el.tag == "joint" and el.get("name") == joint.name
+        ):
             root.remove(el)
-    return UrdfTree(name=tree.name, root=joint.child, links=tuple(lk for lk in tree.links if lk != "world"),
-                    joints=tuple(j for j in tree.joints if j is not joint))
+    return UrdfTree(
+        name=tree.name,
+        root=joint.child,
+        links=tuple(lk for lk in tree.links if lk != "world"),
+        joints=tuple(j for j in tree.joints if j is not joint),
+    )
 
 
 def _package_root(pkg: str, start: Path) -> Path | None:
-    """Find package ``pkg`` above ``start``: a folder with a package.xml naming it, or a folder called ``pkg``."""
+    """Package ``pkg`` above ``start``: a folder whose package.xml names it, or a folder called ``pkg``."""
     for d in (start, *start.parents):
         px = d / "package.xml"
         if px.is_file():
@@ -220,15 +242,15 @@ def resolve_mesh(uri: str, urdf_path: Path, packages: Mapping[str, Path], meshdi
     base = urdf_path.parent
     cands: list[Path] = []
     if uri.startswith("package://"):
-        pkg, _, rest = uri[len("package://"):].partition("/")
+        pkg, _, rest = uri[len("package://") :].partition("/")
         pdir = packages.get(pkg) or _package_root(pkg, base)
         if pdir is not None:
             cands.append(Path(pdir) / rest)
         cands.append(base.parent / rest)  # the usual layout: <pkg>/urdf/x.urdf with <pkg>/meshes/...
         rel = Path(rest)
     elif uri.startswith("file://"):
-        cands.append(Path(uri[len("file://"):]))
-        rel = Path(uri[len("file://"):])
+        cands.append(Path(uri[len("file://") :]))
+        rel = Path(uri[len("file://") :])
     else:
         rel = Path(uri)
         if rel.is_absolute():
@@ -256,14 +278,27 @@ def _repair_inertial(link: ET.Element, where: str) -> bool:
             mass = float(me.get("value", "nan")) if me is not None else math.nan
             if ie is not None:
                 k = {a: float(ie.get(a, "0")) for a in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-                tensor = np.array([[k["ixx"], k["ixy"], k["ixz"]], [k["ixy"], k["iyy"], k["iyz"]],
-                                   [k["ixz"], k["iyz"], k["izz"]]])
+                tensor = np.array(
+                    [
+                        [k["ixx"], k["ixy"], k["ixz"]],
+                        [k["ixy"], k["iyy"], k["iyz"]],
+                        [k["ixz"], k["iyz"], k["izz"]],
+                    ]
+                )
         except ValueError:
             mass = math.nan
     ok_mass = math.isfinite(mass) and mass > 0
     if ok_mass and tensor is None:
-        ET.SubElement(inertial, "inertia", ixx=repr(TINY_INERTIA), iyy=repr(TINY_INERTIA),  # type: ignore[arg-type]
-                      izz=repr(TINY_INERTIA), ixy="0", ixz="0", iyz="0")
+        ET.SubElement(
+            inertial,
+            "inertia",
+            ixx=repr(TINY_INERTIA),
+            iyy=repr(TINY_INERTIA),  # type: ignore[arg-type]
+            izz=repr(TINY_INERTIA),
+            ixy="0",
+            ixz="0",
+            iyz="0",
+        )
         return True
     if ok_mass and tensor is not None and np.isfinite(tensor).all():
         evals, evecs = np.linalg.eigh(tensor)
@@ -273,8 +308,11 @@ def _repair_inertial(link: ET.Element, where: str) -> bool:
         evals = np.maximum(evals, TINY_INERTIA)
         fixed = evecs @ np.diag(evals) @ evecs.T
         ie = inertial.find("inertia")  # type: ignore[union-attr]
-        for (a, b), key in zip(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)),
-                               ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), strict=True):
+        for (a, b), key in zip(
+            ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)),
+            ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"),
+            strict=True,
+        ):
             ie.set(key, repr(float(fixed[a, b])))  # type: ignore[union-attr]
         _LOG.info("%s: inertia not positive definite; moments lifted to >= %g", where, TINY_INERTIA)
         return True
@@ -283,8 +321,16 @@ def _repair_inertial(link: ET.Element, where: str) -> bool:
     new = ET.SubElement(link, "inertial")
     ET.SubElement(new, "origin", xyz="0 0 0", rpy="0 0 0")
     ET.SubElement(new, "mass", value=repr(TINY_MASS_KG))
-    ET.SubElement(new, "inertia", ixx=repr(TINY_INERTIA), iyy=repr(TINY_INERTIA), izz=repr(TINY_INERTIA),
-                  ixy="0", ixz="0", iyz="0")
+    ET.SubElement(
+        new,
+        "inertia",
+        ixx=repr(TINY_INERTIA),
+        iyy=repr(TINY_INERTIA),
+        izz=repr(TINY_INERTIA),
+        ixy="0",
+        ixz="0",
+        iyz="0",
+    )
     _LOG.debug("%s: no valid <inertial>; given %g kg", where, TINY_MASS_KG)
     return True
 
@@ -300,8 +346,9 @@ class PreparedUrdf:
     repaired_links: tuple[str, ...]
 
 
-def prepare_urdf(text: str, path: Path, packages: Mapping[str, Path], *, keep_visual: bool,
-                 fusestatic: bool) -> PreparedUrdf:
+def prepare_urdf(
+    text: str, path: Path, packages: Mapping[str, Path], *, keep_visual: bool, fusestatic: bool
+) -> PreparedUrdf:
     """Validate a URDF and rewrite it for MuJoCo 4.
 
     Args:
@@ -340,15 +387,27 @@ def prepare_urdf(text: str, path: Path, packages: Mapping[str, Path], *, keep_vi
                     if not resolved.is_file():
                         raise CompileError(
                             f"{path}: link '{lname}' {kind} mesh '{uri}' not found (looked for {resolved}); "
-                            "map its package with --package NAME=DIR")
+                            "map its package with --package NAME=DIR"
+                        )
                     mesh.set("filename", str(resolved))
                     meshes.append(resolved)
         if _repair_inertial(link, f"{path}: link '{lname}'"):
             repaired.append(lname)
     mj = ET.Element("mujoco")
-    ET.SubElement(mj, "compiler", discardvisual="false" if keep_visual else "true",
-                  fusestatic="true" if fusestatic else "false", balanceinertia="true", strippath="false",
-                  autolimits="true")
+    ET.SubElement(
+        mj,
+        "compiler",
+        discardvisual="false" if keep_visual else "true",
+        fusestatic="true" if fusestatic else "false",
+        balanceinertia="true",
+        strippath="false",
+        autolimits="true",
+    )
     root.insert(0, mj)
-    return PreparedUrdf(text=ET.tostring(root, encoding="unicode"), tree=tree, mesh_files=tuple(meshes),
-                        collision_names=collision_names, repaired_links=tuple(repaired))
+    return PreparedUrdf(
+        text=ET.tostring(root, encoding="unicode"),
+        tree=tree,
+        mesh_files=tuple(meshes),
+        collision_names=collision_names,
+        repaired_links=tuple(repaired),
+    )

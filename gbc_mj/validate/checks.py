@@ -263,7 +263,7 @@ def torque(dyn: InverseDynamics, effort_limits: np.ndarray, mass_kg: float, repl
     contact = replay.min_floor_dist <= cfg.contact_tol_m
     unilateral = contact & (fz < -slack)
     friction = contact & (fxy > cfg.friction_mu * np.maximum(fz, 0.0) + slack)
-    cop_d = _support_distance(replay, np.nan_to_num(dyn.cop_w[:, :2], nan=np.inf), cfg.contact_tol_m)
+    cop_d = _support_distance(replay, np.nan_to_num(dyn.cop_w[:, :2], nan=0.0), cfg.contact_tol_m)
     cop_out = contact & np.isfinite(dyn.cop_w[:, 0]) & (cop_d > cfg.cop_margin_m)
     airborne = ~contact & (np.linalg.norm(f, axis=1) > cfg.airborne_force_frac * weight)
     bad = unilateral | friction | cop_out | airborne

@@ -1,15 +1,17 @@
-"""Rerun recordings for review: one ``.rrd`` per clip, plus a dataset summary. The only module importing rerun.
+"""Rerun recordings for review: one ``.rrd`` per clip, and a dataset summary. The only module importing rerun.
 
 Entity layout of a clip recording (world is right-handed Z-up, metres; quaternions become xyzw only here):
 
-- ``world`` view coordinates, ``world/floor``, ``world/robot/<body>/<geom>``: static geometry from the compiled
-  MjModel, each geom with its local pose under its body; ``world/robot/<body>``: animated ``Transform3D``.
+- ``world`` view coordinates, ``world/floor``, ``world/robot/<body>/<geom>``: static geometry from the
+  compiled MjModel, each geom with its local pose under its body; ``world/robot/<body>``: animated
+  ``Transform3D``.
 - ``world/human/joints`` / ``world/human/bones``: the scaled, aligned human skeleton.
 - ``world/contacts/sim`` (foot sites, green = simulator contact), ``world/contacts/kinematic`` (floor markers,
   blue = kinematic-rule contact), ``world/contacts/floor_points``, ``world/penetration/floor`` and
   ``world/penetration/self`` (markers whose radius grows with the depth).
-- ``plots/root/*``, ``plots/floor/*``, ``plots/joint_pos/<dof>`` (q; ``.../limits``: lo, hi), ``plots/joint_vel/qd``,
-  ``plots/limit_ratios/{max,limit}``, ``plots/torque_ratio/joints``, ``plots/contacts/<foot>``, ``plots/keypoint_error_cm``.
+- ``plots/root/*``, ``plots/floor/*``, ``plots/joint_pos/<chain>`` (q per joint; ``.../limits``: lo, hi),
+  ``plots/joint_vel/qd``, ``plots/limit_ratios/{max,limit}``, ``plots/torque_ratio/joints``,
+  ``plots/contacts/<foot>``, ``plots/keypoint_error_cm``.
 - ``report/summary`` (static markdown) and ``report/events`` (verdict and each check at its worst frame).
 
 Every per-frame series goes in through one ``send_columns`` call (columnar), on the :data:`TIMELINE_FRAME`
@@ -96,7 +98,8 @@ def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
 
 def _time_index(frames: np.ndarray, dt: float) -> list[rr.TimeColumn]:
     frames = np.asarray(frames, dtype=np.int64)
-    return [rr.TimeColumn(TIMELINE_FRAME, sequence=frames), rr.TimeColumn(TIMELINE_TIME, duration=frames * dt)]
+    return [rr.TimeColumn(TIMELINE_FRAME, sequence=frames),
+            rr.TimeColumn(TIMELINE_TIME, duration=frames * dt)]
 
 
 def _f32(x: Any) -> np.ndarray:
@@ -107,7 +110,7 @@ def _colors(mask: np.ndarray, on: tuple[int, ...], off: tuple[int, ...]) -> np.n
     return np.where(np.asarray(mask, bool).reshape(-1, 1), np.array(on, np.uint8), np.array(off, np.uint8))
 
 
-# -- human skeleton -------------------------------------------------------------------------------------------------
+# -- human skeleton ------------------------------------------------------------------------------------------
 
 def align_human_to_robot(human_pos_w: np.ndarray, root_pos_w: np.ndarray, *, scale: float | None = None,
                          standing_root_height_m: float | None = None, yaw_rad: float = 0.0,
@@ -117,8 +120,8 @@ def align_human_to_robot(human_pos_w: np.ndarray, root_pos_w: np.ndarray, *, sca
     Args:
         human_pos_w: (T, 22, 3) human joint positions, world [m] (SMPL order, index 0 = pelvis).
         root_pos_w: (T, 3) robot root positions [m].
-        scale: human -> robot size ratio; None = ``standing_root_height_m`` over the human's median pelvis height
-            above its lowest joint (1.0 when neither is given).
+        scale: human -> robot size ratio; None = ``standing_root_height_m`` over the human's median pelvis
+            height above its lowest joint (1.0 when neither is given).
         standing_root_height_m: the robot's standing root height [m], used when ``scale`` is None.
         yaw_rad: rotation about world Z [rad] applied after scaling (to face the robot's heading).
         per_frame: pin the pelvis to the root in every frame (d per frame) instead of one median shift; use it
@@ -201,8 +204,8 @@ def _chain_strips(pos: np.ndarray, chains: list[list[int]]) -> np.ndarray:
 def joint_groups(model: mujoco.MjModel, dof_names: Sequence[str]) -> dict[str, list[int]]:
     """Joints grouped by kinematic chain: entity-safe chain name -> DOF indices (in ``dof_names`` order).
 
-    A chain starts below the nearest branching body (or the world), so a humanoid gives its legs, waist and arms;
-    the chain is named after its first body (``_link`` dropped). Names not in the model go to ``other``.
+    A chain starts below the nearest branching body (or the world), so a humanoid gives its legs, waist and
+    arms; the chain is named after its first body (``_link`` dropped). Names not in the model go to ``other``.
     """
     parent = model.body_parentid
     nchild = np.bincount(parent[1:], minlength=model.nbody)
@@ -220,10 +223,10 @@ def joint_groups(model: mujoco.MjModel, dof_names: Sequence[str]) -> dict[str, l
     return groups
 
 
-# -- static robot geometry --------------------------------------------------------------------------------------
+# -- static robot geometry -----------------------------------------------------------------------------------
 
 def _geom_archetype(model: mujoco.MjModel, g: int, rgba: np.ndarray) -> Any | None:
-    """The Rerun archetype drawing geom ``g`` at the origin of its own entity (its local pose is logged apart)."""
+    """The Rerun archetype drawing geom ``g`` at its entity's origin (its local pose is logged apart)."""
     gtype = int(model.geom_type[g])
     size = model.geom_size[g]
     color = [rgba]
@@ -245,8 +248,8 @@ def _geom_archetype(model: mujoco.MjModel, g: int, rgba: np.ndarray) -> Any | No
         fa, fn = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
         verts = _f32(model.mesh_vert[va:va + vn])
         faces = np.ascontiguousarray(model.mesh_face[fa:fa + fn], dtype=np.uint32)
-        return rr.Mesh3D(vertex_positions=verts, triangle_indices=faces, vertex_normals=_vertex_normals(verts, faces),
-                         albedo_factor=rgba)
+        return rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
+                         vertex_normals=_vertex_normals(verts, faces), albedo_factor=rgba)
     return None  # hfield / sdf / plane on a robot body: not drawn
 
 
@@ -262,7 +265,7 @@ def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def body_entity_paths(model: mujoco.MjModel) -> list[str]:
-    """Entity path of every body (index = body id; body 0, the world, maps to ``world``). Names are made unique."""
+    """Entity path of every body (index = body id; body 0, the world, is ``world``). Names are made unique."""
     paths = [WORLD]
     seen: set[str] = set()
     for b in range(1, model.nbody):
@@ -278,8 +281,8 @@ def log_robot_geometry(rec: rr.RecordingStream, model: mujoco.MjModel) -> tuple[
     """Log the floor and every visible robot geom as static data.
 
     Returns:
-        The body entity paths (index = body id) and the ids of the bodies that got geometry (only those need an
-        animated transform).
+        The body entity paths (index = body id) and the ids of the bodies that got geometry (only those need
+        an animated transform).
     """
     paths = body_entity_paths(model)
     seen: set[str] = set()
@@ -306,15 +309,16 @@ def log_robot_geometry(rec: rr.RecordingStream, model: mujoco.MjModel) -> tuple[
             path = f"{path}_{g}"
         seen.add(path)
         drawn.add(body)
-        rec.log(path, rr.Transform3D(translation=model.geom_pos[g], quaternion=wxyz_to_xyzw(model.geom_quat[g])),
-                arch, static=True)
+        local = rr.Transform3D(translation=model.geom_pos[g], quaternion=wxyz_to_xyzw(model.geom_quat[g]))
+        rec.log(path, local, arch, static=True)
     return paths, sorted(drawn)
 
 
-# -- per-clip recording ---------------------------------------------------------------------------------------------
+# -- per-clip recording --------------------------------------------------------------------------------------
 
-def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
-                report: ClipReport | None = None, human_pos_w: np.ndarray | None = None, *,
+def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: RobotMotion,
+                replay: ReplayResult, report: ClipReport | None = None,
+                human_pos_w: np.ndarray | None = None, *,
                 torques: np.ndarray | None = None, app_id: str = "gbc_mj") -> Path:
     """Write one clip's review recording (no viewer).
 
@@ -357,8 +361,8 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
     return path
 
 
-def _check_inputs(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult, human_pos_w: np.ndarray | None,
-                  torques: np.ndarray | None) -> None:
+def _check_inputs(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+                  human_pos_w: np.ndarray | None, torques: np.ndarray | None) -> None:
     t = replay.num_frames
     n = len(robot.dof_names)
     own = f"record_clip({motion.title or '<untitled>'})"
@@ -368,7 +372,8 @@ def _check_inputs(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResul
         raise ConfigError(f"{own}: replay has {replay.body_pos_w.shape[1]} bodies, model {robot.name!r} has "
                           f"{robot.model.nbody}")
     if tuple(motion.dof_names) != tuple(robot.dof_names):
-        raise ConfigError(f"{own}: motion dof_names do not match robot {robot.name!r} (map joints by name first)")
+        raise ConfigError(f"{own}: motion dof_names do not match robot {robot.name!r} "
+                          "(map joints by name first)")
     if human_pos_w is not None and np.shape(human_pos_w) != (t, 22, 3):
         raise ConfigError(f"{own}: human_pos_w has shape {np.shape(human_pos_w)}, expected ({t}, 22, 3)")
     if torques is not None and np.shape(torques) != (t, n):
@@ -415,7 +420,8 @@ def _log_contacts(rec: rr.RecordingStream, robot: CompiledRobot, motion: RobotMo
         if motion.foot_contact is not None and motion.foot_contact.shape[1] == f:
             on_floor = feet.copy()
             on_floor[:, 2] = 0.0
-            rec.log(f"{WORLD}/contacts/kinematic", rr.Points3D.from_fields(radii=1.6 * _FOOT_RADIUS_M), static=True)
+            rec.log(f"{WORLD}/contacts/kinematic", rr.Points3D.from_fields(radii=1.6 * _FOOT_RADIUS_M),
+                    static=True)
             rec.send_columns(f"{WORLD}/contacts/kinematic", indexes=idx, columns=rr.Points3D.columns(
                 positions=on_floor, colors=_colors(motion.foot_contact, _BLUE, _BLUE_FAINT)).partition(
                     np.full(t, f)))
@@ -426,7 +432,8 @@ def _log_contacts(rec: rr.RecordingStream, robot: CompiledRobot, motion: RobotMo
     frame, pos, dist, foot = frame[order], replay.contact_pos_w[order], replay.contact_dist[order], \
         replay.contact_foot[order]
     counts = np.bincount(frame, minlength=t)[:t] if frame.size else np.zeros(t, np.int64)
-    rec.log(f"{WORLD}/contacts/floor_points", rr.Points3D.from_fields(radii=_FLOOR_POINT_RADIUS_M), static=True)
+    rec.log(f"{WORLD}/contacts/floor_points", rr.Points3D.from_fields(radii=_FLOOR_POINT_RADIUS_M),
+            static=True)
     rec.send_columns(f"{WORLD}/contacts/floor_points", indexes=idx, columns=rr.Points3D.columns(
         positions=_f32(pos), colors=_colors(foot >= 0, _YELLOW, _ORANGE)).partition(counts))
     pen = dist < 0
@@ -459,7 +466,8 @@ def _log_contacts(rec: rr.RecordingStream, robot: CompiledRobot, motion: RobotMo
 def _send_series(rec: rr.RecordingStream, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
                  names: Sequence[str], colors: Sequence[tuple[int, ...]] | None = None) -> None:
     values = np.asarray(values, dtype=np.float64)
-    rec.log(path, rr.SeriesLines(names=list(names), colors=None if colors is None else list(colors)), static=True)
+    rec.log(path, rr.SeriesLines(names=list(names), colors=None if colors is None else list(colors)),
+            static=True)
     rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
 
 
@@ -485,7 +493,8 @@ def _log_series(rec: rr.RecordingStream, robot: CompiledRobot, motion: RobotMoti
     for group, members in joint_groups(robot.model, robot.dof_names).items():
         colors = [_PALETTE[k % len(_PALETTE)] for k in range(len(members))]
         names = [robot.dof_names[j] for j in members]
-        _send_series(rec, f"{PLOTS}/joint_pos/{group}", idx, q[:, members], [f"{n} [rad]" for n in names], colors)
+        _send_series(rec, f"{PLOTS}/joint_pos/{group}", idx, q[:, members], [f"{n} [rad]" for n in names],
+                     colors)
         lohi = lim[members].T.reshape(-1)  # lo of every member, then hi of every member
         _send_series(rec, f"{PLOTS}/joint_pos/{group}/limits", ends, np.stack((lohi, lohi)),
                      [f"{n} lo" for n in names] + [f"{n} hi" for n in names],
@@ -527,7 +536,7 @@ def _log_series(rec: rr.RecordingStream, robot: CompiledRobot, motion: RobotMoti
                      ["mean keypoint error [cm]"])
 
 
-# -- reports --------------------------------------------------------------------------------------------------------
+# -- reports -------------------------------------------------------------------------------------------------
 
 def _fmt(v: float | None) -> str:
     if v is None or not math.isfinite(float(v)):
@@ -545,8 +554,8 @@ def report_markdown(report: ClipReport) -> str:
     lines += ["## Checks", "", "| check | passed | value | threshold | unit | worst frame |",
               "|---|---|---|---|---|---|"]
     for name, c in sorted(report.checks.items(), key=lambda kv: (kv[1].passed, kv[0])):
-        lines.append(f"| {name} | {'✅' if c.passed else '❌'} | {_fmt(c.value)} | {_fmt(c.threshold)} | {c.unit} | "
-                     f"{'–' if c.worst_frame is None else c.worst_frame} |")
+        lines.append(f"| {name} | {'✅' if c.passed else '❌'} | {_fmt(c.value)} | {_fmt(c.threshold)} | "
+                     f"{c.unit} | {'–' if c.worst_frame is None else c.worst_frame} |")
     if report.keypoint_error_cm:
         kp = report.keypoint_error_cm
         lines += ["", "## Retarget keypoint error [cm]", "",
@@ -568,20 +577,21 @@ def _log_report(rec: rr.RecordingStream, report: ClipReport, dt: float) -> None:
     for name, c in report.checks.items():
         if c.worst_frame is None and c.passed:
             continue
-        frames.append(min(max(int(c.worst_frame or 0), 0), last) if report.frames else int(c.worst_frame or 0))
+        frames.append(min(max(int(c.worst_frame or 0), 0), last))
         texts.append(f"{name} {'passed' if c.passed else 'FAILED'}: {_fmt(c.value)} {c.unit} "
                      f"(threshold {_fmt(c.threshold)}){'' if c.worst_frame is not None else ' [clip-level]'}")
         levels.append("DEBUG" if c.passed else "ERROR")
     order = np.argsort(frames, kind="stable")
     rec.send_columns(f"{REPORT}/events", indexes=_time_index(np.asarray(frames)[order], dt),
-                     columns=rr.TextLog.columns(text=[texts[i] for i in order], level=[levels[i] for i in order]))
+                     columns=rr.TextLog.columns(text=[texts[i] for i in order],
+                                                level=[levels[i] for i in order]))
 
 
 def clip_blueprint(joint_group_names: Sequence[str] = (), with_torques: bool = True) -> rrb.Blueprint:
     """The default layout: 3D scene + events on the left, time series in the middle, the report on the right.
 
     Args:
-        joint_group_names: the chains of :func:`joint_groups` (one joint-angle tab each; none = one tab for all).
+        joint_group_names: the chains of :func:`joint_groups` (a joint-angle tab each; none = one for all).
         with_torques: add the per-joint torque-ratio tab.
     """
     if joint_group_names:
@@ -611,7 +621,7 @@ def clip_blueprint(joint_group_names: Sequence[str] = (), with_torques: bool = T
     )
 
 
-# -- dataset summary ------------------------------------------------------------------------------------------------
+# -- dataset summary -----------------------------------------------------------------------------------------
 
 def _excess(report: ClipReport) -> float:
     """How far the worst failed check is beyond its threshold, as |value / threshold| (0 when none failed)."""
@@ -623,7 +633,7 @@ def _excess(report: ClipReport) -> float:
 
 
 def severity_order(reports: Sequence[ClipReport]) -> list[int]:
-    """Indices of ``reports``, worst first: failed, then rejected (more failed checks, larger excess), accepted."""
+    """Indices of ``reports``, worst first: failed, rejected (more failed checks, larger excess), accepted."""
     def key(i: int) -> tuple[Any, ...]:
         r = reports[i]
         n_failed = sum(not c.passed for c in r.checks.values())
@@ -661,8 +671,8 @@ def summary_markdown(reports: Sequence[ClipReport]) -> str:
         reasons = "; ".join(r.reasons).replace("|", "/")
         if len(reasons) > 120:
             reasons = reasons[:117] + "..."
-        lines.append(f"| {rank} | {r.clip} | {r.verdict} | {', '.join(failed) or '–'} | {r.frames} | {kp} | "
-                     + " | ".join(cells) + f" | {reasons} |")
+        lines.append(f"| {rank} | {r.clip} | {r.verdict} | {', '.join(failed) or '–'} | {r.frames} | "
+                     f"{kp} | " + " | ".join(cells) + f" | {reasons} |")
     return "\n".join(lines) + "\n"
 
 
@@ -697,8 +707,8 @@ def record_dataset_summary(path_rrd: str | os.PathLike[str], reports: Sequence[C
         rec = rr.RecordingStream(app_id, send_properties=False)
         rec.save(tmp, default_blueprint=blueprint)
         try:
-            rec.log("summary/table", rr.TextDocument(summary_markdown(reports), media_type=rr.MediaType.MARKDOWN),
-                    static=True)
+            table = rr.TextDocument(summary_markdown(reports), media_type=rr.MediaType.MARKDOWN)
+            rec.log("summary/table", table, static=True)
             counts = [sum(r.verdict == v for r in reports) for v in ("accepted", "rejected", "failed")]
             rec.log("summary/bars/verdicts", rr.BarChart(np.asarray(counts, np.float64)), static=True)
             if reports:

@@ -1,0 +1,122 @@
+"""Inverse dynamics: qvel conventions vs mj_differentiatePos, RNE path vs mj_inverse, static standing, CoP."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+from gbc_mj.sim.contacts import support_signed_distance
+from gbc_mj.sim.dynamics import centre_of_pressure, inverse_dynamics, inverse_qfrc, qvel_from_qpos
+from gbc_mj.sim.replay import ReplayConfig, replay
+from gbc_mj.transforms import quat_mul, rotvec_to_quat
+
+from _replay_fixtures import clean_motion, g1_robot
+
+
+@pytest.fixture(scope="module")
+def g1(tmp_path_factory):
+    return g1_robot(tmp_path_factory.mktemp("robots"))
+
+
+def _tumbling(g1, frames=80, dt=0.01):
+    rng = np.random.default_rng(1)
+    t = np.arange(frames) * dt
+    q = np.tile(g1.default_qpos, (frames, 1))
+    q[:, :3] += np.c_[0.3 * t, 0.1 * np.sin(3 * t), 0.05 * t ** 2]
+    rv = np.c_[0.8 * t, 0.4 * np.sin(2 * t), 1.5 * t]
+    q[:, 3:7] = quat_mul(np.broadcast_to(g1.default_qpos[3:7], (frames, 4)), rotvec_to_quat(rv))
+    w = rng.normal(size=len(g1.dof_names))
+    q[:, g1.qpos_adr] += 0.3 * np.sin(np.outer(t, 2 + w))
+    return q, dt
+
+
+def test_qvel_matches_mj_differentiate_pos(g1):
+    q, dt = _tumbling(g1)
+    v = qvel_from_qpos(g1.model, q, dt)
+    ref = np.zeros(g1.model.nv)
+    for t in range(1, q.shape[0] - 1):
+        mujoco.mj_differentiatePos(g1.model, ref, 2 * dt, q[t - 1], q[t + 1])
+        # same central scheme; the free joint's body-frame ω differs by the half-step frame change only
+        np.testing.assert_allclose(v[t], ref, atol=2e-3 * max(1.0, np.abs(ref).max()))
+    mujoco.mj_differentiatePos(g1.model, ref, dt, q[0], q[1])
+    np.testing.assert_allclose(v[0, :3], ref[:3], atol=1e-12)  # linear part: exact, world frame
+    np.testing.assert_allclose(v[0, 6:], ref[6:], atol=1e-12)
+
+
+def test_constant_body_spin_is_exact(g1):
+    dt, frames = 0.02, 30
+    w_b = np.array([0.3, -0.7, 1.1])
+    q = np.tile(g1.default_qpos, (frames, 1))
+    q[:, 3:7] = quat_mul(np.broadcast_to(g1.default_qpos[3:7], (frames, 4)),
+                         rotvec_to_quat(np.outer(np.arange(frames) * dt, w_b)))
+    v = qvel_from_qpos(g1.model, q, dt)
+    np.testing.assert_allclose(v[:, 3:6], np.broadcast_to(w_b, (frames, 3)), atol=1e-9)
+
+
+def test_rne_fast_path_equals_mj_inverse(g1):
+    q, dt = _tumbling(g1)
+    m = clean_motion(g1, q.shape[0], dt)
+    m = m.replace(root_pos_w=q[:, :3], root_quat_w=q[:, 3:7], joint_pos=q[:, g1.qpos_adr],
+                  joint_pos_raw=q[:, g1.qpos_adr])
+    res = replay(g1, m, ReplayConfig(grounding=False))
+    dyn = inverse_dynamics(g1, res.qpos, dt, body_pos_w=res.body_pos_w, body_quat_w=res.body_quat_w)
+    ref = inverse_qfrc(g1.model, res.qpos, dyn.qvel, dyn.qacc)
+    np.testing.assert_allclose(res.qfrc_inverse, ref, atol=1e-8 * np.abs(ref).max())
+
+
+def test_static_standing_residual_is_weight_and_cop_inside_feet(g1):
+    m = clean_motion(g1, 60)
+    static = m.replace(joint_pos=np.tile(g1.default_joint_pos, (60, 1)), joint_pos_raw=np.tile(g1.default_joint_pos,
+                                                                                               (60, 1)))
+    res = replay(g1, static)
+    dyn = inverse_dynamics(g1, res.qpos, res.dt, body_pos_w=res.body_pos_w, body_quat_w=res.body_quat_w,
+                           support=res.foot_contact_sim, foot_pos_w=res.foot_pos_w, qfrc=res.qfrc_inverse)
+    weight = g1.mass_kg * 9.81
+    np.testing.assert_allclose(dyn.root_force_w, np.broadcast_to([0, 0, weight], (60, 3)), atol=1e-6 * weight)
+    np.testing.assert_allclose(dyn.cop_w[:, :2], res.com_pos_w[:, :2], atol=1e-9)  # static: ZMP = CoM projection
+    d = support_signed_distance(res.contact_pos_w[:, :2], res.contact_frame, dyn.cop_w[:, :2])
+    assert np.all(d < -0.02)
+    # the residual is carried by the feet: the root rows vanish and the foot forces sum to the weight
+    np.testing.assert_allclose(dyn.distributed_residual, 0.0, atol=1e-6 * weight)
+    np.testing.assert_allclose(dyn.foot_force_w.sum(axis=1)[:, 2], weight, rtol=1e-9)
+
+
+def test_cop_of_a_pure_force():
+    f = np.array([[0.0, 0.0, 100.0]])
+    p = np.array([[0.3, -0.2, 1.0]])
+    np.testing.assert_allclose(centre_of_pressure(f, np.zeros((1, 3)), p, 1.0), [[0.3, -0.2, 0.0]])
+    tau = np.cross(np.array([0.1, 0.05, -1.0]), f[0])[None]  # the same force applied at (0.4, -0.15, 0)
+    np.testing.assert_allclose(centre_of_pressure(f, tau, p, 1.0), [[0.4, -0.15, 0.0]], atol=1e-12)
+
+
+def _hull_signed_distance(pts, q):
+    if len(pts) < 3:
+        return np.min(np.linalg.norm(pts - q, axis=1))
+    hull = ConvexHull(pts)
+    eq = hull.equations  # n·x + b <= 0 inside
+    s = eq[:, :2] @ q + eq[:, 2]
+    if s.max() <= 0:
+        return s.max()
+    best = np.inf
+    for a, b in hull.simplices:  # outside: distance to the nearest edge
+        pa, pb = pts[a], pts[b]
+        u = np.clip(np.dot(q - pa, pb - pa) / np.dot(pb - pa, pb - pa), 0, 1)
+        best = min(best, np.linalg.norm(q - (pa + u * (pb - pa))))
+    return best
+
+
+def test_support_distance_matches_convex_hull(rng):
+    frames, pts, fr, qs = 40, [], [], rng.uniform(-0.6, 0.6, (40, 2))
+    for t in range(frames):
+        k = int(rng.integers(3, 9))
+        pts.append(rng.uniform(-0.3, 0.3, (k, 2)))
+        fr.append(np.full(k, t))
+    for k in (360, 3600):
+        got = support_signed_distance(np.concatenate(pts), np.concatenate(fr), qs, num_dirs=k)
+        want = np.array([_hull_signed_distance(p, q) for p, q in zip(pts, qs, strict=True)])
+        diam = 0.6 * np.sqrt(2)
+        assert np.all(got <= want + 1e-12)  # a lower bound ...
+        np.testing.assert_allclose(got, want, atol=np.pi / k * diam)  # ... within the documented error
+    assert np.isinf(support_signed_distance(np.zeros((0, 2)), np.zeros(0, int), qs)).all()

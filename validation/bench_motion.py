@@ -1,0 +1,107 @@
+"""Benchmark of the input side: AMASS-layout load + resample to 50 Hz + human FK, in frames per second.
+
+Usage: python validation/bench_motion.py [--repeats 7] [--bvh-dir DIR] [--out validation/reports]
+
+Clips are the built-in procedural samples (120 Hz, AMASS layout) written to a temporary folder, plus the BVH files
+of --bvh-dir when given (default: ../shared/motions/cmu_bvh when present). Each stage is timed ``repeats`` times per
+clip; the report gives medians over repeats of frames/s summed over clips, single process, single thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+
+from gbc_mj import __version__
+from gbc_mj.human.fk import motion_fk
+from gbc_mj.io.amass import load_amass
+from gbc_mj.io.bvh import load_bvh
+from gbc_mj.io.motion import load_motion
+from gbc_mj.io.resample import resample_motion
+from gbc_mj.samples import write_samples
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _time(fn, repeats: int) -> tuple[float, object]:
+    ts, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def bench(paths: list[Path], repeats: int, fps: float = 50.0) -> dict[str, float]:
+    src_frames = out_frames = 0
+    t_load = t_res = t_fk = t_all = 0.0
+    for p in paths:
+        loader = (lambda p=p: load_amass(p, target_fps=None)) if p.suffix == ".npz" else \
+            (lambda p=p: load_bvh(p, target_fps=None))
+        dt, raw = _time(loader, repeats)
+        t_load += dt
+        dt, m50 = _time(lambda raw=raw: resample_motion(raw, fps), repeats)
+        t_res += dt
+        dt, _ = _time(lambda m50=m50: motion_fk(m50), repeats)
+        t_fk += dt
+        dt, _ = _time(lambda p=p: motion_fk(load_motion(p, fps)), repeats)
+        t_all += dt
+        src_frames += raw.num_frames
+        out_frames += m50.num_frames
+    return {
+        "clips": len(paths), "source_frames": src_frames, "output_frames": out_frames,
+        "load_source_frames_per_s": src_frames / t_load,
+        "resample_source_frames_per_s": src_frames / t_res,
+        "fk_output_frames_per_s": out_frames / t_fk,
+        "end_to_end_source_frames_per_s": src_frames / t_all,
+        "end_to_end_output_frames_per_s": out_frames / t_all,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    default_bvh = REPO.parent / "shared" / "motions" / "cmu_bvh"
+    ap.add_argument("--bvh-dir", type=Path, default=default_bvh if default_bvh.is_dir() else None)
+    ap.add_argument("--out", type=Path, default=REPO / "validation" / "reports")
+    a = ap.parse_args()
+    results: dict[str, object] = {
+        "version": __version__, "python": platform.python_version(), "machine": platform.machine(),
+        "cpu_count": os.cpu_count(), "repeats": a.repeats, "target_fps": 50.0,
+        "note": "single process; medians over repeats; measured on a shared, busy machine",
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        amass = write_samples(tmp)
+        results["amass_samples_120hz"] = bench(amass, a.repeats)
+    if a.bvh_dir is not None:
+        bvhs = sorted(a.bvh_dir.glob("*.bvh"))
+        if bvhs:
+            results["bvh"] = bench(bvhs, max(1, a.repeats // 2))
+            results["bvh_dir"] = str(a.bvh_dir)
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "bench_motion.json").write_text(json.dumps(results, indent=2) + "\n")
+    lines = ["# Motion input benchmark (load + resample to 50 Hz + human FK)", "",
+             f"gbc_mj {__version__}, Python {results['python']}, {results['machine']}, "
+             f"{results['cpu_count']} CPUs; {a.repeats} repeats, medians. {results['note']}.", "",
+             "| input | clips | source frames | load [f/s] | resample [f/s] | FK [out f/s] | end-to-end [src f/s] |",
+             "|---|---|---|---|---|---|---|"]
+    for key in ("amass_samples_120hz", "bvh"):
+        r = results.get(key)
+        if isinstance(r, dict):
+            lines.append(f"| {key} | {r['clips']} | {r['source_frames']} | {r['load_source_frames_per_s']:.0f} | "
+                         f"{r['resample_source_frames_per_s']:.0f} | {r['fk_output_frames_per_s']:.0f} | "
+                         f"{r['end_to_end_source_frames_per_s']:.0f} |")
+    lines += ["", "Load/resample rates count source frames per second; FK counts 50 Hz output frames per second."]
+    (a.out / "bench_motion.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""Benchmark: replay + all feasibility checks, µs per frame, vs the bare mj_kinematics + mj_collision loop.
+
+Same frames for both (the replayed, grounded states), on the built-in robot (default g1), with 1 and 2 threads
+(threads across clips; one MjData per thread). Medians over repeats. Writes validation/reports/bench_replay.{md,json}.
+
+    python validation/bench_replay.py [--robot g1] [--clips 4] [--frames 2500] [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from gbc_mj.robots import get_robot  # noqa: E402
+from gbc_mj.sim.compile import compile_robot  # noqa: E402
+from gbc_mj.sim.replay import ReplayConfig, replay  # noqa: E402
+from gbc_mj.types import RobotMotion  # noqa: E402
+from gbc_mj.validate.checks import CheckConfig  # noqa: E402
+from gbc_mj.validate.report import evaluate_clip  # noqa: E402
+
+REPORTS = Path(__file__).resolve().parent / "reports"
+
+
+def make_clip(robot, frames: int, seed: int, dt: float = 0.02) -> RobotMotion:
+    """A walk-in-place-like clip: alternating leg lifts, arm swing, root bob (varied contacts)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(frames) * dt
+    names = list(robot.dof_names)
+    jp = np.tile(robot.default_joint_pos, (frames, 1))
+    hz = 0.8 + 0.2 * rng.random()
+    for side, phase in (("left", 0.0), ("right", np.pi)):
+        lift = np.clip(np.sin(2 * np.pi * hz * t + phase), 0, None)
+        for j, a in ((f"{side}_hip_pitch_joint", -0.5), (f"{side}_knee_joint", 0.9), (f"{side}_ankle_pitch_joint", -0.4)):
+            if j in names:
+                jp[:, names.index(j)] += a * lift
+        j = f"{side}_shoulder_pitch_joint"
+        if j in names:
+            jp[:, names.index(j)] += 0.4 * np.sin(2 * np.pi * hz * t + phase + np.pi)
+    jp = np.clip(jp, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+    pos = np.tile(robot.default_qpos[:3], (frames, 1))
+    pos[:, 2] += 0.01 * np.sin(4 * np.pi * hz * t) + 0.02
+    return RobotMotion(robot=robot.name, dof_names=robot.dof_names, dt=dt, joint_pos=jp, joint_pos_raw=jp,
+                       root_pos_w=pos, root_quat_w=np.tile(robot.default_qpos[3:7], (frames, 1)),
+                       human_pose_aa=np.zeros((frames, 66)), foot_names=robot.foot_names, title=f"bench{seed}")
+
+
+def bare_loop(model: mujoco.MjModel, qpos: np.ndarray) -> None:
+    d = mujoco.MjData(model)
+    q, kin, col = d.qpos, mujoco.mj_kinematics, mujoco.mj_collision
+    for t in range(qpos.shape[0]):
+        q[:] = qpos[t]
+        kin(model, d)
+        col(model, d)
+
+
+def full(robot, motion, cfg):
+    return evaluate_clip(robot, motion, replay(robot, motion, ReplayConfig()), cfg)
+
+
+def run_threads(fn, items, threads):
+    if threads == 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        return list(pool.map(fn, items))
+
+
+def timed(fn, repeats):
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return statistics.median(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robot", default="g1")
+    ap.add_argument("--clips", type=int, default=4)
+    ap.add_argument("--frames", type=int, default=2500)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args(argv)
+    robot = compile_robot(get_robot(args.robot))
+    cfg = CheckConfig()
+    clips = [make_clip(robot, args.frames, s) for s in range(args.clips)]
+    finals = [replay(robot, m).qpos for m in clips]
+    n = sum(q.shape[0] for q in finals)
+    rows = {}
+    for threads in (1, 2):
+        bare = timed(lambda th=threads: run_threads(lambda q: bare_loop(robot.model, q), finals, th), args.repeats)
+        rep = timed(lambda th=threads: run_threads(lambda m: replay(robot, m), clips, th), args.repeats)
+        tot = timed(lambda th=threads: run_threads(lambda m: full(robot, m, cfg), clips, th), args.repeats)
+        rows[threads] = {"bare_us_per_frame": bare / n * 1e6, "replay_us_per_frame": rep / n * 1e6,
+                         "replay_and_checks_us_per_frame": tot / n * 1e6, "ratio_replay": rep / bare,
+                         "ratio_replay_and_checks": tot / bare}
+    verdicts = [full(robot, m, cfg).verdict for m in clips]
+    doc = {"robot": args.robot, "clips": args.clips, "frames_per_clip": args.frames, "repeats": args.repeats,
+           "frames_total": n, "threads": rows, "target_ratio": 2.0, "verdicts": verdicts,
+           "machine": {"python": sys.version.split()[0], "mujoco": mujoco.__version__, "platform": platform.platform(),
+                       "cpus": os.cpu_count()},
+           "note": "medians of repeats in one run; the bare loop runs on the same (grounded) frames"}
+    REPORTS.mkdir(parents=True, exist_ok=True)
+    (REPORTS / "bench_replay.json").write_text(json.dumps(doc, indent=2) + "\n")
+    lines = [f"# bench_replay ({args.robot}, {args.clips} clips x {args.frames} frames, median of {args.repeats})", "",
+             "| threads | bare kin+collision µs/frame | replay µs/frame | replay + all checks µs/frame | ratio replay | "
+             "ratio replay+checks |", "|---|---|---|---|---|---|"]
+    for th, r in rows.items():
+        lines.append(f"| {th} | {r['bare_us_per_frame']:.2f} | {r['replay_us_per_frame']:.2f} | "
+                     f"{r['replay_and_checks_us_per_frame']:.2f} | {r['ratio_replay']:.2f} | "
+                     f"{r['ratio_replay_and_checks']:.2f} |")
+    lines += ["", f"Target ratio <= 2. Verdicts of the bench clips: {verdicts}.",
+              f"Machine: {doc['machine']}.", "", "Replay = simulator grounding + kinematics + collision + RNE inverse "
+              "dynamics in the loop + bulk geometry; checks = all contract checks (+ body_speed, replay_consistency)."]
+    (REPORTS / "bench_replay.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

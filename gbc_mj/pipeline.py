@@ -175,23 +175,25 @@ class ClipProcessor:
             raise GbcError(f"clip lasts {human.duration_s:.2f} s after resampling, below the minimum "
                            f"{cfg.min_duration_s:.2f} s")
         timings["load"] = time.perf_counter() - t0
-        motion, report, replay_result, human_pos = self.process(human, job, timings, provenance)
+        motion, report, replay_result = self.process(human, job, timings, provenance)
         if report.verdict == "accepted":
             self._export(motion, base, timings)
         else:
             for p in self.expected_outputs(job, "accepted"):
                 p.unlink(missing_ok=True)
         if cfg.rerun:
+            from gbc_mj.viz.overlay import human_overlay, replay_torques
             from gbc_mj.viz.rerun_log import record_clip
 
             t = time.perf_counter()
             record_clip(base.with_name(base.name + ".rrd"), self.robot, motion, replay_result, report,
-                        human_pos_w=human_pos)
+                        human_pos_w=human_overlay(self.robot, motion, replay_result),
+                        torques=replay_torques(self.robot, replay_result))
             timings["rerun"] = time.perf_counter() - t
         return dataclasses.replace(report, timings_s=dict(timings))
 
     def process(self, human: HumanMotion, job: ClipJob, timings: dict[str, float],
-                provenance: dict[str, Any]) -> tuple[RobotMotion, ClipReport, Any, np.ndarray | None]:
+                provenance: dict[str, Any]) -> tuple[RobotMotion, ClipReport, Any]:
         """Retarget, post-process, replay, label contacts, find the loop, check. No files written."""
         from gbc_mj.post.process import postprocess
         from gbc_mj.retarget.api import keypoint_error_stats, retarget
@@ -218,7 +220,7 @@ class ClipProcessor:
                                keypoint_error_cm=kp_stats, timings=timings)
         report = dataclasses.replace(report, clip=job.clip, provenance={**report.provenance, **provenance})
         timings["validate"] = time.perf_counter() - t
-        return motion, report, replay_result, None
+        return motion, report, replay_result
 
     def ground_and_label(self, motion: RobotMotion) -> tuple[RobotMotion, Any]:
         """Replay in MuJoCo (grounding), then kinematic contacts and loop closure on the final trajectory."""

@@ -108,15 +108,20 @@ def _hull_signed_distance(pts, q):
 
 
 def test_support_distance_matches_convex_hull(rng):
-    frames, pts, fr, qs = 40, [], [], rng.uniform(-0.6, 0.6, (40, 2))
+    frames, pts, fr, qs = 60, [], [], rng.uniform(-0.6, 0.6, (60, 2))
     for t in range(frames):
-        k = int(rng.integers(3, 9))
+        k = int(rng.integers(3, 12))
         pts.append(rng.uniform(-0.3, 0.3, (k, 2)))
         fr.append(np.full(k, t))
-    for k in (360, 3600):
-        got = support_signed_distance(np.concatenate(pts), np.concatenate(fr), qs, num_dirs=k)
-        want = np.array([_hull_signed_distance(p, q) for p, q in zip(pts, qs, strict=True)])
-        diam = 0.6 * np.sqrt(2)
-        assert np.all(got <= want + 1e-12)  # a lower bound ...
-        np.testing.assert_allclose(got, want, atol=np.pi / k * diam)  # ... within the documented error
+    got = support_signed_distance(np.concatenate(pts), np.concatenate(fr), qs)
+    want = np.array([_hull_signed_distance(p, q) for p, q in zip(pts, qs, strict=True)])
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    # degenerate supports: one point, and a segment (no inside)
+    one = support_signed_distance(np.array([[0.0, 0.0]]), np.array([0]), np.array([[3.0, 4.0]]))
+    seg = support_signed_distance(np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([0, 0]),
+                                  np.array([[2.0, 0.0]]))
+    assert one[0] == pytest.approx(5.0) and seg[0] == pytest.approx(1.0)
+    many = rng.uniform(-0.3, 0.3, (40, 2))  # > 16 points: reduced to extreme points, still the same hull
+    got = support_signed_distance(many, np.zeros(40, int), qs[:1])
+    assert got[0] == pytest.approx(_hull_signed_distance(many, qs[0]), abs=1e-3)
     assert np.isinf(support_signed_distance(np.zeros((0, 2)), np.zeros(0, int), qs)).all()

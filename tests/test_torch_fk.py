@@ -108,8 +108,8 @@ def test_inline_mjcf_with_slide_and_multi_joint_body() -> None:
 def test_no_root_means_origin_identity() -> None:
     model = mujoco.MjModel.from_xml_string(INLINE_MJCF)
     fk = TorchFK(model, torch.float64)
-    bp, br = fk.forward(torch.zeros(2, fk.num_dofs))
-    assert torch.allclose(bp[:, 1], torch.zeros(2, 3))
+    bp, br = fk.forward(torch.zeros(2, fk.num_dofs, dtype=torch.float64))
+    assert torch.allclose(bp[:, 1], torch.zeros(2, 3, dtype=torch.float64))
     assert torch.allclose(br[:, 1], torch.eye(3, dtype=torch.float64).expand(2, 3, 3))
 
 

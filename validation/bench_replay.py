@@ -34,7 +34,7 @@ REPORTS = Path(__file__).resolve().parent / "reports"
 
 
 def make_clip(robot, frames: int, seed: int, dt: float = 0.02) -> RobotMotion:
-    """A walk-in-place-like clip: alternating leg lifts, arm swing, root bob (varied contacts)."""
+    """A walk-in-place-like clip: alternating leg lifts and arm swing (varied contacts), root 2 cm too high."""
     rng = np.random.default_rng(seed)
     t = np.arange(frames) * dt
     names = list(robot.dof_names)
@@ -50,7 +50,7 @@ def make_clip(robot, frames: int, seed: int, dt: float = 0.02) -> RobotMotion:
             jp[:, names.index(j)] += 0.4 * np.sin(2 * np.pi * hz * t + phase + np.pi)
     jp = np.clip(jp, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
     pos = np.tile(robot.default_qpos[:3], (frames, 1))
-    pos[:, 2] += 0.01 * np.sin(4 * np.pi * hz * t) + 0.02
+    pos[:, 2] += 0.02  # floats 2 cm: simulator grounding removes it
     return RobotMotion(robot=robot.name, dof_names=robot.dof_names, dt=dt, joint_pos=jp, joint_pos_raw=jp,
                        root_pos_w=pos, root_quat_w=np.tile(robot.default_qpos[3:7], (frames, 1)),
                        human_pose_aa=np.zeros((frames, 66)), foot_names=robot.foot_names, title=f"bench{seed}")

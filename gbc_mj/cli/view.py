@@ -94,6 +94,7 @@ def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]
     from gbc_mj.robots import resolve_robot
     from gbc_mj.sim.compile import compile_robot
     from gbc_mj.sim.replay import ReplayConfig, replay
+    from gbc_mj.viz.overlay import human_overlay, replay_torques
     from gbc_mj.viz.rerun_log import record_clip
 
     data = load_gbc(src)
@@ -108,8 +109,8 @@ def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]
     motion = motion.replace(root_pos_w=motion.root_pos_w + np.array([0.0, 0.0, rep.root_z_offset_m]),
                             foot_names=robot.foot_names, foot_contact_sim=rep.foot_contact_sim)
     report = _evaluate(robot, motion, rep)
-    human = _human_positions(motion, robot, rep)
-    torques = _torques(robot, rep)
+    human = human_overlay(robot, motion, rep)
+    torques = replay_torques(robot, rep)
     record_clip(out, robot, motion, rep, report, human, torques=torques)
     return {"robot": robot.name, "frames": motion.num_frames,
             "verdict": None if report is None else report.verdict,
@@ -125,31 +126,3 @@ def _evaluate(robot: Any, motion: Any, rep: Any) -> Any:
         return None
     report = evaluate_clip(robot, motion, rep, CheckConfig())
     return dataclasses.replace(report, clip=report.clip or motion.title)
-
-
-def _torques(robot: Any, rep: Any) -> np.ndarray | None:
-    """Inverse-dynamics joint torques (T, N) [N·m], the weight carried by the feet in contact; or None."""
-    from gbc_mj.sim.dynamics import inverse_dynamics
-
-    try:
-        return inverse_dynamics(robot, rep.qpos, rep.dt, body_pos_w=rep.body_pos_w,
-                                body_quat_w=rep.body_quat_w, support=rep.foot_contact_sim,
-                                foot_pos_w=rep.foot_pos_w).joint_torque
-    except (GbcError, ValueError) as exc:  # a recording without torque plots is still worth having
-        _LOG.warning("torques unavailable: %s", exc)
-        return None
-
-
-def _human_positions(motion: Any, robot: Any, rep: Any) -> np.ndarray:
-    """The file's human pose (``poses``) as a skeleton over the robot: scaled to it, on its root path."""
-    from gbc_mj.human.fk import human_fk
-    from gbc_mj.human.skeleton import builtin_skeleton
-    from gbc_mj.viz.rerun_log import align_human_to_robot, heading_offset
-
-    poses = motion.human_pose_aa
-    t = poses.shape[0]
-    pos, quat = human_fk(poses[:, :3], poses[:, 3:].reshape(t, 21, 3), np.zeros((t, 3)), builtin_skeleton())
-    root = rep.body_pos_w[:, robot.root_body_id]
-    yaw = heading_offset(quat[:, 0], rep.body_quat_w[:, robot.root_body_id])
-    return align_human_to_robot(pos, root, standing_root_height_m=float(robot.standing_root_height_m),
-                                yaw_rad=yaw, per_frame=True)

@@ -10,6 +10,8 @@ from pathlib import Path
 from typing import IO
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 TEMP_SUFFIX = ".gbcmj-partial"  # temp files end so; a killed run's leftovers are removed by remove_partials
 
 
@@ -44,6 +46,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; outputs get the permissions open() would give
     os.close(fd)
     tmp_path = Path(tmp)
     try:

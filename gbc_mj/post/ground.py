@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 
 # Percentile of the stance-frame sole heights taken as the ground level. 10 % (not the minimum, as upstream does)
 # ignores up to a tenth of the stance samples as glitches, while keeping ~90 % of stance frames at or above z = 0.
-DEFAULT_GROUND_PERCENTILE = 10.0
+DEFAULT_GROUND_PERCENTILE = 50.0  # median of stance soles: heel-strike/toe-off tilts dip an edge below the flat-stance level; a low percentile would leave every flat stance frame hovering above the contact tolerance
 # Fewer stance samples than this are not trusted: fall back to the lowest foot of every frame.
 MIN_STANCE_SAMPLES = 5
 

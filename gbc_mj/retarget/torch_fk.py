@@ -185,13 +185,18 @@ class TorchFK:
 
     # ------------------------------------------------------------------ forward
     def forward(self, joint_pos: torch.Tensor, root_pos: torch.Tensor | None = None,
-                root_quat: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                root_quat: torch.Tensor | None = None, *, joints_out: dict[int, tuple[torch.Tensor, torch.Tensor]]
+                | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Body frames of every body.
 
         Args:
             joint_pos: (B, N) joint positions [rad or m], the robot's dof order.
             root_pos: (B, 3) free-root position [m], world; None = origin.
             root_quat: (B, 4) free-root orientation wxyz; None = identity.
+
+            joints_out: if given, filled with {dof column: (axis_w (B, 3), anchor_w (B, 3))} (root at the origin
+                unless given), the world axis and anchor of every joint at the moment it acts (as ``xaxis`` and
+                ``xanchor`` in MuJoCo).
 
         Returns:
             body_pos (B, nbody, 3) [m] and body_rot (B, nbody, 3, 3), world (body 0 = world).
@@ -215,6 +220,11 @@ class TorchFK:
                 r_old = crot[:, rows]
                 x_old = cpos[:, rows]
                 ang = q[:, cols]
+                if joints_out is not None:
+                    ax_w = (r_old @ axis[None, :, :, None])[..., 0]
+                    an_w = x_old + (r_old @ anchor[None, :, :, None])[..., 0]
+                    for i, c in enumerate(cols.tolist()):
+                        joints_out[c] = (ax_w[:, i], an_w[:, i])
                 if bool(is_h.all()):
                     rj = _axis_angle_mat(axis, ang)
                     r_new = r_old @ rj
@@ -256,12 +266,12 @@ class TorchFK:
         if self.keypoint_bodies is None:
             raise ConfigError("TorchFK.keypoints_and_jacobian: no mapping table")
         with torch.no_grad():
-            bp, br = self.forward(joint_pos)
+            joints: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+            bp, br = self.forward(joint_pos, joints_out=joints)
             kb = self.keypoint_bodies
             kp = bp[:, kb] + (br[:, kb] @ self.keypoint_offsets[None, :, :, None])[..., 0]
-            jb = torch.as_tensor(self.joint_body)
-            axis_w = (br[:, jb] @ self.joint_axis_local[None, :, :, None])[..., 0]  # (B, N, 3)
-            anchor_w = bp[:, jb] + (br[:, jb] @ self.joint_anchor_local[None, :, :, None])[..., 0]
+            axis_w = torch.stack([joints[c][0] for c in range(self.num_dofs)], dim=1)  # (B, N, 3)
+            anchor_w = torch.stack([joints[c][1] for c in range(self.num_dofs)], dim=1)
             diff = kp[:, :, None, :] - anchor_w[:, None, :, :]  # (B, K, N, 3)
             col = torch.where(self.joint_is_hinge[None, None, :, None],
                               torch.linalg.cross(axis_w[:, None].expand_as(diff), diff, dim=-1),

@@ -166,30 +166,100 @@ def per_frame_min(num_frames: int, frame: np.ndarray, values: np.ndarray, fill: 
     return out
 
 
-def support_signed_distance(points_xy: np.ndarray, frame: np.ndarray, query_xy: np.ndarray,
-                            num_dirs: int = 360) -> np.ndarray:
+_MAX_POLY_POINTS = 16  # frames with more support points keep their extreme points in 32 directions (hull subset)
+
+
+def _padded_points(points_xy: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Group (C, 2) points by frame into (Tc, P, 2), padded with each frame's first point; (frames, pts, counts)."""
+    order = np.argsort(frame, kind="stable")
+    f, pts = frame[order], points_xy[order]
+    starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1]])
+    counts = np.diff(np.r_[starts, f.shape[0]])
+    p = int(counts.max())
+    rank = np.arange(f.shape[0]) - np.repeat(starts, counts)
+    out = np.repeat(pts[starts][:, None, :], p, axis=1)
+    out[np.repeat(np.arange(starts.shape[0]), counts), rank] = pts
+    if p > _MAX_POLY_POINTS:  # keep extreme points only (they are hull vertices)
+        ang = np.linspace(0.0, 2.0 * np.pi, 2 * _MAX_POLY_POINTS, endpoint=False)
+        dirs = np.stack((np.cos(ang), np.sin(ang)), axis=1)
+        idx = np.argmax(out @ dirs.T, axis=1)                         # (Tc, 32)
+        out = np.take_along_axis(out, idx[..., None], axis=1)
+    return f[starts], out, counts
+
+
+@dataclass(frozen=True)
+class SupportPolygons:
+    """Per-frame support point sets prepared for distance queries (see :func:`support_signed_distance`).
+
+    Attributes:
+        frames: (Tc,) frames that have points. poly: (Tc, P, 2) points, padded by repetition.
+        hull: (Tc, P, P) True where the pair (i -> j) is a counter-clockwise hull edge.
+        degenerate: (Tc,) all points collinear (no inside).
+        num_frames: T.
+    """
+
+    frames: np.ndarray
+    poly: np.ndarray
+    hull: np.ndarray
+    degenerate: np.ndarray
+    num_frames: int
+
+
+def support_polygons(points_xy: np.ndarray, frame: np.ndarray, num_frames: int) -> SupportPolygons:
+    """Group support points (C, 2) by frame (C,) and find each frame's hull edges (vectorised, exact)."""
+    if points_xy.shape[0] == 0:
+        return SupportPolygons(np.zeros(0, np.int64), np.zeros((0, 1, 2)), np.zeros((0, 1, 1), bool),
+                               np.zeros(0, bool), num_frames)
+    frames, poly, _ = _padded_points(np.asarray(points_xy, dtype=np.float64), np.asarray(frame))
+    n, p = poly.shape[:2]
+    hull = np.zeros((n, p, p), bool)
+    degenerate = np.zeros(n, bool)
+    block = max(1, 200_000 // p ** 3)
+    for lo in range(0, n, block):
+        pl = poly[lo:lo + block]
+        a = pl[:, :, None, :]
+        e = pl[:, None, :, :] - a
+        elen = np.linalg.norm(e, axis=-1)
+        rel_k = pl[:, None, None, :, :] - a[:, :, :, None, :]           # (n, P, P, K, 2)
+        cross_k = e[..., None, 0] * rel_k[..., 1] - e[..., None, 1] * rel_k[..., 0]
+        tol = 1e-9 * np.maximum(elen, 1.0)
+        hull[lo:lo + block] = (elen > 1e-9) & (cross_k >= -tol[..., None]).all(axis=-1)
+        degenerate[lo:lo + block] = np.abs(cross_k).reshape(pl.shape[0], -1).max(axis=1) <= 1e-12
+    return SupportPolygons(frames, poly, hull, degenerate, num_frames)
+
+
+def support_distance(sp: SupportPolygons, query_xy: np.ndarray) -> np.ndarray:
+    """(T,) signed distance [m] of ``query_xy`` (T, 2) to each frame's support hull (+inf without support)."""
+    out = np.full(sp.num_frames, np.inf)
+    if sp.frames.shape[0] == 0:
+        return out
+    eps = 1e-12
+    q = query_xy[sp.frames]
+    n = q.shape[0]
+    a = sp.poly[:, :, None, :]
+    e = sp.poly[:, None, :, :] - a
+    elen = np.linalg.norm(e, axis=-1)
+    rel_q = q[:, None, None, :] - a
+    u = np.clip(np.einsum("npqk,npqk->npq", rel_q, e) / np.maximum(elen, eps) ** 2, 0.0, 1.0)
+    seg = np.linalg.norm(rel_q - u[..., None] * e, axis=-1).reshape(n, -1).min(axis=1)
+    cross_q = (e[..., 0] * rel_q[..., 1] - e[..., 1] * rel_q[..., 0]) / np.maximum(elen, eps)
+    outside = sp.degenerate | (sp.hull & (cross_q < -1e-12)).reshape(n, -1).any(axis=1)
+    inside_d = np.where(sp.hull, cross_q, np.inf).reshape(n, -1).min(axis=1)
+    out[sp.frames] = np.where(outside, seg, -inside_d)
+    return out
+
+
+def support_signed_distance(points_xy: np.ndarray, frame: np.ndarray, query_xy: np.ndarray) -> np.ndarray:
     """Signed distance [m] of ``query_xy`` (T, 2) to the convex hull of each frame's ``points_xy`` (C, 2).
 
-    Uses the support-function identity dist(p, conv S) = max_u (u·p − max_s u·s) over unit directions u
-    (positive outside: the Euclidean distance; negative inside: minus the distance to the boundary), evaluated on
-    ``num_dirs`` directions, fully vectorised (no per-frame hull). The discretisation makes it a lower bound that
-    is off by at most about (π/num_dirs)·diameter of the point set (1 mm for a 0.3 m foot print at 360), well
-    below the 0.05-0.1 m thresholds it feeds. Frames without points get +inf.
+    Positive outside (the Euclidean distance to the hull), negative inside (minus the distance to its boundary),
+    exact and vectorised without a per-frame hull object: the outside distance is the minimum over all segments
+    between support points (hull edges are among them), inside/outside and the inside distance come from the
+    counter-clockwise hull edges (point pairs with every support point on their left). Degenerate supports (one
+    point, collinear points) have no inside. Frames without points get +inf. For several queries on the same
+    supports, build :func:`support_polygons` once and call :func:`support_distance`.
 
     Args:
         points_xy: (C, 2) support points. frame: (C,) their frame indices. query_xy: (T, 2) points to test.
     """
-    t = query_xy.shape[0]
-    out = np.full(t, np.inf)
-    if points_xy.shape[0] == 0:
-        return out
-    ang = np.linspace(0.0, 2.0 * np.pi, num_dirs, endpoint=False)
-    dirs = np.stack((np.cos(ang), np.sin(ang)), axis=1)             # (K, 2)
-    proj = points_xy @ dirs.T                                        # (C, K)
-    order = np.argsort(frame, kind="stable")
-    f, proj = frame[order], proj[order]
-    starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1]])
-    h = np.maximum.reduceat(proj, starts, axis=0)                    # (Tc, K) support function
-    frames = f[starts]
-    out[frames] = (query_xy[frames] @ dirs.T - h).max(axis=1)
-    return out
+    return support_distance(support_polygons(points_xy, frame, query_xy.shape[0]), query_xy)

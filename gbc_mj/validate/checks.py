@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
-from gbc_mj.sim.contacts import support_signed_distance
+from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
 from gbc_mj.sim.dynamics import InverseDynamics
 from gbc_mj.types import CheckResult, ReplayResult, RobotMotion
 
@@ -238,13 +238,19 @@ def _phuma_mean_jerk(root_pos_w: np.ndarray, dt: float) -> float:
     return float(np.linalg.norm(j, axis=1).mean())
 
 
-def _support_distance(replay: ReplayResult, points_xy: np.ndarray, tol_m: float) -> np.ndarray:
+def support_of(replay: ReplayResult, tol_m: float) -> SupportPolygons:
+    """Support polygons of a replay: the floor contact points within ``tol_m`` [m], per frame."""
     sel = replay.contact_dist <= tol_m
-    return support_signed_distance(replay.contact_pos_w[sel, :2], replay.contact_frame[sel], points_xy)
+    return support_polygons(replay.contact_pos_w[sel, :2], replay.contact_frame[sel], replay.num_frames)
+
+
+def _support_distance(replay: ReplayResult, points_xy: np.ndarray, tol_m: float,
+                      support: SupportPolygons | None) -> np.ndarray:
+    return support_distance(support if support is not None else support_of(replay, tol_m), points_xy)
 
 
 def torque(dyn: InverseDynamics, effort_limits: np.ndarray, mass_kg: float, replay: ReplayResult,
-           cfg: CheckConfig) -> CheckResult:
+           cfg: CheckConfig, support: SupportPolygons | None = None) -> CheckResult:
     """Joint torque ratio |τ|/τ_max (inverse dynamics with the residual handed to the feet) and the root wrench.
 
     Pass rule: max ratio <= ``torque_fail_ratio`` AND the wrench rules hold on all but ``wrench_max_fraction``
@@ -263,7 +269,7 @@ def torque(dyn: InverseDynamics, effort_limits: np.ndarray, mass_kg: float, repl
     contact = replay.min_floor_dist <= cfg.contact_tol_m
     unilateral = contact & (fz < -slack)
     friction = contact & (fxy > cfg.friction_mu * np.maximum(fz, 0.0) + slack)
-    cop_d = _support_distance(replay, np.nan_to_num(dyn.cop_w[:, :2], nan=0.0), cfg.contact_tol_m)
+    cop_d = _support_distance(replay, np.nan_to_num(dyn.cop_w[:, :2], nan=0.0), cfg.contact_tol_m, support)
     cop_out = contact & np.isfinite(dyn.cop_w[:, 0]) & (cop_d > cfg.cop_margin_m)
     airborne = ~contact & (np.linalg.norm(f, axis=1) > cfg.airborne_force_frac * weight)
     bad = unilateral | friction | cop_out | airborne
@@ -279,7 +285,8 @@ def torque(dyn: InverseDynamics, effort_limits: np.ndarray, mass_kg: float, repl
                         "max_abs_torque_nm": float(np.abs(dyn.joint_torque).max())})
 
 
-def balance(dyn: InverseDynamics, replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
+def balance(dyn: InverseDynamics, replay: ReplayResult, cfg: CheckConfig,
+            support: SupportPolygons | None = None) -> CheckResult:
     """CoM / ZMP ground projection vs the support polygon of the simulator's floor contacts (PBHC rule).
 
     A contact frame is unstable when its ZMP (CoP of the inverse-dynamics residual; the CoM where the ZMP is
@@ -289,9 +296,10 @@ def balance(dyn: InverseDynamics, replay: ReplayResult, cfg: CheckConfig) -> Che
     to the ``flight`` check.
     """
     dt = replay.dt
-    com_d = _support_distance(replay, replay.com_pos_w[:, :2], cfg.contact_tol_m)
+    support = support if support is not None else support_of(replay, cfg.contact_tol_m)
+    com_d = _support_distance(replay, replay.com_pos_w[:, :2], cfg.contact_tol_m, support)
     zmp = np.where(np.isfinite(dyn.cop_w[:, :2]), dyn.cop_w[:, :2], replay.com_pos_w[:, :2])
-    zmp_d = _support_distance(replay, zmp, cfg.contact_tol_m)
+    zmp_d = _support_distance(replay, zmp, cfg.contact_tol_m, support)
     contact = np.isfinite(zmp_d)
     unstable = contact & (zmp_d > cfg.balance_dist_m)
     run_frames = max(1, int(math.ceil(cfg.balance_run_s / dt - 1e-9)))
@@ -338,6 +346,7 @@ def all_checks(robot: Any, motion: RobotMotion, replay: ReplayResult, dyn: Inver
     idx = motion_joint_order(robot, motion)
     raw, pos = motion.joint_pos_raw[:, idx], motion.joint_pos[:, idx]
     root_pos, root_quat = motion.root_pos_w, motion.root_quat_w  # grounding shifts z by a constant only
+    support = support_of(replay, cfg.contact_tol_m)
     out = [
         penetration(replay, cfg),
         flight(replay, cfg),
@@ -346,8 +355,8 @@ def all_checks(robot: Any, motion: RobotMotion, replay: ReplayResult, dyn: Inver
         joint_velocity(pos, motion.dt, np.asarray(robot.velocity_limits, dtype=np.float64), cfg),
         root_velocity(root_pos, root_quat, motion.dt, cfg),
         jerk(root_pos, motion.dt, cfg),
-        torque(dyn, np.asarray(robot.effort_limits, dtype=np.float64), float(robot.mass_kg), replay, cfg),
-        balance(dyn, replay, cfg),
+        torque(dyn, np.asarray(robot.effort_limits, dtype=np.float64), float(robot.mass_kg), replay, cfg, support),
+        balance(dyn, replay, cfg, support),
         self_collision(replay, cfg),
         body_speed(replay.body_pos_w, motion.dt, cfg),
     ]

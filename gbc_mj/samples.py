@@ -21,9 +21,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from gbc_mj.errors import ConfigError
+from gbc_mj._sample_planner import GRAVITY as _GRAVITY
+from gbc_mj._sample_planner import hermite, plan_com_xy, second_difference, segment_com
+from gbc_mj.human.fk import _chain
 from gbc_mj.human.skeleton import REFERENCE_HEIGHT_M, Skeleton, builtin_skeleton
 from gbc_mj.io.atomic import atomic_write_bytes
 from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_mul, quat_rotate, quat_to_rotvec, rotvec_to_quat
@@ -31,8 +34,17 @@ from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_mul, quat_rota
 _LOG = logging.getLogger(__name__)
 
 SAMPLE_FPS = 120.0  # AMASS clips are mostly captured at 120 Hz
-_GRAVITY = 9.81  # [m/s²]
 _HEEL_BACK = 0.05  # heel contact point behind the ankle joint [m at 1.70 m] (Winter: heel ~0.03H behind)
+_MID_FOOT = 0.04  # standing ZMP / CoM projection forward of the ankle [m at 1.70 m] (quiet stance, Winter 1995)
+_ROLL_U = (0.0, 0.15, 0.75, 1.0)  # stance fractions: heel strike, foot flat, heel rise, toe-off (Perry 1992)
+_ROLL_X = (-0.045, 0.0, 0.10, 0.145)  # ZMP forward of the ankle at those instants [m at 1.70 m]: heel ... toes
+_ZMP_INSET = 0.01  # stance ZMP kept this far medial of the ankle line [m at 1.70 m]
+_WALK_PELVIS = 0.975  # walking pelvis height / standing (knee flexed ~15° at mid-stance, Perry 1992)
+_RUN_APEX = 0.98  # jog: CoM apex height / standing CoM height
+_REACH_SOFT = 0.993  # planned leg extension hip-ankle / leg length (knee ~13°; Perry 1992: ~5° at heel strike)
+_REACH_HARD = 0.998  # never beyond this (the IK keeps the knee off full extension)
+_DIP_SIGMA_S = 0.06  # time scale of the pelvis dips [s]
+_ITERATIONS = 4  # CoM-plan / pose fixed-point iterations (the CoM offset from the pelvis depends on the pose)
 
 
 @dataclass(frozen=True)
@@ -64,14 +76,14 @@ class SampleSpec:
 
 DEFAULT_SPECS: tuple[SampleSpec, ...] = (
     SampleSpec("stand", "stand", 3.0, arm_swing=0.05),
-    SampleSpec("walk", "walk", 6.0, speed=1.2, step_length=0.62, arm_swing=0.3),
+    SampleSpec("walk", "walk", 6.0, speed=1.2, step_length=0.58, arm_swing=0.3),
     SampleSpec("walk_slow", "walk", 5.0, speed=0.7, step_length=0.45, arm_swing=0.15, heading=0.5),
-    SampleSpec("walk_fast", "walk", 5.0, speed=1.6, step_length=0.72, arm_swing=0.45, heading=-1.0),
+    SampleSpec("walk_fast", "walk", 5.0, speed=1.5, step_length=0.64, arm_swing=0.45, heading=-1.0),
     SampleSpec("walk_curve", "walk", 6.0, speed=1.0, step_length=0.55, arm_swing=0.25, turn_rad=1.6),
     SampleSpec("walk_backward", "walk", 4.0, speed=-0.6, step_length=0.4, arm_swing=0.15, heading=2.0),
     SampleSpec("turn_left", "turn", 4.0, turn_rad=math.pi / 2, arm_swing=0.1),
     SampleSpec("turn_right", "turn", 3.5, turn_rad=-math.pi, arm_swing=0.1, heading=1.0),
-    SampleSpec("jog", "jog", 4.0, speed=2.4, step_length=0.85, arm_swing=0.5),
+    SampleSpec("jog", "jog", 4.0, speed=2.2, step_length=0.75, arm_swing=0.5),
     SampleSpec("squat", "squat", 5.0, depth=0.35, arm_swing=0.0),
     SampleSpec("jump", "jump", 3.5, speed=0.0, depth=0.16),
     SampleSpec("jump_forward", "jump", 3.5, speed=0.5, depth=0.20, heading=-0.5),
@@ -92,6 +104,10 @@ class _Plan:
     foot_pitch: np.ndarray    # (T, 2) foot pitch, toes down > 0 [rad]
     toe_flat: np.ndarray      # (T, 2) bool: toe segment kept flat on the floor (toe-off roll)
     stance: np.ndarray        # (T, 2) bool: foot planted
+    zmp_pt: np.ndarray | None = None    # (T, 2, 2) ZMP point under each stance foot (heel-to-ball roll) [m]
+    zmp_ref: np.ndarray | None = None   # (T, 2) explicit ZMP reference (overrides the one from zmp_pt) [m]
+    com_z: np.ndarray | None = None     # (T,) planned CoM height (ballistic kinds); None: the pelvis z is planned
+    tuck: np.ndarray | None = None      # (T,) in flight, feet follow the pelvis, raised by this much [m]
     clamp_z: bool = True      # lower the pelvis where the legs cannot reach
     clamp_swing: bool = True  # ... including swing feet close to the floor (not in ballistic flight)
 
@@ -146,8 +162,14 @@ def _stance_intervals(t: np.ndarray, t_a: float, t_b: float, period: float, duty
 
 def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarray,
                intervals: Sequence[Sequence[tuple[float, float]]], clearance: float,
-               heel_rad: float, toe_rad: float, width: float) -> tuple[np.ndarray, ...]:
-    """Ankle targets, foot yaw/pitch, toe-flat and stance flags from stance intervals of both feet."""
+               heel_rad: float, toe_rad: float, width: float,
+               zmp_x: tuple[float, ...] = _ROLL_X, early_lift: bool = False) -> tuple[np.ndarray, ...]:
+    """Ankle targets, foot yaw/pitch, toe-flat and stance flags, and the ZMP point under each stance foot.
+
+    The ZMP point rolls through ``zmp_x`` [m at 1.70 m, forward of the ankle] at the stance fractions
+    ``_ROLL_U`` (heel strike, foot flat, heel rise, toe-off; Perry 1992); standing stances keep it at mid-foot
+    (a single value: no roll).
+    """
     n = t.shape[0]
     rest = sk.rest_joints_smpl
     s = sk.scale_hint()
@@ -161,10 +183,14 @@ def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarr
     pitch = np.zeros((n, 2))
     toe_flat = np.zeros((n, 2), dtype=bool)
     stance = np.zeros((n, 2), dtype=bool)
+    zmp_pt = np.zeros((n, 2, 2))
+    xm = _MID_FOOT * s
+    zx = np.array(zmp_x if len(zmp_x) == 4 else (xm / s,) * 4) * s
     for f, ivs in enumerate(intervals):
         side = 1.0 if f == 0 else -1.0
         plants = []
         typical = max((b - a for a, b in ivs[1:-1]), default=0.0)
+        roll_s = typical if typical > 0 else 0.3
         for k, (a, b) in enumerate(ivs):
             tm = 0.5 * (max(a, t[0]) + min(b, t[-1]))
             if k == len(ivs) - 1 and k > 0 and typical > 0:
@@ -183,8 +209,12 @@ def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarr
             u = (t[m] - a) / max(dur, 1e-9)
             first, last = k == 0, k == len(ivs) - 1
             # Heel rock over the first 15 % of stance, toe rock over the last 25 % (Perry, Gait Analysis 1992).
-            th = np.where(u < 0.15, -heel_rad * (1 - _smooth01(u / 0.15)), 0.0) if not first else 0.0 * u
-            tt = np.where(u > 0.75, toe_rad * _smooth01((u - 0.75) / 0.25), 0.0) if not last else 0.0 * u
+            # Rocks are timed on a typical stance, so the long first/last (standing) stances do not rock slowly.
+            ref_dur = min(dur, roll_s) if (first or last) else dur
+            uh = (t[m] - a) / max(ref_dur, 1e-9)
+            ut = 1.0 - (b - t[m]) / max(ref_dur, 1e-9)
+            th = np.where(uh < 0.15, -heel_rad * (1 - _smooth01(uh / 0.15)), 0.0) if not first else 0.0 * u
+            tt = np.where(ut > 0.75, toe_rad * _smooth01((ut - 0.75) / 0.25), 0.0) if not last else 0.0 * u
             p = th + tt
             q = _body_to_world(np.full(u.shape, ya), _rx(p))
             heel_w = pa + quat_rotate(_body_to_world(np.array(ya), _rx(np.array(0.0))), heel_off)
@@ -197,6 +227,21 @@ def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarr
             fyaw[m, f] = ya
             pitch[m, f] = p
             toe_flat[m, f] = tm_
+            tt_ = t[m]
+            # Heel (heel rock) -> mid-foot -> ball at heel rise -> between ball and toe tip at toe-off.
+            x_heel = np.interp(uh, _ROLL_U[:2], zx[:2])
+            x_toe = np.interp(ut, _ROLL_U[2:], zx[2:])
+            x_mid = np.interp(u, _ROLL_U[1:3], zx[1:3]) if not (first or last) else np.full(u.shape, xm)
+            x = np.where(uh < _ROLL_U[1], x_heel, np.where(ut > _ROLL_U[2], x_toe, x_mid)) if not (first or last) \
+                else x_mid
+            if first and not last:
+                x = np.where(ut > _ROLL_U[2], np.interp(ut, _ROLL_U[2:], (xm, zx[3])), x)
+                x = np.where((ut > 0.3) & (ut <= _ROLL_U[2]), xm + (zx[2] - xm) * (ut - 0.3) / 0.45, x)
+            if last and not first:
+                x = np.where(uh < _ROLL_U[1], np.interp(uh, _ROLL_U[:2], (zx[0], xm)), x)
+            fw = np.array([math.cos(ya), math.sin(ya)])
+            lf = np.array([-math.sin(ya), math.cos(ya)])
+            zmp_pt[m, f] = pa[:2] + x[:, None] * fw - side * _ZMP_INSET * s * lf
         for k in range(len(ivs) - 1):  # swing from the end of stance k to the start of stance k + 1
             a, b = ivs[k][1], ivs[k + 1][0]
             m = (t >= a) & (t < b)
@@ -215,17 +260,58 @@ def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarr
             base = _body_to_world(np.array(yb), _rx(np.array(0.0)))
             a1 = pb + quat_rotate(base, heel_off) - quat_rotate(q1, heel_off)
             an = (1 - w) * a0 + w * a1
-            an[:, 2] += clearance * 16.0 * u**2 * (1 - u) ** 2
+            if early_lift:  # running: the trailing foot rises at once (peak at a third of the swing)
+                an[:, 2] += clearance * 6.75 * u * (1 - u) ** 2
+            else:
+                an[:, 2] += clearance * 16.0 * u**2 * (1 - u) ** 2
             ankle[m, f] = an
             dyaw = math.remainder(yb - ya, 2 * math.pi)
             fyaw[m, f] = ya + dyaw * w[:, 0]
             pitch[m, f] = p0 + (p1 - p0) * w[:, 0]
-    return ankle, fyaw, pitch, toe_flat, stance
+    return ankle, fyaw, pitch, toe_flat, stance, zmp_pt
+
+
+def _flight_intervals(ivs: Sequence[Sequence[tuple[float, float]]]) -> list[tuple[float, float]]:
+    """Time intervals in which neither foot is in stance (gaps of the union of both feet's stance intervals)."""
+    allv = sorted(iv for f in ivs for iv in f)
+    out: list[tuple[float, float]] = []
+    end = allv[0][1]
+    for a, b in allv[1:]:
+        if a > end + 1e-9:
+            out.append((end, a))
+        end = max(end, b)
+    return out
+
+
+def _ballistic_com_z(t: np.ndarray, flights: Sequence[tuple[float, float]], z_apex: np.ndarray,
+                     z_stand: float) -> np.ndarray:
+    """CoM height: parabolas (g) in the flights with apex ``z_apex[k]``, C¹ cubic Hermite arcs in between."""
+    knots, zs, dz = [0.0], [z_stand], [0.0]
+    for (a, b), za in zip(flights, z_apex, strict=True):
+        tf = b - a
+        zf = za - _GRAVITY * tf**2 / 8.0
+        v0 = 0.5 * _GRAVITY * tf
+        knots += [a, b]
+        zs += [zf, zf]
+        dz += [v0, -v0]
+    knots.append(float(t[-1]) + 1e-6)
+    zs.append(z_stand)
+    dz.append(0.0)
+    kn, zv, dv = np.array(knots), np.array(zs), np.array(dz)
+    z = hermite(kn, zv, dv, t)
+    for (a, b), za in zip(flights, z_apex, strict=True):
+        m = (t >= a) & (t <= b)
+        z[m] = za - 0.5 * _GRAVITY * (t[m] - 0.5 * (a + b)) ** 2
+    return z
 
 
 def _walk_like(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Generator, *,
-               duty: float, clearance: float, heel: float, toe: float, bob: float) -> _Plan:
-    """Walks, curved walks, backward walks and the jog: ramp up, cyclic gait, ramp down."""
+               duty: float, clearance: float, heel: float, toe: float, run: bool) -> _Plan:
+    """Walks, curved walks, backward walks and the jog: ramp up, cyclic gait, ramp down.
+
+    The footsteps come from a nominal pelvis path; the pelvis itself is re-planned from them (LIPM, in
+    :func:`_clip`). The jog's CoM height is ballistic in its flight phases.
+    """
     n, dur = t.shape[0], float(t[-1])
     ramp = min(1.0, 0.25 * dur)
     t_a, t_b = 0.3, dur - 0.3
@@ -240,17 +326,24 @@ def _walk_like(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Gen
     width = float(sk.rest_joints_smpl[1, 0])
     ivs = [_stance_intervals(t, t_a, t_b, period, duty, 0.5), _stance_intervals(t, t_a, t_b, period, duty, 0.0)]
     backward = spec.speed < 0
-    ankle, fyaw, pitch, toe_flat, stance = _feet_plan(
-        t, sk, xy, yaw, ivs, clearance, 0.0 if backward else heel, 0.0 if backward else toe, width)
-    # Lateral sway toward the stance foot and a small vertical bob (pelvis lowest at mid-stance when running).
+    ankle, fyaw, pitch, toe_flat, stance, zmp_pt = _feet_plan(
+        t, sk, xy, yaw, ivs, clearance, 0.0 if backward else heel, 0.0 if backward else toe, width,
+        (_MID_FOOT,) if backward else _ROLL_X, early_lift=run)
     w = gaussian_filter1d(stance.astype(float), 0.08 / dt, axis=0)
-    left = np.stack((-np.sin(yaw), np.cos(yaw)), axis=1)
-    sway = 0.025 * (w[:, 0] - w[:, 1]) * env
-    z0 = sk.rest_pelvis_height_m * 0.985
-    z = z0 - bob * env * (w[:, 0] + w[:, 1] - 1.0)
-    pelvis = np.column_stack((xy + sway[:, None] * left, z))
+    fwd = np.stack((np.cos(yaw), np.sin(yaw)), axis=1)
+    lead = np.sum((ankle[:, 0, :2] - ankle[:, 1, :2]) * fwd, axis=1) / max(spec.step_length, 0.1)
+    # Pelvic rotation toward the forward leg (±3-6° with speed, Perry 1992) lengthens the step reach.
+    pyaw = yaw - 0.08 * abs(spec.speed) * np.clip(lead, -1, 1) * np.sign(spec.speed or 1.0)
+    com_z = None
+    z = np.full(n, sk.rest_pelvis_height_m * _WALK_PELVIS)
+    if run:
+        flights = _flight_intervals(ivs)
+        z_apex = np.full(len(flights), _com_stand_height(sk) * _RUN_APEX)
+        com_z = _ballistic_com_z(t, flights, z_apex, _com_stand_height(sk))
     lean = (0.04 * abs(spec.speed) + 0.02 * np.sign(spec.speed)) * env
-    return _Plan(pelvis, yaw, lean, 0.03 * (w[:, 1] - w[:, 0]) * env, ankle, fyaw, pitch, toe_flat, stance)
+    plan = _Plan(np.column_stack((xy, z)), pyaw, lean, 0.03 * (w[:, 1] - w[:, 0]) * env, ankle, fyaw, pitch,
+                 toe_flat, stance, zmp_pt=zmp_pt, com_z=com_z)
+    return plan
 
 
 def _turn(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Generator) -> _Plan:
@@ -264,78 +357,87 @@ def _turn(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Generato
     if spec.turn_rad < 0:
         ivs.reverse()  # lead with the foot on the turning side
     width = float(sk.rest_joints_smpl[1, 0])
-    ankle, fyaw, pitch, toe_flat, stance = _feet_plan(t, sk, xy, yaw, ivs, 0.06, 0.0, 0.0, width)
+    ankle, fyaw, pitch, toe_flat, stance, zmp_pt = _feet_plan(t, sk, xy, yaw, ivs, 0.06, 0.0, 0.0, width,
+                                                              (_MID_FOOT,))
     z = np.full(t.shape, sk.rest_pelvis_height_m * 0.98)
     return _Plan(np.column_stack((xy, z)), yaw, np.full(t.shape, 0.03), np.zeros_like(t), ankle, fyaw, pitch,
-                 toe_flat, stance)
+                 toe_flat, stance, zmp_pt=zmp_pt)
 
 
 def _standing_feet(t: np.ndarray, sk: Skeleton, heading: float,
-                   ivs: Sequence[Sequence[tuple[float, float]]]) -> tuple[np.ndarray, ...]:
+                   ivs: Sequence[Sequence[tuple[float, float]]], xy: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     n = t.shape[0]
-    return _feet_plan(t, sk, np.zeros((n, 2)), np.full(n, heading), ivs, 0.0, 0.0, 0.0,
-                      float(sk.rest_joints_smpl[1, 0]) + 0.02)
+    return _feet_plan(t, sk, np.zeros((n, 2)) if xy is None else xy, np.full(n, heading), ivs, 0.0, 0.0, 0.0,
+                      float(sk.rest_joints_smpl[1, 0]) + 0.02, (_MID_FOOT,))
 
 
 def _stand(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Generator, *,
            depth: float = 0.0, reps: int = 0) -> _Plan:
-    """Standing (weight shifts) and squats: both feet planted throughout."""
+    """Standing (weight shifts) and squats: both feet planted throughout, the CoM over the feet."""
     n, dur = t.shape[0], float(t[-1])
     ivs = [[(0.0, dur + 1.0)], [(0.0, dur + 1.0)]]
-    ankle, fyaw, pitch, toe_flat, stance = _standing_feet(t, sk, spec.heading, ivs)
+    ankle, fyaw, pitch, toe_flat, stance, zmp_pt = _standing_feet(t, sk, spec.heading, ivs)
     h0 = sk.rest_pelvis_height_m
     ph = 2 * math.pi * t / dur
     fwd = np.array([math.cos(spec.heading), math.sin(spec.heading)])
     left = np.array([-math.sin(spec.heading), math.cos(spec.heading)])
+    centre = zmp_pt.mean(axis=1)
     if reps:
         # Each rep: down and up with a short pause at the bottom (raised-cosine profile).
         u = np.clip((t - 0.5) / (dur - 1.0), 0, 1) * reps
         d = 0.5 * (1 - np.cos(2 * math.pi * u)) * depth * h0
-        back = -0.45 * d  # hips move back as they lower (keeps the centre of mass over the feet)
+        back = -0.45 * d  # first guess; the CoM plan puts the CoM back over the feet
         lean = 1.2 * d / h0
         xy = back[:, None] * fwd
         z = h0 * 0.99 - d
+        ref = centre
     else:
-        xy = (0.03 * np.sin(ph + rng.uniform(0, 1)))[:, None] * left + (0.01 * np.sin(2 * ph))[:, None] * fwd
+        # Slow weight shifts: ±2 cm sideways, ±0.5 cm fore-aft (quiet-stance sway is ~1 cm, Winter 1995).
+        sway = (0.02 * np.sin(ph + rng.uniform(0, 1)))[:, None] * left + (0.005 * np.sin(2 * ph))[:, None] * fwd
+        xy = sway
         z = h0 * 0.995 - 0.004 * (1 + np.sin(2 * ph))
         lean = np.full(n, 0.02)
-    plan = _Plan(np.column_stack((xy, z)), np.full(n, spec.heading), lean, np.zeros(n), ankle, fyaw, pitch,
-                 toe_flat, stance)
-    return plan
+        ref = centre + sway
+    return _Plan(np.column_stack((xy, z)), np.full(n, spec.heading), lean, np.zeros(n), ankle, fyaw, pitch,
+                 toe_flat, stance, zmp_pt=zmp_pt, zmp_ref=ref)
 
 
 def _jump(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Generator) -> _Plan:
-    """Countermovement jump: crouch, push off, ballistic flight, landing absorption."""
-    from scipy.interpolate import CubicHermiteSpline
-
+    """Countermovement jump: crouch, push off, ballistic CoM flight (g), landing absorption."""
     dur = float(t[-1])
-    h0 = sk.rest_pelvis_height_m * 0.985
+    n = t.shape[0]
+    hc = _com_stand_height(sk)
     t_flight = 0.40 + 0.02 * rng.standard_normal()
     t_to = 0.45 * dur - 0.5 * t_flight
     t_land = t_to + t_flight
     v0 = 0.5 * _GRAVITY * t_flight  # takeoff vertical speed for a flight of t_flight [m/s]
-    z_to = sk.rest_pelvis_height_m * 0.995
-    knots = np.array([0.0, t_to - 0.75, t_to - 0.3, t_to, t_land, t_land + 0.25, t_land + 0.8, dur])
+    z_to = hc * 1.01  # CoM at take-off: legs extended, arms swung up
+    h0 = hc * 0.985
+    knots = np.array([0.0, t_to - 0.75, t_to - 0.3, t_to, t_land, t_land + 0.25, t_land + 0.8, dur + 1e-6])
     zs = np.array([h0, h0, h0 - spec.depth, z_to, z_to, h0 - 0.6 * spec.depth, h0, h0])
     dz = np.array([0.0, 0.0, 0.0, v0, -v0, 0.0, 0.0, 0.0])
-    z = CubicHermiteSpline(knots, zs, dz)(np.clip(t, 0, dur))
+    com_z = hermite(knots, zs, dz, t)
     fl = (t >= t_to) & (t < t_land)
     tau = t[fl] - t_to
-    z[fl] = z_to + v0 * tau - 0.5 * _GRAVITY * tau**2
+    com_z[fl] = z_to + v0 * tau - 0.5 * _GRAVITY * tau**2
     fwd = np.array([math.cos(spec.heading), math.sin(spec.heading)])
     s = _smooth01((t - (t_to - 0.1)) / (t_flight + 0.2))
     xy = (spec.speed * s)[:, None] * fwd
     ivs = [[(0.0, t_to), (t_land, dur + 1.0)], [(0.0, t_to), (t_land, dur + 1.0)]]
-    n = t.shape[0]
-    ankle, fyaw, pitch, toe_flat, stance = _feet_plan(
-        t, sk, xy, np.full(n, spec.heading), ivs, 0.0, 0.0, 0.0, float(sk.rest_joints_smpl[1, 0]) + 0.02)
-    # In flight the feet follow the pelvis (legs nearly straight) with a small tuck.
-    u = tau / t_flight
-    ankle[fl, :, 2] += (z[fl] - z_to)[:, None] + 0.06 * np.sin(math.pi * u)[:, None]
-    crouch = np.clip((h0 - z) / max(spec.depth, 1e-6), 0, 1.5)
-    lean = 0.05 + 0.5 * crouch * (z < h0)
-    return _Plan(np.column_stack((xy, z)), np.full(n, spec.heading), lean, np.zeros(n), ankle, fyaw, pitch,
-                 toe_flat, stance, clamp_swing=False)
+    ankle, fyaw, pitch, toe_flat, stance, zmp_pt = _standing_feet(t, sk, spec.heading, ivs, xy)
+    # ZMP: mid-foot, rolling toward the balls in the push-off and back from the heels after landing when the jump
+    # goes forward (the CoM must be accelerated and braked by the feet).
+    centre = zmp_pt.mean(axis=1)
+    if spec.speed != 0.0:
+        push = _smooth01((t - (t_to - 0.5)) / 0.4) * (t < t_to)
+        brake = (1 - _smooth01((t - t_land) / 0.5)) * (t >= t_land)
+        centre = centre + (0.06 * sk.scale_hint() * (push - brake) * np.sign(spec.speed))[:, None] * fwd
+    u = np.where(fl, (t - t_to) / t_flight, 0.0)
+    crouch = np.clip((h0 - com_z) / max(spec.depth, 1e-6), 0, 1.5)
+    lean = 0.05 + 0.5 * crouch * (com_z < h0)
+    return _Plan(np.column_stack((xy, com_z - (hc - sk.rest_pelvis_height_m))), np.full(n, spec.heading), lean,
+                 np.zeros(n), ankle, fyaw, pitch, toe_flat, stance, zmp_pt=zmp_pt, zmp_ref=centre, com_z=com_z,
+                 tuck=0.06 * np.sin(math.pi * u), clamp_swing=False)
 
 
 def _leg_ik(plan: _Plan, sk: Skeleton, g0: np.ndarray, local: np.ndarray) -> None:
@@ -377,14 +479,26 @@ def _clamp_pelvis_height(plan: _Plan, sk: Skeleton, g0: np.ndarray, dt: float) -
         for f in (0, 1):
             off = quat_rotate(g0, rest[1 + f] - rest[0])
             horiz = np.linalg.norm(plan.pelvis[:, :2] + off[:, :2] - plan.ankle[:, f, :2], axis=1)
-            grounded = plan.stance[:, f] | (plan.clamp_swing & (plan.ankle[:, f, 2] < ankle_h + 0.03))
+            grounded = plan.stance[:, f] | plan.clamp_swing  # a swing leg must reach its target too
             reach = plan.ankle[:, f, 2] - off[:, 2] + np.sqrt(np.maximum((frac * leg) ** 2 - horiz**2, 0.0))
             out = np.where(grounded, np.minimum(out, reach), out)
         return out
 
-    z = np.minimum(plan.pelvis[:, 2], zmax(0.985))
-    z = gaussian_filter1d(z, 0.03 / dt, mode="nearest")
-    plan.pelvis[:, 2] = np.minimum(z, zmax(0.995))
+    # The pelvis dips where needed (double support, mostly) as one smooth bump per dip: the reach deficit is
+    # widened by a max filter and then Gaussian-smoothed, so the vertical CoM acceleration stays small
+    # (walking: ~±2-3 m/s², Winter 2009); flight frames are left ballistic.
+    deficit = np.maximum(plan.pelvis[:, 2] - zmax(_REACH_SOFT), 0.0)
+    sigma = _DIP_SIGMA_S / dt
+    deficit = gaussian_filter1d(maximum_filter1d(deficit, int(2 * 2.5 * sigma) + 1), sigma, mode="nearest")
+    if not plan.clamp_swing:
+        # Flights: the dip is linear in time across each flight, so the CoM parabola stays ballistic (z'' = -g).
+        air = ~plan.stance.any(axis=1)
+        d = np.diff(np.concatenate(([0], air.astype(np.int8), [0])))
+        n = air.shape[0]
+        for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+            i0, i1 = max(s0 - 1, 0), min(e0, n - 1)
+            deficit[s0:e0] = np.interp(np.arange(s0, e0), [i0, i1], [deficit[i0], deficit[i1]])
+    plan.pelvis[:, 2] = np.minimum(plan.pelvis[:, 2] - deficit, zmax(_REACH_HARD))
 
 
 def _upper_body(spec: SampleSpec, plan: _Plan, t: np.ndarray, local: np.ndarray) -> None:
@@ -427,14 +541,74 @@ def _upper_body(spec: SampleSpec, plan: _Plan, t: np.ndarray, local: np.ndarray)
     local[:, 15] = _axis_q(0, -0.3 * plan.lean)
 
 
+def _com_stand_height(sk: Skeleton) -> float:
+    """Height of the CoM above the floor in the standing rest pose [m]."""
+    return float(segment_com(sk.rest_joints_smpl[None])[0, 1] - sk.floor_y)
+
+
+def _zmp_reference(plan: _Plan, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZMP reference (T, 2), tracking weight (T,) and flight mask (T,) from the stance plan.
+
+    Single support: the ZMP point of the stance foot (weight 1). Double support: the load moves linearly in
+    time from the foot that lifts off next to the one that has landed (weight 0.3: anywhere between the feet
+    is balanced). Standing at the clip ends counts as half the load on each foot.
+    """
+    st = plan.stance
+    n = t.shape[0]
+    flight = ~st.any(axis=1)
+    if plan.zmp_ref is not None:
+        return plan.zmp_ref, np.where(flight, 0.0, 1.0), flight
+    wl = np.where(st[:, 0] & ~st[:, 1], 1.0, 0.0)
+    both = st.all(axis=1)
+    d = np.diff(np.concatenate(([0], both.astype(np.int8), [0])))
+    for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+        a = wl[s0 - 1] if s0 > 0 else 0.5
+        b = wl[e0] if e0 < n else 0.5
+        if s0 == 0 and e0 < n:
+            a = 0.5
+        u = (np.arange(s0, e0) - s0 + 1) / (e0 - s0 + 1)
+        wl[s0:e0] = a + (b - a) * u
+    assert plan.zmp_pt is not None
+    ref = wl[:, None] * plan.zmp_pt[:, 0] + (1 - wl[:, None]) * plan.zmp_pt[:, 1]
+    weight = np.where(flight, 0.0, np.where(both, 0.3, 1.0))
+    return ref, weight, flight
+
+
+def _pose(spec: SampleSpec, plan: _Plan, sk: Skeleton, t: np.ndarray, g0: np.ndarray,
+          flight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Local joint rotations (T, 22, 4) for the plan's current pelvis, and the FK joint positions (T, 22, 3)."""
+    n = t.shape[0]
+    if plan.tuck is not None and flight.any():
+        # Flight: the feet move with the pelvis (blend of take-off and landing offsets), with a small tuck.
+        d = np.diff(np.concatenate(([0], flight.astype(np.int8), [0])))
+        for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+            i0, i1 = max(s0 - 1, 0), min(e0, n - 1)
+            r0 = plan.ankle[i0] - plan.pelvis[i0]
+            r1 = plan.ankle[i1] - plan.pelvis[i1]
+            u = ((np.arange(s0, e0) - i0) / max(i1 - i0, 1))[:, None, None]
+            plan.ankle[s0:e0] = plan.pelvis[s0:e0, None] + _smooth01(u) * r1 + (1 - _smooth01(u)) * r0
+            plan.ankle[s0:e0, :, 2] += plan.tuck[s0:e0, None]
+    local = np.zeros((n, 22, 4))
+    local[..., 0] = 1.0
+    local[:, 0] = g0
+    _leg_ik(plan, sk, g0, local)
+    _upper_body(spec, plan, t, local)
+    rest = np.asarray(sk.rest_joints_smpl)
+    pos, _ = _chain(local, rest, sk.parents, plan.pelvis)
+    # The rest frame is Y up; the world of the plan is Z up with the floor at 0 (root rotation carries it).
+    return local, pos
+
+
 def _clip(spec: SampleSpec, fps: float, sk: Skeleton, rng: np.random.Generator) -> dict[str, np.ndarray]:
     n = int(round(spec.duration_s * fps)) + 1
     t = np.arange(n) / fps
+    dt = 1.0 / fps
     kind = spec.kind
     if kind == "walk":
-        plan = _walk_like(spec, t, sk, rng, duty=0.58, clearance=0.07, heel=0.3, toe=0.5, bob=0.0)
+        plan = _walk_like(spec, t, sk, rng, duty=0.58, clearance=0.07, heel=0.3, toe=0.5, run=False)
     elif kind == "jog":
-        plan = _walk_like(spec, t, sk, rng, duty=0.38, clearance=0.12, heel=0.1, toe=0.3, bob=-0.04)
+        plan = _walk_like(spec, t, sk, rng, duty=0.38, clearance=0.12, heel=0.0, toe=0.3, run=True)  # mid-foot strike
+        plan.clamp_swing = False
     elif kind == "turn":
         plan = _turn(spec, t, sk, rng)
     elif kind in ("stand", "wave"):
@@ -447,13 +621,22 @@ def _clip(spec: SampleSpec, fps: float, sk: Skeleton, rng: np.random.Generator) 
         raise ConfigError(f"sample {spec.name!r}: unknown kind {kind!r}; valid: stand, walk, turn, jog, squat, "
                           "jump, wave")
     g0 = _body_to_world(plan.yaw, quat_mul(_rx(plan.lean), _axis_q(2, -plan.roll)))
-    if plan.clamp_z:
-        _clamp_pelvis_height(plan, sk, g0, 1.0 / fps)
-    local = np.zeros((n, 22, 4))
-    local[..., 0] = 1.0
-    local[:, 0] = g0
-    _leg_ik(plan, sk, g0, local)
-    _upper_body(spec, plan, t, local)
+    ref, weight, flight = _zmp_reference(plan, t)
+    z_nominal = plan.pelvis[:, 2].copy()
+    # Fixed point: pose -> whole-body CoM offset from the pelvis -> LIPM CoM plan -> pelvis = CoM - offset.
+    for it in range(_ITERATIONS + 1):
+        if plan.clamp_z:
+            _clamp_pelvis_height(plan, sk, g0, dt)
+        local, pos = _pose(spec, plan, sk, t, g0, flight)
+        if it == _ITERATIONS:
+            break
+        com = segment_com(pos)
+        off = com - plan.pelvis
+        cz = com[:, 2] if plan.com_z is None else plan.com_z
+        k = cz / np.maximum(_GRAVITY + second_difference(cz, dt), 0.5)
+        c_xy = plan_com_xy(dt, ref, weight, k, flight)
+        plan.pelvis[:, :2] = c_xy - off[:, :2]
+        plan.pelvis[:, 2] = z_nominal if plan.com_z is None else plan.com_z - off[:, 2]
     poses = np.zeros((n, 156))
     poses[:, :66] = quat_to_rotvec(local).reshape(n, 66)
     # Relaxed hands: fingers curled 0.25 rad towards the palm (about z; thumbs straight).

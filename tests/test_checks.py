@@ -45,17 +45,27 @@ def test_clean_clip_passes_everything(g1, clean):
 
 
 def test_root_lowered_5cm_is_penetration(g1, clean):
+    """The check judges the clip as exported: planted faults are evaluated with simulator grounding off (as
+    ``validate`` does on an existing file). Grounding is a correction the converter applies before export; it
+    removes a constant height error by design, so the same fault with grounding on is repaired, not caught."""
     low = clean.replace(root_pos_w=clean.root_pos_w - [0, 0, 0.05])
     rep = _report(g1, low, grounding=False)
     assert "penetration" in _failed(rep)
     assert rep.checks["penetration"].value == pytest.approx(0.05, abs=2e-3)
-    # with grounding on, a constant offset is removed, but a lowered stretch (8 % of the frames: fewer than the
-    # robust ground statistic's 10th percentile ignores) is still caught
+    assert rep.checks["penetration"].details["flagged_fraction"] == 1.0  # every frame is 5 cm deep
+    assert any(r.startswith("penetration:") for r in rep.reasons)
+    assert "penetration" not in _failed(_report(g1, clean, grounding=False))
+    # grounding on: the constant offset is measured and removed (median of stance soles, post/ground.py)
+    base = replay(g1, clean, ReplayConfig())
+    fixed = replay(g1, low, ReplayConfig())
+    assert fixed.root_z_offset_m == pytest.approx(base.root_z_offset_m + 0.05, abs=1e-9)
+    assert "penetration" not in _failed(_report(g1, low))
+    # ... but a lowered stretch of 30 % of the frames (fewer than the median ignores) is still caught
     part = clean.root_pos_w.copy()
-    part[100:125, 2] -= 0.05
+    part[100:190, 2] -= 0.05
     rep2 = _report(g1, clean.replace(root_pos_w=part))
     assert "penetration" in _failed(rep2)
-    assert any(r.startswith("penetration:") for r in rep2.reasons)
+    assert rep2.checks["penetration"].details["flagged_fraction"] == pytest.approx(0.3, abs=0.02)
 
 
 def test_joint_past_limit_is_joint_limits(g1, clean):

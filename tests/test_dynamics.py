@@ -125,3 +125,38 @@ def test_support_distance_matches_convex_hull(rng):
     got = support_signed_distance(many, np.zeros(40, int), qs[:1])
     assert got[0] == pytest.approx(_hull_signed_distance(many, qs[0]), abs=1e-3)
     assert np.isinf(support_signed_distance(np.zeros((0, 2)), np.zeros(0, int), qs)).all()
+
+
+def test_support_distance_mixed_frames_match_convex_hull(rng):
+    """Frames of different point counts in one call (grouped internally), points on hull edges, duplicates,
+    collinear and single-point supports, and one frame > 16 points (extreme-point reduction for all frames)."""
+    pts, fr, qs = [], [], []
+    for t in range(40):
+        k = int(rng.integers(1, 10))
+        kind = t % 5
+        if kind == 0:
+            p = np.round(rng.uniform(-1, 1, (k + 3, 2)) * 2) / 2 + 3.0     # grid: collinear points on edges
+        elif kind == 1:
+            p = np.repeat(rng.uniform(-1, 1, (1, 2)), k, axis=0)             # one point, repeated
+        elif kind == 2:
+            p = np.outer(rng.uniform(-1, 1, k + 1), [0.6, -0.8])             # a segment
+        else:
+            p = rng.uniform(-0.3, 0.3, (k + 2, 2)) + rng.uniform(-5, 5, 2)
+        pts.append(p)
+        fr.append(np.full(p.shape[0], t))
+        qs.append(p.mean(axis=0) + rng.normal(0, 0.3, 2))
+    qs = np.array(qs)
+    got = support_signed_distance(np.concatenate(pts), np.concatenate(fr), qs)
+    for t, p in enumerate(pts):
+        u = np.unique(p, axis=0)
+        if len(u) >= 3 and np.linalg.matrix_rank(u - u[0]) == 2:
+            want = _hull_signed_distance(u, qs[t])
+        else:  # degenerate: distance to the segment between the extreme points
+            a, b = u[np.argmin(u @ [0.6, -0.8])], u[np.argmax(u @ [0.6, -0.8])]
+            d = b - a
+            s = 0.0 if not d.any() else np.clip(np.dot(qs[t] - a, d) / np.dot(d, d), 0, 1)
+            want = np.linalg.norm(qs[t] - (a + s * d))
+        assert got[t] == pytest.approx(want, abs=1e-9), t
+    big = np.concatenate(pts + [rng.uniform(-0.3, 0.3, (20, 2))])
+    got_big = support_signed_distance(big, np.concatenate(fr + [np.full(20, 40)]), np.r_[qs, [[0.0, 0.0]]])
+    assert np.isfinite(got_big).all() and got_big[40] < 0

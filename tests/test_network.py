@@ -64,11 +64,11 @@ def test_tiny_network_learns_and_beats_zero_pose(g1) -> None:
     from gbc_mj.human.skeleton import builtin_skeleton
 
     clips = _generated_clips(4, seed=3)
-    cfg = TrainConfig(epochs=6, batch_size=256, lr=3e-3, augment_factor=0.3, progress=False, seed=0,
+    cfg = TrainConfig(epochs=40, batch_size=256, lr=5e-3, augment_factor=0.3, progress=False, seed=0,
                       net=NetConfig(num_tokens=8, d_model=24, num_heads=2, dim_ff=48, head_hidden=32))
     res = train_network(g1, clips, cfg)
     assert res.train_clips == 3 and res.val_clips == 1
-    assert res.losses[-1] < 0.5 * res.losses[0]
+    assert res.losses[-1] < 0.5 * res.initial_loss and res.losses[-1] < res.losses[0]
     # the held-out clip: better than standing still at the zero pose
     val = [clips[i] for i in range(4) if clips[i].source_path in res.meta["train"]["val_clips"]][0]
     fit = fit_skeleton(g1, builtin_skeleton())

@@ -92,6 +92,33 @@ def test_threads_and_replay_many_identical(g1):
     assert many[1].num_frames == 200
 
 
+def test_contact_overflow_path_equals_slots(g1, monkeypatch):
+    """Frames with more contacts than the loop's fixed slots take the slow path; the result is the same."""
+    import gbc_mj.sim.replay as rp
+
+    m = _walkish(g1, 150)
+    ref = replay(g1, m, ReplayConfig(grounding=False))
+    monkeypatch.setattr(rp, "_CONTACT_SLOTS", 1)
+    few = replay(g1, m, ReplayConfig(grounding=False, threads=2))
+    for name in ("contact_frame", "contact_pos_w", "contact_dist", "contact_foot", "self_collision_depth",
+                 "min_floor_dist", "qfrc_inverse", "body_pos_w"):
+        np.testing.assert_array_equal(getattr(few, name), getattr(ref, name), err_msg=name)
+
+
+def test_derivatives_are_reused_only_for_the_same_states(g1):
+    from gbc_mj.sim.dynamics import derivatives, qacc_from_qvel, qvel_from_qpos
+
+    res = replay(g1, _walkish(g1, 60), ReplayConfig(grounding=False))
+    v, a = derivatives(g1.model, res.qpos, res.dt)
+    np.testing.assert_allclose(v, qvel_from_qpos(g1.model, res.qpos, res.dt), atol=1e-12)
+    np.testing.assert_allclose(a, qacc_from_qvel(v, res.dt), atol=1e-9)
+    other = res.qpos.copy()
+    other[:, 7] += np.linspace(0, 1, other.shape[0])  # different states: fresh differences, not the cache
+    v2, _ = derivatives(g1.model, other, res.dt)
+    assert not np.allclose(v2, v)
+    np.testing.assert_allclose(v2, qvel_from_qpos(g1.model, other, res.dt), atol=0)
+
+
 @pytest.mark.parametrize("lift", [0.03, -0.02, -0.3, 0.3])
 def test_grounding_recovers_a_vertical_offset(g1, lift):
     m = _walkish(g1)

@@ -65,6 +65,22 @@ def bare_loop(model: mujoco.MjModel, qpos: np.ndarray) -> None:
         col(model, d)
 
 
+def physics_loop(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray) -> None:
+    """The MuJoCo calls a replay with dynamics makes per frame, with nothing copied out: the physics floor."""
+    d = mujoco.MjData(model)
+    q, v, a, res = d.qpos, d.qvel, d.qacc, np.zeros(model.nv)
+    kin, col, cp, cv, rne = mujoco.mj_kinematics, mujoco.mj_collision, mujoco.mj_comPos, mujoco.mj_comVel, mujoco.mj_rne
+    for t in range(qpos.shape[0]):
+        q[:] = qpos[t]
+        v[:] = qvel[t]
+        a[:] = qacc[t]
+        kin(model, d)
+        col(model, d)
+        cp(model, d)
+        cv(model, d)
+        rne(model, d, 1, res)
+
+
 def full(robot, motion, cfg):
     return evaluate_clip(robot, motion, replay(robot, motion, ReplayConfig()), cfg)
 
@@ -76,13 +92,15 @@ def run_threads(fn, items, threads):
         return list(pool.map(fn, items))
 
 
-def timed(fn, repeats):
-    out = []
+def measure(stages: dict, repeats: int) -> dict[str, float]:
+    """Median wall time [s] of each stage; the stages run interleaved in every repeat (noisy shared machine)."""
+    times: dict[str, list[float]] = {k: [] for k in stages}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return statistics.median(out)
+        for k, fn in stages.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}
 
 
 def main(argv=None) -> int:
@@ -97,14 +115,31 @@ def main(argv=None) -> int:
     clips = [make_clip(robot, args.frames, s) for s in range(args.clips)]
     finals = [replay(robot, m).qpos for m in clips]
     n = sum(q.shape[0] for q in finals)
+    from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos
+    from gbc_mj.sim.replay import replay_model
+
+    margin_model = replay_model(robot.model, robot.floor_geom_id, ReplayConfig().geom_margin_m
+                                + ReplayConfig().ground_search_m)
+    derivs = [(q, qvel_from_qpos(robot.model, q, clips[0].dt)) for q in finals]
+    derivs = [(q, v, qacc_from_qvel(v, clips[0].dt)) for q, v in derivs]
+    reps = [replay(robot, m) for m in clips]
+    full(robot, clips[0], cfg)  # warm-up (imports, caches)
     rows = {}
     for threads in (1, 2):
-        bare = timed(lambda th=threads: run_threads(lambda q: bare_loop(robot.model, q), finals, th), args.repeats)
-        rep = timed(lambda th=threads: run_threads(lambda m: replay(robot, m), clips, th), args.repeats)
-        tot = timed(lambda th=threads: run_threads(lambda m: full(robot, m, cfg), clips, th), args.repeats)
-        rows[threads] = {"bare_us_per_frame": bare / n * 1e6, "replay_us_per_frame": rep / n * 1e6,
-                         "replay_and_checks_us_per_frame": tot / n * 1e6, "ratio_replay": rep / bare,
-                         "ratio_replay_and_checks": tot / bare}
+        med = measure({
+            "bare": lambda th=threads: run_threads(lambda q: bare_loop(margin_model, q), finals, th),
+            "physics": lambda th=threads: run_threads(lambda x: physics_loop(margin_model, *x), derivs, th),
+            "replay": lambda th=threads: run_threads(lambda m: replay(robot, m), clips, th),
+            "checks": lambda th=threads: run_threads(lambda mr: evaluate_clip(robot, mr[0], mr[1], cfg),
+                                                     list(zip(clips, reps, strict=True)), th),
+            "total": lambda th=threads: run_threads(lambda m: full(robot, m, cfg), clips, th),
+        }, args.repeats)
+        us = {k: v / n * 1e6 for k, v in med.items()}
+        rows[threads] = {"bare_us_per_frame": us["bare"], "physics_us_per_frame": us["physics"],
+                         "replay_us_per_frame": us["replay"], "checks_us_per_frame": us["checks"],
+                         "replay_and_checks_us_per_frame": us["total"], "ratio_physics": us["physics"] / us["bare"],
+                         "ratio_replay": us["replay"] / us["bare"],
+                         "ratio_replay_and_checks": us["total"] / us["bare"]}
     verdicts = [full(robot, m, cfg).verdict for m in clips]
     doc = {"robot": args.robot, "clips": args.clips, "frames_per_clip": args.frames, "repeats": args.repeats,
            "frames_total": n, "threads": rows, "target_ratio": 2.0, "verdicts": verdicts,
@@ -113,16 +148,29 @@ def main(argv=None) -> int:
            "note": "medians of repeats in one run; the bare loop runs on the same (grounded) frames"}
     REPORTS.mkdir(parents=True, exist_ok=True)
     (REPORTS / "bench_replay.json").write_text(json.dumps(doc, indent=2) + "\n")
+    met = {th: r["ratio_replay_and_checks"] <= 2.0 for th, r in rows.items()}
+    doc["target_met"] = met
+    ratios = ", ".join(f"{th} thread(s): {r['ratio_replay_and_checks']:.2f}" for th, r in rows.items())
     lines = [f"# bench_replay ({args.robot}, {args.clips} clips x {args.frames} frames, median of {args.repeats})", "",
-             "| threads | bare kin+collision µs/frame | replay µs/frame | replay + all checks µs/frame | ratio replay | "
-             "ratio replay+checks |", "|---|---|---|---|---|---|"]
+             "| threads | bare kin+collision | physics floor (+comPos, comVel, RNE) | replay | checks | "
+             "replay + all checks | ratio physics | ratio replay | ratio replay+checks |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for th, r in rows.items():
-        lines.append(f"| {th} | {r['bare_us_per_frame']:.2f} | {r['replay_us_per_frame']:.2f} | "
-                     f"{r['replay_and_checks_us_per_frame']:.2f} | {r['ratio_replay']:.2f} | "
-                     f"{r['ratio_replay_and_checks']:.2f} |")
-    lines += ["", f"Target ratio <= 2. Verdicts of the bench clips: {verdicts}.",
-              f"Machine: {doc['machine']}.", "", "Replay = simulator grounding + kinematics + collision + RNE inverse "
-              "dynamics in the loop + bulk geometry; checks = all contract checks (+ body_speed, replay_consistency)."]
+        lines.append(f"| {th} | {r['bare_us_per_frame']:.2f} | {r['physics_us_per_frame']:.2f} | "
+                     f"{r['replay_us_per_frame']:.2f} | {r['checks_us_per_frame']:.2f} | "
+                     f"{r['replay_and_checks_us_per_frame']:.2f} | {r['ratio_physics']:.2f} | "
+                     f"{r['ratio_replay']:.2f} | {r['ratio_replay_and_checks']:.2f} |")
+    lines += ["", "All figures µs per frame (wall time / frames; with 2 threads the clips run in parallel).",
+              f"Target ratio replay + all checks <= 2: {'met' if all(met.values()) else 'NOT met'} "
+              f"({ratios}).",
+              f"Verdicts of the bench clips: {verdicts}.", f"Machine: {doc['machine']} (shared, busy: medians of "
+              "interleaved repeats).", "",
+              "bare = q[:] = qpos[t]; mj_kinematics; mj_collision (floor margin of the replay). physics floor = the "
+              "same plus qvel/qacc writes, mj_comPos, mj_comVel, mj_rne (the inverse dynamics every frame needs; "
+              "nothing copied out). replay = simulator grounding + that loop with byte copies of body poses and "
+              "contacts + bulk geometry. checks = evaluate_clip on a finished replay: contact distribution of the "
+              "inverse dynamics, all contract checks (+ body_speed, replay_consistency). replay + all checks = "
+              "replay then evaluate_clip."]
     (REPORTS / "bench_replay.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -141,18 +141,19 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
 
 
 # ---------------------------------------------------------------------------------------------- mink baseline
-def mink_ik_per_frame(robot: Any, targets: np.ndarray, *, iters: int = 2, dt: float = 0.02,
-                      solver: str = "daqp", q_init: np.ndarray | None = None) -> np.ndarray:
+def mink_ik_per_frame(robot: Any, targets: np.ndarray, *, max_iters: int = 10, tol: float = 1e-3,
+                      dt: float = 0.02, solver: str = "daqp", q_init: np.ndarray | None = None) -> np.ndarray:
     """GMR-style per-frame differential IK with mink, root fixed at the origin (benchmark baseline).
 
     One mink ``FrameTask`` (position only) per mapping keypoint on a site at its offset, a ``ConfigurationLimit``,
-    and ``solve_ik`` integrated ``iters`` times per frame, warm-started from the previous frame (as GMR does).
+    and ``solve_ik`` integrated per frame until the task error improves by less than ``tol`` or ``max_iters``
+    steps (GMR's loop and defaults: 10 iterations, 1e-3), warm-started from the previous frame.
 
     Args:
         robot: a ``CompiledRobot`` (its ``mjcf_path`` is reloaded with keypoint sites added) or any object with
             ``mjcf_path``, ``mapping_body_ids``, ``mapping_offsets``, ``dof_names``, ``model``.
         targets: (T, K, 3) [m] keypoints relative to keypoint 0, robot base frame; the root stays at the origin.
-        iters: IK integrations per frame (GMR uses a few).
+        max_iters: IK integrations per frame at most. tol: stop when the summed task error improves less [m].
         dt: integration step [s] of mink.
         solver: QP solver name for qpsolvers.
         q_init: (N,) starting joint angles.
@@ -194,8 +195,13 @@ def mink_ik_per_frame(robot: Any, targets: np.ndarray, *, iters: int = 2, dt: fl
             kp0 = cfg.data.site_xpos[model.site(names[0]).id].copy()
         for k, task in enumerate(tasks):
             task.set_target(mink.SE3.from_translation(kp0 + tgt[t, k]))
-        for _ in range(iters):
+        err = sum(float(np.linalg.norm(tk.compute_error(cfg))) for tk in tasks)
+        for _ in range(max_iters):
             vel = mink.solve_ik(cfg, [root_task, *tasks], dt, solver, damping=1e-3, limits=limits)
             cfg.integrate_inplace(vel, dt)
+            new = sum(float(np.linalg.norm(tk.compute_error(cfg))) for tk in tasks)
+            if err - new < tol:
+                break
+            err = new
         out[t] = cfg.q[qpos_adr]
     return out

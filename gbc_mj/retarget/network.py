@@ -22,6 +22,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from gbc_mj.human.joints import BODY_PARENTS
+
 NUM_BODY_POSE_JOINTS = 21  # SMPL body joints 1..21 (the root is not an input)
 
 
@@ -29,13 +31,17 @@ NUM_BODY_POSE_JOINTS = 21  # SMPL body joints 1..21 (the root is not an input)
 class NetConfig:
     """Size of the PoseTransformer. Defaults measured on one CPU core (see module docstring)."""
 
-    num_tokens: int = 16  # virtual-joint tokens (upstream 256); 16 keeps attention cheap on one core
+    num_tokens: int = 8  # virtual-joint tokens (upstream 256); 8 keeps attention cheap on one core
     d_model: int = 32  # token width (upstream 64)
     num_heads: int = 4
     num_layers: int = 2  # upstream 4
     dim_ff: int = 64  # upstream 2048 (PyTorch default), which dominates upstream's FLOPs
     dropout: float = 0.0  # no dropout: the model is small and trained on dense augmented data
-    features: str = "aa+rotmat"  # "aa" = upstream's 3 axis-angle numbers per joint; "aa+rotmat" adds 9 matrix entries
+    # per-joint token features: "aa" = upstream's 3 axis-angle numbers; "aa+rotmat" adds the 9 local matrix entries;
+    # "fk" adds the joint's global position and orientation from a built-in human FK on the fitted, scaled skeleton
+    # (3 + 9 more): the network then maps target points to angles (like IK) instead of composing rotation chains
+    # itself, which generalises far better to poses outside the training clips (measured on CMU BVH).
+    features: str = "fk"
     head_hidden: int = 64  # hidden width of the output MLP (0 = a single linear layer as upstream)
 
     def to_dict(self) -> dict[str, object]:
@@ -67,12 +73,14 @@ class PoseTransformer(nn.Module):
     Args:
         joint_limits: (N, 2) [rad] lower/upper limits (finite).
         cfg: network size.
-        init_pose: (N,) output at zero logits... the initial output for any input is this pose (clamped into the
-            limits), so training starts from the robot's default posture instead of mid-range.
+        init_pose: (N,) the initial output for any input (clamped into the limits), so training starts from the
+            robot's default posture instead of mid-range.
+        skeleton_rest: (22, 3) rest joints [m] of the fitted human skeleton, SMPL frame, already multiplied by the
+            fit scale (features "fk" only; zeros are fine when a state dict is loaded afterwards).
     """
 
     def __init__(self, joint_limits: np.ndarray, cfg: NetConfig = NetConfig(),
-                 init_pose: np.ndarray | None = None) -> None:
+                 init_pose: np.ndarray | None = None, skeleton_rest: np.ndarray | None = None) -> None:
         super().__init__()
         lim = np.asarray(joint_limits, dtype=np.float64)
         if lim.ndim != 2 or lim.shape[1] != 2 or not np.isfinite(lim).all() or (lim[:, 1] <= lim[:, 0]).any():
@@ -82,10 +90,22 @@ class PoseTransformer(nn.Module):
         self.num_dofs = n
         self.register_buffer("lo", torch.as_tensor(lim[:, 0], dtype=torch.float32))
         self.register_buffer("span", torch.as_tensor(lim[:, 1] - lim[:, 0], dtype=torch.float32))
-        c = 3 if cfg.features == "aa" else 12
-        if cfg.features not in ("aa", "aa+rotmat"):
-            raise ValueError(f"NetConfig.features must be 'aa' or 'aa+rotmat', got {cfg.features!r}")
+        self.register_buffer("hi", torch.as_tensor(lim[:, 1], dtype=torch.float32))
+        self.limits = lim.copy()  # float64 copy: predict() clips to it, so float32 rounding cannot leave the box
+        if cfg.features not in FEATURE_WIDTH:
+            raise ValueError(f"NetConfig.features must be one of {sorted(FEATURE_WIDTH)}, got {cfg.features!r}")
+        c = FEATURE_WIDTH[cfg.features]
         self.in_feat = c
+        self.fk_features = cfg.features == "fk"
+        if self.fk_features:
+            rest = np.zeros((22, 3)) if skeleton_rest is None else np.asarray(skeleton_rest, np.float64)
+            par = np.asarray(BODY_PARENTS)
+            off = rest.copy()
+            off[1:] = rest[1:] - rest[par[1:]]
+            off[0] = 0.0
+            self.register_buffer("rest_offsets", torch.as_tensor(off, dtype=torch.float32))
+            rc = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # R_c: SMPL -> robot axes
+            self.register_buffer("root_rot", torch.as_tensor(rc, dtype=torch.float32))
         self.joint_mix = nn.Linear(NUM_BODY_POSE_JOINTS, cfg.num_tokens)
         self.embed = nn.Linear(c, cfg.d_model)
         self.pos_emb = nn.Parameter(torch.zeros(1, cfg.num_tokens, cfg.d_model))
@@ -109,8 +129,11 @@ class PoseTransformer(nn.Module):
         aa = pose_aa.reshape(pose_aa.shape[0], NUM_BODY_POSE_JOINTS, 3)
         if self.in_feat == 3:
             return aa
-        m = axis_angle_to_mat(aa).flatten(-2)
-        return torch.cat((aa, m), dim=-1)
+        local = axis_angle_to_mat(aa)
+        if not self.fk_features:
+            return torch.cat((aa, local.flatten(-2)), dim=-1)
+        pos, rot = _human_fk_torch(local, self.rest_offsets, self.root_rot)
+        return torch.cat((aa, local.flatten(-2), pos, rot.flatten(-2)), dim=-1)
 
     def logits(self, pose_aa: torch.Tensor) -> torch.Tensor:
         f = self.features(pose_aa)  # (B, J, C)
@@ -121,12 +144,51 @@ class PoseTransformer(nn.Module):
 
     def forward(self, pose_aa: torch.Tensor) -> torch.Tensor:
         """(B, 63) body axis-angle [rad] -> (B, N) joint angles [rad], strictly inside the limits."""
-        return self.lo + self.span * torch.sigmoid(self.logits(pose_aa))
+        q = self.lo + self.span * torch.sigmoid(self.logits(pose_aa))
+        return torch.minimum(torch.maximum(q, self.lo), self.hi)  # float32 rounding of lo + span at the ends
+
+
+FEATURE_WIDTH = {"aa": 3, "aa+rotmat": 12, "fk": 24}
+_LEVELS: list[list[int]] = []
+for _j in range(1, 22):
+    _d = 0
+    _p = BODY_PARENTS[_j]
+    while _p > 0:
+        _d += 1
+        _p = BODY_PARENTS[_p]
+    while len(_LEVELS) <= _d:
+        _LEVELS.append([])
+    _LEVELS[_d].append(_j)
+
+
+def _human_fk_torch(local: torch.Tensor, offsets: torch.Tensor, root_rot: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Root-relative FK of joints 1..21: local rotations (B, 21, 3, 3), rest bone vectors (22, 3), root (3, 3).
+
+    Returns positions (B, 21, 3) relative to the pelvis and global rotations (B, 21, 3, 3), robot base axes
+    (pelvis orientation = ``root_rot``). One batched step per tree depth level.
+    """
+    b = local.shape[0]
+    rots: list[torch.Tensor | None] = [None] * 22
+    poss: list[torch.Tensor | None] = [None] * 22
+    rots[0] = root_rot.expand(b, 3, 3)
+    poss[0] = torch.zeros(b, 3, dtype=local.dtype, device=local.device)
+    for lev in _LEVELS:
+        par = [BODY_PARENTS[j] for j in lev]
+        pr = torch.stack([rots[p] for p in par], dim=1)  # (B, L, 3, 3)
+        pp = torch.stack([poss[p] for p in par], dim=1)
+        jj = torch.as_tensor(lev)
+        pos = pp + (pr @ offsets[jj][None, :, :, None])[..., 0]
+        rot = pr @ local[:, jj - 1]
+        for i, j in enumerate(lev):
+            rots[j] = rot[:, i]
+            poss[j] = pos[:, i]
+    return torch.stack(poss[1:], dim=1), torch.stack(rots[1:], dim=1)
 
 
 def flops_per_frame(cfg: NetConfig, num_dofs: int) -> float:
     """Approximate multiply-adds ×2 per frame (for the benchmark report)."""
-    v, d, f, c = cfg.num_tokens, cfg.d_model, cfg.dim_ff, (3 if cfg.features == "aa" else 12)
+    v, d, f, c = cfg.num_tokens, cfg.d_model, cfg.dim_ff, FEATURE_WIDTH[cfg.features]
     mac = NUM_BODY_POSE_JOINTS * v * c + v * c * d
     per_layer = v * (4 * d * d + 2 * d * f) + 2 * v * v * d
     mac += cfg.num_layers * per_layer
@@ -144,7 +206,8 @@ def predict(net: PoseTransformer, pose_aa: np.ndarray, *, batch: int = 8192) -> 
             out.append(net(x[s:s + batch]))
     if not out:
         return np.zeros((0, net.num_dofs))
-    return torch.cat(out).double().numpy()
+    q = torch.cat(out).double().numpy()
+    return np.clip(q, net.limits[:, 0], net.limits[:, 1])
 
 
 def finite_limits(joint_limits: np.ndarray, default_span: float = math.pi) -> np.ndarray:

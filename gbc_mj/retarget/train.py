@@ -94,7 +94,8 @@ class TrainResult:
     val_clips: int
     val_keypoint_error_cm: dict[str, float]
     seconds: float
-    losses: list[float]
+    losses: list[float]  # mean loss per epoch
+    initial_loss: float  # loss of the first batch before any update
 
 
 def mirror_human_pose(pose: np.ndarray | torch.Tensor) -> Any:
@@ -227,7 +228,8 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
         labels = torch.as_tensor(lab, dtype=torch.float32)
 
     lim = finite_limits(robot.joint_limits)
-    net = PoseTransformer(lim, cfg.net, init_pose=np.asarray(robot.default_joint_pos))
+    net = PoseTransformer(lim, cfg.net, init_pose=np.asarray(robot.default_joint_pos),
+                          skeleton_rest=fit.skeleton.rest_joints_smpl * fit.scale)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=cfg.weight_decay)
     w = torch.as_tensor(np.asarray(robot.mapping_weights, np.float64), dtype=torch.float32)
     w = w / w.mean()
@@ -245,6 +247,7 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
 
         bar = tqdm(total=total, desc=f"train {robot.name}", unit="step", file=sys.stderr, leave=False)
     step = 0
+    initial_loss = float("nan")
     stopped = False
     net.train()
     for _epoch in range(cfg.epochs):
@@ -263,6 +266,9 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
                 g["lr"] = _lr_at(step, total, cfg)
             q = net(x)
             kp = fk.keypoints(q)
+            if step == 0:
+                with torch.no_grad():
+                    initial_loss = float((((kp - kp[:, :1]) - y).pow(2).sum(-1) * w).mean())
             rel = kp - kp[:, :1]
             loss = ((rel - y).pow(2).sum(-1) * w).mean()
             if cfg.posture_weight > 0:
@@ -306,7 +312,7 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
                                    "train_clips": [names[i] for i in tr_idx], "val_clips": [names[i] for i in va_idx],
                                    "train_poses": int(n), "val_keypoint_error_cm": stats,
                                    "seconds": seconds, "final_loss": losses[-1] if losses else None}})
-    return TrainResult(net, meta, len(tr_idx), len(va_idx), stats, seconds, losses)
+    return TrainResult(net, meta, len(tr_idx), len(va_idx), stats, seconds, losses, initial_loss)
 
 
 def shape_fit_of(robot: Any, skeleton: Skeleton | None = None) -> ShapeFit:

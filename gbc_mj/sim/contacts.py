@@ -41,34 +41,36 @@ def _mesh_vertices(model: mujoco.MjModel, mesh_id: int) -> np.ndarray:
 
 
 def geom_poses(model: mujoco.MjModel, geom_ids: np.ndarray, body_pos_w: np.ndarray,
-               body_quat_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               body_quat_w: np.ndarray, body_mat_w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """World poses of geoms from body poses (what ``mj_kinematics`` computes, done in bulk).
 
     Args:
         model: the compiled model.
         geom_ids: (G,) geom indices.
         body_pos_w: (T, B, 3) body positions [m]. body_quat_w: (T, B, 4) body orientations, wxyz.
+        body_mat_w: (T, B, 3, 3) the same orientations as matrices (MuJoCo's ``xmat``), or None to compute them.
 
     Returns:
         pos (T, G, 3) [m] and rotation matrices (T, G, 3, 3), geom -> world.
     """
     geom_ids = np.asarray(geom_ids, dtype=np.int64)
     bid = model.geom_bodyid[geom_ids]
-    r_body = quat_to_mat(body_quat_w[:, bid])                       # (T, G, 3, 3)
+    r_body = quat_to_mat(body_quat_w[:, bid]) if body_mat_w is None else body_mat_w[:, bid]  # (T, G, 3, 3)
     r_local = quat_to_mat(np.asarray(model.geom_quat[geom_ids], dtype=np.float64))  # (G, 3, 3)
     pos = body_pos_w[:, bid] + np.einsum("tgij,gj->tgi", r_body, model.geom_pos[geom_ids])
     return pos, np.einsum("tgij,gjk->tgik", r_body, r_local)
 
 
 def geom_floor_distance(model: mujoco.MjModel, geom_ids: np.ndarray, body_pos_w: np.ndarray,
-                        body_quat_w: np.ndarray, floor: FloorFrame) -> np.ndarray:
+                        body_quat_w: np.ndarray, floor: FloorFrame,
+                        body_mat_w: np.ndarray | None = None) -> np.ndarray:
     """Signed distance [m] of each geom's lowest point to the floor plane, (T, G); negative = penetration.
 
     Exact for spheres, capsules, cylinders, boxes, ellipsoids and meshes (over their vertices); planes and
-    height fields get +inf (they are never robot geoms).
+    height fields get +inf (they are never robot geoms). ``body_mat_w``: see :func:`geom_poses`.
     """
     geom_ids = np.asarray(geom_ids, dtype=np.int64)
-    pos, rot = geom_poses(model, geom_ids, body_pos_w, body_quat_w)
+    pos, rot = geom_poses(model, geom_ids, body_pos_w, body_quat_w, body_mat_w)
     height = (pos - floor.origin_w) @ floor.normal_w                 # (T, G)
     u = np.einsum("tgij,i->tgj", rot, floor.normal_w)               # floor normal in geom frames (T, G, 3)
     out = np.empty_like(height)
@@ -96,10 +98,11 @@ def geom_floor_distance(model: mujoco.MjModel, geom_ids: np.ndarray, body_pos_w:
 
 
 def geom_floor_lower_bound(model: mujoco.MjModel, geom_ids: np.ndarray, body_pos_w: np.ndarray,
-                           body_quat_w: np.ndarray, floor: FloorFrame) -> np.ndarray:
+                           body_quat_w: np.ndarray, floor: FloorFrame,
+                           body_mat_w: np.ndarray | None = None) -> np.ndarray:
     """A cheap lower bound (T, G) [m] on each geom's floor distance, from its axis-aligned box (``geom_aabb``)."""
     geom_ids = np.asarray(geom_ids, dtype=np.int64)
-    pos, rot = geom_poses(model, geom_ids, body_pos_w, body_quat_w)
+    pos, rot = geom_poses(model, geom_ids, body_pos_w, body_quat_w, body_mat_w)
     aabb = np.asarray(model.geom_aabb[geom_ids], dtype=np.float64)  # (G, 6): centre, half sizes (geom frame)
     u = np.einsum("tgij,i->tgj", rot, floor.normal_w)
     height = (pos - floor.origin_w) @ floor.normal_w
@@ -132,7 +135,8 @@ class ContactSplit:
 
 
 def split_contacts(model: mujoco.MjModel, floor_geom_id: int, num_frames: int, frame: np.ndarray,
-                   geom: np.ndarray, dist: np.ndarray, pos_w: np.ndarray) -> ContactSplit:
+                   geom: np.ndarray, dist: np.ndarray, pos_w: np.ndarray,
+                   is_floor: np.ndarray | None = None) -> ContactSplit:
     """Split a flattened contact list (from ``mj_collision`` per frame) into floor and self contacts.
 
     ``mj_collision`` already applies contype/conaffinity, ``<exclude>`` pairs and the parent-child filter, so
@@ -142,9 +146,10 @@ def split_contacts(model: mujoco.MjModel, floor_geom_id: int, num_frames: int, f
     Args:
         model: the model the contacts came from. floor_geom_id: the ``floor`` geom.
         num_frames: T. frame: (C,) frame of each contact. geom: (C, 2) geom ids. dist: (C,) signed distance [m].
-        pos_w: (C, 3) contact points [m].
+        pos_w: (C, 3) contact points [m]. is_floor: (C,) precomputed "one geom is the floor", or None.
     """
-    is_floor = (geom == floor_geom_id).any(axis=1)
+    if is_floor is None:
+        is_floor = (geom == floor_geom_id).any(axis=1)
     robot_geom = np.where(geom[:, 0] == floor_geom_id, geom[:, 1], geom[:, 0])
     depth = np.zeros(num_frames)
     pair = np.full((num_frames, 2), -1, dtype=np.int64)
@@ -162,7 +167,13 @@ def split_contacts(model: mujoco.MjModel, floor_geom_id: int, num_frames: int, f
 def per_frame_min(num_frames: int, frame: np.ndarray, values: np.ndarray, fill: float = np.inf) -> np.ndarray:
     """(T,) minimum of ``values`` (C,) grouped by ``frame`` (C,), ``fill`` where a frame has none."""
     out = np.full(num_frames, fill, dtype=np.float64)
-    np.minimum.at(out, frame, values)
+    if frame.shape[0] == 0:
+        return out
+    if frame.shape[0] > 1 and not np.all(frame[1:] >= frame[:-1]):
+        np.minimum.at(out, frame, values)
+        return out
+    starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])  # sorted by frame (the replay order)
+    out[frame[starts]] = np.minimum(np.minimum.reduceat(values, starts), fill)
     return out
 
 
@@ -189,63 +200,103 @@ def _padded_points(points_xy: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray
 
 @dataclass(frozen=True)
 class SupportPolygons:
-    """Per-frame support point sets prepared for distance queries (see :func:`support_signed_distance`).
+    """Per-frame support hulls as edge lists, prepared for distance queries (see :func:`support_signed_distance`).
 
     Attributes:
-        frames: (Tc,) frames that have points. poly: (Tc, P, 2) points, padded by repetition.
-        hull: (Tc, P, P) True where the pair (i -> j) is a counter-clockwise hull edge.
-        degenerate: (Tc,) all points collinear (no inside).
+        frames: (Tc,) frames that have points.
+        edge_a: (Tc, E, 2) start points of the counter-clockwise hull edges (point pairs with every support
+            point on their left), padded by repeating an edge; a frame without an edge (one point) gets the
+            zero-length edge at its point.
+        edge_d: (Tc, E, 2) edge vectors (end - start).
+        degenerate: (Tc,) all points collinear (no inside; its edges are all point pairs, both directions).
         num_frames: T.
     """
 
     frames: np.ndarray
-    poly: np.ndarray
-    hull: np.ndarray
+    edge_a: np.ndarray
+    edge_d: np.ndarray
     degenerate: np.ndarray
     num_frames: int
 
 
+def _hull_edges(pl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, P, P) hull-edge mask and (n,) degeneracy of n point sets (n, P, 2) of exactly P points each.
+
+    cross((p_j - p_i), (p_k - p_i)) = C_jk + C_ij + C_ki with C_ab = p_a × p_b (points taken relative to the
+    first one for precision), so the P³ orientation tests are two additions of a P² table.
+    """
+    rel = pl - pl[:, :1]
+    c = rel[:, :, None, 0] * rel[:, None, :, 1] - rel[:, :, None, 1] * rel[:, None, :, 0]      # (n, P, P)
+    cross = c[:, None, :, :] + c[:, :, :, None] + np.swapaxes(c, 1, 2)[:, :, None, :]         # [i, j, k]
+    e = rel[:, None, :, :] - rel[:, :, None, :]
+    elen = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2)
+    tol = 1e-9 * np.maximum(elen, 1.0)
+    hull = (elen > 1e-9) & (cross.min(axis=-1) >= -tol)
+    degenerate = np.abs(cross).reshape(pl.shape[0], -1).max(axis=1) <= 1e-12
+    return hull, degenerate
+
+
 def support_polygons(points_xy: np.ndarray, frame: np.ndarray, num_frames: int) -> SupportPolygons:
-    """Group support points (C, 2) by frame (C,) and find each frame's hull edges (vectorised, exact)."""
+    """Group support points (C, 2) by frame (C,) and find each frame's hull edges (vectorised, exact).
+
+    Frames are processed in groups of equal point count, so no padded point enters the orientation tests.
+    """
     if points_xy.shape[0] == 0:
-        return SupportPolygons(np.zeros(0, np.int64), np.zeros((0, 1, 2)), np.zeros((0, 1, 1), bool),
-                               np.zeros(0, bool), num_frames)
-    frames, poly, _ = _padded_points(np.asarray(points_xy, dtype=np.float64), np.asarray(frame))
+        return SupportPolygons(np.zeros(0, np.int64), np.zeros((0, 1, 2)), np.zeros((0, 1, 2)), np.zeros(0, bool),
+                               num_frames)
+    frames, poly, counts = _padded_points(np.asarray(points_xy, dtype=np.float64), np.asarray(frame))
     n, p = poly.shape[:2]
+    if counts.max() != p:  # reduced to extreme points: every frame has p (possibly repeated) points
+        counts = np.full(n, p)
     hull = np.zeros((n, p, p), bool)
     degenerate = np.zeros(n, bool)
-    block = max(1, 200_000 // p ** 3)
-    for lo in range(0, n, block):
-        pl = poly[lo:lo + block]
-        a = pl[:, :, None, :]
-        e = pl[:, None, :, :] - a
-        elen = np.linalg.norm(e, axis=-1)
-        rel_k = pl[:, None, None, :, :] - a[:, :, :, None, :]           # (n, P, P, K, 2)
-        cross_k = e[..., None, 0] * rel_k[..., 1] - e[..., None, 1] * rel_k[..., 0]
-        tol = 1e-9 * np.maximum(elen, 1.0)
-        hull[lo:lo + block] = (elen > 1e-9) & (cross_k >= -tol[..., None]).all(axis=-1)
-        degenerate[lo:lo + block] = np.abs(cross_k).reshape(pl.shape[0], -1).max(axis=1) <= 1e-12
-    return SupportPolygons(frames, poly, hull, degenerate, num_frames)
+    block = max(1, 400_000 // p ** 3)
+    for c in np.unique(counts):
+        idx = np.flatnonzero(counts == c)
+        for lo in range(0, idx.shape[0], block):
+            sel = idx[lo:lo + block]
+            h, d = _hull_edges(poly[sel, :c])
+            hull[sel, :c, :c] = h
+            degenerate[sel] = d
+    ne = hull.reshape(n, -1).sum(axis=1)
+    e_max = max(1, int(ne.max()))
+    flat = np.flatnonzero(hull.reshape(n, -1))                   # (sum ne,) flat pair indices, by frame
+    owner = flat // (p * p)
+    rank = np.arange(flat.shape[0]) - np.repeat(np.cumsum(ne) - ne, ne)
+    ia = np.zeros((n, e_max), np.int64)
+    ib = np.zeros((n, e_max), np.int64)
+    ia[owner, rank] = (flat % (p * p)) // p
+    ib[owner, rank] = flat % p
+    pad = np.arange(e_max)[None, :] >= ne[:, None]               # repeat each frame's first edge
+    ia = np.where(pad, ia[:, :1], ia)
+    ib = np.where(pad, ib[:, :1], ib)
+    rows = np.arange(n)[:, None]
+    a = poly[rows, ia]
+    return SupportPolygons(frames, a, poly[rows, ib] - a, degenerate, num_frames)
 
 
 def support_distance(sp: SupportPolygons, query_xy: np.ndarray) -> np.ndarray:
-    """(T,) signed distance [m] of ``query_xy`` (T, 2) to each frame's support hull (+inf without support)."""
+    """(T,) signed distance [m] of ``query_xy`` (T, 2) to each frame's support hull (+inf without support).
+
+    Outside (some edge has the query on its right, or a degenerate support): the distance to the nearest edge;
+    inside: minus the distance to the nearest edge line.
+    """
     out = np.full(sp.num_frames, np.inf)
     if sp.frames.shape[0] == 0:
         return out
     eps = 1e-12
     q = query_xy[sp.frames]
-    n = q.shape[0]
-    a = sp.poly[:, :, None, :]
-    e = sp.poly[:, None, :, :] - a
-    elen = np.linalg.norm(e, axis=-1)
-    rel_q = q[:, None, None, :] - a
-    u = np.clip(np.einsum("npqk,npqk->npq", rel_q, e) / np.maximum(elen, eps) ** 2, 0.0, 1.0)
-    seg = np.linalg.norm(rel_q - u[..., None] * e, axis=-1).reshape(n, -1).min(axis=1)
-    cross_q = (e[..., 0] * rel_q[..., 1] - e[..., 1] * rel_q[..., 0]) / np.maximum(elen, eps)
-    outside = sp.degenerate | (sp.hull & (cross_q < -1e-12)).reshape(n, -1).any(axis=1)
-    inside_d = np.where(sp.hull, cross_q, np.inf).reshape(n, -1).min(axis=1)
-    out[sp.frames] = np.where(outside, seg, -inside_d)
+    e = sp.edge_d
+    rel = q[:, None, :] - sp.edge_a                                       # (n, E, 2)
+    l2 = e[..., 0] ** 2 + e[..., 1] ** 2
+    dot = rel[..., 0] * e[..., 0] + rel[..., 1] * e[..., 1]
+    u = np.clip(dot / np.maximum(l2, eps ** 2), 0.0, 1.0)
+    dx, dy = rel[..., 0] - u * e[..., 0], rel[..., 1] - u * e[..., 1]
+    seg = np.sqrt((dx * dx + dy * dy).min(axis=1))
+    cross = (e[..., 0] * rel[..., 1] - e[..., 1] * rel[..., 0]) / np.maximum(np.sqrt(l2), eps)
+    cmin = cross.min(axis=1)
+    outside = sp.degenerate | (cmin < -1e-12)
+    out[sp.frames] = np.where(outside, seg, -cmin)
     return out
 
 

@@ -15,6 +15,8 @@ wrenches, so a standing robot carries its weight through its legs. The root rows
 from __future__ import annotations
 
 import copy
+import threading
+import weakref
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,7 +24,7 @@ import mujoco
 import numpy as np
 
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
-from gbc_mj.transforms import quat_rotate, quat_rotate_inverse, quat_to_mat
+from gbc_mj.transforms import quat_rotate, quat_rotate_inverse
 
 _J = mujoco.mjtJoint
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: the centre of pressure is undefined (near flight)
@@ -49,6 +51,39 @@ def qvel_from_qpos(model: mujoco.MjModel, qpos: np.ndarray, dt: float) -> np.nda
 def qacc_from_qvel(qvel: np.ndarray, dt: float) -> np.ndarray:
     """(T, V) accelerations: d(qvel)/dt. For free/ball joints d(ω_b)/dt = Rᵀ·α_w, MuJoCo's qacc convention."""
     return finite_difference(qvel, dt)
+
+
+_FD_LOCK = threading.Lock()
+_FD_CACHE: dict[int, tuple[Any, np.ndarray, float, np.ndarray, np.ndarray]] = {}
+_FD_CACHE_SIZE = 16  # clips whose derivatives are kept (a few replays in flight per thread)
+
+
+def remember_derivatives(qpos: np.ndarray, dt: float, qvel: np.ndarray, qacc: np.ndarray) -> None:
+    """Record the qvel/qacc a replay computed (and ran RNE with) for ``qpos``, so that
+    :func:`inverse_dynamics` on the same states does not difference them again.
+
+    The entry is keyed by the array's identity, holds a weak reference and a snapshot of the values, and is
+    used only while the array is alive and still equal to the snapshot. The replay records the derivatives of
+    the states before grounding, a constant root height shift, so they equal those of the stored states to
+    rounding and are exactly the ones its ``qfrc_inverse`` was computed with.
+    """
+    key = id(qpos)
+    entry = (weakref.ref(qpos), qpos.copy(), float(dt), qvel, qacc)
+    with _FD_LOCK:
+        _FD_CACHE[key] = entry
+        while len(_FD_CACHE) > _FD_CACHE_SIZE:
+            del _FD_CACHE[next(iter(_FD_CACHE))]
+
+
+def derivatives(model: mujoco.MjModel, qpos: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(qvel, qacc) of (T, Q) states: those recorded by :func:`remember_derivatives`, else finite differences."""
+    with _FD_LOCK:
+        hit = _FD_CACHE.get(id(qpos))
+    if (hit is not None and hit[0]() is qpos and hit[2] == float(dt) and hit[1].shape == qpos.shape
+            and np.array_equal(hit[1], qpos)):
+        return hit[3], hit[4]
+    qvel = qvel_from_qpos(model, qpos, dt)
+    return qvel, qacc_from_qvel(qvel, dt)
 
 
 def rne_to_inverse(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray,
@@ -143,28 +178,63 @@ def _foot_weights(cop_xy: np.ndarray, feet_xy: np.ndarray, support: np.ndarray) 
     return np.where(tot > 0, w / np.where(tot > 0, tot, 1.0), 0.0)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (broadcast), without ``np.cross``'s axis juggling."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
+def _unit_quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit wxyz (MuJoCo's ``xquat``, already normalised) -> (..., 3, 3)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    m = np.stack((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy), 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+                  2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)), axis=-1)
+    return m.reshape(q.shape[:-1] + (3, 3))
+
+
 def _wrench_qfrc(model: mujoco.MjModel, body: int, point_w: np.ndarray, force_w: np.ndarray, torque_w: np.ndarray,
                  body_pos: np.ndarray, body_quat: np.ndarray) -> np.ndarray:
-    """(T, V) generalized force Jᵀ·[F; M] of a wrench (F at ``point_w``, moment M) on ``body``, in bulk."""
+    """(T, V) generalized force Jᵀ·[F; M] of a wrench (F at ``point_w``, moment M) on ``body``, in bulk.
+
+    All joints between ``body`` and the world are evaluated at once: hinge rows axis·(M + (p − anchor) × F),
+    slide rows axis·F, free rows F (world) and Rᵀ·(M + (p − origin) × F) (body frame), ball rows likewise.
+    """
     t = point_w.shape[0]
     out = np.zeros((t, model.nv))
-    b = body
+    chain, b = [], body
     while b > 0:
-        r = quat_to_mat(body_quat[:, b])
-        for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
-            da, typ = int(model.jnt_dofadr[j]), int(model.jnt_type[j])
-            anchor = body_pos[:, b] + r @ model.jnt_pos[j]
-            moment = torque_w + np.cross(point_w - anchor, force_w)
-            if typ == _J.mjJNT_FREE:
-                out[:, da:da + 3] = force_w
-                out[:, da + 3:da + 6] = np.einsum("tji,tj->ti", r, moment)
-            elif typ == _J.mjJNT_BALL:
-                out[:, da:da + 3] = np.einsum("tji,tj->ti", r, moment)
-            elif typ == _J.mjJNT_HINGE:
-                out[:, da] = np.einsum("ti,ti->t", r @ model.jnt_axis[j], moment)
-            else:
-                out[:, da] = np.einsum("ti,ti->t", r @ model.jnt_axis[j], force_w)
+        chain.append(b)
         b = int(model.body_parentid[b])
+    rot = _unit_quat_to_mat(body_quat[:, chain])                             # (T, C, 3, 3)
+    jb, jid = [], []
+    for c, b in enumerate(chain):
+        for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
+            jb.append(c)
+            jid.append(j)
+    if not jid:
+        return out
+    jb_a, jid_a = np.array(jb), np.array(jid)
+    r = rot[:, jb_a]                                                        # (T, J, 3, 3)
+    anchor = body_pos[:, np.array(chain)[jb_a]] + np.einsum("tjab,jb->tja", r, model.jnt_pos[jid_a])
+    moment = torque_w[:, None] + _cross(point_w[:, None] - anchor, force_w[:, None])    # (T, J, 3)
+    typ = model.jnt_type[jid_a]
+    da = model.jnt_dofadr[jid_a]
+    axis = np.einsum("tjab,jb->tja", r, model.jnt_axis[jid_a])
+    hinge, slide = typ == _J.mjJNT_HINGE, typ == _J.mjJNT_SLIDE
+    if hinge.any():
+        out[:, da[hinge]] = np.einsum("tja,tja->tj", axis[:, hinge], moment[:, hinge])
+    if slide.any():
+        out[:, da[slide]] = np.einsum("tja,ta->tj", axis[:, slide], force_w)
+    for k in np.flatnonzero(~hinge & ~slide):
+        d = int(da[k])
+        local = np.einsum("tba,tb->ta", r[:, k], moment[:, k])
+        if typ[k] == _J.mjJNT_FREE:
+            out[:, d:d + 3] = force_w
+            out[:, d + 3:d + 6] = local
+        else:
+            out[:, d:d + 3] = local
     return out
 
 
@@ -186,8 +256,7 @@ def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.
         :class:`InverseDynamics`.
     """
     model = robot.model
-    qvel = qvel_from_qpos(model, qpos, dt)
-    qacc = qacc_from_qvel(qvel, dt)
+    qvel, qacc = derivatives(model, qpos, dt)
     if qfrc is None:
         qfrc = inverse_qfrc(model, qpos, qvel, qacc)
     root_jnt = int(model.body_jntadr[robot.root_body_id])

@@ -27,7 +27,6 @@ import numpy as np
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.sim import contacts as _c
-from gbc_mj.transforms import quat_rotate
 from gbc_mj.types import ReplayResult, RobotMotion
 
 log = logging.getLogger(__name__)
@@ -114,81 +113,201 @@ def _chunks(t: int, n: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
 
 
-_CONTACT_CAP = 512  # contacts per frame readable through the persistent view; more falls back to data.contact
+
+def _addr(a: np.ndarray) -> int:
+    return int(a.__array_interface__["data"][0])
 
 
-def _contact_view(data: mujoco.MjData, cap: int) -> tuple[np.ndarray, np.dtype, int]:
-    """A persistent byte view of MjData's contact buffer, the structured dtype of its records (fields dist, pos,
-    geom) and its address.
+def _raw_view(addr: int, nbytes: int) -> np.ndarray:
+    """A writable uint8 view of ``nbytes`` of MjData memory at ``addr`` (the MjData must outlive the view)."""
+    return np.frombuffer((ctypes.c_uint8 * nbytes).from_address(addr), dtype=np.uint8)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Byte offsets (from ``qpos``) of the MjData fields the loop reads and writes; identical for every MjData
+    of one model, so inputs are prepared once and each frame is one byte copy in and one out.
+
+    Attributes:
+        in_lo, in_hi: the input span: qpos .. qvel end (dynamics; qacc is copied on its own, the fields
+            between qvel and qacc are large) or qpos end; padding in between keeps its reset value.
+        out_lo, out_hi: the output span xpos .. xipos end (xpos, xquat, xmat, xipos are consecutive).
+        fields: (name, offset) of qpos, qvel, qacc, xpos, xquat, xmat, xipos in the data buffer [bytes].
+    """
+
+    in_lo: int
+    in_hi: int
+    out_lo: int
+    out_hi: int
+    fields: tuple[tuple[str, int], ...]
+
+    def off(self, name: str) -> int:
+        return dict(self.fields)[name]
+
+
+_OUT_FIELDS = ("xpos", "xquat", "xmat", "xipos")
+_IN_FIELDS = ("qpos", "qvel", "qacc")
+
+
+def _layout(model: mujoco.MjModel, data: mujoco.MjData, dyn: bool) -> _Layout:
+    base = _addr(data.qpos)
+    offs = {n: _addr(getattr(data, n)) - base for n in _OUT_FIELDS + _IN_FIELDS}
+    ends = {n: offs[n] + getattr(data, n).nbytes for n in offs}
+    if not (offs["xpos"] < offs["xquat"] < offs["xmat"] < offs["xipos"]) or min(offs[n] for n in _OUT_FIELDS) < max(
+            ends[n] for n in _IN_FIELDS):
+        raise RuntimeError(f"unexpected MjData layout {offs}: replay needs MuJoCo's field order")  # pragma: no cover
+    in_hi = ends["qvel"] if dyn else ends["qpos"]
+    return _Layout(0, in_hi, offs["xpos"], ends["xipos"], tuple(sorted(offs.items())))
+
+
+def _input_rows(model: mujoco.MjModel, lay: _Layout, qpos: np.ndarray, qvel: np.ndarray | None,
+                qacc: np.ndarray | None) -> np.ndarray:
+    """(T, in_hi) bytes: per frame the input span of a reset MjData with qpos (and qvel, qacc) filled in."""
+    data = mujoco.MjData(model)
+    template = _raw_view(_addr(data.qpos), lay.in_hi).copy()
+    rows = np.repeat(template[None], qpos.shape[0], axis=0)
+    for name, arr in (("qpos", qpos), ("qvel", qvel)):
+        if arr is None or lay.off(name) >= lay.in_hi:
+            continue
+        o = lay.off(name)
+        rows[:, o:o + arr.shape[1] * 8].view(np.float64)[:] = arr
+    return rows
+
+
+_SLOT = 32  # bytes copied per contact record and field group: dist + pos (32 bytes), geom + the next 24 bytes
+_CONTACT_SLOTS = 16  # contacts per frame copied in the loop's fixed slots; more (rare) take a slower path
+_CONTACT_DTYPE_NAMES = ("dist", "pos", "geom")
+
+
+def _contact_dtype() -> np.dtype:
+    """Structured dtype of one packed contact: the two 32-byte groups of an ``mjContact`` record."""
+    return np.dtype({"names": list(_CONTACT_DTYPE_NAMES), "formats": ["<f8", ("<f8", (3,)), ("<i4", (2,))],
+                     "offsets": [0, 8, _SLOT], "itemsize": 2 * _SLOT})
+
+
+def _contact_source(data: mujoco.MjData, slots: int) -> np.ndarray:
+    """A persistent (slots, 2, 32) byte view of the first contact records in MjData's arena: per record the
+    bytes [dist, pos] and [geom, ...].
 
     MuJoCo writes contacts at the start of the (fixed) arena on every ``mj_collision``, so one view made here
-    reads each frame's contacts with a single byte copy instead of several per-field array constructions.
+    reads each frame's contacts with a single strided byte copy; records past ``ncon`` are stale and ignored.
     """
-    data.ncon = cap
+    data.ncon = slots
     con = data.contact
-    addr = int(con.dist.__array_interface__["data"][0])
+    addr = _addr(con.dist)
     item = int(con.dist.strides[0])
-    offs = [int(getattr(con, f).__array_interface__["data"][0]) - addr for f in ("dist", "pos", "geom")]
-    dtype = np.dtype({"names": ["dist", "pos", "geom"], "formats": ["<f8", ("<f8", (3,)), ("<i4", (2,))],
-                      "offsets": offs, "itemsize": item})
-    raw = np.frombuffer((ctypes.c_uint8 * (cap * item)).from_address(addr), dtype=np.uint8)
+    offs = {f: _addr(getattr(con, f)) - addr for f in _CONTACT_DTYPE_NAMES}
     data.ncon = 0
-    return raw, dtype, addr
+    if offs["pos"] != 8 or offs["geom"] + _SLOT > item or item * slots > int(data.narena):  # pragma: no cover
+        raise RuntimeError(f"unexpected mjContact layout {offs} (record {item} bytes)")
+    raw = _raw_view(addr, slots * item)
+    return np.lib.stride_tricks.as_strided(raw, shape=(slots, 2, _SLOT), strides=(item, offs["geom"], 1))
+
+
+def _packed_contacts(data: mujoco.MjData, lo: int) -> np.ndarray:
+    """Contacts ``lo`` .. ncon of the current frame, packed (n, 2, 32) like the loop's slots (slow path)."""
+    con = data.contact
+    n = int(data.ncon) - lo
+    out = np.zeros(n, dtype=_contact_dtype())
+    out["dist"], out["pos"], out["geom"] = con.dist[lo:], con.pos[lo:], con.geom[lo:]
+    return out.view(np.uint8).reshape(n, 2, _SLOT)
 
 
 @dataclass
 class _Pass:
-    """Per-frame outputs of the replay loop, preallocated for the whole clip."""
+    """Per-frame outputs of the replay loop, preallocated for the whole clip.
 
-    body_pos: np.ndarray
-    body_quat: np.ndarray
-    body_ipos: np.ndarray
+    ``block`` (T, out_hi - out_lo) holds the raw bytes of xpos, xquat, xmat, xipos per frame; the body arrays
+    are views into it. ``slots`` (T, S, 2, 32) holds the first S contact records of each frame.
+    """
+
+    block: np.ndarray
+    slots: np.ndarray
     ncon: np.ndarray
     rne: np.ndarray | None
+    body_pos: np.ndarray
+    body_quat: np.ndarray
+    body_mat: np.ndarray
+    body_ipos: np.ndarray
 
 
-def _collision_pass(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray | None, qacc: np.ndarray | None,
-                    out: _Pass, lo: int, hi: int) -> np.ndarray:
-    """Frames [lo, hi): kinematics + collision (+ RNE when qvel/qacc are given); returns the raw contacts."""
+def _new_pass(model: mujoco.MjModel, lay: _Layout, t: int, dyn: bool) -> _Pass:
+    block = np.empty((t, lay.out_hi - lay.out_lo), dtype=np.uint8)
+    nb = model.nbody
+
+    def field(name: str, width: int) -> np.ndarray:
+        o = lay.off(name) - lay.out_lo
+        return block[:, o:o + nb * width * 8].view(np.float64).reshape(t, nb, width)
+
+    return _Pass(block, np.empty((t, _CONTACT_SLOTS, 2, _SLOT), dtype=np.uint8), np.zeros(t, dtype=np.int64),
+                 np.empty((t, model.nv)) if dyn else None,
+                 field("xpos", 3), field("xquat", 4), field("xmat", 9).reshape(t, nb, 3, 3), field("xipos", 3))
+
+
+def _collision_pass(model: mujoco.MjModel, lay: _Layout, rows: np.ndarray, qacc: np.ndarray | None, out: _Pass,
+                    lo: int, hi: int) -> list[tuple[int, np.ndarray]]:
+    """Frames [lo, hi): kinematics + collision (+ RNE when ``out.rne`` is set).
+
+    Per frame: one byte copy of the inputs into MjData, the MuJoCo calls, one byte copy of the body poses and
+    one of the first contact records out. Returns the contacts beyond the slots as (frame, packed records).
+    """
     data = mujoco.MjData(model)
-    cap = min(_CONTACT_CAP, max(1, int(data.narena) // 4 // 608))
-    view, dtype, addr = _contact_view(data, cap)
-    item = dtype.itemsize
-    q, v, a, xpos, xquat, xipos = data.qpos, data.qvel, data.qacc, data.xpos, data.xquat, data.xipos
+    if _layout(model, data, out.rne is not None) != lay:  # pragma: no cover - one layout per model
+        raise RuntimeError("MjData layout differs between instances of one model")
+    slots = out.slots.shape[1]
+    src = _contact_source(data, slots)
+    base = _addr(data.qpos)
+    inp = _raw_view(base + lay.in_lo, lay.in_hi - lay.in_lo)
+    outv = _raw_view(base + lay.out_lo, lay.out_hi - lay.out_lo)
     kin, col = mujoco.mj_kinematics, mujoco.mj_collision
-    compos, comvel, rne = mujoco.mj_comPos, mujoco.mj_comVel, mujoco.mj_rne
-    bp, bq, bi, nco, frc = out.body_pos, out.body_quat, out.body_ipos, out.ncon, out.rne
-    dyn = frc is not None and qvel is not None and qacc is not None
-    res = np.zeros(model.nv)
-    chunks: list[bytes] = []
-    for t in range(lo, hi):
-        q[:] = qpos[t]
-        kin(model, data)
-        col(model, data)
-        bp[t] = xpos
-        bq[t] = xquat
-        bi[t] = xipos
-        nc = data.ncon
-        if nc:
-            nco[t] = nc
-            chunks.append(view[:nc * item].tobytes() if nc <= cap else _slow_contacts(data, dtype))
-        if dyn:
-            v[:] = qvel[t]
-            a[:] = qacc[t]
+    blk, cs, nco, frc = out.block, out.slots, out.ncon, out.rne
+    extra: list[tuple[int, np.ndarray]] = []
+    if frc is None:
+        for t in range(lo, hi):
+            inp[:] = rows[t]
+            kin(model, data)
+            col(model, data)
+            blk[t] = outv
+            nc = data.ncon
+            if nc:
+                nco[t] = nc
+                cs[t] = src
+                if nc > slots:
+                    extra.append((t, _packed_contacts(data, slots)))
+    else:
+        compos, comvel, rne = mujoco.mj_comPos, mujoco.mj_comVel, mujoco.mj_rne
+        acc = data.qacc
+        for t in range(lo, hi):
+            inp[:] = rows[t]
+            acc[:] = qacc[t]
+            kin(model, data)
+            col(model, data)
             compos(model, data)
             comvel(model, data)
-            rne(model, data, 1, res)
-            frc[t] = res
-    if data.ncon and int(data.contact.dist.__array_interface__["data"][0]) != addr:
-        raise RuntimeError("MuJoCo contact buffer moved during replay")  # never seen; guards the view above
-    return np.frombuffer(b"".join(chunks), dtype=dtype).copy() if chunks else np.zeros(0, dtype=dtype)
+            rne(model, data, 1, frc[t])
+            blk[t] = outv
+            nc = data.ncon
+            if nc:
+                nco[t] = nc
+                cs[t] = src
+                if nc > slots:
+                    extra.append((t, _packed_contacts(data, slots)))
+    return extra
 
 
-def _slow_contacts(data: mujoco.MjData, dtype: np.dtype) -> bytes:
-    con = data.contact
-    out = np.zeros(data.ncon, dtype=dtype)
-    out["dist"], out["pos"], out["geom"] = con.dist, con.pos, con.geom
-    return out.tobytes()
+def _gather_contacts(out: _Pass, extra: list[tuple[int, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Flatten the per-frame contact slots (and overflow records) into (records (C,), frame (C,)), by frame."""
+    slots = out.slots.shape[1]
+    valid = np.arange(slots)[None, :] < np.minimum(out.ncon, slots)[:, None]
+    frame = np.nonzero(valid)[0]
+    recs = out.slots[valid]
+    if extra:
+        frame = np.concatenate([frame] + [np.full(r.shape[0], f) for f, r in extra])
+        recs = np.concatenate([recs] + [r for _, r in extra])
+        order = np.argsort(frame, kind="stable")
+        frame, recs = frame[order], recs[order]
+    recs = np.ascontiguousarray(recs).reshape(-1, 2 * _SLOT).view(_contact_dtype())[:, 0]
+    return recs, frame
 
 
 def _run_chunks(fn: Any, spans: list[tuple[int, int]], threads: int, *args: Any) -> list[Any]:
@@ -207,12 +326,15 @@ def _subtree_bodies(model: mujoco.MjModel, root_body_id: int) -> np.ndarray:
     return np.flatnonzero(in_tree)
 
 
-def _foot_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame, body_pos: np.ndarray,
-                         body_quat: np.ndarray) -> np.ndarray:
-    cols = []
-    for geoms in robot.foot_geom_ids:
-        d = _c.geom_floor_distance(model, np.asarray(geoms, dtype=np.int64), body_pos, body_quat, floor)
-        cols.append(d.min(axis=1))
+def _foot_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame, out: _Pass) -> np.ndarray:
+    """(T, F) lowest signed floor distance of each foot's geoms [m] (exact, from the body poses)."""
+    geoms = [g for gs in robot.foot_geom_ids for g in gs]
+    d = _c.geom_floor_distance(model, np.asarray(geoms, dtype=np.int64), out.body_pos, out.body_quat, floor,
+                               body_mat_w=out.body_mat)
+    cols, k = [], 0
+    for gs in robot.foot_geom_ids:
+        cols.append(d[:, k:k + len(gs)].min(axis=1))
+        k += len(gs)
     return np.stack(cols, axis=1)
 
 
@@ -263,54 +385,58 @@ def replay_qpos(robot: Any, qpos: np.ndarray, dt: float, cfg: ReplayConfig | Non
     if qpos.ndim != 2 or qpos.shape[1] != robot.model.nq or qpos.shape[0] < 1:
         raise InvalidMotion(f"replay: qpos has shape {qpos.shape}, expected (T, {robot.model.nq})")
     t = qpos.shape[0]
-    floor = _c.floor_frame(robot.model, robot.floor_geom_id)
+    model = robot.model
+    floor = _c.floor_frame(model, robot.floor_geom_id)
     search = cfg.ground_search_m if cfg.grounding else 0.0
     if cfg.grounding and abs(float(floor.normal_w[2])) < 1.0 - 1e-9:
         raise ConfigError("replay: simulator grounding needs a horizontal floor (normal +z)")
     qvel = qacc = None
-    if cfg.dynamics and _rne_is_inverse(robot.model):
+    if cfg.dynamics and _rne_is_inverse(model):
         from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos
 
-        qvel = qvel_from_qpos(robot.model, qpos, dt)
+        qvel = qvel_from_qpos(model, qpos, dt)
         qacc = qacc_from_qvel(qvel, dt)
-    out, raw = _replay_pass(robot, qpos, qvel, qacc, cfg.geom_margin_m + search, cfg.threads)
-    foot_dist = _foot_floor_distance(robot, robot.model, floor, out.body_pos, out.body_quat)
+    out, (raw, frame) = _replay_pass(robot, qpos, qvel, qacc, cfg.geom_margin_m + search, cfg.threads)
+    foot_dist = _foot_floor_distance(robot, model, floor, out)
+    site_ids = np.asarray(robot.foot_site_ids, dtype=np.int64)
+    foot_pos = _site_positions(model, site_ids, out)
     offset = 0.0
     if cfg.grounding:
-        site_ids = np.asarray(robot.foot_site_ids, dtype=np.int64)
-        foot_pos = _site_positions(robot.model, site_ids, out.body_pos, out.body_quat)
         offset = grounding_offset(foot_dist, foot_pos, dt, cfg)
         qpos[:, 2] += offset
         if offset < -search:
-            out, raw = _replay_pass(robot, qpos, qvel, qacc, cfg.geom_margin_m, cfg.threads)
-            foot_dist = _foot_floor_distance(robot, robot.model, floor, out.body_pos, out.body_quat)
-        else:
+            out, (raw, frame) = _replay_pass(robot, qpos, qvel, qacc, cfg.geom_margin_m, cfg.threads)
+            foot_dist = _foot_floor_distance(robot, model, floor, out)
+            foot_pos = _site_positions(model, site_ids, out)
+        elif offset != 0.0:
             out.body_pos[:, 1:, 2] += offset
             out.body_ipos[:, 1:, 2] += offset
+            foot_pos[..., 2] += offset
             foot_dist = foot_dist + offset
             raw = _shift_contacts(raw, robot.floor_geom_id, offset)
-    frame = np.repeat(np.arange(t), out.ncon)
-    keep = (raw["dist"] <= cfg.geom_margin_m) | ~(raw["geom"] == robot.floor_geom_id).any(axis=1)
-    raw, frame = raw[keep], frame[keep]
-    split = _c.split_contacts(robot.model, robot.floor_geom_id, t, frame, raw["geom"].astype(np.int64),
-                              raw["dist"].astype(np.float64), raw["pos"].astype(np.float64))
-    geom_foot = np.full(robot.model.ngeom, -1, dtype=np.int64)
+    geom = raw["geom"]
+    is_floor = (geom[:, 0] == robot.floor_geom_id) | (geom[:, 1] == robot.floor_geom_id)
+    dist = raw["dist"]
+    keep = ~is_floor | (dist <= cfg.geom_margin_m)
+    if not keep.all():
+        raw, frame, is_floor, dist, geom = raw[keep], frame[keep], is_floor[keep], dist[keep], geom[keep]
+    split = _c.split_contacts(model, robot.floor_geom_id, t, frame, geom.astype(np.int64),
+                              np.ascontiguousarray(dist), np.ascontiguousarray(raw["pos"]), is_floor=is_floor)
+    geom_foot = np.full(model.ngeom, -1, dtype=np.int64)
     for f, geoms in enumerate(robot.foot_geom_ids):
         geom_foot[list(geoms)] = f
-    model = robot.model
-    min_floor = _min_floor_distance(robot, model, floor, out.body_pos, out.body_quat, foot_dist, split, cfg)
+    min_floor = _min_floor_distance(robot, model, floor, out, foot_dist, split, cfg)
     sel = _subtree_bodies(model, robot.root_body_id)
     mass = model.body_mass[sel]
-    com = np.einsum("tbi,b->ti", out.body_ipos[:, sel], mass) / mass.sum()
-    site_ids = np.asarray(robot.foot_site_ids, dtype=np.int64)
+    com = np.tensordot(mass / mass.sum(), out.body_ipos[:, sel], axes=([0], [1]))
     qfrc = None
     if out.rne is not None and qvel is not None and qacc is not None:
-        from gbc_mj.sim.dynamics import rne_to_inverse
+        from gbc_mj.sim.dynamics import remember_derivatives, rne_to_inverse
 
         qfrc = rne_to_inverse(model, qpos, qvel, qacc, out.rne)
+        remember_derivatives(qpos, dt, qvel, qacc)
     return ReplayResult(
-        qpos=qpos, body_pos_w=out.body_pos, body_quat_w=out.body_quat,
-        foot_pos_w=_site_positions(model, site_ids, out.body_pos, out.body_quat),
+        qpos=qpos, body_pos_w=out.body_pos, body_quat_w=out.body_quat, foot_pos_w=foot_pos,
         foot_floor_dist=foot_dist, foot_contact_sim=foot_dist <= cfg.contact_tol_m, min_floor_dist=min_floor,
         self_collision_depth=split.self_depth, com_pos_w=com,
         contact_frame=split.floor_frame, contact_pos_w=split.floor_pos_w, contact_dist=split.floor_dist,
@@ -326,14 +452,16 @@ def _rne_is_inverse(model: mujoco.MjModel) -> bool:
 
 
 def _replay_pass(robot: Any, qpos: np.ndarray, qvel: np.ndarray | None, qacc: np.ndarray | None,
-                 margin_m: float, threads: int) -> tuple[_Pass, np.ndarray]:
+                 margin_m: float, threads: int) -> tuple[_Pass, tuple[np.ndarray, np.ndarray]]:
     model = replay_model(robot.model, robot.floor_geom_id, margin_m)
-    t, nb = qpos.shape[0], model.nbody
-    out = _Pass(np.empty((t, nb, 3)), np.empty((t, nb, 4)), np.empty((t, nb, 3)), np.zeros(t, dtype=np.int64),
-                np.empty((t, model.nv)) if qvel is not None else None)
+    dyn = qvel is not None and qacc is not None
+    lay = _layout(model, mujoco.MjData(model), dyn)
+    t = qpos.shape[0]
+    rows = _input_rows(model, lay, qpos, qvel, qacc)
+    out = _new_pass(model, lay, t, dyn)
     spans = _chunks(t, int(threads) if t >= 64 * int(threads) else 1)
-    parts = _run_chunks(_collision_pass, spans, threads, model, qpos, qvel, qacc, out)
-    return out, np.concatenate(parts)
+    parts = _run_chunks(_collision_pass, spans, threads, model, lay, rows, qacc, out)
+    return out, _gather_contacts(out, [e for p in parts for e in p])
 
 
 def _shift_contacts(raw: np.ndarray, floor_geom_id: int, dz: float) -> np.ndarray:
@@ -346,33 +474,32 @@ def _shift_contacts(raw: np.ndarray, floor_geom_id: int, dz: float) -> np.ndarra
     return raw
 
 
-def _site_positions(model: mujoco.MjModel, site_ids: np.ndarray, body_pos: np.ndarray,
-                    body_quat: np.ndarray) -> np.ndarray:
+def _site_positions(model: mujoco.MjModel, site_ids: np.ndarray, out: _Pass) -> np.ndarray:
+    """(T, S, 3) world positions of sites from the body poses of a pass."""
     bid = model.site_bodyid[site_ids]
-    return body_pos[:, bid] + quat_rotate(body_quat[:, bid], np.broadcast_to(model.site_pos[site_ids],
-                                                                              body_pos[:, bid].shape))
+    return out.body_pos[:, bid] + np.einsum("tsij,sj->tsi", out.body_mat[:, bid], model.site_pos[site_ids])
 
 
-def _min_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame, body_pos: np.ndarray,
-                        body_quat: np.ndarray, foot_dist: np.ndarray, split: _c.ContactSplit,
-                        cfg: ReplayConfig) -> np.ndarray:
+def _min_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame, out: _Pass,
+                        foot_dist: np.ndarray, split: _c.ContactSplit, cfg: ReplayConfig) -> np.ndarray:
     """(T,) lowest robot geom vs floor: exact from the contacts within the margin, else bounded.
 
     When a frame has no floor contact within the margin, every geom is farther than the margin; the value is
     then the lowest foot distance or, for the other geoms, their box lower bound clipped at the margin.
     """
-    t = body_pos.shape[0]
+    t = out.body_pos.shape[0]
     from_contacts = _c.per_frame_min(t, split.floor_frame, split.floor_dist)
-    out = np.minimum(from_contacts, foot_dist.min(axis=1))
-    missing = ~np.isfinite(from_contacts)
-    if missing.any():
+    res = np.minimum(from_contacts, foot_dist.min(axis=1))
+    missing = np.flatnonzero(~np.isfinite(from_contacts))
+    if missing.size:
         feet = {g for gs in robot.foot_geom_ids for g in gs}
         others = np.array([g for g in _c.floor_colliding_geoms(model, robot.floor_geom_id) if g not in feet],
                           dtype=np.int64)
         if others.size:
-            lb = _c.geom_floor_lower_bound(model, others, body_pos[missing], body_quat[missing], floor)
-            out[missing] = np.minimum(out[missing], np.maximum(lb.min(axis=1), cfg.geom_margin_m))
-    return out
+            lb = _c.geom_floor_lower_bound(model, others, out.body_pos[missing], out.body_quat[missing], floor,
+                                           body_mat_w=out.body_mat[missing])
+            res[missing] = np.minimum(res[missing], np.maximum(lb.min(axis=1), cfg.geom_margin_m))
+    return res
 
 
 def replay_many(robot: Any, motions: Sequence[RobotMotion], threads: int = 2,

@@ -1,0 +1,79 @@
+"""`gbc-mj train` and `gbc-mj retarget` end to end on tiny generated clips (contract JSON keys, exit codes)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from gbc_mj.cli import main
+
+
+@pytest.fixture(scope="module")
+def clips_dir(tmp_path_factory):
+    from gbc_mj.samples import DEFAULT_SPECS, write_samples
+
+    out = tmp_path_factory.mktemp("clips")
+    specs = [dataclasses.replace(s, duration_s=1.5) for s in DEFAULT_SPECS if s.name in ("walk", "squat")]
+    write_samples(out, fps=30.0, specs=specs)
+    return out
+
+
+def _run(capsys, argv: list[str]) -> tuple[int, dict | None, str]:
+    code = main(argv)
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out) if cap.out.strip() and "--json" in argv else None
+    return code, doc, cap.err
+
+
+@pytest.fixture(scope="module")
+def trained(clips_dir, tmp_path_factory):
+    ckpt = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    code = main(["train", "--robot", "g1", "--motions", str(clips_dir), "--out", str(ckpt), "--epochs", "1",
+                 "--seed", "3", "--no-progress", "--json"])
+    assert code == 0
+    return ckpt
+
+
+def test_train_json_keys(clips_dir, tmp_path, capsys) -> None:
+    ckpt = tmp_path / "a.pt"
+    code, doc, _ = _run(capsys, ["train", "--robot", "g1", "--motions", str(clips_dir / "walk_poses.npz"),
+                                 str(clips_dir / "squat_poses.npz"), "--out", str(ckpt), "--epochs", "1",
+                                 "--no-progress", "--json"])
+    assert code == 0 and ckpt.is_file()
+    assert doc["train_clips"] == 1 and doc["val_clips"] == 1  # split by clip
+    assert set(doc["val_keypoint_error_cm"]) == {"mean", "median", "p95", "max"}
+    assert doc["seconds"] > 0 and all(np.isfinite(v) for v in doc["val_keypoint_error_cm"].values())
+    assert ckpt.stat().st_size < 2_000_000
+
+
+def test_retarget_with_ckpt_and_ik(trained, clips_dir, tmp_path, capsys) -> None:
+    src = str(clips_dir / "walk_poses.npz")
+    for extra in (["--ckpt", str(trained)], ["--method", "ik"]):
+        out = tmp_path / "r.npz"
+        code, doc, _ = _run(capsys, ["retarget", "--robot", "g1", *extra, src, "--out", str(out), "--json"])
+        assert code == 0
+        assert set(doc["keypoint_error_cm"]) == {"mean", "median", "p95", "max"} and doc["frames_per_s"] > 0
+        assert doc["limit_violations"] == 0
+        z = np.load(out)
+        assert z["joint_pos"].shape == (doc["frames"], 29) and list(z["dof_names"])[0].startswith("left_hip")
+
+
+def test_bad_inputs_exit_2(trained, clips_dir, tmp_path, capsys) -> None:
+    src = str(clips_dir / "walk_poses.npz")
+    code, _, err = _run(capsys, ["retarget", "--robot", "h1", "--ckpt", str(trained), src, "--out",
+                                 str(tmp_path / "x.npz")])
+    assert code == 2 and "tiny.pt" in err  # a g1 checkpoint for h1
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(b"garbage")
+    code, _, err = _run(capsys, ["retarget", "--robot", "g1", "--ckpt", str(bad), src, "--out",
+                                 str(tmp_path / "x.npz")])
+    assert code == 2 and "corrupt.pt" in err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code, _, err = _run(capsys, ["train", "--robot", "g1", "--motions", str(empty), "--out",
+                                 str(tmp_path / "e.pt"), "--epochs", "1", "--no-progress"])
+    assert code == 2 and "no motion" in err
+    assert not (tmp_path / "x.npz").exists() and not (tmp_path / "e.pt").exists()

@@ -1,0 +1,187 @@
+"""Retargeting benchmark: network vs IK reference vs GMR-style per-frame mink IK, on the same held-out frames.
+
+Usage:
+    python validation/bench_retarget.py [--robot g1] [--ckpt CKPT] [--shared ../shared] [--mink-frames N]
+
+Held-out clips: procedural variants generated with a seed and specs the shipped checkpoints never saw
+(``varied_specs(6, seed=99)``, clip seed 7; training uses ``DEFAULT_SPECS`` + ``varied_specs(26, seed=1)``), and the
+CMU BVH clips in ``<shared>/motions/cmu_bvh`` when present. Speed: the network on ONE core
+(``torch.set_num_threads(1)``, batches of 8192 under ``inference_mode``, median of 5 runs, with and without
+``torch.jit.trace``), our batched IK and mink on the same frames. Accuracy: keypoint error (cm, root-relative,
+column 0 excluded) per clip and pooled. Writes ``validation/reports/bench_retarget.{md,json}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+REPO = Path(__file__).resolve().parents[1]
+
+
+def held_out_clips(shared: Path | None) -> list:
+    from gbc_mj.io.amass import motion_from_arrays
+    from gbc_mj.io.motion import load_motion
+    from gbc_mj.samples import sample_clips, varied_specs
+
+    clips = [motion_from_arrays(a, source_path=f"procedural/{n}_poses.npz", target_fps=50.0)
+             for n, a in sample_clips(seed=7, specs=varied_specs(6, seed=99)).items()]
+    if shared is not None and (shared / "motions" / "cmu_bvh").is_dir():
+        clips += [load_motion(p, target_fps=50.0) for p in sorted((shared / "motions" / "cmu_bvh").glob("*.bvh"))]
+    return clips
+
+
+def _median_time(fn, reps: int = 5) -> float:
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robot", default="g1")
+    ap.add_argument("--ckpt", default=None, help="checkpoint (default: the robot's shipped one)")
+    ap.add_argument("--shared", default=str(REPO.parent / "shared"))
+    ap.add_argument("--mink-frames", type=int, default=400, help="frames per clip for mink (it is slow)")
+    ap.add_argument("--out", default=str(REPO / "validation" / "reports" / "bench_retarget"))
+    args = ap.parse_args()
+
+    from gbc_mj.retarget.api import (default_checkpoint, human_targets, keypoint_error_stats, keypoint_errors,
+                                     load_network, retarget, shape_fit)
+    from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+    from gbc_mj.retarget.ik import mink_ik_per_frame
+    from gbc_mj.retarget.network import flops_per_frame, predict
+    from gbc_mj.robots import get_robot
+    from gbc_mj.sim.compile import compile_robot
+
+    robot = compile_robot(get_robot(args.robot))
+    ckpt = Path(args.ckpt) if args.ckpt else default_checkpoint(robot)
+    net, meta = load_network(robot, ckpt)
+    shared = Path(args.shared) if Path(args.shared).is_dir() else None
+    clips = held_out_clips(shared)
+    lim = np.asarray(robot.joint_limits)
+
+    # ---- speed: network on one core
+    torch.set_num_threads(1)
+    poses = np.concatenate([c.pose_body_aa.reshape(-1, 63) for c in clips])
+    big = np.tile(poses, (max(1, 65536 // len(poses)), 1))
+    predict(net, big[:8192])
+    t_net = _median_time(lambda: predict(net, big))
+    net_fps = len(big) / t_net
+    x = torch.as_tensor(big[:8192], dtype=torch.float32)
+    with torch.inference_mode():
+        traced = torch.jit.freeze(torch.jit.trace(net.eval(), x))
+        traced(x)
+        xs = torch.as_tensor(big, dtype=torch.float32)
+
+        def run_traced() -> None:
+            for s in range(0, len(xs), 8192):
+                traced(xs[s:s + 8192])
+
+        t_jit = _median_time(run_traced)
+    jit_fps = len(big) / t_jit
+
+    # ---- accuracy + IK speed, per clip
+    rows = []
+    pooled: dict[str, list[np.ndarray]] = {"network": [], "ik": [], "network+ik": [], "mink": []}
+    ik_time = ik_frames = mink_time = mink_frames = 0.0
+    violations = {"network": 0, "ik": 0, "network_raw": 0}
+    for c in clips:
+        name = Path(c.source_path).name
+        r_net = retarget(robot, c, method="network", ckpt=(net, meta))
+        t = time.perf_counter()
+        r_ik = retarget(robot, c, method="ik")
+        ik_time += time.perf_counter() - t
+        ik_frames += c.num_frames
+        r_ref = retarget(robot, c, method="network", ckpt=(net, meta), refine=True)
+        for key, rm in (("network", r_net), ("ik", r_ik)):
+            violations[key] += int(((rm.joint_pos < lim[:, 0]) | (rm.joint_pos > lim[:, 1])).sum())
+        violations["network_raw"] += int(((r_net.joint_pos_raw < lim[:, 0]) | (r_net.joint_pos_raw > lim[:, 1])).sum())
+        # mink on the first frames of the same clip
+        sk = Skeleton.from_motion(c, builtin_skeleton())
+        tgt = human_targets(robot, c, shape_fit(robot, sk))
+        nm = min(args.mink_frames, c.num_frames)
+        t = time.perf_counter()
+        q_mink = mink_ik_per_frame(robot, tgt[:nm], q_init=np.asarray(robot.default_joint_pos))
+        mink_time += time.perf_counter() - t
+        mink_frames += nm
+        e_mink = keypoint_errors(robot, np.clip(q_mink, lim[:, 0], lim[:, 1]), tgt[:nm])
+        pooled["network"].append(r_net.keypoint_error_m[:, 1:])
+        pooled["ik"].append(r_ik.keypoint_error_m[:, 1:])
+        pooled["network+ik"].append(r_ref.keypoint_error_m[:, 1:])
+        pooled["mink"].append(e_mink[:, 1:])
+        rows.append({"clip": name, "frames": c.num_frames,
+                     "network": keypoint_error_stats(r_net.keypoint_error_m),
+                     "ik": keypoint_error_stats(r_ik.keypoint_error_m),
+                     "network+ik": keypoint_error_stats(r_ref.keypoint_error_m),
+                     "mink": keypoint_error_stats(e_mink)})
+    stats = {k: keypoint_error_stats(np.concatenate([v.reshape(-1) for v in vs])[:, None], skip_root=False)
+             for k, vs in pooled.items()}
+    ik_fps = ik_frames / ik_time
+    mink_fps = mink_frames / mink_time
+    best_net = max(net_fps, jit_fps)
+    res = {
+        "robot": robot.name, "checkpoint": str(ckpt.relative_to(REPO) if ckpt.is_relative_to(REPO) else ckpt),
+        "machine": f"{platform.machine()} {os.cpu_count()} cores (busy shared machine unless re-run quietly)",
+        "torch": torch.__version__, "net_config": meta.get("net_config"),
+        "net_mflop_per_frame": flops_per_frame(net.cfg, robot.num_dofs) / 1e6,
+        "frames": int(len(poses)), "clips": [r["clip"] for r in rows],
+        "speed_frames_per_s": {"network_1core": net_fps, "network_1core_jit_trace": jit_fps, "ik_batched": ik_fps,
+                               "mink_per_frame": mink_fps},
+        "speed_ratios": {"network_over_mink": best_net / mink_fps, "network_over_ik": best_net / ik_fps},
+        "keypoint_error_cm": stats,
+        "network_over_ik_mean_error": stats["network"]["mean"] / stats["ik"]["mean"],
+        "limit_violations": violations,
+        "per_clip": rows,
+        "targets": {"network_fps_1core": 20000, "network_over_per_frame_ik": 100, "network_mean_cm": 3.0,
+                    "network_over_ik_error": 1.2, "violations": 0},
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(res, indent=2))
+
+    def f(s: dict) -> str:
+        return f"{s['mean']:.2f} / {s['median']:.2f} / {s['p95']:.2f} / {s['max']:.2f}"
+
+    lines = [
+        f"# Retargeting benchmark ({robot.name})", "",
+        f"Measured by `python validation/bench_retarget.py --robot {robot.name}` on {res['machine']}; "
+        "figures from a busy machine are indicative, ratios are from one run.", "",
+        f"Held-out frames: {len(poses)} in {len(rows)} clips (procedural variants never used in training, plus "
+        "CMU BVH when present). Checkpoint: "
+        f"`{res['checkpoint']}`, {res['net_mflop_per_frame']:.2f} MFLOP/frame.", "",
+        "## Speed (frames/s)", "",
+        "| method | frames/s |", "|---|---|",
+        f"| network, 1 core | {net_fps:,.0f} |", f"| network, 1 core, torch.jit.trace | {jit_fps:,.0f} |",
+        f"| IK reference (batched LM, warm-started segments) | {ik_fps:,.0f} |",
+        f"| mink per-frame IK (GMR style: daqp, ≤ 10 iterations/frame until the error improves < 1e-3) | {mink_fps:,.0f} |", "",
+        f"Network / mink = **{res['speed_ratios']['network_over_mink']:.0f}×**, network / IK reference = "
+        f"{res['speed_ratios']['network_over_ik']:.0f}× (targets: ≥ 100× per-frame IK, ≥ 20,000 frames/s).", "",
+        "## Keypoint error (cm: mean / median / p95 / max), root-relative", "",
+        "| method | pooled |", "|---|---|",
+        *(f"| {k} | {f(v)} |" for k, v in stats.items()), "",
+        f"Network mean / IK mean = {res['network_over_ik_mean_error']:.2f} (target ≤ 1.2, and network mean ≤ 3 cm).",
+        f"Joint-limit violations in exported actions: network {violations['network']}, raw network output "
+        f"{violations['network_raw']}, IK {violations['ik']}.", "",
+        "| clip | frames | network | IK | network+IK | mink |", "|---|---|---|---|---|---|",
+        *(f"| {r['clip']} | {r['frames']} | {f(r['network'])} | {f(r['ik'])} | {f(r['network+ik'])} | "
+          f"{f(r['mink'])} |" for r in rows), "",
+    ]
+    out.with_suffix(".md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

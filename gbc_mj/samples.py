@@ -7,6 +7,13 @@ toe-off roll in walking) are solved with an analytic two-bone leg IK on the buil
 skeleton; flight phases exist only in the jog and the jumps. The upper body (spine lean and counter-rotation, arm
 swing, head) is added procedurally. Everything is deterministic for a given seed.
 
+Dynamics: the horizontal whole-body CoM (Winter segment masses, :mod:`gbc_mj._sample_planner`) is planned from the
+footsteps with the cart-table / LIPM model so that its ZMP rolls heel-to-toe under the stance foot in single
+support and moves between the feet in double support (lateral sway, speed modulation); standing clips keep the
+CoM over the feet. The pelvis follows as CoM minus the pose's CoM offset (a few fixed-point iterations). Pelvis
+dips where the legs cannot reach are smooth bumps; in the jog and the jumps the CoM height is a g-parabola in
+every flight.
+
 The arrays follow the AMASS npz layout: ``poses`` (T, 156) float64 axis-angle, ``trans`` (T, 3) [m], ``betas``
 (16,), ``gender``, ``mocap_framerate`` [Hz].
 """

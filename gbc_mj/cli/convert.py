@@ -97,12 +97,21 @@ def run(args: argparse.Namespace) -> int:
 
 
 def builtin_samples_dir() -> Path:
-    """The built-in procedural sample clips, generated once into the cache (deterministic content)."""
+    """The built-in procedural sample clips, generated once into the cache (deterministic content).
+
+    The cache folder is keyed by a hash of the generator's source, so a changed generator never serves stale clips.
+    """
+    import hashlib
+
     import gbc_mj
+    from gbc_mj import _sample_planner, samples
     from gbc_mj.samples import write_samples
 
+    h = hashlib.sha256(gbc_mj.__version__.encode())
+    for mod in (samples, _sample_planner):
+        h.update(Path(mod.__file__).read_bytes())
     cache = Path(os.environ.get("GBC_MJ_CACHE", Path.home() / ".cache" / "gbc_mj"))
-    folder = cache / f"samples-{gbc_mj.__version__}"
+    folder = cache / f"samples-{h.hexdigest()[:12]}"
     marker = folder / ".complete"
     if not marker.exists():
         write_samples(folder)

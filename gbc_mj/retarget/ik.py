@@ -64,6 +64,13 @@ def _lm_iterations(fk: TorchFK, q: torch.Tensor, target: torch.Tensor, w: torch.
     return q
 
 
+def _weighted_error(fk: TorchFK, q: torch.Tensor, target: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """(B,) weighted sum of squared root-relative keypoint errors [m²]."""
+    with torch.no_grad():
+        kp = fk.keypoints(q)
+        return (((kp - kp[:, :1]) - target).pow(2).sum(-1) * w).sum(-1)
+
+
 def velocity_project(q: np.ndarray, vel_limits: np.ndarray, dt: float, limits: np.ndarray) -> np.ndarray:
     """Sequentially clip q_t into [q_{t−1} − v·dt, q_{t−1} + v·dt] ∩ limits (nan limits = unbounded)."""
     out = np.array(q, dtype=np.float64, copy=True)
@@ -117,23 +124,39 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
     tgt_t = torch.as_tensor(tgt, dtype=dtype)
     init_t = torch.as_tensor(q_init, dtype=dtype)
     out = torch.empty(t_len, n, dtype=dtype)
-    prev: torch.Tensor | None = None
-    for i in range(seg_len):
-        frames = torch.as_tensor(idx[:, i])
-        if prev is None:
-            q0 = init_t[frames]
-            lo = lo_t.expand_as(q0)
-            hi = hi_t.expand_as(q0)
-            q = _lm_iterations(fk, q0, tgt_t[frames], w, lo, hi, q0, cfg.iters_cold, cfg)
-        else:
-            if vstep is not None:
-                lo = torch.maximum(lo_t, prev - vstep)
-                hi = torch.minimum(hi_t, prev + vstep)
+
+    def chain(seg_ids: np.ndarray, start_q: torch.Tensor, cold: bool) -> None:
+        """Solve the segments ``seg_ids`` frame by frame, the first frame from ``start_q``."""
+        prev: torch.Tensor | None = None
+        for i in range(seg_len):
+            frames = torch.as_tensor(idx[seg_ids, i])
+            if prev is None:
+                q0 = start_q
+                lo, hi = lo_t.expand_as(q0), hi_t.expand_as(q0)
+                q = _lm_iterations(fk, q0, tgt_t[frames], w, lo, hi, q0,
+                                   cfg.iters_cold if cold else cfg.iters_warm, cfg)
             else:
-                lo, hi = lo_t.expand_as(prev), hi_t.expand_as(prev)
-            q = _lm_iterations(fk, prev.clone(), tgt_t[frames], w, lo, hi, prev, cfg.iters_warm, cfg)
-        out[frames] = q
-        prev = q
+                if vstep is not None:
+                    lo, hi = torch.maximum(lo_t, prev - vstep), torch.minimum(hi_t, prev + vstep)
+                else:
+                    lo, hi = lo_t.expand_as(prev), hi_t.expand_as(prev)
+                q = _lm_iterations(fk, prev.clone(), tgt_t[frames], w, lo, hi, prev, cfg.iters_warm, cfg)
+            out[frames] = q
+            prev = q
+
+    all_segs = np.arange(s_num)
+    chain(all_segs, init_t[torch.as_tensor(idx[:, 0])], cold=True)
+    if s_num > 1:
+        # A cold start can land in another local minimum (e.g. an elbow flipped); where continuing from the
+        # previous segment's last frame fits a segment's first frame better, that segment is solved again from it.
+        starts = torch.as_tensor(idx[1:, 0])
+        cand_init = out[torch.as_tensor(idx[:-1, -1])]
+        cand = _lm_iterations(fk, cand_init.clone(), tgt_t[starts], w, lo_t.expand_as(cand_init),
+                              hi_t.expand_as(cand_init), cand_init, cfg.iters_warm, cfg)
+        redo = (_weighted_error(fk, cand, tgt_t[starts], w) < 0.8 * _weighted_error(fk, out[starts], tgt_t[starts], w)
+                ).numpy()
+        if redo.any():
+            chain(all_segs[1:][redo], cand_init[torch.as_tensor(redo)], cold=False)
     res = out.numpy().astype(np.float64)
     if vstep is not None:
         res = velocity_project(res, np.asarray(velocity_limits, np.float64) * cfg.velocity_margin, dt, lim)

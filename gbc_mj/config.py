@@ -19,6 +19,7 @@ from typing import Any
 from gbc_mj.errors import ConfigError
 from gbc_mj.io.amass import AmassConfig
 from gbc_mj.post.process import PostConfig
+from gbc_mj.retarget.contact_fix import ContactFixConfig
 from gbc_mj.sim.replay import ReplayConfig
 from gbc_mj.validate.checks import CheckConfig
 
@@ -33,8 +34,10 @@ class PipelineConfig:
     flipped: bool = False  # also write the left/right mirrored copy TITLE_flipped.pkl
     rerun: bool = False  # write TITLE.rrd per clip
     min_duration_s: float = 1.0  # shorter clips fail with a reason (spec E7: check after resampling)
+    fix_contacts: bool = True  # plant stance feet flat on the floor, keep swing soles above it (retarget/contact_fix)
     amass: AmassConfig = field(default_factory=AmassConfig)
     post: PostConfig = field(default_factory=PostConfig)
+    contact_fix: ContactFixConfig = field(default_factory=ContactFixConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     checks: CheckConfig = field(default_factory=CheckConfig)
 

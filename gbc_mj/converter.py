@@ -111,7 +111,7 @@ class AMASSActionConverter:
             contacts=dataclasses.replace(p.post.contacts, sole_offset_m=float(foot_ground_offset)),
             nan_max_gap_frames=p.post.nan_max_gap_frames if nan_check else 0,
         )
-        amass = p.amass if nan_check else dataclasses.replace(p.amass, **_no_nan_repair(p.amass))
+        amass = p.amass if nan_check else dataclasses.replace(p.amass, max_gap_s=0.0)
         cfg = dataclasses.replace(p, fps=float(self.cfg.interpolate_fps), method=self.cfg.method,
                                   flipped=bool(add_flipped_data), post=post, amass=amass)
         return convert_dataset(Path(self.cfg.dataset_path), Path(self.cfg.export_path), robot=self.cfg.urdf_path,
@@ -119,10 +119,3 @@ class AMASSActionConverter:
                                exclude=self.cfg.exclude_dir, workers=self.cfg.workers,
                                robot_options=robot_options or None)
 
-
-def _no_nan_repair(amass_cfg: Any) -> dict[str, Any]:
-    """The AmassConfig field that turns NaN-gap repair off (reject instead)."""
-    for name in ("nan_max_gap_s", "max_nan_gap_s", "nan_gap_s"):
-        if hasattr(amass_cfg, name):
-            return {name: 0.0}
-    return {}

@@ -208,7 +208,18 @@ class ClipProcessor:
 
         t = time.perf_counter()
         motion = postprocess(motion, self.robot, cfg.post)
+        if cfg.post.loops.extend_min_frames > 0 and (span := self._loop(motion)) is not None:
+            from gbc_mj.post.loops import extend_cycle
+
+            motion = extend_cycle(motion, span, cfg.post.loops.extend_min_frames, cfg.post.loops.extend_blend_frames)
         timings["post"] = time.perf_counter() - t
+
+        if cfg.fix_contacts:
+            from gbc_mj.retarget.contact_fix import fix_contacts
+
+            t = time.perf_counter()
+            motion = fix_contacts(self.robot, motion, human, cfg.contact_fix)
+            timings["contact_fix"] = time.perf_counter() - t
 
         t = time.perf_counter()
         motion, replay_result = self.ground_and_label(motion)
@@ -225,18 +236,21 @@ class ClipProcessor:
     def ground_and_label(self, motion: RobotMotion) -> tuple[RobotMotion, Any]:
         """Replay in MuJoCo (grounding), then kinematic contacts and loop closure on the final trajectory."""
         from gbc_mj.post.contacts import kinematic_contacts
-        from gbc_mj.post.derivatives import finite_difference
-        from gbc_mj.post.loops import find_cyclic_subseq
         from gbc_mj.sim.replay import replay
 
         result = replay(self.robot, motion, self.cfg.replay)
         root = motion.root_pos_w + np.array([0.0, 0.0, result.root_z_offset_m])
         contacts = kinematic_contacts(result.foot_pos_w, result.foot_floor_dist, motion.dt, self.cfg.post.contacts)
-        span = find_cyclic_subseq(motion.joint_pos, motion.dt, self.cfg.post.loops,
-                                  root_lin_vel_w=finite_difference(root, motion.dt))
         motion = motion.replace(root_pos_w=root, foot_names=self.robot.foot_names, foot_contact=contacts,
-                                foot_contact_sim=result.foot_contact_sim, cyclic_subseq=span)
-        return motion, result
+                                foot_contact_sim=result.foot_contact_sim)
+        return motion.replace(cyclic_subseq=self._loop(motion)), result
+
+    def _loop(self, motion: RobotMotion) -> tuple[int, int] | None:
+        from gbc_mj.post.derivatives import finite_difference
+        from gbc_mj.post.loops import find_cyclic_subseq
+
+        return find_cyclic_subseq(motion.joint_pos, motion.dt, self.cfg.post.loops,
+                                  root_lin_vel_w=finite_difference(motion.root_pos_w, motion.dt))
 
     def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float]) -> None:
         from gbc_mj.io.gbc import save_gbc

@@ -99,10 +99,21 @@ def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
 
 
 def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """(..., 4) wxyz -> canonical rotation vectors (..., 3) with |θ| <= π."""
-    flat, lead = _flat(q, 4)
-    r = Rotation.from_quat(flat, scalar_first=True).as_rotvec()
-    return r.reshape(lead + (3,))
+    """(..., 4) wxyz -> canonical rotation vectors (..., 3) with |θ| <= π (the w >= 0 representative).
+
+    θ = 2·atan2(|v|, w) is exact across the whole range (no acos near 0 or π); θ/|v| uses its series near 0.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    q = np.where(q[..., :1] < 0, -q, q)
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    w = q[..., :1]
+    theta = 2.0 * np.arctan2(s, w)
+    small = s < 1e-8
+    # θ/s = 2/w · (1 + s²/(3w²)) for small s (series of atan); w ~ 1 there.
+    k = np.where(small, 2.0 / np.where(w == 0, 1.0, w) * (1.0 + s**2 / (3.0 * w**2 + 1e-300)),
+                 theta / np.where(small, 1.0, s))
+    return v * k
 
 
 def rotvec_to_mat(r: np.ndarray) -> np.ndarray:

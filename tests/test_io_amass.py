@@ -24,7 +24,7 @@ def _write(path, t=40, width=156, fps=120.0, fps_key="mocap_framerate", gender="
 
 def test_load_smplh_bytes_gender(tmp_path):
     p = _write(tmp_path / "a_poses.npz", gender=np.bytes_(b"female"))
-    m = load_amass(p, target_fps=None)
+    m = load_amass(p, target_fps=None, cfg=AmassConfig(load_hands=True))
     raw = np.load(p)["poses"]
     assert m.gender == "female" and m.source_fps == 120.0 and m.num_frames == 40
     np.testing.assert_array_equal(m.root_orient_aa, raw[:, :3])
@@ -39,8 +39,9 @@ def test_load_smplh_bytes_gender(tmp_path):
 @pytest.mark.parametrize("width, hands", [(66, False), (165, True)])
 def test_other_widths_and_fps_key(tmp_path, width, hands):
     p = _write(tmp_path / "b.npz", width=width, fps_key="mocap_frame_rate", gender="male")
-    m = load_amass(p, target_fps=None)
+    m = load_amass(p, target_fps=None, cfg=AmassConfig(load_hands=True))
     assert m.gender == "male" and (m.pose_hand_aa is not None) == hands
+    assert load_amass(p, target_fps=None).pose_hand_aa is None  # hands are opt-in (upstream: no hands)
     if width == 165:  # SMPL-X: hands come after jaw (3) and eyes (6)
         np.testing.assert_array_equal(m.pose_hand_aa.reshape(40, 90), np.load(p)["poses"][:, 75:])
 

@@ -44,11 +44,14 @@ class AmassConfig:
             0.1 s = 12 frames at 120 Hz, shorter than a gait phase, so interpolation cannot invent a step.
         max_fps: highest plausible capture rate [Hz] (optical mocap runs at 60-960 Hz; above 2 kHz is corrupt).
         min_frames: fewest frames a clip may have.
+        load_hands: keep the 30 hand joints (SMPL+H / SMPL-X) in ``pose_hand_aa``; off by default as upstream
+            (the body-only network needs none, and resampling hands is 60 % of the loading time).
     """
 
     max_gap_s: float = 0.1
     max_fps: float = 2000.0
     min_frames: int = 2
+    load_hands: bool = False
 
 
 def _fail(path: str, msg: str) -> InvalidMotion:
@@ -196,7 +199,7 @@ def motion_from_arrays(arrays: Mapping[str, Any], *, source_path: str = "", targ
         if not np.isfinite(betas).all():
             raise _fail(p, "key 'betas' has non-finite values")
     layout, hand_sl = POSE_LAYOUTS[poses.shape[1]]
-    hand = None if hand_sl is None else poses[:, hand_sl].reshape(t, 30, 3)
+    hand = None if hand_sl is None or not cfg.load_hands else poses[:, hand_sl].reshape(t, 30, 3)
     motion = HumanMotion(
         root_orient_aa=poses[:, :3], pose_body_aa=poses[:, 3:66].reshape(t, 21, 3), trans_w=trans,
         dt=1.0 / fps, source_fps=fps, source_path=str(source_path), pose_hand_aa=hand, betas=betas,

@@ -7,9 +7,11 @@ departures, both for accuracy per FLOP on one CPU core: the per-joint features a
 rotation-matrix entries (the matrix is a smooth function of the pose, the axis-angle is not near π), and the output
 is squashed into the joint limits, ``q = lo + (hi - lo) · sigmoid(z)``, so it can never leave them.
 
-The default size (16 tokens, d_model 32, 2 layers, feed-forward 64) was chosen by measurement: the upstream size
-(256 tokens, d 64, 4 layers, ff 2048: 0.64 GFLOP/frame) runs at a few hundred frames/s on one core; this one runs
-at > 20,000 frames/s on one core (validation/reports/bench_retarget.md).
+The default size (8 tokens, d_model 32, 4 heads, 2 layers, feed-forward 64, FK features; ~0.3 MFLOP/frame) was
+chosen by measurement on one core (``torch.set_num_threads(1)``, batch 8192, busy 2-core machine): 16 tokens ran at
+~19,700 frames/s, 8 tokens at ~32,800 frames/s, 8 tokens with d_model 48 at ~22,800 frames/s; the upstream size
+(256 tokens, d 64, 4 layers, ff 2048: 0.64 GFLOP/frame) cannot reach 20,000. ``torch.jit.trace`` did not help on
+CPU (±10 %). Figures: validation/reports/bench_retarget.md.
 """
 
 from __future__ import annotations

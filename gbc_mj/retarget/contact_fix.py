@@ -1,0 +1,495 @@
+"""Contact-aware foot/ground refinement: planted stance feet, soles on z = 0, nothing below the floor.
+
+Runs after post-processing (heading-normalised motion), before simulator replay. Steps:
+
+1. **Stance** per foot. From the human source when given (source-side contacts are cleaner: ProtoMotions'
+   practice): the SMPL ankle (heel side) and toe points (:func:`gbc_mj.human.fk.motion_fk`) get the speed + height
+   rule of :func:`gbc_mj.post.contacts.kinematic_contacts` each; only speeds and heights are used, which are
+   invariant to the heading normalisation the robot motion went through. Speeds are scaled by the shape fit
+   (``meta["scale"]``), heights are above each point's rest height over the clip's robust floor. A foot is in
+   stance where heel or toe is; "rolling" frames (only one of them) can keep a heel/toe pitch (``allow_roll``).
+   Without a human clip the robot's own foot sites and soles give the stance.
+2. **Global ground**: the root z is shifted so that stance soles sit on z = 0
+   (:func:`gbc_mj.post.ground.robust_ground_offset`, what simulator grounding would do later anyway).
+3. **Foot targets** (world pose of each foot body): a stance segment holds the foot at the segment's median xy and
+   circular-mean yaw, flat (pitch = roll = 0), with the lowest sole point at z = 0; with ``allow_roll`` the flat
+   pose is rotated about the heel or toe edge by the human foot's pitch (never below the floor by construction).
+   Around each segment the correction (target vs input pose) is blended in/out over ``blend_s`` with a smoothstep;
+   swing targets are the input pose, lifted where a sole point would be below z = 0.
+4. **Reach**: where a target is farther from the hip than the straight leg allows, the root is lowered just enough
+   (max-filtered then Gaussian-smoothed, so the change is smooth and never too small).
+5. **Leg IK**: each leg (the hinge chain root -> foot body, 6 joints on G1) is solved for its foot pose with a
+   damped Gauss-Newton (Levenberg-Marquardt) step per frame, all frames at once, warm-started from the input,
+   analytic Jacobian (hinge column = [axis x (p - anchor); axis]), joint limits by projection (clamp) after every
+   step. Six joints and a 6-D pose target make the per-frame system square, so a few iterations converge to
+   sub-millimetre residuals wherever the target is reachable; the damping keeps the straight-knee singularity
+   stable. Temporal smoothness comes from the smooth targets (the warm-started solve is continuous in them).
+6. **Safety**: any remaining sole point below the floor lifts the root for those frames (smoothly).
+
+Why not TorchFK + autograd over the whole body: one :class:`gbc_mj.retarget.torch_fk.TorchFK` forward pass of
+the 29-dof G1 costs ≈ 44 µs/frame on one core (measured, 250 frames), already above this stage's 30 µs/frame
+budget before any iteration. The leg chains have 6 bodies each, so this module builds its own vectorised numpy FK
+of just those chains from the same ``MjModel`` (``body_pos``/``body_quat``/``jnt_axis``/``jnt_pos``, the same
+semantics as ``mj_kinematics``; the tests check it against MuJoCo), and gets exact Jacobians analytically.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+
+from gbc_mj.errors import ConfigError
+from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
+from gbc_mj.post.derivatives import finite_difference
+from gbc_mj.post.ground import robust_ground_offset
+from gbc_mj.transforms import quat_to_mat
+from gbc_mj.types import HumanMotion, RobotMotion
+
+_LOG = logging.getLogger(__name__)
+_HUMAN_FEET = (("L_Ankle", "L_Toe"), ("R_Ankle", "R_Toe"))  # robot foot order: left, right (robot.foot_names)
+
+
+@dataclass(frozen=True)
+class ContactFixConfig:
+    """Settings of :func:`fix_contacts` (SI units)."""
+
+    # Stance rule: the post-processing contact thresholds (spec Known error A8: 0.3-0.5 m/s; 3/5 cm heights).
+    contacts: ContactConfig = field(default_factory=ContactConfig)
+    use_human: bool = True  # stance from the human source when one is given (ProtoMotions practice)
+    allow_roll: bool = False  # heel/toe roll where only the human heel or toe is down (else flat whole stance)
+    blend_s: float = 0.08  # corrections fade in/out over this time around a stance segment (4 frames at 50 Hz)
+    ground_align: bool = True  # shift root z so stance soles sit on z = 0 before the foot targets
+    ground_percentile: float = 50.0  # stance soles: the median is the floor (targets put every stance sole at 0)
+    iterations: int = 4  # damped Gauss-Newton steps (square 6x6 systems: 3-4 reach < 1 mm where reachable)
+    damping: float = 1e-3  # LM damping λ [m²] (leg Jacobian columns ~0.3 m): tames the straight-knee singularity
+    max_step_rad: float = 0.25  # per-iteration joint step cap (trust region): no jump to another IK branch
+    rot_weight_m: float = 0.1  # 1 rad of foot orientation error weighs as 0.1 m of position error
+    reach_margin: float = 0.985  # targets beyond this fraction of the straight-leg hip->foot length lower the root
+    reach_smooth_s: float = 0.1  # the root lowering is max-filtered and smoothed over this time
+    # a non-stance foot moving faster than swing_speed_mps keeps its sole >= swing_clearance_m up: above the
+    # simulator contact band (ReplayConfig.contact_tol_m = 0.01 m) and slower than the skating flag (0.1 m/s).
+    swing_speed_mps: float = 0.08
+    swing_clearance_m: float = 0.015
+    floor_tol_m: float = 1e-3  # sole points deeper than this after IK lift the root for those frames
+
+    def __post_init__(self) -> None:
+        if not self.blend_s >= 0 or not self.reach_smooth_s >= 0:
+            raise ConfigError(f"ContactFixConfig: blend_s and reach_smooth_s must be >= 0 [s], got "
+                              f"{self.blend_s}, {self.reach_smooth_s}")
+        if int(self.iterations) < 1:
+            raise ConfigError(f"ContactFixConfig.iterations must be >= 1, got {self.iterations}")
+        if not 0.5 < self.reach_margin <= 1.0:
+            raise ConfigError(f"ContactFixConfig.reach_margin must be in (0.5, 1], got {self.reach_margin}")
+
+
+# ------------------------------------------------------------------------------------------- leg chain FK
+def _mat_of(q: np.ndarray) -> np.ndarray:
+    return quat_to_mat(np.asarray(q, dtype=np.float64))
+
+
+def _rodrigues(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Unit axis (3,), angles (T,) -> (T, 3, 3)."""
+    x, y, z = axis
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    s, c = np.sin(angle)[:, None, None], (1.0 - np.cos(angle))[:, None, None]
+    return np.eye(3) + s * k + c * (k @ k)
+
+
+@dataclass(frozen=True)
+class LegChain:
+    """The kinematic chain root body -> foot body of one foot, read from the compiled model.
+
+    Attributes:
+        body_pos: per chain body (below the root) its offset (3,) [m]; body_rot: (3, 3).
+        joints: per chain body a tuple of (dof column, unit axis (3,), anchor (3,)) hinges.
+        cols: (J,) dof columns of the chain's joints, root side first.
+        sole_pts: (P, 3) sole points in the foot body frame [m]. heel/toe: (3,) heel and toe edge midpoints.
+        reach_m: hip (first joint anchor) -> foot body origin distance with every joint at 0 [m].
+    """
+
+    body_pos: tuple[np.ndarray, ...]
+    body_rot: tuple[np.ndarray, ...]
+    joints: tuple[tuple[tuple[int, np.ndarray, np.ndarray], ...], ...]
+    cols: np.ndarray
+    sole_pts: np.ndarray
+    heel: np.ndarray
+    toe: np.ndarray
+    reach_m: float
+
+    def fk(self, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, *, jac: bool = False
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+        """Foot body pose (T, 3), (T, 3, 3); optional Jacobian (T, 6, J) of [position; rotation] wrt the chain
+        joints; and the first joint's world anchor (T, 3) (the hip)."""
+        p, r = root_pos, root_rot
+        axes, anchors = [], []
+        for bp, br, js in zip(self.body_pos, self.body_rot, self.joints, strict=True):
+            p = p + r @ bp
+            r = r @ br
+            for col, axis, anchor in js:
+                a_w = p + r @ anchor
+                axes.append(r @ axis)
+                anchors.append(a_w)
+                rj = _rodrigues(axis, q[:, col])
+                p = a_w - (r @ rj) @ anchor if anchor.any() else p
+                r = r @ rj
+        hip = anchors[0] if anchors else p
+        if not jac:
+            return p, r, None, hip
+        ax = np.stack(axes, axis=2)  # (T, 3, J)
+        an = np.stack(anchors, axis=2)
+        jp = _cross(ax, p[:, :, None] - an)
+        return p, r, np.concatenate((jp, ax), axis=1), hip
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product along axis 1 of (T, 3, J) arrays (np.cross's axis shuffling costs more than the maths)."""
+    return np.stack((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
+
+
+def _geom_points(model: mujoco.MjModel, g: int) -> np.ndarray:
+    """Points bounding geom ``g`` from below, in its body frame: box corners, sphere/capsule/cylinder extremes,
+    mesh vertices."""
+    gt, size = int(model.geom_type[g]), np.asarray(model.geom_size[g], dtype=np.float64)
+    T = mujoco.mjtGeom
+    if gt == T.mjGEOM_BOX:
+        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size
+    elif gt == T.mjGEOM_SPHERE:
+        local = np.vstack((np.eye(3), -np.eye(3))) * size[0]
+    elif gt in (T.mjGEOM_CAPSULE, T.mjGEOM_CYLINDER):
+        ring = np.array([[math.cos(a), math.sin(a), 0.0] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
+        ends = [e * size[1] for e in (-1.0, 1.0)]
+        local = np.vstack([ring * size[0] + [0, 0, e] for e in ends])
+        if gt == T.mjGEOM_CAPSULE:
+            local = np.vstack((local, [[0, 0, e + math.copysign(size[0], e)] for e in ends]))
+    elif gt == T.mjGEOM_MESH:
+        m = int(model.geom_dataid[g])
+        a, n = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
+        local = np.asarray(model.mesh_vert[a:a + n], dtype=np.float64)
+    else:
+        raise ConfigError(f"contact_fix: foot geom {g} has unsupported type {gt}; valid: box, sphere, capsule, "
+                          "cylinder, mesh")
+    return np.asarray(model.geom_pos[g]) + local @ _mat_of(model.geom_quat[g]).T
+
+
+def leg_chains(robot: Any) -> tuple[LegChain, ...]:
+    """One :class:`LegChain` per foot of ``robot`` (cached on the model hash)."""
+    key = str(robot.model_hash)
+    hit = _CHAIN_CACHE.get(key)
+    if hit is not None:
+        return hit
+    model = robot.model
+    col_of = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n): c for c, n in enumerate(robot.dof_names)}
+    chains = []
+    for f, geoms in zip(robot.spec.feet, robot.foot_geom_ids, strict=True):
+        foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.body)
+        path = []
+        b = foot
+        while b != robot.root_body_id:
+            if b <= 0:
+                raise ConfigError(f"contact_fix: foot body {f.body!r} is not below the root body")
+            path.append(b)
+            b = int(model.body_parentid[b])
+        path.reverse()
+        joints = []
+        for b in path:
+            js = []
+            for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
+                if int(model.jnt_type[j]) != mujoco.mjtJoint.mjJNT_HINGE:
+                    raise ConfigError(f"contact_fix: leg joint {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)!r}"
+                                      " is not a hinge; only hinge legs are supported")
+                ax = np.asarray(model.jnt_axis[j], dtype=np.float64)
+                js.append((col_of[j], ax / np.linalg.norm(ax), np.asarray(model.jnt_pos[j], dtype=np.float64)))
+            joints.append(tuple(js))
+        pts = np.vstack([_geom_points(model, g) for g in geoms])
+        lo = pts[:, 2].min()
+        bottom = pts[pts[:, 2] < lo + 1e-6]
+        heel = np.array([bottom[:, 0].min(), bottom[:, 1].mean(), lo])
+        toe = np.array([bottom[:, 0].max(), bottom[:, 1].mean(), lo])
+        ch = LegChain(tuple(np.asarray(model.body_pos[b], np.float64) for b in path),
+                      tuple(_mat_of(model.body_quat[b]) for b in path), tuple(joints),
+                      np.array([c for js in joints for c, _, _ in js], dtype=np.int64), pts, heel, toe, 0.0)
+        p, _, _, hip = ch.fk(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, len(robot.dof_names))))
+        chains.append(LegChain(**{**ch.__dict__, "reach_m": float(np.linalg.norm(p - hip))}))
+    out = _CHAIN_CACHE[key] = tuple(chains)
+    return out
+
+
+_CHAIN_CACHE: dict[str, tuple[LegChain, ...]] = {}
+
+
+# ------------------------------------------------------------------------------------------------ stance
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
+    d = np.diff(m.astype(np.int8))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def human_stance(human: HumanMotion, dt: float, scale: float, cfg: ContactFixConfig
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stance from the human clip: (heel (T, 2), toe (T, 2)) contact flags and the foot pitch change (T, 2) [rad]
+    (> 0 toes up) relative to the rest pose. Only speeds and heights are used (rotation invariant).
+
+    Raises:
+        ConfigError: the human clip's length differs from the robot motion's (caught by the caller).
+    """
+    from gbc_mj.human.fk import motion_fk
+    from gbc_mj.human.joints import body_joint_index
+    from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+
+    sk = Skeleton.from_motion(human, builtin_skeleton())
+    pos, _ = motion_fk(human, sk)
+    pts, rest_h, pitch = [], [], []
+    rest = sk.rest_joints_smpl
+    for a, t in _HUMAN_FEET:
+        ia, it = body_joint_index(a), body_joint_index(t)
+        pts.append((pos[:, ia], pos[:, it]))
+        rest_h.append((rest[ia, 1] - sk.floor_y, rest[it, 1] - sk.floor_y))
+        d = pos[:, it] - pos[:, ia]
+        d_rest = rest[it] - rest[ia]
+        el = np.arctan2(d[:, 2], np.linalg.norm(d[:, :2], axis=1))
+        el0 = math.atan2(d_rest[1], math.hypot(d_rest[0], d_rest[2]))
+        pitch.append(el - el0)
+    heights = np.array([[p[0][:, 2] - h[0], p[1][:, 2] - h[1]] for p, h in zip(pts, rest_h, strict=True)])
+    # (2 feet, 2 points, T) heights above each point's rest height; the floor: their robust low level
+    floor = float(np.percentile(heights.min(axis=(0, 1)), 5.0))
+    heights = (heights - floor) * scale
+    heel = kinematic_contacts(np.stack([p[0] for p in pts], 1) * scale, heights[:, 0].T, dt, cfg.contacts)
+    toe = kinematic_contacts(np.stack([p[1] for p in pts], 1) * scale, heights[:, 1].T, dt, cfg.contacts)
+    return heel, toe, np.stack(pitch, axis=1)
+
+
+def _sole_world(p: np.ndarray, r: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(T, 3), (T, 3, 3), (P, 3) -> (T, P, 3) sole points in the world."""
+    return p[:, None, :] + pts @ np.swapaxes(r, 1, 2)
+
+
+def _rz(yaw: np.ndarray) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    z, o = np.zeros_like(yaw), np.ones_like(yaw)
+    return np.stack((c, -s, z, s, c, z, z, z, o), axis=-1).reshape(yaw.shape + (3, 3))
+
+
+def _ry(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(a), np.ones_like(a)
+    return np.stack((c, z, s, z, o, z, -s, z, c), axis=-1).reshape(a.shape + (3, 3))
+
+
+def _log_rot(r: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) -> (T, 3) rotation vectors."""
+    v = 0.5 * np.stack((r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]), axis=-1)
+    c = np.clip(0.5 * (np.trace(r, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+    ang = np.arccos(c)
+    s = np.linalg.norm(v, axis=-1)
+    k = np.where(s > 1e-9, ang / np.maximum(s, 1e-12), 1.0)
+    return v * k[:, None]
+
+
+def _exp_rot(w: np.ndarray) -> np.ndarray:
+    ang = np.linalg.norm(w, axis=-1)
+    axis = w / np.maximum(ang, 1e-12)[:, None]
+    x, y, z = axis.T
+    zero = np.zeros_like(x)
+    k = np.stack((zero, -z, y, z, zero, -x, -y, x, zero), axis=-1).reshape(-1, 3, 3)
+    return np.eye(3) + np.sin(ang)[:, None, None] * k + (1 - np.cos(ang))[:, None, None] * (k @ k)
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.ndarray | None, ch: LegChain,
+                 blend_frames: int, dt: float = 0.02, cfg: ContactFixConfig | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Target foot body poses (T, 3), (T, 3, 3) of one foot from its input poses and stance flags (T,).
+
+    ``roll`` (T,) is the signed pitch [rad] (> 0: toes up, about the heel edge; < 0: heel up, about the toe edge)
+    to keep in stance frames, or None for flat.
+    """
+    t = p0.shape[0]
+    pt, rt = p0.copy(), r0.copy()
+    weight = np.zeros(t)
+    seg_p = np.zeros((t, 3))
+    seg_r = np.tile(np.eye(3), (t, 1, 1))
+    yaw_in = np.arctan2(r0[:, 1, 0], r0[:, 0, 0])
+    lo = ch.sole_pts[:, 2].min()
+    runs = _runs(stance)
+    nearest = np.full(t, -1)
+    dist = np.full(t, np.inf)
+    for k, (s, e) in enumerate(runs):
+        idx = np.arange(t)
+        d = np.where(idx < s, s - idx, np.where(idx >= e, idx - e + 1, 0)).astype(float)
+        better = d < dist
+        nearest[better], dist[better] = k, d[better]
+    for k, (s, e) in enumerate(runs):
+        yaw = math.atan2(np.sin(yaw_in[s:e]).mean(), np.cos(yaw_in[s:e]).mean())
+        xy = np.median(p0[s:e, :2], axis=0)
+        sel = nearest == k
+        seg_r[sel] = _rz(np.array(yaw))
+        seg_p[sel] = [xy[0], xy[1], -lo]
+    w = np.where(dist == 0, 1.0, _smoothstep(1.0 - dist / max(blend_frames + 1, 1))) if runs else np.zeros(t)
+    w = np.where(nearest >= 0, w, 0.0)
+    if roll is not None and runs:
+        th = np.where(stance, roll, 0.0)
+        heel = th > 0
+        piv = np.where(heel[:, None], ch.heel, ch.toe)  # (T, 3) pivot in the foot frame
+        rr = seg_r @ _ry(-th)
+        pw = seg_p + (seg_r @ piv[..., None])[..., 0]
+        seg_p = np.where(stance[:, None], pw - (rr @ piv[..., None])[..., 0], seg_p)
+        seg_r = np.where(stance[:, None, None], rr, seg_r)
+    # blend: position lerp, orientation along the geodesic
+    pt = p0 + w[:, None] * (seg_p - p0)
+    dw = _log_rot(seg_r @ np.swapaxes(r0, 1, 2)) * w[:, None]
+    rt = _exp_rot(dw) @ r0
+    weight[:] = w
+    low = _sole_world(pt, rt, ch.sole_pts)[..., 2].min(axis=1)
+    pt[:, 2] += np.maximum(0.0, -low)  # swing (and blend) frames: never below the floor
+    cfg = cfg or ContactFixConfig()
+    if cfg.swing_clearance_m > 0:  # a swing foot moving horizontally stays clear of the contact band
+        speed = np.linalg.norm(finite_difference(pt[:, :2], dt), axis=1)
+        need = np.where(~stance & (speed > cfg.swing_speed_mps),
+                        np.maximum(0.0, cfg.swing_clearance_m - np.maximum(low, 0.0)), 0.0)
+        lift = gaussian_filter1d(maximum_filter1d(need, 3, mode="nearest"), 1.0, mode="nearest")
+        pt[:, 2] += np.where(stance, 0.0, np.maximum(lift, need))
+    return pt, rt
+
+
+def _solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
+               rt: np.ndarray, lim: np.ndarray, cfg: ContactFixConfig) -> np.ndarray:
+    """Damped Gauss-Newton on the chain joints for the foot pose targets; returns the updated q (T, N)."""
+    cols = ch.cols
+    lo, hi = lim[cols, 0], lim[cols, 1]
+    wr = cfg.rot_weight_m
+    eye = np.eye(len(cols)) * cfg.damping
+    for _ in range(int(cfg.iterations)):
+        p, r, jac, _ = ch.fk(root_p, root_r, q, jac=True)
+        err = np.concatenate((pt - p, wr * _log_rot(rt @ np.swapaxes(r, 1, 2))), axis=1)  # (T, 6)
+        jac = jac.copy()
+        jac[:, 3:] *= wr
+        jt = np.swapaxes(jac, 1, 2)
+        dq = np.linalg.solve(jt @ jac + eye, (jt @ err[..., None]))[..., 0]
+        big = np.abs(dq).max(axis=1, keepdims=True)
+        dq *= np.minimum(1.0, cfg.max_step_rad / np.maximum(big, 1e-12))
+        q[:, cols] = np.clip(q[:, cols] + dq, lo, hi)
+    return q
+
+
+def _robot_stance(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.ndarray]], robot: Any,
+                  motion: RobotMotion, cfg: ContactFixConfig) -> np.ndarray:
+    """Stance (T, F) from the robot motion itself: foot-site speed + sole height above the clip's floor."""
+    sites = np.array([f.site_pos for f in robot.spec.feet], dtype=np.float64)
+    site_w = np.stack([p + r @ s for (p, r), s in zip(feet, sites, strict=True)], axis=1)
+    sole = np.stack([_sole_world(p, r, ch.sole_pts)[..., 2].min(axis=1) for (p, r), ch in
+                     zip(feet, chains, strict=True)], axis=1)
+    floor = robust_ground_offset(sole, None, 5.0)
+    return kinematic_contacts(site_w, sole - floor, motion.dt, cfg.contacts)
+
+
+def _smooth_max(x: np.ndarray, frames: int) -> np.ndarray:
+    """A smooth upper envelope of x >= 0: max-filter over 2·frames+1, then Gaussian σ = frames/2."""
+    if frames < 1 or not x.any():
+        return x
+    return gaussian_filter1d(maximum_filter1d(x, 2 * frames + 1, mode="nearest"), frames / 2.0, mode="nearest")
+
+
+def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = None,
+                 cfg: ContactFixConfig | None = None) -> RobotMotion:
+    """Plant stance feet flat on z = 0, keep every sole point above the floor, by leg IK + root height.
+
+    Args:
+        robot: the ``CompiledRobot`` (its legs must be hinge chains from the root body to each foot body).
+        motion: a post-processed motion (joints in the robot's dof order, heading-normalised is fine).
+        human: the human clip it came from (same frame count) for source-side stance, or None.
+        cfg: settings.
+
+    Returns:
+        A new :class:`RobotMotion`: ``joint_pos`` (leg joints changed, inside ``robot.joint_limits``) and
+        ``root_pos_w`` (z only) updated; ``joint_pos_raw`` untouched; ``meta["contact_fix"]`` records the stance
+        source and fraction, the ground shift and the max/mean joint and root changes.
+
+    Raises:
+        ConfigError: the motion's joints differ from the robot's, or the legs are not hinge chains.
+    """
+    cfg = cfg or ContactFixConfig()
+    t0 = time.perf_counter()
+    if tuple(motion.dof_names) != tuple(robot.dof_names):
+        raise ConfigError(f"fix_contacts: motion dof_names {motion.dof_names} differ from robot "
+                          f"{robot.name!r}'s {robot.dof_names}")
+    chains = leg_chains(robot)
+    t = motion.num_frames
+    dt = motion.dt
+    lim = np.asarray(robot.joint_limits, dtype=np.float64)
+    q = np.clip(np.array(motion.joint_pos, dtype=np.float64), lim[:, 0], lim[:, 1])
+    root_p = np.array(motion.root_pos_w, dtype=np.float64)
+    root_r = quat_to_mat(np.asarray(motion.root_quat_w, dtype=np.float64))
+    feet = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
+    roll = None
+    source = "robot"
+    if human is not None and cfg.use_human and len(chains) == 2 and human.num_frames == t:
+        heel, toe, pitch = human_stance(human, dt, float(motion.meta.get("scale", 1.0)), cfg)
+        stance = heel | toe
+        source = "human"
+        if cfg.allow_roll:
+            th = np.where(heel & ~toe, np.maximum(pitch, 0.0), np.where(toe & ~heel, np.minimum(pitch, 0.0), 0.0))
+            roll = gaussian_filter1d(th, 1.0, axis=0, mode="nearest")
+    else:
+        if human is not None and cfg.use_human:
+            _LOG.info("fix_contacts: human clip has %d frames, motion %d (or not 2 feet); robot-side stance",
+                      human.num_frames, t)
+        stance = _robot_stance(chains, feet, robot, motion, cfg)
+    ground = 0.0
+    if cfg.ground_align:
+        sole = np.stack([_sole_world(p, r, ch.sole_pts)[..., 2].min(axis=1) for (p, r), ch in
+                         zip(feet, chains, strict=True)], axis=1)
+        ground = robust_ground_offset(sole, stance, cfg.ground_percentile)
+        root_p[:, 2] -= ground
+        feet = [(p - [0.0, 0.0, ground], r) for p, r in feet]
+    blend = int(round(cfg.blend_s / dt))
+    targets = [foot_targets(p, r, stance[:, i], None if roll is None else roll[:, i], ch, blend, dt, cfg)
+               for i, ((p, r), ch) in enumerate(zip(feet, chains, strict=True))]
+    # root lowering where a target is out of the leg's reach
+    need = np.zeros(t)
+    for ch, (p0, _), (pt, _) in zip(chains, feet, targets, strict=True):
+        hip = ch.fk(root_p, root_r, q)[3]
+        d = pt - hip
+        lim_len = np.maximum(ch.reach_m * cfg.reach_margin,
+                             np.minimum(np.linalg.norm(p0 - hip, axis=1), ch.reach_m * 0.999))
+        rad = lim_len ** 2 - (d[:, :2] ** 2).sum(axis=1)
+        s = np.where(rad > 0, -d[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
+        need = np.maximum(need, np.clip(s, 0.0, 0.15))  # at most 15 cm: beyond that the target is not the fix
+    lower = _smooth_max(need, int(round(cfg.reach_smooth_s / dt)))
+    root_p[:, 2] -= lower
+    for ch, (pt, rt) in zip(chains, targets, strict=True):
+        q = _solve_leg(ch, root_p, root_r, q, pt, rt, lim, cfg)
+    # safety: no sole point below the floor (a clamped or unreachable foot lifts the root)
+    final = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
+    low = np.min([_sole_world(p, r, ch.sole_pts)[..., 2].min(axis=1) for (p, r), ch in
+                  zip(final, chains, strict=True)], axis=0)
+    lift = np.where(low < -cfg.floor_tol_m, -low, 0.0)
+    lift = np.maximum(_smooth_max(lift, 2), lift)
+    root_p[:, 2] += lift
+    resid = [np.linalg.norm(p - pt, axis=1) for (p, _), (pt, _) in zip(final, targets, strict=True)]
+    dq = np.abs(q - motion.joint_pos)
+    droot = np.linalg.norm(root_p - motion.root_pos_w, axis=1)
+    seconds = time.perf_counter() - t0
+    meta = dict(motion.meta)
+    meta["contact_fix"] = {
+        "stance_source": source, "stance_fraction": [float(v) for v in stance.mean(axis=0)],
+        "ground_shift_m": float(ground), "max_root_lowering_m": float(lower.max()),
+        "max_safety_lift_m": float(lift.max()), "max_joint_change_rad": float(dq.max()),
+        "mean_joint_change_rad": float(dq[:, np.concatenate([c.cols for c in chains])].mean()),
+        "max_root_change_m": float(droot.max()), "mean_root_change_m": float(droot.mean()),
+        "max_stance_residual_m": float(max((r[stance[:, i]].max() if stance[:, i].any() else 0.0)
+                                           for i, r in enumerate(resid))),
+        "seconds": seconds, "us_per_frame": seconds * 1e6 / t,
+    }
+    return motion.replace(joint_pos=q, root_pos_w=root_p, meta=meta)

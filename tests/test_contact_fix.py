@@ -1,0 +1,163 @@
+"""Tests of gbc_mj.retarget.contact_fix: planted stance feet, soles above the floor, limits, fidelity."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from gbc_mj.post.derivatives import finite_difference
+from gbc_mj.retarget.contact_fix import ContactFixConfig, fix_contacts, leg_chains
+from gbc_mj.transforms import quat_to_mat
+from gbc_mj.types import RobotMotion
+
+DT = 0.02
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from gbc_mj.robots import resolve_robot
+    from gbc_mj.sim.compile import compile_robot
+
+    return compile_robot(resolve_robot("g1"))
+
+
+def _standing(robot, t: int = 100) -> RobotMotion:
+    q = np.tile(robot.default_joint_pos, (t, 1))
+    root = np.tile([0.0, 0.0, robot.standing_root_height_m], (t, 1))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (t, 1))
+    return RobotMotion(robot=robot.name, dof_names=robot.dof_names, dt=DT, joint_pos=q, joint_pos_raw=q.copy(),
+                       root_pos_w=root, root_quat_w=quat, human_pose_aa=np.zeros((t, 66)),
+                       foot_names=robot.foot_names)
+
+
+def _mj_soles(robot, m: RobotMotion) -> tuple[np.ndarray, np.ndarray]:
+    """Oracle: (T, F) lowest sole-corner z and (T, F, 3) foot body positions from MuJoCo mj_kinematics."""
+    model = robot.model
+    data = mujoco.MjData(model)
+    qpos = robot.qpos_from(m.root_pos_w, m.root_quat_w, m.joint_pos)
+    low = np.zeros((m.num_frames, len(robot.foot_names)))
+    pos = np.zeros((m.num_frames, len(robot.foot_names), 3))
+    signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], dtype=float)
+    for k in range(m.num_frames):
+        data.qpos[:] = qpos[k]
+        mujoco.mj_kinematics(model, data)
+        for f, geoms in enumerate(robot.foot_geom_ids):
+            zs = []
+            for g in geoms:
+                corners = data.geom_xpos[g] + (signs * model.geom_size[g]) @ data.geom_xmat[g].reshape(3, 3).T
+                zs.append(corners[:, 2].min())
+            low[k, f] = min(zs)
+            pos[k, f] = data.xpos[model.geom_bodyid[geoms[0]]]
+    return low, pos
+
+
+def test_leg_chain_fk_matches_mujoco(robot) -> None:
+    rng = np.random.default_rng(0)
+    m = _standing(robot, 5)
+    lim = robot.joint_limits
+    q = rng.uniform(np.maximum(lim[:, 0], -1), np.minimum(lim[:, 1], 1), size=m.joint_pos.shape)
+    quat = rng.normal(size=(5, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    m = m.replace(joint_pos=q, joint_pos_raw=q, root_quat_w=quat, root_pos_w=rng.normal(size=(5, 3)))
+    _, pos = _mj_soles(robot, m)
+    for f, ch in enumerate(leg_chains(robot)):
+        p, _, jac, _ = ch.fk(m.root_pos_w, quat_to_mat(quat), q, jac=True)
+        np.testing.assert_allclose(p, pos[:, f], atol=1e-9)
+        # analytic Jacobian vs central differences (position rows)
+        for j, col in enumerate(ch.cols):
+            dq = np.zeros_like(q)
+            dq[:, col] = 1e-6
+            fd = (ch.fk(m.root_pos_w, quat_to_mat(quat), q + dq)[0] - ch.fk(m.root_pos_w, quat_to_mat(quat),
+                                                                            q - dq)[0]) / 2e-6
+            np.testing.assert_allclose(jac[:, :3, j], fd, atol=1e-6)
+
+
+def _sliding_walk(robot) -> tuple[RobotMotion, np.ndarray]:
+    """Standing pose whose root drifts forward and sinks: both feet slide and penetrate if nothing is done."""
+    m = _standing(robot, 100)
+    root = m.root_pos_w.copy()
+    t = np.arange(100) * DT
+    root[:, 0] += 0.15 * t  # 0.15 m/s drift: the feet slide with the root
+    root[:, 2] -= 0.02 + 0.01 * np.sin(3 * t)  # 1-3 cm too low
+    return m.replace(root_pos_w=root), np.ones((100, 2), dtype=bool)
+
+
+def test_planted_feet_stay_planted_and_above_floor(robot) -> None:
+    m, _ = _sliding_walk(robot)
+    low0, pos0 = _mj_soles(robot, m)
+    assert low0.min() < -0.015  # the input penetrates
+    out = fix_contacts(robot, m, None, ContactFixConfig(ground_align=False))
+    low, pos = _mj_soles(robot, out)
+    speed = np.linalg.norm(finite_difference(pos[..., :2], DT), axis=-1)
+    assert out.meta["contact_fix"]["stance_fraction"] == [1.0, 1.0]
+    assert speed.max() < 0.01  # < 1 cm/s horizontal in stance (input: 0.15 m/s)
+    assert low.min() > -1e-3  # analytic oracle: no sole corner below the floor
+    assert np.abs(low).max() < 2e-3  # and flat on it (stance)
+    lim = robot.joint_limits
+    assert (out.joint_pos >= lim[:, 0] - 1e-12).all() and (out.joint_pos <= lim[:, 1] + 1e-12).all()
+    np.testing.assert_array_equal(out.joint_pos_raw, m.joint_pos_raw)
+    info = out.meta["contact_fix"]
+    assert info["max_joint_change_rad"] > 0.01 and np.isfinite(info["mean_root_change_m"])
+
+
+def test_joint_limits_respected_under_hard_targets(robot) -> None:
+    m, _ = _sliding_walk(robot)
+    root = m.root_pos_w.copy()
+    root[:, 0] += np.linspace(0, 0.8, 100)  # the planted feet end up far behind: limits and reach bind
+    out = fix_contacts(robot, m.replace(root_pos_w=root), None, ContactFixConfig(ground_align=False))
+    lim = robot.joint_limits
+    assert (out.joint_pos >= lim[:, 0] - 1e-12).all() and (out.joint_pos <= lim[:, 1] + 1e-12).all()
+    low, _ = _mj_soles(robot, out)
+    assert low.min() > -2e-3
+    assert np.isfinite(out.joint_pos).all()
+
+
+def test_already_valid_motion_is_almost_unchanged(robot) -> None:
+    m = _standing(robot, 60)
+    out = fix_contacts(robot, m, None)
+    assert np.abs(out.joint_pos - m.joint_pos).max() < 2e-3
+    assert np.abs(out.root_pos_w - m.root_pos_w).max() < 2e-3
+
+
+def test_swing_keeps_keypoints_and_clears_floor(robot) -> None:
+    """A foot lifted 10 cm and swinging (never slow near the floor) keeps its pose: no stance, no change."""
+    m = _standing(robot, 80)
+    q = m.joint_pos.copy()
+    t = np.arange(80) * DT
+    q[:, 0] += 0.3 * np.sin(2 * np.pi * 1.0 * t)  # left hip pitch swings
+    q[:, 3] += 0.8  # left knee bent: left foot well above the floor
+    m = m.replace(joint_pos=q, joint_pos_raw=q)
+    out = fix_contacts(robot, m, None, ContactFixConfig(ground_align=False))
+    from gbc_mj.retarget.api import robot_keypoints_rel
+
+    kp0, kp1 = robot_keypoints_rel(robot, m.joint_pos), robot_keypoints_rel(robot, out.joint_pos)
+    left = [i for i, b in enumerate(robot.mapping_body_ids) if "left_ankle" in robot.model.body(int(b)).name]
+    assert left and np.abs(kp1[:, left] - kp0[:, left]).max() < 0.01  # swing foot keypoints within 1 cm
+    low, _ = _mj_soles(robot, out)
+    assert low.min() > -1e-3
+
+
+def test_human_stance_source_on_sample_walk(robot) -> None:
+    from gbc_mj.io.amass import motion_from_arrays
+    from gbc_mj.post.process import postprocess
+    from gbc_mj.retarget.api import retarget
+    from gbc_mj.samples import SampleSpec, sample_clips
+
+    spec = SampleSpec("w", "walk", 2.0, speed=1.0, step_length=0.5, arm_swing=0.2)
+    h = motion_from_arrays(sample_clips(50.0, specs=(spec,))["w"], source_path="w.npz", target_fps=50.0)
+    m = postprocess(retarget(robot, h, method="ik"), robot)
+    out = fix_contacts(robot, m, h)
+    info = out.meta["contact_fix"]
+    assert info["stance_source"] == "human" and 0.3 < min(info["stance_fraction"]) < 1.0
+    low, pos = _mj_soles(robot, out)
+    assert low.min() > -2e-3
+    from gbc_mj.retarget.contact_fix import human_stance
+
+    heel, toe, _ = human_stance(h, m.dt, float(m.meta["scale"]), ContactFixConfig())
+    st = heel | toe
+    speed = np.linalg.norm(finite_difference(pos[..., :2], m.dt), axis=-1)
+    interior = st & np.roll(st, 1, axis=0) & np.roll(st, -1, axis=0)
+    interior[:2] = interior[-2:] = False  # np.roll wraps around the clip ends
+    # reachable stance frames are planted; late stance of a long step can hit the ankle/reach limits (few frames)
+    assert np.percentile(speed[interior], 90) < 0.01 and speed[interior].max() < 0.1

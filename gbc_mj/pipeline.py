@@ -309,20 +309,73 @@ def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: 
         return
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     ctx = mp.get_context("spawn")  # no fork after torch/mujoco threads exist
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                             initargs=(init_args,)) as pool:
-        pending: set[Any] = set()
-        it = iter(jobs)
-        for job in it:
-            pending.add(pool.submit(_worker_run, job))
-            if len(pending) >= 2 * workers:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                yield from (f.result() for f in done)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            yield from (f.result() for f in done)
+    # One core per worker: BLAS/OpenMP pools sized to the machine in every worker would oversubscribe the cores.
+    # Workers start lazily on submit, so the variables stay set while the pool lives.
+    saved = {k: os.environ.get(k) for k in _THREAD_ENV}
+    os.environ.update({k: "1" for k in _THREAD_ENV})
+
+    def new_pool(n: int) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(init_args,))
+
+    queue = list(reversed(jobs))
+    pool = new_pool(workers)
+    try:
+        inflight: dict[Any, ClipJob] = {}
+        while queue or inflight:
+            while queue and len(inflight) < 2 * workers:
+                job = queue.pop()
+                inflight[pool.submit(_worker_run, job)] = job
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+            broken = False
+            for f in done:
+                job = inflight.pop(f)
+                try:
+                    yield f.result()
+                except BrokenProcessPool:
+                    inflight[f] = job
+                    broken = True
+            if broken:
+                # A worker died (a crash in native code, or killed by the OS). Every clip in flight is a suspect:
+                # rerun each alone in a fresh worker; one that kills its worker again is recorded as failed.
+                suspects = list(inflight.values())
+                inflight.clear()
+                pool.shutdown(wait=False, cancel_futures=True)
+                for job in suspects:
+                    yield _run_isolated(new_pool, job, init_args)
+                pool = new_pool(workers)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _run_isolated(new_pool: Any, job: ClipJob, init_args: tuple[Any, ...]) -> ClipOutcome:
+    from concurrent.futures.process import BrokenProcessPool
+
+    solo = new_pool(1)
+    try:
+        return solo.submit(_worker_run, job).result()
+    except BrokenProcessPool:
+        _LOG.error("%s: the worker process died on this clip; recorded as failed", job.path)
+        robot_src, cfg, ckpt, out_dir, robot_options = init_args
+        proc = ClipProcessor(robot_src, cfg, ckpt=ckpt, out_dir=out_dir, robot_options=robot_options)
+        report = proc._failed(job, f"{job.path}: the worker process died while converting this clip (a crash "
+                                   "in native code or the out-of-memory killer)", {},
+                              {"source": job.path.as_posix(), "fingerprint": proc.fingerprint(job)})
+        atomic_write_text(job.out_base(proc.out_dir).with_name(job.title + REPORT_SUFFIX),
+                          json.dumps(report.to_json(), indent=2) + "\n")
+        return proc._outcome(job, "failed", report.reasons, 0)
+    finally:
+        solo.shutdown(wait=True)
+
+
+_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def default_workers() -> int:

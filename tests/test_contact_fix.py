@@ -138,7 +138,8 @@ def test_swing_keeps_keypoints_and_clears_floor(robot) -> None:
     assert low.min() > -1e-3
 
 
-def test_human_stance_source_on_sample_walk(robot) -> None:
+@pytest.fixture(scope="module")
+def sample_walk(robot):
     from gbc_mj.io.amass import motion_from_arrays
     from gbc_mj.post.process import postprocess
     from gbc_mj.retarget.api import retarget
@@ -147,7 +148,11 @@ def test_human_stance_source_on_sample_walk(robot) -> None:
     spec = SampleSpec("w", "walk", 2.0, speed=1.0, step_length=0.5, arm_swing=0.2)
     h = motion_from_arrays(sample_clips(50.0, specs=(spec,))["w"], source_path="w.npz", target_fps=50.0)
     m = postprocess(retarget(robot, h, method="ik"), robot)
-    out = fix_contacts(robot, m, h)
+    return h, m, fix_contacts(robot, m, h)
+
+
+def test_human_stance_source_on_sample_walk(robot, sample_walk) -> None:
+    h, m, out = sample_walk
     info = out.meta["contact_fix"]
     assert info["stance_source"] == "human" and 0.3 < min(info["stance_fraction"]) < 1.0
     low, pos = _mj_soles(robot, out)
@@ -159,5 +164,39 @@ def test_human_stance_source_on_sample_walk(robot) -> None:
     speed = np.linalg.norm(finite_difference(pos[..., :2], m.dt), axis=-1)
     interior = st & np.roll(st, 1, axis=0) & np.roll(st, -1, axis=0)
     interior[:2] = interior[-2:] = False  # np.roll wraps around the clip ends
-    # reachable stance frames are planted; late stance of a long step can hit the ankle/reach limits (few frames)
-    assert np.percentile(speed[interior], 90) < 0.01 and speed[interior].max() < 0.1
+    # reachable stance frames are planted (the 8 Hz smoothing of the correction leaves ~1-2 cm/s at stance
+    # transitions); late stance of a long step can hit the ankle/reach limits (few frames)
+    assert np.median(speed[interior]) < 0.005 and np.percentile(speed[interior], 90) < 0.02
+    assert speed[interior].max() < 0.1
+
+
+def test_torque_relevant_smoothness_on_sample_walk(robot, sample_walk) -> None:
+    """The fix must not create the acceleration spikes inverse dynamics turns into torque: peak leg-joint and root-z
+    accelerations stay within 1.5x the input's (the 4-frame-blend version reached 2.4x on this walk)."""
+    _, m, out = sample_walk
+    legs = np.concatenate([c.cols for c in leg_chains(robot)])
+
+    def acc(x: np.ndarray) -> np.ndarray:
+        return np.abs(finite_difference(finite_difference(x, DT), DT))
+
+    assert acc(out.joint_pos[:, legs]).max() <= 1.5 * acc(m.joint_pos[:, legs]).max()
+    assert acc(out.root_pos_w[:, 2]).max() <= 1.5 * acc(m.root_pos_w[:, 2]).max() + 0.5
+    # and it still changes the legs (the bound is not met by doing nothing)
+    assert out.meta["contact_fix"]["max_joint_change_rad"] > 0.05
+
+
+def test_no_swing_lift_while_airborne(robot) -> None:
+    """Airborne phases (no foot in stance) keep their input heights: no clearance lift that lengthens flights."""
+    from gbc_mj.retarget.contact_fix import foot_targets
+
+    ch = leg_chains(robot)[0]
+    t = 60
+    p0 = np.zeros((t, 3))
+    p0[:, 0] = np.linspace(0.0, 1.2, t)  # 1 m/s forward, sole just above the floor
+    p0[:, 2] = -ch.sole_pts[:, 2].min() + 0.002
+    r0 = np.tile(np.eye(3), (t, 1, 1))
+    stance = np.zeros(t, dtype=bool)
+    lifted, _ = foot_targets(p0, r0, stance, None, ch, 10, DT, ContactFixConfig(), np.ones(t, dtype=bool))
+    kept, _ = foot_targets(p0, r0, stance, None, ch, 10, DT, ContactFixConfig(), np.zeros(t, dtype=bool))
+    assert (lifted[:, 2] - p0[:, 2]).max() > 0.01  # supported swing: lifted to the clearance
+    np.testing.assert_allclose(kept, p0, atol=1e-12)  # airborne: unchanged

@@ -14,8 +14,9 @@ Runs after post-processing (heading-normalised motion), before simulator replay.
 3. **Foot targets** (world pose of each foot body): a stance segment holds the foot at the segment's median xy and
    circular-mean yaw, flat (pitch = roll = 0), with the lowest sole point at z = 0; with ``allow_roll`` the flat
    pose is rotated about the heel or toe edge by the human foot's pitch (never below the floor by construction).
-   Around each segment the correction (target vs input pose) is blended in/out over ``blend_s`` with a smoothstep;
-   swing targets are the input pose, lifted where a sole point would be below z = 0.
+   Around each segment the correction (target vs input pose) is blended in/out over ``blend_s`` (0.2 s) with a
+   half-cosine; swing targets are the input pose, lifted where a sole point would be below z = 0, and kept
+   ``swing_clearance_m`` up while the other foot supports (never in airborne phases: flights keep their length).
 4. **Reach**: where a target is farther from the hip than the straight leg allows, the root is lowered just enough
    (max-filtered then Gaussian-smoothed, so the change is smooth and never too small).
 5. **Leg IK**: each leg (the hinge chain root -> foot body, 6 joints on G1) is solved for its foot pose with a
@@ -23,18 +24,28 @@ Runs after post-processing (heading-normalised motion), before simulator replay.
    analytic Jacobian (hinge column = [axis x (p - anchor); axis]), joint limits by projection (clamp) after every
    step. Six joints and a 6-D pose target make the per-frame system square, so a few iterations converge to
    sub-millimetre residuals wherever the target is reachable; the damping keeps the straight-knee singularity
-   stable. Temporal smoothness comes from the smooth targets (the warm-started solve is continuous in them).
-6. **Safety**: any remaining sole point below the floor lifts the root for those frames (smoothly).
+   stable.
+6. **Smoothing**: the leg-joint and root-z corrections (output - input) are low-passed with the post stage's
+   zero-phase Butterworth (``smooth_cutoff_hz``) before they are applied: the short 4-frame blends of the first
+   version doubled the peak joint accelerations (inverse-dynamics torque spikes).
+7. **Safety**: any remaining sole point below the floor lifts the root for those frames (smoothly).
+
+Torque caveat (bench_contact_fix): planting feet makes the sim see true single-support phases; the network's
+root moves at near-constant speed through stance, so the ZMP travels ~±0.2 m relative to a planted ankle and the
+ankle torques rise. A foot dragging within the 1 cm contact band (the unfixed motion) shares the load in the
+torque check's wrench distribution, which is why the input often scores lower there.
 
 Why not TorchFK + autograd over the whole body: one :class:`gbc_mj.retarget.torch_fk.TorchFK` forward pass of
 the 29-dof G1 costs ≈ 44 µs/frame on one core (measured, 250 frames), already above this stage's 30 µs/frame
 budget before any iteration. The leg chains have 6 bodies each, so this module builds its own vectorised numpy FK
-of just those chains from the same ``MjModel`` (``body_pos``/``body_quat``/``jnt_axis``/``jnt_pos``, the same
+of just those chains (each hinge as two constant (3T, 3) x (3, 3) products) from the same ``MjModel`` (``body_pos``/``body_quat``/``jnt_axis``/``jnt_pos``, the same
 semantics as ``mj_kinematics``; the tests check it against MuJoCo), and gets exact Jacobians analytically.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import logging
 import math
 import time
@@ -48,8 +59,9 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 from gbc_mj.errors import ConfigError
 from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
 from gbc_mj.post.derivatives import finite_difference
+from gbc_mj.post.filters import lowpass
 from gbc_mj.post.ground import robust_ground_offset
-from gbc_mj.transforms import quat_to_mat
+from gbc_mj.transforms import quat_to_mat, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
 
 _LOG = logging.getLogger(__name__)
@@ -64,15 +76,24 @@ class ContactFixConfig:
     contacts: ContactConfig = field(default_factory=ContactConfig)
     use_human: bool = True  # stance from the human source when one is given (ProtoMotions practice)
     allow_roll: bool = False  # heel/toe roll where only the human heel or toe is down (else flat whole stance)
-    blend_s: float = 0.08  # corrections fade in/out over this time around a stance segment (4 frames at 50 Hz)
+    # corrections fade in/out over this time around a stance segment (half-cosine); 0.08 s (4 frames) blends
+    # doubled the joint-acceleration peaks and the inverse-dynamics torque of walks (bench_contact_fix)
+    blend_s: float = 0.2
     ground_align: bool = True  # shift root z so stance soles sit on z = 0 before the foot targets
     ground_percentile: float = 50.0  # stance soles: the median is the floor (targets put every stance sole at 0)
-    iterations: int = 4  # damped Gauss-Newton steps (square 6x6 systems: 3-4 reach < 1 mm where reachable)
+    iterations: int = 3  # damped Gauss-Newton steps (square 6x6 systems, warm start: 3 reach < 1 mm where reachable)
     damping: float = 1e-3  # LM damping λ [m²] (leg Jacobian columns ~0.3 m): tames the straight-knee singularity
     max_step_rad: float = 0.25  # per-iteration joint step cap (trust region): no jump to another IK branch
     rot_weight_m: float = 0.1  # 1 rad of foot orientation error weighs as 0.1 m of position error
     reach_margin: float = 0.985  # targets beyond this fraction of the straight-leg hip->foot length lower the root
-    reach_smooth_s: float = 0.1  # the root lowering is max-filtered and smoothed over this time
+    reach_smooth_s: float = 0.25  # the root lowering is max-filtered and smoothed over this time
+    max_root_lowering_m: float = 0.15  # beyond that a target is not the fix (the leg just gets as close as it can)
+    # the joint and root corrections are low-passed with the post stage's zero-phase Butterworth (order 2) before
+    # they are applied. 8 Hz, not the post stage's 5 Hz: at 5 Hz (and 3 Hz) the smoothed correction lets planted
+    # feet slide again at stance transitions (foot_skating fails on walk/jog, bench_contact_fix); 0 = off.
+    smooth_cutoff_hz: float = 8.0
+    smooth_order: int = 2
+    lift_smooth_s: float = 0.1  # the safety root lift is max-filtered and smoothed over this time
     # a non-stance foot moving faster than swing_speed_mps keeps its sole >= swing_clearance_m up: above the
     # simulator contact band (ReplayConfig.contact_tol_m = 0.01 m) and slower than the skating flag (0.1 m/s).
     swing_speed_mps: float = 0.08
@@ -94,12 +115,19 @@ def _mat_of(q: np.ndarray) -> np.ndarray:
     return quat_to_mat(np.asarray(q, dtype=np.float64))
 
 
-def _rodrigues(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Unit axis (3,), angles (T,) -> (T, 3, 3)."""
-    x, y, z = axis
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    s, c = np.sin(angle)[:, None, None], (1.0 - np.cos(angle))[:, None, None]
-    return np.eye(3) + s * k + c * (k @ k)
+def _skew(v: np.ndarray) -> np.ndarray:
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _rm(r: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) @ constant (3, 3) as one (3T, 3) x (3, 3) product (numpy's batched matmul is slower here)."""
+    return (r.reshape(-1, 3) @ m).reshape(r.shape)
+
+
+def _rv(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) @ constant (3,) -> (T, 3)."""
+    return (r.reshape(-1, 3) @ v).reshape(r.shape[:-1])
 
 
 @dataclass(frozen=True)
@@ -126,19 +154,27 @@ class LegChain:
     def fk(self, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, *, jac: bool = False
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
         """Foot body pose (T, 3), (T, 3, 3); optional Jacobian (T, 6, J) of [position; rotation] wrt the chain
-        joints; and the first joint's world anchor (T, 3) (the hip)."""
-        p, r = root_pos, root_rot
+        joints; and the first joint's world anchor (T, 3) (the hip).
+
+        Each hinge is R·Rot(axis, θ) = R + sin θ·(R K) + (1 - cos θ)·(R K²) with the constant skew matrix K, so a
+        joint costs two constant (3T, 3) x (3, 3) products and element-wise work (no batched 3x3 matmuls).
+        """
+        p = np.asarray(root_pos, dtype=np.float64)
+        r = np.ascontiguousarray(root_rot, dtype=np.float64)
         axes, anchors = [], []
-        for bp, br, js in zip(self.body_pos, self.body_rot, self.joints, strict=True):
-            p = p + r @ bp
-            r = r @ br
-            for col, axis, anchor in js:
-                a_w = p + r @ anchor
-                axes.append(r @ axis)
+        for bp, br, js in self._prepared:
+            p = p + _rv(r, bp)
+            if br is not None:
+                r = _rm(r, br)
+            for col, axis, anchor, k, kk in js:
+                a_w = p + _rv(r, anchor) if anchor is not None else p
                 anchors.append(a_w)
-                rj = _rodrigues(axis, q[:, col])
-                p = a_w - (r @ rj) @ anchor if anchor.any() else p
-                r = r @ rj
+                if jac:
+                    axes.append(_rv(r, axis))
+                th = q[:, col]
+                r = r + np.sin(th)[:, None, None] * _rm(r, k) + (1.0 - np.cos(th))[:, None, None] * _rm(r, kk)
+                if anchor is not None:
+                    p = a_w - _rv(r, anchor)
         hip = anchors[0] if anchors else p
         if not jac:
             return p, r, None, hip
@@ -146,6 +182,16 @@ class LegChain:
         an = np.stack(anchors, axis=2)
         jp = _cross(ax, p[:, :, None] - an)
         return p, r, np.concatenate((jp, ax), axis=1), hip
+
+    @functools.cached_property
+    def _prepared(self) -> tuple:
+        """Per body (offset, rotation or None if identity, hinges (col, axis, anchor or None, K, K²))."""
+        out = []
+        for bp, br, js in zip(self.body_pos, self.body_rot, self.joints, strict=True):
+            hinges = tuple((col, axis, anchor if anchor.any() else None, _skew(axis), _skew(axis) @ _skew(axis))
+                           for col, axis, anchor in js)
+            out.append((bp, None if np.array_equal(br, np.eye(3)) else br, hinges))
+        return tuple(out)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -217,7 +263,7 @@ def leg_chains(robot: Any) -> tuple[LegChain, ...]:
                       tuple(_mat_of(model.body_quat[b]) for b in path), tuple(joints),
                       np.array([c for js in joints for c, _, _ in js], dtype=np.int64), pts, heel, toe, 0.0)
         p, _, _, hip = ch.fk(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, len(robot.dof_names))))
-        chains.append(LegChain(**{**ch.__dict__, "reach_m": float(np.linalg.norm(p - hip))}))
+        chains.append(dataclasses.replace(ch, reach_m=float(np.linalg.norm(p - hip))))
     out = _CHAIN_CACHE[key] = tuple(chains)
     return out
 
@@ -232,28 +278,70 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
 
 
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (T, 4) wxyz quaternions (explicit components: no np.cross axis shuffling)."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.stack((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw), axis=1)
+
+
+def _qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate the constant vector v (3,) by (T, 4) unit wxyz quaternions -> (T, 3)."""
+    w, x, y, z = q.T
+    vx, vy, vz = v
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return np.stack((vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx),
+                    axis=1)
+
+
+_LEG_JOINTS = ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_Ankle", "L_Toe", "R_Toe")
+
+
+def _leg_fk(human: HumanMotion, rest: np.ndarray) -> np.ndarray:
+    """World positions (T, 9, 3) of the SMPL leg joints ``_LEG_JOINTS`` (same semantics as
+    :func:`gbc_mj.human.fk.human_fk`, restricted to pelvis -> hips -> knees -> ankles -> toes)."""
+    from gbc_mj.human.joints import BODY_PARENTS, body_joint_index
+
+    idx = [body_joint_index(n) for n in _LEG_JOINTS]
+    aa = np.concatenate((np.asarray(human.root_orient_aa, dtype=np.float64)[:, None, :],
+                         np.asarray(human.pose_body_aa, dtype=np.float64).reshape(human.num_frames, 21, 3)
+                         [:, [i - 1 for i in idx[1:]]]), axis=1)
+    local = rotvec_to_quat(aa)  # (T, 9, 4)
+    qmul, qrot = _qmul, _qrot
+    t = local.shape[0]
+    pos = np.empty((t, len(idx), 3))
+    quat = np.empty((t, len(idx), 4))
+    pos[:, 0] = rest[0] + np.asarray(human.trans_w, dtype=np.float64)
+    quat[:, 0] = local[:, 0]
+    for k in range(1, len(idx)):
+        pk = idx.index(BODY_PARENTS[idx[k]])
+        quat[:, k] = qmul(quat[:, pk], local[:, k])
+        pos[:, k] = pos[:, pk] + qrot(quat[:, pk], rest[idx[k]] - rest[idx[pk]])
+    return pos
+
+
 def human_stance(human: HumanMotion, dt: float, scale: float, cfg: ContactFixConfig
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stance from the human clip: (heel (T, 2), toe (T, 2)) contact flags and the foot pitch change (T, 2) [rad]
-    (> 0 toes up) relative to the rest pose. Only speeds and heights are used (rotation invariant).
-
-    Raises:
-        ConfigError: the human clip's length differs from the robot motion's (caught by the caller).
+    (> 0 toes up) relative to the rest pose. Only speeds and heights are used (rotation invariant); only the leg
+    joints are evaluated (pelvis -> toe chains).
     """
-    from gbc_mj.human.fk import motion_fk
-    from gbc_mj.human.joints import body_joint_index
     from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
 
     sk = Skeleton.from_motion(human, builtin_skeleton())
-    pos, _ = motion_fk(human, sk)
-    pts, rest_h, pitch = [], [], []
     rest = sk.rest_joints_smpl
+    pos = _leg_fk(human, rest)
+    from gbc_mj.human.joints import body_joint_index
+
+    pts, rest_h, pitch = [], [], []
     for a, t in _HUMAN_FEET:
-        ia, it = body_joint_index(a), body_joint_index(t)
+        ia, it = _LEG_JOINTS.index(a), _LEG_JOINTS.index(t)
+        ra, rt = rest[body_joint_index(a)], rest[body_joint_index(t)]
         pts.append((pos[:, ia], pos[:, it]))
-        rest_h.append((rest[ia, 1] - sk.floor_y, rest[it, 1] - sk.floor_y))
+        rest_h.append((ra[1] - sk.floor_y, rt[1] - sk.floor_y))
         d = pos[:, it] - pos[:, ia]
-        d_rest = rest[it] - rest[ia]
+        d_rest = rt - ra
         el = np.arctan2(d[:, 2], np.linalg.norm(d[:, :2], axis=1))
         el0 = math.atan2(d_rest[1], math.hypot(d_rest[0], d_rest[2]))
         pitch.append(el - el0)
@@ -302,18 +390,20 @@ def _exp_rot(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(ang)[:, None, None] * k + (1 - np.cos(ang))[:, None, None] * (k @ k)
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+def _cos_blend(x: np.ndarray) -> np.ndarray:
+    """0 -> 0, 1 -> 1 half-cosine ramp (zero slope at both ends)."""
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
 
 
 def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.ndarray | None, ch: LegChain,
-                 blend_frames: int, dt: float = 0.02, cfg: ContactFixConfig | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+                 blend_frames: int, dt: float = 0.02, cfg: ContactFixConfig | None = None,
+                 supported: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Target foot body poses (T, 3), (T, 3, 3) of one foot from its input poses and stance flags (T,).
 
     ``roll`` (T,) is the signed pitch [rad] (> 0: toes up, about the heel edge; < 0: heel up, about the toe edge)
-    to keep in stance frames, or None for flat.
+    to keep in stance frames, or None for flat. ``supported`` (T,) marks frames where some foot is in stance
+    (default: all); the swing clearance lift is applied only there, so airborne (flight) phases keep their
+    input heights.
     """
     t = p0.shape[0]
     pt, rt = p0.copy(), r0.copy()
@@ -336,7 +426,7 @@ def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.nd
         sel = nearest == k
         seg_r[sel] = _rz(np.array(yaw))
         seg_p[sel] = [xy[0], xy[1], -lo]
-    w = np.where(dist == 0, 1.0, _smoothstep(1.0 - dist / max(blend_frames + 1, 1))) if runs else np.zeros(t)
+    w = np.where(dist == 0, 1.0, _cos_blend(1.0 - dist / max(blend_frames + 1, 1))) if runs else np.zeros(t)
     w = np.where(nearest >= 0, w, 0.0)
     if roll is not None and runs:
         th = np.where(stance, roll, 0.0)
@@ -356,9 +446,10 @@ def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.nd
     cfg = cfg or ContactFixConfig()
     if cfg.swing_clearance_m > 0:  # a swing foot moving horizontally stays clear of the contact band
         speed = np.linalg.norm(finite_difference(pt[:, :2], dt), axis=1)
-        need = np.where(~stance & (speed > cfg.swing_speed_mps),
+        sup = np.ones(t, dtype=bool) if supported is None else np.asarray(supported, dtype=bool)
+        need = np.where(~stance & sup & (speed > cfg.swing_speed_mps),
                         np.maximum(0.0, cfg.swing_clearance_m - np.maximum(low, 0.0)), 0.0)
-        lift = gaussian_filter1d(maximum_filter1d(need, 3, mode="nearest"), 1.0, mode="nearest")
+        lift = _smooth_max(need, 2)
         pt[:, 2] += np.where(stance, 0.0, np.maximum(lift, need))
     return pt, rt
 
@@ -401,6 +492,13 @@ def _smooth_max(x: np.ndarray, frames: int) -> np.ndarray:
     return gaussian_filter1d(maximum_filter1d(x, 2 * frames + 1, mode="nearest"), frames / 2.0, mode="nearest")
 
 
+def _smooth_delta(x: np.ndarray, dt: float, cfg: ContactFixConfig) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of a correction signal (T, ...) (the post stage's filter), or x."""
+    if cfg.smooth_cutoff_hz <= 0 or x.shape[0] < 3 or cfg.smooth_cutoff_hz >= 0.5 / dt:
+        return x
+    return lowpass(x, cfg.smooth_cutoff_hz, dt, cfg.smooth_order)
+
+
 def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = None,
                  cfg: ContactFixConfig | None = None) -> RobotMotion:
     """Plant stance feet flat on z = 0, keep every sole point above the floor, by leg IK + root height.
@@ -428,10 +526,14 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
     t = motion.num_frames
     dt = motion.dt
     lim = np.asarray(robot.joint_limits, dtype=np.float64)
-    q = np.clip(np.array(motion.joint_pos, dtype=np.float64), lim[:, 0], lim[:, 1])
-    root_p = np.array(motion.root_pos_w, dtype=np.float64)
-    root_r = quat_to_mat(np.asarray(motion.root_quat_w, dtype=np.float64))
-    feet = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
+    q_in = np.clip(np.array(motion.joint_pos, dtype=np.float64), lim[:, 0], lim[:, 1])
+    q = q_in.copy()
+    root_in = np.array(motion.root_pos_w, dtype=np.float64)
+    root_p = root_in.copy()
+    root_r = np.ascontiguousarray(quat_to_mat(np.asarray(motion.root_quat_w, dtype=np.float64)))
+    fk0 = [ch.fk(root_p, root_r, q) for ch in chains]
+    feet = [(p, r) for p, r, _, _ in fk0]
+    hips = [h for _, _, _, h in fk0]
     roll = None
     source = "robot"
     if human is not None and cfg.use_human and len(chains) == 2 and human.num_frames == t:
@@ -446,6 +548,7 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
             _LOG.info("fix_contacts: human clip has %d frames, motion %d (or not 2 feet); robot-side stance",
                       human.num_frames, t)
         stance = _robot_stance(chains, feet, robot, motion, cfg)
+    supported = stance.any(axis=1)
     ground = 0.0
     if cfg.ground_align:
         sole = np.stack([_sole_world(p, r, ch.sole_pts)[..., 2].min(axis=1) for (p, r), ch in
@@ -453,29 +556,34 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
         ground = robust_ground_offset(sole, stance, cfg.ground_percentile)
         root_p[:, 2] -= ground
         feet = [(p - [0.0, 0.0, ground], r) for p, r in feet]
+        hips = [h - [0.0, 0.0, ground] for h in hips]
     blend = int(round(cfg.blend_s / dt))
-    targets = [foot_targets(p, r, stance[:, i], None if roll is None else roll[:, i], ch, blend, dt, cfg)
+    targets = [foot_targets(p, r, stance[:, i], None if roll is None else roll[:, i], ch, blend, dt, cfg, supported)
                for i, ((p, r), ch) in enumerate(zip(feet, chains, strict=True))]
-    # root lowering where a target is out of the leg's reach
+    # root lowering where a target is out of the leg's reach (the hip moves with the root: no FK needed)
     need = np.zeros(t)
-    for ch, (p0, _), (pt, _) in zip(chains, feet, targets, strict=True):
-        hip = ch.fk(root_p, root_r, q)[3]
+    for ch, hip, (p0, _), (pt, _) in zip(chains, hips, feet, targets, strict=True):
         d = pt - hip
         lim_len = np.maximum(ch.reach_m * cfg.reach_margin,
                              np.minimum(np.linalg.norm(p0 - hip, axis=1), ch.reach_m * 0.999))
         rad = lim_len ** 2 - (d[:, :2] ** 2).sum(axis=1)
         s = np.where(rad > 0, -d[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
-        need = np.maximum(need, np.clip(s, 0.0, 0.15))  # at most 15 cm: beyond that the target is not the fix
+        need = np.maximum(need, np.clip(s, 0.0, cfg.max_root_lowering_m))
     lower = _smooth_max(need, int(round(cfg.reach_smooth_s / dt)))
     root_p[:, 2] -= lower
     for ch, (pt, rt) in zip(chains, targets, strict=True):
         q = _solve_leg(ch, root_p, root_r, q, pt, rt, lim, cfg)
-    # safety: no sole point below the floor (a clamped or unreachable foot lifts the root)
+    # temporal smoothness: the joint and root corrections are low-passed (zero phase) before they are applied
+    cols = np.concatenate([c.cols for c in chains])
+    delta = _smooth_delta(np.column_stack((q[:, cols] - q_in[:, cols], root_p[:, 2] - root_in[:, 2])), dt, cfg)
+    q[:, cols] = np.clip(q_in[:, cols] + delta[:, :-1], lim[cols, 0], lim[cols, 1])
+    root_p[:, 2] = root_in[:, 2] + delta[:, -1]
+    # safety: no sole point below the floor (a clamped or unreachable foot lifts the root, smoothly)
     final = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
     low = np.min([_sole_world(p, r, ch.sole_pts)[..., 2].min(axis=1) for (p, r), ch in
                   zip(final, chains, strict=True)], axis=0)
     lift = np.where(low < -cfg.floor_tol_m, -low, 0.0)
-    lift = np.maximum(_smooth_max(lift, 2), lift)
+    lift = np.maximum(_smooth_max(lift, int(round(cfg.lift_smooth_s / dt))), lift)
     root_p[:, 2] += lift
     resid = [np.linalg.norm(p - pt, axis=1) for (p, _), (pt, _) in zip(final, targets, strict=True)]
     dq = np.abs(q - motion.joint_pos)
@@ -486,7 +594,7 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
         "stance_source": source, "stance_fraction": [float(v) for v in stance.mean(axis=0)],
         "ground_shift_m": float(ground), "max_root_lowering_m": float(lower.max()),
         "max_safety_lift_m": float(lift.max()), "max_joint_change_rad": float(dq.max()),
-        "mean_joint_change_rad": float(dq[:, np.concatenate([c.cols for c in chains])].mean()),
+        "mean_joint_change_rad": float(dq[:, cols].mean()),
         "max_root_change_m": float(droot.max()), "mean_root_change_m": float(droot.mean()),
         "max_stance_residual_m": float(max((r[stance[:, i]].max() if stance[:, i].any() else 0.0)
                                            for i, r in enumerate(resid))),

@@ -112,23 +112,8 @@ def test_retarget_ik_api(g1) -> None:
     assert np.all(up[:, 2] > 0.9)
 
 
-class _LinearBodyModel:
-    """A stand-in body model whose rest joints are linear in the betas (as SMPL's J_regressor·(T + S·β))."""
-
-    num_betas = 4
-
-    def __init__(self, base, dirs) -> None:
-        self.base, self.dirs = base, dirs
-
-    def skeleton(self, betas):
-        from gbc_mj.human.skeleton import Skeleton
-
-        b = np.zeros(self.num_betas)
-        b[: len(betas)] = betas
-        return Skeleton(self.base + np.tensordot(self.dirs, b, axes=(2, 0)), name="linear-model")
-
-
 def test_shape_fit_recovers_betas(g1) -> None:
+    from gbc_mj.human.body_model import BodyModel
     from gbc_mj.human.skeleton import builtin_skeleton
     from gbc_mj.retarget.fit import fit_skeleton
 
@@ -137,11 +122,12 @@ def test_shape_fit_recovers_betas(g1) -> None:
     exact = target.skeleton.rest_joints_smpl - sk.rest_joints_smpl
     rng = np.random.default_rng(0)
     dirs = np.concatenate((exact[..., None], rng.normal(scale=0.01, size=(22, 3, 3))), axis=-1)  # (22, 3, 4)
-    model = _LinearBodyModel(sk.rest_joints_smpl, dirs)
+    # a body model whose 22 "vertices" are the joints themselves (identity regressor): rest joints linear in β
+    model = BodyModel(sk.rest_joints_smpl.copy(), dirs, np.eye(22), sk.parents, "linear.npz")
     fit = fit_skeleton(g1, sk, body_model=model, proportions=False, beta_ridge=1e-8)
     plain = fit_skeleton(g1, sk, proportions=False)
     assert fit.betas is not None and fit.betas.shape == (4,) and np.isfinite(fit.betas).all()
     assert fit.betas[0] > 0.5  # mostly along the direction that makes the body robot-like
     legs_and_torso = [k for k, h in enumerate(g1.mapping_human_idx) if h not in (18, 19, 20, 21)]
     assert fit.residual_m[legs_and_torso].mean() < 0.5 * plain.residual_m[legs_and_torso].mean()
-    assert fit.skeleton.name == "linear-model"
+    assert fit.skeleton.name == "model:linear.npz"

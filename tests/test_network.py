@@ -105,7 +105,7 @@ def test_shipped_network_is_mirror_consistent(g1) -> None:
     q = predict(net, x.reshape(-1, 63))
     qm = predict(net, mirror_human_pose(x).reshape(-1, 63))
     back = g1.mirror.apply(qm)
-    assert np.mean(np.abs(q - back)) < 0.05  # [rad] mean over all joints and frames
+    assert np.mean(np.abs(q - back)) < 0.02  # [rad] mean over all joints and frames (shipped: ~0.005)
     # the mirror rules themselves are an involution
     assert np.allclose(g1.mirror.apply(g1.mirror.apply(q)), q)
 

@@ -49,12 +49,33 @@ def _median_time(fn, reps: int = 5) -> float:
     return statistics.median(ts)
 
 
+def _verdicts(res: dict, rows: list[dict]) -> list[str]:
+    sp, kp = res["speed_frames_per_s"], res["keypoint_error_cm"]
+    best = max(sp["network_1core"], sp["network_1core_jit_trace"])
+    cmu = [r for r in rows if r["clip"].endswith(".bvh")]
+    items = [
+        ("network ≥ 20,000 frames/s on one core", best >= 20000, f"{best:,.0f}"),
+        ("network ≥ 100× the per-frame (mink) IK", res["speed_ratios"]["network_over_mink"] >= 100,
+         f"{res['speed_ratios']['network_over_mink']:.0f}× (our lean mink setup runs {sp['mink_per_frame']:,.0f} "
+         "frames/s, far above GMR's published 35-70)"),
+        ("network mean error ≤ 3 cm on held-out clips (pooled)", kp["network"]["mean"] <= 3.0,
+         f"{kp['network']['mean']:.2f} cm"),
+        *((f"network mean error ≤ 3 cm on {r['clip']}", r["network"]["mean"] <= 3.0,
+           f"{r['network']['mean']:.2f} cm (IK {r['ik']['mean']:.2f})") for r in cmu),
+        ("network mean ≤ 1.2× the IK reference's", res["network_over_ik_mean_error"] <= 1.2,
+         f"{res['network_over_ik_mean_error']:.2f}×"),
+        ("exported actions never outside the limits", res["limit_violations"]["network"] == 0
+         and res["limit_violations"]["ik"] == 0, f"{res['limit_violations']}"),
+    ]
+    return [f"- {'PASS' if ok else 'FAIL'}: {name}: {val}" for name, ok, val in items]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robot", default="g1")
     ap.add_argument("--ckpt", default=None, help="checkpoint (default: the robot's shipped one)")
     ap.add_argument("--shared", default=str(REPO.parent / "shared"))
-    ap.add_argument("--mink-frames", type=int, default=400, help="frames per clip for mink (it is slow)")
+    ap.add_argument("--mink-frames", type=int, default=0, help="frames per clip for mink (0 = all, the same frames)")
     ap.add_argument("--out", default=str(REPO / "validation" / "reports" / "bench_retarget"))
     args = ap.parse_args()
 
@@ -112,7 +133,7 @@ def main() -> None:
         # mink on the first frames of the same clip
         sk = Skeleton.from_motion(c, builtin_skeleton())
         tgt = human_targets(robot, c, shape_fit(robot, sk))
-        nm = min(args.mink_frames, c.num_frames)
+        nm = min(args.mink_frames, c.num_frames) if args.mink_frames > 0 else c.num_frames
         t = time.perf_counter()
         q_mink = mink_ik_per_frame(robot, tgt[:nm], q_init=np.asarray(robot.default_joint_pos))
         mink_time += time.perf_counter() - t
@@ -175,6 +196,8 @@ def main() -> None:
         f"Network mean / IK mean = {res['network_over_ik_mean_error']:.2f} (target ≤ 1.2, and network mean ≤ 3 cm).",
         f"Joint-limit violations in exported actions: network {violations['network']}, raw network output "
         f"{violations['network_raw']}, IK {violations['ik']}.", "",
+        "## Targets", "",
+        *_verdicts(res, rows), "",
         "| clip | frames | network | IK | network+IK | mink |", "|---|---|---|---|---|---|",
         *(f"| {r['clip']} | {r['frames']} | {f(r['network'])} | {f(r['ik'])} | {f(r['network+ik'])} | "
           f"{f(r['mink'])} |" for r in rows), "",

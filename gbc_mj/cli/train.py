@@ -28,6 +28,8 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--fps", type=float, default=50.0, help="rate the clips are resampled to [Hz] (default 50)")
     p.add_argument("--max-seconds", type=float, default=None, help="stop training after this many seconds")
+    p.add_argument("--body-model", default=None, metavar="FILE",
+                   help="SMPL+H model file (.npz/.pkl, user-supplied): fit its betas to the robot too")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(handler=run_train)
@@ -41,6 +43,7 @@ def register(sub: Any) -> None:
     r.add_argument("src", metavar="SRC", help="motion file (.npz AMASS layout or .bvh)")
     r.add_argument("--out", required=True, metavar="FILE.npz", help="output npz")
     r.add_argument("--fps", type=float, default=50.0, help="output frame rate [Hz] (default 50)")
+    r.add_argument("--body-model", default=None, metavar="FILE", help="SMPL+H model file to fit betas with")
     r.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     r.set_defaults(handler=run_retarget)
 
@@ -51,6 +54,14 @@ def _robot(args: argparse.Namespace) -> Any:
     from gbc_mj.sim.compile import compile_robot
 
     return compile_robot(resolve_robot(args.robot or DEFAULT_ROBOT, **robot_options(args)))
+
+
+def _body_model(args: argparse.Namespace) -> Any:
+    if not getattr(args, "body_model", None):
+        return None
+    from gbc_mj.human.body_model import load_body_model
+
+    return load_body_model(args.body_model)
 
 
 def _motion_files(paths: list[str]) -> list[Path]:
@@ -88,7 +99,7 @@ def run_train(args: argparse.Namespace) -> Any:
     kw: dict[str, Any] = {"seed": args.seed, "progress": not args.no_progress, "max_seconds": args.max_seconds}
     if args.epochs is not None:
         kw["epochs"] = args.epochs
-    res = train_network(robot, clips, TrainConfig(**kw), clip_names=names)
+    res = train_network(robot, clips, TrainConfig(**kw), clip_names=names, body_model=_body_model(args))
     save_checkpoint(args.out, res.net, res.meta)
     out = {"train_clips": res.train_clips, "val_clips": res.val_clips,
            "val_keypoint_error_cm": res.val_keypoint_error_cm, "seconds": round(time.perf_counter() - t0, 3),
@@ -115,7 +126,7 @@ def run_retarget(args: argparse.Namespace) -> Any:
     motion = load_motion(args.src, target_fps=args.fps)
     method = args.method or "network"
     t = time.perf_counter()
-    rm = retarget(robot, motion, method=method, ckpt=args.ckpt, refine=args.refine)
+    rm = retarget(robot, motion, method=method, ckpt=args.ckpt, refine=args.refine, body_model=_body_model(args))
     seconds = time.perf_counter() - t
     stats = keypoint_error_stats(rm.keypoint_error_m)
     lim = np.asarray(robot.joint_limits)

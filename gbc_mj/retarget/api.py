@@ -145,8 +145,8 @@ def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarra
 
 # --------------------------------------------------------------------------------------------------- main
 def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any = None,
-             refine: bool = False, *, skeleton: Skeleton | None = None, ik_cfg: IKConfig = IKConfig()
-             ) -> RobotMotion:
+             refine: bool = False, *, skeleton: Skeleton | None = None, ik_cfg: IKConfig = IKConfig(),
+             body_model: Any = None) -> RobotMotion:
     """Retarget one clip.
 
     Args:
@@ -158,6 +158,8 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any
         refine: after the network, run the IK warm-started from its output.
         skeleton: rest skeleton when the clip carries none (built-in 1.70 m when None).
         ik_cfg: IK settings.
+        body_model: a ``gbc_mj.human.body_model.BodyModel``: its betas are fitted to the robot too (the network
+            was trained on its own fitted skeleton and is used unchanged).
 
     Returns:
         A :class:`RobotMotion` (joint_pos clamped to the limits, joint_pos_raw before the clamp, keypoint errors).
@@ -171,7 +173,8 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any
         raise InvalidMotion(f"{motion.source_path or '<motion>'}: no usable frames to retarget")
     t0 = time.perf_counter()
     sk = Skeleton.from_motion(motion, skeleton or builtin_skeleton())
-    fit = shape_fit(robot, sk)
+    fit = shape_fit(robot, sk) if body_model is None else fit_skeleton(robot, sk, body_model=body_model,
+                                                                          fk=robot_fk(robot))
     targets = human_targets(robot, motion, fit)
     lim = np.asarray(robot.joint_limits, dtype=np.float64)
     meta: dict[str, Any] = {"retarget_method": method, "scale": fit.scale, "trans_scale": fit.trans_scale,

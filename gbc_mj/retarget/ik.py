@@ -37,10 +37,10 @@ class IKConfig:
     """Settings of :func:`solve_ik`."""
 
     iters_cold: int = 40  # LM iterations for a segment's first frame (from the init pose)
-    iters_warm: int = 8  # per warm-started frame; converged to < 1 mm change in tests
+    iters_warm: int = 4  # per warm-started frame (LM converges in a few steps from the previous frame)
     damping: float = 1e-4  # LM damping λ [m²] added to JᵀWJ; small: the problem is well scaled in metres
     posture_weight: float = 1e-4  # pull towards the previous frame / init [m²/rad²]: fixes redundant dofs
-    segment_frames: int = 24  # frames per warm-started segment (≈0.5 s at 50 fps)
+    segment_frames: int = 10  # frames per warm-started segment (0.2 s at 50 fps): fewer sequential steps
     enforce_velocity: bool = True  # box each frame by the joint-velocity limits of the robot
     velocity_margin: float = 1.0  # multiplies the velocity limits [-]
 
@@ -103,7 +103,7 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
     tgt = np.asarray(targets, dtype=np.float64)
     t_len, _, _ = tgt.shape
     n = fk.num_dofs
-    lim = np.asarray(joint_limits, dtype=np.float64)
+    lim = np.array(joint_limits, dtype=np.float64)  # a writable copy (torch views it)
     dtype = fk.dtype
     if q_init is None:
         p0 = np.zeros(n) if default_pose is None else np.asarray(default_pose, np.float64)
@@ -113,7 +113,7 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
     s_num = max(1, math.ceil(t_len / seg))
     seg_len = math.ceil(t_len / s_num)
     idx = np.minimum(np.arange(s_num * seg_len).reshape(s_num, seg_len), t_len - 1)
-    w = torch.as_tensor(np.asarray(weights, np.float64), dtype=dtype)
+    w = torch.as_tensor(np.array(weights, np.float64), dtype=dtype)
     lo_t = torch.as_tensor(lim[:, 0], dtype=dtype)
     hi_t = torch.as_tensor(lim[:, 1], dtype=dtype)
     if velocity_limits is not None and cfg.enforce_velocity:
@@ -145,7 +145,19 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
             prev = q
 
     all_segs = np.arange(s_num)
-    chain(all_segs, init_t[torch.as_tensor(idx[:, 0])], cold=True)
+    # Cold starts: LM from several initial poses at once (the given init, the default pose, all zeros), the best
+    # fit per frame wins; this avoids most wrong local minima (flipped elbows, crossed arms) at segment starts.
+    first = torch.as_tensor(idx[:, 0])
+    cands = [init_t[first], torch.as_tensor(np.clip(np.broadcast_to(
+        np.zeros(n) if default_pose is None else np.asarray(default_pose, np.float64), (s_num, n)),
+        lim[:, 0], lim[:, 1]), dtype=dtype), torch.clamp(torch.zeros(s_num, n, dtype=dtype), lo_t, hi_t)]
+    c0 = torch.cat(cands)
+    cq = _lm_iterations(fk, c0, tgt_t[first].repeat(len(cands), 1, 1), w, lo_t.expand_as(c0), hi_t.expand_as(c0),
+                        c0, cfg.iters_cold, cfg)
+    cerr = _weighted_error(fk, cq, tgt_t[first].repeat(len(cands), 1, 1), w).reshape(len(cands), s_num)
+    best = cerr.argmin(0)
+    start_q = cq.reshape(len(cands), s_num, n)[best, torch.arange(s_num)]
+    chain(all_segs, start_q, cold=False)
     if s_num > 1:
         # A cold start can land in another local minimum (e.g. an elbow flipped); where continuing from the
         # previous segment's last frame fits a segment's first frame better, that segment is solved again from it.

@@ -84,7 +84,7 @@ class PoseTransformer(nn.Module):
     def __init__(self, joint_limits: np.ndarray, cfg: NetConfig = NetConfig(),
                  init_pose: np.ndarray | None = None, skeleton_rest: np.ndarray | None = None) -> None:
         super().__init__()
-        lim = np.asarray(joint_limits, dtype=np.float64)
+        lim = np.array(joint_limits, dtype=np.float64)
         if lim.ndim != 2 or lim.shape[1] != 2 or not np.isfinite(lim).all() or (lim[:, 1] <= lim[:, 0]).any():
             raise ValueError(f"joint_limits must be finite (N, 2) with lo < hi, got shape {lim.shape}")
         self.cfg = cfg
@@ -98,7 +98,7 @@ class PoseTransformer(nn.Module):
             raise ValueError(f"NetConfig.features must be one of {sorted(FEATURE_WIDTH)}, got {cfg.features!r}")
         c = FEATURE_WIDTH[cfg.features]
         self.in_feat = c
-        self.fk_features = cfg.features == "fk"
+        self.fk_features = cfg.features in ("fk", "fk_global")
         if self.fk_features:
             rest = np.zeros((22, 3)) if skeleton_rest is None else np.asarray(skeleton_rest, np.float64)
             par = np.asarray(BODY_PARENTS)
@@ -129,12 +129,14 @@ class PoseTransformer(nn.Module):
     def features(self, pose_aa: torch.Tensor) -> torch.Tensor:
         """(B, 63) -> (B, 21, C) per-joint features."""
         aa = pose_aa.reshape(pose_aa.shape[0], NUM_BODY_POSE_JOINTS, 3)
-        if self.in_feat == 3:
+        if self.cfg.features == "aa":
             return aa
         local = axis_angle_to_mat(aa)
         if not self.fk_features:
             return torch.cat((aa, local.flatten(-2)), dim=-1)
         pos, rot = _human_fk_torch(local, self.rest_offsets, self.root_rot)
+        if self.cfg.features == "fk_global":
+            return torch.cat((pos, rot.flatten(-2)), dim=-1)
         return torch.cat((aa, local.flatten(-2), pos, rot.flatten(-2)), dim=-1)
 
     def logits(self, pose_aa: torch.Tensor) -> torch.Tensor:
@@ -150,7 +152,7 @@ class PoseTransformer(nn.Module):
         return torch.minimum(torch.maximum(q, self.lo), self.hi)  # float32 rounding of lo + span at the ends
 
 
-FEATURE_WIDTH = {"aa": 3, "aa+rotmat": 12, "fk": 24}
+FEATURE_WIDTH = {"aa": 3, "aa+rotmat": 12, "fk": 24, "fk_global": 12}
 _LEVELS: list[list[int]] = []
 for _j in range(1, 22):
     _d = 0
@@ -201,7 +203,7 @@ def flops_per_frame(cfg: NetConfig, num_dofs: int) -> float:
 def predict(net: PoseTransformer, pose_aa: np.ndarray, *, batch: int = 8192) -> np.ndarray:
     """Batched inference (T, 63) -> (T, N) float64 under ``torch.inference_mode``."""
     net.eval()
-    x = torch.as_tensor(np.asarray(pose_aa, dtype=np.float32).reshape(-1, NUM_BODY_POSE_JOINTS * 3))
+    x = torch.as_tensor(np.array(pose_aa, dtype=np.float32).reshape(-1, NUM_BODY_POSE_JOINTS * 3))
     out = []
     with torch.inference_mode():
         for s in range(0, x.shape[0], batch):

@@ -126,7 +126,7 @@ class TorchFK:
         for b in range(1, model.nbody):
             depth[b] = depth[model.body_parentid[b]] + 1
         self.depth = depth
-        body_pos = torch.as_tensor(np.asarray(model.body_pos, np.float64), dtype=dt)
+        body_pos = torch.as_tensor(np.array(model.body_pos, np.float64), dtype=dt)
         body_rot = torch.as_tensor(np.stack([_quat_to_mat_np(q) for q in model.body_quat]), dtype=dt)
         self._body_pos = body_pos
         self._body_rot = body_rot
@@ -176,9 +176,9 @@ class TorchFK:
                 if j in joint_cols:
                     anc[b, joint_cols[j]] = True
         self.ancestry = anc
-        self.joint_axis_local = torch.as_tensor(np.asarray(model.jnt_axis, np.float64)[self.dof_joint_ids], dtype=dt)
+        self.joint_axis_local = torch.as_tensor(np.array(model.jnt_axis, np.float64)[self.dof_joint_ids], dtype=dt)
         self.joint_axis_local = self.joint_axis_local / self.joint_axis_local.norm(dim=-1, keepdim=True)
-        self.joint_anchor_local = torch.as_tensor(np.asarray(model.jnt_pos, np.float64)[self.dof_joint_ids],
+        self.joint_anchor_local = torch.as_tensor(np.array(model.jnt_pos, np.float64)[self.dof_joint_ids],
                                                   dtype=dt)
         self.joint_is_hinge = torch.as_tensor(
             np.asarray(model.jnt_type)[self.dof_joint_ids] == hinge, dtype=torch.bool)

@@ -68,9 +68,13 @@ class TrainConfig:
     warmup_frac: float = 0.05  # fraction of steps of linear warm-up
     weight_decay: float = 0.01  # AdamW default (upstream)
     val_fraction: float = 0.2  # clips held out for validation
-    augment_factor: float = 2.0  # augmented poses per real (and mirrored) training pose
+    augment_factor: float = 3.0  # augmented poses per real (and mirrored) training pose
     augment_sigma: float = 0.3  # [rad] Gaussian perturbation of augmented poses
-    augment_uniform_frac: float = 0.4  # share of augmented poses mixing uniform draws (CMU BVH error 4.4 -> 3.9 cm)
+    # Shares of the augmented poses: uniform draws mixed into real poses, and limb groups of different frames
+    # combined; measured on CMU BVH (G1, 240-300 s runs): no augmentation 8.5 cm -> FK features 4.4 -> uniform
+    # mixing 3.9 -> both ~3.7 cm mean, procedural held-out clips ~0.7-0.9 cm throughout.
+    augment_uniform_frac: float = 0.3
+    augment_shuffle_frac: float = 0.35
     mirror_data: bool = True  # add mirrored training frames (they are valid human poses)
     noise_sigma: float = 0.03  # [rad] input noise for robustness (upstream disturbance uses 0.1 on raw AMASS)
     noise_fraction: float = 0.25  # fraction of each batch that gets input noise
@@ -109,14 +113,27 @@ def mirror_human_pose(pose: np.ndarray | torch.Tensor) -> Any:
     return np.asarray(pose)[..., perm, :] * sign
 
 
+_LIMB_GROUPS = ((1, 4, 7, 10), (2, 5, 8, 11), (3, 6, 9, 12, 15), (13, 16, 18, 20), (14, 17, 19, 21))  # SMPL ids
+
+
 def augment_poses(base: np.ndarray, count: int, rng: np.random.Generator, sigma: float,
-                  uniform_frac: float = 0.0) -> np.ndarray:
+                  uniform_frac: float = 0.0, shuffle_frac: float = 0.0) -> np.ndarray:
     """``count`` poses (count, 21, 3): random rows of ``base`` + N(0, σ²), clipped to :data:`HUMAN_POSE_RANGES`;
     a ``uniform_frac`` share instead mixes, per joint, a real pose's rotation or a uniform draw within the ranges
     (half of the joints each), which covers poses the procedural clips never show."""
     if count <= 0 or len(base) == 0:
         return np.zeros((0, 21, 3))
-    n_uni = int(round(uniform_frac * count))
+    n_shuf = int(round(shuffle_frac * count))
+    if n_shuf:
+        # each limb group (legs, spine + head, arms) from an independent random real frame, then perturbed:
+        # realistic joint rotations in combinations the clips never show (walking legs with waving arms)
+        shuf = np.empty((n_shuf, 21, 3))
+        for g in _LIMB_GROUPS:
+            cols = [j - 1 for j in g]
+            shuf[:, cols] = base[rng.integers(0, len(base), size=n_shuf)][:, cols]
+        rest = augment_poses(base, count - n_shuf, rng, sigma, uniform_frac * count / max(count - n_shuf, 1))
+        return np.concatenate((rest, augment_poses(shuf, n_shuf, rng, sigma)))
+    n_uni = int(round(min(uniform_frac, 1.0) * count))
     if n_uni:
         lo, hi = HUMAN_POSE_RANGES[..., 0], HUMAN_POSE_RANGES[..., 1]
         uni = lo + (hi - lo) * rng.uniform(size=(n_uni, 21, 3))
@@ -164,7 +181,8 @@ def evaluate(net: PoseTransformer, robot: Any, poses: np.ndarray, targets: np.nd
 
 
 def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = TrainConfig(), *,
-                  skeleton: Skeleton | None = None, clip_names: Sequence[str] | None = None) -> TrainResult:
+                  skeleton: Skeleton | None = None, clip_names: Sequence[str] | None = None,
+                  body_model: Any = None) -> TrainResult:
     """Train a PoseTransformer for ``robot`` on ``clips``.
 
     Args:
@@ -174,6 +192,7 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
         skeleton: the human skeleton the targets are built on (built-in 1.70 m when None; a clip's own
             ``rest_joints_smpl`` is used for that clip's targets).
         clip_names: names recorded in the checkpoint metadata.
+        body_model: optional ``BodyModel``: the betas are fitted with the scale (upstream stage A).
 
     Returns:
         A :class:`TrainResult`.
@@ -190,7 +209,7 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
     rng = np.random.default_rng(cfg.seed)
     base_sk = skeleton or builtin_skeleton()
     fk = TorchFK(robot, torch.float32)
-    fit = fit_skeleton(robot, base_sk, fk=TorchFK(robot, torch.float64))
+    fit = fit_skeleton(robot, base_sk, fk=TorchFK(robot, torch.float64), body_model=body_model)
     hidx = np.asarray(robot.mapping_human_idx)
     tr_idx, va_idx = split_clips(len(clips), cfg.val_fraction, cfg.seed)
 
@@ -198,7 +217,8 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
         out = []
         for c in cs:
             sk = Skeleton.from_motion(c, base_sk)
-            f = fit if sk is base_sk else fit_skeleton(robot, sk, fk=TorchFK(robot, torch.float64))
+            f = fit if sk is base_sk else fit_skeleton(robot, sk, fk=TorchFK(robot, torch.float64),
+                                                       body_model=body_model)
             out.append(human_keypoints_robot_frame(c.pose_body_aa, f.skeleton, hidx, f.scale))
         return np.concatenate(out) if out else np.zeros((0, len(hidx), 3))
 
@@ -212,7 +232,7 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
         tgt = np.concatenate((tgt, human_keypoints_robot_frame(mp, fit.skeleton, hidx, fit.scale)))
     n_aug = int(cfg.augment_factor * len(poses))
     if n_aug:
-        ap = augment_poses(poses, n_aug, rng, cfg.augment_sigma, cfg.augment_uniform_frac)
+        ap = augment_poses(poses, n_aug, rng, cfg.augment_sigma, cfg.augment_uniform_frac, cfg.augment_shuffle_frac)
         poses = np.concatenate((poses, ap))
         tgt = np.concatenate((tgt, human_keypoints_robot_frame(ap, fit.skeleton, hidx, fit.scale)))
     if len(poses) == 0:
@@ -232,11 +252,11 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
     net = PoseTransformer(lim, cfg.net, init_pose=np.asarray(robot.default_joint_pos),
                           skeleton_rest=fit.skeleton.rest_joints_smpl * fit.scale)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=cfg.weight_decay)
-    w = torch.as_tensor(np.asarray(robot.mapping_weights, np.float64), dtype=torch.float32)
+    w = torch.as_tensor(np.array(robot.mapping_weights, np.float64), dtype=torch.float32)
     w = w / w.mean()
-    m_perm = torch.as_tensor(np.asarray(robot.mirror.perm, np.int64))
-    m_sign = torch.as_tensor(np.asarray(robot.mirror.sign, np.float64), dtype=torch.float32)
-    q_def = torch.as_tensor(np.asarray(robot.default_joint_pos), dtype=torch.float32)
+    m_perm = torch.as_tensor(np.array(robot.mirror.perm, np.int64))
+    m_sign = torch.as_tensor(np.array(robot.mirror.sign, np.float64), dtype=torch.float32)
+    q_def = torch.as_tensor(np.array(robot.default_joint_pos), dtype=torch.float32)
     n = x_all.shape[0]
     steps_per_epoch = max(1, math.ceil(n / cfg.batch_size))
     total = cfg.epochs * steps_per_epoch

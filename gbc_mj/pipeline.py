@@ -257,6 +257,7 @@ class ClipProcessor:
         from gbc_mj.post.mirror import mirror_motion
 
         t = time.perf_counter()
+        motion = motion.replace(meta=_without_timings(motion.meta))
         meta = {"config_hash": self.cfg.hash(), "tool_version": gbc_mj.__version__,
                 "robot_model_hash": self.robot.model_hash, "retarget_method": self.cfg.method}
         save_gbc(base.with_name(base.name + ".pkl"), motion, robot_name=self.robot.name, extra_meta=meta)
@@ -266,6 +267,16 @@ class ClipProcessor:
             save_gbc(base.with_name(base.name + "_flipped.pkl"), mirrored, robot_name=self.robot.name,
                      extra_meta={**meta, "mirrored": True})
         timings["export"] = time.perf_counter() - t
+
+
+def _without_timings(meta: dict[str, Any]) -> dict[str, Any]:
+    """Stage metadata minus wall-clock figures: those go to the report; the GBC file must be reproducible."""
+    out: dict[str, Any] = {}
+    for k, v in meta.items():
+        if k.endswith(("seconds", "us_per_frame")):
+            continue
+        out[k] = _without_timings(v) if isinstance(v, dict) else v
+    return out
 
 
 # -- datasets -------------------------------------------------------------------------------------------------------

@@ -107,10 +107,16 @@ def test_rerun_skips_up_to_date_clips(dataset: Path, tmp_path: Path, capsys: pyt
     assert manifest["resumed_clips"] == 3
 
 
-@pytest.mark.parametrize("kill_at_write", [1, 4, 7])
+@pytest.mark.parametrize("where", ["first", "middle", "last"])
 def test_sigkill_then_resume_equals_uninterrupted(dataset: Path, reference_run: Path, tmp_path: Path,
-                                                  kill_at_write: int) -> None:
-    """SIGKILL in the middle of the k-th file write (temp file done, rename pending), then rerun."""
+                                                  where: str) -> None:
+    """SIGKILL in the middle of the k-th file write (temp file done, rename pending), then rerun.
+
+    Every output is written once, atomically, so the reference run made exactly as many writes as it has files;
+    "last" dies while writing the manifest, after every clip is done.
+    """
+    writes = sum(1 for p in reference_run.rglob("*") if p.is_file())
+    kill_at_write = {"first": 1, "middle": max(1, writes // 2), "last": writes}[where]
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "gbc_mj", "convert", "--input", str(dataset), "--out", str(out),
            "--workers", "1", "--flipped", "--no-progress"]

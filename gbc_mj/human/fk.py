@@ -7,6 +7,8 @@ orientations are the products of the local rotations down the tree (rest frame =
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from gbc_mj.errors import InvalidMotion
@@ -54,17 +56,34 @@ def human_fk(root_orient_aa: np.ndarray, pose_body_aa: np.ndarray, trans_w: np.n
 
 def _chain(local_q: np.ndarray, rest: np.ndarray, parents: tuple[int, ...] | np.ndarray,
            root_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Propagate local rotations (T, J, 4) down a tree whose parents precede their children."""
+    """Propagate local rotations (T, J, 4) down a tree whose parents precede their children.
+
+    Joints are processed one tree depth at a time (all joints of a depth in one vectorised step), so the cost is
+    a handful of numpy calls per level rather than per joint.
+    """
     t, n = local_q.shape[:2]
+    parents = np.asarray(parents, dtype=np.int64)
+    rest = np.asarray(rest, dtype=np.float64)
     pos = np.empty((t, n, 3))
     quat = np.empty((t, n, 4))
     pos[:, 0] = root_pos
     quat[:, 0] = local_q[:, 0]
-    for j in range(1, n):
-        p = int(parents[j])
-        quat[:, j] = quat_mul(quat[:, p], local_q[:, j])
-        pos[:, j] = pos[:, p] + quat_rotate(quat[:, p], rest[j] - rest[p])
+    for level in _levels(tuple(int(p) for p in parents)):
+        par = parents[level]
+        qp = quat[:, par]
+        quat[:, level] = quat_mul(qp, local_q[:, level])
+        pos[:, level] = pos[:, par] + quat_rotate(qp, rest[level] - rest[par])
     return pos, quat
+
+
+@functools.lru_cache(maxsize=16)
+def _levels(parents: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    """Joint indices grouped by depth below the root (root excluded), shallow first."""
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        depth[j] = depth[parents[j]] + 1
+    return tuple(np.array([j for j in range(1, len(parents)) if depth[j] == d], dtype=np.int64)
+                 for d in range(1, max(depth) + 1))
 
 
 def human_fk_hands(root_orient_aa: np.ndarray, pose_body_aa: np.ndarray, trans_w: np.ndarray,

@@ -100,14 +100,35 @@ def human_targets(robot: Any, motion: HumanMotion, fit: ShapeFit) -> np.ndarray:
 
 
 def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192) -> np.ndarray:
-    """(T, K, 3) robot mapping keypoints relative to keypoint 0, root at identity [m]."""
-    fk = robot_fk(robot)
-    out = []
-    with torch.inference_mode():
-        for s in range(0, joint_pos.shape[0], batch):
-            kp = fk.keypoints(torch.as_tensor(joint_pos[s:s + batch], dtype=fk.dtype))
-            out.append((kp - kp[:, :1]).numpy())
-    return np.concatenate(out) if out else np.zeros((0, len(robot.mapping_body_ids), 3))
+    """(T, K, 3) robot mapping keypoints relative to keypoint 0, root at identity [m].
+
+    Evaluated with MuJoCo's own ``mj_kinematics`` (float64; a few µs a frame, several times cheaper than the
+    torch FK for plain evaluation), so the reported error is measured on the compiled model itself.
+    """
+    del batch  # kept for callers; MuJoCo needs no batching
+    import mujoco
+
+    model = robot.model
+    data = mujoco.MjData(model)
+    q = np.asarray(joint_pos, dtype=np.float64)
+    t = q.shape[0]
+    qpos = np.tile(model.qpos0, (t, 1))
+    a = int(robot.root_qpos_adr)
+    qpos[:, a:a + 7] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    qpos[:, np.asarray(robot.qpos_adr)] = q
+    bodies = np.asarray(robot.mapping_body_ids)
+    offsets = np.asarray(robot.mapping_offsets, dtype=np.float64)
+    pos = np.empty((t, len(bodies), 3))
+    mat = np.empty((t, len(bodies), 9))
+    xpos, xmat = data.xpos, data.xmat
+    kin = mujoco.mj_kinematics
+    for i in range(t):
+        data.qpos[:] = qpos[i]
+        kin(model, data)
+        pos[i] = xpos[bodies]
+        mat[i] = xmat[bodies]
+    kp = pos + np.einsum("tkij,kj->tki", mat.reshape(t, -1, 3, 3), offsets)
+    return kp - kp[:, :1]
 
 
 def keypoint_errors(robot: Any, joint_pos: np.ndarray, targets: np.ndarray) -> np.ndarray:

@@ -46,7 +46,7 @@ def _convert_full(robot_name: str, path: Path, out_dir: Path, method: str) -> tu
     human = load_motion(path, target_fps=cfg.fps)
     timings: dict[str, float] = {"load": time.perf_counter() - t0}
     job = ClipJob(path=path, rel_dir="", title=path.stem)
-    motion, report, rep, _ = proc.process(human, job, timings, {})
+    motion, report, rep = proc.process(human, job, timings, {})
     return proc.robot, human, motion, rep, report, time.perf_counter() - t0, sorted(timings)
 
 

@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from gbc_mj.cli import emit
+from gbc_mj.cli.convert import add_robot_options, robot_options
 
 
 def register(subparsers: Any) -> None:
@@ -13,25 +14,10 @@ def register(subparsers: Any) -> None:
                               description=__doc__)
     p.add_argument("path", metavar="PATH", help="a GBC .pkl file or a folder of them (searched recursively)")
     p.add_argument("--robot", default=None, help="built-in robot name or description file (default: g1)")
-    p.add_argument("--package", action="append", default=[], metavar="NAME=DIR",
-                   help="resolve package://NAME/ and $(find NAME) to DIR (repeatable)")
-    p.add_argument("--xacro-arg", action="append", default=[], metavar="K=V", help="xacro argument (repeatable)")
-    p.add_argument("--config", default=None, metavar="FILE", help="robot config (robot.toml schema)")
+    add_robot_options(p)
     p.add_argument("--json", action="store_true", help='print {"clips": [<report>, ...]} on stdout')
     p.add_argument("--strict", action="store_true", help="exit 3 when any clip is infeasible (rejected or failed)")
     p.set_defaults(handler=_run)
-
-
-def _pairs(items: list[str], flag: str) -> dict[str, str]:
-    from gbc_mj.errors import ConfigError
-
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"{flag} expects NAME=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k] = v
-    return out
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -39,14 +25,7 @@ def _run(args: argparse.Namespace) -> int:
     from gbc_mj.sim.compile import compile_robot
     from gbc_mj.validate.report import validate_gbc_path
 
-    kw: dict[str, Any] = {}
-    if args.package:
-        kw["packages"] = _pairs(args.package, "--package")
-    if args.xacro_arg:
-        kw["xacro_args"] = _pairs(args.xacro_arg, "--xacro-arg")
-    if args.config:
-        kw["config"] = args.config
-    robot = compile_robot(resolve_robot(args.robot or DEFAULT_ROBOT, **kw))
+    robot = compile_robot(resolve_robot(args.robot or DEFAULT_ROBOT, **robot_options(args)))
     reports = validate_gbc_path(args.path, robot)
     lines = []
     for r in reports:

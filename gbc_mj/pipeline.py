@@ -104,7 +104,12 @@ class ClipProcessor:
 
     # -- resumability -------------------------------------------------------------------------------------------
     def fingerprint(self, job: ClipJob) -> dict[str, Any]:
-        return {**self.fingerprint_base, "input_sha256": file_sha256(job.path)}
+        """What decides the clip's outputs; ``input_sha256`` is None for an unreadable file (never up to date)."""
+        try:
+            digest: str | None = file_sha256(job.path)
+        except OSError:
+            digest = None
+        return {**self.fingerprint_base, "input_sha256": digest}
 
     def expected_outputs(self, job: ClipJob, verdict: str) -> list[Path]:
         base = job.out_base(self.out_dir)
@@ -117,14 +122,14 @@ class ClipProcessor:
             outs.append(base.with_name(base.name + ".rrd"))
         return outs
 
-    def up_to_date(self, job: ClipJob) -> ClipOutcome | None:
+    def up_to_date(self, job: ClipJob, fingerprint: dict[str, Any] | None = None) -> ClipOutcome | None:
         """The outcome recorded by an earlier run, if its report matches the inputs and its outputs exist."""
         report_path = job.out_base(self.out_dir).with_name(job.title + REPORT_SUFFIX)
         try:
             data = json.loads(report_path.read_text())
         except (OSError, ValueError):
             return None
-        if data.get("provenance", {}).get("fingerprint") != self.fingerprint(job):
+        if data.get("provenance", {}).get("fingerprint") != (fingerprint or self.fingerprint(job)):
             return None
         verdict = data.get("verdict")
         if not all(p.exists() for p in self.expected_outputs(job, verdict)):
@@ -141,10 +146,10 @@ class ClipProcessor:
         )
 
     # -- one clip -------------------------------------------------------------------------------------------------
-    def run(self, job: ClipJob) -> ClipOutcome:
+    def run(self, job: ClipJob, fingerprint: dict[str, Any] | None = None) -> ClipOutcome:
         """Convert one clip; any GbcError or internal error becomes a ``failed`` report, never an exception."""
         base = job.out_base(self.out_dir)
-        provenance = {"source": job.path.as_posix(), "fingerprint": self.fingerprint(job)}
+        provenance = {"source": job.path.as_posix(), "fingerprint": fingerprint or self.fingerprint(job)}
         timings: dict[str, float] = {}
         try:
             report = self._convert(job, base, timings, provenance)
@@ -305,7 +310,10 @@ _PROCESSOR: ClipProcessor | None = None
 
 def _worker_run(job: ClipJob) -> ClipOutcome:
     assert _PROCESSOR is not None
-    return _PROCESSOR.up_to_date(job) or _PROCESSOR.run(job)
+    fingerprint = _PROCESSOR.fingerprint(job)  # hashed once: the resume check and the report share it
+    if fingerprint["input_sha256"] is not None and (done := _PROCESSOR.up_to_date(job, fingerprint)) is not None:
+        return done
+    return _PROCESSOR.run(job, fingerprint)
 
 
 def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: int) -> Iterator[ClipOutcome]:

@@ -117,3 +117,21 @@ def test_mirror_human_pose_is_an_involution() -> None:
     assert np.allclose(mirror_human_pose(mirror_human_pose(x)), x)
     xt = torch.as_tensor(x)
     assert np.allclose(mirror_human_pose(xt).numpy(), mirror_human_pose(x))
+
+
+def test_fast_predict_matches_the_module_forward() -> None:
+    """predict() runs a hand-written eval path of the encoder; it must agree with the module's own forward."""
+    import numpy as np
+    import torch
+
+    from gbc_mj.retarget.api import load_network
+    from gbc_mj.retarget.network import predict
+    from gbc_mj.robots import get_robot
+    from gbc_mj.sim.compile import compile_robot
+
+    robot = compile_robot(get_robot("g1"))
+    net, _ = load_network(robot, None)
+    x = np.random.default_rng(0).normal(scale=0.4, size=(257, 63))
+    with torch.inference_mode():
+        ref = net(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
+    assert np.abs(predict(net, x) - ref).max() < 1e-5

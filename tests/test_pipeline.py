@@ -149,6 +149,20 @@ def test_bad_clip_is_recorded_and_run_goes_on(dataset: Path, tmp_path: Path,
     assert not list(out.rglob("broken_poses.pkl"))
 
 
+@pytest.mark.skipif(os.geteuid() == 0, reason="root reads files whatever their permissions")
+def test_unreadable_clip_is_recorded_as_failed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    root = _small_dataset(tmp_path / "ds", n_clips=2)
+    locked = next(root.rglob("*.npz"))
+    locked.chmod(0)
+    try:
+        assert main(["convert", "--input", str(root), "--out", str(tmp_path / "o"), "--workers", "1",
+                     "--no-progress", "--json"]) == 0
+    finally:
+        locked.chmod(0o644)
+    manifest = json.loads(capsys.readouterr().out)
+    assert manifest["totals"]["failed"] == 1 and len(manifest["clips"]) == 2
+
+
 def test_unwritable_output_is_exit_2(dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

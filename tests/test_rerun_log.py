@@ -383,3 +383,70 @@ def test_heading_offset() -> None:
     yaw = 0.7
     turned = quat_mul(np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]), ident)
     assert rl.heading_offset(stand, turned) == pytest.approx(np.pi / 2 + yaw)
+
+
+def _arrow_columns(columns: object) -> dict[str, object]:
+    return {str(c.component_descriptor()): c.as_arrow_array() for c in columns}  # type: ignore[attr-defined]
+
+
+def test_fast_columns_match_rerun_conversion() -> None:
+    """The pre-converted, sliced columns carry exactly the data rerun's own archetype conversion gives."""
+    import rerun as rr
+
+    robot = _robot()
+    _, replay = _replay(robot)
+    paths = rl.body_entity_paths(robot.model)
+    bodies = [1, 3, 5]
+    sink = rl.ChunkSink()
+    rl._log_body_transforms(sink, paths, bodies, replay)
+    assert [c.entity_path for c in sink.chunks] == [f"/{paths[b]}" for b in bodies]
+    for chunk, b in zip(sink.chunks, bodies):
+        slow = rr.chunk.Chunk.from_columns(paths[b], rl._time_index(np.arange(T), DT), rr.Transform3D.columns(
+            translation=rl._f32(replay.body_pos_w[:, b]),
+            quaternion=rl._f32(rl.wxyz_to_xyzw(replay.body_quat_w[:, b]))))
+        fast_b, slow_b = chunk.to_record_batch(), slow.to_record_batch()
+        for name in ("Transform3D:translation", "Transform3D:quaternion"):
+            assert fast_b.column(name).equals(slow_b.column(name))
+    strips = np.random.default_rng(0).normal(size=(12, 4, 3))
+    fast = rl.strips_column(strips).partition(np.full(3, 4)).as_arrow_array()
+    slow = next(iter(rr.LineStrips3D.columns(strips=rl._f32(strips)).partition(np.full(3, 4)))).as_arrow_array()
+    assert fast.type == slow.type and fast.equals(slow)
+
+
+def test_geometry_chunks_cached_per_model() -> None:
+    robot = _robot()
+    a = rl.robot_geometry_chunks(robot.model)
+    b = rl.robot_geometry_chunks(robot.model)
+    assert a[0] is b[0] and a[1] == rl.body_entity_paths(robot.model)
+    other = mujoco.MjModel.from_xml_string(MJCF)
+    assert rl.robot_geometry_chunks(other)[0] is not a[0]
+
+
+def test_replay_torques_reuse_replay_inverse_dynamics() -> None:
+    """The plotted torques come from the replay's qfrc_inverse (as the torque check's) and equal a fresh
+    mj_inverse pass on the same states."""
+    from gbc_mj.sim.dynamics import inverse_dynamics
+    from gbc_mj.viz.overlay import replay_torques
+
+    robot, _, rep = _g1_clip(40)
+    assert rep.qfrc_inverse is not None
+    tau = replay_torques(robot, rep)
+    fresh = inverse_dynamics(robot, rep.qpos.copy(), rep.dt, body_pos_w=rep.body_pos_w,
+                             body_quat_w=rep.body_quat_w, support=rep.foot_contact_sim,
+                             foot_pos_w=rep.foot_pos_w).joint_torque
+    assert tau is not None and tau.shape == fresh.shape
+    np.testing.assert_allclose(tau, fresh, rtol=1e-6, atol=1e-6 * max(1.0, float(np.abs(fresh).max())))
+
+
+def test_fast_scalars_match_rerun_conversion() -> None:
+    import rerun as rr
+
+    idx = rl._time_index(np.arange(5), DT)
+    for values in (np.arange(5.0), np.arange(15.0).reshape(5, 3)):
+        sink = rl.ChunkSink()
+        rl._send_series(sink, "plots/x", idx, values, ["a", "b", "c"][: 1 if values.ndim == 1 else 3])
+        style, data = sink.chunks
+        assert style.is_static and not data.is_static and data.num_rows == 5
+        slow = rr.chunk.Chunk.from_columns("plots/x", idx, rr.Scalars.columns(scalars=values))
+        assert data.to_record_batch().column("Scalars:scalars").equals(
+            slow.to_record_batch().column("Scalars:scalars"))

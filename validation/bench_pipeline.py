@@ -122,6 +122,10 @@ def main() -> None:
               f"**{result['amass_projection_h']:.2f} h** on this machine. Target: >= 10,000 output frames/s.", ""]
     (REPORTS / "bench_pipeline.md").write_text("\n".join(lines))
     print("\n".join(lines))
+    if args.keep is None:  # the generated dataset and outputs are ~0.6 GB per hour of motion
+        import shutil
+
+        shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":

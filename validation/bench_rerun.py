@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -111,39 +110,29 @@ def _method(robot_name: str) -> str:
         return "ik"
 
 
-def _record(robot: Any, human: Any, motion: Any, rep: Any, report: Any, out: Path,
-            torques: np.ndarray | None) -> float:
-    from gbc_mj.human.fk import motion_fk
-    from gbc_mj.viz.rerun_log import align_human_to_robot, heading_offset, record_clip
+def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[float, float]:
+    """Exactly what ``gbc_mj.pipeline`` times as ``timings["rerun"]``: human overlay + torques + record_clip.
+
+    Returns:
+        (total recording time [s], the part spent in human_overlay + replay_torques [s]).
+    """
+    from gbc_mj.viz.overlay import human_overlay, replay_torques
+    from gbc_mj.viz.rerun_log import record_clip
 
     t0 = time.perf_counter()
-    pos, quat = motion_fk(human)
-    t = min(pos.shape[0], rep.num_frames)
-    root_id = robot.root_body_id
-    human_pos = align_human_to_robot(pos[:t], rep.body_pos_w[:t, root_id],
-                                     standing_root_height_m=float(robot.standing_root_height_m),
-                                     yaw_rad=heading_offset(quat[:t, 0], rep.body_quat_w[:t, root_id]))
-    if t != rep.num_frames:
-        human_pos = None
+    human_pos = human_overlay(robot, motion, rep)
+    torques = replay_torques(robot, rep)
+    t1 = time.perf_counter()
     record_clip(out, robot, motion, rep, report, human_pos, torques=torques)
-    return time.perf_counter() - t0
-
-
-def _torques(robot: Any, rep: Any) -> np.ndarray | None:
-    try:
-        from gbc_mj.sim.dynamics import inverse_dynamics
-
-        return inverse_dynamics(robot, rep.qpos, rep.dt, body_pos_w=rep.body_pos_w,
-                                body_quat_w=rep.body_quat_w, support=rep.foot_contact_sim,
-                                foot_pos_w=rep.foot_pos_w).joint_torque
-    except Exception:  # torque plots are optional in a recording
-        return None
+    return time.perf_counter() - t0, t1 - t0
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robot", default="g1")
     ap.add_argument("--repeat", type=int, default=3, help="recording repetitions per clip (median)")
+    ap.add_argument("--long-s", type=float, default=60.0,
+                    help="also bench one long walk of this many seconds (0 = none)")
     args = ap.parse_args(argv)
     from gbc_mj.samples import write_samples
 
@@ -153,36 +142,55 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_rerun_") as tmp:
         tmp_path = Path(tmp)
         clips = write_samples(tmp_path / "in")
+        if args.long_s > 0:
+            import dataclasses
+
+            from gbc_mj.samples import DEFAULT_SPECS
+
+            walk = next(sp for sp in DEFAULT_SPECS if sp.kind == "walk")
+            long_spec = dataclasses.replace(walk, name=f"walk_long{args.long_s:g}s", duration_s=args.long_s)
+            clips += write_samples(tmp_path / "in_long", specs=[long_spec])
+        try:  # warm-up (network load, model compile, geometry cache): not counted against the first clip
+            warm = _convert_full(args.robot, clips[0], tmp_path / "warm", method)
+            _record(warm[0], warm[2], warm[3], warm[4], tmp_path / "warm.rrd")
+        except ImportError:
+            pass
         for path in clips:
             try:
                 out_dir = tmp_path / "out"
-                robot, human, motion, rep, report, conv_s, stages = _convert_full(args.robot, path, out_dir,
-                                                                                 method)
+                convs = [_convert_full(args.robot, path, out_dir, method) for _ in range(args.repeat)]
+                robot, human, motion, rep, report, _, stages = convs[-1]
+                conv_s = min(c[5] for c in convs)  # best of N: the busy shared machine only ever adds time
                 stages = [s for s in stages if s != "rerun"]
             except ImportError as exc:
                 pipeline_mode = f"partial (full pipeline unavailable: {exc})"
                 robot, human, motion, rep, report, conv_s, stages = _convert_partial(args.robot, path, method)
-            torques = _torques(robot, rep)
             out = tmp_path / "rrd" / f"{path.stem}.rrd"
-            rec = [_record(robot, human, motion, rep, report, out, torques) for _ in range(args.repeat)]
-            rec_s = statistics.median(rec)
+            rec = [_record(robot, motion, rep, report, out) for _ in range(args.repeat)]
+            best = min(rec, key=lambda r: r[0])  # best of N, as the conversion
+            rec_s, extra_s = best
             size = out.stat().st_size
             minutes = motion.num_frames * motion.dt / 60.0
             rows.append({"clip": path.stem, "frames": motion.num_frames, "duration_s": round(minutes * 60, 3),
                          "conversion_s": round(conv_s, 4), "recording_s": round(rec_s, 4),
+                         "overlay_torques_s": round(extra_s, 4), "record_clip_s": round(rec_s - extra_s, 4),
                          "ratio": round(rec_s / conv_s, 4), "size_mb": round(size / 1e6, 4),
                          "mb_per_min": round(size / 1e6 / minutes, 3), "stages": stages,
                          "verdict": None if report is None else report.verdict,
-                         "torques": torques is not None})
-    ratios = [r["ratio"] for r in rows]
+                         "long": path.stem.startswith("walk_long")})
+    short = [r for r in rows if not r["long"]]
+    ratios = [r["ratio"] for r in short]
     summary = {
-        "robot": args.robot, "retarget_method": method, "pipeline": pipeline_mode, "clips": len(rows),
+        "robot": args.robot, "retarget_method": method, "pipeline": pipeline_mode, "clips": len(short),
         "median_ratio": statistics.median(ratios), "max_ratio": max(ratios), "target_ratio": TARGET_RATIO,
         "clips_within_target": sum(r <= TARGET_RATIO for r in ratios),
-        "median_recording_s": statistics.median(r["recording_s"] for r in rows),
-        "median_conversion_s": statistics.median(r["conversion_s"] for r in rows),
-        "median_mb_per_min": statistics.median(r["mb_per_min"] for r in rows),
-        "max_mb_per_min": max(r["mb_per_min"] for r in rows),
+        "median_recording_s": statistics.median(r["recording_s"] for r in short),
+        "median_record_clip_s": statistics.median(r["record_clip_s"] for r in short),
+        "median_overlay_torques_s": statistics.median(r["overlay_torques_s"] for r in short),
+        "median_conversion_s": statistics.median(r["conversion_s"] for r in short),
+        "median_mb_per_min": statistics.median(r["mb_per_min"] for r in short),
+        "max_mb_per_min": max(r["mb_per_min"] for r in short),
+        "long_clips": [r for r in rows if r["long"]],
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}",
         "note": "measured on a busy shared machine (2 cores, several engineers); ratios from the same run",
     }
@@ -193,22 +201,34 @@ def main(argv: list[str] | None = None) -> int:
         "# Rerun recording benchmark", "",
         f"Robot `{args.robot}`, retarget `{method}`, pipeline: {pipeline_mode}. {summary['note']}.", "",
         "Conversion = load + retarget + post-process + replay + contacts + loop + checks (the stages "
-        "listed per clip). Recording = human FK/alignment + `record_clip` (geometry, transforms, skeleton, "
-        "contacts, penetrations, time series, report, blueprint) to an `.rrd`; median of "
-        f"{args.repeat} runs. Torques from inverse dynamics are passed in (computed outside the timing).", "",
+        "listed per clip). Recording = what the pipeline times as `rerun`: `human_overlay` (human FK, "
+        "scaling, alignment) + `replay_torques` (inverse-dynamics torques from the replay's `qfrc_inverse`) + "
+        "`record_clip` (geometry, transforms, skeleton, contacts, penetrations, time series, report, "
+        f"blueprint) to an `.rrd`. Both are the best of {args.repeat} runs (the busy shared machine only adds "
+        "time, to conversion especially: torch threads), after one warm-up clip; medians over clips.", "",
         f"- median recording / conversion ratio: **{summary['median_ratio']:.3f}** "
         f"(max {summary['max_ratio']:.3f}; target <= {TARGET_RATIO}; "
-        f"{summary['clips_within_target']}/{len(rows)} clips within target)",
-        f"- median recording time: {summary['median_recording_s']:.3f} s; median conversion time: "
-        f"{summary['median_conversion_s']:.3f} s",
+        f"{summary['clips_within_target']}/{len(short)} clips within target)",
+        f"- median recording time: {summary['median_recording_s']:.4f} s (record_clip "
+        f"{summary['median_record_clip_s']:.4f} s + overlay/torques {summary['median_overlay_torques_s']:.4f} s); "
+        f"median conversion time: {summary['median_conversion_s']:.3f} s",
+        *[f"- long clip `{r['clip']}` ({r['frames']} frames): conversion {r['conversion_s']:.3f} s, recording "
+          f"{r['recording_s']:.3f} s (record_clip {r['record_clip_s']:.3f} s), ratio **{r['ratio']:.3f}**, "
+          f"{r['mb_per_min']:.2f} MB/min" for r in summary["long_clips"]],
+        f"- target met on the built-in samples: **{'yes' if summary['median_ratio'] <= TARGET_RATIO else 'no'}**"
+        + ("" if summary["median_ratio"] <= TARGET_RATIO else
+           " (what remains is mostly rerun's fixed per-recording cost: stream + default blueprint setup, "
+           "per-chunk encoding and compression at flush, ~0.015-0.02 s, besides human FK and torques)"),
         f"- file size per minute of motion: median **{summary['median_mb_per_min']:.2f} MB/min** "
         f"(max {summary['max_mb_per_min']:.2f})", "",
-        "| clip | frames | conversion [s] | recording [s] | ratio | size [MB] | MB/min | verdict |",
-        "|---|---|---|---|---|---|---|---|",
+        "| clip | frames | conversion [s] | recording [s] | record_clip [s] | overlay+torques [s] | ratio | "
+        "size [MB] | MB/min | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(f"| {r['clip']} | {r['frames']} | {r['conversion_s']:.3f} | {r['recording_s']:.3f} | "
-                     f"{r['ratio']:.3f} | {r['size_mb']:.2f} | {r['mb_per_min']:.2f} | {r['verdict']} |")
+                     f"{r['record_clip_s']:.4f} | {r['overlay_torques_s']:.4f} | {r['ratio']:.3f} | "
+                     f"{r['size_mb']:.2f} | {r['mb_per_min']:.2f} | {r['verdict']} |")
     lines += ["", f"Stages timed as conversion: {', '.join(rows[0]['stages'])}.", ""]
     (REPORTS / "bench_rerun.md").write_text("\n".join(lines))
     print("\n".join(lines[:12]))

@@ -26,7 +26,15 @@ def finite_difference(x: np.ndarray, dt: float) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     if x.shape[0] < 2:
         return np.zeros_like(x)
-    return np.gradient(x, dt, axis=0)
+    if np.ndim(dt) != 0:
+        return np.gradient(x, dt, axis=0)
+    # numpy.gradient's uniform-spacing formulas, written out (the same operations, so bit-identical results;
+    # np.gradient's generic axis/spacing handling costs ~10x the arithmetic on the short clips used here)
+    out = np.empty_like(x)
+    out[1:-1] = (x[2:] - x[:-2]) / (2.0 * dt)
+    out[0] = (x[1] - x[0]) / dt
+    out[-1] = (x[-1] - x[-2]) / dt
+    return out
 
 
 # ----------------------------------------------------------------------------------------------------------------

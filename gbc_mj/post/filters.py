@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.signal import butter, savgol_filter, sosfilt, sosfiltfilt
+from scipy.signal import butter, savgol_filter, sosfilt, sosfilt_zi, sosfiltfilt
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.transforms import quat_continuity, quat_normalize
@@ -79,8 +79,12 @@ def hampel(x: np.ndarray, half_window: int = 3, n_sigma: float = 3.0,
     if t >= w:
         # Interior: full windows, (T - 2k, ..., w).
         win = sliding_window_view(x, w, axis=0)
-        med = np.median(win, axis=-1)
-        mad = np.median(np.abs(win - med[..., None]), axis=-1)
+        if np.isfinite(x).all():  # odd window: the median is the middle order statistic (same value, ~3x faster)
+            med = np.partition(win, k, axis=-1)[..., k]
+            mad = np.partition(np.abs(win - med[..., None]), k, axis=-1)[..., k]
+        else:  # keep np.median's NaN propagation
+            med = np.median(win, axis=-1)
+            mad = np.median(np.abs(win - med[..., None]), axis=-1)
         xi = x[k:t - k]
         thr = n_sigma * MAD_SCALE * np.maximum(mad, mad_floor)
         bad = np.abs(xi - med) > thr
@@ -159,7 +163,30 @@ def lowpass(x: np.ndarray, cutoff_hz: float = 5.0, dt: float = 0.02, order: int 
         p = max(0, min(t - 1, int(pad)))
     if p == 0:
         return sosfiltfilt(sos, x, axis=0, padtype=None)
-    return sosfiltfilt(sos, x, axis=0, padtype="odd", padlen=p)
+    if x.ndim == 0 or x.size == 0 or not np.isfinite(sos).all():
+        return sosfiltfilt(sos, x, axis=0, padtype="odd", padlen=p)
+    return _sosfiltfilt_odd(sos, _zi(float(cutoff_hz), fs, int(order)), x, p)
+
+
+@functools.lru_cache(maxsize=64)
+def _zi(cutoff_hz: float, fs: float, order: int) -> np.ndarray:
+    """``sosfilt_zi`` of the cached design (it depends on the design only; scipy recomputes it every call)."""
+    zi = sosfilt_zi(_design(cutoff_hz, fs, order)[0])
+    zi.setflags(write=False)
+    return zi
+
+
+def _sosfiltfilt_odd(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, p: int) -> np.ndarray:
+    """``scipy.signal.sosfiltfilt(sos, x, axis=0, padtype="odd", padlen=p)`` with a precomputed ``zi``.
+
+    The same steps as scipy's (odd extension, forward pass from zi·x₀, backward pass from zi·y₀, trim), so the
+    result is identical; only the per-call validation and the ``sosfilt_zi`` solve are skipped. 0 < p < T.
+    """
+    ext = np.concatenate((2.0 * x[:1] - x[p:0:-1], x, 2.0 * x[-1:] - x[-2:-(p + 2):-1]), axis=0)
+    zi = zi.reshape((zi.shape[0], 2) + (1,) * (x.ndim - 1))
+    y, _ = sosfilt(sos, ext, axis=0, zi=zi * ext[:1])
+    y, _ = sosfilt(sos, y[::-1], axis=0, zi=zi * y[-1:])
+    return y[::-1][p:-p]
 
 
 def filt(x: np.ndarray, dt: float, cfg: FilterConfig | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -118,15 +118,18 @@ def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192)
     qpos[:, np.asarray(robot.qpos_adr)] = q
     bodies = np.asarray(robot.mapping_body_ids)
     offsets = np.asarray(robot.mapping_offsets, dtype=np.float64)
-    pos = np.empty((t, len(bodies), 3))
-    mat = np.empty((t, len(bodies), 9))
-    xpos, xmat = data.xpos, data.xmat
+    nb = int(bodies.max()) + 1  # copy the leading rows whole (a slice, no fancy index per frame), select after
+    pos_all = np.empty((t, nb, 3))
+    mat_all = np.empty((t, nb, 9))
+    xpos, xmat, dq = data.xpos[:nb], data.xmat[:nb], data.qpos
     kin = mujoco.mj_kinematics
     for i in range(t):
-        data.qpos[:] = qpos[i]
+        dq[:] = qpos[i]
         kin(model, data)
-        pos[i] = xpos[bodies]
-        mat[i] = xmat[bodies]
+        pos_all[i] = xpos
+        mat_all[i] = xmat
+    pos = pos_all[:, bodies]
+    mat = mat_all[:, bodies]
     kp = pos + np.einsum("tkij,kj->tki", mat.reshape(t, -1, 3, 3), offsets)
     return kp - kp[:, :1]
 

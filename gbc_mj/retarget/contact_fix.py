@@ -162,17 +162,21 @@ class LegChain:
         p = np.asarray(root_pos, dtype=np.float64)
         r = np.ascontiguousarray(root_rot, dtype=np.float64)
         axes, anchors = [], []
+        th_all = np.asarray(q, dtype=np.float64)[:, self._hinge_cols]  # (T, H): sin/cos once for all hinges
+        sin_all = np.sin(th_all)[:, :, None, None]
+        vers_all = (1.0 - np.cos(th_all))[:, :, None, None]
+        h = 0
         for bp, br, js in self._prepared:
             p = p + _rv(r, bp)
             if br is not None:
                 r = _rm(r, br)
-            for col, axis, anchor, k, kk in js:
+            for _col, axis, anchor, k, kk in js:
                 a_w = p + _rv(r, anchor) if anchor is not None else p
                 anchors.append(a_w)
                 if jac:
                     axes.append(_rv(r, axis))
-                th = q[:, col]
-                r = r + np.sin(th)[:, None, None] * _rm(r, k) + (1.0 - np.cos(th))[:, None, None] * _rm(r, kk)
+                r = r + sin_all[:, h] * _rm(r, k) + vers_all[:, h] * _rm(r, kk)
+                h += 1
                 if anchor is not None:
                     p = a_w - _rv(r, anchor)
         hip = anchors[0] if anchors else p
@@ -182,6 +186,11 @@ class LegChain:
         an = np.stack(anchors, axis=2)
         jp = _cross(ax, p[:, :, None] - an)
         return p, r, np.concatenate((jp, ax), axis=1), hip
+
+    @functools.cached_property
+    def _hinge_cols(self) -> np.ndarray:
+        """(H,) dof column of every hinge, in chain order."""
+        return np.array([col for js in self.joints for col, _, _ in js], dtype=np.int64)
 
     @functools.cached_property
     def _prepared(self) -> tuple:

@@ -29,7 +29,7 @@ from gbc_mj.human.fk import human_fk
 from gbc_mj.human.joints import BODY_JOINT_NAMES, NUM_BODY_JOINTS
 from gbc_mj.human.skeleton import Skeleton
 from gbc_mj.retarget.torch_fk import TorchFK
-from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_to_mat, quat_to_rotvec
+from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_to_mat, quat_to_rotvec, rotvec_to_quat
 
 _LOG = logging.getLogger(__name__)
 ROOT_ORIENT_ROBOT_AA = quat_to_rotvec(QUAT_SMPL_TO_ROBOT)  # (3,) SMPL body frame -> robot base axes
@@ -84,9 +84,31 @@ def human_keypoints_robot_frame(pose_body_aa: np.ndarray, skeleton: Skeleton, hu
     """
     pb = np.asarray(pose_body_aa, dtype=np.float64).reshape(-1, NUM_BODY_JOINTS - 1, 3)
     t = pb.shape[0]
-    ro = np.broadcast_to(ROOT_ORIENT_ROBOT_AA, (t, 3))
-    pos, _ = human_fk(ro, pb, np.zeros((t, 3)), skeleton)
-    kp = pos[:, human_idx]
+    parents = [int(p) for p in skeleton.parents]
+    hidx = [int(i) for i in np.asarray(human_idx).reshape(-1)]
+    if any(parents[j] >= j for j in range(1, len(parents))):  # not parent-first: the general FK
+        ro = np.broadcast_to(ROOT_ORIENT_ROBOT_AA, (t, 3))
+        pos, _ = human_fk(ro, pb, np.zeros((t, 3)), skeleton)
+        kp = pos[:, hidx]
+        return scale * (kp - kp[:, :1])
+    # Same FK as human_fk (pelvis at its rest position, orientation R_c), with rotation matrices, and only the
+    # mapped joints and their ancestors (one (T, 3, 3) product per joint; no per-level gathers).
+    need: set[int] = set()
+    for j in hidx:
+        while j >= 0 and j not in need:
+            need.add(j)
+            j = parents[j]
+    has_child = {parents[j] for j in need if j > 0}
+    rest = np.asarray(skeleton.rest_joints_smpl, dtype=np.float64)
+    local = quat_to_mat(rotvec_to_quat(pb))  # (T, 21, 3, 3)
+    rots = {0: np.broadcast_to(quat_to_mat(rotvec_to_quat(ROOT_ORIENT_ROBOT_AA)), (t, 3, 3))}
+    pos_of = {0: np.broadcast_to(rest[0], (t, 3))}
+    for j in sorted(need - {0}):
+        p = parents[j]
+        pos_of[j] = pos_of[p] + rots[p] @ (rest[j] - rest[p])
+        if j in has_child:
+            rots[j] = rots[p] @ local[:, j - 1]
+    kp = np.stack([pos_of[j] for j in hidx], axis=1)
     return scale * (kp - kp[:, :1])
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from gbc_mj.human.joints import BODY_PARENTS
 
@@ -66,7 +67,8 @@ def axis_angle_to_mat(aa: torch.Tensor) -> torch.Tensor:
     zero = torch.zeros_like(x)
     k = torch.stack((zero, -z, y, z, zero, -x, -y, x, zero), dim=-1).reshape(aa.shape[:-1] + (3, 3))
     eye = torch.eye(3, dtype=aa.dtype, device=aa.device)
-    return eye + a[..., None] * k + b[..., None] * (k @ k)
+    # K² = a aᵀ − θ² I for the skew matrix K of a: no batched 3x3 matmul
+    return a[..., None] * k + b[..., None] * (aa[..., :, None] * aa[..., None, :]) + (1.0 - b * theta2)[..., None] * eye
 
 
 class PoseTransformer(nn.Module):
@@ -153,16 +155,6 @@ class PoseTransformer(nn.Module):
 
 
 FEATURE_WIDTH = {"aa": 3, "aa+rotmat": 12, "fk": 24, "fk_global": 12}
-_LEVELS: list[list[int]] = []
-for _j in range(1, 22):
-    _d = 0
-    _p = BODY_PARENTS[_j]
-    while _p > 0:
-        _d += 1
-        _p = BODY_PARENTS[_p]
-    while len(_LEVELS) <= _d:
-        _LEVELS.append([])
-    _LEVELS[_d].append(_j)
 
 
 def _human_fk_torch(local: torch.Tensor, offsets: torch.Tensor, root_rot: torch.Tensor
@@ -170,23 +162,17 @@ def _human_fk_torch(local: torch.Tensor, offsets: torch.Tensor, root_rot: torch.
     """Root-relative FK of joints 1..21: local rotations (B, 21, 3, 3), rest bone vectors (22, 3), root (3, 3).
 
     Returns positions (B, 21, 3) relative to the pelvis and global rotations (B, 21, 3, 3), robot base axes
-    (pelvis orientation = ``root_rot``). One batched step per tree depth level.
+    (pelvis orientation = ``root_rot``).
     """
     b = local.shape[0]
-    rots: list[torch.Tensor | None] = [None] * 22
-    poss: list[torch.Tensor | None] = [None] * 22
-    rots[0] = root_rot.expand(b, 3, 3)
-    poss[0] = torch.zeros(b, 3, dtype=local.dtype, device=local.device)
-    for lev in _LEVELS:
-        par = [BODY_PARENTS[j] for j in lev]
-        pr = torch.stack([rots[p] for p in par], dim=1)  # (B, L, 3, 3)
-        pp = torch.stack([poss[p] for p in par], dim=1)
-        jj = torch.as_tensor(lev)
-        pos = pp + (pr @ offsets[jj][None, :, :, None])[..., 0]
-        rot = pr @ local[:, jj - 1]
-        for i, j in enumerate(lev):
-            rots[j] = rot[:, i]
-            poss[j] = pos[:, i]
+    rots: list[torch.Tensor] = [root_rot.expand(b, 3, 3)]
+    poss: list[torch.Tensor] = [torch.zeros(b, 3, dtype=local.dtype, device=local.device)]
+    # one joint at a time (parents precede children): 21 plain bmm's cost less than per-level stacking/indexing
+    for j in range(1, 22):
+        p = BODY_PARENTS[j]
+        pr = rots[p]
+        poss.append(poss[p] + pr @ offsets[j])
+        rots.append(torch.bmm(pr, local[:, j - 1]))
     return torch.stack(poss[1:], dim=1), torch.stack(rots[1:], dim=1)
 
 
@@ -200,6 +186,53 @@ def flops_per_frame(cfg: NetConfig, num_dofs: int) -> float:
     return 2.0 * mac
 
 
+def _encoder_layer_eval(h: torch.Tensor, layer: nn.TransformerEncoderLayer) -> torch.Tensor:
+    """One ``nn.TransformerEncoderLayer`` in eval mode (no dropout), written out with functional ops.
+
+    Same maths as the layer (packed in-projection, scaled dot-product attention per head, residuals, layer norms,
+    feed-forward), to float32 round-off; ~20 % cheaper on one core than PyTorch's fused fast path for this model's
+    tiny shapes (8 tokens, d_model 32), which spends most of its time in per-sample attention bookkeeping.
+    """
+    b, v, d = h.shape
+    att = layer.self_attn
+    nh = att.num_heads
+    hd = d // nh
+
+    def sa(x: torch.Tensor) -> torch.Tensor:
+        qkv = F.linear(x, att.in_proj_weight, att.in_proj_bias).view(b, v, 3, nh, hd)
+        q, k, vv = (t.transpose(1, 2) for t in qkv.unbind(2))  # (B, H, V, hd)
+        a = F.scaled_dot_product_attention(q, k, vv).transpose(1, 2).reshape(b, v, d)
+        return F.linear(a, att.out_proj.weight, att.out_proj.bias)
+
+    def ff(x: torch.Tensor) -> torch.Tensor:
+        return F.linear(layer.activation(F.linear(x, layer.linear1.weight, layer.linear1.bias)),
+                        layer.linear2.weight, layer.linear2.bias)
+
+    n1, n2 = layer.norm1, layer.norm2
+    if layer.norm_first:
+        h = h + sa(F.layer_norm(h, n1.normalized_shape, n1.weight, n1.bias, n1.eps))
+        return h + ff(F.layer_norm(h, n2.normalized_shape, n2.weight, n2.bias, n2.eps))
+    h = F.layer_norm(h + sa(h), n1.normalized_shape, n1.weight, n1.bias, n1.eps)
+    return F.layer_norm(h + ff(h), n2.normalized_shape, n2.weight, n2.bias, n2.eps)
+
+
+def _forward_eval(net: PoseTransformer, pose_aa: torch.Tensor) -> torch.Tensor:
+    """``net(pose_aa)`` in eval mode with the encoder layers written out (:func:`_encoder_layer_eval`)."""
+    enc = net.encoder
+    if getattr(enc, "norm", None) is not None or not all(
+            isinstance(layer, nn.TransformerEncoderLayer) and layer.self_attn.batch_first
+            and layer.self_attn._qkv_same_embed_dim and layer.self_attn.in_proj_bias is not None
+            for layer in enc.layers):
+        return net(pose_aa)
+    f = net.features(pose_aa)  # (B, J, C)
+    tok = net.joint_mix(f.transpose(1, 2)).transpose(1, 2)  # (B, V, C)
+    h = net.embed(tok) + net.pos_emb
+    for layer in enc.layers:
+        h = _encoder_layer_eval(h, layer)
+    q = net.lo + net.span * torch.sigmoid(net.head(h.mean(dim=1)))
+    return torch.minimum(torch.maximum(q, net.lo), net.hi)
+
+
 def predict(net: PoseTransformer, pose_aa: np.ndarray, *, batch: int = 8192) -> np.ndarray:
     """Batched inference (T, 63) -> (T, N) float64 under ``torch.inference_mode``."""
     net.eval()
@@ -207,7 +240,7 @@ def predict(net: PoseTransformer, pose_aa: np.ndarray, *, batch: int = 8192) -> 
     out = []
     with torch.inference_mode():
         for s in range(0, x.shape[0], batch):
-            out.append(net(x[s:s + batch]))
+            out.append(_forward_eval(net, x[s:s + batch]))
     if not out:
         return np.zeros((0, net.num_dofs))
     q = torch.cat(out).double().numpy()

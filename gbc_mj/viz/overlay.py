@@ -18,13 +18,18 @@ _LOG = logging.getLogger(__name__)
 
 
 def replay_torques(robot: Any, replay: ReplayResult) -> np.ndarray | None:
-    """Inverse-dynamics joint torques (T, N) [N·m] with the weight carried by the feet in contact; or None."""
+    """Inverse-dynamics joint torques (T, N) [N·m] with the weight carried by the feet in contact; or None.
+
+    Uses the replay's own ``qfrc_inverse`` (and its cached derivatives) when present, exactly as the torque
+    check does (``gbc_mj.validate.report.evaluate_clip``), so the plotted ratios are the checked ones and no
+    inverse dynamics is recomputed.
+    """
     from gbc_mj.sim.dynamics import inverse_dynamics
 
     try:
         return inverse_dynamics(robot, replay.qpos, replay.dt, body_pos_w=replay.body_pos_w,
                                 body_quat_w=replay.body_quat_w, support=replay.foot_contact_sim,
-                                foot_pos_w=replay.foot_pos_w).joint_torque
+                                foot_pos_w=replay.foot_pos_w, qfrc=replay.qfrc_inverse).joint_torque
     except (GbcError, ValueError) as exc:  # a recording without torque plots is still worth having
         _LOG.warning("torques unavailable: %s", exc)
         return None

@@ -14,9 +14,13 @@ Entity layout of a clip recording (world is right-handed Z-up, metres; quaternio
   ``plots/contacts/<foot>``, ``plots/keypoint_error_cm``.
 - ``report/summary`` (static markdown) and ``report/events`` (verdict and each check at its worst frame).
 
-Every per-frame series goes in through one ``send_columns`` call (columnar), on the :data:`TIMELINE_FRAME`
-sequence and the :data:`TIMELINE_TIME` duration [s] timelines. Recordings are written with
-``RecordingStream.save`` (never a viewer) into a temporary file that is renamed into place when complete.
+Every per-frame series is one columnar chunk (what ``send_columns`` sends), on the :data:`TIMELINE_FRAME`
+sequence and the :data:`TIMELINE_TIME` duration [s] timelines. A clip's chunks are collected by
+:class:`ChunkSink` and go to the stream in one ``send_chunks`` call; the static robot geometry and the series
+styles are built once per model and reused, and the bulk columns (transforms, bones, scalars) are converted to
+arrow once and sliced, because rerun's per-call archetype overhead (~0.2-0.3 ms) dominated a clip's cost.
+Recordings are written with ``RecordingStream.save`` (never a viewer) into a temporary file that is renamed
+into place when complete.
 """
 
 from __future__ import annotations
@@ -31,8 +35,10 @@ from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun import ComponentColumn
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.human.joints import BODY_JOINT_NAMES, BODY_PARENTS
@@ -222,13 +228,72 @@ def body_entity_paths(model: mujoco.MjModel) -> list[str]:
     return paths
 
 
+class ChunkSink:
+    """Collects what would be ``rec.log(..., static=True)`` / ``rec.send_columns(...)`` calls as Rerun chunks,
+    so a whole recording goes to the stream in ONE ``send_chunks`` call (each ``log``/``send_columns`` call
+    costs ~0.3 ms of fixed overhead; building a chunk costs a fraction of that)."""
+
+    def __init__(self) -> None:
+        self.chunks: list[rr.chunk.Chunk] = []
+
+    def log(self, path: str, *archetypes: Any, static: bool = True) -> None:
+        """One static row of ``archetypes`` at ``path`` (only static data goes in this way)."""
+        if not static:
+            raise ValueError("ChunkSink.log: only static data (temporal data goes in through send_columns)")
+        cols = []
+        for arch in archetypes:
+            for batch in arch.as_component_batches():
+                n = len(batch.as_arrow_array())
+                cols.append(ComponentColumn(batch.component_descriptor(), batch, lengths=[n]))
+        self.chunks.append(rr.chunk.Chunk.from_columns(path, [], cols))
+
+    def send_columns(self, path: str, indexes: Sequence[Any], columns: Any) -> None:
+        """Columnar data at ``path`` (as ``RecordingStream.send_columns``)."""
+        self.chunks.append(rr.chunk.Chunk.from_columns(path, indexes, columns))
+
+    def flush_to(self, rec: rr.RecordingStream) -> None:
+        """Send every collected chunk in one call."""
+        if self.chunks:
+            rec.send_chunks(self.chunks)
+        self.chunks = []
+
+
+_Sink = rr.RecordingStream | ChunkSink  # where the _log_* helpers write (both have log / send_columns)
+
+_GEOMETRY_CACHE: dict[int, tuple[mujoco.MjModel, list[Any], list[str], list[int]]] = {}
+_GEOMETRY_CACHE_SIZE = 8  # models whose static geometry chunks are kept (one per robot in a batch run)
+
+
+def robot_geometry_chunks(model: mujoco.MjModel) -> tuple[list[Any], list[str], list[int]]:
+    """The static floor + robot geometry as Rerun chunks, built once per model and reused by every clip.
+
+    Returns:
+        (chunks, body entity paths (index = body id), ids of the bodies that got geometry).
+    """
+    hit = _GEOMETRY_CACHE.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1], hit[2], hit[3]
+    sink = ChunkSink()
+    paths, drawn = _build_robot_geometry(sink, model)
+    _GEOMETRY_CACHE[id(model)] = (model, sink.chunks, paths, drawn)  # holds the model: its id stays unique
+    while len(_GEOMETRY_CACHE) > _GEOMETRY_CACHE_SIZE:
+        del _GEOMETRY_CACHE[next(iter(_GEOMETRY_CACHE))]
+    return sink.chunks, paths, drawn
+
+
 def log_robot_geometry(rec: rr.RecordingStream, model: mujoco.MjModel) -> tuple[list[str], list[int]]:
-    """Log the floor and every visible robot geom as static data.
+    """Log the floor and every visible robot geom as static data (one ``send_chunks`` call, cached per model).
 
     Returns:
         The body entity paths (index = body id) and the ids of the bodies that got geometry (only those need
         an animated transform).
     """
+    chunks, paths, drawn = robot_geometry_chunks(model)
+    rec.send_chunks(chunks)
+    return list(paths), list(drawn)
+
+
+def _build_robot_geometry(rec: Any, model: mujoco.MjModel) -> tuple[list[str], list[int]]:
     paths = body_entity_paths(model)
     seen: set[str] = set()
     drawn: set[int] = set()
@@ -291,15 +356,18 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
         rec.save(tmp, default_blueprint=clip_blueprint(list(joint_groups(robot.model, robot.dof_names)),
                                                         with_torques=torques is not None))
         try:
-            rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-            body_paths, drawn = log_robot_geometry(rec, robot.model)
-            _log_body_transforms(rec, body_paths, drawn, replay)
+            geometry, body_paths, drawn = robot_geometry_chunks(robot.model)
+            sink = ChunkSink()  # everything per clip goes out in one send_chunks call
+            sink.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            sink.chunks.extend(geometry)
+            _log_body_transforms(sink, body_paths, drawn, replay)
             if human_pos_w is not None:
-                _log_human(rec, np.asarray(human_pos_w), replay.dt)
-            _log_contacts(rec, robot, motion, replay, body_paths)
-            _log_series(rec, robot, motion, replay, torques)
+                _log_human(sink, np.asarray(human_pos_w), replay.dt)
+            _log_contacts(sink, robot, motion, replay, body_paths)
+            _log_series(sink, robot, motion, replay, torques)
             if report is not None:
-                _log_report(rec, report, replay.dt)
+                _log_report(sink, report, replay.dt)
+            sink.flush_to(rec)
         finally:
             rec.flush()
             rec.disconnect()
@@ -325,17 +393,38 @@ def _check_inputs(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResul
         raise ConfigError(f"{own}: torques has shape {np.shape(torques)}, expected ({t}, {n})")
 
 
-def _log_body_transforms(rec: rr.RecordingStream, body_paths: list[str], bodies: Sequence[int],
+class _ArrowBatch:
+    """A ready arrow array posing as a component batch (``ComponentBatchLike``): lets one archetype conversion
+    be sliced into many columns without converting again."""
+
+    def __init__(self, descriptor: Any, array: Any) -> None:
+        self._descriptor, self._array = descriptor, array
+
+    def component_descriptor(self) -> Any:
+        return self._descriptor
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+
+def _log_body_transforms(rec: _Sink, body_paths: list[str], bodies: Sequence[int],
                          replay: ReplayResult) -> None:
-    idx = _time_index(np.arange(replay.num_frames), replay.dt)
-    pos = _f32(replay.body_pos_w)
-    quat = _f32(wxyz_to_xyzw(replay.body_quat_w))
-    for b in bodies:
+    """One ``Transform3D`` column per drawn body; the (B * T) rows are converted to arrow once, then sliced."""
+    t = replay.num_frames
+    idx = _time_index(np.arange(t), replay.dt)
+    bodies = list(bodies)
+    if not bodies or t == 0:
+        return
+    pos = _f32(replay.body_pos_w[:, bodies].transpose(1, 0, 2).reshape(-1, 3))  # body-major
+    quat = _f32(wxyz_to_xyzw(replay.body_quat_w[:, bodies]).transpose(1, 0, 2).reshape(-1, 4))
+    full = [(c.descriptor, c.component_batch.as_arrow_array())
+            for c in rr.Transform3D.columns(translation=pos, quaternion=quat)]
+    for k, b in enumerate(bodies):
         rec.send_columns(body_paths[b], indexes=idx,
-                         columns=rr.Transform3D.columns(translation=pos[:, b], quaternion=quat[:, b]))
+                         columns=[ComponentColumn(d, _ArrowBatch(d, a.slice(k * t, t))) for d, a in full])
 
 
-def _log_human(rec: rr.RecordingStream, human_pos_w: np.ndarray, dt: float) -> None:
+def _log_human(rec: _Sink, human_pos_w: np.ndarray, dt: float) -> None:
     t = human_pos_w.shape[0]
     idx = _time_index(np.arange(t), dt)
     rec.log(f"{HUMAN}/joints", rr.Points3D.from_fields(radii=_HUMAN_JOINT_RADIUS_M, colors=_HUMAN_COLOR,
@@ -347,12 +436,27 @@ def _log_human(rec: rr.RecordingStream, human_pos_w: np.ndarray, dt: float) -> N
                      columns=rr.Points3D.columns(positions=_f32(human_pos_w.reshape(-1, 3))).partition(
                          np.full(t, 22)))
     chains = skeleton_chains()
-    strips = _chain_strips(human_pos_w, chains)
     rec.send_columns(f"{HUMAN}/bones", indexes=idx,
-                     columns=rr.LineStrips3D.columns(strips=_f32(strips)).partition(np.full(t, len(chains))))
+                     columns=[strips_column(_chain_strips(human_pos_w, chains)).partition(np.full(t, len(chains)))])
 
 
-def _log_contacts(rec: rr.RecordingStream, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+def strips_column(strips: np.ndarray) -> ComponentColumn:
+    """``LineStrips3D`` strips column of (S, L, 3) equal-length strips, built straight from the dense array.
+
+    Same arrow data as ``rr.LineStrips3D.columns(strips=...)`` (whose conversion loops over strips in Python,
+    ~1 us a strip: 15 000 strips for a minute of skeleton), unit-partitioned (one strip a row) like it.
+    """
+    strips = _f32(strips)
+    n, length = strips.shape[:2]
+    template = next(iter(rr.LineStrips3D.columns(strips=np.zeros((1, 2, 3), np.float32))))
+    typ = template.component_batch.as_arrow_array().type
+    points = pa.FixedSizeListArray.from_arrays(pa.array(strips.reshape(-1)), type=typ.value_type)
+    offsets = pa.array(np.arange(0, (n + 1) * length, length, dtype=np.int32))
+    arr = pa.ListArray.from_arrays(offsets, points, type=typ)
+    return ComponentColumn(template.descriptor, _ArrowBatch(template.descriptor, arr))
+
+
+def _log_contacts(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                   body_paths: list[str]) -> None:
     t = replay.num_frames
     idx = _time_index(np.arange(t), replay.dt)
@@ -408,15 +512,51 @@ def _log_contacts(rec: rr.RecordingStream, robot: CompiledRobot, motion: RobotMo
     rec.send_columns(f"{WORLD}/penetration/self", indexes=idx, columns=cols.partition(hit.astype(np.int64)))
 
 
-def _send_series(rec: rr.RecordingStream, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
+_STYLE_CACHE: dict[tuple[Any, ...], Any] = {}
+_STYLE_CACHE_SIZE = 512  # static series-style chunks kept (a few dozen per robot)
+
+
+def _send_series(rec: _Sink, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
                  names: Sequence[str], colors: Sequence[tuple[int, ...]] | None = None) -> None:
-    values = np.asarray(values, dtype=np.float64)
-    rec.log(path, rr.SeriesLines(names=list(names), colors=None if colors is None else list(colors)),
-            static=True)
-    rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
+    """A (T,) or (T, K) series at ``path``: its static ``SeriesLines`` style, then one ``Scalars`` column.
+
+    Into a :class:`ChunkSink`, the style chunk is cached by (path, names, colours) (the same for every clip of
+    a robot) and the scalars go straight from the float64 array into arrow (the data ``Scalars.columns``
+    would build, without its per-call archetype overhead).
+    """
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    colors_l = None if colors is None else [tuple(c) for c in colors]
+    if not isinstance(rec, ChunkSink):
+        rec.log(path, rr.SeriesLines(names=list(names), colors=colors_l), static=True)
+        rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
+        return
+    key = (path, tuple(names), None if colors_l is None else tuple(colors_l))
+    style = _STYLE_CACHE.get(key)
+    if style is None:
+        tmp = ChunkSink()
+        tmp.log(path, rr.SeriesLines(names=list(names), colors=colors_l), static=True)
+        style = _STYLE_CACHE[key] = tmp.chunks[0]
+        while len(_STYLE_CACHE) > _STYLE_CACHE_SIZE:
+            del _STYLE_CACHE[next(iter(_STYLE_CACHE))]
+    rec.chunks.append(style)
+    desc = _scalars_descriptor()
+    t = values.shape[0]
+    width = 1 if values.ndim == 1 else values.shape[1]
+    col = ComponentColumn(desc, _ArrowBatch(desc, pa.array(values.reshape(-1))), lengths=np.full(t, width))
+    rec.send_columns(path, indexes=idx, columns=[col])
 
 
-def _log_series(rec: rr.RecordingStream, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+_SCALARS_DESCRIPTOR: list[Any] = []
+
+
+def _scalars_descriptor() -> Any:
+    """The ``Scalars:scalars`` component descriptor (taken from rerun itself, once)."""
+    if not _SCALARS_DESCRIPTOR:
+        _SCALARS_DESCRIPTOR.append(next(iter(rr.Scalars.columns(scalars=np.zeros(1)))).descriptor)
+    return _SCALARS_DESCRIPTOR[0]
+
+
+def _log_series(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                 torques: np.ndarray | None) -> None:
     t = replay.num_frames
     idx = _time_index(np.arange(t), replay.dt)
@@ -512,7 +652,7 @@ def report_markdown(report: ClipReport) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _log_report(rec: rr.RecordingStream, report: ClipReport, dt: float) -> None:
+def _log_report(rec: _Sink, report: ClipReport, dt: float) -> None:
     rec.log(f"{REPORT}/summary", rr.TextDocument(report_markdown(report), media_type=rr.MediaType.MARKDOWN),
             static=True)
     last = max(report.frames - 1, 0)

@@ -26,9 +26,11 @@ from gbc_mj.types import RobotMotion
 
 log = logging.getLogger(__name__)
 
-# Percentile of the stance-frame sole heights taken as the ground level. 10 % (not the minimum, as upstream does)
-# ignores up to a tenth of the stance samples as glitches, while keeping ~90 % of stance frames at or above z = 0.
-DEFAULT_GROUND_PERCENTILE = 50.0  # median of stance soles: heel-strike/toe-off tilts dip an edge below the flat-stance level; a low percentile would leave every flat stance frame hovering above the contact tolerance
+# Percentile of the stance-frame sole heights taken as the ground level: the median (not the minimum, as upstream
+# does, spec B6). One glitch frame cannot move it, and flat stance frames end on the floor: heel-strike/toe-off
+# tilts dip a sole edge below the flat-stance level, so a low percentile would leave every flat stance frame
+# hovering above the 1 cm simulator contact tolerance. What remains is measured by the penetration check.
+DEFAULT_GROUND_PERCENTILE = 50.0
 # Fewer stance samples than this are not trusted: fall back to the lowest foot of every frame.
 MIN_STANCE_SAMPLES = 5
 

@@ -15,6 +15,7 @@ import argparse
 import importlib
 import json
 import logging
+import os
 import sys
 from typing import Any
 
@@ -72,6 +73,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gbc-mj: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # stdout closed early (`gbc-mj ... | head`): not a fault of ours
+        try:
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - silence the flush at interpreter exit
+        except OSError:
+            pass
+        return 0
     except Exception as exc:  # an internal fault: exit 1, with the traceback at debug level
         _LOG.debug("internal error", exc_info=True)
         print(f"gbc-mj: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)

@@ -10,8 +10,6 @@ on it.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import logging
 import shutil
 import subprocess
 import sys
@@ -20,13 +18,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from gbc_mj.cli import emit
 from gbc_mj.cli.convert import add_robot_options, robot_options
 from gbc_mj.errors import ConfigError, FormatError, GbcError
 
-_LOG = logging.getLogger(__name__)
 _RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)
 
 
@@ -89,11 +85,11 @@ def spawn_viewer(path: Path) -> int:
 
 
 def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]:
-    """Load a GBC file, replay and check it on its robot, record it to ``out``; returns a small summary."""
-    from gbc_mj.io.gbc import gbc_to_motion, load_gbc
+    """Load a GBC file, replay and check it on its robot exactly as ``gbc-mj validate`` does, record it."""
+    from gbc_mj.io.gbc import load_gbc
     from gbc_mj.robots import resolve_robot
     from gbc_mj.sim.compile import compile_robot
-    from gbc_mj.sim.replay import ReplayConfig, replay
+    from gbc_mj.validate.report import evaluate_gbc_file
     from gbc_mj.viz.overlay import human_overlay, replay_torques
     from gbc_mj.viz.rerun_log import record_clip
 
@@ -102,27 +98,8 @@ def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]
     if not robot_src:
         raise FormatError(f"{src}: the file names no robot; pass --robot NAME")
     robot = compile_robot(resolve_robot(str(robot_src), **robot_options(args)))
-    motion = gbc_to_motion(data, robot)
-    if not motion.title:
-        motion = motion.replace(title=src.stem)
-    rep = replay(robot, motion, ReplayConfig())
-    motion = motion.replace(root_pos_w=motion.root_pos_w + np.array([0.0, 0.0, rep.root_z_offset_m]),
-                            foot_names=robot.foot_names, foot_contact_sim=rep.foot_contact_sim)
-    report = _evaluate(robot, motion, rep)
-    human = human_overlay(robot, motion, rep)
-    torques = replay_torques(robot, rep)
-    record_clip(out, robot, motion, rep, report, human, torques=torques)
-    return {"robot": robot.name, "frames": motion.num_frames,
-            "verdict": None if report is None else report.verdict,
-            "reasons": [] if report is None else list(report.reasons)}
-
-
-def _evaluate(robot: Any, motion: Any, rep: Any) -> Any:
-    try:
-        from gbc_mj.validate.checks import CheckConfig
-        from gbc_mj.validate.report import evaluate_clip
-    except ImportError:  # validation not installed in this build: record without a verdict
-        _LOG.warning("gbc_mj.validate is not available; recording without a report")
-        return None
-    report = evaluate_clip(robot, motion, rep, CheckConfig())
-    return dataclasses.replace(report, clip=report.clip or motion.title)
+    motion, rep, report = evaluate_gbc_file(src, robot, data=data)
+    record_clip(out, robot, motion, rep, report, human_overlay(robot, motion, rep),
+                torques=replay_torques(robot, rep))
+    return {"robot": robot.name, "frames": motion.num_frames, "verdict": report.verdict,
+            "reasons": list(report.reasons)}

@@ -128,11 +128,21 @@ def validate_gbc_file(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig
         FormatError: the file is not valid GBC data for this robot (missing keys, NaN, wrong shapes, dof names
             that do not match the robot), naming the file and the reason.
     """
+    return evaluate_gbc_file(path, robot, cfg, replay_cfg)[2]
+
+
+def evaluate_gbc_file(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig | None = None,
+                      replay_cfg: ReplayConfig | None = None, *, data: dict[str, Any] | None = None,
+                      ) -> tuple[Any, Any, ClipReport]:
+    """Replay and judge an existing GBC file: (motion, replay, report). ``data`` = the already loaded dict.
+
+    The one judgement of existing files, shared by ``gbc-mj validate`` and ``gbc-mj view`` so both always agree.
+    """
     from gbc_mj.io.gbc import gbc_to_motion, load_gbc
 
     path = Path(path)
     t0 = time.perf_counter()
-    d = load_gbc(path)
+    d = load_gbc(path) if data is None else data
     try:
         motion = gbc_to_motion(d, robot)
     except FormatError as exc:
@@ -150,7 +160,10 @@ def validate_gbc_file(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig
                            timings={"load": t1 - t0, "replay": t2 - t1})
     prov = dict(report.provenance)
     prov["file"] = str(path)
-    return _replace_report(report, provenance=prov)
+    if not motion.title:
+        motion = motion.replace(title=path.stem)
+    motion = motion.replace(foot_names=robot.foot_names, foot_contact_sim=rep.foot_contact_sim)
+    return motion, rep, _replace_report(report, clip=report.clip or motion.title, provenance=prov)
 
 
 def _replace_report(report: ClipReport, **changes: Any) -> ClipReport:

@@ -9,38 +9,9 @@ import os
 from pathlib import Path
 
 from gbc_mj.cli import emit
+from gbc_mj.cli._robot_args import add_robot_options, robot_options
 
 _LOG = logging.getLogger(__name__)
-
-
-def add_robot_options(p: argparse.ArgumentParser) -> None:
-    """--package / --xacro-arg / --config, shared by every command that takes a robot."""
-    p.add_argument("--package", action="append", default=[], metavar="NAME=DIR",
-                   help="resolve package://NAME/ and $(find NAME) to DIR (repeatable)")
-    p.add_argument("--xacro-arg", action="append", default=[], metavar="K=V", help="xacro argument (repeatable)")
-    p.add_argument("--config", default=None, metavar="FILE", help="robot config (robot.toml schema)")
-
-
-def robot_options(args: argparse.Namespace) -> dict:
-    from gbc_mj.errors import ConfigError
-
-    def pairs(items: list[str], flag: str) -> dict[str, str]:
-        out = {}
-        for item in items:
-            if "=" not in item:
-                raise ConfigError(f"{flag} expects NAME=VALUE, got {item!r}")
-            k, v = item.split("=", 1)
-            out[k] = v
-        return out
-
-    opts: dict = {}
-    if args.package:
-        opts["packages"] = pairs(args.package, "--package")
-    if args.xacro_arg:
-        opts["xacro_args"] = pairs(args.xacro_arg, "--xacro-arg")
-    if args.config:
-        opts["config"] = args.config
-    return opts
 
 
 def register(sub: argparse._SubParsersAction) -> None:

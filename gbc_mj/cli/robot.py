@@ -5,42 +5,15 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from gbc_mj.cli._robot_args import add_robot_options, robot_options
 from gbc_mj.errors import GbcError
-
-
-def _kv(text: str) -> tuple[str, str]:
-    key, sep, value = text.partition("=")
-    if not sep or not key or not value:
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    return key, value
 
 
 def _add_source_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "src", metavar="SRC", help="built-in robot name, or a .urdf / .urdf.xacro / .xacro / .xml file"
     )
-    p.add_argument(
-        "--package",
-        action="append",
-        type=_kv,
-        default=[],
-        metavar="NAME=DIR",
-        help="resolve package://NAME/ and $(find NAME) to DIR (repeatable)",
-    )
-    p.add_argument(
-        "--xacro-arg",
-        action="append",
-        type=_kv,
-        default=[],
-        metavar="K=V",
-        help="xacro argument (repeatable)",
-    )
-    p.add_argument(
-        "--config",
-        default=None,
-        metavar="FILE",
-        help="robot config (robot.toml schema: mapping table, feet, mirror rules)",
-    )
+    add_robot_options(p)
     p.add_argument("--keep-visual", action="store_true", help="keep visual geoms (their meshes must exist)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
@@ -64,9 +37,7 @@ def _compiled(args: argparse.Namespace) -> Any:
     from gbc_mj.robots import resolve_robot
     from gbc_mj.sim.compile import compile_robot
 
-    spec = resolve_robot(
-        args.src, packages=dict(args.package), xacro_args=dict(args.xacro_arg), config=args.config
-    )
+    spec = resolve_robot(args.src, **robot_options(args))
     return compile_robot(spec, keep_visual=args.keep_visual)
 
 

@@ -12,7 +12,7 @@ _LOG = logging.getLogger("gbc_mj.cli.train")
 
 
 def _robot_args(p: argparse.ArgumentParser) -> None:
-    from gbc_mj.cli.convert import add_robot_options
+    from gbc_mj.cli._robot_args import add_robot_options
 
     p.add_argument("--robot", default=None, help="built-in robot name or description file (default: g1)")
     add_robot_options(p)
@@ -49,7 +49,7 @@ def register(sub: Any) -> None:
 
 
 def _robot(args: argparse.Namespace) -> Any:
-    from gbc_mj.cli.convert import robot_options
+    from gbc_mj.cli._robot_args import robot_options
     from gbc_mj.robots import DEFAULT_ROBOT, resolve_robot
     from gbc_mj.sim.compile import compile_robot
 

@@ -6,7 +6,7 @@ import argparse
 from typing import Any
 
 from gbc_mj.cli import emit
-from gbc_mj.cli.convert import add_robot_options, robot_options
+from gbc_mj.cli._robot_args import add_robot_options, robot_options
 
 
 def register(subparsers: Any) -> None:

@@ -20,7 +20,7 @@ from typing import Any
 
 
 from gbc_mj.cli import emit
-from gbc_mj.cli.convert import add_robot_options, robot_options
+from gbc_mj.cli._robot_args import add_robot_options, robot_options
 from gbc_mj.errors import ConfigError, FormatError, GbcError
 
 _RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)

@@ -298,14 +298,40 @@ def discover_jobs(input_path: Path, include: Sequence[str] = (), exclude: Sequen
 
 def _worker_init(args: tuple[Any, ...]) -> None:
     import torch
+    from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)  # one core per worker; also makes float results independent of the worker count
-    global _PROCESSOR
+    global _PROCESSOR, _PROCESSOR_ARGS, _THREAD_LIMITS
+    # BLAS (numpy's and scipy's OpenBLAS) and OpenMP pools at one thread too: a forked worker inherits the
+    # parent's pools sized to the machine, and two workers x two threads on two cores ran 50 % slower.
+    _THREAD_LIMITS = threadpool_limits(limits=1)
+    if _PROCESSOR is not None and _PROCESSOR_ARGS == args:
+        return  # a forked worker inherits the parent's processor (compiled robot, loaded network)
     robot_src, cfg, ckpt, out_dir, robot_options = args
     _PROCESSOR = ClipProcessor(robot_src, cfg, ckpt=ckpt, out_dir=out_dir, robot_options=robot_options)
+    _PROCESSOR_ARGS = args
 
 
 _PROCESSOR: ClipProcessor | None = None
+_PROCESSOR_ARGS: tuple[Any, ...] | None = None
+_THREAD_LIMITS: Any = None  # held so the limits stay applied for the life of the worker
+
+
+def _pool_context() -> Any:
+    """``fork`` on Linux, else ``spawn``.
+
+    A spawned worker re-imports torch, MuJoCo and SciPy and rebuilds the processor (~3 s a worker, 15-20 % of a
+    one-hour dataset's run on 2 cores); a forked one starts from the parent, which builds the processor once
+    before the pool exists. Fork is safe here because the parent has run no torch or MuJoCo computation that
+    starts thread pools (torch is set to one thread first) and the children never touch the parent's tqdm
+    thread. macOS and Windows keep spawn (fork is unsafe with their system frameworks).
+    """
+    import multiprocessing as mp
+    import sys
+
+    if sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods():
+        return mp.get_context("fork")
+    return mp.get_context("spawn")
 
 
 def _worker_run(job: ClipJob) -> ClipOutcome:
@@ -326,11 +352,12 @@ def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: 
         for job in jobs:
             yield _worker_run(job)
         return
-    import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    ctx = mp.get_context("spawn")  # no fork after torch/mujoco threads exist
+    ctx = _pool_context()
+    if ctx.get_start_method() == "fork":
+        _worker_init(init_args)  # built once here; every forked worker (and any replacement) inherits it
     # One core per worker: BLAS/OpenMP pools sized to the machine in every worker would oversubscribe the cores.
     # Workers start lazily on submit, so the variables stay set while the pool lives.
     saved = {k: os.environ.get(k) for k in _THREAD_ENV}

@@ -27,17 +27,36 @@ import numpy as np
 
 REPORTS = Path(__file__).resolve().parent / "reports"
 AMASS_HOURS = 40.0  # AMASS: ~11,000 clips, ~40 h (AMASS paper / project brief)
+AMASS_CLIPS = 11265  # AMASS paper: 11,265 motions -> mean clip length 40 h / 11,265 = 12.8 s
+LENGTH_SIGMA = 0.8  # spread of the log-normal clip lengths (assumed; AMASS publishes only the totals)
 
 
-def make_dataset(root: Path, hours: float, seed: int = 0) -> tuple[int, float]:
-    """Write varied procedural clips until their total duration reaches ``hours``; returns (clips, seconds)."""
+def clip_lengths(count: int, rng: np.random.Generator, mean_s: float) -> np.ndarray:
+    """``count`` log-normal clip lengths [s] with mean ``mean_s``, clipped to the sample generator's [2, 60] s."""
+    mu = np.log(mean_s) - 0.5 * LENGTH_SIGMA**2
+    return np.clip(rng.lognormal(mu, LENGTH_SIGMA, count), 2.0, 60.0)
+
+
+def make_dataset(root: Path, hours: float, seed: int = 0, lengths: str = "amass") -> tuple[int, float]:
+    """Write varied procedural clips until their total duration reaches ``hours``; returns (clips, seconds).
+
+    ``lengths="amass"``: clip lengths drawn log-normally around AMASS's mean (12.8 s), as in the dataset the
+    projection is for; ``"short"``: the generator's own 3-6 s lengths (per-clip costs weigh ~2x more).
+    """
+    import dataclasses
+
     from gbc_mj.samples import DEFAULT_SPECS, sample_clips, varied_specs
 
+    rng = np.random.default_rng(seed)
     total = 0.0
     n = 0
     batch = 0
     while total < hours * 3600.0:
         specs = DEFAULT_SPECS if batch == 0 else varied_specs(24, seed=seed + batch)
+        if lengths == "amass":
+            durations = clip_lengths(len(specs), rng, AMASS_HOURS * 3600.0 / AMASS_CLIPS)
+            specs = tuple(dataclasses.replace(s, duration_s=float(round(d, 2)))
+                          for s, d in zip(specs, durations, strict=True))
         for name, arrays in sample_clips(seed=seed + batch, specs=specs).items():
             sub = root / f"BENCH{n % 7}" / f"subject{n % 13:02d}"
             sub.mkdir(parents=True, exist_ok=True)
@@ -83,43 +102,60 @@ def main() -> None:
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep", type=Path, default=None, help="keep the dataset and outputs here")
+    ap.add_argument("--no-short", action="store_true", help="skip the second dataset of short (3-6 s) clips")
     args = ap.parse_args()
     work = args.keep or Path(tempfile.mkdtemp(prefix="gbc_bench_"))
-    data = work / "data"
-    t = time.perf_counter()
-    clips, seconds = make_dataset(data, args.hours)
-    gen_s = time.perf_counter() - t
+    datasets = {}
+    for lengths in ("amass",) + (() if args.no_short else ("short",)):
+        data = work / f"data_{lengths}"
+        t = time.perf_counter()
+        clips, seconds = make_dataset(data, args.hours, lengths=lengths)
+        datasets[lengths] = {"root": data, "clips": clips, "motion_seconds": seconds,
+                             "mean_clip_s": seconds / clips, "generation_s": time.perf_counter() - t}
     # A quarter of the dataset first (fresh process), to show peak memory does not grow with the clip count.
-    quarter = run_convert(data, work / "out_quarter", args.workers, include=["BENCH0/*", "BENCH1/*"])
-    full = run_convert(data, work / "out_full", args.workers)
+    runs = {"quarter": run_convert(datasets["amass"]["root"], work / "out_quarter", args.workers,
+                                   include=["BENCH0/*", "BENCH1/*"]),
+            "full": run_convert(datasets["amass"]["root"], work / "out_full", args.workers)}
+    if "short" in datasets:
+        runs["short clips"] = run_convert(datasets["short"]["root"], work / "out_short", args.workers)
+    full = runs["full"]
     fps = full["frames_per_s"]
     result = {
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
-        "dataset": {"clips": clips, "motion_seconds": seconds, "generation_s": gen_s, "source_fps": 120},
-        "quarter": quarter, "full": full,
+        "datasets": {k: {kk: vv for kk, vv in v.items() if kk != "root"} | {"source_fps": 120}
+                     for k, v in datasets.items()},
+        "runs": runs,
         "amass_projection_h": AMASS_HOURS * 3600 * 50 / fps / 3600.0,
         "target_frames_per_s": 10000,
     }
     REPORTS.mkdir(parents=True, exist_ok=True)
     (REPORTS / "bench_pipeline.json").write_text(json.dumps(result, indent=2) + "\n")
     stage_total = sum(full["stage_cpu_s"].values())
-    lines = [
-        "# bench_pipeline: the main job end to end (recordings off)", "",
-        f"Machine: {os.cpu_count()} CPUs, {platform.platform()}. Dataset: {clips} procedural AMASS-layout clips, "
-        f"{seconds / 3600:.2f} h of motion at 120 fps, converted to 50 fps.", "",
-        "| run | workers | clips | output frames | wall [s] | output frames/s | peak RSS [MiB] |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, r in (("quarter", quarter), ("full", full)):
+    lines = ["# bench_pipeline: the main job end to end (recordings off)", "",
+             f"Machine: {os.cpu_count()} CPUs, {platform.platform()}. Sources at 120 fps (like AMASS), converted "
+             "to 50 fps.", ""]
+    for k, d in datasets.items():
+        what = ("clip lengths log-normal around the AMASS mean of 12.8 s (40 h / 11,265 clips), 2-60 s"
+                if k == "amass" else "the sample generator's own 3-6 s clips")
+        lines.append(f"- dataset `{k}`: {d['clips']} procedural AMASS-layout clips, {d['motion_seconds'] / 3600:.2f}"
+                     f" h of motion, mean clip {d['mean_clip_s']:.1f} s ({what})")
+    lines += ["", "| run | dataset | workers | clips | output frames | wall [s] | output frames/s | peak RSS [MiB] |",
+              "|---|---|---|---|---|---|---|---|"]
+    for name, r in runs.items():
         n = sum(r["totals"][k] for k in ("accepted", "rejected", "failed"))
-        lines.append(f"| {name} | {r['workers']} | {n} | {r['frames']} | {r['wall_s']:.1f} | "
+        ds = "short" if name == "short clips" else "amass"
+        lines.append(f"| {name} | {ds} | {r['workers']} | {n} | {r['frames']} | {r['wall_s']:.1f} | "
                      f"{r['frames_per_s']:,.0f} | {r['peak_rss_mib']:.0f} |")
-    lines += ["", f"Verdicts (full): {full['totals']}", "", "Per-stage CPU time (sum over clips, full run):", "",
-              "| stage | s | share |", "|---|---|---|"]
+    lines += ["", f"Verdicts (full): {full['totals']}", "",
+              "Per-stage CPU time (sum over clips, full run; the rest of the wall time x workers is worker start-up, "
+              "hashing, report writing and the pool):", "", "| stage | s | share |", "|---|---|---|"]
     for k, v in sorted(full["stage_cpu_s"].items(), key=lambda kv: -kv[1]):
         lines.append(f"| {k} | {v:.1f} | {v / stage_total:.0%} |")
-    lines += ["", f"Projected time for all of AMASS (~{AMASS_HOURS:.0f} h, 7.2 M frames at 50 fps) at this rate: "
-              f"**{result['amass_projection_h']:.2f} h** on this machine. Target: >= 10,000 output frames/s.", ""]
+    lines += ["", f"Stages sum to {stage_total:.1f} s of the {full['wall_s'] * full['workers']:.1f} worker-seconds "
+              f"({stage_total / (full['wall_s'] * full['workers']):.0%}).", "",
+              f"Projected time for all of AMASS (~{AMASS_HOURS:.0f} h, 7.2 M frames at 50 fps) at the full run's "
+              f"rate: **{result['amass_projection_h']:.2f} h** on this machine. Target: >= 10,000 output frames/s "
+              f"({'met' if fps >= 10000 else 'NOT met'}: {fps:,.0f}).", ""]
     (REPORTS / "bench_pipeline.md").write_text("\n".join(lines))
     print("\n".join(lines))
     if args.keep is None:  # the generated dataset and outputs are ~0.6 GB per hour of motion

@@ -72,7 +72,12 @@ def resample_rotvec(aa: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray
     aa = np.asarray(aa, dtype=np.float64)
     if same_rate(fps_in, fps_out):
         return aa.copy()
-    return quat_to_rotvec(resample_quat(rotvec_to_quat(aa), fps_in, fps_out))
+    # No sign-continuity pass (as resample_quat does): each SLERP aligns its own pair's hemisphere and the
+    # rotation vectors are canonical, so signs never matter here; only the source frames the grid uses convert.
+    i0, f = time_grid(aa.shape[0], fps_in, fps_out)
+    q = rotvec_to_quat(aa[: int(i0[-1]) + 2])
+    f = np.broadcast_to(f.reshape((-1,) + (1,) * (aa.ndim - 2)), (f.shape[0],) + aa.shape[1:-1])
+    return quat_to_rotvec(quat_slerp(q[i0], q[i0 + 1], f))
 
 
 def resample_motion(motion: HumanMotion, target_fps: float) -> HumanMotion:

@@ -160,3 +160,26 @@ def test_support_distance_mixed_frames_match_convex_hull(rng):
     big = np.concatenate(pts + [rng.uniform(-0.3, 0.3, (20, 2))])
     got_big = support_signed_distance(big, np.concatenate(fr + [np.full(20, 40)]), np.r_[qs, [[0.0, 0.0]]])
     assert np.isfinite(got_big).all() and got_big[40] < 0
+
+
+def test_inverse_dynamics_memo_is_shared_and_invalidated_by_changes(g1):
+    """The torque check and the recording share one inverse dynamics; changed inputs never hit the memo."""
+    q, dt = _tumbling(g1, frames=40)
+    m = clean_motion(g1, q.shape[0], dt).replace(root_pos_w=q[:, :3], root_quat_w=q[:, 3:7],
+                                                  joint_pos=q[:, g1.qpos_adr], joint_pos_raw=q[:, g1.qpos_adr])
+    res = replay(g1, m, ReplayConfig(grounding=False))
+
+    def run(qpos, support):
+        return inverse_dynamics(g1, qpos, dt, body_pos_w=res.body_pos_w, body_quat_w=res.body_quat_w,
+                                support=support, foot_pos_w=res.foot_pos_w, qfrc=res.qfrc_inverse)
+
+    first = run(res.qpos, res.foot_contact_sim)
+    assert run(res.qpos, res.foot_contact_sim) is first
+    flipped = ~res.foot_contact_sim  # another support array: another result
+    assert run(res.qpos, flipped) is not first
+    qpos = res.qpos.copy()
+    a = run(qpos, res.foot_contact_sim)
+    qpos[5, 2] += 0.01  # changed in place: recomputed, and not equal to the stale result
+    b = run(qpos, res.foot_contact_sim)
+    assert b is not a
+    assert not np.array_equal(a.qvel, b.qvel)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import threading
 import weakref
+import zlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -253,8 +254,40 @@ def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.
             ``mj_inverse`` here.
 
     Returns:
-        :class:`InverseDynamics`.
+        :class:`InverseDynamics`. A second call with the very same (unmodified, replay-owned) arrays returns
+        the first call's result.
     """
+    inputs = (robot, qpos, float(dt), body_pos_w, body_quat_w, support, foot_pos_w, qfrc)
+    digest = _digest(qpos, qfrc, support, body_pos_w)
+    with _FD_LOCK:
+        hit = _DYN_MEMO.get(id(qpos))
+    if hit is not None and hit[1] == digest and all(
+            (r() if isinstance(r, weakref.ref) else r) is x or (isinstance(x, float) and r == x)
+            for r, x in zip(hit[0], inputs, strict=True)):
+        return hit[2]
+    result = _inverse_dynamics(robot, qpos, dt, body_pos_w=body_pos_w, body_quat_w=body_quat_w,
+                               support=support, foot_pos_w=foot_pos_w, qfrc=qfrc)
+    refs = tuple(weakref.ref(x) if isinstance(x, np.ndarray) else x for x in inputs)
+    with _FD_LOCK:
+        _DYN_MEMO[id(qpos)] = (refs, digest, result)
+        while len(_DYN_MEMO) > _FD_CACHE_SIZE:
+            del _DYN_MEMO[next(iter(_DYN_MEMO))]
+    return result
+
+
+# The last results of inverse_dynamics, keyed by the identity of their (live, replay-owned) input arrays: the
+# torque check and the recording's torque plots of one clip share one computation.
+_DYN_MEMO: dict[int, tuple[tuple[Any, ...], tuple[int, ...], InverseDynamics]] = {}
+
+
+def _digest(*arrays: np.ndarray | None) -> tuple[int, ...]:
+    """Adler-32 of each array's bytes (~0.1 ms a clip): an array changed in place since the memo was made misses."""
+    return tuple(-1 if a is None else zlib.adler32(np.ascontiguousarray(a).view(np.uint8)) for a in arrays)
+
+
+def _inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
+                      body_quat_w: np.ndarray, support: np.ndarray | None, foot_pos_w: np.ndarray | None,
+                      qfrc: np.ndarray | None) -> InverseDynamics:
     model = robot.model
     qvel, qacc = derivatives(model, qpos, dt)
     if qfrc is None:

@@ -1,11 +1,12 @@
 """End-to-end benchmark of the main job (issue 8): load -> retarget -> post -> replay -> validate -> export.
 
-Generates an AMASS-layout dataset of procedural clips (>= 1 hour of motion by default, 120 fps sources like AMASS),
-runs ``gbc-mj convert`` on it in a fresh process per configuration (recordings off), and reports output frames/s,
-per-stage time, peak memory (largest process), memory against dataset size (a quarter vs the whole), and the
-projected time for all of AMASS (~40 h).
+Generates an AMASS-layout dataset of procedural clips (>= 1 hour of motion by default, 120 fps sources like AMASS,
+clip lengths log-normal around AMASS's mean of 12.8 s), runs ``gbc-mj convert`` on it in a fresh process per run
+(recordings off; the full run repeated, median quoted), and reports output frames/s, per-stage time, peak memory
+(largest process), memory against dataset size (a quarter vs the whole), the projected time for all of AMASS
+(~40 h), and the same conversion on a second dataset of short (3-6 s) clips, where per-clip costs weigh more.
 
-    python validation/bench_pipeline.py [--hours 1.0] [--workers 2] [--keep DIR]
+    python validation/bench_pipeline.py [--hours 1.0] [--workers 2] [--repeats 3] [--no-short] [--keep DIR]
 
 Writes validation/reports/bench_pipeline.{md,json}.
 """
@@ -103,6 +104,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep", type=Path, default=None, help="keep the dataset and outputs here")
     ap.add_argument("--no-short", action="store_true", help="skip the second dataset of short (3-6 s) clips")
+    ap.add_argument("--repeats", type=int, default=3, help="full runs on the AMASS-like dataset (median quoted)")
     args = ap.parse_args()
     work = args.keep or Path(tempfile.mkdtemp(prefix="gbc_bench_"))
     datasets = {}
@@ -116,15 +118,24 @@ def main() -> None:
     runs = {"quarter": run_convert(datasets["amass"]["root"], work / "out_quarter", args.workers,
                                    include=["BENCH0/*", "BENCH1/*"]),
             "full": run_convert(datasets["amass"]["root"], work / "out_full", args.workers)}
+    # The shared VM's neighbours move single runs by 10-20 %: repeat the full run (fresh output folder each time,
+    # so nothing is resumed) and quote the median run.
+    repeats = [runs["full"]]
+    for k in range(1, max(1, args.repeats)):
+        repeats.append(run_convert(datasets["amass"]["root"], work / f"out_full{k}", args.workers))
+    repeats.sort(key=lambda r: r["frames_per_s"])
+    runs["full"] = repeats[len(repeats) // 2]
     if "short" in datasets:
         runs["short clips"] = run_convert(datasets["short"]["root"], work / "out_short", args.workers)
     full = runs["full"]
     fps = full["frames_per_s"]
+    all_fps = [round(r["frames_per_s"]) for r in repeats]
     result = {
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
         "datasets": {k: {kk: vv for kk, vv in v.items() if kk != "root"} | {"source_fps": 120}
                      for k, v in datasets.items()},
         "runs": runs,
+        "full_runs_frames_per_s": all_fps,
         "amass_projection_h": AMASS_HOURS * 3600 * 50 / fps / 3600.0,
         "target_frames_per_s": 10000,
     }
@@ -142,11 +153,14 @@ def main() -> None:
     lines += ["", "| run | dataset | workers | clips | output frames | wall [s] | output frames/s | peak RSS [MiB] |",
               "|---|---|---|---|---|---|---|---|"]
     for name, r in runs.items():
+        if name == "full":
+            name = f"full (median of {len(all_fps)})"
         n = sum(r["totals"][k] for k in ("accepted", "rejected", "failed"))
         ds = "short" if name == "short clips" else "amass"
         lines.append(f"| {name} | {ds} | {r['workers']} | {n} | {r['frames']} | {r['wall_s']:.1f} | "
                      f"{r['frames_per_s']:,.0f} | {r['peak_rss_mib']:.0f} |")
-    lines += ["", f"Verdicts (full): {full['totals']}", "",
+    lines += ["", f"`full` is the median of {len(all_fps)} runs on the AMASS-like dataset: {all_fps} output frames/s.",
+              "", f"Verdicts (full): {full['totals']}", "",
               "Per-stage CPU time (sum over clips, full run; the rest of the wall time x workers is worker start-up, "
               "hashing, report writing and the pool):", "", "| stage | s | share |", "|---|---|---|"]
     for k, v in sorted(full["stage_cpu_s"].items(), key=lambda kv: -kv[1]):

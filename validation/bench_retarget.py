@@ -6,9 +6,9 @@ Usage:
 Held-out clips: procedural variants generated with a seed and specs the shipped checkpoints never saw
 (``varied_specs(6, seed=99)``, clip seed 7; training uses ``DEFAULT_SPECS`` + ``varied_specs(26, seed=1)``), and the
 CMU BVH clips in ``<shared>/motions/cmu_bvh`` when present. Speed: the network on ONE core
-(``torch.set_num_threads(1)``, batches of 8192 under ``inference_mode``, median of 5 runs, with and without
-``torch.jit.trace``), our batched IK and mink on the same frames. Accuracy: keypoint error (cm, root-relative,
-column 0 excluded) per clip and pooled. Writes ``validation/reports/bench_retarget.{md,json}``.
+(``torch.set_num_threads(1)``, ``predict``'s own batches (2048 frames) under ``inference_mode``, median of 5
+runs; ``torch.jit.trace`` in batches of 8192 for comparison), our batched IK and mink on the same frames.
+Accuracy: keypoint error (cm, root-relative, column 0 excluded) per clip and pooled. Writes ``validation/reports/bench_retarget.{md,json}``.
 """
 
 from __future__ import annotations

@@ -356,7 +356,11 @@ def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: 
     from concurrent.futures.process import BrokenProcessPool
 
     ctx = _pool_context()
+    parent_torch_threads = None
     if ctx.get_start_method() == "fork":
+        import torch
+
+        parent_torch_threads = torch.get_num_threads()
         _worker_init(init_args)  # built once here; every forked worker (and any replacement) inherits it
     # One core per worker: BLAS/OpenMP pools sized to the machine in every worker would oversubscribe the cores.
     # Workers start lazily on submit, so the variables stay set while the pool lives.
@@ -399,6 +403,19 @@ def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: 
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+        if parent_torch_threads is not None:
+            _release_parent_limits(parent_torch_threads)
+
+
+def _release_parent_limits(torch_threads: int) -> None:
+    """Give a calling program its thread pools back once the forked workers are gone."""
+    import torch
+
+    global _THREAD_LIMITS
+    if _THREAD_LIMITS is not None:
+        _THREAD_LIMITS.restore_original_limits()
+        _THREAD_LIMITS = None
+    torch.set_num_threads(torch_threads)
 
 
 def _run_isolated(new_pool: Any, job: ClipJob, init_args: tuple[Any, ...]) -> ClipOutcome:

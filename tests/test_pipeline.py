@@ -91,9 +91,21 @@ def test_outputs_follow_the_contract(reference_run: Path) -> None:
 
 
 def test_one_and_two_workers_give_identical_files(dataset: Path, reference_run: Path, tmp_path: Path) -> None:
+    import torch
+    from threadpoolctl import threadpool_info, threadpool_limits
+
     out = tmp_path / "two"
-    assert main(["convert", "--input", str(dataset), "--out", str(out), "--workers", "2", "--flipped",
-                 "--no-progress"]) == 0
+    saved = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        with threadpool_limits(limits=2):
+            assert main(["convert", "--input", str(dataset), "--out", str(out), "--workers", "2", "--flipped",
+                         "--no-progress"]) == 0
+            # the parent that forked the workers gives the caller its thread pools back
+            assert torch.get_num_threads() == 2
+            assert all(i["num_threads"] == 2 for i in threadpool_info())
+    finally:
+        torch.set_num_threads(saved)
     assert _digest_tree(out) == _digest_tree(reference_run)
 
 

@@ -157,17 +157,25 @@ def _pairs(v: Any, path: Path | str, key: str) -> tuple[tuple[str, str], ...]:
     return tuple((p[0], p[1]) for p in v)
 
 
-def _feet(v: Any, path: Path | str) -> tuple[FootSpec, ...]:
+def _table_array(v: Any, path: Path | str, key: str, valid: tuple[str, ...]) -> list[tuple[str, dict[str, Any]]]:
+    """The entries of an array of tables ``[[key]]`` as (their key for messages, the table), unknown keys refused."""
     if not isinstance(v, list):
-        raise _err(path, "feet", "must be an array of tables [[feet]]")
-    feet = []
-    for i, f in enumerate(v):
-        k = f"feet[{i}]"
-        if not isinstance(f, dict):
+        raise _err(path, key, f"must be an array of tables [[{key}]]")
+    out = []
+    for i, t in enumerate(v):
+        k = f"{key}[{i}]"
+        if not isinstance(t, dict):
             raise _err(path, k, "must be a table")
-        extra = set(f) - {"name", "body", "geoms", "site_pos"}
+        extra = set(t) - set(valid)
         if extra:
-            raise _err(path, f"{k}.{sorted(extra)[0]}", "unknown (valid: name, body, geoms, site_pos)")
+            raise _err(path, f"{k}.{sorted(extra)[0]}", f"unknown (valid: {', '.join(valid)})")
+        out.append((k, t))
+    return out
+
+
+def _feet(v: Any, path: Path | str) -> tuple[FootSpec, ...]:
+    feet = []
+    for k, f in _table_array(v, path, "feet", ("name", "body", "geoms", "site_pos")):
         geoms = f.get("geoms", [])
         if not isinstance(geoms, list) or not all(isinstance(g, str) and g for g in geoms):
             raise _err(path, f"{k}.geoms", f"must be a list of geom names, got {geoms!r}")
@@ -184,16 +192,8 @@ def _feet(v: Any, path: Path | str) -> tuple[FootSpec, ...]:
 
 
 def _mapping(v: Any, path: Path | str) -> tuple[MappingEntry, ...]:
-    if not isinstance(v, list):
-        raise _err(path, "mapping", "must be an array of tables [[mapping]]")
     out = []
-    for i, m in enumerate(v):
-        k = f"mapping[{i}]"
-        if not isinstance(m, dict):
-            raise _err(path, k, "must be a table")
-        extra = set(m) - {"human", "robot", "offset", "weight"}
-        if extra:
-            raise _err(path, f"{k}.{sorted(extra)[0]}", "unknown (valid: human, robot, offset, weight)")
+    for k, m in _table_array(v, path, "mapping", ("human", "robot", "offset", "weight")):
         human = _str(m, "human", path)
         try:
             body_joint_index(human)

@@ -17,20 +17,9 @@ from gbc_mj.sim import compile as compile_mod
 from gbc_mj.sim.compile import compile_robot, write_mjcf
 from gbc_mj.sim.robot_model import mirror_name
 
+from _contract import CONTRACT_INFO_KEYS
+
 THIGH, SHIN, SOLE_H, ANKLE_DROP = 0.30, 0.28, 0.04, 0.03  # [m] of the fixture biped
-CONTRACT_INFO_KEYS = {
-    "name",
-    "mjcf",
-    "nq",
-    "nv",
-    "dof_names",
-    "joint_limits",
-    "velocity_limits",
-    "effort_limits",
-    "feet",
-    "mass_kg",
-    "standing_root_height_m",
-}
 
 
 def _inertial(mass: float = 1.0) -> str:

@@ -24,6 +24,8 @@ from gbc_mj.robots import (
 )
 from gbc_mj.sim.robot_model import mirror_name
 
+from _contract import CONTRACT_INFO_KEYS
+
 LEG_URDF = """<robot name="leg">
   <link name="base_link"><inertial><mass value="2"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0"
     iyz="0"/></inertial><collision><geometry><box size="0.2 0.3 0.1"/></geometry></collision></link>
@@ -309,19 +311,7 @@ def test_cli_info_and_compile(models: Path, tmp_path: Path, run_cli) -> None:  #
     code, out, _ = run_cli("robot", "info", "legbot", "--json")
     assert code == 0
     info = json.loads(out)
-    assert {
-        "name",
-        "mjcf",
-        "nq",
-        "nv",
-        "dof_names",
-        "joint_limits",
-        "velocity_limits",
-        "effort_limits",
-        "feet",
-        "mass_kg",
-        "standing_root_height_m",
-    } <= set(info)
+    assert CONTRACT_INFO_KEYS <= set(info)
     assert info["nq"] == 11 and info["feet"] == ["left_foot", "right_foot"]
     assert (
         info["velocity_limits"]["left_knee_joint"] == 10.0

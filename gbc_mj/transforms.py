@@ -7,6 +7,7 @@ scipy's ``Rotation`` with ``scalar_first=True``; everything else is plain vector
 from __future__ import annotations
 
 import numpy as np
+from gbc_mj import rowops
 from scipy.spatial.transform import Rotation
 
 # R_c: SMPL body axes -> robot base axes (x->y, y->z, z->x); the same rotation in wxyz and xyzw readings.
@@ -22,7 +23,7 @@ def _flat(x: np.ndarray, tail: int) -> tuple[np.ndarray, tuple[int, ...]]:
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4)."""
     q = np.asarray(q, dtype=np.float64)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return q / rowops.norm(q, keepdims=True)
 
 
 def quat_conj(q: np.ndarray) -> np.ndarray:
@@ -90,7 +91,7 @@ def mat_to_quat(m: np.ndarray) -> np.ndarray:
 def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) [rad] -> (..., 4) wxyz, exact near 0."""
     r = np.asarray(r, dtype=np.float64)
-    theta = np.linalg.norm(r, axis=-1, keepdims=True)
+    theta = rowops.norm(r, keepdims=True)
     half = 0.5 * theta
     # sin(θ/2)/θ with its Taylor series near 0.
     small = theta < 1e-8
@@ -106,7 +107,7 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     q = np.where(q[..., :1] < 0, -q, q)
     v = q[..., 1:]
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    s = rowops.norm(v, keepdims=True)
     w = q[..., :1]
     theta = 2.0 * np.arctan2(s, w)
     small = s < 1e-8

@@ -15,6 +15,7 @@ from typing import Any, Literal
 import numpy as np
 
 from gbc_mj.errors import InvalidMotion
+from gbc_mj import rowops
 
 _QUAT_TOL = 1e-3
 
@@ -40,7 +41,7 @@ def _check_dt(dt: float, owner: str) -> float:
 
 
 def _check_unit_quat(name: str, q: np.ndarray, owner: str) -> None:
-    err = np.abs(np.linalg.norm(q, axis=-1) - 1.0)
+    err = np.abs(rowops.norm(q) - 1.0)
     if err.size and err.max() > _QUAT_TOL:
         raise InvalidMotion(f"{owner}: {name} is not unit length (max |‖q‖-1| = {err.max():.3g})")
 

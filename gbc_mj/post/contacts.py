@@ -16,6 +16,7 @@ import numpy as np
 
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.post.derivatives import finite_difference
+from gbc_mj import rowops
 
 
 @dataclass(frozen=True)
@@ -101,7 +102,7 @@ def kinematic_contacts(foot_pos_w: np.ndarray, foot_height_m: np.ndarray, dt: fl
                             f"{p.shape} and {h.shape}")
     if not (np.isfinite(p).all() and np.isfinite(h).all()):
         raise InvalidMotion("kinematic_contacts: non-finite foot positions or heights")
-    speed = np.linalg.norm(finite_difference(p, dt), axis=-1)
+    speed = rowops.norm(finite_difference(p, dt))
     hh = h - cfg.sole_offset_m
     on = (speed < cfg.speed_on_mps) & (hh < cfg.height_on_m)
     off = (speed > cfg.speed_off_mps) | (hh > cfg.height_off_m)

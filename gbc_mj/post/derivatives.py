@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gbc_mj.transforms import GRAVITY_DIR_W, quat_conj, quat_mul, quat_rotate_inverse
+from gbc_mj import rowops
 
 if TYPE_CHECKING:
     from gbc_mj.types import RobotMotion
@@ -47,7 +48,7 @@ def quat_log(q: np.ndarray) -> np.ndarray:
     q = np.where(q[..., :1] < 0, -q, q)
     w = q[..., 0]
     v = q[..., 1:]
-    n = np.linalg.norm(v, axis=-1)
+    n = rowops.norm(v)
     small = n < 1e-12
     k = np.where(small, 2.0 / np.where(w > 0, w, 1.0), 2.0 * np.arctan2(n, w) / np.where(small, 1.0, n))
     return v * k[..., None]

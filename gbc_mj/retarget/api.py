@@ -27,6 +27,7 @@ from gbc_mj.retarget.network import PoseTransformer, predict
 from gbc_mj.retarget.torch_fk import TorchFK
 from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_continuity, quat_mul, quat_rotate, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
+from gbc_mj import rowops
 
 _LOG = logging.getLogger(__name__)
 METHODS = ("network", "ik")
@@ -136,7 +137,7 @@ def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192)
 
 def keypoint_errors(robot: Any, joint_pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """(T, K) distances [m] between robot keypoints and targets, both root-relative."""
-    return np.linalg.norm(robot_keypoints_rel(robot, joint_pos) - targets, axis=-1)
+    return rowops.norm(robot_keypoints_rel(robot, joint_pos) - targets)
 
 
 def keypoint_error_stats(err: np.ndarray, *, skip_root: bool = True) -> dict[str, float]:
@@ -160,7 +161,7 @@ def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarra
     """Robot root position (T, 3) [m] and orientation (T, 4) wxyz from the human pelvis."""
     q_h = rotvec_to_quat(motion.root_orient_aa)
     q_r = quat_continuity(quat_mul(q_h, quat_conj(QUAT_SMPL_TO_ROBOT)[None]))
-    q_r = q_r / np.linalg.norm(q_r, axis=-1, keepdims=True)
+    q_r = q_r / rowops.norm(q_r, keepdims=True)
     pelvis_w = fit.skeleton.rest_joints_smpl[0][None] + np.asarray(motion.trans_w)
     off0 = np.asarray(robot.mapping_offsets[0], dtype=np.float64)
     pos = fit.trans_scale * pelvis_w - quat_rotate(q_r, np.broadcast_to(off0, pelvis_w.shape))

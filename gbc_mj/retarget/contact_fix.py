@@ -63,6 +63,7 @@ from gbc_mj.post.filters import lowpass
 from gbc_mj.post.ground import robust_ground_offset
 from gbc_mj.transforms import quat_to_mat, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
+from gbc_mj import rowops
 
 _LOG = logging.getLogger(__name__)
 _HUMAN_FEET = (("L_Ankle", "L_Toe"), ("R_Ankle", "R_Toe"))  # robot foot order: left, right (robot.foot_names)
@@ -351,7 +352,7 @@ def human_stance(human: HumanMotion, dt: float, scale: float, cfg: ContactFixCon
         rest_h.append((ra[1] - sk.floor_y, rt[1] - sk.floor_y))
         d = pos[:, it] - pos[:, ia]
         d_rest = rt - ra
-        el = np.arctan2(d[:, 2], np.linalg.norm(d[:, :2], axis=1))
+        el = np.arctan2(d[:, 2], rowops.norm(d[:, :2]))
         el0 = math.atan2(d_rest[1], math.hypot(d_rest[0], d_rest[2]))
         pitch.append(el - el0)
     heights = np.array([[p[0][:, 2] - h[0], p[1][:, 2] - h[1]] for p, h in zip(pts, rest_h, strict=True)])
@@ -385,13 +386,13 @@ def _log_rot(r: np.ndarray) -> np.ndarray:
     v = 0.5 * np.stack((r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]), axis=-1)
     c = np.clip(0.5 * (np.trace(r, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
     ang = np.arccos(c)
-    s = np.linalg.norm(v, axis=-1)
+    s = rowops.norm(v)
     k = np.where(s > 1e-9, ang / np.maximum(s, 1e-12), 1.0)
     return v * k[:, None]
 
 
 def _exp_rot(w: np.ndarray) -> np.ndarray:
-    ang = np.linalg.norm(w, axis=-1)
+    ang = rowops.norm(w)
     axis = w / np.maximum(ang, 1e-12)[:, None]
     x, y, z = axis.T
     zero = np.zeros_like(x)
@@ -450,11 +451,11 @@ def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.nd
     dw = _log_rot(seg_r @ np.swapaxes(r0, 1, 2)) * w[:, None]
     rt = _exp_rot(dw) @ r0
     weight[:] = w
-    low = _sole_world(pt, rt, ch.sole_pts)[..., 2].min(axis=1)
+    low = rowops.amin(_sole_world(pt, rt, ch.sole_pts)[..., 2])
     pt[:, 2] += np.maximum(0.0, -low)  # swing (and blend) frames: never below the floor
     cfg = cfg or ContactFixConfig()
     if cfg.swing_clearance_m > 0:  # a swing foot moving horizontally stays clear of the contact band
-        speed = np.linalg.norm(finite_difference(pt[:, :2], dt), axis=1)
+        speed = rowops.norm(finite_difference(pt[:, :2], dt))
         sup = np.ones(t, dtype=bool) if supported is None else np.asarray(supported, dtype=bool)
         need = np.where(~stance & sup & (speed > cfg.swing_speed_mps),
                         np.maximum(0.0, cfg.swing_clearance_m - np.maximum(low, 0.0)), 0.0)
@@ -488,7 +489,7 @@ def _robot_stance(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.
     """Stance (T, F) from the robot motion itself: foot-site speed + sole height above the clip's floor."""
     sites = np.array([f.site_pos for f in robot.spec.feet], dtype=np.float64)
     site_w = np.stack([p + r @ s for (p, r), s in zip(feet, sites, strict=True)], axis=1)
-    sole = np.stack([_sole_world(p, r, ch.sole_pts)[..., 2].min(axis=1) for (p, r), ch in
+    sole = np.stack([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
                      zip(feet, chains, strict=True)], axis=1)
     floor = robust_ground_offset(sole, None, 5.0)
     return kinematic_contacts(site_w, sole - floor, motion.dt, cfg.contacts)
@@ -560,7 +561,7 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
     supported = stance.any(axis=1)
     ground = 0.0
     if cfg.ground_align:
-        sole = np.stack([_sole_world(p, r, ch.sole_pts)[..., 2].min(axis=1) for (p, r), ch in
+        sole = np.stack([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
                          zip(feet, chains, strict=True)], axis=1)
         ground = robust_ground_offset(sole, stance, cfg.ground_percentile)
         root_p[:, 2] -= ground
@@ -574,7 +575,7 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
     for ch, hip, (p0, _), (pt, _) in zip(chains, hips, feet, targets, strict=True):
         d = pt - hip
         lim_len = np.maximum(ch.reach_m * cfg.reach_margin,
-                             np.minimum(np.linalg.norm(p0 - hip, axis=1), ch.reach_m * 0.999))
+                             np.minimum(rowops.norm(p0 - hip), ch.reach_m * 0.999))
         rad = lim_len ** 2 - (d[:, :2] ** 2).sum(axis=1)
         s = np.where(rad > 0, -d[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
         need = np.maximum(need, np.clip(s, 0.0, cfg.max_root_lowering_m))
@@ -589,14 +590,14 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
     root_p[:, 2] = root_in[:, 2] + delta[:, -1]
     # safety: no sole point below the floor (a clamped or unreachable foot lifts the root, smoothly)
     final = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
-    low = np.min([_sole_world(p, r, ch.sole_pts)[..., 2].min(axis=1) for (p, r), ch in
+    low = np.min([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
                   zip(final, chains, strict=True)], axis=0)
     lift = np.where(low < -cfg.floor_tol_m, -low, 0.0)
     lift = np.maximum(_smooth_max(lift, int(round(cfg.lift_smooth_s / dt))), lift)
     root_p[:, 2] += lift
-    resid = [np.linalg.norm(p - pt, axis=1) for (p, _), (pt, _) in zip(final, targets, strict=True)]
+    resid = [rowops.norm(p - pt) for (p, _), (pt, _) in zip(final, targets, strict=True)]
     dq = np.abs(q - motion.joint_pos)
-    droot = np.linalg.norm(root_p - motion.root_pos_w, axis=1)
+    droot = rowops.norm(root_p - motion.root_pos_w)
     seconds = time.perf_counter() - t0
     meta = dict(motion.meta)
     meta["contact_fix"] = {

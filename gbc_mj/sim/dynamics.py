@@ -26,6 +26,7 @@ import numpy as np
 
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.transforms import quat_rotate, quat_rotate_inverse
+from gbc_mj import rowops
 
 _J = mujoco.mjtJoint
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: the centre of pressure is undefined (near flight)
@@ -166,7 +167,7 @@ def _foot_weights(cop_xy: np.ndarray, feet_xy: np.ndarray, support: np.ndarray) 
     centre = np.where(np.isfinite(cop_xy), cop_xy, 0.0)
     no_cop = ~np.isfinite(cop_xy).all(axis=1)
     n = support.sum(axis=1)
-    inv = 1.0 / (np.linalg.norm(feet_xy - centre[:, None], axis=-1) + 1e-3)
+    inv = 1.0 / (rowops.norm(feet_xy - centre[:, None]) + 1e-3)
     w = np.where(support, inv, 0.0)
     w[no_cop] = support[no_cop]
     if f == 2:  # two feet: position of the CoP along the segment between them (the classic ZMP split)

@@ -28,6 +28,7 @@ from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.sim import contacts as _c
 from gbc_mj.types import ReplayResult, RobotMotion
+from gbc_mj import rowops
 
 log = logging.getLogger(__name__)
 
@@ -333,7 +334,7 @@ def _foot_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame
                                body_mat_w=out.body_mat)
     cols, k = [], 0
     for gs in robot.foot_geom_ids:
-        cols.append(d[:, k:k + len(gs)].min(axis=1))
+        cols.append(rowops.amin(d[:, k:k + len(gs)]))
         k += len(gs)
     return np.stack(cols, axis=1)
 
@@ -350,7 +351,7 @@ def grounding_offset(foot_dist: np.ndarray, foot_pos_w: np.ndarray, dt: float, c
     """
     from gbc_mj.post.ground import robust_ground_offset
 
-    speed = np.linalg.norm(finite_difference(foot_pos_w[..., :2], dt), axis=-1)
+    speed = rowops.norm(finite_difference(foot_pos_w[..., :2], dt))
     stance = (speed < cfg.stance_speed_mps) & (foot_dist <= np.percentile(foot_dist, 5.0) + cfg.stance_band_m)
     return -float(robust_ground_offset(foot_dist, stance))
 
@@ -489,7 +490,7 @@ def _min_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame,
     """
     t = out.body_pos.shape[0]
     from_contacts = _c.per_frame_min(t, split.floor_frame, split.floor_dist)
-    res = np.minimum(from_contacts, foot_dist.min(axis=1))
+    res = np.minimum(from_contacts, rowops.amin(foot_dist))
     missing = np.flatnonzero(~np.isfinite(from_contacts))
     if missing.size:
         feet = {g for gs in robot.foot_geom_ids for g in gs}
@@ -498,7 +499,7 @@ def _min_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame,
         if others.size:
             lb = _c.geom_floor_lower_bound(model, others, out.body_pos[missing], out.body_quat[missing], floor,
                                            body_mat_w=out.body_mat[missing])
-            res[missing] = np.minimum(res[missing], np.maximum(lb.min(axis=1), cfg.geom_margin_m))
+            res[missing] = np.minimum(res[missing], np.maximum(rowops.amin(lb), cfg.geom_margin_m))
     return res
 
 

@@ -16,6 +16,7 @@ from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
 from gbc_mj.sim.dynamics import InverseDynamics
 from gbc_mj.types import CheckResult, ReplayResult, RobotMotion
+from gbc_mj import rowops
 
 GRAVITY = 9.81
 
@@ -130,7 +131,7 @@ def flight(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
 
 def foot_skating(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
     """Horizontal foot-site speed while the foot is in simulator contact: flagged fraction, mean, p95."""
-    speed = np.linalg.norm(finite_difference(replay.foot_pos_w[..., :2], replay.dt), axis=-1)  # (T, F)
+    speed = rowops.norm(finite_difference(replay.foot_pos_w[..., :2], replay.dt))  # (T, F)
     contact = replay.foot_contact_sim
     if not contact.any():
         return CheckResult("foot_skating", 0.0, cfg.skate_max_fraction, True, None, "fraction",
@@ -138,7 +139,7 @@ def foot_skating(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
     v = speed[contact]
     flagged = contact & (speed > cfg.skate_speed_mps)
     frac = float(flagged.sum() / contact.sum())
-    worst = int(np.argmax(np.where(contact, speed, -1.0).max(axis=1)))
+    worst = int(np.argmax(rowops.amax(np.where(contact, speed, -1.0))))
     return CheckResult("foot_skating", frac, cfg.skate_max_fraction, frac <= cfg.skate_max_fraction, worst,
                        "fraction", {"mean_speed_mps": float(v.mean()), "p95_speed_mps": float(np.percentile(v, 95)),
                                     "max_speed_mps": float(v.max()), "flag_speed_mps": cfg.skate_speed_mps,
@@ -154,7 +155,7 @@ def joint_limits(joint_pos_raw: np.ndarray, limits: np.ndarray, cfg: CheckConfig
     """
     lo, hi = limits[:, 0], limits[:, 1]
     viol = np.maximum(np.maximum(lo - joint_pos_raw, joint_pos_raw - hi), 0.0)  # (T, N)
-    per_frame = viol.max(axis=1)
+    per_frame = rowops.amax(viol)
     frac = float(np.mean(per_frame > cfg.limit_violation_rad))
     worst = int(np.argmax(per_frame))
     det: dict[str, float] = {"max_violation_rad": float(per_frame[worst]),
@@ -171,7 +172,7 @@ def joint_velocity(joint_pos: np.ndarray, dt: float, velocity_limits: np.ndarray
     qd = np.abs(finite_difference(joint_pos, dt))
     lim = np.where(np.isfinite(velocity_limits) & (velocity_limits > 0), velocity_limits, cfg.vel_unknown_limit_rad_s)
     ratio = qd / lim
-    per_frame = ratio.max(axis=1)
+    per_frame = rowops.amax(ratio)
     worst = int(np.argmax(per_frame))
     run = max((_longest_run(ratio[:, j] > cfg.vel_fail_ratio)[0] for j in range(ratio.shape[1])), default=0)
     return CheckResult("joint_velocity", float(per_frame[worst]), cfg.vel_fail_ratio, run < cfg.vel_fail_frames,
@@ -183,8 +184,8 @@ def joint_velocity(joint_pos: np.ndarray, dt: float, velocity_limits: np.ndarray
 
 def root_velocity(root_pos_w: np.ndarray, root_quat_w: np.ndarray, dt: float, cfg: CheckConfig) -> CheckResult:
     """Max root linear speed (value, 10 m/s) and angular speed (details, 20 rad/s); both must pass."""
-    lin = np.linalg.norm(finite_difference(root_pos_w, dt), axis=1)
-    ang = np.linalg.norm(angular_velocity_world(root_quat_w, dt), axis=1)
+    lin = rowops.norm(finite_difference(root_pos_w, dt))
+    ang = rowops.norm(angular_velocity_world(root_quat_w, dt))
     worst = int(np.argmax(np.maximum(lin / cfg.root_lin_max_mps, ang / cfg.root_ang_max_rad_s)))
     passed = bool(lin.max() <= cfg.root_lin_max_mps and ang.max() <= cfg.root_ang_max_rad_s)
     return CheckResult("root_velocity", float(lin.max()), cfg.root_lin_max_mps, passed, worst, "m/s",
@@ -193,7 +194,7 @@ def root_velocity(root_pos_w: np.ndarray, root_quat_w: np.ndarray, dt: float, cf
 
 def body_speed(body_pos_w: np.ndarray, dt: float, cfg: CheckConfig) -> CheckResult:
     """Max finite-difference speed of any robot body (ProtoMotions 15 m/s); extra check."""
-    speed = np.linalg.norm(finite_difference(body_pos_w[:, 1:], dt), axis=-1).max(axis=1)
+    speed = rowops.amax(rowops.norm(finite_difference(body_pos_w[:, 1:], dt)))
     worst = int(np.argmax(speed))
     return CheckResult("body_speed", float(speed[worst]), cfg.body_speed_max_mps,
                        bool(speed[worst] <= cfg.body_speed_max_mps), worst, "m/s")
@@ -209,7 +210,7 @@ def jerk(root_pos_w: np.ndarray, dt: float, cfg: CheckConfig) -> CheckResult:
     vel = finite_difference(root_pos_w, dt)
     j = finite_difference(finite_difference(vel, dt), dt)
     j2 = np.einsum("ti,ti->t", j, j)
-    step = np.linalg.norm(vel, axis=1) * dt
+    step = rowops.norm(vel) * dt
     t = root_pos_w.shape[0]
     w = max(3, int(round(cfg.jerk_window_s / dt)))
     cs_j, cs_p = np.r_[0.0, np.cumsum(j2 * dt)], np.r_[0.0, np.cumsum(step)]
@@ -235,7 +236,7 @@ def _phuma_mean_jerk(root_pos_w: np.ndarray, dt: float) -> float:
 
         x = sosfiltfilt(butter(4, 3.0, fs=fs, output="sos"), x, axis=0)
     j = finite_difference(finite_difference(finite_difference(x, dt), dt), dt)
-    return float(np.linalg.norm(j, axis=1).mean())
+    return float(rowops.norm(j).mean())
 
 
 def support_of(replay: ReplayResult, tol_m: float) -> SupportPolygons:
@@ -260,18 +261,18 @@ def torque(dyn: InverseDynamics, effort_limits: np.ndarray, mass_kg: float, repl
     """
     lim = np.where(np.isfinite(effort_limits) & (effort_limits > 0), effort_limits, np.inf)
     ratio = np.abs(dyn.joint_torque) / lim
-    per_frame = ratio.max(axis=1)
+    per_frame = rowops.amax(ratio)
     worst = int(np.argmax(per_frame))
     weight = mass_kg * GRAVITY
     slack = cfg.wrench_tol_frac * weight
     f = dyn.root_force_w
-    fz, fxy = f[:, 2], np.linalg.norm(f[:, :2], axis=1)
+    fz, fxy = f[:, 2], rowops.norm(f[:, :2])
     contact = replay.min_floor_dist <= cfg.contact_tol_m
     unilateral = contact & (fz < -slack)
     friction = contact & (fxy > cfg.friction_mu * np.maximum(fz, 0.0) + slack)
     cop_d = _support_distance(replay, np.nan_to_num(dyn.cop_w[:, :2], nan=0.0), cfg.contact_tol_m, support)
     cop_out = contact & np.isfinite(dyn.cop_w[:, 0]) & (cop_d > cfg.cop_margin_m)
-    airborne = ~contact & (np.linalg.norm(f, axis=1) > cfg.airborne_force_frac * weight)
+    airborne = ~contact & (rowops.norm(f) > cfg.airborne_force_frac * weight)
     bad = unilateral | friction | cop_out | airborne
     wfrac = float(bad.mean())
     over = float(np.mean(per_frame > cfg.torque_warn_ratio))

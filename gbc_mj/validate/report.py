@@ -19,6 +19,7 @@ from gbc_mj.sim.dynamics import inverse_dynamics
 from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.validate.checks import CheckConfig, all_checks, keypoint_error
+from gbc_mj import rowops
 
 log = logging.getLogger(__name__)
 
@@ -51,8 +52,8 @@ def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: Any
     v_m = finite_difference(motion.root_pos_w, motion.dt)
     w_r = angular_velocity_world(replay_res.body_quat_w[:, root], replay_res.dt)
     w_m = angular_velocity_world(motion.root_quat_w, motion.dt)
-    err_v = np.linalg.norm(v_r - v_m, axis=1)
-    err_w = np.linalg.norm(w_r - w_m, axis=1)
+    err_v = rowops.norm(v_r - v_m)
+    err_w = rowops.norm(w_r - w_m)
     err = np.maximum(err_v, err_w)
     worst = int(np.argmax(err))
     return CheckResult("replay_consistency", float(err[worst]), CONSISTENCY_TOL, bool(err[worst] <= CONSISTENCY_TOL),

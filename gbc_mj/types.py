@@ -14,8 +14,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from gbc_mj.errors import InvalidMotion
 from gbc_mj import rowops
+from gbc_mj.errors import InvalidMotion
 
 _QUAT_TOL = 1e-3
 
@@ -222,6 +222,9 @@ class ReplayResult:
             frames: (C,), (C, 3), (C,), (C,) with the foot index or -1 for a non-foot geom.
         root_z_offset_m: height shift applied by simulator grounding [m].
         dt: frame period [s].
+        self_collision_pair: (T, 2) body ids of the deepest robot-robot pair, -1 if none; or None.
+        qfrc_inverse: (T, V) inverse-dynamics generalized forces (no contacts), or None.
+        joint_anchor_w, joint_axis_w: (T, J, 3) MuJoCo's ``xanchor`` / ``xaxis`` of every joint (world), or None.
     """
 
     qpos: np.ndarray
@@ -239,8 +242,10 @@ class ReplayResult:
     contact_foot: np.ndarray
     root_z_offset_m: float
     dt: float
-    self_collision_pair: np.ndarray | None = None  # (T, 2) body ids of the deepest pair, -1 if none
-    qfrc_inverse: np.ndarray | None = None  # (T, V) inverse-dynamics generalized forces (no contacts), or None
+    self_collision_pair: np.ndarray | None = None
+    qfrc_inverse: np.ndarray | None = None
+    joint_anchor_w: np.ndarray | None = None
+    joint_axis_w: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         own = "ReplayResult"
@@ -274,6 +279,12 @@ class ReplayResult:
                                                    owner=own, dtype=np.int64))
         if self.qfrc_inverse is not None:
             set_(self, "qfrc_inverse", _arr("qfrc_inverse", self.qfrc_inverse, (t, None), owner=own))
+        if (self.joint_anchor_w is None) != (self.joint_axis_w is None):
+            raise InvalidMotion(f"{own}: joint_anchor_w and joint_axis_w come together (one is None)")
+        if self.joint_anchor_w is not None:
+            ja = _arr("joint_anchor_w", self.joint_anchor_w, (t, None, 3), owner=own)
+            set_(self, "joint_anchor_w", ja)
+            set_(self, "joint_axis_w", _arr("joint_axis_w", self.joint_axis_w, (t, ja.shape[1], 3), owner=own))
 
     @property
     def num_frames(self) -> int:

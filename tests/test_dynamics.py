@@ -183,3 +183,31 @@ def test_inverse_dynamics_memo_is_shared_and_invalidated_by_changes(g1):
     b = run(qpos, res.foot_contact_sim)
     assert b is not a
     assert not np.array_equal(a.qvel, b.qvel)
+
+
+def test_foot_wrench_jacobian_matches_mj_jac_on_both_paths(g1):
+    """Jᵀ·[F; M] of a wrench on a foot: MuJoCo's joint anchors (the replay's) and anchors rebuilt from body
+    poses both equal mj_jac's transpose applied to the wrench, frame by frame (free joint: F world, M body)."""
+    from gbc_mj.sim.dynamics import _wrench_qfrc
+
+    q, dt = _tumbling(g1, frames=12)
+    m = clean_motion(g1, q.shape[0], dt).replace(root_pos_w=q[:, :3], root_quat_w=q[:, 3:7],
+                                                  joint_pos=q[:, g1.qpos_adr], joint_pos_raw=q[:, g1.qpos_adr])
+    res = replay(g1, m, ReplayConfig(grounding=False))
+    rng = np.random.default_rng(3)
+    t = q.shape[0]
+    point, force, moment = res.foot_pos_w[:, 0], rng.normal(size=(t, 3)) * 50, rng.normal(size=(t, 3)) * 5
+    body = int(g1.model.site_bodyid[g1.foot_site_ids[0]])
+    fast = _wrench_qfrc(g1.model, body, point, force, moment, res.body_pos_w, res.body_quat_w,
+                        res.joint_anchor_w, res.joint_axis_w)
+    slow = _wrench_qfrc(g1.model, body, point, force, moment, res.body_pos_w, res.body_quat_w)
+    np.testing.assert_allclose(fast, slow, atol=1e-9)
+    d = mujoco.MjData(g1.model)
+    jp, jr = np.zeros((3, g1.model.nv)), np.zeros((3, g1.model.nv))
+    for k in range(t):
+        d.qpos[:] = res.qpos[k]
+        mujoco.mj_kinematics(g1.model, d)
+        mujoco.mj_comPos(g1.model, d)
+        mujoco.mj_jac(g1.model, d, jp, jr, point[k], body)
+        want = jp.T @ force[k] + jr.T @ moment[k]
+        np.testing.assert_allclose(fast[k], want, atol=1e-8)

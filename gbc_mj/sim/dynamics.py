@@ -196,42 +196,52 @@ def _unit_quat_to_mat(q: np.ndarray) -> np.ndarray:
     return m.reshape(q.shape[:-1] + (3, 3))
 
 
+def _chain_joints(model: mujoco.MjModel, body: int) -> tuple[np.ndarray, np.ndarray]:
+    """(joint ids, their bodies) of every joint between ``body`` and the world."""
+    jid, jbody, b = [], [], body
+    while b > 0:
+        for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
+            jid.append(j)
+            jbody.append(b)
+        b = int(model.body_parentid[b])
+    return np.array(jid, dtype=np.int64), np.array(jbody, dtype=np.int64)
+
+
 def _wrench_qfrc(model: mujoco.MjModel, body: int, point_w: np.ndarray, force_w: np.ndarray, torque_w: np.ndarray,
-                 body_pos: np.ndarray, body_quat: np.ndarray) -> np.ndarray:
+                 body_pos: np.ndarray, body_quat: np.ndarray, joint_anchor_w: np.ndarray | None = None,
+                 joint_axis_w: np.ndarray | None = None) -> np.ndarray:
     """(T, V) generalized force Jᵀ·[F; M] of a wrench (F at ``point_w``, moment M) on ``body``, in bulk.
 
     All joints between ``body`` and the world are evaluated at once: hinge rows axis·(M + (p − anchor) × F),
     slide rows axis·F, free rows F (world) and Rᵀ·(M + (p − origin) × F) (body frame), ball rows likewise.
+    Joint anchors and axes are MuJoCo's own (``joint_anchor_w``/``joint_axis_w``, from the replay) when given,
+    else they are rebuilt from the body poses.
     """
     t = point_w.shape[0]
     out = np.zeros((t, model.nv))
-    chain, b = [], body
-    while b > 0:
-        chain.append(b)
-        b = int(model.body_parentid[b])
-    rot = _unit_quat_to_mat(body_quat[:, chain])                             # (T, C, 3, 3)
-    jb, jid = [], []
-    for c, b in enumerate(chain):
-        for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
-            jb.append(c)
-            jid.append(j)
-    if not jid:
+    jid_a, jbody = _chain_joints(model, body)
+    if not jid_a.size:
         return out
-    jb_a, jid_a = np.array(jb), np.array(jid)
-    r = rot[:, jb_a]                                                        # (T, J, 3, 3)
-    anchor = body_pos[:, np.array(chain)[jb_a]] + np.einsum("tjab,jb->tja", r, model.jnt_pos[jid_a])
+    if joint_anchor_w is not None and joint_axis_w is not None:
+        anchor, axis = joint_anchor_w[:, jid_a], joint_axis_w[:, jid_a]
+    else:
+        r = _unit_quat_to_mat(body_quat[:, jbody])                            # (T, J, 3, 3)
+        anchor = body_pos[:, jbody] + np.einsum("tjab,jb->tja", r, model.jnt_pos[jid_a])
+        axis = np.einsum("tjab,jb->tja", r, model.jnt_axis[jid_a])
     moment = torque_w[:, None] + _cross(point_w[:, None] - anchor, force_w[:, None])    # (T, J, 3)
     typ = model.jnt_type[jid_a]
     da = model.jnt_dofadr[jid_a]
-    axis = np.einsum("tjab,jb->tja", r, model.jnt_axis[jid_a])
     hinge, slide = typ == _J.mjJNT_HINGE, typ == _J.mjJNT_SLIDE
     if hinge.any():
-        out[:, da[hinge]] = np.einsum("tja,tja->tj", axis[:, hinge], moment[:, hinge])
+        a, mo = axis[:, hinge], moment[:, hinge]
+        out[:, da[hinge]] = a[..., 0] * mo[..., 0] + a[..., 1] * mo[..., 1] + a[..., 2] * mo[..., 2]
     if slide.any():
-        out[:, da[slide]] = np.einsum("tja,ta->tj", axis[:, slide], force_w)
+        a = axis[:, slide]
+        out[:, da[slide]] = (a[..., 0] * force_w[:, None, 0] + a[..., 1] * force_w[:, None, 1]
+                             + a[..., 2] * force_w[:, None, 2])
     for k in np.flatnonzero(~hinge & ~slide):
         d = int(da[k])
-        local = np.einsum("tba,tb->ta", r[:, k], moment[:, k])
+        local = quat_rotate_inverse(body_quat[:, jbody[k]], moment[:, k])
         if typ[k] == _J.mjJNT_FREE:
             out[:, d:d + 3] = force_w
             out[:, d + 3:d + 6] = local
@@ -242,7 +252,9 @@ def _wrench_qfrc(model: mujoco.MjModel, body: int, point_w: np.ndarray, force_w:
 
 def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
                      body_quat_w: np.ndarray, support: np.ndarray | None = None,
-                     foot_pos_w: np.ndarray | None = None, qfrc: np.ndarray | None = None) -> InverseDynamics:
+                     foot_pos_w: np.ndarray | None = None, qfrc: np.ndarray | None = None,
+                     joint_anchor_w: np.ndarray | None = None,
+                     joint_axis_w: np.ndarray | None = None) -> InverseDynamics:
     """Joint torques and the root residual of a trajectory.
 
     Args:
@@ -253,13 +265,16 @@ def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.
         foot_pos_w: (T, F, 3) foot sites [m] where the foot wrenches act (required with ``support``).
         qfrc: (T, V) precomputed ``mj_inverse`` forces (e.g. ``ReplayResult.qfrc_inverse``), or None to run
             ``mj_inverse`` here.
+        joint_anchor_w, joint_axis_w: (T, J, 3) MuJoCo's joint anchors/axes of those states (the replay's), or
+            None to rebuild them from the body poses.
 
     Returns:
         :class:`InverseDynamics`. A second call with the very same (unmodified, replay-owned) arrays returns
         the first call's result.
     """
-    inputs = (robot, qpos, float(dt), body_pos_w, body_quat_w, support, foot_pos_w, qfrc)
-    digest = _digest(qpos, qfrc, support, body_pos_w)
+    inputs = (robot, qpos, float(dt), body_pos_w, body_quat_w, support, foot_pos_w, qfrc, joint_anchor_w,
+              joint_axis_w)
+    digest = _digest(*(x for x in inputs if isinstance(x, np.ndarray)))
     with _FD_LOCK:
         hit = _DYN_MEMO.get(id(qpos))
     if hit is not None and hit[1] == digest and all(
@@ -267,7 +282,8 @@ def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.
             for r, x in zip(hit[0], inputs, strict=True)):
         return hit[2]
     result = _inverse_dynamics(robot, qpos, dt, body_pos_w=body_pos_w, body_quat_w=body_quat_w,
-                               support=support, foot_pos_w=foot_pos_w, qfrc=qfrc)
+                               support=support, foot_pos_w=foot_pos_w, qfrc=qfrc, joint_anchor_w=joint_anchor_w,
+                               joint_axis_w=joint_axis_w)
     refs = tuple(weakref.ref(x) if isinstance(x, np.ndarray) else x for x in inputs)
     with _FD_LOCK:
         _DYN_MEMO[id(qpos)] = (refs, digest, result)
@@ -281,14 +297,20 @@ def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.
 _DYN_MEMO: dict[int, tuple[tuple[Any, ...], tuple[int, ...], InverseDynamics]] = {}
 
 
-def _digest(*arrays: np.ndarray | None) -> tuple[int, ...]:
-    """Adler-32 of each array's bytes (~0.1 ms a clip): an array changed in place since the memo was made misses."""
-    return tuple(-1 if a is None else zlib.adler32(np.ascontiguousarray(a).view(np.uint8)) for a in arrays)
+def _digest(*arrays: np.ndarray) -> tuple[int, ...]:
+    """Adler-32 of each writable array's bytes: an array changed in place since the memo was made misses.
+
+    Read-only arrays (every array of a :class:`gbc_mj.types.ReplayResult`, as the pipeline passes them) cannot
+    change in place and are not hashed (-1): on a 2,500-frame clip that saves ~2 ms of hashing the body poses.
+    """
+    return tuple(zlib.adler32(np.ascontiguousarray(a).view(np.uint8)) if a.flags.writeable else -1
+                 for a in arrays)
 
 
 def _inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
                       body_quat_w: np.ndarray, support: np.ndarray | None, foot_pos_w: np.ndarray | None,
-                      qfrc: np.ndarray | None) -> InverseDynamics:
+                      qfrc: np.ndarray | None, joint_anchor_w: np.ndarray | None,
+                      joint_axis_w: np.ndarray | None) -> InverseDynamics:
     model = robot.model
     qvel, qacc = derivatives(model, qpos, dt)
     if qfrc is None:
@@ -316,7 +338,18 @@ def _inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np
             ff = w[:, f:f + 1] * force
             mf = w[:, f:f + 1] * m_c + np.cross(centre - foot_pos_w[:, f], ff)
             foot_force[:, f] = ff
-            corr += _wrench_qfrc(model, body, foot_pos_w[:, f], ff, mf, body_pos_w, body_quat_w)
+            corr += _wrench_qfrc(model, body, foot_pos_w[:, f], ff, mf, body_pos_w, body_quat_w, joint_anchor_w,
+                                 joint_axis_w)
     return InverseDynamics(qvel=qvel, qacc=qacc, qfrc=qfrc, root_force_w=force, root_torque_w=torque, cop_w=cop,
                            joint_torque=(qfrc - corr)[:, dof], foot_force_w=foot_force,
                            distributed_residual=(qfrc - corr)[:, da:da + 6])
+
+
+def replay_dynamics(robot: Any, replay: Any) -> InverseDynamics:
+    """:func:`inverse_dynamics` of a :class:`gbc_mj.types.ReplayResult`: its states, body poses, simulator foot
+    contacts, inverse-dynamics forces and joint anchors. The torque check and the recording's torque plots
+    both call this, so they share one (memoised) computation."""
+    return inverse_dynamics(robot, replay.qpos, replay.dt, body_pos_w=replay.body_pos_w,
+                            body_quat_w=replay.body_quat_w, support=replay.foot_contact_sim,
+                            foot_pos_w=replay.foot_pos_w, qfrc=replay.qfrc_inverse,
+                            joint_anchor_w=replay.joint_anchor_w, joint_axis_w=replay.joint_axis_w)

@@ -1,7 +1,7 @@
 """Kinematic replay of a robot motion in MuJoCo: contacts and foot geometry come from the simulator itself.
 
-Per frame the loop only writes ``qpos``, runs ``mj_kinematics`` + ``mj_collision`` and copies body poses and the
-raw contact list into preallocated arrays; all geometry (foot-floor distances, CoM, contact classification) is
+Per frame the loop only writes ``qpos``, runs ``mj_kinematics`` + ``mj_collision`` and copies body poses, joint
+anchors/axes and the raw contact list into preallocated arrays; all geometry (foot-floor distances, CoM, contact classification) is
 evaluated afterwards in bulk (:mod:`gbc_mj.sim.contacts`). MuJoCo releases the GIL inside its calls, so frame
 chunks and clips run in parallel threads, one ``MjData`` each.
 
@@ -132,8 +132,9 @@ class _Layout:
     Attributes:
         in_lo, in_hi: the input span: qpos .. qvel end (dynamics; qacc is copied on its own, the fields
             between qvel and qacc are large) or qpos end; padding in between keeps its reset value.
-        out_lo, out_hi: the output span xpos .. xipos end (xpos, xquat, xmat, xipos are consecutive).
-        fields: (name, offset) of qpos, qvel, qacc, xpos, xquat, xmat, xipos in the data buffer [bytes].
+        out_lo, out_hi: the output span xpos .. xaxis end (xpos, xquat, xmat, xipos, ximat, xanchor, xaxis are
+            consecutive).
+        fields: (name, offset) of the input and output fields in the data buffer [bytes].
     """
 
     in_lo: int
@@ -146,7 +147,7 @@ class _Layout:
         return dict(self.fields)[name]
 
 
-_OUT_FIELDS = ("xpos", "xquat", "xmat", "xipos")
+_OUT_FIELDS = ("xpos", "xquat", "xmat", "xipos", "ximat", "xanchor", "xaxis")
 _IN_FIELDS = ("qpos", "qvel", "qacc")
 
 
@@ -154,11 +155,11 @@ def _layout(model: mujoco.MjModel, data: mujoco.MjData, dyn: bool) -> _Layout:
     base = _addr(data.qpos)
     offs = {n: _addr(getattr(data, n)) - base for n in _OUT_FIELDS + _IN_FIELDS}
     ends = {n: offs[n] + getattr(data, n).nbytes for n in offs}
-    if not (offs["xpos"] < offs["xquat"] < offs["xmat"] < offs["xipos"]) or min(offs[n] for n in _OUT_FIELDS) < max(
-            ends[n] for n in _IN_FIELDS):
+    order = [offs[n] for n in _OUT_FIELDS]
+    if order != sorted(order) or min(order) < max(ends[n] for n in _IN_FIELDS):
         raise RuntimeError(f"unexpected MjData layout {offs}: replay needs MuJoCo's field order")  # pragma: no cover
     in_hi = ends["qvel"] if dyn else ends["qpos"]
-    return _Layout(0, in_hi, offs["xpos"], ends["xipos"], tuple(sorted(offs.items())))
+    return _Layout(0, in_hi, offs["xpos"], ends["xaxis"], tuple(sorted(offs.items())))
 
 
 def _input_rows(model: mujoco.MjModel, lay: _Layout, qpos: np.ndarray, qvel: np.ndarray | None,
@@ -218,7 +219,7 @@ def _packed_contacts(data: mujoco.MjData, lo: int) -> np.ndarray:
 class _Pass:
     """Per-frame outputs of the replay loop, preallocated for the whole clip.
 
-    ``block`` (T, out_hi - out_lo) holds the raw bytes of xpos, xquat, xmat, xipos per frame; the body arrays
+    ``block`` (T, out_hi - out_lo) holds the raw bytes of xpos .. xaxis per frame; the body and joint arrays
     are views into it. ``slots`` (T, S, 2, 32) holds the first S contact records of each frame.
     """
 
@@ -230,19 +231,22 @@ class _Pass:
     body_quat: np.ndarray
     body_mat: np.ndarray
     body_ipos: np.ndarray
+    joint_anchor: np.ndarray
+    joint_axis: np.ndarray
 
 
 def _new_pass(model: mujoco.MjModel, lay: _Layout, t: int, dyn: bool) -> _Pass:
     block = np.empty((t, lay.out_hi - lay.out_lo), dtype=np.uint8)
     nb = model.nbody
 
-    def field(name: str, width: int) -> np.ndarray:
+    def field(name: str, width: int, count: int = nb) -> np.ndarray:
         o = lay.off(name) - lay.out_lo
-        return block[:, o:o + nb * width * 8].view(np.float64).reshape(t, nb, width)
+        return block[:, o:o + count * width * 8].view(np.float64).reshape(t, count, width)
 
     return _Pass(block, np.empty((t, _CONTACT_SLOTS, 2, _SLOT), dtype=np.uint8), np.zeros(t, dtype=np.int64),
                  np.empty((t, model.nv)) if dyn else None,
-                 field("xpos", 3), field("xquat", 4), field("xmat", 9).reshape(t, nb, 3, 3), field("xipos", 3))
+                 field("xpos", 3), field("xquat", 4), field("xmat", 9).reshape(t, nb, 3, 3), field("xipos", 3),
+                 field("xanchor", 3, model.njnt), field("xaxis", 3, model.njnt))
 
 
 def _collision_pass(model: mujoco.MjModel, lay: _Layout, rows: np.ndarray, qacc: np.ndarray | None, out: _Pass,
@@ -412,6 +416,7 @@ def replay_qpos(robot: Any, qpos: np.ndarray, dt: float, cfg: ReplayConfig | Non
         elif offset != 0.0:
             out.body_pos[:, 1:, 2] += offset
             out.body_ipos[:, 1:, 2] += offset
+            out.joint_anchor[..., 2] += offset  # every joint sits on a robot body
             foot_pos[..., 2] += offset
             foot_dist = foot_dist + offset
             raw = _shift_contacts(raw, robot.floor_geom_id, offset)
@@ -442,7 +447,8 @@ def replay_qpos(robot: Any, qpos: np.ndarray, dt: float, cfg: ReplayConfig | Non
         self_collision_depth=split.self_depth, com_pos_w=com,
         contact_frame=split.floor_frame, contact_pos_w=split.floor_pos_w, contact_dist=split.floor_dist,
         contact_foot=geom_foot[split.floor_geom], root_z_offset_m=offset, dt=dt,
-        self_collision_pair=split.self_pair, qfrc_inverse=qfrc)
+        self_collision_pair=split.self_pair, qfrc_inverse=qfrc, joint_anchor_w=out.joint_anchor,
+        joint_axis_w=out.joint_axis)
 
 
 def _rne_is_inverse(model: mujoco.MjModel) -> bool:

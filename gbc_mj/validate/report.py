@@ -15,7 +15,7 @@ import numpy as np
 
 from gbc_mj.errors import FormatError, GbcError
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
-from gbc_mj.sim.dynamics import inverse_dynamics
+from gbc_mj.sim.dynamics import replay_dynamics
 from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.validate.checks import CheckConfig, all_checks, keypoint_error
@@ -96,9 +96,7 @@ def evaluate_clip(robot: Any, motion: RobotMotion, replay_res: ReplayResult, cfg
     """
     cfg = cfg or CheckConfig()
     t0 = time.perf_counter()
-    dyn = inverse_dynamics(robot, replay_res.qpos, replay_res.dt, body_pos_w=replay_res.body_pos_w,
-                           body_quat_w=replay_res.body_quat_w, support=replay_res.foot_contact_sim,
-                           foot_pos_w=replay_res.foot_pos_w, qfrc=replay_res.qfrc_inverse)
+    dyn = replay_dynamics(robot, replay_res)
     checks = all_checks(robot, motion, replay_res, dyn, cfg)
     if keypoint_error_cm is None and motion.keypoint_error_m is not None:
         keypoint_error_cm = keypoint_stats_cm(motion.keypoint_error_m)

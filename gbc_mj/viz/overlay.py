@@ -24,12 +24,10 @@ def replay_torques(robot: Any, replay: ReplayResult) -> np.ndarray | None:
     check does (``gbc_mj.validate.report.evaluate_clip``), so the plotted ratios are the checked ones and no
     inverse dynamics is recomputed.
     """
-    from gbc_mj.sim.dynamics import inverse_dynamics
+    from gbc_mj.sim.dynamics import replay_dynamics
 
     try:
-        return inverse_dynamics(robot, replay.qpos, replay.dt, body_pos_w=replay.body_pos_w,
-                                body_quat_w=replay.body_quat_w, support=replay.foot_contact_sim,
-                                foot_pos_w=replay.foot_pos_w, qfrc=replay.qfrc_inverse).joint_torque
+        return replay_dynamics(robot, replay).joint_torque
     except (GbcError, ValueError) as exc:  # a recording without torque plots is still worth having
         _LOG.warning("torques unavailable: %s", exc)
         return None

@@ -33,21 +33,33 @@ _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: the centre of pressure is undefi
 
 
 def qvel_from_qpos(model: mujoco.MjModel, qpos: np.ndarray, dt: float) -> np.ndarray:
-    """(T, V) joint velocities by central differences of (T, Q) qpos, in MuJoCo's qvel conventions [SI]."""
+    """(T, V) joint velocities by central differences of (T, Q) qpos, in MuJoCo's qvel conventions [SI].
+
+    Hinge and slide joints are differenced together in one pass (their qpos and dof columns come from
+    :func:`_scalar_columns`); free and ball joints go through the rotation logarithm.
+    """
     qpos = np.asarray(qpos, dtype=np.float64)
     out = np.zeros((qpos.shape[0], model.nv))
+    qa, da = _scalar_columns(model)
+    if qa.size:
+        out[:, da] = finite_difference(qpos[:, qa], dt)
     for j in range(model.njnt):
-        qa, da, typ = int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]), int(model.jnt_type[j])
+        a, d, typ = int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]), int(model.jnt_type[j])
         if typ == _J.mjJNT_FREE:
-            out[:, da:da + 3] = finite_difference(qpos[:, qa:qa + 3], dt)
-            q = qpos[:, qa + 3:qa + 7]
-            out[:, da + 3:da + 6] = quat_rotate_inverse(q, angular_velocity_world(q, dt))
+            out[:, d:d + 3] = finite_difference(qpos[:, a:a + 3], dt)
+            q = qpos[:, a + 3:a + 7]
+            out[:, d + 3:d + 6] = quat_rotate_inverse(q, angular_velocity_world(q, dt))
         elif typ == _J.mjJNT_BALL:
-            q = qpos[:, qa:qa + 4]
-            out[:, da:da + 3] = quat_rotate_inverse(q, angular_velocity_world(q, dt))
-        else:
-            out[:, da] = finite_difference(qpos[:, qa], dt)
+            q = qpos[:, a:a + 4]
+            out[:, d:d + 3] = quat_rotate_inverse(q, angular_velocity_world(q, dt))
     return out
+
+
+def _scalar_columns(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos addresses, dof addresses) of the model's hinge and slide joints (one column each)."""
+    scalar = np.isin(model.jnt_type, (_J.mjJNT_HINGE, _J.mjJNT_SLIDE))
+    return (np.asarray(model.jnt_qposadr[scalar], dtype=np.int64),
+            np.asarray(model.jnt_dofadr[scalar], dtype=np.int64))
 
 
 def qacc_from_qvel(qvel: np.ndarray, dt: float) -> np.ndarray:

@@ -162,11 +162,40 @@ def _layout(model: mujoco.MjModel, data: mujoco.MjData, dyn: bool) -> _Layout:
     return _Layout(0, in_hi, offs["xpos"], ends["xaxis"], tuple(sorted(offs.items())))
 
 
-def _input_rows(model: mujoco.MjModel, lay: _Layout, qpos: np.ndarray, qvel: np.ndarray | None,
-                qacc: np.ndarray | None) -> np.ndarray:
+_SCRATCH = threading.local()  # per thread: {id(model): (model, MjData)}, reused by every replay on that thread
+_PLAN_CACHE: dict[tuple[int, bool], tuple[mujoco.MjModel, _Layout, np.ndarray]] = {}
+
+
+def _scratch_data(model: mujoco.MjModel) -> mujoco.MjData:
+    """This thread's MjData for ``model`` (an MjData costs ~0.6 ms to make: more than a short clip's loop).
+
+    Reusing one is exact: every frame overwrites the whole input span (qpos .. qvel, qacc) before the position
+    stage, and kinematics, collision and RNE read nothing else that a frame writes.
+    """
+    cache = getattr(_SCRATCH, "data", None)
+    if cache is None:
+        cache = _SCRATCH.data = {}
+    hit = cache.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = cache[id(model)] = (model, mujoco.MjData(model))
+    return hit[1]
+
+
+def _plan(model: mujoco.MjModel, dyn: bool) -> tuple[_Layout, np.ndarray]:
+    """(layout, input-span bytes of a reset MjData) of ``model``, made once per model."""
+    key = (id(model), dyn)
+    with _MODEL_LOCK:
+        hit = _PLAN_CACHE.get(key)
+        if hit is None or hit[0] is not model:
+            data = mujoco.MjData(model)
+            lay = _layout(model, data, dyn)
+            hit = _PLAN_CACHE[key] = (model, lay, _raw_view(_addr(data.qpos), lay.in_hi).copy())
+        return hit[1], hit[2]
+
+
+def _input_rows(model: mujoco.MjModel, lay: _Layout, template: np.ndarray, qpos: np.ndarray,
+                qvel: np.ndarray | None, qacc: np.ndarray | None) -> np.ndarray:
     """(T, in_hi) bytes: per frame the input span of a reset MjData with qpos (and qvel, qacc) filled in."""
-    data = mujoco.MjData(model)
-    template = _raw_view(_addr(data.qpos), lay.in_hi).copy()
     rows = np.repeat(template[None], qpos.shape[0], axis=0)
     for name, arr in (("qpos", qpos), ("qvel", qvel)):
         if arr is None or lay.off(name) >= lay.in_hi:
@@ -256,7 +285,7 @@ def _collision_pass(model: mujoco.MjModel, lay: _Layout, rows: np.ndarray, qacc:
     Per frame: one byte copy of the inputs into MjData, the MuJoCo calls, one byte copy of the body poses and
     one of the first contact records out. Returns the contacts beyond the slots as (frame, packed records).
     """
-    data = mujoco.MjData(model)
+    data = _scratch_data(model)
     if _layout(model, data, out.rne is not None) != lay:  # pragma: no cover - one layout per model
         raise RuntimeError("MjData layout differs between instances of one model")
     slots = out.slots.shape[1]
@@ -323,6 +352,7 @@ def _run_chunks(fn: Any, spans: list[tuple[int, int]], threads: int, *args: Any)
 
 
 def _subtree_bodies(model: mujoco.MjModel, root_body_id: int) -> np.ndarray:
+    """Bodies in the subtree of ``root_body_id`` (itself included)."""
     anc = np.arange(model.nbody)
     in_tree = anc == root_body_id
     for _ in range(model.nbody):  # walk each body up towards the world
@@ -462,9 +492,9 @@ def _replay_pass(robot: Any, qpos: np.ndarray, qvel: np.ndarray | None, qacc: np
                  margin_m: float, threads: int) -> tuple[_Pass, tuple[np.ndarray, np.ndarray]]:
     model = replay_model(robot.model, robot.floor_geom_id, margin_m)
     dyn = qvel is not None and qacc is not None
-    lay = _layout(model, mujoco.MjData(model), dyn)
+    lay, template = _plan(model, dyn)
     t = qpos.shape[0]
-    rows = _input_rows(model, lay, qpos, qvel, qacc)
+    rows = _input_rows(model, lay, template, qpos, qvel, qacc)
     out = _new_pass(model, lay, t, dyn)
     spans = _chunks(t, int(threads) if t >= 64 * int(threads) else 1)
     parts = _run_chunks(_collision_pass, spans, threads, model, lay, rows, qacc, out)

@@ -95,9 +95,10 @@ class ClipProcessor:
                 raise GbcError(f"robot {self.robot.name!r} has no shipped checkpoint; pass --ckpt or --method ik")
             self.ckpt_path = Path(path)
             self.network = load_checkpoint(self.ckpt_path, self.robot)
+        self.config_hash = cfg.hash()  # the config is frozen: hashed once, not per clip (~1 ms)
         self.fingerprint_base = {
             "tool_version": gbc_mj.__version__,
-            "config": cfg.hash(),
+            "config": self.config_hash,
             "robot_model": self.robot.model_hash,
             "checkpoint": file_sha256(self.ckpt_path) if self.ckpt_path else None,
         }
@@ -263,7 +264,7 @@ class ClipProcessor:
 
         t = time.perf_counter()
         motion = motion.replace(meta=_without_timings(motion.meta))
-        meta = {"config_hash": self.cfg.hash(), "tool_version": gbc_mj.__version__,
+        meta = {"config_hash": self.config_hash, "tool_version": gbc_mj.__version__,
                 "robot_model_hash": self.robot.model_hash, "retarget_method": self.cfg.method}
         save_gbc(base.with_name(base.name + ".pkl"), motion, robot_name=self.robot.name, extra_meta=meta)
         if self.cfg.flipped:

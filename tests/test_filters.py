@@ -156,3 +156,14 @@ def test_debug_plots_write_png(tmp_path) -> None:  # noqa: ANN001
     a = plot_trajectory(np.random.default_rng(0).random((40, 3)), q, tmp_path / "t.png", title="x")
     b = plot_filter_response(np.zeros((40, 2)), np.ones((40, 2)), 0.02, tmp_path / "f.png", cyclic_subseq=(5, 30))
     assert a.stat().st_size > 1000 and b.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("t, window, polyorder", [(601, 11, 3), (11, 11, 3), (12, 11, 3), (40, 7, 2), (9, 5, 4)])
+def test_savgol_interp_equals_scipy(rng: np.random.Generator, t: int, window: int, polyorder: int) -> None:
+    from scipy.signal import savgol_filter
+
+    from gbc_mj.post.filters import savgol_interp
+
+    x = rng.normal(size=(t, 4)).cumsum(axis=0)
+    want = savgol_filter(x, window, polyorder, axis=0, mode="interp")
+    np.testing.assert_allclose(savgol_interp(x, window, polyorder), want, rtol=0, atol=1e-12 * np.abs(want).max())

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.signal import butter, savgol_filter, sosfilt, sosfilt_zi, sosfiltfilt
+from scipy.signal import butter, savgol_coeffs, sosfilt, sosfilt_zi, sosfiltfilt
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.transforms import quat_continuity, quat_normalize
@@ -77,14 +77,18 @@ def hampel(x: np.ndarray, half_window: int = 3, n_sigma: float = 3.0,
     k = half_window
     w = 2 * k + 1
     if t >= w:
-        # Interior: full windows, (T - 2k, ..., w).
-        win = sliding_window_view(x, w, axis=0)
+        # Interior: full windows, per signal column (C, T - 2k, w): each window contiguous in memory (the
+        # partition is ~2.5x faster than on windows strided across the (T, C) layout).
+        cols = np.ascontiguousarray(x.reshape(t, -1).T)
+        win = sliding_window_view(cols, w, axis=1)
         if np.isfinite(x).all():  # odd window: the median is the middle order statistic (same value, ~3x faster)
             med = np.partition(win, k, axis=-1)[..., k]
             mad = np.partition(np.abs(win - med[..., None]), k, axis=-1)[..., k]
         else:  # keep np.median's NaN propagation
             med = np.median(win, axis=-1)
             mad = np.median(np.abs(win - med[..., None]), axis=-1)
+        med = med.T.reshape((t - 2 * k,) + x.shape[1:])
+        mad = mad.T.reshape((t - 2 * k,) + x.shape[1:])
         xi = x[k:t - k]
         thr = n_sigma * MAD_SCALE * np.maximum(mad, mad_floor)
         bad = np.abs(xi - med) > thr
@@ -207,6 +211,33 @@ def filt(x: np.ndarray, dt: float, cfg: FilterConfig | None = None) -> tuple[np.
     return lowpass(y, cfg.cutoff_hz, dt, cfg.order, pad=cfg.pad), mask
 
 
+@functools.lru_cache(maxsize=64)
+def _savgol_rows(window: int, polyorder: int) -> np.ndarray:
+    """(window, window) weights: row i evaluates the degree-``polyorder`` least-squares polynomial of a window
+    at its sample i (scipy's ``savgol_coeffs(..., pos=i, use="dot")``). The middle row is the interior filter;
+    the first / last half-window rows are scipy's ``mode="interp"`` edge fits."""
+    return np.stack([savgol_coeffs(window, polyorder, pos=i, use="dot") for i in range(window)])
+
+
+def savgol_interp(x: np.ndarray, window: int, polyorder: int) -> np.ndarray:
+    """``scipy.signal.savgol_filter(x, window, polyorder, axis=0, mode="interp")`` with the weights designed once
+    per (window, polyorder) instead of on every call (~1 ms a call; the filter itself is ~0.1 ms on a clip).
+
+    Args:
+        x: (T, ...) with T >= ``window``; ``window`` odd, > ``polyorder``.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    t, h = x.shape[0], window // 2
+    rows = _savgol_rows(int(window), int(polyorder))
+    flat = x.reshape(t, -1)
+    out = np.empty_like(flat)
+    win = np.lib.stride_tricks.sliding_window_view(flat, window, axis=0)      # (T - 2h, C, window)
+    out[h:t - h] = win @ rows[h]
+    out[:h] = rows[:h] @ flat[:window]
+    out[t - h:] = rows[window - h:] @ flat[t - window:]
+    return out.reshape(x.shape)
+
+
 def savgol_window_frames(window_s: float, dt: float, polyorder: int = 3) -> int:
     """Odd Savitzky–Golay window [frames] spanning ``window_s`` seconds (0.2 s at 50 fps -> 11, upstream's value)."""
     n = 2 * int(round(0.5 * window_s / dt)) + 1
@@ -240,7 +271,7 @@ def smooth_quat(q: np.ndarray, dt: float, *, method: str = "savgol", window_s: f
             log.warning("smooth_quat: %d frames are too few for Savitzky-Golay order %d; not smoothed", t,
                         polyorder)
             return q
-        y = savgol_filter(q, win, polyorder, axis=0, mode="interp")
+        y = savgol_interp(q, win, polyorder)
     elif method == "butter":
         y = lowpass(q, cutoff_hz, dt, order)
     else:

@@ -6,6 +6,7 @@ Check names are fixed by the CLI contract. Every check is vectorised over frames
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -228,13 +229,21 @@ def jerk(root_pos_w: np.ndarray, dt: float, cfg: CheckConfig) -> CheckResult:
                         "mean_root_jerk_warn_mps3": cfg.root_jerk_warn_mps3})
 
 
+@functools.lru_cache(maxsize=16)
+def _phuma_lowpass(fs: float) -> np.ndarray:
+    """PHUMA's 4th-order 3 Hz Butterworth at ``fs`` [Hz], designed once per rate (a design costs ~1 ms)."""
+    from scipy.signal import butter
+
+    return butter(4, 3.0, fs=fs, output="sos")
+
+
 def _phuma_mean_jerk(root_pos_w: np.ndarray, dt: float) -> float:
     x = root_pos_w
     fs = 1.0 / dt
     if fs > 7.0 and x.shape[0] > 30:
-        from scipy.signal import butter, sosfiltfilt
+        from scipy.signal import sosfiltfilt
 
-        x = sosfiltfilt(butter(4, 3.0, fs=fs, output="sos"), x, axis=0)
+        x = sosfiltfilt(_phuma_lowpass(float(fs)), x, axis=0)
     j = finite_difference(finite_difference(finite_difference(x, dt), dt), dt)
     return float(rowops.norm(j).mean())
 

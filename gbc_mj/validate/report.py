@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import logging
@@ -72,8 +73,9 @@ def _reason(c: CheckResult) -> str:
     return text
 
 
+@functools.lru_cache(maxsize=32)
 def config_hash(cfg: CheckConfig) -> str:
-    """Short hash of the thresholds used (provenance)."""
+    """Short hash of the thresholds used (provenance); a frozen config hashes once."""
     return hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True).encode()).hexdigest()[:12]
 
 

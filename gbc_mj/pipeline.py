@@ -346,7 +346,8 @@ def _worker_run(job: ClipJob) -> ClipOutcome:
 def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: int) -> Iterator[ClipOutcome]:
     """Run jobs on ``workers`` processes (or in-process for 1), yielding outcomes as they complete.
 
-    At most ``2 * workers`` clips are in flight, so memory stays bounded whatever the dataset size.
+    At most ``2 * workers`` clips are in flight, so memory stays bounded whatever the dataset size. With several
+    workers the largest files go first; outcomes arrive in completion order (the manifest is in ``jobs`` order).
     """
     if workers <= 1:
         _worker_init(init_args)
@@ -371,7 +372,9 @@ def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: 
     def new_pool(n: int) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(init_args,))
 
-    queue = list(reversed(jobs))
+    # Largest files first (longest-processing-time order): the run's tail is then a short clip on one worker
+    # while the other finishes, not a 60 s clip started last. Outputs do not depend on the order.
+    queue = sorted(jobs, key=_job_bytes)
     pool = new_pool(workers)
     try:
         inflight: dict[Any, ClipJob] = {}
@@ -406,6 +409,14 @@ def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: 
                 os.environ[k] = v
         if parent_torch_threads is not None:
             _release_parent_limits(parent_torch_threads)
+
+
+def _job_bytes(job: ClipJob) -> int:
+    """The clip file's size (a proxy for its frame count), 0 if it cannot be read (it fails fast anyway)."""
+    try:
+        return job.path.stat().st_size
+    except OSError:
+        return 0
 
 
 def _release_parent_limits(torch_threads: int) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import weakref
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -20,18 +21,40 @@ from gbc_mj.errors import InvalidMotion
 _QUAT_TOL = 1e-3
 
 
+# Arrays a container has already checked finite and made read-only: ``dataclasses.replace`` hands most arrays of
+# a container on unchanged, and re-scanning them costs ~1 ms per clip. Keyed by identity, held weakly.
+_CHECKED_FINITE: dict[int, weakref.ref[np.ndarray]] = {}
+
+
+def _was_checked(a: np.ndarray) -> bool:
+    ref = _CHECKED_FINITE.get(id(a))
+    return ref is not None and ref() is a
+
+
+def _mark_checked(a: np.ndarray) -> None:
+    key = id(a)
+    _CHECKED_FINITE[key] = weakref.ref(a, lambda _r, k=key: _CHECKED_FINITE.pop(k, None))
+
+
 def _arr(name: str, x: Any, shape: tuple[int | None, ...], *, owner: str, finite: bool = True,
          dtype: Any = np.float64) -> np.ndarray:
     a = np.asarray(x, dtype=dtype)
     if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape, strict=True)):
         want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
         raise InvalidMotion(f"{owner}: {name} has shape {a.shape}, expected {want}")
+    if a.flags.writeable or not _was_checked(a):
+        _check_finite(name, a, owner, finite)
+    return a
+
+
+def _check_finite(name: str, a: np.ndarray, owner: str, finite: bool) -> None:
     if finite and a.dtype.kind == "f" and not np.isfinite(a).all():
         bad = np.argwhere(~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1)) if a.ndim else []
         first = int(bad[0][0]) if len(bad) else 0
         raise InvalidMotion(f"{owner}: {name} has non-finite values (first at frame {first})")
     a.setflags(write=False)
-    return a
+    if finite and a.dtype.kind == "f":
+        _mark_checked(a)
 
 
 def _check_dt(dt: float, owner: str) -> float:

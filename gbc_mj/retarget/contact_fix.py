@@ -478,7 +478,7 @@ def _solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarr
         jac[:, 3:] *= wr
         jt = np.swapaxes(jac, 1, 2)
         dq = np.linalg.solve(jt @ jac + eye, (jt @ err[..., None]))[..., 0]
-        big = np.abs(dq).max(axis=1, keepdims=True)
+        big = rowops.amax(np.abs(dq))[:, None]
         dq *= np.minimum(1.0, cfg.max_step_rad / np.maximum(big, 1e-12))
         q[:, cols] = np.clip(q[:, cols] + dq, lo, hi)
     return q

@@ -162,3 +162,13 @@ def test_joint_velocity_needs_three_consecutive_frames():
 def test_longest_run():
     assert _longest_run(np.array([0, 1, 1, 0, 1, 1, 1, 0], bool)) == (3, 4)
     assert _longest_run(np.zeros(4, bool)) == (0, -1)
+
+
+def test_longest_runs_per_column_match_the_single_column_scan():
+    from gbc_mj.validate.checks import _longest_run, _longest_runs
+
+    rng = np.random.default_rng(5)
+    for _ in range(100):
+        m = rng.random((int(rng.integers(1, 40)), int(rng.integers(1, 5)))) < rng.random()
+        np.testing.assert_array_equal(_longest_runs(m), [_longest_run(m[:, j])[0] for j in range(m.shape[1])])
+    assert _longest_runs(np.zeros((0, 3), bool)).tolist() == [0, 0, 0]

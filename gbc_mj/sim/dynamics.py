@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
-from gbc_mj.transforms import quat_rotate, quat_rotate_inverse
+from gbc_mj.transforms import cross3, quat_rotate, quat_rotate_inverse
 from gbc_mj import rowops
 
 _J = mujoco.mjtJoint
@@ -192,13 +192,6 @@ def _foot_weights(cop_xy: np.ndarray, feet_xy: np.ndarray, support: np.ndarray) 
     return np.where(tot > 0, w / np.where(tot > 0, tot, 1.0), 0.0)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b over the last axis (broadcast), without ``np.cross``'s axis juggling."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
-
-
 def _unit_quat_to_mat(q: np.ndarray) -> np.ndarray:
     """(..., 4) unit wxyz (MuJoCo's ``xquat``, already normalised) -> (..., 3, 3)."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
@@ -240,7 +233,7 @@ def _wrench_qfrc(model: mujoco.MjModel, body: int, point_w: np.ndarray, force_w:
         r = _unit_quat_to_mat(body_quat[:, jbody])                            # (T, J, 3, 3)
         anchor = body_pos[:, jbody] + np.einsum("tjab,jb->tja", r, model.jnt_pos[jid_a])
         axis = np.einsum("tjab,jb->tja", r, model.jnt_axis[jid_a])
-    moment = torque_w[:, None] + _cross(point_w[:, None] - anchor, force_w[:, None])    # (T, J, 3)
+    moment = torque_w[:, None] + cross3(point_w[:, None] - anchor, force_w[:, None])    # (T, J, 3)
     typ = model.jnt_type[jid_a]
     da = model.jnt_dofadr[jid_a]
     hinge, slide = typ == _J.mjJNT_HINGE, typ == _J.mjJNT_SLIDE
@@ -344,11 +337,11 @@ def _inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np
         centre = np.where(np.isfinite(cop), cop, np.nan)
         fallback = (foot_pos_w * support[..., None]).sum(axis=1) / np.maximum(support.sum(axis=1), 1)[:, None]
         centre = np.where(np.isfinite(centre), centre, fallback)
-        m_c = torque - np.cross(centre - root_pos, force)               # residual moment about the CoP
+        m_c = torque - cross3(centre - root_pos, force)               # residual moment about the CoP
         for f in range(nf):
             body = int(model.site_bodyid[robot.foot_site_ids[f]])
             ff = w[:, f:f + 1] * force
-            mf = w[:, f:f + 1] * m_c + np.cross(centre - foot_pos_w[:, f], ff)
+            mf = w[:, f:f + 1] * m_c + cross3(centre - foot_pos_w[:, f], ff)
             foot_force[:, f] = ff
             corr += _wrench_qfrc(model, body, foot_pos_w[:, f], ff, mf, body_pos_w, body_quat_w, joint_anchor_w,
                                  joint_axis_w)

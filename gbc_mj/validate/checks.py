@@ -88,6 +88,19 @@ def _longest_run(mask: np.ndarray) -> tuple[int, int]:
     return int(ends[k] - starts[k]), int(starts[k])
 
 
+def _longest_runs(mask: np.ndarray) -> np.ndarray:
+    """(N,) length of the longest run of True in each column of a (T, N) mask, all columns at once.
+
+    At frame t a True's run length is t + 1 minus the (1-based) index of the last False up to t.
+    """
+    m = np.asarray(mask, dtype=bool)
+    if m.shape[0] == 0:
+        return np.zeros(m.shape[1:], dtype=np.int64)
+    idx = np.arange(1, m.shape[0] + 1)[:, None]
+    last_false = np.maximum.accumulate(np.where(m, 0, idx), axis=0)
+    return (idx - last_false).max(axis=0)
+
+
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
     d = np.diff(m.astype(np.int8))
@@ -175,7 +188,7 @@ def joint_velocity(joint_pos: np.ndarray, dt: float, velocity_limits: np.ndarray
     ratio = qd / lim
     per_frame = rowops.amax(ratio)
     worst = int(np.argmax(per_frame))
-    run = max((_longest_run(ratio[:, j] > cfg.vel_fail_ratio)[0] for j in range(ratio.shape[1])), default=0)
+    run = int(_longest_runs(ratio > cfg.vel_fail_ratio).max(initial=0))
     return CheckResult("joint_velocity", float(per_frame[worst]), cfg.vel_fail_ratio, run < cfg.vel_fail_frames,
                        worst, "ratio", {"longest_run_frames": float(run), "run_frames": float(cfg.vel_fail_frames),
                                         "warn_fraction": float(np.mean(per_frame > cfg.vel_warn_ratio)),

@@ -109,8 +109,10 @@ def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192)
     del batch  # kept for callers; MuJoCo needs no batching
     import mujoco
 
+    from gbc_mj.sim.replay import scratch_data
+
     model = robot.model
-    data = mujoco.MjData(model)
+    data = scratch_data(model)
     q = np.asarray(joint_pos, dtype=np.float64)
     t = q.shape[0]
     qpos = np.tile(model.qpos0, (t, 1))

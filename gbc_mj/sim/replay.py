@@ -166,11 +166,12 @@ _SCRATCH = threading.local()  # per thread: {id(model): (model, MjData)}, reused
 _PLAN_CACHE: dict[tuple[int, bool], tuple[mujoco.MjModel, _Layout, np.ndarray]] = {}
 
 
-def _scratch_data(model: mujoco.MjModel) -> mujoco.MjData:
+def scratch_data(model: mujoco.MjModel) -> mujoco.MjData:
     """This thread's MjData for ``model`` (an MjData costs ~0.6 ms to make: more than a short clip's loop).
 
-    Reusing one is exact: every frame overwrites the whole input span (qpos .. qvel, qacc) before the position
-    stage, and kinematics, collision and RNE read nothing else that a frame writes.
+    Reusing one is exact for per-frame state evaluation: the replay overwrites the whole input span (qpos ..
+    qvel, qacc) every frame before the position stage, and kinematics, collision and RNE read nothing else that
+    a frame writes; kinematics-only users (``robot_keypoints_rel``) write qpos before every ``mj_kinematics``.
     """
     cache = getattr(_SCRATCH, "data", None)
     if cache is None:
@@ -285,7 +286,7 @@ def _collision_pass(model: mujoco.MjModel, lay: _Layout, rows: np.ndarray, qacc:
     Per frame: one byte copy of the inputs into MjData, the MuJoCo calls, one byte copy of the body poses and
     one of the first contact records out. Returns the contacts beyond the slots as (frame, packed records).
     """
-    data = _scratch_data(model)
+    data = scratch_data(model)
     if _layout(model, data, out.rne is not None) != lay:  # pragma: no cover - one layout per model
         raise RuntimeError("MjData layout differs between instances of one model")
     slots = out.slots.shape[1]

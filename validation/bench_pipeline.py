@@ -70,12 +70,40 @@ def make_dataset(root: Path, hours: float, seed: int = 0, lengths: str = "amass"
     return n, total
 
 
+_PROBE = """
+import time, numpy as np
+a = np.random.default_rng(0).random((300, 300))
+t = time.perf_counter()
+for _ in range(40):
+    a = a @ a
+    a /= a.max()
+s = 0
+for i in range(600000):
+    s += i
+print(time.perf_counter() - t)
+"""
+
+
+def contention(workers: int) -> float:
+    """How much slower a fixed one-core workload runs in ``workers`` processes at once than alone (1.0 = the
+    cores are truly separate; 2.0 = two processes share one core's throughput). The shared VM's neighbours move
+    this between runs, and with it the end-to-end rate; each full run reports the value measured before it."""
+    def run(n: int) -> float:
+        procs = [subprocess.Popen([sys.executable, "-c", _PROBE], stdout=subprocess.PIPE, text=True)
+                 for _ in range(n)]
+        return max(float(p.communicate()[0]) for p in procs)
+
+    alone = min(run(1) for _ in range(2))
+    return min(run(max(1, workers)) for _ in range(2)) / alone
+
+
 def run_convert(data: Path, out: Path, workers: int, include: list[str] | None = None) -> dict:
     cmd = [sys.executable, "-m", "gbc_mj", "convert", "--input", str(data), "--out", str(out), "--workers",
            str(workers), "--no-progress", "--json"]
     if include:
         cmd += ["--include", *include]
     env = {**os.environ, "MUJOCO_GL": "disable"}
+    slowdown = contention(workers)
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     t = time.perf_counter()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
@@ -90,7 +118,7 @@ def run_convert(data: Path, out: Path, workers: int, include: list[str] | None =
         for k, v in rep.get("timings_s", {}).items():
             stages[k] = stages.get(k, 0.0) + v
     return {
-        "workers": workers, "wall_s": wall, "manifest_seconds": manifest["seconds"],
+        "workers": workers, "wall_s": wall, "manifest_seconds": manifest["seconds"], "contention": slowdown,
         "frames": manifest["totals"]["frames"], "frames_per_s": manifest["totals"]["frames"] / wall,
         "totals": manifest["totals"], "stage_cpu_s": stages,
         "peak_rss_mib": peak_kib / 1024.0, "peak_rss_mib_note": "max RSS of the largest process (ru_maxrss)"
@@ -150,16 +178,20 @@ def main() -> None:
                 if k == "amass" else "the sample generator's own 3-6 s clips")
         lines.append(f"- dataset `{k}`: {d['clips']} procedural AMASS-layout clips, {d['motion_seconds'] / 3600:.2f}"
                      f" h of motion, mean clip {d['mean_clip_s']:.1f} s ({what})")
-    lines += ["", "| run | dataset | workers | clips | output frames | wall [s] | output frames/s | peak RSS [MiB] |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| run | dataset | workers | clips | output frames | wall [s] | output frames/s | peak RSS [MiB] | "
+              "contention |", "|---|---|---|---|---|---|---|---|---|"]
     for name, r in runs.items():
         if name == "full":
             name = f"full (median of {len(all_fps)})"
         n = sum(r["totals"][k] for k in ("accepted", "rejected", "failed"))
         ds = "short" if name == "short clips" else "amass"
         lines.append(f"| {name} | {ds} | {r['workers']} | {n} | {r['frames']} | {r['wall_s']:.1f} | "
-                     f"{r['frames_per_s']:,.0f} | {r['peak_rss_mib']:.0f} |")
-    lines += ["", f"`full` is the median of {len(all_fps)} runs on the AMASS-like dataset: {all_fps} output frames/s.",
+                     f"{r['frames_per_s']:,.0f} | {r['peak_rss_mib']:.0f} | {r['contention']:.2f} |")
+    lines += ["", f"`full` is the median of {len(all_fps)} runs on the AMASS-like dataset: {all_fps} output frames/s "
+              f"(their contention, same order: {[round(r['contention'], 2) for r in repeats]}).", "",
+              "Contention = how much slower a fixed one-core workload runs in as many processes as workers at once "
+              "than alone, measured just before the run: 1.0 means separate cores; the shared VM's neighbours push "
+              "it towards 2, and the end-to-end rate falls with it.",
               "", f"Verdicts (full): {full['totals']}", "",
               "Per-stage CPU time (sum over clips, full run; the rest of the wall time x workers is worker start-up, "
               "hashing, report writing and the pool):", "", "| stage | s | share |", "|---|---|---|"]

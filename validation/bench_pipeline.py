@@ -89,7 +89,8 @@ def contention(workers: int) -> float:
     cores are truly separate; 2.0 = two processes share one core's throughput). The shared VM's neighbours move
     this between runs, and with it the end-to-end rate; each full run reports the value measured before it."""
     def run(n: int) -> float:
-        procs = [subprocess.Popen([sys.executable, "-c", _PROBE], stdout=subprocess.PIPE, text=True)
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        procs = [subprocess.Popen([sys.executable, "-c", _PROBE], stdout=subprocess.PIPE, text=True, env=env)
                  for _ in range(n)]
         return max(float(p.communicate()[0]) for p in procs)
 

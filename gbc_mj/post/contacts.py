@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gbc_mj import rowops
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.post.derivatives import finite_difference
-from gbc_mj import rowops
 
 
 @dataclass(frozen=True)

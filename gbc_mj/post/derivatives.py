@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gbc_mj.transforms import GRAVITY_DIR_W, quat_conj, quat_mul, quat_rotate_inverse
 from gbc_mj import rowops
+from gbc_mj.transforms import GRAVITY_DIR_W, quat_conj, quat_mul, quat_rotate_inverse
 
 if TYPE_CHECKING:
     from gbc_mj.types import RobotMotion

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from gbc_mj import rowops
 from gbc_mj.errors import CheckpointError, ConfigError, InvalidMotion
 from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
 from gbc_mj.retarget.checkpoint import load_checkpoint
@@ -27,7 +28,6 @@ from gbc_mj.retarget.network import PoseTransformer, predict
 from gbc_mj.retarget.torch_fk import TorchFK
 from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_continuity, quat_mul, quat_rotate, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
-from gbc_mj import rowops
 
 _LOG = logging.getLogger(__name__)
 METHODS = ("network", "ik")

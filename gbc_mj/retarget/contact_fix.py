@@ -56,6 +56,7 @@ import mujoco
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
+from gbc_mj import rowops
 from gbc_mj.errors import ConfigError
 from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
 from gbc_mj.post.derivatives import finite_difference
@@ -63,7 +64,6 @@ from gbc_mj.post.filters import lowpass
 from gbc_mj.post.ground import robust_ground_offset
 from gbc_mj.transforms import quat_to_mat, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
-from gbc_mj import rowops
 
 _LOG = logging.getLogger(__name__)
 _HUMAN_FEET = (("L_Ankle", "L_Toe"), ("R_Ankle", "R_Toe"))  # robot foot order: left, right (robot.foot_names)

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from gbc_mj.transforms import quat_to_mat
 from gbc_mj import rowops
+from gbc_mj.transforms import quat_to_mat
 
 _G = mujoco.mjtGeom
 

@@ -24,9 +24,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from gbc_mj import rowops
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.transforms import cross3, quat_rotate, quat_rotate_inverse
-from gbc_mj import rowops
 
 _J = mujoco.mjtJoint
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: the centre of pressure is undefined (near flight)

@@ -1,9 +1,9 @@
 """Kinematic replay of a robot motion in MuJoCo: contacts and foot geometry come from the simulator itself.
 
 Per frame the loop only writes ``qpos``, runs ``mj_kinematics`` + ``mj_collision`` and copies body poses, joint
-anchors/axes and the raw contact list into preallocated arrays; all geometry (foot-floor distances, CoM, contact classification) is
-evaluated afterwards in bulk (:mod:`gbc_mj.sim.contacts`). MuJoCo releases the GIL inside its calls, so frame
-chunks and clips run in parallel threads, one ``MjData`` each.
+anchors/axes and the raw contact list into preallocated arrays; all geometry (foot-floor distances, CoM, contact
+classification) is evaluated afterwards in bulk (:mod:`gbc_mj.sim.contacts`). MuJoCo releases the GIL inside its
+calls, so frame chunks and clips run in parallel threads, one ``MjData`` each.
 
 Simulator grounding: a first kinematics-only pass gives each foot's sole distance to the floor; stance frames
 (slow feet) go into :func:`gbc_mj.post.ground.robust_ground_offset`; the root is shifted by minus that offset and
@@ -24,11 +24,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from gbc_mj import rowops
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.sim import contacts as _c
 from gbc_mj.types import ReplayResult, RobotMotion
-from gbc_mj import rowops
 
 log = logging.getLogger(__name__)
 

@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
+from gbc_mj import rowops
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
 from gbc_mj.sim.dynamics import InverseDynamics
 from gbc_mj.types import CheckResult, ReplayResult, RobotMotion
-from gbc_mj import rowops
 
 GRAVITY = 9.81
 

@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 
+from gbc_mj import rowops
 from gbc_mj.errors import FormatError, GbcError
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.sim.dynamics import replay_dynamics
 from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.validate.checks import CheckConfig, all_checks, keypoint_error
-from gbc_mj import rowops
 
 log = logging.getLogger(__name__)
 

@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -127,6 +129,12 @@ def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[
     return time.perf_counter() - t0, t1 - t0
 
 
+def _line_fit(frames: list[int], seconds: list[float]) -> tuple[float, float]:
+    """(fixed s, s per frame) of the least-squares line seconds = a + b * frames."""
+    b, a = np.polyfit(np.asarray(frames, dtype=float), np.asarray(seconds, dtype=float), 1)
+    return float(a), float(b)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robot", default="g1")
@@ -180,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                          "long": path.stem.startswith("walk_long")})
     short = [r for r in rows if not r["long"]]
     ratios = [r["ratio"] for r in short]
+    fit = {k: _line_fit([r["frames"] for r in rows], [r[k] for r in rows]) for k in ("recording_s", "conversion_s")}
     summary = {
         "robot": args.robot, "retarget_method": method, "pipeline": pipeline_mode, "clips": len(short),
         "median_ratio": statistics.median(ratios), "max_ratio": max(ratios), "target_ratio": TARGET_RATIO,
@@ -191,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         "median_mb_per_min": statistics.median(r["mb_per_min"] for r in short),
         "max_mb_per_min": max(r["mb_per_min"] for r in short),
         "long_clips": [r for r in rows if r["long"]],
+        "fit_fixed_s_per_frame_s": fit,
+        "asymptotic_ratio": fit["recording_s"][1] / fit["conversion_s"][1],
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}",
         "note": "measured on a busy shared machine (2 cores, several engineers); ratios from the same run",
     }
@@ -215,10 +226,12 @@ def main(argv: list[str] | None = None) -> int:
         *[f"- long clip `{r['clip']}` ({r['frames']} frames): conversion {r['conversion_s']:.3f} s, recording "
           f"{r['recording_s']:.3f} s (record_clip {r['record_clip_s']:.3f} s), ratio **{r['ratio']:.3f}**, "
           f"{r['mb_per_min']:.2f} MB/min" for r in summary["long_clips"]],
-        f"- target met on the built-in samples: **{'yes' if summary['median_ratio'] <= TARGET_RATIO else 'no'}**"
-        + ("" if summary["median_ratio"] <= TARGET_RATIO else
-           " (what remains is mostly rerun's fixed per-recording cost: stream + default blueprint setup, "
-           "per-chunk encoding and compression at flush, ~0.015-0.02 s, besides human FK and torques)"),
+        f"- target met on the built-in samples: **{'yes' if summary['median_ratio'] <= TARGET_RATIO else 'no'}**",
+        f"- least-squares line over all {len(rows)} clips: recording = {fit['recording_s'][0] * 1e3:.1f} ms + "
+        f"{fit['recording_s'][1] * 1e6:.1f} µs/frame, conversion = {fit['conversion_s'][0] * 1e3:.1f} ms + "
+        f"{fit['conversion_s'][1] * 1e6:.1f} µs/frame; the ratio tends to {summary['asymptotic_ratio']:.3f} on long "
+        "clips. The fixed part of a recording is Rerun's per-file cost (stream, default blueprint, encoding and "
+        "the file sink's flush) and our static chunks; on 3-6 s clips it is most of the recording.",
         f"- file size per minute of motion: median **{summary['median_mb_per_min']:.2f} MB/min** "
         f"(max {summary['max_mb_per_min']:.2f})", "",
         "| clip | frames | conversion [s] | recording [s] | record_clip [s] | overlay+torques [s] | ratio | "

@@ -34,7 +34,8 @@ def norm(x: np.ndarray, keepdims: bool = False) -> np.ndarray:
 
 
 def _columns(x: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(np.moveaxis(np.asarray(x), -1, 0))
+    """The last axis first, contiguous (``.T`` for 2-D arrays: ``np.moveaxis`` costs ~5 µs of axis handling)."""
+    return np.ascontiguousarray(x.T if x.ndim == 2 else np.moveaxis(x, -1, 0))
 
 
 def amax(x: np.ndarray) -> np.ndarray:

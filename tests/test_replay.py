@@ -146,3 +146,18 @@ def test_joints_mapped_by_name(g1):
     bad = m.replace(dof_names=("x",) + m.dof_names[1:])
     with pytest.raises(InvalidMotion, match="lacks joints"):
         replay(g1, bad)
+
+
+def test_containers_recheck_arrays_made_writable_again(tmp_path):
+    """A container skips re-scanning arrays it already froze; one made writable and changed is checked again."""
+    from gbc_mj.errors import InvalidMotion
+
+    g1 = g1_robot(tmp_path)
+    m = clean_motion(g1, 20, 0.02)
+    jp = m.joint_pos
+    assert not jp.flags.writeable
+    m.replace(title="again")  # the frozen arrays pass through unchecked
+    jp.setflags(write=True)
+    jp[3, 0] = np.nan
+    with pytest.raises(InvalidMotion, match="joint_pos has non-finite values"):
+        m.replace(title="changed")

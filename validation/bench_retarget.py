@@ -7,7 +7,9 @@ Held-out clips: procedural variants generated with a seed and specs the shipped 
 (``varied_specs(6, seed=99)``, clip seed 7; training uses ``DEFAULT_SPECS`` + ``varied_specs(26, seed=1)``), and the
 CMU BVH clips in ``<shared>/motions/cmu_bvh`` when present. Speed: the network on ONE core
 (``torch.set_num_threads(1)``, ``predict``'s own batches (2048 frames) under ``inference_mode``, median of 5
-runs; ``torch.jit.trace`` in batches of 8192 for comparison), our batched IK and mink on the same frames.
+runs; ``torch.jit.trace`` in batches of 8192 for comparison), our batched IK, and two per-frame mink IKs on the
+same frames (``gbc_mj.retarget.baselines``): GMR's own configuration (the issue's "in the style of GMR" baseline)
+and our lean position-only setup.
 Accuracy: keypoint error (cm, root-relative, column 0 excluded) per clip and pooled. Writes ``validation/reports/bench_retarget.{md,json}``.
 """
 
@@ -55,9 +57,10 @@ def _verdicts(res: dict, rows: list[dict]) -> list[str]:
     cmu = [r for r in rows if r["clip"].endswith(".bvh")]
     items = [
         ("network ≥ 20,000 frames/s on one core", best >= 20000, f"{best:,.0f}"),
-        ("network ≥ 100× the per-frame (mink) IK", res["speed_ratios"]["network_over_mink"] >= 100,
-         f"{res['speed_ratios']['network_over_mink']:.0f}× (our lean mink setup runs {sp['mink_per_frame']:,.0f} "
-         "frames/s, far above GMR's published 35-70)"),
+        ("network ≥ 100× the per-frame IK in GMR's configuration", res["speed_ratios"]["network_over_gmr"] >= 100,
+         f"{res['speed_ratios']['network_over_gmr']:.0f}× (GMR configuration {sp['gmr_per_frame']:,.0f} frames/s; "
+         f"against our lean mink setup, {sp['mink_per_frame']:,.0f} frames/s, "
+         f"{res['speed_ratios']['network_over_mink']:.0f}×)"),
         ("network mean error ≤ 3 cm on held-out clips (pooled)", kp["network"]["mean"] <= 3.0,
          f"{kp['network']['mean']:.2f} cm"),
         *((f"network mean error ≤ 3 cm on {r['clip']}", r["network"]["mean"] <= 3.0,
@@ -82,7 +85,7 @@ def main() -> None:
     from gbc_mj.retarget.api import (default_checkpoint, human_targets, keypoint_error_stats, keypoint_errors,
                                      load_network, retarget, shape_fit)
     from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
-    from gbc_mj.retarget.ik import mink_ik_per_frame
+    from gbc_mj.retarget.baselines import gmr_ik_per_frame, gmr_targets, mink_ik_per_frame
     from gbc_mj.retarget.network import flops_per_frame, predict
     from gbc_mj.robots import get_robot
     from gbc_mj.sim.compile import compile_robot
@@ -116,8 +119,8 @@ def main() -> None:
 
     # ---- accuracy + IK speed, per clip
     rows = []
-    pooled: dict[str, list[np.ndarray]] = {"network": [], "ik": [], "network+ik": [], "mink": []}
-    ik_time = ik_frames = mink_time = mink_frames = 0.0
+    pooled: dict[str, list[np.ndarray]] = {"network": [], "ik": [], "network+ik": [], "mink": [], "gmr": []}
+    ik_time = ik_frames = mink_time = mink_frames = gmr_time = gmr_steps = 0.0
     violations = {"network": 0, "ik": 0, "network_raw": 0}
     for c in clips:
         name = Path(c.source_path).name
@@ -132,26 +135,37 @@ def main() -> None:
         violations["network_raw"] += int(((r_net.joint_pos_raw < lim[:, 0]) | (r_net.joint_pos_raw > lim[:, 1])).sum())
         # mink on the first frames of the same clip
         sk = Skeleton.from_motion(c, builtin_skeleton())
-        tgt = human_targets(robot, c, shape_fit(robot, sk))
+        fit = shape_fit(robot, sk)
+        tgt = human_targets(robot, c, fit)
         nm = min(args.mink_frames, c.num_frames) if args.mink_frames > 0 else c.num_frames
         t = time.perf_counter()
         q_mink = mink_ik_per_frame(robot, tgt[:nm], q_init=np.asarray(robot.default_joint_pos))
         mink_time += time.perf_counter() - t
         mink_frames += nm
         e_mink = keypoint_errors(robot, np.clip(q_mink, lim[:, 0], lim[:, 1]), tgt[:nm])
+        # GMR's own configuration on the same frames (orientation targets built outside the timing)
+        g_pos, g_quat = gmr_targets(robot, c.pose_body_aa[:nm], fit)
+        g_stats: dict = {}
+        t = time.perf_counter()
+        q_gmr = gmr_ik_per_frame(robot, g_pos, g_quat, q_init=np.asarray(robot.default_joint_pos), stats=g_stats)
+        gmr_time += time.perf_counter() - t
+        gmr_steps += g_stats["steps"]
+        e_gmr = keypoint_errors(robot, np.clip(q_gmr, lim[:, 0], lim[:, 1]), tgt[:nm])
         pooled["network"].append(r_net.keypoint_error_m[:, 1:])
         pooled["ik"].append(r_ik.keypoint_error_m[:, 1:])
         pooled["network+ik"].append(r_ref.keypoint_error_m[:, 1:])
         pooled["mink"].append(e_mink[:, 1:])
+        pooled["gmr"].append(e_gmr[:, 1:])
         rows.append({"clip": name, "frames": c.num_frames,
                      "network": keypoint_error_stats(r_net.keypoint_error_m),
                      "ik": keypoint_error_stats(r_ik.keypoint_error_m),
                      "network+ik": keypoint_error_stats(r_ref.keypoint_error_m),
-                     "mink": keypoint_error_stats(e_mink)})
+                     "mink": keypoint_error_stats(e_mink), "gmr": keypoint_error_stats(e_gmr)})
     stats = {k: keypoint_error_stats(np.concatenate([v.reshape(-1) for v in vs])[:, None], skip_root=False)
              for k, vs in pooled.items()}
     ik_fps = ik_frames / ik_time
     mink_fps = mink_frames / mink_time
+    gmr_fps = mink_frames / gmr_time
     best_net = max(net_fps, jit_fps)
     res = {
         "robot": robot.name, "checkpoint": str(ckpt.relative_to(REPO) if ckpt.is_relative_to(REPO) else ckpt),
@@ -160,8 +174,10 @@ def main() -> None:
         "net_mflop_per_frame": flops_per_frame(net.cfg, robot.num_dofs) / 1e6,
         "frames": int(len(poses)), "clips": [r["clip"] for r in rows],
         "speed_frames_per_s": {"network_1core": net_fps, "network_1core_jit_trace": jit_fps, "ik_batched": ik_fps,
-                               "mink_per_frame": mink_fps},
-        "speed_ratios": {"network_over_mink": best_net / mink_fps, "network_over_ik": best_net / ik_fps},
+                               "mink_per_frame": mink_fps, "gmr_per_frame": gmr_fps},
+        "gmr_solve_ik_calls_per_frame": gmr_steps / mink_frames,
+        "speed_ratios": {"network_over_gmr": best_net / gmr_fps, "network_over_mink": best_net / mink_fps,
+                         "network_over_ik": best_net / ik_fps},
         "keypoint_error_cm": stats,
         "network_over_ik_mean_error": stats["network"]["mean"] / stats["ik"]["mean"],
         "limit_violations": violations,
@@ -187,9 +203,20 @@ def main() -> None:
         "| method | frames/s |", "|---|---|",
         f"| network, 1 core | {net_fps:,.0f} |", f"| network, 1 core, torch.jit.trace | {jit_fps:,.0f} |",
         f"| IK reference (batched LM, warm-started segments) | {ik_fps:,.0f} |",
-        f"| mink per-frame IK (GMR style: daqp, ≤ 10 iterations/frame until the error improves < 1e-3) | {mink_fps:,.0f} |", "",
-        f"Network / mink = **{res['speed_ratios']['network_over_mink']:.0f}×**, network / IK reference = "
-        f"{res['speed_ratios']['network_over_ik']:.0f}× (targets: ≥ 100× per-frame IK, ≥ 20,000 frames/s).", "",
+        f"| per-frame mink IK, GMR's configuration (two tables, position + orientation tasks, damping 0.5, "
+        f"dt = model time step, 3π rad/s; {res['gmr_solve_ik_calls_per_frame']:.1f} solve_ik calls/frame) "
+        f"| {gmr_fps:,.0f} |",
+        f"| per-frame mink IK, our lean setup (position tasks only, damping 1e-3, ≤ 10 steps/frame until the error "
+        f"improves < 1 mm) | {mink_fps:,.0f} |", "",
+        f"Network / GMR configuration = **{res['speed_ratios']['network_over_gmr']:.0f}×**; network / lean mink = "
+        f"{res['speed_ratios']['network_over_mink']:.0f}×; network / IK reference = "
+        f"{res['speed_ratios']['network_over_ik']:.0f}× (targets: ≥ 100× per-frame IK, ≥ 20,000 frames/s). "
+        "GMR itself publishes 35-70 frames/s on desktop CPUs, the figure the issue quotes; our lean setup converges "
+        "in fewer, larger steps and is several times faster than GMR's configuration, so both are reported.", "",
+        "The GMR configuration tracks orientation targets too (human joint orientations with offsets fitted at the "
+        "rest pose), which trade position accuracy; on CMU BVH the imported joint twists are not consistent with "
+        "the robot's link frames (GMR hand-tunes offsets per source format), so its position error there is large. "
+        "It is a speed baseline; the accuracy oracle is the IK reference.", "",
         "## Keypoint error (cm: mean / median / p95 / max), root-relative", "",
         "| method | pooled |", "|---|---|",
         *(f"| {k} | {f(v)} |" for k, v in stats.items()), "",
@@ -198,9 +225,9 @@ def main() -> None:
         f"{violations['network_raw']}, IK {violations['ik']}.", "",
         "## Targets", "",
         *_verdicts(res, rows), "",
-        "| clip | frames | network | IK | network+IK | mink |", "|---|---|---|---|---|---|",
+        "| clip | frames | network | IK | network+IK | lean mink | GMR configuration |", "|---|---|---|---|---|---|---|",
         *(f"| {r['clip']} | {r['frames']} | {f(r['network'])} | {f(r['ik'])} | {f(r['network+ik'])} | "
-          f"{f(r['mink'])} |" for r in rows), "",
+          f"{f(r['mink'])} | {f(r['gmr'])} |" for r in rows), "",
     ]
     out.with_suffix(".md").write_text("\n".join(lines))
     print("\n".join(lines))

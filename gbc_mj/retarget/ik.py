@@ -13,8 +13,7 @@ within a segment frame t starts from frame t−1's solution (few iterations) and
 projection pass enforces the velocity limits across segment boundaries too, so the result always satisfies both
 the joint limits and the velocity limits.
 
-``mink_ik_per_frame`` is the GMR-style per-frame differential IK (mink FrameTask per keypoint, ConfigurationLimit,
-``solve_ik`` with daqp), used only as the speed baseline in ``validation/bench_retarget.py``.
+The per-frame mink baselines the benchmark compares with live in :mod:`gbc_mj.retarget.baselines`.
 """
 
 from __future__ import annotations
@@ -22,7 +21,6 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import torch
@@ -173,70 +171,3 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
     if vstep is not None:
         res = velocity_project(res, np.asarray(velocity_limits, np.float64) * cfg.velocity_margin, dt, lim)
     return res
-
-
-# ---------------------------------------------------------------------------------------------- mink baseline
-def mink_ik_per_frame(robot: Any, targets: np.ndarray, *, max_iters: int = 10, tol: float = 1e-3,
-                      dt: float = 0.02, solver: str = "daqp", q_init: np.ndarray | None = None) -> np.ndarray:
-    """GMR-style per-frame differential IK with mink, root fixed at the origin (benchmark baseline).
-
-    One mink ``FrameTask`` (position only) per mapping keypoint on a site at its offset, a ``ConfigurationLimit``,
-    and ``solve_ik`` integrated per frame until the task error improves by less than ``tol`` or ``max_iters``
-    steps (GMR's loop and defaults: 10 iterations, 1e-3), warm-started from the previous frame.
-
-    Args:
-        robot: a ``CompiledRobot`` (its ``mjcf_path`` is reloaded with keypoint sites added) or any object with
-            ``mjcf_path``, ``mapping_body_ids``, ``mapping_offsets``, ``dof_names``, ``model``.
-        targets: (T, K, 3) [m] keypoints relative to keypoint 0, robot base frame; the root stays at the origin.
-        max_iters: IK integrations per frame at most. tol: stop when the summed task error improves less [m].
-        dt: integration step [s] of mink.
-        solver: QP solver name for qpsolvers.
-        q_init: (N,) starting joint angles.
-
-    Returns:
-        (T, N) joint angles.
-    """
-    import mink
-    import mujoco
-
-    spec = mujoco.MjSpec.from_file(str(robot.mjcf_path))
-    names = []
-    for k, (b, off) in enumerate(zip(robot.mapping_body_ids, robot.mapping_offsets, strict=True)):
-        bname = mujoco.mj_id2name(robot.model, mujoco.mjtObj.mjOBJ_BODY, int(b))
-        name = f"_kp{k}"
-        spec.body(bname).add_site(name=name, pos=[float(v) for v in off])
-        names.append(name)
-    model = spec.compile()
-    cfg = mink.Configuration(model)
-    qpos_adr = [int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, d)])
-                for d in robot.dof_names]
-    q = model.qpos0.copy()
-    q[:3] = 0.0
-    q[3:7] = (1.0, 0.0, 0.0, 0.0)
-    if q_init is not None:
-        q[qpos_adr] = q_init
-    cfg.update(q)
-    tasks = [mink.FrameTask(n, "site", position_cost=1.0, orientation_cost=0.0, lm_damping=1e-3) for n in names]
-    # The root is held in place: a high-cost frame task on the root body (GMR moves it; here it is given).
-    root_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(robot.mapping_body_ids[0]))
-    root_task = mink.FrameTask(root_name, "body", position_cost=100.0, orientation_cost=100.0)
-    root_task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.identity(), np.zeros(3)))
-    limits = [mink.ConfigurationLimit(model)]
-    tgt = np.asarray(targets, np.float64)
-    out = np.zeros((tgt.shape[0], len(qpos_adr)))
-    kp0 = None
-    for t in range(tgt.shape[0]):
-        if kp0 is None:
-            kp0 = cfg.data.site_xpos[model.site(names[0]).id].copy()
-        for k, task in enumerate(tasks):
-            task.set_target(mink.SE3.from_translation(kp0 + tgt[t, k]))
-        err = sum(float(np.linalg.norm(tk.compute_error(cfg))) for tk in tasks)
-        for _ in range(max_iters):
-            vel = mink.solve_ik(cfg, [root_task, *tasks], dt, solver, damping=1e-3, limits=limits)
-            cfg.integrate_inplace(vel, dt)
-            new = sum(float(np.linalg.norm(tk.compute_error(cfg))) for tk in tasks)
-            if err - new < tol:
-                break
-            err = new
-        out[t] = cfg.q[qpos_adr]
-    return out

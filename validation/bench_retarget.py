@@ -212,11 +212,11 @@ def main() -> None:
         f"{res['speed_ratios']['network_over_mink']:.0f}×; network / IK reference = "
         f"{res['speed_ratios']['network_over_ik']:.0f}× (targets: ≥ 100× per-frame IK, ≥ 20,000 frames/s). "
         "GMR itself publishes 35-70 frames/s on desktop CPUs, the figure the issue quotes; our lean setup converges "
-        "in fewer, larger steps and is several times faster than GMR's configuration, so both are reported.", "",
+        "in fewer, larger steps and runs faster than GMR's configuration, so both are reported.", "",
         "The GMR configuration tracks orientation targets too (human joint orientations with offsets fitted at the "
-        "rest pose), which trade position accuracy; on CMU BVH the imported joint twists are not consistent with "
-        "the robot's link frames (GMR hand-tunes offsets per source format), so its position error there is large. "
-        "It is a speed baseline; the accuracy oracle is the IK reference.", "",
+        "rest pose), which trade position accuracy. On CMU BVH its position error is large: the orientation targets "
+        "come from the BVH joint rotations, which GMR aligns with offsets hand-tuned per source format and robot; "
+        "ours are fitted once at the rest pose. It is a speed baseline; the accuracy oracle is the IK reference.", "",
         "## Keypoint error (cm: mean / median / p95 / max), root-relative", "",
         "| method | pooled |", "|---|---|",
         *(f"| {k} | {f(v)} |" for k, v in stats.items()), "",

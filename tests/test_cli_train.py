@@ -77,3 +77,17 @@ def test_bad_inputs_exit_2(trained, clips_dir, tmp_path, capsys) -> None:
                                  str(tmp_path / "e.pt"), "--epochs", "1", "--no-progress"])
     assert code == 2 and "no motion" in err
     assert not (tmp_path / "x.npz").exists() and not (tmp_path / "e.pt").exists()
+
+
+def test_train_distillation_option(clips_dir, tmp_path, capsys) -> None:
+    from gbc_mj.retarget.checkpoint import read_checkpoint
+
+    walk = str(clips_dir / "walk_poses.npz")
+    bad, _, err = _run(capsys, ["train", "--robot", "g1", "--motions", walk, "--out", str(tmp_path / "x.pt"),
+                                "--distill-weight", "-1", "--no-progress"])
+    assert bad == 2 and "--distill-weight" in err and not (tmp_path / "x.pt").exists()
+    ckpt = tmp_path / "d.pt"
+    code, _, _ = _run(capsys, ["train", "--robot", "g1", "--motions", walk, "--out", str(ckpt), "--epochs", "1",
+                               "--distill-weight", "0.5", "--no-progress"])
+    assert code == 0 and read_checkpoint(ckpt)["meta"]["train"]["distill_weight"] == 0.5
+

@@ -80,6 +80,32 @@ def test_tiny_network_learns_and_beats_zero_pose(g1) -> None:
                                                            tgt))["mean"])
 
 
+def test_distillation_pulls_the_network_towards_ik_labels(g1) -> None:
+    from gbc_mj.human.skeleton import builtin_skeleton
+    from gbc_mj.retarget.fit import fit_skeleton, human_keypoints_robot_frame
+    from gbc_mj.retarget.ik import solve_ik
+    from gbc_mj.retarget.torch_fk import TorchFK
+    from gbc_mj.retarget.train import TrainConfig, train_network
+
+    clips = _generated_clips(2, seed=11)
+    net_cfg = NetConfig(num_tokens=4, d_model=16, num_heads=2, dim_ff=32, head_hidden=32)
+    base = dict(epochs=30, batch_size=128, lr=5e-3, augment_factor=0.0, mirror_data=False, progress=False, seed=0,
+                net=net_cfg)
+    plain = train_network(g1, clips, TrainConfig(**base))
+    dist = train_network(g1, clips, TrainConfig(**base, distill_weight=10.0))
+    train = [c for c in clips if c.source_path in dist.meta["train"]["train_clips"]][0]
+    fit = fit_skeleton(g1, builtin_skeleton())
+    tgt = human_keypoints_robot_frame(train.pose_body_aa, fit.skeleton, g1.mapping_human_idx, fit.scale)
+    labels = solve_ik(TorchFK(g1, torch.float64), tgt, weights=np.asarray(g1.mapping_weights),
+                      joint_limits=np.asarray(g1.joint_limits), default_pose=g1.default_joint_pos)
+    x = train.pose_body_aa.reshape(-1, 63)
+
+    def mse(res) -> float:
+        return float(np.mean((predict(res.net, x) - labels) ** 2))
+
+    assert mse(dist) < 0.8 * mse(plain)  # measured 0.74
+
+
 def test_training_is_deterministic(g1) -> None:
     from gbc_mj.retarget.train import TrainConfig, train_network
 

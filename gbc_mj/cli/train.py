@@ -28,6 +28,9 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--fps", type=float, default=50.0, help="rate the clips are resampled to [Hz] (default 50)")
     p.add_argument("--max-seconds", type=float, default=None, help="stop training after this many seconds")
+    p.add_argument("--distill-weight", type=float, default=0.0, metavar="W",
+                   help="weight [m^2/rad^2] of an MSE to IK-reference labels of every training pose (0 = off; "
+                        "the labels cost about 1.5 ms a pose)")
     p.add_argument("--body-model", default=None, metavar="FILE",
                    help="SMPL+H model file (.npz/.pkl, user-supplied): fit its betas to the robot too")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -80,7 +83,7 @@ def _motion_files(paths: list[str]) -> list[Path]:
 
 def run_train(args: argparse.Namespace) -> Any:
     from gbc_mj.cli import emit
-    from gbc_mj.errors import GbcError, InvalidMotion
+    from gbc_mj.errors import ConfigError, GbcError, InvalidMotion
     from gbc_mj.io.motion import load_motion
     from gbc_mj.retarget.checkpoint import save_checkpoint
     from gbc_mj.retarget.train import TrainConfig, train_network
@@ -96,7 +99,10 @@ def run_train(args: argparse.Namespace) -> Any:
             _LOG.warning("skipping %s: %s", f, exc)
     if not clips:
         raise InvalidMotion(f"{' '.join(args.motions)}: no motion has usable frames")
-    kw: dict[str, Any] = {"seed": args.seed, "progress": not args.no_progress, "max_seconds": args.max_seconds}
+    if args.distill_weight < 0:
+        raise ConfigError(f"train: --distill-weight must be >= 0 (got {args.distill_weight})")
+    kw: dict[str, Any] = {"seed": args.seed, "progress": not args.no_progress, "max_seconds": args.max_seconds,
+                          "distill_weight": args.distill_weight}
     if args.epochs is not None:
         kw["epochs"] = args.epochs
     res = train_network(robot, clips, TrainConfig(**kw), clip_names=names, body_model=_body_model(args))

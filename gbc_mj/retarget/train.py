@@ -333,6 +333,7 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
     meta = make_meta(robot, cfg.net, scale=fit.scale, trans_scale=fit.trans_scale,
                      skeleton_rest=fit.skeleton.rest_joints_smpl, extra={
                          "train": {"epochs": cfg.epochs, "seed": cfg.seed, "steps": step,
+                                   "distill_weight": cfg.distill_weight,
                                    "train_clips": [names[i] for i in tr_idx], "val_clips": [names[i] for i in va_idx],
                                    "train_poses": int(n), "val_keypoint_error_cm": stats,
                                    "seconds": seconds, "final_loss": losses[-1] if losses else None}})

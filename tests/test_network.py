@@ -160,4 +160,6 @@ def test_fast_predict_matches_the_module_forward() -> None:
     x = np.random.default_rng(0).normal(scale=0.4, size=(257, 63))
     with torch.inference_mode():
         ref = net(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
-    assert np.abs(predict(net, x) - ref).max() < 1e-5
+    # float32 round-off of two op orders, scaled by the joint spans (~5 rad) through the sigmoid: measured 1.1e-5
+    # rad on the shipped G1 checkpoint (a real difference in the maths would show as 1e-2 and more)
+    assert np.abs(predict(net, x) - ref).max() < 5e-5

@@ -5,10 +5,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-import torch
 
+from gbc_mj.retarget.api import keypoint_errors, robot_keypoints_rel
 from gbc_mj.retarget.baselines import gmr_ik_per_frame, gmr_targets, gmr_task_costs, mink_ik_per_frame
-from gbc_mj.retarget.torch_fk import TorchFK
 from gbc_mj.transforms import mat_to_quat, quat_angle_between
 
 
@@ -31,28 +30,20 @@ def _trajectory(robot, frames: int = 25) -> np.ndarray:
 
 def _robot_targets(robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Root-relative keypoints and keypoint-body orientations of the robot itself at q (root at the origin)."""
-    kp = TorchFK(robot, torch.float64).keypoints(torch.as_tensor(q)).numpy()
     data = mujoco.MjData(robot.model)
     quats = []
-    for row in q:
-        data.qpos[:] = robot.model.qpos0
-        data.qpos[:7] = (0, 0, 0, 1, 0, 0, 0)
-        data.qpos[np.asarray(robot.qpos_adr)] = row
+    for row in robot.qpos_from(np.zeros((len(q), 3)), np.tile([1.0, 0.0, 0.0, 0.0], (len(q), 1)), q):
+        data.qpos[:] = row
         mujoco.mj_kinematics(robot.model, data)
         quats.append(mat_to_quat(data.xmat[np.asarray(robot.mapping_body_ids)].reshape(-1, 3, 3)))
-    return kp - kp[:, :1], np.asarray(quats)
-
-
-def _errors(robot, q: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    kp = TorchFK(robot, torch.float64).keypoints(torch.as_tensor(q)).numpy()
-    return np.linalg.norm(kp - kp[:, :1] - pos, axis=-1)
+    return robot_keypoints_rel(robot, q), np.asarray(quats)
 
 
 def test_lean_mink_tracks_reachable_keypoints(g1) -> None:
     q_true = _trajectory(g1)
     pos, _ = _robot_targets(g1, q_true)
     q = mink_ik_per_frame(g1, pos, q_init=q_true[0])
-    err = _errors(g1, q, pos)
+    err = keypoint_errors(g1, q, pos)
     lim = np.asarray(g1.joint_limits)
     assert err.mean() < 0.005 and err.max() < 0.03  # [m]
     assert np.all(q >= lim[:, 0] - 1e-6) and np.all(q <= lim[:, 1] + 1e-6)
@@ -63,7 +54,7 @@ def test_gmr_configuration_tracks_consistent_pose_targets(g1) -> None:
     pos, quat = _robot_targets(g1, q_true)
     stats: dict = {}
     q = gmr_ik_per_frame(g1, pos, quat, q_init=q_true[0], stats=stats)
-    err = _errors(g1, q, pos)
+    err = keypoint_errors(g1, q, pos)
     assert err.mean() < 0.01 and err.max() < 0.04  # [m]
     # two tables, each one step at least and at most 11
     assert 2 * len(q) <= stats["steps"] <= 22 * len(q)
@@ -102,4 +93,4 @@ def test_gmr_targets_agree_with_the_ik_reference_at_the_rest_pose(g1) -> None:
     np.testing.assert_allclose(np.linalg.norm(quat, axis=-1), 1.0, atol=1e-9)
     # the rest pose's position and orientation targets are reachable together: the GMR solver holds them
     q = gmr_ik_per_frame(g1, pos, quat, q_init=np.asarray(g1.default_joint_pos))
-    assert _errors(g1, q, pos)[-1].max() < 0.01
+    assert keypoint_errors(g1, q, pos)[-1].max() < 0.01

@@ -159,25 +159,21 @@ def gmr_targets(robot: Any, pose_body_aa: np.ndarray, fit: ShapeFit) -> tuple[np
 
     hidx = np.asarray(robot.mapping_human_idx, np.int64)
     pb = np.asarray(pose_body_aa, np.float64).reshape(-1, 21, 3)
-    pos = human_keypoints_robot_frame(pb, fit.skeleton, hidx, fit.scale)
     t = pb.shape[0]
-    ro = np.broadcast_to(ROOT_ORIENT_ROBOT_AA, (t + 1, 3))
-    both = np.concatenate((np.asarray(fit.rest_pose_aa, np.float64)[None], pb))
-    _, quat_w = human_fk(ro, both, np.zeros((t + 1, 3)), fit.skeleton)
-    q_h = quat_w[:, hidx]  # (T + 1, K, 4): row 0 = rest pose
+    both = np.concatenate((np.asarray(fit.rest_pose_aa, np.float64)[None], pb))  # row 0 = rest pose
+    pos = human_keypoints_robot_frame(both, fit.skeleton, hidx, fit.scale)
+    _, quat_w = human_fk(np.broadcast_to(ROOT_ORIENT_ROBOT_AA, (t + 1, 3)), both, np.zeros((t + 1, 3)), fit.skeleton)
+    q_h = quat_w[:, hidx]  # (T + 1, K, 4)
     # the robot pose of the rest pose: the IK reference on its keypoints (the zero pose differs, e.g. the G1's
     # elbows are bent at zero), so position and orientation targets agree there
-    rest_pos = human_keypoints_robot_frame(np.asarray(fit.rest_pose_aa)[None], fit.skeleton, hidx, fit.scale)
-    q_rest = solve_ik(TorchFK(robot, torch.float64), rest_pos, weights=np.asarray(robot.mapping_weights),
+    q_rest = solve_ik(TorchFK(robot, torch.float64), pos[:1], weights=np.asarray(robot.mapping_weights),
                       joint_limits=np.asarray(robot.joint_limits), default_pose=robot.default_joint_pos)[0]
     data = mujoco.MjData(robot.model)
-    data.qpos[:] = robot.model.qpos0
-    data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
-    data.qpos[np.asarray(robot.qpos_adr, np.int64)] = q_rest
+    data.qpos[:] = robot.qpos_from(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), q_rest)
     mujoco.mj_kinematics(robot.model, data)
     q_r0 = mat_to_quat(data.xmat[np.asarray(robot.mapping_body_ids, np.int64)].reshape(-1, 3, 3))
     offset = quat_mul(quat_conj(q_h[0]), q_r0)  # (K, 4)
-    return pos, quat_mul(q_h[1:], np.broadcast_to(offset, q_h[1:].shape))
+    return pos[1:], quat_mul(q_h[1:], np.broadcast_to(offset, q_h[1:].shape))
 
 
 def gmr_ik_per_frame(robot: Any, pos_targets: np.ndarray, quat_targets: np.ndarray, *,

@@ -20,6 +20,7 @@ from gbc_mj.errors import ConfigError
 from gbc_mj.io.amass import AmassConfig
 from gbc_mj.post.process import PostConfig
 from gbc_mj.retarget.contact_fix import ContactFixConfig
+from gbc_mj.retarget.polish import PolishConfig
 from gbc_mj.sim.replay import ReplayConfig
 from gbc_mj.validate.checks import CheckConfig
 
@@ -31,6 +32,7 @@ class PipelineConfig:
     fps: float = 50.0  # output rate [Hz]; upstream GBC default (interpolate_fps = 50)
     method: str = "network"  # "network" (the shipped/given PoseTransformer) or "ik" (the reference solver)
     refine: bool = False  # run the IK refine step after the network
+    polish: PolishConfig = field(default_factory=PolishConfig)  # Gauss–Newton step after the network
     flipped: bool = False  # also write the left/right mirrored copy TITLE_flipped.pkl
     rerun: bool = False  # write TITLE.rrd per clip
     min_duration_s: float = 1.0  # shorter clips fail with a reason (spec E7: check after resampling)

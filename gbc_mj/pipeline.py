@@ -207,7 +207,8 @@ class ClipProcessor:
 
         cfg = self.cfg
         t = time.perf_counter()
-        motion = retarget(self.robot, human, method=cfg.method, ckpt=self.network, refine=cfg.refine)
+        motion = retarget(self.robot, human, method=cfg.method, ckpt=self.network, refine=cfg.refine,
+                          polish_cfg=cfg.polish)
         motion = motion.replace(title=job.title, fpath=job.rel_dir, source_fps=human.source_fps)
         timings["retarget"] = time.perf_counter() - t
         kp_stats = keypoint_error_stats(motion.keypoint_error_m) if motion.keypoint_error_m is not None else None

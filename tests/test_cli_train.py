@@ -61,6 +61,23 @@ def test_retarget_with_ckpt_and_ik(trained, clips_dir, tmp_path, capsys) -> None
         assert z["joint_pos"].shape == (doc["frames"], 29) and list(z["dof_names"])[0].startswith("left_hip")
 
 
+def test_retarget_polish_steps(trained, clips_dir, tmp_path, capsys) -> None:
+    """The default network path takes one Gauss-Newton step; --polish-steps 0 is the bare network, which fits
+    the targets worse; a negative count is a usage error."""
+    src = str(clips_dir / "walk_poses.npz")
+    docs = {}
+    for steps in (None, "0"):
+        argv = ["retarget", "--robot", "g1", "--ckpt", str(trained), src, "--out", str(tmp_path / "p.npz"), "--json"]
+        code, doc, _ = _run(capsys, argv + ([] if steps is None else ["--polish-steps", steps]))
+        assert code == 0 and doc["limit_violations"] == 0
+        docs[steps] = doc
+    assert docs[None]["polish_steps"] == 1 and docs["0"]["polish_steps"] == 0
+    assert docs[None]["keypoint_error_cm"]["mean"] < 0.8 * docs["0"]["keypoint_error_cm"]["mean"]
+    code, _, err = _run(capsys, ["retarget", "--robot", "g1", "--ckpt", str(trained), src, "--out",
+                                 str(tmp_path / "n.npz"), "--polish-steps", "-1"])
+    assert code == 2 and "steps" in err and not (tmp_path / "n.npz").exists()
+
+
 def test_bad_inputs_exit_2(trained, clips_dir, tmp_path, capsys) -> None:
     src = str(clips_dir / "walk_poses.npz")
     code, _, err = _run(capsys, ["retarget", "--robot", "h1", "--ckpt", str(trained), src, "--out",

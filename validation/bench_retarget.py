@@ -5,9 +5,10 @@ Usage:
 
 Held-out clips: procedural variants generated with a seed and specs the shipped checkpoints never saw
 (``varied_specs(6, seed=99)``, clip seed 7; training uses ``DEFAULT_SPECS`` + ``varied_specs(26, seed=1)``), and the
-CMU BVH clips in ``<shared>/motions/cmu_bvh`` when present. Speed: the network on ONE core
-(``torch.set_num_threads(1)``, ``predict``'s own batches (2048 frames) under ``inference_mode``, median of 5
-runs; ``torch.jit.trace`` in batches of 8192 for comparison), our batched IK, and two per-frame mink IKs on the
+CMU BVH clips in ``<shared>/motions/cmu_bvh`` when present. Speed: the shipped method (the network, then one
+Gauss-Newton step, ``gbc_mj.retarget.polish``) on ONE core (``torch.set_num_threads(1)``, ``predict``'s own batches
+(2048 frames) under ``inference_mode``, median of 5 runs), the network alone (and ``torch.jit.trace`` in batches of
+8192 for comparison), our batched IK, and two per-frame mink IKs on the
 same frames (``gbc_mj.retarget.baselines``): GMR's own configuration (the issue's "in the style of GMR" baseline)
 and our lean position-only setup.
 Accuracy: keypoint error (cm, root-relative, column 0 excluded) per clip and pooled. Writes ``validation/reports/bench_retarget.{md,json}``.
@@ -16,6 +17,7 @@ Accuracy: keypoint error (cm, root-relative, column 0 excluded) per clip and poo
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -53,10 +55,10 @@ def _median_time(fn, reps: int = 5) -> float:
 
 def _verdicts(res: dict, rows: list[dict]) -> list[str]:
     sp, kp = res["speed_frames_per_s"], res["keypoint_error_cm"]
-    best = max(sp["network_1core"], sp["network_1core_jit_trace"])
+    best = sp["network_1core"]  # the shipped method: network + Gauss-Newton step
     cmu = [r for r in rows if r["clip"].endswith(".bvh")]
     items = [
-        ("network ≥ 20,000 frames/s on one core", best >= 20000, f"{best:,.0f}"),
+        ("network (+ Gauss-Newton step) ≥ 20,000 frames/s on one core", best >= 20000, f"{best:,.0f}"),
         ("network ≥ 100× the per-frame IK in GMR's configuration", res["speed_ratios"]["network_over_gmr"] >= 100,
          f"{res['speed_ratios']['network_over_gmr']:.0f}× (GMR configuration {sp['gmr_per_frame']:,.0f} frames/s; "
          f"against our lean mink setup, {sp['mink_per_frame']:,.0f} frames/s, "
@@ -87,6 +89,7 @@ def main() -> None:
     from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
     from gbc_mj.retarget.baselines import gmr_ik_per_frame, gmr_targets, mink_ik_per_frame
     from gbc_mj.retarget.network import flops_per_frame, predict
+    from gbc_mj.retarget.polish import PolishConfig, polish
     from gbc_mj.robots import get_robot
     from gbc_mj.sim.compile import compile_robot
 
@@ -97,13 +100,21 @@ def main() -> None:
     clips = held_out_clips(shared)
     lim = np.asarray(robot.joint_limits)
 
-    # ---- speed: network on one core
+    # ---- speed: network on one core, bare and with the Gauss-Newton polish (the shipped method)
     torch.set_num_threads(1)
     poses = np.concatenate([c.pose_body_aa.reshape(-1, 63) for c in clips])
-    big = np.tile(poses, (max(1, 65536 // len(poses)), 1))
+    targets = np.concatenate([human_targets(robot, c, shape_fit(robot, Skeleton.from_motion(c, builtin_skeleton())))
+                              for c in clips])
+    reps = max(1, 65536 // len(poses))
+    big = np.tile(poses, (reps, 1))
+    big_tgt = np.tile(targets, (reps, 1, 1))
     predict(net, big[:8192])
+    polish(robot, predict(net, big[:8192]), big_tgt[:8192])
     t_net = _median_time(lambda: predict(net, big))
-    net_fps = len(big) / t_net
+    bare_fps = len(big) / t_net
+    # targets are computed outside the timing, as for every IK below
+    t_ship = _median_time(lambda: polish(robot, predict(net, big), big_tgt))
+    net_fps = len(big) / t_ship
     x = torch.as_tensor(big[:8192], dtype=torch.float32)
     with torch.inference_mode():
         traced = torch.jit.freeze(torch.jit.trace(net.eval(), x))
@@ -119,12 +130,14 @@ def main() -> None:
 
     # ---- accuracy + IK speed, per clip
     rows = []
-    pooled: dict[str, list[np.ndarray]] = {"network": [], "ik": [], "network+ik": [], "mink": [], "gmr": []}
+    pooled: dict[str, list[np.ndarray]] = {"network": [], "network, bare": [], "ik": [], "network+ik": [],
+                                           "mink": [], "gmr": []}
     ik_time = ik_frames = mink_time = mink_frames = gmr_time = gmr_steps = 0.0
     violations = {"network": 0, "ik": 0, "network_raw": 0}
     for c in clips:
         name = Path(c.source_path).name
         r_net = retarget(robot, c, method="network", ckpt=(net, meta))
+        r_bare = retarget(robot, c, method="network", ckpt=(net, meta), polish_cfg=PolishConfig(steps=0))
         t = time.perf_counter()
         r_ik = retarget(robot, c, method="ik")
         ik_time += time.perf_counter() - t
@@ -152,12 +165,14 @@ def main() -> None:
         gmr_steps += g_stats["steps"]
         e_gmr = keypoint_errors(robot, np.clip(q_gmr, lim[:, 0], lim[:, 1]), tgt[:nm])
         pooled["network"].append(r_net.keypoint_error_m[:, 1:])
+        pooled["network, bare"].append(r_bare.keypoint_error_m[:, 1:])
         pooled["ik"].append(r_ik.keypoint_error_m[:, 1:])
         pooled["network+ik"].append(r_ref.keypoint_error_m[:, 1:])
         pooled["mink"].append(e_mink[:, 1:])
         pooled["gmr"].append(e_gmr[:, 1:])
         rows.append({"clip": name, "frames": c.num_frames,
                      "network": keypoint_error_stats(r_net.keypoint_error_m),
+                     "network, bare": keypoint_error_stats(r_bare.keypoint_error_m),
                      "ik": keypoint_error_stats(r_ik.keypoint_error_m),
                      "network+ik": keypoint_error_stats(r_ref.keypoint_error_m),
                      "mink": keypoint_error_stats(e_mink), "gmr": keypoint_error_stats(e_gmr)})
@@ -166,20 +181,23 @@ def main() -> None:
     ik_fps = ik_frames / ik_time
     mink_fps = mink_frames / mink_time
     gmr_fps = mink_frames / gmr_time
-    best_net = max(net_fps, jit_fps)
+    best_net = net_fps
     res = {
         "robot": robot.name, "checkpoint": str(ckpt.relative_to(REPO) if ckpt.is_relative_to(REPO) else ckpt),
         "machine": f"{platform.machine()} {os.cpu_count()} cores (busy shared machine unless re-run quietly)",
         "torch": torch.__version__, "net_config": meta.get("net_config"),
         "net_mflop_per_frame": flops_per_frame(net.cfg, robot.num_dofs) / 1e6,
         "frames": int(len(poses)), "clips": [r["clip"] for r in rows],
-        "speed_frames_per_s": {"network_1core": net_fps, "network_1core_jit_trace": jit_fps, "ik_batched": ik_fps,
+        "polish": dataclasses.asdict(PolishConfig()),
+        "speed_frames_per_s": {"network_1core": net_fps, "network_bare_1core": bare_fps,
+                               "network_bare_1core_jit_trace": jit_fps, "ik_batched": ik_fps,
                                "mink_per_frame": mink_fps, "gmr_per_frame": gmr_fps},
         "gmr_solve_ik_calls_per_frame": gmr_steps / mink_frames,
         "speed_ratios": {"network_over_gmr": best_net / gmr_fps, "network_over_mink": best_net / mink_fps,
-                         "network_over_ik": best_net / ik_fps},
+                         "network_over_ik": best_net / ik_fps, "bare_network_over_gmr": bare_fps / gmr_fps},
         "keypoint_error_cm": stats,
         "network_over_ik_mean_error": stats["network"]["mean"] / stats["ik"]["mean"],
+        "bare_network_over_ik_mean_error": stats["network, bare"]["mean"] / stats["ik"]["mean"],
         "limit_violations": violations,
         "per_clip": rows,
         "targets": {"network_fps_1core": 20000, "network_over_per_frame_ik": 100, "network_mean_cm": 3.0,
@@ -201,14 +219,20 @@ def main() -> None:
         f"`{res['checkpoint']}`, {res['net_mflop_per_frame']:.2f} MFLOP/frame.", "",
         "## Speed (frames/s)", "",
         "| method | frames/s |", "|---|---|",
-        f"| network, 1 core | {net_fps:,.0f} |", f"| network, 1 core, torch.jit.trace | {jit_fps:,.0f} |",
+        f"| **network + one Gauss-Newton step (the shipped method), 1 core** | **{net_fps:,.0f}** |",
+        f"| network alone, 1 core | {bare_fps:,.0f} |",
+        f"| network alone, 1 core, torch.jit.trace | {jit_fps:,.0f} |",
         f"| IK reference (batched LM, warm-started segments) | {ik_fps:,.0f} |",
         f"| per-frame mink IK, GMR's configuration (two tables, position + orientation tasks, damping 0.5, "
         f"dt = model time step, 3π rad/s; {res['gmr_solve_ik_calls_per_frame']:.1f} solve_ik calls/frame) "
         f"| {gmr_fps:,.0f} |",
         f"| per-frame mink IK, our lean setup (position tasks only, damping 1e-3, ≤ 10 steps/frame until the error "
         f"improves < 1 mm) | {mink_fps:,.0f} |", "",
-        f"Network / GMR configuration = **{res['speed_ratios']['network_over_gmr']:.0f}×**; network / lean mink = "
+        "The shipped method is the network followed by one damped Gauss-Newton step on the keypoint error "
+        "(`gbc_mj.retarget.polish`: MuJoCo kinematics, analytic Jacobian, blockwise Cholesky, projected into the "
+        "limits); its frames/s include both. Human keypoint targets are computed outside every timing.", "",
+        f"Network / GMR configuration = **{res['speed_ratios']['network_over_gmr']:.0f}×** (network alone "
+        f"{res['speed_ratios']['bare_network_over_gmr']:.0f}×); network / lean mink = "
         f"{res['speed_ratios']['network_over_mink']:.0f}×; network / IK reference = "
         f"{res['speed_ratios']['network_over_ik']:.0f}× (targets: ≥ 100× per-frame IK, ≥ 20,000 frames/s). "
         "GMR itself publishes 35-70 frames/s on desktop CPUs, the figure the issue quotes; our lean setup converges "
@@ -220,13 +244,16 @@ def main() -> None:
         "## Keypoint error (cm: mean / median / p95 / max), root-relative", "",
         "| method | pooled |", "|---|---|",
         *(f"| {k} | {f(v)} |" for k, v in stats.items()), "",
-        f"Network mean / IK mean = {res['network_over_ik_mean_error']:.2f} (target ≤ 1.2, and network mean ≤ 3 cm).",
+        f"Network mean / IK mean = {res['network_over_ik_mean_error']:.2f} (target ≤ 1.2, and network mean ≤ 3 cm); "
+        f"the network alone, without the Gauss-Newton step: {res['bare_network_over_ik_mean_error']:.2f}.",
         f"Joint-limit violations in exported actions: network {violations['network']}, raw network output "
         f"{violations['network_raw']}, IK {violations['ik']}.", "",
         "## Targets", "",
         *_verdicts(res, rows), "",
-        "| clip | frames | network | IK | network+IK | lean mink | GMR configuration |", "|---|---|---|---|---|---|---|",
-        *(f"| {r['clip']} | {r['frames']} | {f(r['network'])} | {f(r['ik'])} | {f(r['network+ik'])} | "
+        "| clip | frames | network | network, bare | IK | network+IK | lean mink | GMR configuration |",
+        "|---|---|---|---|---|---|---|---|",
+        *(f"| {r['clip']} | {r['frames']} | {f(r['network'])} | {f(r['network, bare'])} | {f(r['ik'])} | "
+          f"{f(r['network+ik'])} | "
           f"{f(r['mink'])} | {f(r['gmr'])} |" for r in rows), "",
     ]
     out.with_suffix(".md").write_text("\n".join(lines))

@@ -22,6 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     method.add_argument("--ckpt", default=None, help="PoseTransformer checkpoint (default: the shipped one)")
     method.add_argument("--method", choices=("ik",), default=None, help="use the IK reference retargeter")
     p.add_argument("--refine", action="store_true", help="IK refinement after the network")
+    p.add_argument("--polish-steps", type=int, default=None, metavar="N",
+                   help="Gauss-Newton steps on the keypoint error after the network (default 1; 0 = bare network)")
     p.add_argument("--input", default=None, help="a motion file or dataset root (default: built-in samples)")
     p.add_argument("--include", action="extend", nargs="+", default=[], metavar="GLOB",
                    help="glob patterns relative to --input, matched recursively (e.g. 'ACCAD/*')")
@@ -47,6 +49,10 @@ def run(args: argparse.Namespace) -> int:
 
     overrides = dict(fps=args.fps, method=args.method or "network", flipped=args.flipped, rerun=args.rerun,
                      refine=args.refine)
+    if args.polish_steps is not None:
+        from gbc_mj.retarget.polish import PolishConfig
+
+        overrides["polish"] = PolishConfig(steps=args.polish_steps)
     cfg = (load_pipeline_config(args.pipeline_config, **overrides) if args.pipeline_config
            else PipelineConfig(**overrides))
     if args.workers is not None and args.workers < 1:

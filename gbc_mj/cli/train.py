@@ -43,6 +43,8 @@ def register(sub: Any) -> None:
     how.add_argument("--ckpt", default=None, metavar="CKPT", help="network checkpoint (default: the shipped one)")
     how.add_argument("--method", choices=("ik", "network"), default=None, help="'ik' = the IK reference")
     r.add_argument("--refine", action="store_true", help="IK refinement after the network")
+    r.add_argument("--polish-steps", type=int, default=None, metavar="N",
+                   help="Gauss-Newton steps on the keypoint error after the network (default 1; 0 = bare network)")
     r.add_argument("src", metavar="SRC", help="motion file (.npz AMASS layout or .bvh)")
     r.add_argument("--out", required=True, metavar="FILE.npz", help="output npz")
     r.add_argument("--fps", type=float, default=50.0, help="output frame rate [Hz] (default 50)")
@@ -125,6 +127,7 @@ def run_retarget(args: argparse.Namespace) -> Any:
     from gbc_mj.io.atomic import atomic_write_with
     from gbc_mj.io.motion import load_motion
     from gbc_mj.retarget.api import keypoint_error_stats, retarget
+    from gbc_mj.retarget.polish import PolishConfig
 
     if not str(args.out).endswith(".npz"):
         raise ConfigError(f"{args.out}: --out must be a .npz file")
@@ -132,7 +135,9 @@ def run_retarget(args: argparse.Namespace) -> Any:
     motion = load_motion(args.src, target_fps=args.fps)
     method = args.method or "network"
     t = time.perf_counter()
-    rm = retarget(robot, motion, method=method, ckpt=args.ckpt, refine=args.refine, body_model=_body_model(args))
+    polish_cfg = PolishConfig() if args.polish_steps is None else PolishConfig(steps=args.polish_steps)
+    rm = retarget(robot, motion, method=method, ckpt=args.ckpt, refine=args.refine, body_model=_body_model(args),
+                  polish_cfg=polish_cfg)
     seconds = time.perf_counter() - t
     stats = keypoint_error_stats(rm.keypoint_error_m)
     lim = np.asarray(robot.joint_limits)
@@ -144,7 +149,8 @@ def run_retarget(args: argparse.Namespace) -> Any:
                  dof_names=np.array(rm.dof_names), fps=np.array(rm.fps), robot=np.array(robot.name))
 
     atomic_write_with(args.out, write)
-    out = {"robot": robot.name, "method": rm.meta.get("retarget_method", method), "frames": rm.num_frames,
+    out = {"robot": robot.name, "method": rm.meta.get("retarget_method", method),
+           "polish_steps": rm.meta.get("polish_steps", 0), "frames": rm.num_frames,
            "fps": rm.fps, "keypoint_error_cm": stats, "frames_per_s": round(rm.num_frames / max(seconds, 1e-9), 1),
            "seconds": round(seconds, 4), "limit_violations": violations, "out": str(args.out)}
     emit(args, out, f"{args.src} -> {args.out}: {rm.num_frames} frames, keypoint error mean {stats['mean']:.2f} cm "

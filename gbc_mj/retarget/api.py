@@ -1,7 +1,9 @@
 """``retarget(robot, motion)``: one human clip -> robot joint angles and root pose (stage 2 of the pipeline).
 
 Joint angles come from the per-robot PoseTransformer (``method="network"``, the checkpoint given or the one shipped
-with a built-in robot) or the IK reference (``method="ik"``); ``refine=True`` runs IK warm-started from the network.
+with a built-in robot), polished by one damped Gauss–Newton step on the keypoint error
+(:mod:`gbc_mj.retarget.polish`; ``polish=PolishConfig(steps=0)`` for the bare network), or from the IK reference
+(``method="ik"``); ``refine=True`` runs IK warm-started from the network.
 The root follows the human pelvis: position = trans_scale · pelvis_w (the shape fit's leg-length ratio, so a small
 robot takes proportionally shorter strides) minus the root pair's offset, orientation R_robot = R_pelvis · R_cᵀ
 (upstream-gbc-facts §2). ``keypoint_error_m`` is the per-frame, per-keypoint distance between the robot's mapped
@@ -25,6 +27,7 @@ from gbc_mj.retarget.checkpoint import load_checkpoint
 from gbc_mj.retarget.fit import ShapeFit, fit_skeleton, human_keypoints_robot_frame
 from gbc_mj.retarget.ik import IKConfig, solve_ik
 from gbc_mj.retarget.network import PoseTransformer, predict
+from gbc_mj.retarget.polish import PolishConfig, polish
 from gbc_mj.retarget.torch_fk import TorchFK
 from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_continuity, quat_mul, quat_rotate, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
@@ -173,7 +176,7 @@ def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarra
 # --------------------------------------------------------------------------------------------------- main
 def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any = None,
              refine: bool = False, *, skeleton: Skeleton | None = None, ik_cfg: IKConfig = IKConfig(),
-             body_model: Any = None) -> RobotMotion:
+             body_model: Any = None, polish_cfg: PolishConfig = PolishConfig()) -> RobotMotion:
     """Retarget one clip.
 
     Args:
@@ -187,6 +190,7 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any
         ik_cfg: IK settings.
         body_model: a ``gbc_mj.human.body_model.BodyModel``: its betas are fitted to the robot too (the network
             was trained on its own fitted skeleton and is used unchanged).
+        polish_cfg: Gauss–Newton polish of the network's output (``steps=0``: the bare network).
 
     Returns:
         A :class:`RobotMotion` (joint_pos clamped to the limits, joint_pos_raw before the clamp, keypoint errors).
@@ -213,6 +217,9 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any
         meta["checkpoint"] = str(ckpt) if isinstance(ckpt, (str, Path)) else \
             (str(default_checkpoint(robot)) if ckpt is None else "<in-memory>")
         meta["checkpoint_robot"] = nmeta.get("robot")
+        meta["polish_steps"] = int(polish_cfg.steps)
+        if polish_cfg.steps > 0:
+            raw = polish(robot, raw, targets, polish_cfg)
         q_init = raw
     if method == "ik" or refine:
         raw = solve_ik(robot_fk(robot), targets, weights=np.asarray(robot.mapping_weights), joint_limits=lim,

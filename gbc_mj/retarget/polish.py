@@ -59,8 +59,8 @@ class PolishConfig:
 
 @dataclass(frozen=True)
 class _Block:
-    """One independent block of dofs: its pairs (rows into the plan's pair arrays) laid out as a dense
-    (keypoints × 3, dofs) Jacobian."""
+    """One independent block of dofs, whose weighted Jacobian and residual are laid out as a dense
+    (3m, n + 1) matrix [J | r] in the step's flat buffer."""
 
     dofs_np: np.ndarray  # (n,) dof columns
     keypoints: np.ndarray  # (m,) keypoints the block's dofs move
@@ -96,6 +96,19 @@ class _Plan:
 _PLANS: dict[str, _Plan] = {}
 
 
+def _dof_blocks(moves: np.ndarray) -> np.ndarray:
+    """(N,) block index of each dof (-1: it moves no keypoint) from ``moves`` (K, N): dofs are in one block when
+    a chain of shared keypoints links them, so the normal equations are block-diagonal over these blocks."""
+    from scipy.sparse.csgraph import connected_components
+
+    m = moves.astype(np.int64)
+    _, labels = connected_components((m.T @ m) > 0, directed=False)
+    used = moves.any(axis=0)
+    out = -np.ones(moves.shape[1], dtype=np.int64)
+    _, out[used] = np.unique(labels[used], return_inverse=True)
+    return out
+
+
 def _plan(robot: Any) -> _Plan:
     key = str(robot.model_hash)
     hit = _PLANS.get(key)
@@ -111,21 +124,8 @@ def _plan(robot: Any) -> _Plan:
     pk, pc = np.nonzero(eff)
     jid = np.asarray(fk.dof_joint_ids)[pc]
     hinge = np.asarray(model.jnt_type)[jid] == int(mujoco.mjtJoint.mjJNT_HINGE)
-    # blocks: connected components of "two dofs move a common keypoint"
-    n = anc.shape[1]
-    comp = -np.ones(n, dtype=np.int64)
-    shared = (eff.T.astype(np.int64) @ eff.astype(np.int64)) > 0
-    nblocks = 0
-    for start in range(n):
-        if comp[start] >= 0 or not eff[:, start].any():
-            continue
-        stack, comp[start] = [start], nblocks
-        while stack:
-            u = stack.pop()
-            for v in np.flatnonzero(shared[u] & (comp < 0)):
-                comp[v] = nblocks
-                stack.append(int(v))
-        nblocks += 1
+    comp = _dof_blocks(eff)
+    nblocks = int(comp.max()) + 1 if comp.size else 0
     blocks = []
     jac_index = np.zeros((len(pk), 3), dtype=np.int64)  # where each pair's column (x, y, z) goes
     res_index: list[np.ndarray] = []  # where each block's residual rows come from (into the flat (K, 3))

@@ -109,34 +109,19 @@ def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192)
     Evaluated with MuJoCo's own ``mj_kinematics`` (float64; a few µs a frame, several times cheaper than the
     torch FK for plain evaluation), so the reported error is measured on the compiled model itself.
     """
+    from gbc_mj.sim.kinematics import kinematics
+
     del batch  # kept for callers; MuJoCo needs no batching
-    import mujoco
-
-    from gbc_mj.sim.replay import scratch_data
-
     model = robot.model
-    data = scratch_data(model)
     q = np.asarray(joint_pos, dtype=np.float64)
-    t = q.shape[0]
-    qpos = np.tile(model.qpos0, (t, 1))
+    qpos = np.repeat(np.asarray(model.qpos0, dtype=np.float64)[None], q.shape[0], axis=0)
     a = int(robot.root_qpos_adr)
     qpos[:, a:a + 7] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     qpos[:, np.asarray(robot.qpos_adr)] = q
+    fr = kinematics(model, qpos)
     bodies = np.asarray(robot.mapping_body_ids)
     offsets = np.asarray(robot.mapping_offsets, dtype=np.float64)
-    nb = int(bodies.max()) + 1  # copy the leading rows whole (a slice, no fancy index per frame), select after
-    pos_all = np.empty((t, nb, 3))
-    mat_all = np.empty((t, nb, 9))
-    xpos, xmat, dq = data.xpos[:nb], data.xmat[:nb], data.qpos
-    kin = mujoco.mj_kinematics
-    for i in range(t):
-        dq[:] = qpos[i]
-        kin(model, data)
-        pos_all[i] = xpos
-        mat_all[i] = xmat
-    pos = pos_all[:, bodies]
-    mat = mat_all[:, bodies]
-    kp = pos + np.einsum("tkij,kj->tki", mat.reshape(t, -1, 3, 3), offsets)
+    kp = fr.body_pos_w[:, bodies] + np.einsum("tkij,kj->tki", fr.body_mat_w[:, bodies], offsets)
     return kp - kp[:, :1]
 
 

@@ -1,17 +1,47 @@
 """Batched MuJoCo kinematics: ``mj_kinematics`` over many states, body frames and joint axes copied out in bulk.
 
-One ``MjData`` per thread (:func:`gbc_mj.sim.replay.scratch_data`); per state one write of ``qpos``, one
-``mj_kinematics`` and two byte copies out: the MjData spans ``xpos .. xmat`` and ``xanchor .. xaxis``. The arrays returned are views into those byte blocks (float64, world frame, Z-up, metres).
+One ``MjData`` per thread (:func:`scratch_data`, shared with the replay); per state one write of ``qpos``, one
+``mj_kinematics`` and two byte copies out: the MjData spans ``xpos .. xmat`` and ``xanchor .. xaxis``. The arrays
+returned are views into those byte blocks (float64, world frame, Z-up, metres).
 """
 
 from __future__ import annotations
 
+import ctypes
+import threading
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from gbc_mj.sim.replay import _addr, _raw_view, scratch_data
+
+def buffer_address(a: np.ndarray) -> int:
+    """Address of an array's first byte (for byte views of MjData memory)."""
+    return int(a.__array_interface__["data"][0])
+
+
+def raw_bytes(addr: int, nbytes: int) -> np.ndarray:
+    """A writable uint8 view of ``nbytes`` of MjData memory at ``addr`` (the MjData must outlive the view)."""
+    return np.frombuffer((ctypes.c_uint8 * nbytes).from_address(addr), dtype=np.uint8)
+
+
+_SCRATCH = threading.local()  # per thread: {id(model): (model, MjData)}, reused by every user on that thread
+
+
+def scratch_data(model: mujoco.MjModel) -> mujoco.MjData:
+    """This thread's MjData for ``model`` (an MjData costs ~0.6 ms to make: more than a short clip's loop).
+
+    Reusing one is exact for per-frame state evaluation: the replay overwrites the whole input span (qpos ..
+    qvel, qacc) every frame before the position stage, and kinematics, collision and RNE read nothing else that
+    a frame writes; kinematics-only users (``robot_keypoints_rel``) write qpos before every ``mj_kinematics``.
+    """
+    cache = getattr(_SCRATCH, "data", None)
+    if cache is None:
+        cache = _SCRATCH.data = {}
+    hit = cache.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = cache[id(model)] = (model, mujoco.MjData(model))
+    return hit[1]
 
 
 @dataclass(frozen=True)
@@ -34,8 +64,8 @@ class KinematicFrames:
 def _span(data: mujoco.MjData, *fields: str) -> tuple[int, int, tuple[int, ...]]:
     """(offset from qpos, bytes, offset of each field in the span) of the MjData span ``fields[0]`` ..
     ``fields[-1]`` (MuJoCo lays them out in this order, each aligned, with padding between)."""
-    base = _addr(data.qpos)
-    offs = [_addr(getattr(data, f)) - base for f in fields]
+    base = buffer_address(data.qpos)
+    offs = [buffer_address(getattr(data, f)) - base for f in fields]
     if offs != sorted(offs):  # pragma: no cover - MuJoCo's field order
         raise RuntimeError(f"unexpected MjData layout: {fields} are not in this order")
     hi = offs[-1] + getattr(data, fields[-1]).nbytes
@@ -53,10 +83,10 @@ def kinematics(model: mujoco.MjModel, qpos: np.ndarray) -> KinematicFrames:
         raise ValueError(f"qpos must be (T, {model.nq}), got {q.shape}")
     t, nb, nj = q.shape[0], int(model.nbody), int(model.njnt)
     data = scratch_data(model)
-    base = _addr(data.qpos)
+    base = buffer_address(data.qpos)
     b_lo, b_n, (o_pos, _, o_mat) = _span(data, "xpos", "xquat", "xmat")
     j_lo, j_n, (o_anc, o_ax) = _span(data, "xanchor", "xaxis")
-    b_src, j_src = _raw_view(base + b_lo, b_n), _raw_view(base + j_lo, j_n)
+    b_src, j_src = raw_bytes(base + b_lo, b_n), raw_bytes(base + j_lo, j_n)
     b_out = np.empty((t, b_n), dtype=np.uint8)
     j_out = np.empty((t, j_n), dtype=np.uint8)
     dq, kin = data.qpos, mujoco.mj_kinematics

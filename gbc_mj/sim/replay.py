@@ -13,7 +13,6 @@ the final pass (kinematics + collision) runs on the shifted states.
 from __future__ import annotations
 
 import copy
-import ctypes
 import logging
 import threading
 from collections.abc import Sequence
@@ -28,6 +27,9 @@ from gbc_mj import rowops
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.sim import contacts as _c
+from gbc_mj.sim.kinematics import buffer_address as _addr
+from gbc_mj.sim.kinematics import raw_bytes as _raw_view
+from gbc_mj.sim.kinematics import scratch_data
 from gbc_mj.types import ReplayResult, RobotMotion
 
 log = logging.getLogger(__name__)
@@ -115,13 +117,6 @@ def _chunks(t: int, n: int) -> list[tuple[int, int]]:
 
 
 
-def _addr(a: np.ndarray) -> int:
-    return int(a.__array_interface__["data"][0])
-
-
-def _raw_view(addr: int, nbytes: int) -> np.ndarray:
-    """A writable uint8 view of ``nbytes`` of MjData memory at ``addr`` (the MjData must outlive the view)."""
-    return np.frombuffer((ctypes.c_uint8 * nbytes).from_address(addr), dtype=np.uint8)
 
 
 @dataclass(frozen=True)
@@ -162,24 +157,7 @@ def _layout(model: mujoco.MjModel, data: mujoco.MjData, dyn: bool) -> _Layout:
     return _Layout(0, in_hi, offs["xpos"], ends["xaxis"], tuple(sorted(offs.items())))
 
 
-_SCRATCH = threading.local()  # per thread: {id(model): (model, MjData)}, reused by every replay on that thread
 _PLAN_CACHE: dict[tuple[int, bool], tuple[mujoco.MjModel, _Layout, np.ndarray]] = {}
-
-
-def scratch_data(model: mujoco.MjModel) -> mujoco.MjData:
-    """This thread's MjData for ``model`` (an MjData costs ~0.6 ms to make: more than a short clip's loop).
-
-    Reusing one is exact for per-frame state evaluation: the replay overwrites the whole input span (qpos ..
-    qvel, qacc) every frame before the position stage, and kinematics, collision and RNE read nothing else that
-    a frame writes; kinematics-only users (``robot_keypoints_rel``) write qpos before every ``mj_kinematics``.
-    """
-    cache = getattr(_SCRATCH, "data", None)
-    if cache is None:
-        cache = _SCRATCH.data = {}
-    hit = cache.get(id(model))
-    if hit is None or hit[0] is not model:
-        hit = cache[id(model)] = (model, mujoco.MjData(model))
-    return hit[1]
 
 
 def _plan(model: mujoco.MjModel, dyn: bool) -> tuple[_Layout, np.ndarray]:

@@ -81,7 +81,7 @@ def _merge(current: Any, value: Any, where: str) -> Any:
         changes[k] = _merge(sub, v, f"{where}.{k}") if dataclasses.is_dataclass(sub) else v
     try:
         return dataclasses.replace(current, **changes)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, ConfigError) as exc:  # a stage config's own validation names the field
         raise ConfigError(f"{where}: {exc}") from None
 
 

@@ -46,7 +46,8 @@ class PolishConfig:
 
     steps: int = 1
     damping: float = 1e-3
-    batch_frames: int = 4096  # frames per batch: bounds the scratch memory (~15 KB a frame), no speed cost
+    batch_frames: int = 1024  # frames per batch: ~15 KB a frame stays in the CPU caches (G1, one core: 10-14
+    # µs/frame at 1024 against 19-21 at 2048-8192)
 
     def __post_init__(self) -> None:
         if int(self.steps) < 0:

@@ -2,7 +2,7 @@
 
 Joint angles come from the per-robot PoseTransformer (``method="network"``, the checkpoint given or the one shipped
 with a built-in robot), polished by one damped Gauss–Newton step on the keypoint error
-(:mod:`gbc_mj.retarget.polish`; ``polish=PolishConfig(steps=0)`` for the bare network), or from the IK reference
+(:mod:`gbc_mj.retarget.polish`; ``polish_cfg=PolishConfig(steps=0)`` for the bare network), or from the IK reference
 (``method="ik"``); ``refine=True`` runs IK warm-started from the network.
 The root follows the human pelvis: position = trans_scale · pelvis_w (the shape fit's leg-length ratio, so a small
 robot takes proportionally shorter strides) minus the root pair's offset, orientation R_robot = R_pelvis · R_cᵀ
@@ -109,16 +109,10 @@ def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192)
     Evaluated with MuJoCo's own ``mj_kinematics`` (float64; a few µs a frame, several times cheaper than the
     torch FK for plain evaluation), so the reported error is measured on the compiled model itself.
     """
-    from gbc_mj.sim.kinematics import kinematics
+    from gbc_mj.sim.kinematics import kinematics, root_at_origin_qpos
 
     del batch  # kept for callers; MuJoCo needs no batching
-    model = robot.model
-    q = np.asarray(joint_pos, dtype=np.float64)
-    qpos = np.repeat(np.asarray(model.qpos0, dtype=np.float64)[None], q.shape[0], axis=0)
-    a = int(robot.root_qpos_adr)
-    qpos[:, a:a + 7] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-    qpos[:, np.asarray(robot.qpos_adr)] = q
-    fr = kinematics(model, qpos)
+    fr = kinematics(robot.model, root_at_origin_qpos(robot, joint_pos))
     bodies = np.asarray(robot.mapping_body_ids)
     offsets = np.asarray(robot.mapping_offsets, dtype=np.float64)
     kp = fr.body_pos_w[:, bodies] + np.einsum("tkij,kj->tki", fr.body_mat_w[:, bodies], offsets)

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from gbc_mj.errors import ConfigError
-from gbc_mj.sim.kinematics import kinematics
+from gbc_mj.sim.kinematics import kinematics, root_at_origin_qpos
 
 
 @dataclass(frozen=True)
@@ -73,8 +73,6 @@ class _Block:
 class _Plan:
     """Per-robot constants of the polish (built once, cached by model hash)."""
 
-    qpos_template: np.ndarray  # (nq,) root at the origin, identity orientation
-    qpos_adr: np.ndarray  # (N,) qpos address of each dof
     bodies: torch.Tensor  # (K,) mapping bodies
     offsets: torch.Tensor  # (K, 3) [m] body frame
     offset_kp: torch.Tensor  # keypoints with a nonzero offset
@@ -148,13 +146,8 @@ def _plan(robot: Any) -> _Plan:
     # the residual is (K, 3) flat; a keypoint no block needs is not copied
     res_src = np.concatenate(res_index) if res_index else np.zeros(0, np.int64)
     res_dst = np.concatenate(res_dest) if res_dest else np.zeros(0, np.int64)
-    tmpl = np.array(model.qpos0, dtype=np.float64)
-    a = int(robot.root_qpos_adr)
-    if a >= 0:
-        tmpl[a:a + 7] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     sw = np.sqrt(np.asarray(robot.mapping_weights, np.float64))
     plan = _Plan(
-        qpos_template=tmpl, qpos_adr=np.asarray(robot.qpos_adr, dtype=np.int64),
         bodies=torch.as_tensor(kb), offsets=torch.as_tensor(np.array(robot.mapping_offsets), dtype=_DT),
         offset_kp=torch.as_tensor(np.flatnonzero(np.any(np.asarray(robot.mapping_offsets) != 0, axis=1))),
         sqrt_w=torch.as_tensor(sw, dtype=_DT), pair_sqrt_w=torch.as_tensor(sw[pk], dtype=_DT),
@@ -203,9 +196,7 @@ _DT = torch.float32  # the step's arithmetic: the correction is ~1 cm, float32 r
 def _step(robot: Any, plan: _Plan, q: np.ndarray, target: torch.Tensor, lo: np.ndarray, hi: np.ndarray,
           damping: float) -> np.ndarray:
     t = q.shape[0]
-    qpos = np.repeat(plan.qpos_template[None], t, axis=0)
-    qpos[:, plan.qpos_adr] = q
-    fr = kinematics(robot.model, qpos)
+    fr = kinematics(robot.model, root_at_origin_qpos(robot, q))
     kp = torch.from_numpy(fr.body_pos_w).index_select(1, plan.bodies).to(_DT)  # (T, K, 3)
     if len(plan.offset_kp):  # keypoints off their body's origin: + R_body · offset
         xmat = torch.from_numpy(fr.body_mat_w).index_select(1, plan.bodies[plan.offset_kp]).to(_DT)

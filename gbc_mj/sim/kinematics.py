@@ -10,6 +10,7 @@ from __future__ import annotations
 import ctypes
 import threading
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -59,6 +60,18 @@ class KinematicFrames:
     body_mat_w: np.ndarray
     joint_anchor_w: np.ndarray
     joint_axis_w: np.ndarray
+
+
+def root_at_origin_qpos(robot: Any, joint_pos: np.ndarray) -> np.ndarray:
+    """(T, nq) qpos of a ``CompiledRobot``: its joints from ``joint_pos`` (T, N) in robot dof order, the free root
+    (if any) at the origin with identity orientation, every other coordinate at ``qpos0``."""
+    q = np.asarray(joint_pos, dtype=np.float64)
+    qpos = np.repeat(np.asarray(robot.model.qpos0, dtype=np.float64)[None], q.shape[0], axis=0)
+    a = int(robot.root_qpos_adr)
+    if a >= 0:
+        qpos[:, a:a + 7] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    qpos[:, np.asarray(robot.qpos_adr)] = q
+    return qpos
 
 
 def _span(data: mujoco.MjData, *fields: str) -> tuple[int, int, tuple[int, ...]]:

@@ -185,3 +185,18 @@ def test_unwritable_output_is_exit_2(dataset: Path, tmp_path: Path, capsys: pyte
 def test_missing_input_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["convert", "--input", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_polish_steps_flag_reaches_the_retarget_stage(dataset: Path, reference_run: Path, tmp_path: Path) -> None:
+    """`--polish-steps 0` converts with the bare network: a different config hash, and every clip's keypoint
+    error is higher than with the default Gauss-Newton step."""
+    out = tmp_path / "bare"
+    assert main(["convert", "--input", str(dataset), "--out", str(out), "--workers", "1", "--flipped",
+                 "--polish-steps", "0", "--no-progress"]) == 0  # the reference run's flags but the step
+    reports = sorted(reference_run.rglob("*.report.json"))
+    assert reports
+    for ref_path in reports:
+        ref = json.loads(ref_path.read_text())
+        bare = json.loads((out / ref_path.relative_to(reference_run)).read_text())
+        assert bare["provenance"]["fingerprint"]["config"] != ref["provenance"]["fingerprint"]["config"]
+        assert ref["retarget"]["keypoint_error_cm"]["mean"] < bare["retarget"]["keypoint_error_cm"]["mean"]

@@ -7,11 +7,13 @@ departures, both for accuracy per FLOP on one CPU core: the per-joint features a
 rotation-matrix entries (the matrix is a smooth function of the pose, the axis-angle is not near π), and the output
 is squashed into the joint limits, ``q = lo + (hi - lo) · sigmoid(z)``, so it can never leave them.
 
-The default size (8 tokens, d_model 32, 4 heads, 2 layers, feed-forward 64, FK features; ~0.3 MFLOP/frame) was
+The default size (8 tokens, d_model 32, 1 head, 2 layers, feed-forward 64, FK features; ~0.3 MFLOP/frame) was
 chosen by measurement on one core (``torch.set_num_threads(1)``, batch 8192, busy 2-core machine): 16 tokens ran at
 ~19,700 frames/s, 8 tokens at ~32,800 frames/s, 8 tokens with d_model 48 at ~22,800 frames/s; the upstream size
-(256 tokens, d 64, 4 layers, ff 2048: 0.64 GFLOP/frame) cannot reach 20,000. ``torch.jit.trace`` did not help on
-CPU (±10 %). Figures: validation/reports/bench_retarget.md.
+(256 tokens, d 64, 4 layers, ff 2048: 0.64 GFLOP/frame) cannot reach 20,000. One attention head instead of four
+costs ~40 % of the attention time at 8 tokens (PyTorch's CPU kernel handles many tiny heads poorly) for the same
+accuracy once the Gauss-Newton step (:mod:`gbc_mj.retarget.polish`) has run. ``torch.jit.trace`` did not help on
+CPU (±10 %). Figures: validation/reports/bench_retarget.md, validation/reports/train_g1.md.
 """
 
 from __future__ import annotations

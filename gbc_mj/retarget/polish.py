@@ -1,9 +1,10 @@
 """Gauss–Newton polish of network joint angles: one damped least-squares step on the keypoint error, in bulk.
 
-The PoseTransformer lands close to the IK optimum but not on it (its error is 1.5× the IK reference's on held-out
-clips, mostly in the arms). From that close a start, the keypoint error is nearly linear in the joint angles, so a
-single Gauss–Newton step removes most of the rest: measured on the G1 benchmark frames it takes the network from
-1.5× to 1.1× the IK reference's mean error, at a fraction of the network's own cost.
+The PoseTransformer lands close to the IK optimum but not on it (its error is 1.5-1.7× the IK reference's on
+held-out clips, mostly in the arms). From that close a start, the keypoint error is nearly linear in the joint
+angles, so a single Gauss–Newton step removes most of the rest: measured on the G1 benchmark frames it takes the
+shipped network from 1.67× to 1.10× the IK reference's mean error, for about as much time again as the network
+itself (one core: 65.8 k frames/s alone, 35.1 k with the step; validation/reports/bench_retarget.md).
 
 Per step, for every frame at once:
 

@@ -75,8 +75,9 @@ class _Plan:
     """Per-robot constants of the polish (built once, cached by model hash)."""
 
     bodies: torch.Tensor  # (K,) mapping bodies
-    offsets: torch.Tensor  # (K, 3) [m] body frame
-    offset_kp: torch.Tensor  # keypoints with a nonzero offset
+    offset_kp: torch.Tensor  # (J,) keypoints with a nonzero offset from their body's origin
+    offset_bodies: torch.Tensor  # (J,) their bodies
+    offset_vecs: torch.Tensor  # (J, 3) their offsets [m], body frame
     sqrt_w: torch.Tensor  # (K,) square roots of the keypoint weights
     pair_sqrt_w: torch.Tensor  # (P,) the same per pair
     pair_kp: torch.Tensor  # (P,) keypoint of each pair
@@ -148,9 +149,11 @@ def _plan(robot: Any) -> _Plan:
     res_src = np.concatenate(res_index) if res_index else np.zeros(0, np.int64)
     res_dst = np.concatenate(res_dest) if res_dest else np.zeros(0, np.int64)
     sw = np.sqrt(np.asarray(robot.mapping_weights, np.float64))
+    offsets = np.array(robot.mapping_offsets, dtype=np.float64)
+    off_kp = np.flatnonzero(np.any(offsets != 0, axis=1))
     plan = _Plan(
-        bodies=torch.as_tensor(kb), offsets=torch.as_tensor(np.array(robot.mapping_offsets), dtype=_DT),
-        offset_kp=torch.as_tensor(np.flatnonzero(np.any(np.asarray(robot.mapping_offsets) != 0, axis=1))),
+        bodies=torch.as_tensor(kb), offset_kp=torch.as_tensor(off_kp), offset_bodies=torch.as_tensor(kb[off_kp]),
+        offset_vecs=torch.as_tensor(offsets[off_kp], dtype=_DT),
         sqrt_w=torch.as_tensor(sw, dtype=_DT), pair_sqrt_w=torch.as_tensor(sw[pk], dtype=_DT),
         pair_kp=torch.as_tensor(pk), pair_jnt=torch.as_tensor(jid),
         pair_own=torch.as_tensor(anc[pk, pc], dtype=_DT), pair_root=torch.as_tensor(anc[0, pc], dtype=_DT),
@@ -200,8 +203,8 @@ def _step(robot: Any, plan: _Plan, q: np.ndarray, target: torch.Tensor, lo: np.n
     fr = kinematics(robot.model, root_at_origin_qpos(robot, q))
     kp = torch.from_numpy(fr.body_pos_w).index_select(1, plan.bodies).to(_DT)  # (T, K, 3)
     if len(plan.offset_kp):  # keypoints off their body's origin: + R_body · offset
-        xmat = torch.from_numpy(fr.body_mat_w).index_select(1, plan.bodies[plan.offset_kp]).to(_DT)
-        kp[:, plan.offset_kp] += (xmat * plan.offsets[plan.offset_kp][None, :, None, :]).sum(-1)
+        xmat = torch.from_numpy(fr.body_mat_w).index_select(1, plan.offset_bodies).to(_DT)
+        kp[:, plan.offset_kp] += (xmat * plan.offset_vecs[None, :, None, :]).sum(-1)
     res = ((kp - kp[:, :1]) - target) * plan.sqrt_w[None, :, None]
     axis = torch.from_numpy(fr.joint_axis_w).to(_DT).index_select(1, plan.pair_jnt)  # (T, P, 3)
     anchor = torch.from_numpy(fr.joint_anchor_w).to(_DT).index_select(1, plan.pair_jnt)

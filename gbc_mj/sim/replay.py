@@ -27,9 +27,7 @@ from gbc_mj import rowops
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.sim import contacts as _c
-from gbc_mj.sim.kinematics import buffer_address as _addr
-from gbc_mj.sim.kinematics import raw_bytes as _raw_view
-from gbc_mj.sim.kinematics import scratch_data
+from gbc_mj.sim.kinematics import buffer_address, raw_bytes, scratch_data
 from gbc_mj.types import ReplayResult, RobotMotion
 
 log = logging.getLogger(__name__)
@@ -147,8 +145,8 @@ _IN_FIELDS = ("qpos", "qvel", "qacc")
 
 
 def _layout(model: mujoco.MjModel, data: mujoco.MjData, dyn: bool) -> _Layout:
-    base = _addr(data.qpos)
-    offs = {n: _addr(getattr(data, n)) - base for n in _OUT_FIELDS + _IN_FIELDS}
+    base = buffer_address(data.qpos)
+    offs = {n: buffer_address(getattr(data, n)) - base for n in _OUT_FIELDS + _IN_FIELDS}
     ends = {n: offs[n] + getattr(data, n).nbytes for n in offs}
     order = [offs[n] for n in _OUT_FIELDS]
     if order != sorted(order) or min(order) < max(ends[n] for n in _IN_FIELDS):
@@ -168,7 +166,7 @@ def _plan(model: mujoco.MjModel, dyn: bool) -> tuple[_Layout, np.ndarray]:
         if hit is None or hit[0] is not model:
             data = mujoco.MjData(model)
             lay = _layout(model, data, dyn)
-            hit = _PLAN_CACHE[key] = (model, lay, _raw_view(_addr(data.qpos), lay.in_hi).copy())
+            hit = _PLAN_CACHE[key] = (model, lay, raw_bytes(buffer_address(data.qpos), lay.in_hi).copy())
         return hit[1], hit[2]
 
 
@@ -204,13 +202,13 @@ def _contact_source(data: mujoco.MjData, slots: int) -> np.ndarray:
     """
     data.ncon = slots
     con = data.contact
-    addr = _addr(con.dist)
+    addr = buffer_address(con.dist)
     item = int(con.dist.strides[0])
-    offs = {f: _addr(getattr(con, f)) - addr for f in _CONTACT_DTYPE_NAMES}
+    offs = {f: buffer_address(getattr(con, f)) - addr for f in _CONTACT_DTYPE_NAMES}
     data.ncon = 0
     if offs["pos"] != 8 or offs["geom"] + _SLOT > item or item * slots > int(data.narena):  # pragma: no cover
         raise RuntimeError(f"unexpected mjContact layout {offs} (record {item} bytes)")
-    raw = _raw_view(addr, slots * item)
+    raw = raw_bytes(addr, slots * item)
     return np.lib.stride_tricks.as_strided(raw, shape=(slots, 2, _SLOT), strides=(item, offs["geom"], 1))
 
 
@@ -269,9 +267,9 @@ def _collision_pass(model: mujoco.MjModel, lay: _Layout, rows: np.ndarray, qacc:
         raise RuntimeError("MjData layout differs between instances of one model")
     slots = out.slots.shape[1]
     src = _contact_source(data, slots)
-    base = _addr(data.qpos)
-    inp = _raw_view(base + lay.in_lo, lay.in_hi - lay.in_lo)
-    outv = _raw_view(base + lay.out_lo, lay.out_hi - lay.out_lo)
+    base = buffer_address(data.qpos)
+    inp = raw_bytes(base + lay.in_lo, lay.in_hi - lay.in_lo)
+    outv = raw_bytes(base + lay.out_lo, lay.out_hi - lay.out_lo)
     kin, col = mujoco.mj_kinematics, mujoco.mj_collision
     blk, cs, nco, frc = out.block, out.slots, out.ncon, out.rne
     extra: list[tuple[int, np.ndarray]] = []

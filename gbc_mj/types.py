@@ -70,6 +70,48 @@ def _check_unit_quat(name: str, q: np.ndarray, owner: str) -> None:
 
 
 @dataclass(frozen=True)
+class SourceSkeleton:
+    """How a motion file's skeleton was read: what was detected (or given) on load.
+
+    Attributes:
+        skeleton: the naming convention ("cmu", "asf", "mixamo", ..., "generic") or the body model ("smplh").
+        mapping: (SMPL joint name, source joint name) pairs, SMPL order.
+        up_axis: the file's up axis ("y", "z", "-y", ...), turned onto the world's +Z.
+        forward_axis: the direction the body faces in the file's rest pose, same labels.
+        unit_scale_m: metres per file length unit.
+        height_m: estimated standing height of the body [m].
+        floor_offset_m: height of the detected floor in the file's frame [m], subtracted on load.
+        warnings: what could not be mapped or was inferred.
+    """
+
+    skeleton: str
+    mapping: tuple[tuple[str, str], ...]
+    up_axis: str
+    forward_axis: str
+    unit_scale_m: float
+    height_m: float
+    floor_offset_m: float
+    warnings: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("unit_scale_m", "height_m", "floor_offset_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise InvalidMotion(f"SourceSkeleton: {name} must be a finite number, got {v!r}")
+        if self.unit_scale_m <= 0:
+            raise InvalidMotion(f"SourceSkeleton: unit_scale_m must be positive, got {self.unit_scale_m!r}")
+        object.__setattr__(self, "mapping", tuple((str(a), str(b)) for a, b in self.mapping))
+        object.__setattr__(self, "warnings", tuple(self.warnings))
+
+    def as_dict(self) -> dict[str, Any]:
+        """The ``motion info --json`` / clip-report form."""
+        return {"skeleton": self.skeleton, "mapping": dict(self.mapping), "up_axis": self.up_axis,
+                "forward_axis": self.forward_axis, "unit_scale_m": float(self.unit_scale_m),
+                "height_m": float(self.height_m), "floor_offset_m": float(self.floor_offset_m),
+                "warnings": list(self.warnings)}
+
+
+@dataclass(frozen=True)
 class HumanMotion:
     """One human clip on a uniform time grid, SMPL layout, AMASS world (Z up).
 
@@ -86,6 +128,7 @@ class HumanMotion:
         rest_joints_smpl: (22, 3) rest joint positions [m] in the SMPL body frame for this clip's own skeleton
             (BVH input carries its bone lengths here), or None to use the configured skeleton.
         problems: human-readable notes of repairs made on load (e.g. interpolated NaN frames).
+        source_skeleton: what was detected about the file's skeleton (BVH: joints, axes, unit, floor), or None.
     """
 
     root_orient_aa: np.ndarray
@@ -99,6 +142,7 @@ class HumanMotion:
     gender: str | None = None
     rest_joints_smpl: np.ndarray | None = None
     problems: tuple[str, ...] = ()
+    source_skeleton: SourceSkeleton | None = None
 
     def __post_init__(self) -> None:
         own = f"HumanMotion({self.source_path or '<generated>'})"

@@ -123,9 +123,10 @@ def test_tiny_bvh_reproduces_positions_and_rest_pose(tmp_path):
     names, bw = _world_bvh_positions(p)
     pos, _ = motion_fk(m)
     idx = {n: i for i, n in enumerate(names)}
+    floor = np.array([0.0, 0.0, m.source_skeleton.floor_offset_m])  # the floor under the feet is put at z = 0
     for k, n in [(0, "Hips"), (1, "LeftUpLeg"), (4, "LeftLeg"), (7, "LeftFoot"), (10, "LeftToeBase"),
                  (5, "RightLeg"), (9, "Spine1"), (18, "LeftForeArm"), (21, "RightHand"), (15, "Head")]:
-        np.testing.assert_allclose(pos[:, k], bw[:, idx[n]] * 0.01, atol=1e-9, err_msg=n)
+        np.testing.assert_allclose(pos[:, k], bw[:, idx[n]] * 0.01 - floor, atol=1e-9, err_msg=n)
     # Rest skeleton: a T-pose (arms out along ±x) with the BVH bone lengths.
     r = m.rest_joints_smpl
     assert r[20, 0] - r[16, 0] == pytest.approx(0.53, abs=1e-9) and abs(r[20, 1] - r[16, 1]) < 0.03
@@ -183,7 +184,6 @@ def test_units_and_channel_order(tmp_path):
     (lambda s: s.replace("Frames: 2", "Frames: 1").rsplit("\n", 2)[0] + "\n", "at least 2"),
     (lambda s: s.replace("Frame Time: 0.0333333", "Frame Time: 0"), "Frame Time"),
     (lambda s: s.replace("Xposition", "Wposition", 1), "unknown channel"),
-    (lambda s: s.replace("LeftLeg", "LeftShin"), "L_Knee"),
     (lambda s: s.split("MOTION")[0], "no MOTION"),
     (lambda s: s.replace("HIERARCHY", "HIERARCHX"), "HIERARCHY"),
     (lambda s: s.rstrip("\n")[:-1] + "nan\n", "non-finite"),

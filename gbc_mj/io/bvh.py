@@ -1,60 +1,51 @@
 """BVH motions -> :class:`gbc_mj.types.HumanMotion` in SMPL layout (Z up, metres).
 
-Steps: parse the hierarchy and frames (any channel order per joint), detect the unit from the skeleton height,
-run the BVH's own FK, rotate Y-up to Z-up (+90° about x), then map the BVH joints onto the 22 SMPL joints by name
-and re-express the rotations relative to SMPL's T-pose rest: for every SMPL joint k with a BVH driver joint D,
+Steps: parse the hierarchy and frames (any channel order per joint, 3 or 6 channels), map the BVH joints onto the
+22 SMPL joints by name, hierarchy and rest geometry (:mod:`gbc_mj.io.bvh_roles`), run the BVH's own FK, detect
+the up axis and the length unit (:mod:`gbc_mj.io.bvh_frame`), turn the file's up axis onto +Z, and re-express the
+rotations relative to SMPL's T-pose rest: for every SMPL joint k with a BVH driver joint D,
 Q_k(t) = G_D(t) · G_D,restᵀ · A_k · W, where W is the upright body frame of the BVH rest pose (SMPL body axes in
 the world) and A_k the rotation turning SMPL's rest bone direction onto the BVH rest bone direction. The SMPL
 skeleton's global bone directions then match the BVH's in every frame whatever the BVH rest pose (T- or A-pose,
 splayed legs). The clip carries ``rest_joints_smpl``: a T-pose skeleton with the BVH's bone lengths, so its FK
-reproduces the BVH joint positions.
+reproduces the BVH joint positions. Finally the floor under the stance feet is found and put at z = 0; what was
+detected lands in ``HumanMotion.source_skeleton``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gbc_mj.errors import InvalidMotion
+from gbc_mj.errors import ConfigError, InvalidMotion
+from gbc_mj.human.fk import motion_fk
 from gbc_mj.human.joints import BODY_JOINT_NAMES, BODY_PARENTS
-from gbc_mj.human.skeleton import REFERENCE_HEIGHT_M, builtin_skeleton
+from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+from gbc_mj.io.bvh_frame import UNITS_M, UP_ROTATIONS, axis_label, detect_unit, detect_up, stature_per_unit
+from gbc_mj.io.bvh_roles import REQUIRED_ROLES, SkeletonMap, map_skeleton
 from gbc_mj.io.resample import resample_motion
 from gbc_mj.transforms import mat_to_rotvec
-from gbc_mj.types import HumanMotion
+from gbc_mj.types import HumanMotion, SourceSkeleton
 
 _LOG = logging.getLogger(__name__)
 
-_R_YUP_TO_ZUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # +90° about x: y -> z
+_R_YUP_TO_ZUP = UP_ROTATIONS["y"]  # +90° about x: y -> z
 _AXIS = {"x": 0, "y": 1, "z": 2}
-
-# SMPL joint -> BVH joint name, per naming convention (matched case-insensitively, "mixamorig:" stripped).
-_SIDES = ("L", "Left"), ("R", "Right")
-CMU_MAX_MAP: dict[str, str] = {"Pelvis": "Hips", "Torso": "lowerback", "Spine": "Chest", "Chest": "Chest2",
-                               "Neck": "Neck", "Head": "Head"}
-CMU_DAZ_MAP: dict[str, str] = {"Pelvis": "Hips", "Torso": "LowerBack", "Spine": "Spine", "Chest": "Spine1",
-                               "Neck": "Neck", "Head": "Head"}
-LAFAN1_MAP: dict[str, str] = {"Pelvis": "Hips", "Torso": "Spine", "Spine": "Spine1", "Chest": "Spine2",
-                              "Neck": "Neck", "Head": "Head"}
-for _s, _b in _SIDES:
-    CMU_MAX_MAP.update({f"{_s}_Hip": f"{_b}Hip", f"{_s}_Knee": f"{_b}Knee", f"{_s}_Ankle": f"{_b}Ankle",
-                        f"{_s}_Toe": f"{_b}Toe", f"{_s}_Thorax": f"{_b}Collar", f"{_s}_Shoulder": f"{_b}Shoulder",
-                        f"{_s}_Elbow": f"{_b}Elbow", f"{_s}_Wrist": f"{_b}Wrist"})
-    _limbs = {f"{_s}_Hip": f"{_b}UpLeg", f"{_s}_Knee": f"{_b}Leg", f"{_s}_Ankle": f"{_b}Foot",
-              f"{_s}_Thorax": f"{_b}Shoulder", f"{_s}_Shoulder": f"{_b}Arm", f"{_s}_Elbow": f"{_b}ForeArm",
-              f"{_s}_Wrist": f"{_b}Hand"}
-    CMU_DAZ_MAP.update(_limbs | {f"{_s}_Toe": f"{_b}ToeBase"})
-    LAFAN1_MAP.update(_limbs | {f"{_s}_Toe": f"{_b}Toe"})
-NAME_MAPS: dict[str, dict[str, str]] = {"cmu": CMU_MAX_MAP, "cmu_daz": CMU_DAZ_MAP, "lafan1": LAFAN1_MAP}
-_REQUIRED = ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_Ankle")
 # SMPL joints whose rest frame is the body's own (several children with fixed anatomical offsets).
 _FRAME_JOINTS = (0, 9)
 _LEAF_DIR = {15: (0.0, 1.0, 0.0), 20: (1.0, 0.0, 0.0), 21: (-1.0, 0.0, 0.0), 10: (0.0, 0.0, 1.0),
              11: (0.0, 0.0, 1.0)}
+UP_CHOICES = ("auto", *UP_ROTATIONS)
+# The floor is the 1st percentile over frames of the lowest toe, less the toe joint's height above the sole: a
+# few frames of marker noise or a glitch below the floor do not lift the whole clip.
+_FLOOR_PERCENTILE = 1.0
 
 
 @dataclass(frozen=True)
@@ -62,15 +53,56 @@ class BvhConfig:
     """BVH import settings.
 
     Attributes:
-        units: "auto" (from the rest skeleton height), "m", "cm", "mm", "inch", or a scale factor to metres.
-        name_map: SMPL joint name -> BVH joint name overrides; None = detect the convention (cmu/cmu_daz/lafan1).
-        convention: "auto" or one of ``NAME_MAPS``.
+        units: "auto" (from the skeleton's leg and spine length), one of ``UNITS_M`` ("m", "cm", "mm", "inch",
+            "cmu"), or metres per file unit (``--bvh-scale``).
+        up: "auto" (detected from the motion) or the file's up axis: "y", "z", "-y", "-z", "x", "-x"
+            (``--bvh-up``).
+        name_map: SMPL joint name -> BVH joint name, applied over what was detected (``--bvh-map``).
+        max_fps: plausibility bound on the file's rate [Hz], as for AMASS input.
+        ground: put the detected floor under the stance feet at z = 0.
     """
 
     units: str | float = "auto"
+    up: str = "auto"
     name_map: dict[str, str] | None = None
-    convention: str = "auto"
-    max_fps: float = 2000.0  # same plausibility bound as AMASS input [Hz]
+    max_fps: float = 2000.0
+    ground: bool = True
+
+    def __post_init__(self) -> None:
+        if self.up not in UP_CHOICES:
+            raise ConfigError(f"BVH up axis {self.up!r}; valid: {', '.join(UP_CHOICES)}")
+        if isinstance(self.units, str):
+            if self.units != "auto" and self.units not in UNITS_M:
+                raise ConfigError(f"BVH units {self.units!r}; valid: auto, {', '.join(UNITS_M)} or metres per "
+                                  "unit")
+        elif not (np.isfinite(self.units) and self.units > 0):
+            raise ConfigError(f"BVH scale {self.units!r}; valid: a positive number of metres per unit")
+        if not (np.isfinite(self.max_fps) and self.max_fps > 0):
+            raise ConfigError(f"BVH max_fps {self.max_fps!r}; valid: a positive rate [Hz]")
+
+
+def read_joint_map(path: str | os.PathLike[str]) -> dict[str, str]:
+    """A ``--bvh-map`` TOML file: ``SMPL_JOINT = "source joint"`` lines (an optional ``[map]`` table).
+
+    Raises:
+        ConfigError: unreadable file, bad TOML, non-string values or unknown SMPL joint names.
+    """
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read the joint map ({exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    table = data.get("map", data) if isinstance(data.get("map"), dict) else data
+    out: dict[str, str] = {}
+    for k, v in table.items():
+        if not isinstance(v, str):
+            raise ConfigError(f"{p}: {k} = {v!r}; each line maps an SMPL joint to a source joint name (a string)")
+        if k not in BODY_JOINT_NAMES:
+            raise ConfigError(f"{p}: unknown SMPL joint {k!r}; valid: {', '.join(BODY_JOINT_NAMES)}")
+        out[k] = v
+    return out
 
 
 @dataclass
@@ -210,11 +242,12 @@ def _axis_mats(axis: int, ang: np.ndarray) -> np.ndarray:
     return m
 
 
-def bvh_fk(d: BvhData) -> tuple[np.ndarray, np.ndarray]:
+def bvh_fk(d: BvhData, translate: frozenset[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """BVH-frame FK: global positions (T, J, 3) and rotation matrices (T, J, 3, 3), BVH units.
 
     Rotation channels compose in the listed order (``Zrotation Xrotation Yrotation`` = Rz·Rx·Ry, intrinsic);
-    position channels replace the joint's offset.
+    position channels replace the joint's offset, for the root always and for other joints when they are in
+    ``translate`` (None = all).
     """
     t = d.frames.shape[0]
     nj = len(d.joints)
@@ -224,12 +257,14 @@ def bvh_fk(d: BvhData) -> tuple[np.ndarray, np.ndarray]:
     for j, jt in enumerate(d.joints):
         local_r = np.broadcast_to(np.eye(3), (t, 3, 3)).copy()
         local_t = np.broadcast_to(jt.offset, (t, 3)).copy()
+        use_t = jt.parent < 0 or translate is None or j in translate
         for c in jt.channels:
             v = d.frames[:, col]
             col += 1
             ax = _AXIS[c[0]]
             if c.endswith("position"):
-                local_t[:, ax] = v
+                if use_t:
+                    local_t[:, ax] = v
             else:
                 local_r = local_r @ _axis_mats(ax, np.deg2rad(v))
         if jt.parent < 0:
@@ -241,6 +276,40 @@ def bvh_fk(d: BvhData) -> tuple[np.ndarray, np.ndarray]:
     return pos, rot
 
 
+def _translating_joints(d: BvhData) -> tuple[frozenset[int] | None, list[str]]:
+    """Non-root joints whose position channels are local translations (kept), not world positions (ignored).
+
+    Some exporters write every joint's world position into its position channels. A channel track that lies
+    nearer to the joint's world position (FK with offsets) than to its own offset is such a copy: using it as a
+    local translation would throw the body metres apart, so the offset is used instead.
+    """
+    moving = [j for j, jt in enumerate(d.joints) if jt.parent >= 0 and any(c.endswith("position")
+                                                                            for c in jt.channels)]
+    if not moving:
+        return None, []
+    rigid, _ = bvh_fk(d, frozenset())
+    keep, dropped = set(), []
+    col = 0
+    starts = []
+    for jt in d.joints:
+        starts.append(col)
+        col += len(jt.channels)
+    for j in moving:
+        jt = d.joints[j]
+        cols = {c[0]: starts[j] + i for i, c in enumerate(jt.channels) if c.endswith("position")}
+        ax = [_AXIS[a] for a in sorted(cols)]
+        vals = d.frames[:, [cols[a] for a in sorted(cols)]]
+        local_err = float(np.median(np.linalg.norm(vals - jt.offset[ax], axis=1)))
+        world_err = float(np.median(np.linalg.norm(vals - rigid[:, j][:, ax], axis=1)))
+        if world_err < local_err:
+            dropped.append(jt.name)
+        else:
+            keep.add(j)
+    notes = [f"position channels of {', '.join(dropped)} hold world positions, not local offsets; the "
+             "skeleton's offsets are used"] if dropped else []
+    return frozenset(keep), notes
+
+
 def _rest_positions(d: BvhData) -> np.ndarray:
     p = np.zeros((len(d.joints), 3))
     for j, jt in enumerate(d.joints):
@@ -248,50 +317,35 @@ def _rest_positions(d: BvhData) -> np.ndarray:
     return p
 
 
-def _unit_scale(d: BvhData, rest: np.ndarray, units: str | float, path: Path) -> tuple[float, list[str]]:
+def _unit_scale(stature_units: float, units: str | float, path: Path) -> float:
+    """Metres per file unit: the given unit, or the usual unit that makes the body 0.9-2.6 m tall."""
     if not isinstance(units, str):
-        return float(units), []
-    fixed = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254}
-    if units in fixed:
-        return fixed[units], []
+        if not (np.isfinite(units) and units > 0):
+            raise InvalidMotion(f"{path}: BVH scale {units!r}; valid: a positive number of metres per unit")
+        return float(units)
+    if units in UNITS_M:
+        return UNITS_M[units]
     if units != "auto":
-        raise InvalidMotion(f"{path}: units {units!r}; valid: auto, m, cm, mm, inch or a number")
-    ends = [rest[j] + jt.end_site for j, jt in enumerate(d.joints) if jt.end_site is not None]
-    pts = np.concatenate((rest, np.array(ends).reshape(-1, 3)))
-    h = float(pts[:, 1].max() - pts[:, 1].min())  # rest skeleton height along Y (joints + end sites)
-    # A standing adult's joint skeleton spans ~1.5-1.9 m (floor to head end site).
-    for scale, lo, hi in ((1.0, 0.5, 3.0), (0.01, 50.0, 300.0), (0.001, 500.0, 3000.0)):
-        if lo <= h <= hi:
-            return scale, []
-    if h <= 0:
-        raise InvalidMotion(f"{path}: the rest skeleton has zero height; cannot infer its units")
-    return REFERENCE_HEIGHT_M / h, [f"unknown BVH units (rest height {h:.3g}); scaled to {REFERENCE_HEIGHT_M} m"]
+        raise InvalidMotion(f"{path}: units {units!r}; valid: auto, {', '.join(UNITS_M)} or a number")
+    found = detect_unit(stature_units)
+    if found is None:
+        raise InvalidMotion(f"{path}: cannot tell the BVH length unit: the skeleton is {stature_units:.4g} units "
+                            f"tall, which is not a 0.9-2.6 m body in {', '.join(UNITS_M)}; pass --bvh-scale "
+                            "METRES_PER_UNIT")
+    return found[1]
 
 
-def _resolve_map(names: list[str], cfg: BvhConfig, path: Path) -> dict[int, int]:
-    norm = {n.split(":")[-1].lower(): i for i, n in enumerate(names)}
-    if cfg.convention != "auto":
-        if cfg.convention not in NAME_MAPS:
-            raise InvalidMotion(f"{path}: BVH convention {cfg.convention!r}; valid: auto, {', '.join(NAME_MAPS)}")
-        cands = [cfg.convention]
-    else:
-        cands = list(NAME_MAPS)
-    best: dict[str, str] = {}
-    for c in cands:  # the convention matching the most names wins (ties: the order of NAME_MAPS)
-        m = NAME_MAPS[c]
-        if sum(v.lower() in norm for v in m.values()) > sum(v.lower() in norm for v in best.values()):
-            best = m
-    mapping = dict(best) | dict(cfg.name_map or {})
-    out: dict[int, int] = {}
-    for k, smpl in enumerate(BODY_JOINT_NAMES):
-        b = mapping.get(smpl)
-        if b is not None and b.split(":")[-1].lower() in norm:
-            out[k] = norm[b.split(":")[-1].lower()]
-    missing = [n for n in _REQUIRED if BODY_JOINT_NAMES.index(n) not in out]
+def _map_joints(d: BvhData, rest_b: np.ndarray, cfg: BvhConfig, path: Path) -> SkeletonMap:
+    try:
+        smap = map_skeleton(d.names, [j.parent for j in d.joints], rest_b, cfg.name_map)
+    except KeyError as exc:
+        raise InvalidMotion(f"{path}: {exc.args[0]}") from None
+    missing = [n for n in REQUIRED_ROLES if BODY_JOINT_NAMES.index(n) not in smap.joints]
     if missing:
-        raise InvalidMotion(f"{path}: BVH joints for SMPL {', '.join(missing)} not found; BVH joints: "
-                            f"{', '.join(names)} (pass BvhConfig.name_map to map them)")
-    return out
+        raise InvalidMotion(f"{path}: no BVH joint found for SMPL {', '.join(missing)} (BVH joints: "
+                            f"{', '.join(d.names)}); map them with --bvh-map FILE.toml (lines SMPL_JOINT = "
+                            '"bvh_joint")')
+    return smap
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -313,7 +367,7 @@ def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + vx + vx @ vx / (1 + c)
 
 
-def _descendant_dir(d: BvhData, rest_w: np.ndarray, j: int) -> np.ndarray:
+def _descendant_dir(d: BvhData, rest_w: np.ndarray, j: int, rot: np.ndarray) -> np.ndarray:
     """Rest direction (world) from joint j to its first descendant at a distinct position, or its end site."""
     todo = list(d.joints[j].children)
     while todo:
@@ -323,47 +377,95 @@ def _descendant_dir(d: BvhData, rest_w: np.ndarray, j: int) -> np.ndarray:
             return v
         todo = list(d.joints[c].children) + todo
     es = d.joints[j].end_site
-    return _R_YUP_TO_ZUP @ es if es is not None else np.zeros(3)
+    return rot @ es if es is not None else np.zeros(3)
+
+
+def _smpl_rest(rest_w: np.ndarray, bmap: dict[int, int], w: np.ndarray) -> np.ndarray:
+    """SMPL T-pose rest joints [m] carrying the BVH's bone lengths.
+
+    A bone between mapped joints keeps its BVH length along SMPL's rest direction (frame joints: the BVH offset
+    itself in the body frame). A mapped joint whose SMPL parent has no source joint is placed at the BVH offset
+    from its nearest mapped ancestor (body frame), the joints between spread along it by SMPL's length ratios.
+    """
+    canon = builtin_skeleton()
+    c_off = canon.offsets
+    legs = [(a, b) for a, b in ((1, 4), (4, 7), (2, 5), (5, 8)) if a in bmap and b in bmap]
+    leg_b = float(np.mean([np.linalg.norm(rest_w[bmap[a]] - rest_w[bmap[b]]) for a, b in legs])) if legs else 0.0
+    size = leg_b / float(np.mean(canon.bone_lengths[[4, 7, 5, 8]])) if leg_b > 0 else 1.0
+    rest = np.zeros((22, 3))
+    rest[0] = canon.rest_joints_smpl[0] * size
+    done = {0}
+    for k in range(1, 22):
+        if k in done:
+            continue
+        p = BODY_PARENTS[k]
+        if k in bmap and p in bmap:
+            dv = rest_w[bmap[k]] - rest_w[bmap[p]]
+            rest[k] = rest[p] + (w.T @ dv if p in _FRAME_JOINTS else _unit(c_off[k]) * float(np.linalg.norm(dv)))
+            done.add(k)
+            continue
+        # k has no source joint: if a mapped descendant continues the chain, span the gap to it
+        chain, c = [k], k
+        while c not in bmap:
+            kids = [x for x in range(22) if BODY_PARENTS[x] == c]
+            if len(kids) != 1 and not any(x in bmap for x in kids):
+                break
+            nxt = next((x for x in kids if x in bmap), kids[0] if kids else None)
+            if nxt is None:
+                break
+            chain.append(nxt)
+            c = nxt
+        anc = p
+        while anc not in bmap and anc != 0:
+            anc = BODY_PARENTS[anc]
+        if c in bmap and anc in bmap and c != k:
+            span = w.T @ (rest_w[bmap[c]] - rest_w[bmap[anc]])
+            lens = np.array([np.linalg.norm(c_off[x]) for x in chain])
+            frac = np.cumsum(lens) / max(float(lens.sum()), 1e-12)
+            for x, f in zip(chain, frac, strict=True):
+                rest[x] = rest[anc] + f * span
+                done.add(x)
+        else:
+            rest[k] = rest[p] + c_off[k] * size
+            done.add(k)
+    return rest
 
 
 def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                                    np.ndarray, list[str]]:
-    """Map a parsed BVH onto SMPL: (root_orient (T,3), pose_body (T,21,3), trans (T,3), rest (22,3), notes)."""
+                                                                    np.ndarray, SourceSkeleton]:
+    """Map a parsed BVH onto SMPL: (root_orient (T,3), pose_body (T,21,3), trans (T,3), rest (22,3), detected).
+
+    ``trans`` is not yet grounded (the floor is found on the SMPL-layout motion, see :func:`load_bvh`).
+    """
     rest_b = _rest_positions(d)
-    scale, notes = _unit_scale(d, rest_b, cfg.units, path)
-    pos_b, rot_b = bvh_fk(d)
-    ru = _R_YUP_TO_ZUP
+    smap = _map_joints(d, rest_b, cfg, path)
+    bmap = smap.joints
+    translate, notes = _translating_joints(d)
+    notes += list(smap.warnings)
+    pos_b, rot_b = bvh_fk(d, translate)
+    if cfg.up == "auto":
+        up, up_notes = detect_up(pos_b, rest_b, bmap)
+        notes += up_notes
+    else:
+        up = cfg.up
+    parents_b = [j.parent for j in d.joints]
+    stature_u = stature_per_unit(rest_b, parents_b, bmap)
+    scale = _unit_scale(stature_u, cfg.units, path)
+    ru = UP_ROTATIONS[up]
     pos_w = np.einsum("ij,tkj->tki", ru, pos_b * scale)
     rot_w = ru @ rot_b @ ru.T  # global rotation in the Z-up world, relative to the (upright) rest frame
     rest_w = (ru @ (rest_b * scale).T).T
-    bmap = _resolve_map(d.names, cfg, path)
-    parents_b = [j.parent for j in d.joints]
 
     # Upright body frame of the BVH rest pose: SMPL body axes (x left, y up, z forward) in the world.
     left = _unit(rest_w[bmap[1]] - rest_w[bmap[2]])
     top = next((bmap[k] for k in (12, 15, 9, 6, 3) if k in bmap), None)
-    up = _unit(rest_w[top] - rest_w[bmap[0]]) if top is not None else np.array([0.0, 0.0, 1.0])
-    up = _unit(up - (up @ left) * left)
-    w = np.column_stack((left, up, np.cross(left, up)))
+    upv = _unit(rest_w[top] - rest_w[bmap[0]]) if top is not None else np.array([0.0, 0.0, 1.0])
+    upv = _unit(upv - (upv @ left) * left)
+    w = np.column_stack((left, upv, np.cross(left, upv)))
+    rest = _smpl_rest(rest_w, bmap, w)
 
-    canon = builtin_skeleton()
-    c_off = canon.offsets
-    leg_b = float(np.mean([np.linalg.norm(rest_w[bmap[a]] - rest_w[bmap[b]]) for a, b in
-                           ((1, 4), (4, 7), (2, 5), (5, 8))]))
-    size = leg_b / float(np.mean(canon.bone_lengths[[4, 7, 5, 8]])) if leg_b > 0 else 1.0
+    c_off = builtin_skeleton().offsets
     children = {k: [c for c in range(22) if BODY_PARENTS[c] == k] for k in range(22)}
-
-    rest = np.zeros((22, 3))
-    rest[0] = canon.rest_joints_smpl[0] * size
-    for k in range(1, 22):
-        p = BODY_PARENTS[k]
-        if k in bmap and p in bmap:
-            dv = rest_w[bmap[k]] - rest_w[bmap[p]]
-            ln = float(np.linalg.norm(dv))
-            rest[k] = rest[p] + (w.T @ dv if p in _FRAME_JOINTS else _unit(c_off[k]) * ln)
-        else:
-            rest[k] = rest[p] + c_off[k] * size
-
     t = d.frames.shape[0]
     glob = np.zeros((t, 22, 3, 3))
     for k in range(22):
@@ -385,38 +487,52 @@ def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.
                     drv = parents_b[bc]  # the BVH joint whose frame carries the child's offset
                 a = _align(w @ _unit(c_off[c]), rest_w[bc] - rest_w[bmap[k]])
             elif not children[k] and k in _LEAF_DIR:
-                a = _align(w @ np.array(_LEAF_DIR[k]), _descendant_dir(d, rest_w, bmap[k]))
+                a = _align(w @ np.array(_LEAF_DIR[k]), _descendant_dir(d, rest_w, bmap[k], ru))
         glob[:, k] = rot_w[:, drv] @ (a @ w)
     local = glob.copy()
     par = np.array(BODY_PARENTS[1:])
     local[:, 1:] = np.einsum("tkji,tkjl->tkil", glob[:, par], glob[:, 1:])
     aa = mat_to_rotvec(local)
     trans = pos_w[:, bmap[0]] - rest[0]
-    unmapped = [BODY_JOINT_NAMES[k] for k in range(22) if k not in bmap]
-    if unmapped:
-        notes.append(f"BVH has no joint for SMPL {', '.join(unmapped)} (identity rotation)")
-    return aa[:, 0], aa[:, 1:], trans, rest, notes
+    fwd_src = ru.T @ w[:, 2]  # the rest body's forward, back in the file's frame
+    info = SourceSkeleton(
+        skeleton=smap.convention, mapping=tuple(smap.named(d.names).items()), up_axis=up,
+        forward_axis=axis_label(fwd_src), unit_scale_m=scale, height_m=stature_u * scale, floor_offset_m=0.0,
+        warnings=tuple(notes))
+    return aa[:, 0], aa[:, 1:], trans, rest, info
+
+
+def _floor_height(m: HumanMotion) -> float:
+    """Height of the floor under the motion's stance feet [m]: the toe joints' low percentile less their height
+    above the sole when standing (the skeleton's own ``floor_y``)."""
+    sk = Skeleton.from_motion(m)
+    joints, _ = motion_fk(m, skeleton=sk)
+    toe_above_sole = float(min(sk.rest_joints_smpl[10, 1], sk.rest_joints_smpl[11, 1]) - sk.floor_y)
+    lowest = joints[:, [7, 8, 10, 11], 2].min(axis=1)
+    return float(np.percentile(lowest, _FLOOR_PERCENTILE)) - toe_above_sole
 
 
 def load_bvh(path: str | os.PathLike[str], *, target_fps: float | None = 50.0,
              name_map: dict[str, str] | None = None, cfg: BvhConfig | None = None) -> HumanMotion:
-    """Load a BVH file as an SMPL-layout HumanMotion (Z up, metres), resampled to ``target_fps``.
+    """Load a BVH file as an SMPL-layout HumanMotion (Z up, metres, floor at z = 0), resampled to ``target_fps``.
 
     Args:
-        path: the ``.bvh`` file (CMU, CMU-daz/MotionBuilder or LAFAN1 naming; any channel order).
+        path: the ``.bvh`` file (any common naming convention, Y- or Z-up, any length unit, any channel order).
         target_fps: output rate [Hz]; None keeps the file's rate.
-        name_map: SMPL joint name -> BVH joint name overrides (merged over the detected convention).
-        cfg: units, convention and plausibility settings.
+        name_map: SMPL joint name -> BVH joint name overrides (merged over ``cfg.name_map``).
+        cfg: unit, up-axis, joint-map and plausibility settings.
 
     Returns:
-        HumanMotion with ``rest_joints_smpl`` = a T-pose skeleton carrying the BVH bone lengths.
+        HumanMotion with ``rest_joints_smpl`` = a T-pose skeleton carrying the BVH bone lengths and
+        ``source_skeleton`` = what was detected.
 
     Raises:
-        InvalidMotion: unreadable/malformed file, T < 2, bad frame time, non-finite values, unmappable joints.
+        InvalidMotion: unreadable/malformed file, T < 2, bad frame time, non-finite values, unmappable joints,
+            undetectable unit.
     """
     cfg = cfg or BvhConfig()
     if name_map:
-        cfg = BvhConfig(cfg.units, dict(cfg.name_map or {}) | dict(name_map), cfg.convention, cfg.max_fps)
+        cfg = dataclasses.replace(cfg, name_map=dict(cfg.name_map or {}) | dict(name_map))
     p = Path(path)
     d = _parse(p)
     if d.frames.shape[0] < 2:
@@ -427,8 +543,12 @@ def load_bvh(path: str | os.PathLike[str], *, target_fps: float | None = 50.0,
     if not np.isfinite(d.frames).all():
         bad = int(np.flatnonzero(~np.isfinite(d.frames).all(axis=1))[0])
         raise InvalidMotion(f"{p}: MOTION data has non-finite values (first at frame {bad})")
-    ro, pb, tr, rest, notes = bvh_to_smpl(d, cfg, p)
+    ro, pb, tr, rest, info = bvh_to_smpl(d, cfg, p)
     fps = 1.0 / d.frame_time
     m = HumanMotion(root_orient_aa=ro, pose_body_aa=pb, trans_w=tr, dt=d.frame_time, source_fps=fps,
-                    source_path=str(p), rest_joints_smpl=rest, problems=tuple(notes))
+                    source_path=str(p), rest_joints_smpl=rest, problems=info.warnings, source_skeleton=info)
+    if cfg.ground:
+        floor = _floor_height(m)
+        info = dataclasses.replace(info, floor_offset_m=floor)
+        m = dataclasses.replace(m, trans_w=m.trans_w - np.array([0.0, 0.0, floor]), source_skeleton=info)
     return m if target_fps is None else resample_motion(m, float(target_fps))

@@ -363,7 +363,9 @@ class CheckResult:
     """One feasibility check: the same fields as a check entry in ``TITLE.report.json``.
 
     ``value`` and ``threshold`` are in ``unit``; ``passed`` is the verdict; ``worst_frame`` the frame where the
-    value is worst (None for clip-level values). ``details`` holds extra numbers (JSON-serialisable).
+    value is worst (None for clip-level values). ``details`` holds extra numbers, and names (``worst_joint``)
+    as strings. ``reason`` says which criterion failed, with that criterion's own value and threshold, when
+    it is not the headline ``value`` vs ``threshold`` (None: the headline one, or passed).
     """
 
     name: str
@@ -372,7 +374,8 @@ class CheckResult:
     passed: bool
     worst_frame: int | None
     unit: str
-    details: dict[str, float] = field(default_factory=dict)
+    details: dict[str, float | str] = field(default_factory=dict)
+    reason: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -383,7 +386,9 @@ class CheckResult:
             "unit": self.unit,
         }
         if self.details:
-            out["details"] = {k: _json_float(v) for k, v in self.details.items()}
+            out["details"] = {k: v if isinstance(v, str) else _json_float(v) for k, v in self.details.items()}
+        if self.reason is not None:
+            out["reason"] = self.reason
         return out
 
 
@@ -427,7 +432,9 @@ class ClipReport:
         checks = {
             k: CheckResult(k, num(v.get("value")), num(v.get("threshold")), bool(v.get("passed")),
                            v.get("worst_frame"), str(v.get("unit", "")),
-                           {dk: num(dv) for dk, dv in (v.get("details") or {}).items()})
+                           {dk: dv if isinstance(dv, str) else num(dv)
+                            for dk, dv in (v.get("details") or {}).items()},
+                           v.get("reason"))
             for k, v in (data.get("checks") or {}).items()
         }
         retarget = data.get("retarget") or {}

@@ -77,7 +77,7 @@ def test_joint_past_limit_is_joint_limits(g1, clean):
     assert "joint_limits" in _failed(rep)
     c = rep.checks["joint_limits"]
     assert c.details["max_violation_rad"] == pytest.approx(0.3, abs=1e-9)
-    assert c.details["worst_joint"] == j and c.details["violating_frames"] == 100
+    assert c.details["worst_joint"] == "left_knee_joint" and c.details["violating_frames"] == 100
 
 
 def test_dragged_feet_are_foot_skating(g1, clean):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,7 +41,11 @@ class CheckConfig:
     skate_max_fraction: float = 0.10  # §1: reject when > 10 % of contact frames are flagged
     # joint limits (§5)
     limit_violation_rad: float = 0.05  # §1: > 0.05 rad ...
-    limit_max_fraction: float = 0.05  # ... on > 5 % of frames
+    limit_max_fraction: float = 0.05  # ... on > 5 % of frames (of the retargeter's pre-clamp output)
+    # The exported actions are what a robot is driven with, and nothing clamps them after export: no frame of
+    # them may be a violation (> limit_violation_rad past a limit); the 5 % allowance is for the pre-clamp
+    # output, which the clamp repairs.
+    exported_limit_max_fraction: float = 0.0
     # joint velocity (§6)
     vel_warn_ratio: float = 0.9  # PHUMA: 0.98x; §1 warn at 0.9
     vel_fail_ratio: float = 1.0  # URDF velocity limit ...
@@ -113,9 +118,16 @@ def penetration(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
     frac = float(np.mean(depth > cfg.pen_flag_m))
     worst = int(np.argmax(depth))
     passed = bool(depth[worst] <= cfg.pen_max_m and frac <= cfg.pen_max_fraction)
+    reason = None
+    if frac > cfg.pen_max_fraction:  # the headline (depth vs pen_max_m) may pass while the fraction fails
+        reason = f"penetration: {frac:.4g} of frames deeper than {cfg.pen_flag_m:g} m vs threshold " \
+                 f"{cfg.pen_max_fraction:g}"
+        if depth[worst] > cfg.pen_max_m:
+            reason += f"; max depth {depth[worst]:.4g} m vs threshold {cfg.pen_max_m:g}"
+        reason += f" (worst frame {worst})"
     return CheckResult("penetration", float(depth[worst]), cfg.pen_max_m, passed, worst, "m",
                        {"flagged_fraction": frac, "fraction_threshold": cfg.pen_max_fraction,
-                        "flag_depth_m": cfg.pen_flag_m})
+                        "flag_depth_m": cfg.pen_flag_m}, reason=reason)
 
 
 def flight(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
@@ -138,9 +150,16 @@ def flight(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
         nonballistic += int(dev > cfg.ballistic_tol_mps2)
     longest = n * dt
     passed = bool(longest < cfg.flight_max_s and nonballistic == 0)
+    reason = None
+    if nonballistic:  # a short hover fails although the headline (longest flight) is below its threshold
+        reason = (f"flight: {nonballistic} non-ballistic flight(s): mean CoM vertical acceleration "
+                  f"{worst_dev:.4g} m/s² off -g vs threshold {cfg.ballistic_tol_mps2:g} m/s²"
+                  + (f"; longest flight {longest:.4g} s vs threshold {cfg.flight_max_s:g}"
+                     if longest >= cfg.flight_max_s else ""))
     return CheckResult("flight", longest, cfg.flight_max_s, passed, start if n else None, "s",
                        {"airborne_fraction": float(airborne.mean()), "nonballistic_flights": float(nonballistic),
-                        "worst_ballistic_dev_mps2": worst_dev, "ballistic_tol_mps2": cfg.ballistic_tol_mps2})
+                        "worst_ballistic_dev_mps2": worst_dev, "ballistic_tol_mps2": cfg.ballistic_tol_mps2},
+                       reason=reason)
 
 
 def foot_skating(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
@@ -160,40 +179,92 @@ def foot_skating(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
                                     "contact_frames": float(contact.sum())})
 
 
-def joint_limits(joint_pos_raw: np.ndarray, limits: np.ndarray, cfg: CheckConfig,
-                 joint_pos: np.ndarray | None = None) -> CheckResult:
-    """Pre-clamp joint-limit violation: fraction of frames with a joint > 0.05 rad outside its range.
+def joint_name(dof_names: Sequence[str] | None, index: int) -> str:
+    """The name of dof ``index`` (reports name joints; ``dof_<i>`` only where a caller has no names)."""
+    return str(dof_names[index]) if dof_names is not None else f"dof_{index}"
 
-    ``joint_pos_raw`` is the retargeter output before clamping (the exported ``joint_pos`` is clamped, so it
-    cannot show a violation); ``joint_pos`` (optional) is checked to lie inside the limits (``clamped_ok``).
+
+def _limit_violation(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(T, N) distance [rad] of each joint past its range, 0 inside."""
+    return np.maximum(np.maximum(lo - q, q - hi), 0.0)
+
+
+def joint_limits(joint_pos_raw: np.ndarray, limits: np.ndarray, cfg: CheckConfig,
+                 joint_pos: np.ndarray | None = None, *,
+                 dof_names: Sequence[str] | None = None) -> CheckResult:
+    """Joint-limit violations of the pre-clamp output and of the exported actions.
+
+    Value: fraction of frames where ``joint_pos_raw`` (T, N) [rad] (the retargeter output before clamping, or
+    a GBC file's ``actions_orig``) has a joint > ``limit_violation_rad`` outside its range; it must stay
+    within ``limit_max_fraction``. ``joint_pos`` (T, N) [rad] (optional) are the exported ``actions``, what a
+    robot is driven with: the fraction of their frames with such a violation must stay within
+    ``exported_limit_max_fraction`` (default 0: none), whatever the pre-clamp output says. ``limits`` (N, 2)
+    [rad]; ``dof_names`` (N,) name ``worst_joint`` in the details.
     """
     lo, hi = limits[:, 0], limits[:, 1]
-    viol = np.maximum(np.maximum(lo - joint_pos_raw, joint_pos_raw - hi), 0.0)  # (T, N)
+    viol = _limit_violation(joint_pos_raw, lo, hi)  # (T, N)
     per_frame = rowops.amax(viol)
     frac = float(np.mean(per_frame > cfg.limit_violation_rad))
     worst = int(np.argmax(per_frame))
-    det: dict[str, float] = {"max_violation_rad": float(per_frame[worst]),
-                             "violating_frames": float((per_frame > 0).sum()),
-                             "worst_joint": float(np.argmax(viol[worst])), "violation_rad": cfg.limit_violation_rad}
+    det: dict[str, float | str] = {
+        "max_violation_rad": float(per_frame[worst]), "violating_frames": float((per_frame > 0).sum()),
+        "violation_rad": cfg.limit_violation_rad}
+    if per_frame[worst] > 0:  # a joint is named only where one is past its limit
+        det["worst_joint"] = joint_name(dof_names, int(np.argmax(viol[worst])))
+    passed = frac <= cfg.limit_max_fraction
+    reasons = []
+    if not passed:
+        reasons.append(f"pre-clamp output: {frac:.4g} of frames > {cfg.limit_violation_rad:g} rad past a "
+                       f"limit vs threshold {cfg.limit_max_fraction:g} (worst {det['worst_joint']} "
+                       f"{per_frame[worst]:.4g} rad past, frame {worst})")
+    worst_frame = worst if per_frame[worst] > 0 else None
     if joint_pos is not None:
-        det["clamped_ok"] = float(bool(np.all(joint_pos >= lo - 1e-6) and np.all(joint_pos <= hi + 1e-6)))
-    return CheckResult("joint_limits", frac, cfg.limit_max_fraction, frac <= cfg.limit_max_fraction,
-                       worst if per_frame[worst] > 0 else None, "fraction", det)
+        ex = _limit_violation(joint_pos, lo, hi)
+        ex_frame = rowops.amax(ex)
+        ex_frac = float(np.mean(ex_frame > cfg.limit_violation_rad))
+        ex_worst = int(np.argmax(ex_frame))
+        ex_joint = joint_name(dof_names, int(np.argmax(ex[ex_worst])))
+        det.update({"clamped_ok": float(bool(ex_frame.max(initial=0.0) <= 1e-6)),
+                    "exported_violating_fraction": ex_frac,
+                    "exported_max_violation_rad": float(ex_frame[ex_worst])})
+        if ex_frame[ex_worst] > 0:
+            det["exported_worst_joint"] = ex_joint
+        if ex_frac > cfg.exported_limit_max_fraction:
+            passed = False
+            worst_frame = ex_worst
+            reasons.append(f"exported actions: {ex_frac:.4g} of frames > {cfg.limit_violation_rad:g} rad "
+                           f"past a limit vs threshold {cfg.exported_limit_max_fraction:g} (worst {ex_joint} "
+                           f"{ex_frame[ex_worst]:.4g} rad past, frame {ex_worst})")
+    return CheckResult("joint_limits", frac, cfg.limit_max_fraction, bool(passed), worst_frame, "fraction",
+                       det, reason="joint_limits: " + "; ".join(reasons) if reasons else None)
 
 
-def joint_velocity(joint_pos: np.ndarray, dt: float, velocity_limits: np.ndarray, cfg: CheckConfig) -> CheckResult:
-    """|q̇| / q̇_max per joint (URDF velocity; 40 rad/s where unknown); fails on >= 3 consecutive frames > 1."""
+def joint_velocity(joint_pos: np.ndarray, dt: float, velocity_limits: np.ndarray, cfg: CheckConfig, *,
+                   dof_names: Sequence[str] | None = None) -> CheckResult:
+    """|q̇| / q̇_max per joint (URDF velocity; 40 rad/s where unknown); fails on >= 3 consecutive frames > 1.
+
+    ``joint_pos`` (T, N) [rad], ``dt`` [s], ``velocity_limits`` (N,) [rad/s]; ``dof_names`` (N,) name
+    ``worst_joint``.
+    """
     qd = np.abs(finite_difference(joint_pos, dt))
     lim = np.where(np.isfinite(velocity_limits) & (velocity_limits > 0), velocity_limits, cfg.vel_unknown_limit_rad_s)
     ratio = qd / lim
     per_frame = rowops.amax(ratio)
     worst = int(np.argmax(per_frame))
-    run = int(_longest_runs(ratio > cfg.vel_fail_ratio).max(initial=0))
-    return CheckResult("joint_velocity", float(per_frame[worst]), cfg.vel_fail_ratio, run < cfg.vel_fail_frames,
+    runs = _longest_runs(ratio > cfg.vel_fail_ratio)
+    run = int(runs.max(initial=0))
+    passed = run < cfg.vel_fail_frames
+    reason = None
+    if not passed:
+        reason = (f"joint_velocity: {run} consecutive frames above {cfg.vel_fail_ratio:g}x the velocity "
+                  f"limit vs threshold {cfg.vel_fail_frames} consecutive frames (joint "
+                  f"{joint_name(dof_names, int(np.argmax(runs)))}; max ratio {per_frame[worst]:.4g} at frame "
+                  f"{worst})")
+    return CheckResult("joint_velocity", float(per_frame[worst]), cfg.vel_fail_ratio, passed,
                        worst, "ratio", {"longest_run_frames": float(run), "run_frames": float(cfg.vel_fail_frames),
                                         "warn_fraction": float(np.mean(per_frame > cfg.vel_warn_ratio)),
-                                        "worst_joint": float(np.argmax(ratio[worst])),
-                                        "max_rad_s": float(qd.max())})
+                                        "worst_joint": joint_name(dof_names, int(np.argmax(ratio[worst]))),
+                                        "max_rad_s": float(qd.max())}, reason=reason)
 
 
 def root_velocity(root_pos_w: np.ndarray, root_quat_w: np.ndarray, dt: float, cfg: CheckConfig) -> CheckResult:
@@ -202,8 +273,15 @@ def root_velocity(root_pos_w: np.ndarray, root_quat_w: np.ndarray, dt: float, cf
     ang = rowops.norm(angular_velocity_world(root_quat_w, dt))
     worst = int(np.argmax(np.maximum(lin / cfg.root_lin_max_mps, ang / cfg.root_ang_max_rad_s)))
     passed = bool(lin.max() <= cfg.root_lin_max_mps and ang.max() <= cfg.root_ang_max_rad_s)
+    reason = None
+    if ang.max() > cfg.root_ang_max_rad_s:
+        reason = f"root_velocity: angular speed {ang.max():.4g} rad/s vs threshold {cfg.root_ang_max_rad_s:g}"
+        if lin.max() > cfg.root_lin_max_mps:
+            reason += f"; linear speed {lin.max():.4g} m/s vs threshold {cfg.root_lin_max_mps:g}"
+        reason += f" (worst frame {worst})"
     return CheckResult("root_velocity", float(lin.max()), cfg.root_lin_max_mps, passed, worst, "m/s",
-                       {"max_ang_speed_rad_s": float(ang.max()), "ang_threshold_rad_s": cfg.root_ang_max_rad_s})
+                       {"max_ang_speed_rad_s": float(ang.max()),
+                        "ang_threshold_rad_s": cfg.root_ang_max_rad_s}, reason=reason)
 
 
 def body_speed(body_pos_w: np.ndarray, dt: float, cfg: CheckConfig) -> CheckResult:
@@ -273,7 +351,8 @@ def _support_distance(replay: ReplayResult, points_xy: np.ndarray, tol_m: float,
 
 
 def torque(dyn: InverseDynamics, effort_limits: np.ndarray, mass_kg: float, replay: ReplayResult,
-           cfg: CheckConfig, support: SupportPolygons | None = None) -> CheckResult:
+           cfg: CheckConfig, support: SupportPolygons | None = None, *,
+           dof_names: Sequence[str] | None = None) -> CheckResult:
     """Joint torque ratio |τ|/τ_max (inverse dynamics with the residual handed to the feet) and the root wrench.
 
     Pass rule: max ratio <= ``torque_fail_ratio`` AND the wrench rules hold on all but ``wrench_max_fraction``
@@ -299,13 +378,26 @@ def torque(dyn: InverseDynamics, effort_limits: np.ndarray, mass_kg: float, repl
     wfrac = float(bad.mean())
     over = float(np.mean(per_frame > cfg.torque_warn_ratio))
     passed = bool(per_frame[worst] <= cfg.torque_fail_ratio and wfrac <= cfg.wrench_max_fraction)
+    worst_joint = joint_name(dof_names, int(np.argmax(ratio[worst])))
+    reason = None
+    if wfrac > cfg.wrench_max_fraction:  # the root wrench rules, not the headline torque ratio
+        parts = {"unilateral": unilateral, "friction": friction, "cop outside": cop_out, "airborne": airborne}
+        split = ", ".join(f"{k} {v.mean():.3g}" for k, v in parts.items())
+        reason = (f"torque: root wrench rules violated on {wfrac:.4g} of frames vs threshold "
+                  f"{cfg.wrench_max_fraction:g} ({split})")
+        if per_frame[worst] > cfg.torque_fail_ratio:
+            reason += (f"; torque ratio {per_frame[worst]:.4g} ({worst_joint}, frame {worst}) vs threshold "
+                       f"{cfg.torque_fail_ratio:g}")
+    elif not passed:
+        reason = (f"torque: {per_frame[worst]:.4g} ratio vs threshold {cfg.torque_fail_ratio:g} "
+                  f"({worst_joint}, worst frame {worst})")
     return CheckResult("torque", float(per_frame[worst]), cfg.torque_fail_ratio, passed, worst, "ratio",
-                       {"worst_joint": float(np.argmax(ratio[worst])), "over_limit_fraction": over,
+                       {"worst_joint": worst_joint, "over_limit_fraction": over,
                         "over_limit_warn": float(over > cfg.torque_warn_fraction),
                         "wrench_violation_fraction": wfrac, "wrench_fraction_threshold": cfg.wrench_max_fraction,
                         "unilateral_fraction": float(unilateral.mean()), "friction_fraction": float(friction.mean()),
                         "cop_outside_fraction": float(cop_out.mean()), "airborne_force_fraction": float(airborne.mean()),
-                        "max_abs_torque_nm": float(np.abs(dyn.joint_torque).max())})
+                        "max_abs_torque_nm": float(np.abs(dyn.joint_torque).max())}, reason=reason)
 
 
 def balance(dyn: InverseDynamics, replay: ReplayResult, cfg: CheckConfig,
@@ -329,6 +421,13 @@ def balance(dyn: InverseDynamics, replay: ReplayResult, cfg: CheckConfig,
     n, start = _longest_run(unstable)
     ends_bad = [i for i in (0, replay.num_frames - 1) if np.isfinite(com_d[i]) and com_d[i] > cfg.balance_dist_m]
     passed = n < run_frames and not ends_bad
+    reason = None
+    if ends_bad:  # the first/last frame rule, not the headline unstable run
+        which = " and ".join("first" if i == 0 else "last" for i in ends_bad)
+        reason = (f"balance: {which} frame statically unstable: CoM {max(com_d[i] for i in ends_bad):.4g} m "
+                  f"outside the support vs threshold {cfg.balance_dist_m:g} m")
+        if n >= run_frames:
+            reason += f"; unstable run {n * dt:.4g} s vs threshold {run_frames * dt:.4g} s"
     finite = np.where(contact, zmp_d, -np.inf)
     return CheckResult("balance", n * dt, run_frames * dt, bool(passed), start if n else (ends_bad[0] if ends_bad
                                                                                          else None), "s",
@@ -336,7 +435,7 @@ def balance(dyn: InverseDynamics, replay: ReplayResult, cfg: CheckConfig,
                         "max_zmp_dist_m": float(finite.max()) if contact.any() else 0.0,
                         "max_com_dist_m": float(np.where(np.isfinite(com_d), com_d, -np.inf).max())
                         if np.isfinite(com_d).any() else 0.0, "dist_threshold_m": cfg.balance_dist_m,
-                        "run_frames": float(run_frames)})
+                        "run_frames": float(run_frames)}, reason=reason)
 
 
 def self_collision(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
@@ -350,8 +449,15 @@ def self_collision(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
     det = {"flagged_frames": float(flagged), "allowed_frames": float(allowed), "flag_depth_m": cfg.self_flag_m}
     if replay.self_collision_pair is not None and depth[worst] > 0:
         det["body_a"], det["body_b"] = (float(b) for b in replay.self_collision_pair[worst])
+    reason = None
+    if flagged > allowed:  # the frame count, not the headline depth
+        reason = (f"self_collision: {flagged} frames deeper than {cfg.self_flag_m:g} m vs threshold "
+                  f"{allowed:.4g} frames")
+        if depth[worst] > cfg.self_max_m:
+            reason += f"; max depth {depth[worst]:.4g} m vs threshold {cfg.self_max_m:g}"
+        reason += f" (worst frame {worst})"
     return CheckResult("self_collision", float(depth[worst]), cfg.self_max_m, passed,
-                       worst if depth[worst] > 0 else None, "m", det)
+                       worst if depth[worst] > 0 else None, "m", det, reason=reason)
 
 
 def keypoint_error(keypoint_error_cm: dict[str, float], cfg: CheckConfig) -> CheckResult:
@@ -374,11 +480,13 @@ def all_checks(robot: Any, motion: RobotMotion, replay: ReplayResult, dyn: Inver
         penetration(replay, cfg),
         flight(replay, cfg),
         foot_skating(replay, cfg),
-        joint_limits(raw, np.asarray(robot.joint_limits), cfg, pos),
-        joint_velocity(pos, motion.dt, np.asarray(robot.velocity_limits, dtype=np.float64), cfg),
+        joint_limits(raw, np.asarray(robot.joint_limits), cfg, pos, dof_names=robot.dof_names),
+        joint_velocity(pos, motion.dt, np.asarray(robot.velocity_limits, dtype=np.float64), cfg,
+                       dof_names=robot.dof_names),
         root_velocity(root_pos, root_quat, motion.dt, cfg),
         jerk(root_pos, motion.dt, cfg),
-        torque(dyn, np.asarray(robot.effort_limits, dtype=np.float64), float(robot.mass_kg), replay, cfg, support),
+        torque(dyn, np.asarray(robot.effort_limits, dtype=np.float64), float(robot.mass_kg), replay, cfg,
+               support, dof_names=robot.dof_names),
         balance(dyn, replay, cfg, support),
         self_collision(replay, cfg),
         body_speed(replay.body_pos_w, motion.dt, cfg),

@@ -63,6 +63,9 @@ def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: Any
 
 
 def _reason(c: CheckResult) -> str:
+    """Why a check failed: its own ``reason`` (the criterion that failed), else the headline value."""
+    if c.reason is not None:
+        return c.reason
     text = f"{c.name}: {c.value:.4g} {c.unit} vs threshold {c.threshold:.4g}"
     if c.worst_frame is not None:
         text += f" (worst frame {c.worst_frame})"

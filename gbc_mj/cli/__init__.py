@@ -22,7 +22,7 @@ from typing import Any
 from gbc_mj.errors import GbcError
 
 _LOG = logging.getLogger("gbc_mj")
-_COMMAND_MODULES = ("robot", "motion", "train", "convert", "validate", "view")
+_COMMAND_MODULES = ("robot", "motion", "train", "convert", "validate", "view", "export")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,7 +1,8 @@
 """PipelineConfig: the per-stage configs composed into one frozen object, with a stable hash.
 
-Each stage owns its config dataclass next to its code (``AmassConfig`` in io/amass.py, ``PostConfig`` in
-post/process.py, ``ReplayConfig`` in sim/replay.py, ``CheckConfig`` in validate/checks.py). Defaults live in code.
+Each stage owns its config dataclass next to its code (``AmassConfig`` in io/amass.py, ``BvhConfig`` in
+io/bvh.py, ``PostConfig`` in post/process.py, ``ReplayConfig`` in sim/replay.py, ``CheckConfig`` in
+validate/checks.py). Defaults live in code.
 A TOML file can override any field, nested tables included: ``[post.filter] cutoff_hz = 4.0`` (the dataclasses
 are the schema).
 """
@@ -18,6 +19,7 @@ from typing import Any
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.io.amass import AmassConfig
+from gbc_mj.io.bvh import BvhConfig
 from gbc_mj.post.process import PostConfig
 from gbc_mj.retarget.contact_fix import ContactFixConfig
 from gbc_mj.retarget.polish import PolishConfig
@@ -42,6 +44,7 @@ class PipelineConfig:
     contact_fix: ContactFixConfig = field(default_factory=ContactFixConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     checks: CheckConfig = field(default_factory=CheckConfig)
+    bvh: BvhConfig = field(default_factory=BvhConfig)  # [bvh] up / scale / map: BVH axes, unit and joints
 
     def __post_init__(self) -> None:
         if not (0 < self.fps <= 1000):
@@ -86,7 +89,7 @@ def _merge(current: Any, value: Any, where: str) -> Any:
 
 
 def load_pipeline_config(path: str | Path, **overrides: Any) -> PipelineConfig:
-    """Read a TOML file whose tables are stage names (amass, post, replay, checks) and top-level keys."""
+    """Read a TOML file whose tables are stage names (amass, bvh, post, replay, checks) and top-level keys."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -101,3 +104,5 @@ def load_pipeline_config(path: str | Path, **overrides: Any) -> PipelineConfig:
         kwargs[key] = _merge(current, value, f"{path}: [{key}]") if dataclasses.is_dataclass(current) else value
     kwargs.update(overrides)
     return dataclasses.replace(base, **kwargs)
+        if key == "bvh" and isinstance(value, dict) and isinstance(value.get("map"), str):
+            value = {**value, "map": str(path.parent / value["map"])}  # a map file is relative to this TOML

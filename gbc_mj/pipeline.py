@@ -172,11 +172,13 @@ class ClipProcessor:
 
     def _convert(self, job: ClipJob, base: Path, timings: dict[str, float],
                  provenance: dict[str, Any]) -> ClipReport:
-        from gbc_mj.io.motion import load_motion
+        from gbc_mj.io.motion import MotionConfig, load_motion
 
         cfg = self.cfg
         t0 = time.perf_counter()
-        human = load_motion(job.path, target_fps=cfg.fps, cfg=cfg.amass)
+        human = load_motion(job.path, target_fps=cfg.fps, cfg=MotionConfig(amass=cfg.amass, bvh=cfg.bvh))
+        if human.source_skeleton is not None:
+            provenance["source_skeleton"] = human.source_skeleton.as_dict()
         if human.duration_s < cfg.min_duration_s:
             raise GbcError(f"clip lasts {human.duration_s:.2f} s after resampling, below the minimum "
                            f"{cfg.min_duration_s:.2f} s")

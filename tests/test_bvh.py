@@ -181,6 +181,9 @@ def test_units_and_channel_order(tmp_path):
 
 @pytest.mark.parametrize("mutate, match", [
     (lambda s: s.replace("Frames: 2", "Frames: 5"), "truncated MOTION"),
+    (lambda s: s.replace("Frames: 2", "Frames: -5"), "'Frames' = -5"),
+    (lambda s: s.rstrip("\n") + " 1.0\n", "frame 1 has 70 values"),
+    (lambda s: s.rstrip("\n")[:-1] + "x\n", "non-numeric"),
     (lambda s: s.replace("Frames: 2", "Frames: 1").rsplit("\n", 2)[0] + "\n", "at least 2"),
     (lambda s: s.replace("Frame Time: 0.0333333", "Frame Time: 0"), "Frame Time"),
     (lambda s: s.replace("Xposition", "Wposition", 1), "unknown channel"),

@@ -333,16 +333,16 @@ def test_local_translation_channels_are_kept(tmp_path):
 def test_overrides_up_scale_map(tmp_path):
     p = tmp_path / "cmu.bvh"
     write_skeleton_bvh(p, "cmu", unit=0.01)
-    m = load_bvh(p, target_fps=None, cfg=BvhConfig(units=0.02, up="y"))
+    m = load_bvh(p, target_fps=None, cfg=BvhConfig(scale=0.02, up="y"))
     assert m.source_skeleton.unit_scale_m == 0.02 and m.source_skeleton.height_m > 3.0
     mp = tmp_path / "map.toml"
     mp.write_text('Neck = "Neck"\n')
     assert read_joint_map(mp) == {"Neck": "Neck"}
-    m = load_bvh(p, target_fps=None, cfg=BvhConfig(name_map=read_joint_map(mp)))
+    m = load_bvh(p, target_fps=None, cfg=BvhConfig(map=read_joint_map(mp)))
     assert dict(m.source_skeleton.mapping)["Neck"] == "Neck"
     mp.write_text('Neck = "NoSuchJoint"\n')
     with pytest.raises(InvalidMotion, match="NoSuchJoint") as ei:
-        load_bvh(p, cfg=BvhConfig(name_map=read_joint_map(mp)))
+        load_bvh(p, cfg=BvhConfig(map=read_joint_map(mp)))
     assert str(ei.value).count(str(p)) == 1
 
 
@@ -364,7 +364,7 @@ def test_unit_out_of_range_is_refused(tmp_path):
     write_skeleton_bvh(p, "cmu", unit=0.2)  # 0.2 m per unit: 1.7 m is 8.5 units; no usual unit fits
     with pytest.raises(InvalidMotion, match="--bvh-scale"):
         load_bvh(p)
-    m = load_bvh(p, target_fps=None, cfg=BvhConfig(units=0.2))
+    m = load_bvh(p, target_fps=None, cfg=BvhConfig(scale=0.2))
     assert 1.5 < m.source_skeleton.height_m < 1.9
 
 

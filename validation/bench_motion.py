@@ -1,10 +1,14 @@
 """Benchmark of the input side: AMASS-layout load + resample to 50 Hz + human FK, in frames per second.
 
-Usage: python validation/bench_motion.py [--repeats 7] [--bvh-dir DIR] [--out validation/reports]
+Usage: python validation/bench_motion.py [--repeats 7] [--bvh-dir DIR] [--real-dir DIR] [--out validation/reports]
 
 Clips are the built-in procedural samples (120 Hz, AMASS layout) written to a temporary folder, plus the BVH files
-of --bvh-dir when given (default: ../shared/motions/cmu_bvh when present). Each stage is timed ``repeats`` times per
-clip; the report gives medians over repeats of frames/s summed over clips, single process, single thread.
+of --bvh-dir when given (default: ../shared/motions/cmu_bvh when present) and of --real-dir (default:
+../shared/motions/real when present: real mocap of several skeleton conventions). Each stage is timed ``repeats``
+times per clip; the report gives medians over repeats of frames/s summed over clips, single process, single thread.
+For every real clip it also tabulates what the loader detected (skeleton convention, up axis, unit, height, floor)
+and checks the result: head above pelvis, lowest foot joint near the floor, and a retarget on g1 and h1 (shipped
+network + Gauss-Newton step) with its keypoint error.
 """
 
 from __future__ import annotations
@@ -65,11 +69,41 @@ def bench(paths: list[Path], repeats: int, fps: float = 50.0) -> dict[str, float
     }
 
 
+def detect_table(paths: list[Path], robots: tuple[str, ...]) -> list[dict[str, object]]:
+    """What the loader detected per real clip, the checks of the result, and a retarget per robot."""
+    from gbc_mj.io.bvh_frame import UNITS_M
+    from gbc_mj.retarget.api import retarget
+    from gbc_mj.robots import resolve_robot
+    from gbc_mj.sim.compile import compile_robot
+
+    loaded = {r: compile_robot(resolve_robot(r)) for r in robots}
+    rows = []
+    for p in paths:
+        m = load_bvh(p, target_fps=None)
+        si = m.source_skeleton
+        j, _ = motion_fk(m)
+        unit = next((k for k, v in UNITS_M.items() if abs(v - si.unit_scale_m) < 1e-12), f"{si.unit_scale_m:g}")
+        row: dict[str, object] = {
+            "clip": p.name, "skeleton": si.skeleton, "up_axis": si.up_axis, "unit": unit,
+            "height_m": round(si.height_m, 3), "floor_offset_m": round(si.floor_offset_m, 4),
+            "head_above_pelvis": round(float((j[:, 15, 2] > j[:, 0, 2]).mean()), 4),
+            "lowest_foot_cm": round(float(j[:, [7, 8, 10, 11], 2].min()) * 100, 2),
+            "unmapped": [w for w in si.warnings if w.startswith("no source joint")]}
+        m50 = load_motion(p, 50.0)
+        for r, robot in loaded.items():
+            rm = retarget(robot, m50)
+            row[f"{r}_keypoint_error_cm"] = round(float(rm.keypoint_error_m.mean()) * 100, 2)
+        rows.append(row)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=7)
     default_bvh = REPO.parent / "shared" / "motions" / "cmu_bvh"
     ap.add_argument("--bvh-dir", type=Path, default=default_bvh if default_bvh.is_dir() else None)
+    default_real = REPO.parent / "shared" / "motions" / "real"
+    ap.add_argument("--real-dir", type=Path, default=default_real if default_real.is_dir() else None)
     ap.add_argument("--out", type=Path, default=REPO / "validation" / "reports")
     a = ap.parse_args()
     results: dict[str, object] = {
@@ -85,6 +119,12 @@ def main() -> None:
         if bvhs:
             results["bvh"] = bench(bvhs, max(1, a.repeats // 2))
             results["bvh_dir"] = str(a.bvh_dir)
+    if a.real_dir is not None:
+        real = sorted(a.real_dir.glob("*.bvh"))
+        if real:
+            results["bvh_real"] = bench(real, max(1, a.repeats // 2))
+            results["bvh_real_dir"] = "../shared/motions/real"
+            results["real_detected"] = detect_table(real, ("g1", "h1"))
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "bench_motion.json").write_text(json.dumps(results, indent=2) + "\n")
     lines = ["# Motion input benchmark (load + resample to 50 Hz + human FK)", "",
@@ -92,13 +132,28 @@ def main() -> None:
              f"{results['cpu_count']} CPUs; {a.repeats} repeats, medians. {results['note']}.", "",
              "| input | clips | source frames | load [f/s] | resample [f/s] | FK [out f/s] | end-to-end [src f/s] |",
              "|---|---|---|---|---|---|---|"]
-    for key in ("amass_samples_120hz", "bvh"):
+    for key in ("amass_samples_120hz", "bvh", "bvh_real"):
         r = results.get(key)
         if isinstance(r, dict):
             lines.append(f"| {key} | {r['clips']} | {r['source_frames']} | {r['load_source_frames_per_s']:.0f} | "
                          f"{r['resample_source_frames_per_s']:.0f} | {r['fk_output_frames_per_s']:.0f} | "
                          f"{r['end_to_end_source_frames_per_s']:.0f} |")
     lines += ["", "Load/resample rates count source frames per second; FK counts 50 Hz output frames per second."]
+    rows = results.get("real_detected")
+    if isinstance(rows, list):
+        lines += ["", "## Real clips: what the BVH loader detected", "",
+                  "Head above pelvis = share of frames; lowest foot = the lowest ankle/toe joint over the clip "
+                  "(floor at 0); keypoint error = mean over frames, shipped network + one Gauss-Newton step.", "",
+                  "| clip | skeleton | up | unit | height [m] | floor in file [cm] | head above pelvis | "
+                  "lowest foot [cm] | g1 kp err [cm] | h1 kp err [cm] | unmapped SMPL joints |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            un = "; ".join(r["unmapped"]).replace("no source joint for SMPL ", "").replace(
+                " (follows its parent)", "") or "-"
+            lines.append(f"| {r['clip']} | {r['skeleton']} | {r['up_axis']} | {r['unit']} | {r['height_m']:.2f} | "
+                         f"{r['floor_offset_m'] * 100:+.1f} | {r['head_above_pelvis']:.3f} | "
+                         f"{r['lowest_foot_cm']:+.1f} | {r['g1_keypoint_error_cm']:.2f} | "
+                         f"{r['h1_keypoint_error_cm']:.2f} | {un} |")
     (a.out / "bench_motion.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

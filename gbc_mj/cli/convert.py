@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
 from pathlib import Path
 
 from gbc_mj.cli import emit
+from gbc_mj.cli._motion_args import add_bvh_options, bvh_config
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
 
 _LOG = logging.getLogger(__name__)
@@ -34,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rerun", action="store_true", help="write TITLE.rrd per clip and summary.rrd")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--pipeline-config", default=None, metavar="FILE",
-                   help="TOML overriding stage settings ([post], [replay], [checks], [amass])")
+                   help="TOML overriding stage settings ([post], [replay], [checks], [amass], [bvh])")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the manifest as JSON on stdout")
     add_robot_options(p)
@@ -44,6 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from gbc_mj.config import PipelineConfig, load_pipeline_config
     from gbc_mj.errors import ConfigError
+    add_bvh_options(p)
     from gbc_mj.pipeline import convert_dataset
     from gbc_mj.robots import DEFAULT_ROBOT
 
@@ -61,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if not input_path.exists():
         raise ConfigError(f"{input_path}: --input does not exist")
     out = Path(args.out)
+    cfg = dataclasses.replace(cfg, bvh=bvh_config(args, cfg.bvh))
     manifest = convert_dataset(input_path, out, robot=args.robot or DEFAULT_ROBOT, cfg=cfg, ckpt=args.ckpt,
                                include=args.include, exclude=args.exclude, workers=args.workers,
                                robot_options=robot_options(args), progress=not args.no_progress)

@@ -6,16 +6,25 @@ import argparse
 from typing import Any
 
 from gbc_mj.cli import emit
+from gbc_mj.cli._motion_args import add_bvh_options
 
 
 def _info(args: argparse.Namespace) -> int:
+    from gbc_mj.cli._motion_args import bvh_config
     from gbc_mj.io.motion import motion_info
 
-    info = motion_info(args.src)
+    info = motion_info(args.src, cfg=bvh_config(args))
     human = (f"{args.src}: {info['format']}, {info['frames']} frames at {info['fps']:g} Hz "
-             f"({info['duration_s']:.2f} s), pose dims {info['pose_dims']}, gender {info['gender']}")
-    if info["problems"]:
-        human += "\n  problems: " + "; ".join(info["problems"])
+             f"({info['duration_s']:.2f} s), pose dims {info['pose_dims']}, gender {info['gender']}\n"
+             f"  skeleton {info['skeleton']}, up {info['up_axis']}, facing {info['forward_axis']}, "
+             f"{info['unit_scale_m']:.6g} m per unit, height {info['height_m']:.2f} m, floor at "
+             f"{info['floor_offset_m']:+.3f} m\n  mapping: "
+             + ", ".join(f"{k}={v}" for k, v in info["mapping"].items()))
+    if info["warnings"]:
+        human += "\n  warnings: " + "; ".join(info["warnings"])
+    other = [q for q in info["problems"] if q not in info["warnings"]]
+    if other:
+        human += "\n  problems: " + "; ".join(other)
     emit(args, info, human)
     return 0
 
@@ -35,6 +44,7 @@ def register(subparsers: Any) -> None:
     info = sub.add_parser("info", help="summary of an AMASS-layout .npz or a .bvh file")
     info.add_argument("src", help="motion file (.npz AMASS layout or .bvh)")
     info.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    add_bvh_options(info)
     info.set_defaults(handler=_info)
     sample = sub.add_parser("sample", help="write the built-in procedural sample clips (AMASS layout)")
     sample.add_argument("--out", required=True, help="output folder")

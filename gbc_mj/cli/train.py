@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from gbc_mj.cli._motion_args import add_bvh_options, bvh_config
+
 _LOG = logging.getLogger("gbc_mj.cli.train")
 
 
@@ -35,6 +37,7 @@ def register(sub: Any) -> None:
                    help="SMPL+H model file (.npz/.pkl, user-supplied): fit its betas to the robot too")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    add_bvh_options(p)
     p.set_defaults(handler=run_train)
 
     r = sub.add_parser("retarget", help="retarget one clip to robot joint angles (no post-processing)")
@@ -50,6 +53,7 @@ def register(sub: Any) -> None:
     r.add_argument("--fps", type=float, default=50.0, help="output frame rate [Hz] (default 50)")
     r.add_argument("--body-model", default=None, metavar="FILE", help="SMPL+H model file to fit betas with")
     r.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    add_bvh_options(r)
     r.set_defaults(handler=run_retarget)
 
 
@@ -95,7 +99,7 @@ def run_train(args: argparse.Namespace) -> Any:
     clips, names = [], []
     for f in _motion_files(args.motions):
         try:
-            clips.append(load_motion(f, target_fps=args.fps))
+            clips.append(load_motion(f, target_fps=args.fps, cfg=bvh_config(args)))
             names.append(str(f))
         except GbcError as exc:
             _LOG.warning("skipping %s: %s", f, exc)
@@ -132,7 +136,7 @@ def run_retarget(args: argparse.Namespace) -> Any:
     if not str(args.out).endswith(".npz"):
         raise ConfigError(f"{args.out}: --out must be a .npz file")
     robot = _robot(args)
-    motion = load_motion(args.src, target_fps=args.fps)
+    motion = load_motion(args.src, target_fps=args.fps, cfg=bvh_config(args))
     method = args.method or "network"
     t = time.perf_counter()
     polish_cfg = PolishConfig() if args.polish_steps is None else PolishConfig(steps=args.polish_steps)

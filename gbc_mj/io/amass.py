@@ -1,7 +1,8 @@
 """AMASS-layout ``.npz`` motions -> :class:`gbc_mj.types.HumanMotion` (validated, NaN-repaired, resampled).
 
 Accepted ``poses`` widths (told apart by width): 156 = SMPL+H (root 3, body 63, hands 90), 66 = body only,
-165 = SMPL-X (root 3, body 63, jaw 3, eyes 6, hands 90). The rate is ``mocap_framerate`` or ``mocap_frame_rate``;
+165 = SMPL-X (root 3, body 63, jaw 3, eyes 6, hands 90), 72 = plain SMPL (root 3, body 63, two hand joints 6,
+which the body-only pipeline does not use). The rate is ``mocap_framerate`` or ``mocap_frame_rate``;
 ``gender`` may be str or bytes. Files are read with ``allow_pickle=False``: nothing in them is executed.
 """
 
@@ -33,6 +34,7 @@ POSE_LAYOUTS: dict[int, tuple[str, slice | None]] = {
     165: ("smplx", slice(75, 165)),
 }
 GENDERS = ("male", "female", "neutral")
+    72: ("smpl", None),
 
 
 @dataclass(frozen=True)
@@ -182,8 +184,8 @@ def motion_from_arrays(arrays: Mapping[str, Any], *, source_path: str = "", targ
     except (TypeError, ValueError) as exc:
         raise _fail(p, f"'poses'/'trans' are not numeric ({exc})") from None
     if poses.ndim != 2 or poses.shape[1] not in POSE_LAYOUTS:
-        raise _fail(p, f"key 'poses' has shape {poses.shape}; valid: (T, 156) SMPL+H, (T, 66) body-only or "
-                       "(T, 165) SMPL-X")
+        raise _fail(p, f"key 'poses' has shape {poses.shape}; valid: (T, 156) SMPL+H, (T, 66) body-only, "
+                       "(T, 165) SMPL-X or (T, 72) SMPL")
     t = poses.shape[0]
     if t < max(cfg.min_frames, 2):
         raise _fail(p, f"key 'poses' has {t} frame(s); at least {max(cfg.min_frames, 2)} are needed")

@@ -50,35 +50,51 @@ _FLOOR_PERCENTILE = 1.0
 
 @dataclass(frozen=True)
 class BvhConfig:
-    """BVH import settings.
+    """BVH import settings (the pipeline TOML's ``[bvh]`` table: ``up``, ``scale``, ``map``).
 
     Attributes:
-        units: "auto" (from the skeleton's leg and spine length), one of ``UNITS_M`` ("m", "cm", "mm", "inch",
+        scale: "auto" (from the skeleton's leg and spine length), one of ``UNITS_M`` ("m", "cm", "mm", "inch",
             "cmu"), or metres per file unit (``--bvh-scale``).
         up: "auto" (detected from the motion) or the file's up axis: "y", "z", "-y", "-z", "x", "-x"
             (``--bvh-up``).
-        name_map: SMPL joint name -> BVH joint name, applied over what was detected (``--bvh-map``).
+        map: SMPL joint name -> BVH joint name, applied over what was detected (``--bvh-map``); a string is read
+            as the path of such a TOML file (relative to the working folder).
         max_fps: plausibility bound on the file's rate [Hz], as for AMASS input.
         ground: put the detected floor under the stance feet at z = 0.
     """
 
-    units: str | float = "auto"
+    scale: str | float = "auto"
     up: str = "auto"
-    name_map: dict[str, str] | None = None
+    map: dict[str, str] | None = None
     max_fps: float = 2000.0
     ground: bool = True
 
     def __post_init__(self) -> None:
         if self.up not in UP_CHOICES:
             raise ConfigError(f"BVH up axis {self.up!r}; valid: {', '.join(UP_CHOICES)}")
-        if isinstance(self.units, str):
-            if self.units != "auto" and self.units not in UNITS_M:
-                raise ConfigError(f"BVH units {self.units!r}; valid: auto, {', '.join(UNITS_M)} or metres per "
+        if isinstance(self.scale, str):
+            if self.scale != "auto" and self.scale not in UNITS_M:
+                raise ConfigError(f"BVH scale {self.scale!r}; valid: auto, {', '.join(UNITS_M)} or metres per "
                                   "unit")
-        elif not (np.isfinite(self.units) and self.units > 0):
-            raise ConfigError(f"BVH scale {self.units!r}; valid: a positive number of metres per unit")
+        elif isinstance(self.scale, bool) or not (isinstance(self.scale, (int, float)) and np.isfinite(self.scale)
+                                                  and self.scale > 0):
+            raise ConfigError(f"BVH scale {self.scale!r}; valid: a positive number of metres per unit")
+        if isinstance(self.map, (str, os.PathLike)):
+            object.__setattr__(self, "map", read_joint_map(self.map))
+        elif self.map is not None:
+            object.__setattr__(self, "map", _check_map(dict(self.map), "BVH joint map"))
         if not (np.isfinite(self.max_fps) and self.max_fps > 0):
             raise ConfigError(f"BVH max_fps {self.max_fps!r}; valid: a positive rate [Hz]")
+
+
+def _check_map(table: dict[str, Any], where: str) -> dict[str, str]:
+    for k, v in table.items():
+        if not isinstance(v, str):
+            raise ConfigError(f"{where}: {k} = {v!r}; each entry maps an SMPL joint to a source joint name (a "
+                              "string)")
+        if k not in BODY_JOINT_NAMES:
+            raise ConfigError(f"{where}: unknown SMPL joint {k!r}; valid: {', '.join(BODY_JOINT_NAMES)}")
+    return table
 
 
 def read_joint_map(path: str | os.PathLike[str]) -> dict[str, str]:
@@ -94,15 +110,8 @@ def read_joint_map(path: str | os.PathLike[str]) -> dict[str, str]:
         raise ConfigError(f"{p}: cannot read the joint map ({exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    table = data.get("map", data) if isinstance(data.get("map"), dict) else data
-    out: dict[str, str] = {}
-    for k, v in table.items():
-        if not isinstance(v, str):
-            raise ConfigError(f"{p}: {k} = {v!r}; each line maps an SMPL joint to a source joint name (a string)")
-        if k not in BODY_JOINT_NAMES:
-            raise ConfigError(f"{p}: unknown SMPL joint {k!r}; valid: {', '.join(BODY_JOINT_NAMES)}")
-        out[k] = v
-    return out
+    table = data["map"] if isinstance(data.get("map"), dict) else data
+    return _check_map(dict(table), str(p))
 
 
 @dataclass
@@ -211,18 +220,23 @@ def _parse(path: Path, *, header_only: bool = False) -> BvhData:
         frame_time = float(head[1].split(":")[1])
     except (IndexError, ValueError):
         raise InvalidMotion(f"{path}: MOTION needs 'Frames: N' and 'Frame Time: dt' lines") from None
+    if n_frames < 0:
+        raise InvalidMotion(f"{path}: 'Frames' = {n_frames}; valid: a frame count >= 0")
     if header_only:
         return BvhData(joints, frame_time, np.zeros((n_frames, 0)))
     rows = [r for r in lines[li + 3:] if r.strip()]
     if len(rows) < n_frames:
         raise InvalidMotion(f"{path}: truncated MOTION data: {len(rows)} of {n_frames} frames present")
+    rows = rows[:n_frames]
+    words = " ".join(rows).split()
+    if len(words) != n_frames * n_ch:  # find the first row that disagrees, for the message
+        bad = next(k for k, r in enumerate(rows) if len(r.split()) != n_ch)
+        raise InvalidMotion(f"{path}: MOTION frame {bad} has {len(rows[bad].split())} values, the hierarchy "
+                            f"declares {n_ch} channels")
     try:
-        data = np.array([[float(v) for v in r.split()] for r in rows[:n_frames]], dtype=np.float64)
+        data = np.array(words, dtype=np.float64).reshape(n_frames, n_ch)
     except ValueError as exc:
-        raise InvalidMotion(f"{path}: non-numeric or ragged MOTION data ({exc})") from None
-    if data.ndim != 2 or data.shape[1] != n_ch:
-        raise InvalidMotion(f"{path}: MOTION rows have {data.shape[-1] if data.ndim == 2 else '?'} values, the "
-                            f"hierarchy declares {n_ch} channels")
+        raise InvalidMotion(f"{path}: non-numeric MOTION data ({exc})") from None
     return BvhData(joints, frame_time, data)
 
 
@@ -337,7 +351,7 @@ def _unit_scale(stature_units: float, units: str | float, path: Path) -> float:
 
 def _map_joints(d: BvhData, rest_b: np.ndarray, cfg: BvhConfig, path: Path) -> SkeletonMap:
     try:
-        smap = map_skeleton(d.names, [j.parent for j in d.joints], rest_b, cfg.name_map)
+        smap = map_skeleton(d.names, [j.parent for j in d.joints], rest_b, cfg.map)
     except KeyError as exc:
         raise InvalidMotion(f"{path}: {exc.args[0]}") from None
     missing = [n for n in REQUIRED_ROLES if BODY_JOINT_NAMES.index(n) not in smap.joints]
@@ -450,7 +464,7 @@ def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.
         up = cfg.up
     parents_b = [j.parent for j in d.joints]
     stature_u = stature_per_unit(rest_b, parents_b, bmap)
-    scale = _unit_scale(stature_u, cfg.units, path)
+    scale = _unit_scale(stature_u, cfg.scale, path)
     ru = UP_ROTATIONS[up]
     pos_w = np.einsum("ij,tkj->tki", ru, pos_b * scale)
     rot_w = ru @ rot_b @ ru.T  # global rotation in the Z-up world, relative to the (upright) rest frame
@@ -532,7 +546,7 @@ def load_bvh(path: str | os.PathLike[str], *, target_fps: float | None = 50.0,
     """
     cfg = cfg or BvhConfig()
     if name_map:
-        cfg = dataclasses.replace(cfg, name_map=dict(cfg.name_map or {}) | dict(name_map))
+        cfg = dataclasses.replace(cfg, map=dict(cfg.map or {}) | dict(name_map))
     p = Path(path)
     d = _parse(p)
     if d.frames.shape[0] < 2:

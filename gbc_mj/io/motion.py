@@ -13,7 +13,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from gbc_mj.errors import InvalidMotion
-from gbc_mj.io.amass import AmassConfig, load_amass
+from gbc_mj.human.joints import BODY_JOINT_NAMES
+from gbc_mj.human.skeleton import Skeleton
+from gbc_mj.io.amass import POSE_LAYOUTS, AmassConfig, load_amass
 from gbc_mj.io.bvh import BvhConfig, bvh_header_info, load_bvh
 from gbc_mj.types import HumanMotion
 
@@ -65,7 +67,10 @@ def motion_info(path: str | os.PathLike[str], cfg: MotionConfig | AmassConfig | 
     """The contract's ``motion info --json`` keys for one file, at its source rate.
 
     Returns:
-        {"format": "amass"|"bvh", "frames", "fps", "duration_s", "pose_dims", "gender", "problems"}.
+        {"format": "amass"|"bvh", "frames", "fps", "duration_s", "pose_dims", "gender", "problems",
+        "skeleton", "mapping" {SMPL joint: source joint}, "up_axis", "forward_axis", "unit_scale_m", "height_m",
+        "floor_offset_m", "warnings"}. AMASS files are SMPL-family bodies in a Z-up metre world: their mapping is
+        the identity and their floor is not moved.
 
     Raises:
         InvalidMotion: as :func:`load_motion`.
@@ -76,9 +81,12 @@ def motion_info(path: str | os.PathLike[str], cfg: MotionConfig | AmassConfig | 
         with np.load(p, allow_pickle=False) as z:
             dims = int(z["poses"].shape[1])
         fmt = "amass"
+        src = m.source_skeleton.as_dict() if m.source_skeleton is not None else _amass_skeleton(m, dims)
     else:
         fmt = "bvh"
         dims = int(bvh_header_info(p)["channels"])
+        assert m.source_skeleton is not None  # the BVH loader always records what it detected
+        src = m.source_skeleton.as_dict()
     return {
         "format": fmt,
         "frames": m.num_frames,
@@ -87,7 +95,17 @@ def motion_info(path: str | os.PathLike[str], cfg: MotionConfig | AmassConfig | 
         "pose_dims": dims,
         "gender": m.gender,
         "problems": list(m.problems),
+        **src,
     }
+
+
+def _amass_skeleton(m: HumanMotion, dims: int) -> dict[str, Any]:
+    """What an AMASS file's body is: SMPL joints as they are, Z up, metres, the built-in skeleton's size."""
+    layout = POSE_LAYOUTS.get(dims, ("smpl-body", None))[0]
+    sk = Skeleton.from_motion(m)
+    return {"skeleton": layout, "mapping": {n: n for n in BODY_JOINT_NAMES}, "up_axis": "z",
+            "forward_axis": "y", "unit_scale_m": 1.0, "height_m": float(sk.height_m), "floor_offset_m": 0.0,
+            "warnings": ["height is the built-in skeleton's (no SMPL+H model file given for the betas)"]}
 
 
 class MotionEntry(NamedTuple):

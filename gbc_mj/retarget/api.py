@@ -189,6 +189,8 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any
     lim = np.asarray(robot.joint_limits, dtype=np.float64)
     meta: dict[str, Any] = {"retarget_method": method, "scale": fit.scale, "trans_scale": fit.trans_scale,
                             "skeleton": sk.name}
+    if motion.source_skeleton is not None:  # what the loader detected (BVH joints, axes, unit, floor)
+        meta["source_skeleton"] = motion.source_skeleton.as_dict()
     q_init = None
     if method == "network":
         net, nmeta = load_network(robot, ckpt)

@@ -90,3 +90,25 @@ def test_pipeline_bvh_table(tmp_path):
     cfg_file.write_text('[bvh]\nup = "w"\n')
     with pytest.raises(ConfigError, match="up axis"):
         load_pipeline_config(cfg_file)
+
+
+def test_unmappable_bvh_cli_and_batch(tmp_path):
+    """motion info exits 2 with one line naming the file once; in a batch the clip is a failed record."""
+    src = tmp_path / "in"
+    src.mkdir()
+    p = src / "snake.bvh"
+    chain = "".join(f"JOINT s{i}\n{{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(5))
+    p.write_text("HIERARCHY\nROOT base\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation "
+                 "Xrotation Yrotation\n" + chain + "End Site\n{\nOFFSET 0 5 0\n}\n" + "}\n" * 6 +
+                 "MOTION\nFrames: 60\nFrame Time: 0.01\n" + "\n".join(" ".join(["0"] * 21) for _ in range(60)) + "\n")
+    r = _cli("motion", "info", str(p))
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].count("snake.bvh") == 1 and "--bvh-map" in lines[0]
+    write_skeleton_bvh(src / "ok.bvh", "cmu", frames=180)
+    out = tmp_path / "out"
+    r = _cli("convert", "--input", str(src), "--out", str(out), "--workers", "1", "--no-progress", "--json")
+    assert r.returncode == 0, r.stderr
+    clips = {c["clip"]: c for c in json.loads(r.stdout)["clips"]}
+    bad = next(c for k, c in clips.items() if "snake" in k)
+    assert bad["verdict"] == "failed" and "L_Hip" in bad["reasons"][0] and "--bvh-map" in bad["reasons"][0]
+    assert next(c for k, c in clips.items() if "ok" in k)["verdict"] in ("accepted", "rejected")

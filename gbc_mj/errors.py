@@ -33,3 +33,7 @@ class ConfigError(GbcError):
 
 class CheckpointError(FormatError):
     """A checkpoint is corrupt, or was trained for a different robot."""
+
+
+class OutputInUse(GbcError):
+    """An output folder is held by another live run (the message names its pid)."""

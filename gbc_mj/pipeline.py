@@ -2,12 +2,18 @@
 
 Per clip: load -> retarget -> post-process -> replay (simulator grounding + contacts) -> kinematic contacts ->
 loop closure -> feasibility checks -> export (accepted clips only) -> report. Every file is written atomically and
-the report last, so a report whose fingerprint matches the inputs marks a complete, up-to-date clip: re-running
-skips it, and a killed run resumes to the same files.
+the report last; the report records the fingerprint of everything that decides the outputs (input
+sha256, tool version, config, robot model, checkpoint) and each output's size and sha256. Re-running skips a
+clip only when its report's fingerprint matches and every output is still there with that size and hash, so
+a killed run resumes to the same files. A clip that failed on its own input (``InvalidMotion`` & co.) stays
+failed while its fingerprint is unchanged; one that failed on the environment (disk full, I/O error, a worker
+that died) or on an internal fault is tried again by the next run. ``convert_dataset`` holds a lock on the
+output folder meanwhile.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -23,13 +29,18 @@ import numpy as np
 
 import gbc_mj
 from gbc_mj.config import PipelineConfig
-from gbc_mj.errors import GbcError
+from gbc_mj.errors import CompileError, GbcError
 from gbc_mj.io.atomic import atomic_write_text, remove_partials
+from gbc_mj.io.lock import FolderLock
 from gbc_mj.types import ClipReport, HumanMotion, RobotMotion
 
 _LOG = logging.getLogger(__name__)
 
 REPORT_SUFFIX = ".report.json"
+# provenance["failure"] of a failed clip. Only an input failure is final while the fingerprint is unchanged.
+FAILURE_INPUT = "input"  # the clip's own file is bad (a GbcError): the same input fails the same way again
+FAILURE_ENVIRONMENT = "environment"  # disk full, I/O error, a worker killed: may succeed on the next run
+FAILURE_INTERNAL = "internal"  # a bug met on this clip: retried (it may be a transient one)
 
 
 @dataclass(frozen=True)
@@ -46,6 +57,11 @@ class ClipJob:
 
     def out_base(self, out_dir: Path) -> Path:
         return out_dir / self.rel_dir / self.title if self.rel_dir not in ("", ".") else out_dir / self.title
+
+    @property
+    def source(self) -> str:
+        """The input file relative to the input root (posix): what reports store, never an absolute path."""
+        return f"{self.rel_dir}/{self.path.name}" if self.rel_dir not in ("", ".") else self.path.name
 
 
 @dataclass(frozen=True)
@@ -67,6 +83,21 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def output_record(path: Path) -> dict[str, Any]:
+    """``{"bytes": size [B], "sha256": hex}`` of a written output, as the report records it."""
+    return {"bytes": path.stat().st_size, "sha256": file_sha256(path)}
+
+
+def output_intact(path: Path, record: Any) -> bool:
+    """Whether ``path`` still has the size and sha256 its report recorded (size first: a cheap stat)."""
+    if not isinstance(record, dict):
+        return False
+    try:
+        return path.stat().st_size == record.get("bytes") and file_sha256(path) == record.get("sha256")
+    except OSError:
+        return False
+
+
 class ClipProcessor:
     """Holds what every clip of a run shares (compiled robot, network, config); ``run`` does one clip."""
 
@@ -85,6 +116,11 @@ class ClipProcessor:
                 dataclasses.replace(f, site_pos=np.asarray(site_overrides[f.name], dtype=float))
                 if f.name in site_overrides else f for f in spec.feet))
         self.robot = compile_robot(spec)
+        if not self.robot.foot_names:  # grounding, contacts and half the checks need feet: refuse up front
+            where = spec.config_path or spec.source
+            raise CompileError(f"{where}: robot {self.robot.name!r} has no feet (no [[feet]] tables in its "
+                               "config); conversion needs at least one foot for grounding, contacts and the "
+                               "checks")
         self.ckpt_path: Path | None = None
         self.network = None
         if cfg.method == "network":
@@ -124,16 +160,27 @@ class ClipProcessor:
         return outs
 
     def up_to_date(self, job: ClipJob, fingerprint: dict[str, Any] | None = None) -> ClipOutcome | None:
-        """The outcome recorded by an earlier run, if its report matches the inputs and its outputs exist."""
+        """The outcome recorded by an earlier run, if it still holds; None = convert the clip again.
+
+        It holds when the report's fingerprint matches the inputs, every expected output has the size and
+        sha256 the report recorded, and a failure (if any) was the input's own (environment failures and
+        internal faults are retried).
+        """
         report_path = job.out_base(self.out_dir).with_name(job.title + REPORT_SUFFIX)
         try:
             data = json.loads(report_path.read_text())
-        except (OSError, ValueError):
+            prov = data.get("provenance") or {}
+            verdict = data.get("verdict")
+            recorded = prov.get("outputs") or {}
+        except (OSError, ValueError, AttributeError):
             return None
-        if data.get("provenance", {}).get("fingerprint") != (fingerprint or self.fingerprint(job)):
+        if prov.get("fingerprint") != (fingerprint or self.fingerprint(job)):
             return None
-        verdict = data.get("verdict")
-        if not all(p.exists() for p in self.expected_outputs(job, verdict)):
+        if verdict == "failed" and prov.get("failure") != FAILURE_INPUT:
+            return None
+        if verdict not in ("accepted", "rejected", "failed") or not isinstance(recorded, dict):
+            return None
+        if not all(output_intact(p, recorded.get(p.name)) for p in self.expected_outputs(job, verdict)):
             return None
         return self._outcome(job, verdict, data.get("reasons", []), int(data.get("frames", 0)), skipped=True)
 
@@ -148,27 +195,51 @@ class ClipProcessor:
 
     # -- one clip -------------------------------------------------------------------------------------------------
     def run(self, job: ClipJob, fingerprint: dict[str, Any] | None = None) -> ClipOutcome:
-        """Convert one clip; any GbcError or internal error becomes a ``failed`` report, never an exception."""
+        """Convert one clip; any error becomes a ``failed`` report naming the file, never an exception.
+
+        The failure's kind goes to ``provenance["failure"]`` (``FAILURE_*``): it decides whether a later run
+        retries the clip.
+        """
         base = job.out_base(self.out_dir)
-        provenance = {"source": job.path.as_posix(), "fingerprint": fingerprint or self.fingerprint(job)}
+        provenance = {"source": job.source, "fingerprint": fingerprint or self.fingerprint(job)}
         timings: dict[str, float] = {}
         try:
             report = self._convert(job, base, timings, provenance)
         except GbcError as exc:
-            report = self._failed(job, f"{job.path}: {exc}", timings, provenance)
+            report = self._failed(job, str(exc), timings, provenance, FAILURE_INPUT)
+        except (OSError, MemoryError) as exc:  # the machine, not the clip: disk full, I/O error, no memory
+            report = self._failed(job, f"{type(exc).__name__}: {exc}", timings, provenance,
+                                  FAILURE_ENVIRONMENT)
         except Exception as exc:  # an internal fault in one clip must not kill the batch
-            _LOG.exception("internal error on %s", job.path)
-            report = self._failed(job, f"internal error: {type(exc).__name__}: {exc}", timings, provenance)
-        atomic_write_text(base.with_name(job.title + REPORT_SUFFIX),
-                          json.dumps(report.to_json(), indent=2, sort_keys=False) + "\n")
+            _LOG.debug("internal error on %s", job.path, exc_info=True)
+            report = self._failed(job, f"internal error: {type(exc).__name__}: {exc}", timings, provenance,
+                                  FAILURE_INTERNAL)
+        report_path = base.with_name(job.title + REPORT_SUFFIX)
+        try:
+            atomic_write_text(report_path, json.dumps(report.to_json(), indent=2, sort_keys=False) + "\n")
+        except OSError as exc:  # no report = not up to date: the next run converts the clip again
+            with contextlib.suppress(OSError):
+                report_path.unlink(missing_ok=True)  # an older report must not vouch for this clip either
+            reason = self._reason(job, f"cannot write {report_path.name}: {type(exc).__name__}: {exc}")
+            return self._outcome(job, "failed", (reason,), 0)
         return self._outcome(job, report.verdict, report.reasons, report.frames)
 
-    def _failed(self, job: ClipJob, reason: str, timings: dict[str, float],
-                provenance: dict[str, Any]) -> ClipReport:
+    @staticmethod
+    def _reason(job: ClipJob, message: str) -> str:
+        """One line naming the input file (relative to the input root) and what was wrong."""
+        text = " ".join(message.split())
+        full = str(job.path)
+        if text.startswith(full + ": "):  # the loaders' messages start with the path they were given
+            text = text[len(full) + 2:]
+        return f"{job.source}: {text.replace(full, job.source)}"
+
+    def _failed(self, job: ClipJob, message: str, timings: dict[str, float],
+                provenance: dict[str, Any], failure: str) -> ClipReport:
         for p in self.expected_outputs(job, "accepted") + [job.out_base(self.out_dir).with_name(job.title + ".rrd")]:
             p.unlink(missing_ok=True)  # a failed clip leaves no stale outputs from an earlier run
-        return ClipReport(clip=job.clip, verdict="failed", reasons=(" ".join(reason.split()),), frames=0,
-                          fps=self.cfg.fps, robot=self.robot.name, timings_s=timings, provenance=provenance)
+        return ClipReport(clip=job.clip, verdict="failed", reasons=(self._reason(job, message),), frames=0,
+                          fps=self.cfg.fps, robot=self.robot.name, timings_s=timings,
+                          provenance={**provenance, "failure": failure, "outputs": {}})
 
     def _convert(self, job: ClipJob, base: Path, timings: dict[str, float],
                  provenance: dict[str, Any]) -> ClipReport:
@@ -198,7 +269,9 @@ class ClipProcessor:
                         human_pos_w=human_overlay(self.robot, motion, replay_result),
                         torques=replay_torques(self.robot, replay_result))
             timings["rerun"] = time.perf_counter() - t
-        return dataclasses.replace(report, timings_s=dict(timings))
+        outputs = {p.name: output_record(p) for p in self.expected_outputs(job, report.verdict)}
+        return dataclasses.replace(report, timings_s=dict(timings),
+                                   provenance={**report.provenance, "outputs": outputs})
 
     def process(self, human: HumanMotion, job: ClipJob, timings: dict[str, float],
                 provenance: dict[str, Any]) -> tuple[RobotMotion, ClipReport, Any]:
@@ -262,6 +335,7 @@ class ClipProcessor:
                                   root_lin_vel_w=finite_difference(motion.root_pos_w, motion.dt))
 
     def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float]) -> None:
+                source: str = "") -> None:
         from gbc_mj.io.gbc import save_gbc
         from gbc_mj.post.mirror import mirror_motion
 
@@ -270,6 +344,7 @@ class ClipProcessor:
         meta = {"config_hash": self.config_hash, "tool_version": gbc_mj.__version__,
                 "robot_model_hash": self.robot.model_hash, "retarget_method": self.cfg.method}
         save_gbc(base.with_name(base.name + ".pkl"), motion, robot_name=self.robot.name, extra_meta=meta)
+                       extra_meta=meta)
         if self.cfg.flipped:
             mirrored = mirror_motion(motion, self.robot.mirror)
             mirrored, _ = self.ground_and_label(mirrored)
@@ -443,11 +518,13 @@ def _run_isolated(new_pool: Any, job: ClipJob, init_args: tuple[Any, ...]) -> Cl
         _LOG.error("%s: the worker process died on this clip; recorded as failed", job.path)
         robot_src, cfg, ckpt, out_dir, robot_options = init_args
         proc = ClipProcessor(robot_src, cfg, ckpt=ckpt, out_dir=out_dir, robot_options=robot_options)
-        report = proc._failed(job, f"{job.path}: the worker process died while converting this clip (a crash "
-                                   "in native code or the out-of-memory killer)", {},
-                              {"source": job.path.as_posix(), "fingerprint": proc.fingerprint(job)})
-        atomic_write_text(job.out_base(proc.out_dir).with_name(job.title + REPORT_SUFFIX),
-                          json.dumps(report.to_json(), indent=2) + "\n")
+        report = proc._failed(job, "the worker process died while converting this clip (a crash in native "
+                                   "code or the out-of-memory killer)", {},
+                              {"source": job.source, "fingerprint": proc.fingerprint(job)},
+                              FAILURE_ENVIRONMENT)
+        with contextlib.suppress(OSError):  # unwritten, the clip has no report and is retried all the same
+            atomic_write_text(job.out_base(proc.out_dir).with_name(job.title + REPORT_SUFFIX),
+                              json.dumps(report.to_json(), indent=2) + "\n")
         return proc._outcome(job, "failed", report.reasons, 0)
     finally:
         solo.shutdown(wait=True)
@@ -464,13 +541,26 @@ def convert_dataset(input_path: str | Path, out_dir: str | Path, *, robot: str, 
                     ckpt: str | None = None, include: Sequence[str] = (), exclude: Sequence[str] = (),
                     workers: int | None = None, robot_options: dict[str, Any] | None = None,
                     progress: bool = True) -> dict[str, Any]:
-    """Convert every clip under ``input_path`` into ``out_dir``; returns the manifest (also written)."""
-    from tqdm import tqdm
+    """Convert every clip under ``input_path`` into ``out_dir``; returns the manifest (also written).
 
-    input_path = Path(input_path)
+    Raises:
+        OutputInUse: another live run holds ``out_dir`` (its pid is in the message).
+        GbcError: the output folder cannot be written, or no motion files were found.
+    """
     out_dir = Path(out_dir)
     check_writable(out_dir)
-    if (n := remove_partials(out_dir)):
+    with FolderLock(out_dir):
+        return _convert_locked(Path(input_path), out_dir, robot=robot, cfg=cfg, ckpt=ckpt,
+                               include=include, exclude=exclude, workers=workers,
+                               robot_options=robot_options, progress=progress)
+
+
+def _convert_locked(input_path: Path, out_dir: Path, *, robot: str, cfg: PipelineConfig, ckpt: str | None,
+                    include: Sequence[str], exclude: Sequence[str], workers: int | None,
+                    robot_options: dict[str, Any] | None, progress: bool) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    if (n := remove_partials(out_dir)):  # under the lock; files of live writers elsewhere are kept
         _LOG.info("removed %d partial file(s) left by an interrupted run", n)
     jobs, skipped = discover_jobs(input_path, include, exclude)
     for path, why in skipped:
@@ -482,11 +572,13 @@ def convert_dataset(input_path: str | Path, out_dir: str | Path, *, robot: str, 
     init_args = (robot, cfg, ckpt, str(out_dir), robot_options)
     start = time.perf_counter()
     outcomes: dict[str, ClipOutcome] = {}
-    frames_done = 0
-    with tqdm(total=len(jobs), unit="clip", disable=not progress, dynamic_ncols=True) as bar:
+    frames_done = 0  # converted in this run: resumed clips cost no work and do not count towards the rate
+    # One clip needs no bar (and a failing single-file run then prints its one error line alone).
+    bar_off = not progress or len(jobs) == 1
+    with tqdm(total=len(jobs), unit="clip", disable=bar_off, dynamic_ncols=True) as bar:
         for outcome in iter_outcomes(jobs, init_args, workers):
             outcomes[outcome.clip] = outcome
-            frames_done += outcome.frames
+            frames_done += 0 if outcome.skipped else outcome.frames
             elapsed = max(time.perf_counter() - start, 1e-9)
             bar.set_postfix(frames=frames_done, fps=f"{frames_done / elapsed:,.0f}",
                             rejected=sum(o.verdict == "rejected" for o in outcomes.values()),
@@ -500,6 +592,12 @@ def convert_dataset(input_path: str | Path, out_dir: str | Path, *, robot: str, 
 
 
 def build_manifest(outcomes: Sequence[ClipOutcome], seconds: float) -> dict[str, Any]:
+    """The manifest: every clip's outcome, totals over all clips, and this run's own work.
+
+    ``totals`` counts every clip, resumed or not (the dataset's state). ``resumed_clips`` were up to date and
+    skipped; ``converted_clips`` / ``converted_frames`` were processed by this run, and ``frames_per_s`` is
+    ``converted_frames / seconds`` [frames/s] (0.0 when every clip was resumed).
+    """
     totals = {"accepted": 0, "rejected": 0, "failed": 0, "frames": 0}
     reason_counts: dict[str, int] = {}
     for o in outcomes:
@@ -508,13 +606,17 @@ def build_manifest(outcomes: Sequence[ClipOutcome], seconds: float) -> dict[str,
         for r in o.reasons:
             key = r.split(":")[0] if o.verdict == "rejected" else r.split(":")[-1].strip()[:80]
             reason_counts[key] = reason_counts.get(key, 0) + 1
+    converted_frames = sum(o.frames for o in outcomes if not o.skipped)
     return {
         "clips": [{"clip": o.clip, "verdict": o.verdict, "reasons": list(o.reasons), "output": o.output,
                    "report": o.report} for o in outcomes],
         "totals": totals,
         "seconds": round(seconds, 3),
-        "frames_per_s": round(totals["frames"] / seconds, 1) if seconds > 0 else None,
+        "frames_per_s": round(converted_frames / seconds, 1) if seconds > 0 else None,
         "resumed_clips": sum(o.skipped for o in outcomes),
+        "resumed_frames": sum(o.frames for o in outcomes if o.skipped),
+        "converted_clips": sum(not o.skipped for o in outcomes),
+        "converted_frames": converted_frames,
         "top_reasons": sorted(reason_counts.items(), key=lambda kv: (-kv[1], kv[0]))[:10],
     }
 

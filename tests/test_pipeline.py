@@ -44,7 +44,8 @@ def _digest_tree(out: Path) -> dict[str, str]:
         rel = p.relative_to(out).as_posix()
         if p.name == "manifest.json":
             data = json.loads(p.read_text())
-            for k in ("seconds", "frames_per_s", "resumed_clips"):
+            for k in ("seconds", "frames_per_s", "resumed_clips", "resumed_frames", "converted_clips",
+                      "converted_frames"):  # this run's own work: differs between a resumed and a whole run
                 data.pop(k, None)
             blob = json.dumps(data, sort_keys=True).encode()
         elif p.name.endswith(".report.json"):

@@ -12,6 +12,7 @@ from pathlib import Path
 from gbc_mj.cli import emit
 from gbc_mj.cli._motion_args import add_bvh_options, bvh_config
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
+from gbc_mj.errors import GbcError
 
 _LOG = logging.getLogger(__name__)
 
@@ -70,11 +71,20 @@ def run(args: argparse.Namespace) -> int:
                                robot_options=robot_options(args), progress=not args.no_progress)
     if args.rerun:
         _summary_recording(out, manifest)
+    if input_path.is_file() and manifest["clips"] and manifest["clips"][0]["verdict"] == "failed":
+        raise GbcError(_single_file_reason(input_path, manifest["clips"][0]["reasons"]))
     t = manifest["totals"]
     emit(args, manifest,
          f"{t['accepted']} accepted, {t['rejected']} rejected, {t['failed']} failed; {t['frames']} frames in "
          f"{manifest['seconds']:.1f} s ({manifest['frames_per_s']} frames/s) -> {out / 'manifest.json'}")
     return 0
+
+
+def _single_file_reason(input_path: Path, reasons: list[str]) -> str:
+    """The failed clip's reason naming the file as the user gave it (reports name it relative to --input)."""
+    text = reasons[0] if reasons else "the clip failed"
+    name = input_path.name + ": "
+    return f"{input_path}: {text[len(name):] if text.startswith(name) else text}"
 
 
 def builtin_samples_dir() -> Path:

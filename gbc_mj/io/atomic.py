@@ -1,9 +1,15 @@
-"""Atomic file writes: a temporary file in the target folder, fsync, then rename. No half-written outputs."""
+"""Atomic file writes: a temporary file in the target folder, fsync, then rename. No half-written outputs.
+
+A temporary file is named ``.<name>.pid<PID>.<random>.gbcmj-partial`` after the process writing it, so
+:func:`remove_partials` can tell a dead writer's leftovers from a live run's file in flight and removes only
+the former.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -13,12 +19,43 @@ from typing import IO
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 TEMP_SUFFIX = ".gbcmj-partial"  # temp files end so; a killed run's leftovers are removed by remove_partials
+_TEMP_PID = re.compile(r"\.pid(\d+)\.[^.]*" + re.escape(TEMP_SUFFIX) + "$")
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this id exists on this machine (a zombie counts as alive)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it exists, owned by another user
+        return True
+    except OSError:
+        return False
+    return True
+
+
+def temp_writer_pid(path: str | os.PathLike[str]) -> int | None:
+    """The pid recorded in a temporary file's name; None for a name without one (written before pids were)."""
+    m = _TEMP_PID.search(Path(path).name)
+    return int(m.group(1)) if m else None
 
 
 def remove_partials(folder: str | os.PathLike[str]) -> int:
-    """Delete temp files left by an interrupted atomic write anywhere under ``folder``; returns the count."""
+    """Delete temp files under ``folder`` whose writer is gone; returns the count.
+
+    A temp file whose writer (the pid in its name) is still running belongs to a live run and is left alone,
+    whatever folder that run writes into (a nested ``--out``, a shared cache). The calling process's own pid
+    counts as gone: it calls this before it writes anything, so such a file is a dead namesake's.
+    """
     n = 0
+    me = os.getpid()
     for p in Path(folder).rglob(f".*{TEMP_SUFFIX}"):
+        pid = temp_writer_pid(p)
+        if pid is not None and pid != me and pid_alive(pid):
+            continue
         with contextlib.suppress(FileNotFoundError):
             p.unlink()
             n += 1
@@ -45,7 +82,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success it is renamed onto ``path``, on error removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.pid{os.getpid()}.", suffix=TEMP_SUFFIX, dir=path.parent)
     os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; outputs get the permissions open() would give
     os.close(fd)
     tmp_path = Path(tmp)

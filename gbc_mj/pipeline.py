@@ -335,7 +335,6 @@ class ClipProcessor:
                                   root_lin_vel_w=finite_difference(motion.root_pos_w, motion.dt))
 
     def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float]) -> None:
-                source: str = "") -> None:
         from gbc_mj.io.gbc import save_gbc
         from gbc_mj.post.mirror import mirror_motion
 
@@ -344,7 +343,6 @@ class ClipProcessor:
         meta = {"config_hash": self.config_hash, "tool_version": gbc_mj.__version__,
                 "robot_model_hash": self.robot.model_hash, "retarget_method": self.cfg.method}
         save_gbc(base.with_name(base.name + ".pkl"), motion, robot_name=self.robot.name, extra_meta=meta)
-                       extra_meta=meta)
         if self.cfg.flipped:
             mirrored = mirror_motion(motion, self.robot.mirror)
             mirrored, _ = self.ground_and_label(mirrored)

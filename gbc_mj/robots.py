@@ -4,20 +4,20 @@ A :class:`RobotSpec` says *what* to compile (the description file, xacro args, p
 used (root body, feet, SMPL+H mapping table, mirror overrides, default pose).
 :func:`gbc_mj.sim.compile.compile_robot` turns it into a :class:`~gbc_mj.sim.compile.CompiledRobot`.
 
-The models folder is ``models/`` next to the package (the repository's), or ``$GBC_MJ_MODELS``.
+Registered robots live in ``models/`` next to the package (the repository's) and in the folders of
+``$GBC_MJ_MODELS``, which add to the built-in ones (:func:`models_dirs`).
 
 Configs for a bare description file (no ``--config``) are derived by :func:`derive_spec`:
 - root body: the root link of the URDF tree (a leading ``world`` link is skipped) / the first MJCF body;
-- feet: per side (left/right by name tokens ``left``/``l``/``L``), the deepest body whose name contains
-  ``foot``, ``ankle`` or ``sole``; ``geoms = []`` (at compile time: that body's collision geoms whose lowest
-  point is within 1 cm of the body's lowest collision point at the default pose) and the site at their lowest
-  point;
-- mapping: Pelvis -> root, then by name patterns per side (hip, knee, ankle/foot, shoulder, elbow,
-  wrist/hand) and centre (torso/waist, head); only matches are kept.
+- feet and mapping: from the kinematic tree, the zero-pose geometry and the link names
+  (:mod:`gbc_mj.sim.derive`); feet get ``geoms = []`` (at compile time: that body's collision geoms whose
+  lowest point is within 1 cm of the body's lowest collision point at the default pose) and the site at their
+  lowest point. Limbs left without a mapping row are logged as a warning (:func:`unmapped_limbs`).
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -317,29 +317,46 @@ def load_robot_config(
 
 # ----------------------------------------------------------------------------------------------- registry
 def models_dir() -> Path:
-    """The built-in models folder: ``$GBC_MJ_MODELS`` or ``models/`` next to the package."""
-    env = os.environ.get("GBC_MJ_MODELS")
-    return Path(env).resolve() if env else Path(__file__).resolve().parent.parent / "models"
+    """The built-in models folder: ``models/`` next to the package."""
+    return Path(__file__).resolve().parent.parent / "models"
+
+
+def models_dirs() -> tuple[Path, ...]:
+    """The robot folders searched, in order: each folder of ``$GBC_MJ_MODELS`` (``os.pathsep``-separated),
+    then the built-in :func:`models_dir`. They add to each other; on a name in several, the first wins."""
+    env = [Path(p).expanduser().resolve() for p in os.environ.get("GBC_MJ_MODELS", "").split(os.pathsep) if p]
+    out: list[Path] = []
+    for d in (*env, models_dir()):
+        if d not in out:
+            out.append(d)
+    return tuple(out)
+
+
+def _robot_toml(name: str) -> Path | None:
+    for d in models_dirs():
+        p = d / name / "robot.toml"
+        if p.is_file():
+            return p
+    return None
 
 
 def list_robots() -> tuple[str, ...]:
-    """Names of the built-in robots (folders of the models dir holding a robot.toml), sorted."""
-    d = models_dir()
-    if not d.is_dir():
-        return ()
-    return tuple(sorted(p.parent.name for p in d.glob("*/robot.toml")))
+    """Names of the registered robots (folders of the models dirs holding a robot.toml), sorted."""
+    names = {p.parent.name for d in models_dirs() if d.is_dir() for p in d.glob("*/robot.toml")}
+    return tuple(sorted(names))
 
 
 def get_robot(name: str) -> RobotSpec:
-    """The built-in robot ``name``.
+    """The registered robot ``name`` (built-in, or in a ``$GBC_MJ_MODELS`` folder).
 
     Raises:
         UnknownRobot: no such robot (the message lists the available ones).
     """
-    path = models_dir() / name / "robot.toml"
-    if not path.is_file():
+    path = _robot_toml(name) if name and os.sep not in name and name not in (".", "..") else None
+    if path is None:
         avail = ", ".join(list_robots()) or "none"
-        raise UnknownRobot(f"unknown robot {name!r}; available: {avail} (in {models_dir()})")
+        where = ", ".join(str(d) for d in models_dirs())
+        raise UnknownRobot(f"unknown robot {name!r}; available: {avail} (in {where})")
     return load_robot_config(path)
 
 
@@ -362,8 +379,9 @@ def resolve_robot(
     """A RobotSpec from a built-in name or a description path, plus optional config/packages/args.
 
     Args:
-        src: built-in robot name, or a path to ``.urdf`` / ``.urdf.xacro`` / ``.xacro`` / ``.xml``; None = the
-            config's description, or the default robot.
+        src: registered robot name, a path to ``.urdf`` / ``.urdf.xacro`` / ``.xacro`` / ``.xml``, or a robot
+            config ``.toml`` (its ``description`` names the file); None = the config's description, or the
+            default robot.
         packages: extra package -> folder entries (override the config's).
         xacro_args: extra xacro args (override the config's).
         config: a robot.toml; without it, a built-in's own config, or one derived from the file
@@ -378,15 +396,25 @@ def resolve_robot(
     spec: RobotSpec
     s = None if src is None else str(src)
     is_path = s is not None and (s.endswith(DESCRIPTION_SUFFIXES) or os.sep in s or Path(s).is_file())
-    if s is not None and is_path:
+    if s is not None and s.endswith(".toml"):
+        # A robot TOML: its description names the file (relative to the TOML's folder).
+        if config is not None:
+            raise ConfigError(f"{s}: --robot is a robot config already; drop --config {config}")
+        p = Path(s).expanduser().resolve()
+        if not p.is_file():
+            raise UnknownRobot(f"{p}: robot config not found")
+        spec = load_robot_config(p)
+    elif s is not None and is_path:
         p = Path(s).expanduser().resolve()
         if not p.is_file():
             raise UnknownRobot(
-                f"{p}: robot description not found (a .urdf/.urdf.xacro/.xacro/.xml path or one "
+                f"{p}: robot description not found (a .urdf/.urdf.xacro/.xacro/.xml/.toml path or one "
                 f"of: {', '.join(list_robots()) or 'none'})"
             )
         if not p.name.endswith(DESCRIPTION_SUFFIXES):
-            raise UnknownRobot(f"{p}: not a robot description (.urdf, .urdf.xacro, .xacro or .xml)")
+            raise UnknownRobot(
+                f"{p}: not a robot description (.urdf, .urdf.xacro, .xacro or .xml) or robot config (.toml)"
+            )
         if config is not None:
             spec = load_robot_config(config, source=p, override_source=True)
         else:
@@ -459,52 +487,32 @@ def _bodies_of(
     return tree.root, [(lk, lk in pj and pj[lk].type != "fixed") for lk in tree.depth_first()]
 
 
-_MAP_PATTERNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
-    # (human joint, name substrings, pick "first"/"last" along the chain)
-    ("Hip", ("hip",), "last"),
-    ("Knee", ("knee",), "first"),
-    ("Ankle", ("ankle", "ank", "foot"), "last"),
-    ("Shoulder", ("shoulder", "sho"), "last"),
-    ("Elbow", ("elbow", "el"), "first"),
-    ("Wrist", ("wrist", "hand"), "last"),
-)
-_FOOT_WORDS = ("foot", "ankle", "ank", "sole")
-
-
-def _matches(name: str, words: Sequence[str]) -> bool:
-    """A name token equals one of ``words`` or (for words of 4+ letters) starts with it."""
-    return any(t == w or (len(w) >= 4 and t.startswith(w)) for t in name_tokens(name) for w in words)
-
-
 def derive_spec(
     path: Path, *, packages: Mapping[str, Path] | None = None, xacro_args: Mapping[str, str] | None = None
 ) -> RobotSpec:
-    """A RobotSpec for a bare description file (rules in the module docstring)."""
+    """A RobotSpec for a bare description file: root, feet and mapping guessed (:mod:`gbc_mj.sim.derive`).
+
+    A description that does not compile (yet) gets a guess from its link names alone. Logs a warning naming
+    every limb joint that got no mapping row (see :func:`unmapped_limbs`).
+    """
+    from gbc_mj.errors import CompileError  # noqa: PLC0415
+    from gbc_mj.sim.compile import compile_robot  # noqa: PLC0415  (sim.compile imports this module)
+    from gbc_mj.sim.derive import guess_by_names, guess_config  # noqa: PLC0415
+
     root, bodies = _bodies_of(path, packages or {}, xacro_args or {})
-
-    def pick(side: str | None, subs: Sequence[str], which: str) -> str | None:
-        hits = [(n, moving) for n, moving in bodies if side_of(n) == side and _matches(n, subs)]
-        # Prefer bodies on a moving joint (torso_link over imu_in_torso, wrist_yaw_link over rubber_hand).
-        hits = [n for n, moving in hits if moving] or [n for n, _ in hits]
-        if not hits:
-            return None
-        return hits[-1] if which == "last" else hits[0]
-
-    feet = []
-    for side, fname in (("L", "left_foot"), ("R", "right_foot")):
-        body = pick(side, _FOOT_WORDS, "last")
-        if body is not None:
-            feet.append(FootSpec(name=fname, body=body))
-    mapping = [MappingEntry("Pelvis", root)]
-    for side in ("L", "R"):
-        for human, subs, which in _MAP_PATTERNS:
-            body = pick(side, subs, which)
-            if body is not None:
-                mapping.append(MappingEntry(f"{side}_{human}", body))
-    for human, subs in (("Spine", ("torso", "waist", "chest")), ("Head", ("head",))):
-        body = pick(None, subs, "last")
-        if body is not None and body != root:
-            mapping.append(MappingEntry(human, body))
+    probe = RobotSpec(
+        name=description_stem(path),
+        source=path,
+        root_body=root,
+        packages=dict(packages or {}),
+        xacro_args=dict(xacro_args or {}),
+    )
+    try:
+        feet, mapping = guess_config(compile_robot(probe))
+    except CompileError as exc:  # e.g. a mesh not found yet: names only; compiling the spec says why
+        _LOG.debug("%s: guessing the config from names only (%s)", path, exc)
+        feet, mapping = guess_by_names(root, bodies)
+    spec = replace(probe, feet=feet, mapping=mapping)
     _LOG.info(
         "%s: derived config: root %s, feet %s, %d mapping rows",
         path,
@@ -512,12 +520,85 @@ def derive_spec(
         [f.body for f in feet],
         len(mapping),
     )
-    return RobotSpec(
-        name=description_stem(path),
-        source=path,
-        root_body=root,
-        feet=tuple(feet),
-        mapping=tuple(mapping),
-        packages=dict(packages or {}),
-        xacro_args=dict(xacro_args or {}),
+    missing = unmapped_limbs(spec)
+    if missing:
+        _LOG.warning("%s: %s", path, unmapped_message(missing))
+    return spec
+
+
+# The limb joints every robot should map (a humanoid's hips, knees, ankles, shoulders, elbows, wrists).
+LIMB_JOINTS = tuple(
+    f"{s}_{j}" for s in ("L", "R") for j in ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist")
+)
+
+
+def unmapped_limbs(spec: RobotSpec) -> list[str]:
+    """The :data:`LIMB_JOINTS` without a mapping row in ``spec`` (SMPL aliases count), in that order."""
+    have = {body_joint_index(m.human) for m in spec.mapping}
+    return [j for j in LIMB_JOINTS if body_joint_index(j) not in have]
+
+
+def unmapped_message(missing: Sequence[str]) -> str:
+    """One line for the limbs without mapping rows (they are not retargeted)."""
+    return (
+        f"no mapping row for {', '.join(missing)}: these limbs are not retargeted; add [[mapping]] rows "
+        "(human = joint, robot = link) in a robot config (--config FILE)"
     )
+
+
+def _toml_str(s: str) -> str:
+    return json.dumps(s)  # a JSON string is a valid TOML basic string
+
+
+def _toml_num(x: float) -> str:
+    return repr(float(x))
+
+
+def spec_to_toml(spec: RobotSpec, toml_dir: Path) -> str:
+    """A robot.toml (the schema of docs/interfaces.md) for ``spec``, paths relative to ``toml_dir``.
+
+    :func:`load_robot_config` of the text, written in ``toml_dir``, gives ``spec`` back (but ``config_path``).
+    """
+
+    def rel(p: Path) -> str:
+        p = Path(p).resolve()
+        try:
+            return os.path.relpath(p, toml_dir.resolve())
+        except ValueError:  # another drive (Windows)
+            return str(p)
+
+    out = [
+        "# Robot config (schema: docs/interfaces.md); check it with `gbc-mj robot check THIS_FILE`.",
+        f"name = {_toml_str(spec.name)}",
+        f"description = {_toml_str(rel(spec.source))}",
+        f"root_body = {_toml_str(spec.root_body)}",
+    ]
+    if spec.checkpoint is not None:
+        out.append(f"checkpoint = {_toml_str(rel(spec.checkpoint))}")
+    if spec.contact_exclusions:
+        pairs = ", ".join(f"[{_toml_str(a)}, {_toml_str(b)}]" for a, b in spec.contact_exclusions)
+        out.append(f"contact_exclusions = [{pairs}]")
+    packages = {k: rel(v) for k, v in spec.packages.items()}
+    for table, items in (("xacro_args", spec.xacro_args), ("packages", packages)):
+        if items:
+            out += ["", f"[{table}]"]
+            out += [f"{_toml_str(k)} = {_toml_str(str(v))}" for k, v in sorted(items.items())]
+    for f in spec.feet:
+        out += ["", "[[feet]]", f"name = {_toml_str(f.name)}", f"body = {_toml_str(f.body)}",
+                f"geoms = [{', '.join(_toml_str(g) for g in f.geoms)}]"]
+        if f.site_pos is not None:
+            out.append(f"site_pos = [{', '.join(_toml_num(x) for x in f.site_pos)}]")
+    for m in spec.mapping:
+        out += ["", "[[mapping]]", f"human = {_toml_str(m.human)}", f"robot = {_toml_str(m.robot)}",
+                f"offset = [{', '.join(_toml_num(x) for x in m.offset)}]", f"weight = {_toml_num(m.weight)}"]
+    if spec.mirror_pairs or spec.mirror_signs:
+        out += ["", "[mirror]"]
+        if spec.mirror_pairs:
+            pairs = ", ".join(f"[{_toml_str(a)}, {_toml_str(b)}]" for a, b in spec.mirror_pairs)
+            out.append(f"pairs = [{pairs}]")
+        if spec.mirror_signs:
+            signs = ", ".join(f"{_toml_str(k)} = {v}" for k, v in spec.mirror_signs.items())
+            out.append(f"signs = {{ {signs} }}")
+    out += ["", "[default_pose]  # joint = angle [rad]; joints not listed are 0"]
+    out += [f"{_toml_str(k)} = {_toml_num(v)}" for k, v in spec.default_pose.items()]
+    return "\n".join(out) + "\n"

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -18,9 +20,11 @@ from gbc_mj.robots import (
     list_robots,
     load_robot_config,
     models_dir,
+    models_dirs,
     name_tokens,
     resolve_robot,
     side_of,
+    spec_to_toml,
 )
 from gbc_mj.sim.robot_model import mirror_name
 
@@ -206,14 +210,32 @@ def test_missing_config_file(tmp_path: Path) -> None:
         load_robot_config(tmp_path / "nope.toml")
 
 
-def test_registry(models: Path) -> None:
-    assert models_dir() == models
-    assert list_robots() == ("legbot", "other")
+def test_registry(models: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """$GBC_MJ_MODELS adds its robots to the built-in ones (issue 19 item 11: it used to replace them)."""
+    monkeypatch.delenv("GBC_MJ_MODELS")
+    builtin = list_robots()
+    assert builtin and models_dirs() == (models_dir(),)
+    monkeypatch.setenv("GBC_MJ_MODELS", str(models))
+    assert models_dirs() == (models, models_dir())
+    assert list_robots() == tuple(sorted({"legbot", "other", *builtin}))
     assert get_robot("legbot").name == "legbot"
-    with pytest.raises(UnknownRobot, match=r"unknown robot 'nobot'; available: legbot, other"):
+    assert get_robot(DEFAULT_ROBOT).source.is_relative_to(models_dir())  # the built-in default still resolves
+    avail = ", ".join(list_robots())
+    with pytest.raises(UnknownRobot, match=rf"unknown robot 'nobot'; available: {avail} \(in {models}, "):
         get_robot("nobot")
-    with pytest.raises(UnknownRobot, match=r"available: legbot, other"):
+    with pytest.raises(UnknownRobot, match=r"available: .*legbot, other"):
         resolve_robot("nobot")
+    # several folders (os.pathsep); on a name in two, the first folder wins
+    second = tmp_path / "second"
+    write_leg(second / "legbot")
+    feet = '[[feet]]\nname = "l"\nbody = "left_ankle_link"\n'
+    (second / "legbot" / "robot.toml").write_text(f'name = "second_legbot"\ndescription = "leg.urdf"\n{feet}')
+    write_leg(second / "third")
+    (second / "third" / "robot.toml").write_text(f'description = "leg.urdf"\n{feet}')
+    monkeypatch.setenv("GBC_MJ_MODELS", f"{second}{os.pathsep}{models}")
+    assert get_robot("legbot").name == "second_legbot"
+    assert get_robot("other").source.parent == models / "other"
+    assert {"third", "legbot", "other", *builtin} == set(list_robots())
 
 
 def test_resolve_robot_variants(models: Path, tmp_path: Path) -> None:
@@ -302,9 +324,10 @@ def run_cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str])
 def test_cli_list(models: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
     code, out, _ = run_cli("robot", "list", "--json")
     assert code == 0
-    rows = json.loads(out)["robots"]
-    assert [(r["name"], r["dof_count"]) for r in rows] == [("legbot", 4), ("other", 4)]
-    assert rows[0]["source"] == "models/legbot/leg.urdf"
+    rows = {r["name"]: r for r in json.loads(out)["robots"]}
+    assert (rows["legbot"]["dof_count"], rows["other"]["dof_count"]) == (4, 4)
+    assert rows["legbot"]["source"] == str(models / "legbot" / "leg.urdf")
+    assert DEFAULT_ROBOT in rows and rows[DEFAULT_ROBOT]["source"].startswith("models/")  # built-ins stay
 
 
 def test_cli_info_and_compile(models: Path, tmp_path: Path, run_cli) -> None:  # type: ignore[no-untyped-def]
@@ -345,3 +368,72 @@ def test_cli_errors(models: Path, run_cli, argv: tuple[str, ...], match: str) ->
     code, out, err = run_cli(*argv)
     last = err.strip().splitlines()[-1]
     assert code == 2 and out == "" and last.startswith("gbc-mj: error:") and re.search(match, last)
+
+
+def _own_robot(tmp_path: Path) -> Path:
+    """A robot TOML in cfg/ naming a GR1T1-style description in desc/ (relative to the TOML's folder)."""
+    import _humanoid as hb  # noqa: PLC0415
+
+    (tmp_path / "desc").mkdir()
+    (tmp_path / "desc" / "gr1.urdf").write_text(hb.humanoid_urdf(hb.GR1T1, robot_name="gr1"))
+    (tmp_path / "cfg").mkdir()
+    toml = tmp_path / "cfg" / "my_robot.toml"
+    toml.write_text(
+        'name = "my_robot"\ndescription = "../desc/gr1.urdf"\n'
+        '[[feet]]\nname = "left_foot"\nbody = "l_foot_roll"\n'
+        '[[feet]]\nname = "right_foot"\nbody = "r_foot_roll"\n'
+        '[[mapping]]\nhuman = "Pelvis"\nrobot = "base"\n'
+        '[[mapping]]\nhuman = "L_Knee"\nrobot = "l_shank_pitch"\n'
+    )
+    return toml
+
+
+def test_robot_toml_as_source(  # type: ignore[no-untyped-def]
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, run_cli
+) -> None:
+    """Issue 19 item 9: a robot TOML stands for the robot (its description relative to the TOML's folder),
+    as SRC / --robot or as --config alone; with another --config, or missing, it is bad input."""
+    monkeypatch.setenv("GBC_MJ_CACHE", str(tmp_path / "cache"))
+    toml = _own_robot(tmp_path)
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    rel = os.path.relpath(toml)
+    spec = resolve_robot(rel)
+    assert spec == load_robot_config(toml) and spec.source == tmp_path / "desc" / "gr1.urdf"
+    for argv in (("robot", "info", rel, "--json"), ("robot", "info", "--config", rel, "--json")):
+        code, out, _ = run_cli(*argv)
+        info = json.loads(out)
+        assert code == 0 and info["name"] == "my_robot" and info["source"] == str(spec.source)
+        rows = [{"human": "Pelvis", "robot": "base"}, {"human": "L_Knee", "robot": "l_shank_pitch"}]
+        assert info["mapping"] == rows
+        assert "R_Knee" in info["unmapped_limbs"]
+    code, out, err = run_cli("robot", "info", rel, "--config", rel)
+    assert code == 2 and out == "" and "drop --config" in err
+    code, out, err = run_cli("robot", "info", "nope.toml")
+    assert code == 2 and "nope.toml: robot config not found" in err.strip().splitlines()[-1]
+
+
+def test_write_config_round_trip(  # type: ignore[no-untyped-def]
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, run_cli
+) -> None:
+    """``robot info SRC --write-config FILE`` writes the guessed config as a TOML that reads back to the same
+    robot (the README's own-robot path); it never overwrites."""
+    import _humanoid as hb  # noqa: PLC0415
+
+    monkeypatch.setenv("GBC_MJ_CACHE", str(tmp_path / "cache"))
+    urdf = tmp_path / "desc" / "bot.urdf"
+    urdf.parent.mkdir()
+    urdf.write_text(hb.humanoid_urdf(hb.MEANINGLESS))
+    out_toml = tmp_path / "cfg" / "bot.toml"
+    out_toml.parent.mkdir()
+    code, out, _ = run_cli("robot", "info", str(urdf), "--write-config", str(out_toml), "--json")
+    assert code == 0 and json.loads(out)["config_written"] == str(out_toml)
+    guessed, written = resolve_robot(urdf), load_robot_config(out_toml)
+    assert 'description = "../desc/bot.urdf"' in out_toml.read_text()
+    assert replace(written, config_path=None) == guessed
+    code, _, err = run_cli("robot", "info", str(urdf), "--write-config", str(out_toml))
+    assert code == 2 and "does not overwrite" in err
+    g1 = get_robot("g1")  # every schema field of a full config survives the round trip
+    g1_toml = tmp_path / "g1.toml"
+    g1_toml.write_text(spec_to_toml(g1, tmp_path))
+    assert replace(load_robot_config(g1_toml), config_path=None) == replace(g1, config_path=None)

@@ -33,3 +33,33 @@ def robot_options(args: argparse.Namespace) -> dict[str, Any]:
     if args.config:
         opts["config"] = args.config
     return opts
+
+
+def robot_for_file(args: argparse.Namespace, named: Any, where: Any) -> Any:
+    """The RobotSpec for a command that reads a GBC file (``validate``, ``view``).
+
+    ``--robot`` when given; else the robot the file names (its ``robot`` key), with ``--config`` and the other
+    options applied. A file made for a robot that is not registered gives a one-line error with the ways out.
+
+    Raises:
+        FormatError: the file names no robot. UnknownRobot: it names one that is not registered.
+    """
+    from gbc_mj.errors import FormatError, UnknownRobot  # noqa: PLC0415 (fast --help)
+    from gbc_mj.robots import DESCRIPTION_SUFFIXES, list_robots, resolve_robot  # noqa: PLC0415
+
+    if args.robot:
+        return resolve_robot(args.robot, **robot_options(args))
+    name = str(named) if isinstance(named, str) else ""
+    if not name:
+        raise FormatError(
+            f"{where}: the file names no robot; pass --robot NAME, a description file or a robot .toml"
+        )
+    # A name read from a file is only looked up in the registry, never opened as a path.
+    pathlike = "/" in name or "\\" in name or name.endswith((*DESCRIPTION_SUFFIXES, ".toml"))
+    if pathlike or name not in list_robots():
+        raise UnknownRobot(
+            f"{where}: made for robot {name!r}, which is not registered (registered: "
+            f"{', '.join(list_robots()) or 'none'}); pass --robot with its description (.urdf/.xacro/.xml) "
+            "or robot .toml, or add a folder holding <name>/robot.toml to $GBC_MJ_MODELS"
+        )
+    return resolve_robot(name, **robot_options(args))

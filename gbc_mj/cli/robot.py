@@ -1,8 +1,13 @@
-"""``gbc-mj robot list | info SRC | compile SRC --out DIR`` (shared/spec/cli-contract.md)."""
+"""``gbc-mj robot list | info SRC | compile SRC --out DIR | check SRC`` (shared/spec/cli-contract.md).
+
+SRC is a registered robot name, a description file (.urdf / .urdf.xacro / .xacro / .xml) or a robot config
+(.toml, whose ``description`` names the file); with ``--config FILE`` alone, SRC may be left out.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
@@ -11,7 +16,12 @@ from gbc_mj.errors import GbcError
 
 def _add_source_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "src", metavar="SRC", help="built-in robot name, or a .urdf / .urdf.xacro / .xacro / .xml file"
+        "src",
+        metavar="SRC",
+        nargs="?",
+        default=None,
+        help="built-in robot name, a .urdf / .urdf.xacro / .xacro / .xml file, or a robot .toml "
+        "(default: the --config file's description, else the default robot)",
     )
     add_robot_options(p)
     p.add_argument("--keep-visual", action="store_true", help="keep visual geoms (their meshes must exist)")
@@ -26,11 +36,25 @@ def register(subparsers: Any) -> None:
     p_list.set_defaults(handler=_list)
     p_info = sub.add_parser("info", help="compile SRC and describe it")
     _add_source_args(p_info)
+    p_info.add_argument(
+        "--write-config",
+        default=None,
+        metavar="FILE.toml",
+        help="write the robot's config (for a bare description: the guessed feet and mapping) to a new "
+        "robot TOML to edit and pass as --robot FILE.toml",
+    )
     p_info.set_defaults(handler=_info)
     p_comp = sub.add_parser("compile", help="compile SRC and write DIR/<name>.xml")
     _add_source_args(p_comp)
     p_comp.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p_comp.set_defaults(handler=_compile)
+    p_check = sub.add_parser(
+        "check",
+        help="check a robot model: self-contacts (zero and default pose), feet flat on the floor, joint "
+        "limits, limbs without mapping rows; exit 0 clean, 3 problems found, 2 broken description",
+    )
+    _add_source_args(p_check)
+    p_check.set_defaults(handler=_check)
 
 
 def _compiled(args: argparse.Namespace) -> Any:
@@ -74,11 +98,26 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mapping_lines(robot: Any) -> list[str]:
+    from gbc_mj.robots import unmapped_limbs, unmapped_message  # noqa: PLC0415 (fast --help)
+
+    spec = robot.spec
+    lines = [f"feet: {', '.join(f'{f.name} = {f.body}' for f in spec.feet) or 'none'}", "mapping:"]
+    lines += [f"  {m.human:<12} -> {m.robot}" for m in spec.mapping]
+    missing = unmapped_limbs(spec)
+    if missing:
+        lines.append(f"warning: {unmapped_message(missing)}")
+    return lines
+
+
 def _info(args: argparse.Namespace) -> int:
     from gbc_mj.cli import emit
+    from gbc_mj.robots import unmapped_limbs  # noqa: PLC0415 (fast --help)
 
     robot = _compiled(args)
     info = robot.info_json()
+    info["mapping"] = [{"human": m.human, "robot": m.robot} for m in robot.spec.mapping]
+    info["unmapped_limbs"] = unmapped_limbs(robot.spec)
     human = (
         f"{info['name']}: {len(info['dof_names'])} dof (nq {info['nq']}, nv {info['nv']}), "
         f"mass {info['mass_kg']:.2f} kg, standing root height {info['standing_root_height_m']:.4f} m, "
@@ -88,9 +127,51 @@ def _info(args: argparse.Namespace) -> int:
             for n, (lo, hi) in info["joint_limits"].items()
             if lo is not None and hi is not None
         )
+        + "\n"
+        + "\n".join(_mapping_lines(robot))
     )
+    if args.write_config:
+        info["config_written"] = str(_write_config(robot.spec, Path(args.write_config)))
+        human += f"\nwrote {args.write_config}"
     emit(args, info, human)
     return 0
+
+
+def _write_config(spec: Any, path: Path) -> Path:
+    from gbc_mj.io.atomic import atomic_write_text  # noqa: PLC0415 (fast --help)
+    from gbc_mj.robots import load_robot_config, spec_to_toml  # noqa: PLC0415
+
+    if path.suffix != ".toml":
+        raise _OutError(f"{path}: --write-config must name a .toml file")
+    if path.exists():
+        raise _OutError(f"{path}: exists; --write-config does not overwrite a config (remove it first)")
+    try:
+        atomic_write_text(path, spec_to_toml(spec, path.parent.resolve()))
+    except OSError as exc:
+        raise _OutError(f"{path}: cannot write the config: {exc.strerror}") from None
+    load_robot_config(path)  # what was written reads back
+    return path
+
+
+def _check(args: argparse.Namespace) -> int:
+    from gbc_mj.cli import emit  # noqa: PLC0415 (fast --help)
+    from gbc_mj.sim.check import check_robot  # noqa: PLC0415
+
+    robot = _compiled(args)
+    res = check_robot(robot)
+    problems = res.problems
+    verdict = "clean" if not problems else f"{len(problems)} problem(s)"
+    lines = [f"{robot.name} ({robot.spec.source}): {verdict}"]
+    lines += [f"  problem: {p}" for p in problems]
+    lines += [f"  warning: {w}" for w in res.warnings]
+    lines += [
+        f"  foot {f.name}: lowest point {round(f.lowest_m * 1000, 1) + 0.0:.1f} mm, touching "
+        f"{f.support_fraction:.0%} of the sole"
+        for f in res.feet
+    ]
+    lines += _mapping_lines(robot)
+    emit(args, res.to_json(), "\n".join(lines))
+    return 3 if problems else 0
 
 
 def _compile(args: argparse.Namespace) -> int:

@@ -101,8 +101,8 @@ def load_pipeline_config(path: str | Path, **overrides: Any) -> PipelineConfig:
         if not hasattr(base, key):
             raise ConfigError(f"{path}: unknown key {key!r}; valid: {', '.join(f.name for f in dataclasses.fields(base))}")
         current = getattr(base, key)
+        if key == "bvh" and isinstance(value, dict) and isinstance(value.get("map"), str):
+            value = {**value, "map": str(path.parent / value["map"])}  # a map file is relative to this TOML
         kwargs[key] = _merge(current, value, f"{path}: [{key}]") if dataclasses.is_dataclass(current) else value
     kwargs.update(overrides)
     return dataclasses.replace(base, **kwargs)
-        if key == "bvh" and isinstance(value, dict) and isinstance(value.get("map"), str):
-            value = {**value, "map": str(path.parent / value["map"])}  # a map file is relative to this TOML

@@ -4,6 +4,8 @@ Accepted ``poses`` widths (told apart by width): 156 = SMPL+H (root 3, body 63, 
 165 = SMPL-X (root 3, body 63, jaw 3, eyes 6, hands 90), 72 = plain SMPL (root 3, body 63, two hand joints 6,
 which the body-only pipeline does not use). The rate is ``mocap_framerate`` or ``mocap_frame_rate``;
 ``gender`` may be str or bytes. Files are read with ``allow_pickle=False``: nothing in them is executed.
+Before any array is read, every member's declared sizes (zip directory and ``.npy`` header) are checked
+against the limits in :class:`AmassConfig`, so a zip bomb or a header claiming terabytes is refused unread.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -32,9 +34,9 @@ POSE_LAYOUTS: dict[int, tuple[str, slice | None]] = {
     156: ("smplh", slice(66, 156)),
     66: ("smpl-body", None),
     165: ("smplx", slice(75, 165)),
+    72: ("smpl", None),
 }
 GENDERS = ("male", "female", "neutral")
-    72: ("smpl", None),
 
 
 @dataclass(frozen=True)
@@ -48,21 +50,110 @@ class AmassConfig:
         min_frames: fewest frames a clip may have.
         load_hands: keep the 30 hand joints (SMPL+H / SMPL-X) in ``pose_hand_aa``; off by default as upstream
             (the body-only network needs none, and resampling hands is 60 % of the loading time).
+        max_array_bytes: largest unpacked array [B], from the ``.npy`` header's shape and dtype and from the
+            zip directory. 256 MiB = SMPL+H ``poses`` (156 float64) of 3.6 h at 120 Hz; AMASS's longest clips
+            are a few minutes (tens of MB). Loading costs ~10x the array in memory (float64 copies,
+            resampling).
+        max_total_bytes: largest sum of all unpacked arrays of one file [B].
+        max_compression_ratio: highest unpacked/packed size ratio of a member larger than
+            ``ratio_min_bytes``; float mocap data compresses ~1.1-2x, a zip bomb 1000x (zeros).
+        ratio_min_bytes: members below this unpacked size [B] are exempt from the ratio (an all-zero ``dmpls``
+            key compresses 1000x too, harmlessly, while it is small).
     """
 
     max_gap_s: float = 0.1
     max_fps: float = 2000.0
     min_frames: int = 2
     load_hands: bool = False
+    max_array_bytes: int = 256 * 2**20
+    max_total_bytes: int = 512 * 2**20
+    max_compression_ratio: float = 100.0
+    ratio_min_bytes: int = 16 * 2**20
 
 
 def _fail(path: str, msg: str) -> InvalidMotion:
     return InvalidMotion(f"{path}: {msg}")
 
 
-def read_npz(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """All arrays of an npz file (no pickles), raising InvalidMotion naming the file and key on corruption."""
+def _mib(n: float) -> str:
+    return f"{n / 2**20:,.1f} MiB"
+
+
+def _npy_header(fh: IO[bytes]) -> tuple[tuple[int, ...], np.dtype]:
+    """(shape, dtype) from the header of a ``.npy`` stream, reading nothing past the header."""
+    version = np.lib.format.read_magic(fh)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+    elif version == (2, 0):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+    else:
+        raise ValueError(f".npy format version {version[0]}.{version[1]} (valid: 1.0, 2.0)")
+    return tuple(int(n) for n in shape), np.dtype(dtype)
+
+
+def check_npz_limits(path: str | os.PathLike[str], cfg: AmassConfig = AmassConfig()) -> None:
+    """Refuse an npz whose declared sizes exceed ``cfg``'s limits, before any array data is read.
+
+    Checks every member: its unpacked size in the zip directory (``zipfile`` never unpacks past it, so this
+    bounds the memory), the ratio to its packed size, and the bytes its ``.npy`` header declares (shape x
+    itemsize, which must also fit in the member). Object arrays (pickles) are refused here too.
+
+    Raises:
+        InvalidMotion: naming the file, the key and the limit; also for a file that is not a readable zip.
+    """
     p = str(path)
+    total = 0
+    try:
+        with zipfile.ZipFile(p) as zf:
+            for info in zf.infolist():
+                key = info.filename.removesuffix(".npy")
+                size = int(info.file_size)
+                if size > cfg.max_array_bytes:
+                    raise _fail(p, f"key {key!r} unpacks to {_mib(size)}; at most "
+                                   f"{_mib(cfg.max_array_bytes)} per array (AmassConfig.max_array_bytes)")
+                total += size
+                if total > cfg.max_total_bytes:
+                    raise _fail(p, f"the arrays unpack to more than {_mib(cfg.max_total_bytes)} in all "
+                                   f"(AmassConfig.max_total_bytes; {_mib(total)} up to key {key!r})")
+                packed = max(int(info.compress_size), 1)
+                if size >= cfg.ratio_min_bytes and size > cfg.max_compression_ratio * packed:
+                    raise _fail(p, f"key {key!r} unpacks {size / packed:,.0f}x ({_mib(packed)} -> "
+                                   f"{_mib(size)}); at most {cfg.max_compression_ratio:g}x "
+                                   "(AmassConfig.max_compression_ratio): a zip bomb?")
+                if not info.filename.endswith(".npy"):
+                    continue
+                with zf.open(info) as fh:
+                    try:
+                        shape, dtype = _npy_header(fh)
+                    except ValueError as exc:
+                        raise _fail(p, f"key {key!r} has a malformed .npy header ({exc})") from None
+                if dtype.hasobject:
+                    raise _fail(p, f"key {key!r} holds Python objects ({dtype}) that cannot be read "
+                                   "without pickle (refused on purpose)")
+                declared = math.prod(shape) * dtype.itemsize
+                if declared > cfg.max_array_bytes:
+                    raise _fail(p, f"key {key!r} declares shape {shape} of {dtype} = {_mib(declared)}; "
+                                   f"at most {_mib(cfg.max_array_bytes)} per array "
+                                   "(AmassConfig.max_array_bytes)")
+                if declared > size:
+                    raise _fail(p, f"key {key!r} declares shape {shape} of {dtype} ({declared:,} B) but "
+                                   f"holds {size:,} B: truncated or corrupt")
+    except InvalidMotion:
+        raise
+    except FileNotFoundError:
+        raise _fail(p, "file not found") from None
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError,
+            NotImplementedError) as exc:
+        raise _fail(p, f"not a readable .npz file ({type(exc).__name__}: {exc})") from None
+
+
+def read_npz(path: str | os.PathLike[str], cfg: AmassConfig = AmassConfig()) -> dict[str, np.ndarray]:
+    """All arrays of an npz file (no pickles), raising InvalidMotion naming the file and key on corruption.
+
+    The declared sizes are checked first (:func:`check_npz_limits`), so nothing oversized is ever allocated.
+    """
+    p = str(path)
+    check_npz_limits(p, cfg)
     try:
         with np.load(p, allow_pickle=False) as z:
             keys = list(z.files)
@@ -228,6 +319,6 @@ def load_amass(path: str | os.PathLike[str], *, target_fps: float | None = 50.0,
     Raises:
         InvalidMotion: unreadable/truncated file, missing keys, wrong widths, T < 2, bad fps, long NaN gaps.
     """
-    arrays = read_npz(path)
+    arrays = read_npz(path, cfg)
     return motion_from_arrays(arrays, source_path=str(Path(path)), target_fps=target_fps, cfg=cfg)
 

@@ -20,8 +20,8 @@ from typing import Any
 
 
 from gbc_mj.cli import emit
-from gbc_mj.cli._robot_args import add_robot_options, robot_options
-from gbc_mj.errors import ConfigError, FormatError, GbcError
+from gbc_mj.cli._robot_args import add_robot_options, robot_for_file
+from gbc_mj.errors import ConfigError, GbcError
 
 _RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)
 
@@ -87,17 +87,13 @@ def spawn_viewer(path: Path) -> int:
 def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]:
     """Load a GBC file, replay and check it on its robot exactly as ``gbc-mj validate`` does, record it."""
     from gbc_mj.io.gbc import load_gbc
-    from gbc_mj.robots import resolve_robot
     from gbc_mj.sim.compile import compile_robot
     from gbc_mj.validate.report import evaluate_gbc_file
     from gbc_mj.viz.overlay import human_overlay, replay_torques
     from gbc_mj.viz.rerun_log import record_clip
 
     data = load_gbc(src)
-    robot_src = args.robot or data.get("robot")
-    if not robot_src:
-        raise FormatError(f"{src}: the file names no robot; pass --robot NAME")
-    robot = compile_robot(resolve_robot(str(robot_src), **robot_options(args)))
+    robot = compile_robot(robot_for_file(args, data.get("robot"), src))
     motion, rep, report = evaluate_gbc_file(src, robot, data=data)
     record_clip(out, robot, motion, rep, report, human_overlay(robot, motion, rep),
                 torques=replay_torques(robot, rep))

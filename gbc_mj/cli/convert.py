@@ -41,13 +41,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the manifest as JSON on stdout")
     add_robot_options(p)
+    add_bvh_options(p)
     p.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from gbc_mj.config import PipelineConfig, load_pipeline_config
     from gbc_mj.errors import ConfigError
-    add_bvh_options(p)
     from gbc_mj.pipeline import convert_dataset
     from gbc_mj.robots import DEFAULT_ROBOT
 

@@ -9,6 +9,11 @@ import numpy as np
 import pytest
 
 from gbc_mj.cli import main
+from gbc_mj.errors import ConfigError
+from gbc_mj.io.motion import load_motion
+from gbc_mj.retarget.train import TrainConfig, train_network
+from gbc_mj.robots import get_robot
+from gbc_mj.sim.compile import compile_robot
 
 
 @pytest.fixture(scope="module")
@@ -108,3 +113,40 @@ def test_train_distillation_option(clips_dir, tmp_path, capsys) -> None:
                                "--distill-weight", "0.5", "--no-progress"])
     assert code == 0 and read_checkpoint(ckpt)["meta"]["train"]["distill_weight"] == 0.5
 
+
+
+def test_help_states_default_epochs(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"training epochs (default {TrainConfig().epochs};" in text
+    assert "without --epochs, training runs until it is spent" in text
+
+
+def test_time_budget_alone_decides(clips_dir) -> None:
+    """Issue 19 item 13: epochs=None + max_seconds trains until the budget is spent (not the default epochs)
+    and the learning-rate cosine spans the budget, ending near min_lr."""
+    robot = compile_robot(get_robot("g1"))
+    clips = [load_motion(clips_dir / f"{n}_poses.npz", target_fps=30.0) for n in ("walk", "squat")]
+    budget = 3.0
+    cfg = TrainConfig(epochs=None, max_seconds=budget, progress=False, augment_factor=0.0)
+    res = train_network(robot, clips, cfg)
+    tr = res.meta["train"]
+    assert tr["stopped_by"] == "max_seconds" and tr["max_epochs"] is None and tr["epochs"] == len(res.losses)
+    assert res.seconds >= budget
+    assert tr["final_lr"] < 0.1 * cfg.lr  # the schedule reached (nearly) its end with the budget
+    with pytest.raises(ConfigError, match="needs max_seconds"):
+        train_network(robot, clips, TrainConfig(epochs=None, progress=False))
+    with pytest.raises(ConfigError, match="max_seconds must be"):
+        train_network(robot, clips, TrainConfig(max_seconds=-1.0, progress=False))
+
+
+def test_cli_max_seconds_without_epochs(clips_dir, tmp_path, capsys) -> None:
+    """`train --max-seconds S` (no --epochs) is stopped by the budget; with --epochs 1 the epochs end it."""
+    budget = 2.0
+    argv = ["train", "--robot", "g1", "--motions", str(clips_dir), "--no-progress", "--json", "--max-seconds",
+            str(budget)]
+    code, doc, _ = _run(capsys, [*argv, "--out", str(tmp_path / "a.pt")])
+    assert code == 0 and doc["stopped_by"] == "max_seconds" and doc["seconds"] >= budget
+    code, doc, _ = _run(capsys, [*argv, "--out", str(tmp_path / "b.pt"), "--epochs", "1"])
+    assert code == 0 and doc["stopped_by"] == "epochs" and doc["epochs"] == 1

@@ -26,10 +26,16 @@ def register(sub: Any) -> None:
     p.add_argument("--motions", nargs="+", required=True, metavar="PATH",
                    help="motion files (.npz AMASS layout, .bvh) or folders searched recursively")
     p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint file to write")
-    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: TrainConfig.epochs)")
+    from gbc_mj.retarget import DEFAULT_EPOCHS  # noqa: PLC0415 (TrainConfig's, without importing torch)
+
+    p.add_argument("--epochs", type=int, default=None,
+                   help=f"training epochs (default {DEFAULT_EPOCHS}; with --max-seconds and no --epochs, "
+                        "the time budget alone decides)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--fps", type=float, default=50.0, help="rate the clips are resampled to [Hz] (default 50)")
-    p.add_argument("--max-seconds", type=float, default=None, help="stop training after this many seconds")
+    p.add_argument("--max-seconds", type=float, default=None, metavar="S",
+                   help="time budget [s] for the whole run: without --epochs, training runs until it is spent and "
+                        "the learning-rate schedule spans it; with --epochs, whichever ends first")
     p.add_argument("--distill-weight", type=float, default=0.0, metavar="W",
                    help="weight [m^2/rad^2] of an MSE to IK-reference labels of every training pose (0 = off; "
                         "the labels cost about 1.5 ms a pose)")
@@ -111,11 +117,14 @@ def run_train(args: argparse.Namespace) -> Any:
                           "distill_weight": args.distill_weight}
     if args.epochs is not None:
         kw["epochs"] = args.epochs
+    elif args.max_seconds is not None:
+        kw["epochs"] = None  # the budget alone decides
     res = train_network(robot, clips, TrainConfig(**kw), clip_names=names, body_model=_body_model(args))
     save_checkpoint(args.out, res.net, res.meta)
     out = {"train_clips": res.train_clips, "val_clips": res.val_clips,
            "val_keypoint_error_cm": res.val_keypoint_error_cm, "seconds": round(time.perf_counter() - t0, 3),
            "checkpoint": str(args.out), "robot": robot.name, "epochs": res.meta["train"]["epochs"],
+           "stopped_by": res.meta["train"]["stopped_by"],
            "train_poses": res.meta["train"]["train_poses"]}
     kp = res.val_keypoint_error_cm
     emit(args, out, f"trained {robot.name} on {res.train_clips} clips ({res.val_clips} held out): validation "

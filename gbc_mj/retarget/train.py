@@ -17,6 +17,7 @@ warm-up and cosine decay per step. Deterministic for a given seed (single proces
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import sys
@@ -31,6 +32,7 @@ import torch
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.human.joints import BODY_MIRROR_PAIRS
 from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+from gbc_mj.retarget import DEFAULT_EPOCHS
 from gbc_mj.retarget.checkpoint import make_meta
 from gbc_mj.retarget.fit import ShapeFit, fit_skeleton, human_keypoints_robot_frame
 from gbc_mj.retarget.network import NetConfig, PoseTransformer, finite_limits, predict
@@ -61,7 +63,8 @@ HUMAN_POSE_RANGES = np.array([_R[k] for k in _JOINT_RANGE_KEYS])  # (21, 3, 2) [
 class TrainConfig:
     """Trainer settings; defaults sized for a 2-core CPU (a few minutes per robot)."""
 
-    epochs: int = 50
+    # Passes over the training poses; None = no epoch limit: ``max_seconds`` alone decides when to stop.
+    epochs: int | None = DEFAULT_EPOCHS
     batch_size: int = 512  # frames per step
     lr: float = 3e-3  # AdamW base rate (upstream 1e-3 for its larger model)
     min_lr: float = 1e-5  # end of the cosine (upstream default)
@@ -84,7 +87,9 @@ class TrainConfig:
     distill_weight: float = 0.0  # IK-label MSE weight [m²/rad²] (0 = off)
     seed: int = 0
     progress: bool = True  # tqdm bar on stderr
-    max_seconds: float | None = None  # stop early after this wall time [s]
+    # Wall-time budget [s] of the whole call. With ``epochs=None`` training runs until it is spent and the
+    # learning-rate schedule spans it; with both, whichever ends first (the schedule follows the earlier end).
+    max_seconds: float | None = None
     net: NetConfig = field(default_factory=NetConfig)
 
 
@@ -203,8 +208,12 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
     t_start = time.perf_counter()
     if not clips:
         raise InvalidMotion("train: no motion clips with usable frames were given")
-    if cfg.epochs < 1 or cfg.batch_size < 1:
+    if (cfg.epochs is not None and cfg.epochs < 1) or cfg.batch_size < 1:
         raise ConfigError(f"train: epochs and batch_size must be >= 1 (got {cfg.epochs}, {cfg.batch_size})")
+    if cfg.max_seconds is not None and not (math.isfinite(cfg.max_seconds) and cfg.max_seconds > 0):
+        raise ConfigError(f"train: max_seconds must be a number of seconds > 0 (got {cfg.max_seconds})")
+    if cfg.epochs is None and cfg.max_seconds is None:
+        raise ConfigError("train: epochs=None (no epoch limit) needs max_seconds (a time budget)")
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     base_sk = skeleton or builtin_skeleton()
@@ -259,7 +268,7 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
     q_def = torch.as_tensor(np.array(robot.default_joint_pos), dtype=torch.float32)
     n = x_all.shape[0]
     steps_per_epoch = max(1, math.ceil(n / cfg.batch_size))
-    total = cfg.epochs * steps_per_epoch
+    total = None if cfg.epochs is None else cfg.epochs * steps_per_epoch
     gen = torch.Generator().manual_seed(cfg.seed)
     losses: list[float] = []
     bar = None
@@ -270,8 +279,14 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
     step = 0
     initial_loss = float("nan")
     stopped = False
+    lr = cfg.lr
+    t_loop = time.perf_counter()
+    # The schedule spans the part of the budget left once the data is ready (fit, targets, labels).
+    budget = None if cfg.max_seconds is None else max(cfg.max_seconds - (t_loop - t_start), 1e-9)
     net.train()
-    for _epoch in range(cfg.epochs):
+    epochs_run = 0
+    for _epoch in itertools.count() if cfg.epochs is None else range(cfg.epochs):
+        epochs_run += 1
         perm = torch.randperm(n, generator=gen)
         ep_loss = 0.0
         for s in range(steps_per_epoch):
@@ -283,11 +298,12 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
             if n_noise and cfg.noise_sigma > 0:
                 x = torch.cat((x[:n_noise] + cfg.noise_sigma * torch.randn(n_noise, 63, generator=gen),
                                x[n_noise:]))
-            progress = step / total
-            if cfg.max_seconds:  # anneal on time too, so a run cut short by max_seconds still ends at min_lr
-                progress = max(progress, (time.perf_counter() - t_start) / cfg.max_seconds)
+            progress = 0.0 if total is None else step / total
+            if budget is not None:  # anneal on time too, so a run that the budget ends still ends at min_lr
+                progress = max(progress, (time.perf_counter() - t_loop) / budget)
+            lr = _lr_at(progress, cfg)
             for g in opt.param_groups:
-                g["lr"] = _lr_at(progress, cfg)
+                g["lr"] = lr
             q = net(x)
             kp = fk.keypoints(q)
             if step == 0:
@@ -332,8 +348,9 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
     names = list(clip_names) if clip_names is not None else [c.source_path for c in clips]
     meta = make_meta(robot, cfg.net, scale=fit.scale, trans_scale=fit.trans_scale,
                      skeleton_rest=fit.skeleton.rest_joints_smpl, extra={
-                         "train": {"epochs": cfg.epochs, "seed": cfg.seed, "steps": step,
-                                   "distill_weight": cfg.distill_weight,
+                         "train": {"epochs": epochs_run, "max_epochs": cfg.epochs,
+                                   "max_seconds": cfg.max_seconds, "stopped_by": "max_seconds" if stopped else "epochs", "final_lr": lr,
+                                   "seed": cfg.seed, "steps": step, "distill_weight": cfg.distill_weight,
                                    "train_clips": [names[i] for i in tr_idx], "val_clips": [names[i] for i in va_idx],
                                    "train_poses": int(n), "val_keypoint_error_cm": stats,
                                    "seconds": seconds, "final_loss": losses[-1] if losses else None}})

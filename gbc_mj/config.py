@@ -27,6 +27,9 @@ from gbc_mj.sim.replay import ReplayConfig
 from gbc_mj.validate.checks import CheckConfig
 
 
+RERUN_MODES = ("all", "rejected", "none")  # convert --rerun: which clips get a TITLE.rrd
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
     """Everything that decides a clip's outputs. Two runs with equal configs give identical files."""
@@ -36,7 +39,8 @@ class PipelineConfig:
     refine: bool = False  # run the IK refine step after the network
     polish: PolishConfig = field(default_factory=PolishConfig)  # Gauss–Newton step after the network
     flipped: bool = False  # also write the left/right mirrored copy TITLE_flipped.pkl
-    rerun: bool = False  # write TITLE.rrd per clip
+    rerun: str = "none"  # TITLE.rrd per clip: "all", "rejected" (rejected and failed clips only) or "none"
+    export: tuple[str, ...] = ()  # formats written beside each accepted .pkl (gbc_mj.io.export.FORMATS)
     min_duration_s: float = 1.0  # shorter clips fail with a reason (spec E7: check after resampling)
     fix_contacts: bool = True  # plant stance feet flat on the floor, keep swing soles above it (retarget/contact_fix)
     amass: AmassConfig = field(default_factory=AmassConfig)
@@ -51,6 +55,20 @@ class PipelineConfig:
             raise ConfigError(f"fps must be in (0, 1000] Hz, got {self.fps}")
         if self.method not in ("network", "ik"):
             raise ConfigError(f"method must be 'network' or 'ik', got {self.method!r}")
+        if isinstance(self.rerun, bool):  # the old on/off flag
+            object.__setattr__(self, "rerun", "all" if self.rerun else "none")
+        if self.rerun not in RERUN_MODES:
+            raise ConfigError(f"rerun must be one of {list(RERUN_MODES)}, got {self.rerun!r}")
+        from gbc_mj.io.export import FORMATS
+
+        object.__setattr__(self, "export", tuple(dict.fromkeys(self.export)))
+        bad = [f for f in self.export if f not in FORMATS]
+        if bad:
+            raise ConfigError(f"unknown export formats {bad}; valid: {list(FORMATS)}")
+
+    def records(self, verdict: str) -> bool:
+        """Whether a clip with this verdict gets a recording (``rerun`` mode)."""
+        return self.rerun == "all" or (self.rerun == "rejected" and verdict in ("rejected", "failed"))
 
     def to_json(self) -> dict[str, Any]:
         return _jsonable(dataclasses.asdict(self))

@@ -152,12 +152,21 @@ class ClipProcessor:
         base = job.out_base(self.out_dir)
         outs = []
         if verdict == "accepted":
-            outs.append(base.with_name(base.name + ".pkl"))
+            pkls = [base.with_name(base.name + ".pkl")]
             if self.cfg.flipped:
-                outs.append(base.with_name(base.name + "_flipped.pkl"))
-        if self.cfg.rerun and verdict != "failed":
+                pkls.append(base.with_name(base.name + "_flipped.pkl"))
+            outs += pkls + self._export_paths(pkls)
+        if self.cfg.records(verdict) and verdict != "failed":  # a failed clip has no motion to record
             outs.append(base.with_name(base.name + ".rrd"))
         return outs
+
+    def _export_paths(self, pkls: Sequence[Path]) -> list[Path]:
+        """``convert --export``: the export files beside each ``.pkl``."""
+        if not self.cfg.export:
+            return []
+        from gbc_mj.io.export import export_path
+
+        return [export_path(p, fmt) for p in pkls for fmt in self.cfg.export]
 
     def up_to_date(self, job: ClipJob, fingerprint: dict[str, Any] | None = None) -> ClipOutcome | None:
         """The outcome recorded by an earlier run, if it still holds; None = convert the clip again.
@@ -256,11 +265,13 @@ class ClipProcessor:
         timings["load"] = time.perf_counter() - t0
         motion, report, replay_result = self.process(human, job, timings, provenance)
         if report.verdict == "accepted":
-            self._export(motion, base, timings)
+            self._export(motion, base, timings, source=job.source)
         else:
             for p in self.expected_outputs(job, "accepted"):
                 p.unlink(missing_ok=True)
-        if cfg.rerun:
+        if not cfg.records(report.verdict):  # --rerun rejected / none: no stale recording of an earlier run
+            base.with_name(base.name + ".rrd").unlink(missing_ok=True)
+        else:
             from gbc_mj.viz.overlay import human_overlay, replay_torques
             from gbc_mj.viz.rerun_log import record_clip
 
@@ -334,7 +345,8 @@ class ClipProcessor:
         return find_cyclic_subseq(motion.joint_pos, motion.dt, self.cfg.post.loops,
                                   root_lin_vel_w=finite_difference(motion.root_pos_w, motion.dt))
 
-    def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float]) -> None:
+    def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float], *,
+                source: str = "") -> None:
         from gbc_mj.io.gbc import save_gbc
         from gbc_mj.post.mirror import mirror_motion
 
@@ -342,13 +354,23 @@ class ClipProcessor:
         motion = motion.replace(meta=_without_timings(motion.meta))
         meta = {"config_hash": self.config_hash, "tool_version": gbc_mj.__version__,
                 "robot_model_hash": self.robot.model_hash, "retarget_method": self.cfg.method}
-        save_gbc(base.with_name(base.name + ".pkl"), motion, robot_name=self.robot.name, extra_meta=meta)
+        pkl = save_gbc(base.with_name(base.name + ".pkl"), motion, robot_name=self.robot.name,
+                       extra_meta=meta)
+        self._write_exports(pkl, motion, source)
         if self.cfg.flipped:
             mirrored = mirror_motion(motion, self.robot.mirror)
             mirrored, _ = self.ground_and_label(mirrored)
-            save_gbc(base.with_name(base.name + "_flipped.pkl"), mirrored, robot_name=self.robot.name,
-                     extra_meta={**meta, "mirrored": True})
+            flipped = save_gbc(base.with_name(base.name + "_flipped.pkl"), mirrored,
+                               robot_name=self.robot.name, extra_meta={**meta, "mirrored": True})
+            self._write_exports(flipped, mirrored, source + " (mirrored)")
         timings["export"] = time.perf_counter() - t
+
+    def _write_exports(self, pkl: Path, motion: RobotMotion, source: str) -> None:
+        """``convert --export F``: each format beside ``pkl``, from the same motion (gbc_mj.io.export)."""
+        from gbc_mj.io.export import export_motion, export_path
+
+        for fmt in self.cfg.export:
+            export_motion(self.robot, motion, export_path(pkl, fmt), fmt, source=source)
 
 
 def _without_timings(meta: dict[str, Any]) -> dict[str, Any]:

@@ -150,7 +150,7 @@ def clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SimpleNamespac
     motion, replay = _replay(robot)
     raw = np.random.default_rng(0).normal(size=(T, 22, 3)) * 0.3
     human = rl.align_human_to_robot(raw, replay.body_pos_w[:, 1], standing_root_height_m=0.6)
-    torques = np.tile([10.0, -20.0, 5.0, 1.0], (T, 1))
+    torques = np.tile([30.0, -20.0, 5.0, 1.0], (T, 1))  # joint 0 at 0.6 of its limit, the others below 0.5
     path = tmp_path_factory.mktemp("rrd") / "sub" / "clip.rrd"
     out = rl.record_clip(path, robot, motion, replay, _report(), human, torques=torques)
     assert out == path
@@ -167,30 +167,37 @@ def test_clip_recording_verifies(clip: tuple[Path, SimpleNamespace]) -> None:
 def test_clip_recording_entities(clip: tuple[Path, SimpleNamespace]) -> None:
     path, robot = clip
     ents = _entities(path)
+    left, right = "/world/robot/pelvis/left_leg/q", "/world/robot/pelvis/right_leg/q"  # hinges: frame + q
     expected_geoms = {
         "/world/robot/pelvis/torso": "Boxes3D", "/world/robot/pelvis/head": "Ellipsoids3D",
         "/world/robot/pelvis/belt": "Ellipsoids3D", "/world/robot/pelvis/hat": "Mesh3D",
-        "/world/robot/left_leg/left_thigh": "Capsules3D", "/world/robot/right_leg/right_thigh": "Cylinders3D",
-        "/world/robot/left_foot/left_sole": "Boxes3D", "/world/floor": "Boxes3D",
+        f"{left}/left_thigh": "Capsules3D", f"{right}/right_thigh": "Cylinders3D",
+        f"{left}/left_foot/q/left_sole": "Boxes3D", "/world/floor": "Boxes3D",
     }
     for ent, arch in expected_geoms.items():
         assert ent in ents and arch in ents[ent], (ent, sorted(ents))
     assert "Transform3D" in ents["/world/robot/pelvis/torso"]  # the geom's local pose
-    for body in ("pelvis", "left_leg", "left_foot", "right_leg", "right_foot"):
-        cols = ents[f"/world/robot/{body}"]
-        assert "Transform3D:translation" in cols and "Transform3D:quaternion" in cols and f"rows={T}" in cols
-    assert "/world/robot/imu" not in ents  # a body without geometry needs no transform
+    root = ents["/world/robot/pelvis"]  # the free root: translation + quaternion every frame
+    assert "Transform3D:translation" in root and "Transform3D:quaternion" in root and f"rows={T}" in root
+    for hinge in (left, right, f"{left}/left_foot/q", f"{right}/right_foot/q"):  # the angle every frame
+        assert "Transform3D:rotation_axis_angle" in ents[hinge] and f"rows={T}" in ents[hinge]
+        assert "Transform3D:translation" in ents[hinge.removesuffix("/q")]  # the fixed frame, static
+        assert f"rows={T}" not in ents[hinge.removesuffix("/q")]
+    assert not any("imu" in e for e in ents)  # a body without geometry needs no transform
     assert "/world" in ents and "ViewCoordinates" in ents["/world"]
-    for ent in ("/world/human/joints", "/world/human/bones", "/world/contacts/sim",
+    assert "AnnotationContext" in ents["/world/human"] and "/world/human/bones" not in ents
+    for ent in ("/world/human/joints", "/world/contacts/sim",
                 "/world/contacts/kinematic", "/world/contacts/floor_points", "/world/penetration/floor",
                 "/world/penetration/self",
-                "/report/summary", "/report/events", "/plots/root/height", "/plots/floor/min_floor_dist",
-                "/plots/keypoint_error_cm", "/plots/contacts/left_foot", "/plots/limit_ratios/max",
-                "/plots/limit_ratios/limit", "/plots/joint_vel/qd", "/plots/torque_ratio/joints"):
+                "/report/summary", "/report/events", "/plots/root", "/plots/floor",
+                "/plots/keypoint_error_cm", "/plots/contacts/state", "/plots/contacts/height",
+                "/plots/limit_ratios/max", "/plots/limit_ratios/limit", "/plots/joint_vel/qd",
+                "/plots/torque_ratio/joints"):
         assert ent in ents, (ent, sorted(ents))
-    for chain in ("left_leg", "right_leg"):  # one entity per kinematic chain, limits as a 2-row series
-        assert f"rows={T}" in ents[f"/plots/joint_pos/{chain}"]
-        assert "rows=2" in ents[f"/plots/joint_pos/{chain}/limits"]
+    assert f"rows={T}" in ents["/plots/joint_pos/q"] and "rows=2" in ents["/plots/joint_pos/limits"]
+    # sparse: rows at frame 0, at the penetrating contacts' frame 5 and the frame after it
+    assert "rows=3" in ents["/world/penetration/floor"]
+    assert "rows=3" in ents["/world/contacts/floor_points"]  # the one non-foot contact (frame 5)
     assert "TextLog" in ents["/report/events"] and "TextDocument" in ents["/report/summary"]
     # the blueprint travels with the recording
     assert any(e.startswith("/viewport") or e.startswith("/container") for e in ents)
@@ -226,22 +233,18 @@ def test_record_clip_rejects_mismatched_inputs(tmp_path: Path) -> None:
     assert not (tmp_path / "x.rrd").exists()
 
 
-def test_quaternion_and_chains() -> None:
+def test_quaternion_order() -> None:
     q = np.array([[1.0, 0.0, 0.0, 0.0], [0.1, 0.2, 0.3, 0.4]])
     np.testing.assert_array_equal(rl.wxyz_to_xyzw(q), [[0, 0, 0, 1], [0.2, 0.3, 0.4, 0.1]])
-    from gbc_mj.human.joints import BODY_PARENTS
-    chains = rl.skeleton_chains(BODY_PARENTS)
-    assert len(chains) == 5
-    bones = {(c[i], c[i + 1]) for c in chains for i in range(len(c) - 1)}
-    # every SMPL bone (parent, child) exactly once, and nothing else: slow reference from the parent table
-    assert sorted(bones) == sorted((p, j) for j, p in enumerate(BODY_PARENTS) if p >= 0)
-    assert sum(len(c) - 1 for c in chains) == 21
-    pos = np.random.default_rng(1).normal(size=(3, 22, 3))
-    strips = rl._chain_strips(pos, chains).reshape(3, 5, -1, 3)
-    for k, c in enumerate(chains):
-        np.testing.assert_array_equal(strips[:, k, :len(c)], pos[:, c])
-        pad = np.repeat(pos[:, c[-1:]], strips.shape[2] - len(c), 1)
-        np.testing.assert_array_equal(strips[:, k, len(c):], pad)
+
+
+def test_sparse_rows() -> None:
+    rows, counts = rl.sparse_rows(np.array([2, 2, 3, 7]), 10)
+    assert rows.tolist() == [0, 2, 3, 4, 7, 8] and counts.tolist() == [0, 2, 1, 0, 1, 0]
+    rows, counts = rl.sparse_rows(np.array([0, 9]), 10)  # no clearing row past the end
+    assert rows.tolist() == [0, 1, 9] and counts.tolist() == [1, 0, 1]
+    rows, counts = rl.sparse_rows(np.zeros(0, np.int64), 4)
+    assert rows.tolist() == [0] and counts.tolist() == [0]
 
 
 def test_align_human_to_robot() -> None:
@@ -267,12 +270,6 @@ def test_align_human_to_robot() -> None:
         rl.align_human_to_robot(human[:, :5], root)
 
 
-def test_joint_groups_follow_chains() -> None:
-    robot = _robot()
-    assert rl.joint_groups(robot.model, DOFS) == {"left_leg": [0, 1], "right_leg": [2, 3]}
-    assert rl.joint_groups(robot.model, ("right_knee", "nope")) == {"right_leg": [0], "other": [1]}
-
-
 def test_report_markdown_lists_failed_first() -> None:
     md = rl.report_markdown(_report())
     assert "REJECTED" in md and "penetration 0.02 m > 0.01 m" in md
@@ -292,7 +289,9 @@ def test_dataset_summary(tmp_path: Path) -> None:
     md = rl.summary_markdown(reports)
     rows = [ln for ln in md.splitlines() if ln.startswith("| ") and not ln.startswith("| rank")]
     assert [r.split(" | ")[1] for r in rows] == ["c/broken", "c/worst", "tiny/tiny_walk", "tiny/tiny_walk"]
-    path = rl.record_dataset_summary(tmp_path / "summary.rrd", reports)
+    md = rl.summary_markdown(reports, {"c/worst": "c/worst.rrd"})
+    assert "[c/worst.rrd](c/worst.rrd)" in next(ln for ln in md.splitlines() if "| c/worst |" in ln)
+    path = rl.record_dataset_summary(tmp_path / "summary.rrd", reports, recordings={"c/worst": "c/worst.rrd"})
     _verify(path)
     ents = _entities(path)
     for ent in ("/summary/table", "/summary/clips", "/summary/bars/verdicts", "/summary/bars/penetration",
@@ -338,8 +337,9 @@ def test_record_clip_real_replay(tmp_path: Path) -> None:
     path = rl.record_clip(tmp_path / "g1.rrd", robot, motion, rep, _report())
     _verify(path)
     ents = _entities(path)
-    assert "/world/robot/pelvis" in ents and "/plots/joint_pos/left_hip_pitch/limits" in ents
-    geoms = [e for e in ents if e.startswith("/world/robot/") and e.count("/") == 4]
+    assert "/world/robot/pelvis" in ents and "/plots/joint_pos/limits" in ents
+    kinds = ("Boxes3D", "Ellipsoids3D", "Capsules3D", "Cylinders3D", "Mesh3D")
+    geoms = [e for e, cols in ents.items() if e.startswith("/world/robot/") and any(k in cols for k in kinds)]
     drawn = sum(1 for g in range(robot.model.ngeom) if robot.model.geom_bodyid[g] > 0)
     assert len(geoms) == drawn  # every robot geom of the compiled model, each under its body
 
@@ -361,7 +361,7 @@ def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert args.handler(args) == 0
     _verify(out)
     ents = _entities(out)
-    for ent in ("/world/robot/pelvis", "/world/human/bones", "/plots/torque_ratio/joints",
+    for ent in ("/world/robot/pelvis", "/world/human/joints", "/plots/limit_ratios/max",
                 "/world/contacts/sim"):
         assert ent in ents, ent
     copy = tmp_path / "copy.rrd"
@@ -389,28 +389,77 @@ def _arrow_columns(columns: object) -> dict[str, object]:
     return {str(c.component_descriptor()): c.as_arrow_array() for c in columns}  # type: ignore[attr-defined]
 
 
-def test_fast_columns_match_rerun_conversion() -> None:
-    """The pre-converted, sliced columns carry exactly the data rerun's own archetype conversion gives."""
-    import rerun as rr
+def _logged_transforms(chunks: list[object]) -> tuple[dict[str, tuple], dict[str, tuple]]:
+    """entity -> (translation, quaternion xyzw, axis-angle) columns of the Transform3D data in ``chunks``,
+    split into static and per-frame (numpy arrays, one row per chunk row; None where absent)."""
+    static: dict[str, tuple] = {}
+    temporal: dict[str, tuple] = {}
+    for chunk in chunks:
+        rb = chunk.to_record_batch()  # type: ignore[attr-defined]
+        names = rb.schema.names
+        cols = []
+        for comp in ("Transform3D:translation", "Transform3D:quaternion", "Transform3D:rotation_axis_angle"):
+            if comp not in names:
+                cols.append(None)
+                continue
+            rows = rb.column(comp).to_pylist()
+            if comp.endswith("axis_angle"):
+                cols.append(np.array([[*r[0]["axis"], r[0]["angle"]] for r in rows]))
+            else:
+                cols.append(np.array([r[0] for r in rows], dtype=np.float64))
+        if any(c is not None for c in cols):
+            (static if chunk.is_static else temporal)[chunk.entity_path] = tuple(cols)  # type: ignore
+    return static, temporal
 
-    robot = _robot()
-    _, replay = _replay(robot)
-    paths = rl.body_entity_paths(robot.model)
-    bodies = [1, 3, 5]
+
+def _compose(robot: SimpleNamespace, static: dict, temporal: dict, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """World pose of every body from what the recording holds: walk each body's entity path from the world,
+    composing the static and per-frame transforms met on the way (with scipy, independent of rerun_log)."""
+    from scipy.spatial.transform import Rotation
+
+    m = robot.model
+    paths = rl.body_entity_paths(m)
+    pos = np.zeros((t, m.nbody, 3))
+    rot = [Rotation.identity(t)] * m.nbody
+    for b in range(1, m.nbody):
+        parts = paths[b].split("/")
+        p, r = np.zeros((t, 3)), Rotation.identity(t)
+        for k in range(2, len(parts) + 1):
+            ent = "/" + "/".join(parts[:k])
+            for tr, qu, aa in [c for c in (static.get(ent), temporal.get(ent)) if c is not None]:
+                step_p = np.zeros((t, 3)) if tr is None else np.resize(tr, (t, 3))  # a static row repeats
+                step_r = Rotation.identity(t)
+                if aa is not None:
+                    step_r = Rotation.from_rotvec(aa[:, :3] * aa[:, 3:])
+                if qu is not None:
+                    q = Rotation.from_quat(np.resize(qu, (t, 4)))
+                    step_r = step_r * q
+                p, r = p + r.apply(step_p), r * step_r
+        pos[:, b], rot[b] = p, r
+    return pos, np.stack([r.as_quat(scalar_first=True) for r in rot], axis=1)
+
+
+@pytest.mark.parametrize("which", ["tiny", "g1"])
+def test_logged_transforms_compose_to_the_replay_poses(which: str) -> None:
+    """The nested, parent-relative transforms of the recording give back every drawn body's world pose."""
+    if which == "tiny":
+        robot = _robot()
+        _, replay = _replay(robot)
+    else:
+        robot, _, replay = _g1_clip(30)
+    m = robot.model
+    geometry, _, drawn = rl.robot_geometry_chunks(m)
     sink = rl.ChunkSink()
-    rl._log_body_transforms(sink, paths, bodies, replay)
-    assert [c.entity_path for c in sink.chunks] == [f"/{paths[b]}" for b in bodies]
-    for chunk, b in zip(sink.chunks, bodies):
-        slow = rr.chunk.Chunk.from_columns(paths[b], rl._time_index(np.arange(T), DT), rr.Transform3D.columns(
-            translation=rl._f32(replay.body_pos_w[:, b]),
-            quaternion=rl._f32(rl.wxyz_to_xyzw(replay.body_quat_w[:, b]))))
-        fast_b, slow_b = chunk.to_record_batch(), slow.to_record_batch()
-        for name in ("Transform3D:translation", "Transform3D:quaternion"):
-            assert fast_b.column(name).equals(slow_b.column(name))
-    strips = np.random.default_rng(0).normal(size=(12, 4, 3))
-    fast = rl.strips_column(strips).partition(np.full(3, 4)).as_arrow_array()
-    slow = next(iter(rr.LineStrips3D.columns(strips=rl._f32(strips)).partition(np.full(3, 4)))).as_arrow_array()
-    assert fast.type == slow.type and fast.equals(slow)
+    rl._log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay)
+    static, temporal = _logged_transforms(list(geometry) + sink.chunks)
+    pos, quat = _compose(robot, static, temporal, replay.num_frames)
+    np.testing.assert_allclose(pos[:, drawn], replay.body_pos_w[:, drawn], atol=2e-5)
+    got, want = quat[:, drawn], replay.body_quat_w[:, drawn]
+    err = np.minimum(np.abs(got - want).max(axis=-1), np.abs(got + want).max(axis=-1))
+    assert err.max() < 2e-5
+    hinge_rows = [e for e, c in temporal.items() if c[2] is not None]
+    assert len(hinge_rows) >= (4 if which == "tiny" else 29)  # the joints travel as one angle per frame
+    assert all(c[0] is None and c[1] is None for e, c in temporal.items() if c[2] is not None)
 
 
 def test_geometry_chunks_cached_per_model() -> None:
@@ -441,7 +490,7 @@ def test_replay_torques_reuse_replay_inverse_dynamics() -> None:
 def test_fast_scalars_match_rerun_conversion() -> None:
     import rerun as rr
 
-    idx = rl._time_index(np.arange(5), DT)
+    idx = rl._time_index(np.arange(5))
     for values in (np.arange(5.0), np.arange(15.0).reshape(5, 3)):
         sink = rl.ChunkSink()
         rl._send_series(sink, "plots/x", idx, values, ["a", "b", "c"][: 1 if values.ndim == 1 else 3])

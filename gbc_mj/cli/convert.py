@@ -34,7 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--fps", type=float, default=50.0, help="output frame rate [Hz] (default 50)")
     p.add_argument("--flipped", action="store_true", help="also write TITLE_flipped.pkl (left/right mirror)")
-    p.add_argument("--rerun", action="store_true", help="write TITLE.rrd per clip and summary.rrd")
+    p.add_argument("--rerun", nargs="?", const="all", default="none", choices=("all", "rejected", "none"),
+                   help="TITLE.rrd for all clips (the default when bare), only rejected and failed ones, "
+                        "or none; summary.rrd (every clip, linking the recordings) unless none")
+    p.add_argument("--export", action="append", default=[], choices=("mjlab", "isaaclab-amp", "csv"),
+                   metavar="FORMAT", help="also write each accepted .pkl (and _flipped.pkl) as FORMAT beside "
+                                          "it: mjlab, isaaclab-amp or csv (repeatable; see gbc-mj export)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--pipeline-config", default=None, metavar="FILE",
                    help="TOML overriding stage settings ([post], [replay], [checks], [amass], [bvh])")
@@ -52,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from gbc_mj.robots import DEFAULT_ROBOT
 
     overrides = dict(fps=args.fps, method=args.method or "network", flipped=args.flipped, rerun=args.rerun,
-                     refine=args.refine)
+                     refine=args.refine, export=tuple(args.export))
     if args.polish_steps is not None:
         from gbc_mj.retarget.polish import PolishConfig
 
@@ -69,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     manifest = convert_dataset(input_path, out, robot=args.robot or DEFAULT_ROBOT, cfg=cfg, ckpt=args.ckpt,
                                include=args.include, exclude=args.exclude, workers=args.workers,
                                robot_options=robot_options(args), progress=not args.no_progress)
-    if args.rerun:
+    if cfg.rerun != "none":
         _summary_recording(out, manifest)
     if input_path.is_file() and manifest["clips"] and manifest["clips"][0]["verdict"] == "failed":
         raise GbcError(_single_file_reason(input_path, manifest["clips"][0]["reasons"]))
@@ -115,4 +120,9 @@ def _summary_recording(out: Path, manifest: dict) -> None:
     from gbc_mj.viz.rerun_log import record_dataset_summary
 
     reports = [ClipReport.from_json(json.loads((out / e["report"]).read_text())) for e in manifest["clips"]]
-    record_dataset_summary(out / "summary.rrd", reports)
+    recordings = {}
+    for e in manifest["clips"]:
+        rrd = Path(e["report"]).with_name(Path(e["report"]).name.removesuffix(".report.json") + ".rrd")
+        if (out / rrd).is_file():
+            recordings[e["clip"]] = rrd.as_posix()
+    record_dataset_summary(out / "summary.rrd", reports, recordings=recordings)

@@ -1,7 +1,10 @@
 """``gbc-mj view PATH [--robot R] [--save OUT.rrd]``: open or save a Rerun recording of a GBC file or .rrd.
 
 A GBC ``.pkl`` is replayed in MuJoCo on its robot, checked, and recorded (robot, human skeleton, contacts,
-penetrations, timelines, verdict). An ``.rrd`` is opened as it is. With ``--save`` nothing is opened
+penetrations, timelines, verdict). An ``.rrd`` is opened as it is. A ``TITLE.report.json`` opens the clip's
+``TITLE.rrd`` beside it, else records its ``TITLE.pkl``, else (a rejected clip, not recorded by ``convert
+--rerun rejected|none``) converts its source again from ``--input`` (gbc_mj.viz.on_demand). With ``--save``
+nothing is opened
 (headless use): the recording is written to OUT (an ``.rrd`` input is copied there). Without ``--save`` the
 recording goes to a temporary file and the Rerun viewer (the ``rerun`` executable of rerun-sdk) is spawned
 on it.
@@ -20,7 +23,7 @@ from typing import Any
 
 
 from gbc_mj.cli import emit
-from gbc_mj.cli._robot_args import add_robot_options, robot_for_file
+from gbc_mj.cli._robot_args import add_robot_options, robot_for_file, robot_options
 from gbc_mj.errors import ConfigError, GbcError
 
 _RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)
@@ -29,7 +32,10 @@ _RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("view", help="open or save a Rerun recording of a GBC .pkl or an .rrd",
                        description=__doc__)
-    p.add_argument("path", metavar="PATH", help="a GBC .pkl file or a Rerun .rrd recording")
+    p.add_argument("path", metavar="PATH",
+                   help="a GBC .pkl file, a Rerun .rrd recording or a TITLE.report.json")
+    p.add_argument("--input", default=None, metavar="DIR",
+                   help="for a .report.json whose clip has neither .rrd nor .pkl: the convert run's --input")
     p.add_argument("--robot", default=None,
                    help="robot name or description file (default: the robot named in the .pkl)")
     p.add_argument("--save", default=None, metavar="OUT.rrd",
@@ -47,14 +53,28 @@ def run(args: argparse.Namespace) -> int:
     if save is not None and save.suffix != ".rrd":
         raise ConfigError(f"--save {save}: the output must end in .rrd")
     t0 = time.perf_counter()
-    if _is_rrd(src):
+    report = None
+    if src.name.endswith(".report.json"):  # the clip's recording, else its .pkl, else its source again
+        from gbc_mj.viz.on_demand import clip_files
+
+        report = src
+        rrd, pkl = clip_files(src)
+        src = rrd or pkl or src
+    if report is not None and src == report:
+        from gbc_mj.viz.on_demand import record_from_source
+
+        out = save if save is not None else Path(tempfile.mkdtemp(prefix="gbc_mj_view_")) / f"{src.stem}.rrd"
+        built = record_from_source(src, out, input_root=args.input, robot_src=args.robot,
+                                   robot_options=robot_options(args))
+        result: dict[str, Any] = {"input": str(src), "kind": "source", "output": str(out), **built}
+    elif _is_rrd(src):
         out = src
         if save is not None:
             save.parent.mkdir(parents=True, exist_ok=True)
             if save.resolve() != src.resolve():
                 shutil.copyfile(src, save)
             out = save
-        result: dict[str, Any] = {"input": str(src), "kind": "rrd", "output": str(out)}
+        result = {"input": str(src), "kind": "rrd", "output": str(out)}
     else:
         out = save if save is not None else Path(tempfile.mkdtemp(prefix="gbc_mj_view_")) / f"{src.stem}.rrd"
         result = {"input": str(src), "kind": "gbc", "output": str(out), **record_gbc(src, out, args)}

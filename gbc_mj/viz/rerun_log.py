@@ -2,25 +2,35 @@
 
 Entity layout of a clip recording (world is right-handed Z-up, metres; quaternions become xyzw only here):
 
-- ``world`` view coordinates, ``world/floor``, ``world/robot/<body>/<geom>``: static geometry from the
-  compiled MjModel, each geom with its local pose under its body; ``world/robot/<body>``: animated
-  ``Transform3D``.
-- ``world/human/joints`` / ``world/human/bones``: the scaled, aligned human skeleton.
+- ``world`` view coordinates, ``world/floor``; the robot as a tree of entities that follows the kinematic
+  tree, ``world/robot/pelvis/left_hip_pitch_link/q/left_hip_roll_link/q/...``: each body's transform is
+  relative to its parent. A body whose only joint is a hinge through its origin (:func:`is_split_hinge`) has
+  its fixed frame (``body_pos``, ``body_quat``) as a static transform on ``<body>`` and the joint as one
+  ``rotation_axis_angle`` per frame on ``<body>/q``; other jointed bodies (the free root) get translation +
+  quaternion per frame. Each geom is a static entity under its body's entity (:func:`body_entity_paths`), with
+  its local pose.
+- ``world/human/joints``: the scaled, aligned human skeleton, 22 points per frame; the bones are the keypoint
+  connections of the static annotation context on ``world/human``.
 - ``world/contacts/sim`` (foot sites, green = simulator contact), ``world/contacts/kinematic`` (floor markers,
-  blue = kinematic-rule contact), ``world/contacts/floor_points``, ``world/penetration/floor`` and
-  ``world/penetration/self`` (markers whose radius grows with the depth).
-- ``plots/root/*``, ``plots/floor/*``, ``plots/joint_pos/<chain>`` (q per joint; ``.../limits``: lo, hi),
-  ``plots/joint_vel/qd``, ``plots/limit_ratios/{max,limit}``, ``plots/torque_ratio/joints``,
-  ``plots/contacts/<foot>``, ``plots/keypoint_error_cm``.
+  blue = kinematic-rule contact), ``world/contacts/floor_points`` (floor contacts of non-foot geoms),
+  ``world/penetration/floor`` and ``world/penetration/self`` (markers whose radius grows with the depth); the
+  sparse ones have rows only where something happens (:func:`sparse_rows`).
+- ``plots/root`` (root and CoM height), ``plots/floor`` (min floor distance, self-collision depth),
+  ``plots/joint_pos/q`` and ``plots/joint_pos/limits``, ``plots/joint_vel/qd`` and
+  ``plots/torque_ratio/joints`` (the joints that come within :data:`PER_JOINT_MIN_RATIO` of a limit),
+  ``plots/limit_ratios/{max,limit}``, ``plots/contacts/{state,height}``, ``plots/keypoint_error_cm``.
 - ``report/summary`` (static markdown) and ``report/events`` (verdict and each check at its worst frame).
 
-Every per-frame series is one columnar chunk (what ``send_columns`` sends), on the :data:`TIMELINE_FRAME`
-sequence and the :data:`TIMELINE_TIME` duration [s] timelines. A clip's chunks are collected by
+Size is what decides the layout (issue 20: <= 4 MB per minute of motion): each chunk costs ~2.5 kB in the file
+(its schema and its entry in the file's index), and after the file's LZ4 compression each row costs ~4 bytes
+of row id, ~4 of index and ~4 per component of list offsets, plus its values (float32 where rerun allows;
+scalars are float64 by rerun's schema). So every per-frame series is one columnar chunk on the one
+:data:`TIMELINE_FRAME` sequence timeline, related series share an entity, constants are static (or repeat
+exactly, which compresses to nothing), and the blueprint is small. A clip's chunks are collected by
 :class:`ChunkSink` and go to the stream in one ``send_chunks`` call; the static robot geometry and the series
-styles are built once per model and reused, and the bulk columns (transforms, bones, scalars) are converted to
-arrow once and sliced, because rerun's per-call archetype overhead (~0.2-0.3 ms) dominated a clip's cost.
-Recordings are written with ``RecordingStream.save`` (never a viewer) into a temporary file that is renamed
-into place when complete.
+styles are built once per model and reused, and the bulk columns are converted to arrow once and sliced
+(rerun's per-call archetype overhead, ~0.2-0.3 ms, dominated a clip's cost). Recordings are written with
+``RecordingStream.save`` (never a viewer) into a temporary file that is renamed into place when complete.
 """
 
 from __future__ import annotations
@@ -29,7 +39,7 @@ import logging
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -54,7 +64,6 @@ if TYPE_CHECKING:
 _LOG = logging.getLogger(__name__)
 
 TIMELINE_FRAME = "frame"  # sequence timeline: frame index k
-TIMELINE_TIME = "time"  # duration timeline: k * dt [s]
 TIMELINE_CLIP = "clip"  # sequence timeline of the dataset summary: rank by severity (0 = worst)
 
 WORLD = "world"
@@ -72,6 +81,12 @@ _FOOT_RADIUS_M = 0.025
 _FLOOR_POINT_RADIUS_M = 0.006
 _HUMAN_JOINT_RADIUS_M = 0.02
 _HUMAN_BONE_RADIUS_M = 0.008
+# Per-joint velocity and torque-ratio series are kept for the joints whose peak reaches this fraction of their
+# limit; the rest stay under half their limit all clip long, which the max-ratio timeline already shows.
+# (All 29 G1 joints at 50 fps cost ~0.7 MB per minute each for velocities and torques: over the budget.)
+PER_JOINT_MIN_RATIO = 0.5
+_CONST_TOL_M = 1e-9  # a parent-relative translation varying less than this [m] is the constant it is
+_ZERO_TOL = 1e-9  # quaternion components below this are round-off of an exact 0 (hinge about a body axis)
 _FLOOR_HALF_SIZE_M = 5.0  # MuJoCo plane size 0 means infinite; draw 10 m x 10 m
 
 _GREEN = (40, 200, 80, 255)
@@ -103,10 +118,10 @@ def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     return q[..., [1, 2, 3, 0]]
 
 
-def _time_index(frames: np.ndarray, dt: float) -> list[rr.TimeColumn]:
+def _time_index(frames: np.ndarray) -> list[rr.TimeColumn]:
+    """The index of a column: the frame sequence (one timeline only: a second costs ~4 bytes a row)."""
     frames = np.asarray(frames, dtype=np.int64)
-    return [rr.TimeColumn(TIMELINE_FRAME, sequence=frames),
-            rr.TimeColumn(TIMELINE_TIME, duration=frames * dt)]
+    return [rr.TimeColumn(TIMELINE_FRAME, sequence=frames)]
 
 
 def _f32(x: Any) -> np.ndarray:
@@ -115,63 +130,6 @@ def _f32(x: Any) -> np.ndarray:
 
 def _colors(mask: np.ndarray, on: tuple[int, ...], off: tuple[int, ...]) -> np.ndarray:
     return np.where(np.asarray(mask, bool).reshape(-1, 1), np.array(on, np.uint8), np.array(off, np.uint8))
-
-
-# -- human skeleton ------------------------------------------------------------------------------------------
-
-def skeleton_chains(parents: Sequence[int] = BODY_PARENTS) -> list[list[int]]:
-    """Split a kinematic tree into chains (each a joint path; a branch starts again at its parent joint).
-
-    For SMPL this gives 5 chains (two legs, spine to head, two arms) covering every bone exactly once.
-    """
-    children: dict[int, list[int]] = {}
-    for j, par in enumerate(parents):
-        children.setdefault(par, []).append(j)
-    chains: list[list[int]] = []
-    starts = [(children[-1][0], None)]
-    while starts:
-        j, par = starts.pop(0)
-        chain = [] if par is None else [par]
-        while True:
-            chain.append(j)
-            kids = children.get(j, [])
-            if not kids:
-                break
-            starts.extend((k, j) for k in kids[1:])
-            j = kids[0]
-        if len(chain) > 1:
-            chains.append(chain)
-    return chains
-
-
-def _chain_strips(pos: np.ndarray, chains: list[list[int]]) -> np.ndarray:
-    """(T, J, 3) joints -> (T * len(chains), L, 3) strips, frame-major; shorter chains repeat their last joint
-    (a zero-length segment draws nothing) so the whole column is one dense array."""
-    width = max(len(c) for c in chains)
-    table = np.array([c + [c[-1]] * (width - len(c)) for c in chains])
-    return pos[:, table].reshape(-1, width, 3)
-
-
-def joint_groups(model: mujoco.MjModel, dof_names: Sequence[str]) -> dict[str, list[int]]:
-    """Joints grouped by kinematic chain: entity-safe chain name -> DOF indices (in ``dof_names`` order).
-
-    A chain starts below the nearest branching body (or the world), so a humanoid gives its legs, waist and
-    arms; the chain is named after its first body (``_link`` dropped). Names not in the model go to ``other``.
-    """
-    parent = model.body_parentid
-    nchild = np.bincount(parent[1:], minlength=model.nbody)
-    groups: dict[str, list[int]] = {}
-    for j, dof in enumerate(dof_names):
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, dof)
-        if jid < 0:
-            groups.setdefault("other", []).append(j)
-            continue
-        head = int(model.jnt_bodyid[jid])
-        while parent[head] != 0 and nchild[parent[head]] < 2:
-            head = int(parent[head])
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, head) or f"body_{head}"
-        groups.setdefault(entity_name(name.removesuffix("_link")), []).append(j)
-    return groups
 
 
 # -- static robot geometry -----------------------------------------------------------------------------------
@@ -215,17 +173,53 @@ def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return _f32(vn / np.where(n > 0, n, 1.0))
 
 
-def body_entity_paths(model: mujoco.MjModel) -> list[str]:
-    """Entity path of every body (index = body id; body 0, the world, is ``world``). Names are made unique."""
-    paths = [WORLD]
+HINGE_CHILD = "q"  # single-hinge body: ``<body>`` holds its fixed frame, ``<body>/q`` the joint rotation
+
+
+def is_split_hinge(model: mujoco.MjModel, body: int) -> bool:
+    """A body whose only joint is a hinge through its origin: its parent-relative pose is a constant frame
+    (``body_pos``, ``body_quat``, logged once) followed by one rotation about the joint axis (per frame)."""
+    if int(model.body_jntnum[body]) != 1:
+        return False
+    j = int(model.body_jntadr[body])
+    return (int(model.jnt_type[j]) == mujoco.mjtJoint.mjJNT_HINGE
+            and float(np.abs(model.jnt_pos[j]).max()) < _CONST_TOL_M)
+
+
+def body_frame_paths(model: mujoco.MjModel) -> list[str]:
+    """Entity path of every body's frame, nested as the kinematic tree (``world/robot/pelvis/<child>/q/...``):
+    each body's transform is logged relative to its parent. Index = body id; body 0 is ``world``."""
+    frames = [WORLD]
+    content = [WORLD]
     seen: set[str] = set()
     for b in range(1, model.nbody):
+        parent = int(model.body_parentid[b])
         name = entity_name(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}")
-        if name in seen:
-            name = f"{name}_{b}"
-        seen.add(name)
-        paths.append(f"{ROBOT}/{name}")
-    return paths
+        path = f"{ROBOT if parent == 0 else content[parent]}/{name}"
+        if path in seen:
+            path = f"{path}_{b}"
+        seen.add(path)
+        frames.append(path)
+        content.append(f"{path}/{HINGE_CHILD}" if is_split_hinge(model, b) else path)
+    return frames
+
+
+def body_entity_paths(model: mujoco.MjModel) -> list[str]:
+    """Entity path under which each body's geometry and child bodies live (index = body id): the body's frame
+    path, or ``<frame>/q`` for a split hinge (:func:`is_split_hinge`)."""
+    return [f"{p}/{HINGE_CHILD}" if b and is_split_hinge(model, b) else p
+            for b, p in enumerate(body_frame_paths(model))]
+
+
+def animated_bodies(model: mujoco.MjModel, drawn: Sequence[int]) -> list[int]:
+    """The drawn bodies and every ancestor of one (a nested transform needs its parents), in id order."""
+    keep: set[int] = set()
+    for body in drawn:
+        b = int(body)
+        while b > 0 and b not in keep:
+            keep.add(b)
+            b = int(model.body_parentid[b])
+    return sorted(keep)
 
 
 class ChunkSink:
@@ -281,18 +275,6 @@ def robot_geometry_chunks(model: mujoco.MjModel) -> tuple[list[Any], list[str], 
     return sink.chunks, paths, drawn
 
 
-def log_robot_geometry(rec: rr.RecordingStream, model: mujoco.MjModel) -> tuple[list[str], list[int]]:
-    """Log the floor and every visible robot geom as static data (one ``send_chunks`` call, cached per model).
-
-    Returns:
-        The body entity paths (index = body id) and the ids of the bodies that got geometry (only those need
-        an animated transform).
-    """
-    chunks, paths, drawn = robot_geometry_chunks(model)
-    rec.send_chunks(chunks)
-    return list(paths), list(drawn)
-
-
 def _build_robot_geometry(rec: Any, model: mujoco.MjModel) -> tuple[list[str], list[int]]:
     paths = body_entity_paths(model)
     seen: set[str] = set()
@@ -321,6 +303,11 @@ def _build_robot_geometry(rec: Any, model: mujoco.MjModel) -> tuple[list[str], l
         drawn.add(body)
         local = rr.Transform3D(translation=model.geom_pos[g], quaternion=wxyz_to_xyzw(model.geom_quat[g]))
         rec.log(path, local, arch, static=True)
+    frames = body_frame_paths(model)
+    for b in animated_bodies(model, sorted(drawn)):
+        if int(model.body_jntnum[b]) == 0 or is_split_hinge(model, b):  # the constant part of its pose
+            rec.log(frames[b], rr.Transform3D(translation=model.body_pos[b],
+                                              quaternion=wxyz_to_xyzw(model.body_quat[b])), static=True)
     return paths, sorted(drawn)
 
 
@@ -353,20 +340,19 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
     _check_inputs(robot, motion, replay, human_pos_w, torques)
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(app_id, recording_id=motion.title or None, send_properties=False)
-        rec.save(tmp, default_blueprint=clip_blueprint(list(joint_groups(robot.model, robot.dof_names)),
-                                                        with_torques=torques is not None))
+        rec.save(tmp, default_blueprint=clip_blueprint(with_torques=torques is not None))
         try:
             geometry, body_paths, drawn = robot_geometry_chunks(robot.model)
             sink = ChunkSink()  # everything per clip goes out in one send_chunks call
             sink.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             sink.chunks.extend(geometry)
-            _log_body_transforms(sink, body_paths, drawn, replay)
+            _log_body_transforms(sink, robot.model, animated_bodies(robot.model, drawn), replay)
             if human_pos_w is not None:
-                _log_human(sink, np.asarray(human_pos_w), replay.dt)
+                _log_human(sink, np.asarray(human_pos_w))
             _log_contacts(sink, robot, motion, replay, body_paths)
             _log_series(sink, robot, motion, replay, torques)
             if report is not None:
-                _log_report(sink, report, replay.dt)
+                _log_report(sink, report)
             sink.flush_to(rec)
         finally:
             rec.flush()
@@ -407,59 +393,149 @@ class _ArrowBatch:
         return self._array
 
 
-def _log_body_transforms(rec: _Sink, body_paths: list[str], bodies: Sequence[int],
+def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: np.ndarray,
+                     body_quat_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each body's pose relative to its parent body (the world's children: world pose).
+
+    Args:
+        bodies: body ids (each one's parent must be 0 or also in the model's tree; any id is fine).
+        body_pos_w: (T, nbody, 3) world positions [m]; body_quat_w: (T, nbody, 4) wxyz.
+
+    Returns:
+        (T, len(bodies), 3) translations [m] and (T, len(bodies), 4) wxyz quaternions. A translation that is
+        constant to 1e-9 m (a hinge child) is written as one exact value on every frame and round-off
+        quaternion components (|x| < 1e-9) as 0, so the recording's compression sees repeated bytes.
+    """
+    from gbc_mj.transforms import quat_conj, quat_mul, quat_rotate_inverse
+
+    b = np.asarray(bodies, dtype=np.int64)
+    par = np.asarray(model.body_parentid, dtype=np.int64)[b]
+    pos_p, quat_p = body_pos_w[:, par].copy(), body_quat_w[:, par].copy()
+    world = par == 0
+    pos_p[:, world], quat_p[:, world] = 0.0, (1.0, 0.0, 0.0, 0.0)
+    pos = quat_rotate_inverse(quat_p, body_pos_w[:, b] - pos_p)
+    quat = quat_mul(quat_conj(quat_p), body_quat_w[:, b])
+    const = np.ptp(pos, axis=0).max(axis=1) < _CONST_TOL_M if pos.shape[0] else np.zeros(len(b), bool)
+    pos[:, const] = pos[:1, const]
+    quat[np.abs(quat) < _ZERO_TOL] = 0.0
+    return pos, quat
+
+
+def joint_rotations(model: mujoco.MjModel, bodies: Sequence[int], quat_local: np.ndarray) -> tuple[
+        np.ndarray, np.ndarray]:
+    """The per-frame part of each split-hinge body's parent-relative rotation (see :func:`is_split_hinge`):
+    ``R_local = R(body_quat) · R(axis, angle)``.
+
+    Args:
+        bodies: split-hinge body ids; quat_local: (T, len(bodies), 4) wxyz parent-relative rotations.
+
+    Returns:
+        (T, len(bodies)) angles [rad] and a (len(bodies),) mask of those the hinge model reproduces to 1e-9
+        (where it does not, the caller logs the full relative rotation instead).
+    """
+    from gbc_mj.transforms import quat_conj, quat_mul
+
+    b = np.asarray(bodies, dtype=np.int64)
+    t = quat_local.shape[0]
+    if b.size == 0:
+        return np.zeros((t, 0)), np.zeros(0, bool)
+    axis = np.asarray(model.jnt_axis, dtype=np.float64)[np.asarray(model.body_jntadr)[b]]  # (n, 3)
+    rel = quat_mul(quat_conj(np.asarray(model.body_quat, dtype=np.float64)[b]), quat_local)  # R(axis, angle)
+    ang = 2.0 * np.arctan2(np.einsum("tnk,nk->tn", rel[..., 1:], axis), rel[..., 0])
+    half = 0.5 * ang[..., None]
+    back = np.concatenate((np.cos(half), np.sin(half) * axis), axis=-1)
+    err = np.minimum(np.abs(back - rel).max(axis=-1), np.abs(back + rel).max(axis=-1))
+    return ang, (err.max(axis=0) < _ZERO_TOL) if t else np.ones(b.size, bool)
+
+
+def _axis_angle_array(axes: np.ndarray, angles: np.ndarray) -> Any:
+    """``Transform3D:rotation_axis_angle`` arrow array of (R, 3) axes and (R,) angles [rad]."""
+    typ, _ = _axis_angle_meta()
+    axis = pa.FixedSizeListArray.from_arrays(pa.array(_f32(axes).reshape(-1)), type=typ.field(0).type)
+    return pa.StructArray.from_arrays([axis, pa.array(_f32(angles))], fields=[typ.field(0), typ.field(1)])
+
+
+_AXIS_ANGLE: list[Any] = []
+
+
+def _axis_angle_meta() -> tuple[Any, Any]:
+    """(arrow type, component descriptor) of ``Transform3D:rotation_axis_angle``, taken from rerun once."""
+    if not _AXIS_ANGLE:
+        col = next(iter(rr.Transform3D.columns(rotation_axis_angle=rr.RotationAxisAngle(axis=[0, 0, 1],
+                                                                                        radians=0.0))))
+        _AXIS_ANGLE.extend((col.component_batch.as_arrow_array().type, col.descriptor))
+    return _AXIS_ANGLE[0], _AXIS_ANGLE[1]
+
+
+def _log_body_transforms(rec: _Sink, model: mujoco.MjModel, bodies: Sequence[int],
                          replay: ReplayResult) -> None:
-    """One ``Transform3D`` column per drawn body; the (B * T) rows are converted to arrow once, then sliced."""
+    """The per-frame transforms of the animated bodies, each relative to its parent, one column per entity.
+
+    A split hinge (:func:`is_split_hinge`) gets one ``rotation_axis_angle`` per frame on ``<body>/q`` (its
+    fixed frame is static, in the geometry chunks): the axis is a constant, so per frame only the angle
+    [float32] varies. A body without joints has no per-frame data. Any other body (the free root, ball or
+    multi-joint bodies) gets translation + quaternion on its frame entity. Rows are converted to arrow once
+    per kind, then sliced per body.
+    """
     t = replay.num_frames
-    idx = _time_index(np.arange(t), replay.dt)
-    bodies = list(bodies)
+    bodies = [b for b in bodies if int(model.body_jntnum[b]) > 0]
     if not bodies or t == 0:
         return
-    pos = _f32(replay.body_pos_w[:, bodies].transpose(1, 0, 2).reshape(-1, 3))  # body-major
-    quat = _f32(wxyz_to_xyzw(replay.body_quat_w[:, bodies]).transpose(1, 0, 2).reshape(-1, 4))
-    full = [(c.descriptor, c.component_batch.as_arrow_array())
-            for c in rr.Transform3D.columns(translation=pos, quaternion=quat)]
-    for k, b in enumerate(bodies):
-        rec.send_columns(body_paths[b], indexes=idx,
-                         columns=[ComponentColumn(d, _ArrowBatch(d, a.slice(k * t, t))) for d, a in full])
+    idx = _time_index(np.arange(t))
+    frames, content = body_frame_paths(model), body_entity_paths(model)
+    pos_l, quat_l = local_body_poses(model, bodies, replay.body_pos_w, replay.body_quat_w)
+    split = np.array([is_split_hinge(model, b) for b in bodies])
+    ang, ok = joint_rotations(model, [b for b, s in zip(bodies, split, strict=True) if s], quat_l[:, split])
+    hinge_k = np.flatnonzero(split)[ok]
+    if hinge_k.size:
+        axes = np.asarray(model.jnt_axis)[np.asarray(model.body_jntadr)[np.asarray(bodies)[hinge_k]]]
+        aa = _axis_angle_array(np.repeat(axes, t, axis=0), ang[:, ok].T.reshape(-1))
+        _, desc = _axis_angle_meta()
+        for n, k in enumerate(hinge_k):
+            rec.send_columns(content[bodies[k]], indexes=idx,
+                             columns=[ComponentColumn(desc, _ArrowBatch(desc, aa.slice(n * t, t)))])
+    rest = [k for k in range(len(bodies)) if k not in set(hinge_k.tolist())]
+    if not rest:
+        return
+    from gbc_mj.transforms import quat_conj, quat_mul, quat_rotate_inverse
+
+    b_rest = np.asarray(bodies)[rest]
+    pos, quat = pos_l[:, rest], quat_l[:, rest]
+    fixed = split[rest]  # split hinges the hinge model missed: the motion relative to their static frame
+    if fixed.any():
+        q0 = np.asarray(model.body_quat, dtype=np.float64)[b_rest[fixed]]
+        pos[:, fixed] = quat_rotate_inverse(q0, pos[:, fixed] - np.asarray(model.body_pos)[b_rest[fixed]])
+        quat[:, fixed] = quat_mul(quat_conj(q0), quat[:, fixed])
+    full = [(c.descriptor, c.component_batch.as_arrow_array()) for c in rr.Transform3D.columns(
+        translation=_f32(pos.transpose(1, 0, 2).reshape(-1, 3)),  # body-major
+        quaternion=_f32(wxyz_to_xyzw(quat).transpose(1, 0, 2).reshape(-1, 4)))]
+    for n, b in enumerate(b_rest):
+        rec.send_columns(content[b] if fixed[n] else frames[b], indexes=idx,
+                         columns=[ComponentColumn(d, _ArrowBatch(d, a.slice(n * t, t))) for d, a in full])
 
 
-def _log_human(rec: _Sink, human_pos_w: np.ndarray, dt: float) -> None:
+def _log_human(rec: _Sink, human_pos_w: np.ndarray) -> None:
+    """The skeleton as one ``Points3D`` entity: per frame only the 22 joint positions; the bones are the
+    keypoint connections of a static annotation context (drawn by the viewer between the points)."""
     t = human_pos_w.shape[0]
-    idx = _time_index(np.arange(t), dt)
-    rec.log(f"{HUMAN}/joints", rr.Points3D.from_fields(radii=_HUMAN_JOINT_RADIUS_M, colors=_HUMAN_COLOR,
-                                                       labels=list(BODY_JOINT_NAMES), show_labels=False),
-            static=True)
-    rec.log(f"{HUMAN}/bones", rr.LineStrips3D.from_fields(radii=_HUMAN_BONE_RADIUS_M, colors=_HUMAN_COLOR),
-            static=True)
+    idx = _time_index(np.arange(t))
+    bones = [(p, j) for j, p in enumerate(BODY_PARENTS) if p >= 0]
+    rec.log(HUMAN, rr.AnnotationContext([rr.ClassDescription(
+        info=rr.AnnotationInfo(id=0, label="human", color=_HUMAN_COLOR),
+        keypoint_annotations=[rr.AnnotationInfo(id=j, label=n) for j, n in enumerate(BODY_JOINT_NAMES)],
+        keypoint_connections=bones)]), static=True)
+    joints = rr.Points3D.from_fields(radii=_HUMAN_JOINT_RADIUS_M, colors=_HUMAN_COLOR, class_ids=0,
+                                     keypoint_ids=np.arange(len(BODY_JOINT_NAMES)), show_labels=False)
+    rec.log(f"{HUMAN}/joints", joints, static=True)
     rec.send_columns(f"{HUMAN}/joints", indexes=idx,
                      columns=rr.Points3D.columns(positions=_f32(human_pos_w.reshape(-1, 3))).partition(
                          np.full(t, 22)))
-    chains = skeleton_chains()
-    rec.send_columns(f"{HUMAN}/bones", indexes=idx,
-                     columns=[strips_column(_chain_strips(human_pos_w, chains)).partition(np.full(t, len(chains)))])
-
-
-def strips_column(strips: np.ndarray) -> ComponentColumn:
-    """``LineStrips3D`` strips column of (S, L, 3) equal-length strips, built straight from the dense array.
-
-    Same arrow data as ``rr.LineStrips3D.columns(strips=...)`` (whose conversion loops over strips in Python,
-    ~1 us a strip: 15 000 strips for a minute of skeleton), unit-partitioned (one strip a row) like it.
-    """
-    strips = _f32(strips)
-    n, length = strips.shape[:2]
-    template = next(iter(rr.LineStrips3D.columns(strips=np.zeros((1, 2, 3), np.float32))))
-    typ = template.component_batch.as_arrow_array().type
-    points = pa.FixedSizeListArray.from_arrays(pa.array(strips.reshape(-1)), type=typ.value_type)
-    offsets = pa.array(np.arange(0, (n + 1) * length, length, dtype=np.int32))
-    arr = pa.ListArray.from_arrays(offsets, points, type=typ)
-    return ComponentColumn(template.descriptor, _ArrowBatch(template.descriptor, arr))
 
 
 def _log_contacts(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                   body_paths: list[str]) -> None:
     t = replay.num_frames
-    idx = _time_index(np.arange(t), replay.dt)
+    idx = _time_index(np.arange(t))
     f = replay.foot_pos_w.shape[1]
     if f:
         feet = _f32(replay.foot_pos_w.reshape(-1, 3))
@@ -474,24 +550,23 @@ def _log_contacts(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay:
             rec.send_columns(f"{WORLD}/contacts/kinematic", indexes=idx, columns=rr.Points3D.columns(
                 positions=on_floor, colors=_colors(motion.foot_contact, _BLUE, _BLUE_FAINT)).partition(
                     np.full(t, f)))
-    # Robot-floor contact points: all of them small, the penetrating ones as markers sized by depth.
+    # Robot-floor contacts of geoms other than the feet (a knee or hand on the floor: the feet have their
+    # markers above), and every penetrating contact as a marker sized by its depth.
     frame = replay.contact_frame
     order = np.flatnonzero((frame >= 0) & (frame < t))
     order = order[np.argsort(frame[order], kind="stable")]
     frame, pos, dist, foot = frame[order], replay.contact_pos_w[order], replay.contact_dist[order], \
         replay.contact_foot[order]
-    counts = np.bincount(frame, minlength=t)[:t] if frame.size else np.zeros(t, np.int64)
-    rec.log(f"{WORLD}/contacts/floor_points", rr.Points3D.from_fields(radii=_FLOOR_POINT_RADIUS_M),
-            static=True)
-    rec.send_columns(f"{WORLD}/contacts/floor_points", indexes=idx, columns=rr.Points3D.columns(
-        positions=_f32(pos), colors=_colors(foot >= 0, _YELLOW, _ORANGE)).partition(counts))
+    other = foot < 0
+    rec.log(f"{WORLD}/contacts/floor_points", rr.Points3D.from_fields(radii=_FLOOR_POINT_RADIUS_M,
+                                                                      colors=_ORANGE), static=True)
+    _send_sparse(rec, f"{WORLD}/contacts/floor_points", t, frame[other],
+                 rr.Points3D.columns(positions=_f32(pos[other])))
     pen = dist < 0
-    pen_counts = np.bincount(frame[pen], minlength=t)[:t] if pen.any() else np.zeros(t, np.int64)
     depth = -dist[pen]
-    rec.send_columns(f"{WORLD}/penetration/floor", indexes=idx, columns=rr.Points3D.columns(
+    _send_sparse(rec, f"{WORLD}/penetration/floor", t, frame[pen], rr.Points3D.columns(
         positions=_f32(pos[pen]), colors=_colors(foot[pen] >= 0, _ORANGE, _RED),
-        radii=_f32(np.minimum(_PEN_RADIUS_BASE_M + _PEN_RADIUS_GAIN * depth, _PEN_RADIUS_MAX_M))).partition(
-            pen_counts))
+        radii=_f32(np.minimum(_PEN_RADIUS_BASE_M + _PEN_RADIUS_GAIN * depth, _PEN_RADIUS_MAX_M))))
     # Self-collision: a marker between the two deepest-penetrating bodies' origins.
     depth_self = replay.self_collision_depth
     hit = depth_self > 0
@@ -503,13 +578,40 @@ def _log_contacts(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay:
     else:
         k = np.flatnonzero(hit)
         mid = replay.com_pos_w[k]
-    names = [f"{body_paths[a].rsplit('/', 1)[-1]} / {body_paths[b].rsplit('/', 1)[-1]}"
+    body_name = [entity_name(mujoco.mj_id2name(robot.model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}")
+                 for b in range(robot.model.nbody)]
+    names = [f"{body_name[a]} / {body_name[b]}"
              for a, b in (replay.self_collision_pair[k] if replay.self_collision_pair is not None else [])]
     cols = rr.Points3D.columns(
         positions=_f32(mid), colors=np.tile(np.array(_RED, np.uint8), (k.size, 1)),
         radii=_f32(np.minimum(_PEN_RADIUS_BASE_M + _PEN_RADIUS_GAIN * depth_self[k], _PEN_RADIUS_MAX_M)),
         labels=names if names else None)
-    rec.send_columns(f"{WORLD}/penetration/self", indexes=idx, columns=cols.partition(hit.astype(np.int64)))
+    _send_sparse(rec, f"{WORLD}/penetration/self", t, k, cols)
+
+
+def sparse_rows(frames: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of a sparse per-frame point set: every frame with points, plus an empty row at frame 0 and at
+    the first frame after each run of frames with points (so latest-at shows nothing there, not stale points).
+
+    Args:
+        frames: (C,) sorted frame index of each point; t: frame count.
+
+    Returns:
+        (row frames, points per row), both (R,) int64.
+    """
+    frames = np.asarray(frames, dtype=np.int64)
+    counts = np.bincount(frames, minlength=t)[:t] if frames.size else np.zeros(t, np.int64)
+    has = counts > 0
+    keep = has.copy()
+    keep[0] = True
+    keep[1:] |= has[:-1] & ~has[1:]
+    rows = np.flatnonzero(keep)
+    return rows, counts[rows].astype(np.int64)
+
+
+def _send_sparse(rec: _Sink, path: str, t: int, frames: np.ndarray, columns: Any) -> None:
+    rows, counts = sparse_rows(frames, t)
+    rec.send_columns(path, indexes=_time_index(rows), columns=columns.partition(counts))
 
 
 _STYLE_CACHE: dict[tuple[Any, ...], Any] = {}
@@ -556,69 +658,87 @@ def _scalars_descriptor() -> Any:
     return _SCALARS_DESCRIPTOR[0]
 
 
+def _near_limit(ratio_max: np.ndarray) -> np.ndarray:
+    """Indices of the joints whose peak |value| / limit reaches :data:`PER_JOINT_MIN_RATIO`."""
+    return np.flatnonzero(ratio_max >= PER_JOINT_MIN_RATIO)
+
+
 def _log_series(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                 torques: np.ndarray | None) -> None:
+    """The metric timelines. Each entity is one multi-series ``Scalars`` column: a row per frame costs ~12
+    bytes of row id, index and offsets after compression, whatever its width, so related series share one."""
     t = replay.num_frames
-    idx = _time_index(np.arange(t), replay.dt)
+    idx = _time_index(np.arange(t))
+    ends = _time_index(np.array([0, t - 1]))  # constant lines: a 2-row series (first, last frame)
     root = replay.body_pos_w[:, robot.root_body_id]
-    _send_series(rec, f"{PLOTS}/root/height", idx, root[:, 2], ["root z [m]"])
-    _send_series(rec, f"{PLOTS}/root/com_height", idx, replay.com_pos_w[:, 2], ["CoM z [m]"])
-    _send_series(rec, f"{PLOTS}/floor/min_floor_dist", idx, replay.min_floor_dist, ["min floor distance [m]"])
-    _send_series(rec, f"{PLOTS}/floor/self_collision_depth", idx, replay.self_collision_depth,
-                 ["self-collision depth [m]"], [_RED])
+    _send_series(rec, f"{PLOTS}/root", idx, np.column_stack((root[:, 2], replay.com_pos_w[:, 2])),
+                 ["root z [m]", "CoM z [m]"])
+    floor = np.column_stack((replay.min_floor_dist, replay.self_collision_depth))
+    _send_series(rec, f"{PLOTS}/floor", idx, floor, ["min floor distance [m]", "self-collision depth [m]"],
+                 [_BLUE, _RED])
     q = motion.joint_pos
     qd = finite_difference(q, motion.dt)
     lim = np.asarray(robot.joint_limits, dtype=np.float64)
     vlim = np.asarray(robot.velocity_limits, dtype=np.float64)
     eff = np.asarray(robot.effort_limits, dtype=np.float64)
-    # One entity per kinematic chain (legs, waist, arms), one series per joint, so a plot shows a limb. Limits
-    # are constant: each chain's go in as a 2-row series (first and last frame) drawn as flat lines in the
-    # joint's colour, so the per-frame payload is the joint values alone.
-    ends = _time_index(np.array([0, t - 1]), replay.dt)
-    for group, members in joint_groups(robot.model, robot.dof_names).items():
-        colors = [_PALETTE[k % len(_PALETTE)] for k in range(len(members))]
-        names = [robot.dof_names[j] for j in members]
-        _send_series(rec, f"{PLOTS}/joint_pos/{group}", idx, q[:, members], [f"{n} [rad]" for n in names],
-                     colors)
-        lohi = lim[members].T.reshape(-1)  # lo of every member, then hi of every member
-        _send_series(rec, f"{PLOTS}/joint_pos/{group}/limits", ends, np.stack((lohi, lohi)),
-                     [f"{n} lo" for n in names] + [f"{n} hi" for n in names],
-                     [(*c[:3], 110) for c in colors] * 2)
-    # Velocities and torque ratios: one multi-series entity each (a row per frame costs ~36 bytes of index and
-    # row id per entity, so 29 entities would be ~5x larger than one with 29 values per row).
-    _send_series(rec, f"{PLOTS}/joint_vel/qd", idx, qd, [f"{d} [rad/s]" for d in robot.dof_names])
+    names = list(robot.dof_names)
+    colors = [_PALETTE[k % len(_PALETTE)] for k in range(len(names))]
+    _send_series(rec, f"{PLOTS}/joint_pos/q", idx, q, [f"{n} [rad]" for n in names], colors)
+    lohi = lim.T.reshape(-1)  # lo of every joint, then hi of every joint, drawn faint in the joint's colour
+    _send_series(rec, f"{PLOTS}/joint_pos/limits", ends, np.stack((lohi, lohi)),
+                 [f"{n} lo" for n in names] + [f"{n} hi" for n in names], [(*c[:3], 110) for c in colors] * 2)
     ratio_names = ["1 = limit"]
-    vknown = np.flatnonzero(np.isfinite(vlim) & (vlim > 0))
     ratio_cols: list[np.ndarray] = []
+    vknown = np.flatnonzero(np.isfinite(vlim) & (vlim > 0))
     if vknown.size:
-        ratio_cols.append(np.max(np.abs(qd[:, vknown]) / vlim[vknown], axis=1))
+        vratio = np.abs(qd[:, vknown]) / vlim[vknown]
+        ratio_cols.append(vratio.max(axis=1))
         ratio_names.append("max |qd| / velocity limit")
+        unknown = np.setdiff1d(np.arange(len(names)), vknown)  # no limit: no way to call them far from it
+        shown = np.union1d(vknown[_near_limit(vratio.max(axis=0))], unknown)
+    else:
+        shown = np.arange(len(names))
+    if shown.size:
+        _send_series(rec, f"{PLOTS}/joint_vel/qd", idx, qd[:, shown], [f"{names[j]} [rad/s]" for j in shown])
     if torques is not None:
         known = np.flatnonzero(np.isfinite(eff) & (eff > 0))
         if known.size:
             ratio = np.abs(np.asarray(torques, np.float64)[:, known]) / eff[known]
-            _send_series(rec, f"{PLOTS}/torque_ratio/joints", idx, ratio,
-                         [f"{robot.dof_names[j]} |tau| / limit" for j in known])
+            near = _near_limit(ratio.max(axis=0))
+            if near.size:
+                _send_series(rec, f"{PLOTS}/torque_ratio/joints", idx, ratio[:, near],
+                             [f"{names[known[j]]} |tau| / limit" for j in near])
             ratio_cols.append(ratio.max(axis=1))
             ratio_names.append("max |tau| / effort limit")
     if ratio_cols:
         _send_series(rec, f"{PLOTS}/limit_ratios/max", idx, np.column_stack(ratio_cols), ratio_names[1:],
                      [_ORANGE, _RED][:len(ratio_cols)])
         _send_series(rec, f"{PLOTS}/limit_ratios/limit", ends, np.ones(2), ratio_names[:1], [_LIMIT_COLOR])
-    for fi in range(replay.foot_pos_w.shape[1]):
-        fname = entity_name(robot.foot_names[fi] if fi < len(robot.foot_names) else f"foot_{fi}")
-        cols = [replay.foot_contact_sim[:, fi].astype(np.float64)]
-        names = ["sim"]
-        if motion.foot_contact is not None and motion.foot_contact.shape[1] > fi:
-            cols.append(motion.foot_contact[:, fi].astype(np.float64))
-            names.append("kinematic")
-        _send_series(rec, f"{PLOTS}/contacts/{fname}", idx, np.column_stack(cols), names,
-                     [_GREEN, _BLUE][:len(cols)])
-        _send_series(rec, f"{PLOTS}/contacts/{fname}_height", idx, replay.foot_floor_dist[:, fi],
-                     ["foot floor distance [m]"])
+    _log_contact_series(rec, robot, motion, replay, idx)
     if motion.keypoint_error_m is not None:
         _send_series(rec, f"{PLOTS}/keypoint_error_cm", idx, 100.0 * motion.keypoint_error_m.mean(axis=1),
                      ["mean keypoint error [cm]"])
+
+
+def _log_contact_series(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+                        idx: list[rr.TimeColumn]) -> None:
+    """Per foot: simulator and kinematic contact state (one entity), floor distance (another)."""
+    f = replay.foot_pos_w.shape[1]
+    if f:
+        feet = [robot.foot_names[i] if i < len(robot.foot_names) else f"foot_{i}" for i in range(f)]
+        kin = motion.foot_contact is not None and motion.foot_contact.shape[1] == f
+        cols, labels, cc = [], [], []
+        for i, foot in enumerate(feet):
+            cols.append(replay.foot_contact_sim[:, i].astype(np.float64))
+            labels.append(f"{foot} sim")
+            cc.append(_PALETTE[(2 * i) % len(_PALETTE)])
+            if kin:
+                cols.append(motion.foot_contact[:, i].astype(np.float64) * 0.9)  # 0.9: both lines visible
+                labels.append(f"{foot} kinematic (x0.9)")
+                cc.append(_PALETTE[(2 * i + 1) % len(_PALETTE)])
+        _send_series(rec, f"{PLOTS}/contacts/state", idx, np.column_stack(cols), labels, cc)
+        _send_series(rec, f"{PLOTS}/contacts/height", idx, replay.foot_floor_dist,
+                     [f"{foot} floor distance [m]" for foot in feet])
 
 
 # -- reports -------------------------------------------------------------------------------------------------
@@ -652,7 +772,7 @@ def report_markdown(report: ClipReport) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _log_report(rec: _Sink, report: ClipReport, dt: float) -> None:
+def _log_report(rec: _Sink, report: ClipReport) -> None:
     rec.log(f"{REPORT}/summary", rr.TextDocument(report_markdown(report), media_type=rr.MediaType.MARKDOWN),
             static=True)
     last = max(report.frames - 1, 0)
@@ -667,39 +787,35 @@ def _log_report(rec: _Sink, report: ClipReport, dt: float) -> None:
                      f"(threshold {_fmt(c.threshold)}){'' if c.worst_frame is not None else ' [clip-level]'}")
         levels.append("DEBUG" if c.passed else "ERROR")
     order = np.argsort(frames, kind="stable")
-    rec.send_columns(f"{REPORT}/events", indexes=_time_index(np.asarray(frames)[order], dt),
+    rec.send_columns(f"{REPORT}/events", indexes=_time_index(np.asarray(frames)[order]),
                      columns=rr.TextLog.columns(text=[texts[i] for i in order],
                                                 level=[levels[i] for i in order]))
 
 
-def clip_blueprint(joint_group_names: Sequence[str] = (), with_torques: bool = True) -> rrb.Blueprint:
-    """The default layout: 3D scene + events on the left, time series in the middle, the report on the right.
+def clip_blueprint(with_torques: bool = True) -> rrb.Blueprint:
+    """The default layout: the 3D scene over the events, the time series in tabs, the report on the right.
+
+    Kept small on purpose: every view is two chunks in the file (~2.5 kB each with the file's chunk index),
+    so the tabs group the series: kinematics (root/CoM, joint angles vs limits, velocities), limits (limit
+    ratios, per-joint torque ratios), contacts (state, foot heights, floor distance / self-collision).
 
     Args:
-        joint_group_names: the chains of :func:`joint_groups` (a joint-angle tab each; none = one for all).
-        with_torques: add the per-joint torque-ratio tab.
+        with_torques: show the per-joint torque-ratio series in the limits tab.
     """
-    if joint_group_names:
-        plots = [rrb.TimeSeriesView(origin=f"/{PLOTS}/joint_pos/{g}", name=f"{g}: angles vs limits")
-                 for g in joint_group_names]
-    else:
-        plots = [rrb.TimeSeriesView(origin=f"/{PLOTS}/joint_pos", name="Joint angles vs limits")]
-    plots += [rrb.TimeSeriesView(origin=f"/{PLOTS}/joint_vel", name="Joint velocities"),
-              rrb.TimeSeriesView(origin=f"/{PLOTS}/limit_ratios", name="Velocity / torque limit ratios")]
-    if with_torques:
-        plots.append(rrb.TimeSeriesView(origin=f"/{PLOTS}/torque_ratio", name="Torque ratio per joint"))
+    limits = [f"/{PLOTS}/limit_ratios/**", f"/{PLOTS}/joint_vel/**"] + (
+        [f"/{PLOTS}/torque_ratio/**"] if with_torques else [])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial3DView(origin=f"/{WORLD}", name="Robot, human, contacts (Z up)"),
                 rrb.TextLogView(origin=f"/{REPORT}/events", name="Verdict and checks"),
                 row_shares=[3, 1]),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin=f"/{PLOTS}/root", name="Root / CoM height"),
-                rrb.Tabs(*plots),
-                rrb.TimeSeriesView(origin=f"/{PLOTS}/contacts", name="Foot contacts"),
-                rrb.TimeSeriesView(origin=f"/{PLOTS}/floor", name="Floor distance / self-collision"),
-                row_shares=[1, 2, 1, 1]),
+            rrb.Tabs(
+                rrb.TimeSeriesView(origin=f"/{PLOTS}/joint_pos", name="Joint angles vs limits"),
+                rrb.TimeSeriesView(origin=f"/{PLOTS}", name="Velocities and limit ratios", contents=limits),
+                rrb.TimeSeriesView(origin=f"/{PLOTS}", name="Contacts, floor, root, keypoints",
+                                   contents=[f"/{PLOTS}/contacts/**", f"/{PLOTS}/floor", f"/{PLOTS}/root",
+                                             f"/{PLOTS}/keypoint_error_cm"])),
             rrb.TextDocumentView(origin=f"/{REPORT}/summary", name="Report"),
             column_shares=[3, 2, 1.3]),
         collapse_panels=False,
@@ -735,16 +851,22 @@ def _metric_names(reports: Sequence[ClipReport]) -> list[str]:
     return names
 
 
-def summary_markdown(reports: Sequence[ClipReport]) -> str:
-    """A markdown table with one row per clip, worst first, and one column per check value (❌ = failed)."""
+def summary_markdown(reports: Sequence[ClipReport], recordings: Mapping[str, str] | None = None) -> str:
+    """A markdown table with one row per clip, worst first, and one column per check value (❌ = failed).
+
+    Args:
+        recordings: clip -> its recording's path relative to the summary (a link in the ``recording`` column;
+            "–" for a clip without one).
+    """
+    recordings = recordings or {}
     order = severity_order(reports)
     metrics = _metric_names(reports)
     counts = {v: sum(r.verdict == v for r in reports) for v in ("accepted", "rejected", "failed")}
     lines = [f"# Dataset summary: {len(reports)} clips", "",
              " · ".join(f"{k} {v}" for k, v in counts.items()), "",
-             "| rank | clip | verdict | failed checks | frames | kp err mean [cm] | "
+             "| rank | clip | verdict | recording | failed checks | frames | kp err mean [cm] | "
              + " | ".join(metrics) + " | reasons |",
-             "|" + "---|" * (7 + len(metrics))]
+             "|" + "---|" * (8 + len(metrics))]
     for rank, i in enumerate(order):
         r = reports[i]
         failed = [n for n, c in r.checks.items() if not c.passed]
@@ -756,12 +878,16 @@ def summary_markdown(reports: Sequence[ClipReport]) -> str:
         reasons = "; ".join(r.reasons).replace("|", "/")
         if len(reasons) > 120:
             reasons = reasons[:117] + "..."
-        lines.append(f"| {rank} | {r.clip} | {r.verdict} | {', '.join(failed) or '–'} | {r.frames} | "
+        rrd = recordings.get(r.clip)
+        link = f"[{rrd}]({rrd})" if rrd else "–"
+        lines.append(f"| {rank} | {r.clip} | {r.verdict} | {link} | {', '.join(failed) or '–'} | "
+                     f"{r.frames} | "
                      f"{kp} | " + " | ".join(cells) + f" | {reasons} |")
     return "\n".join(lines) + "\n"
 
 
 def record_dataset_summary(path_rrd: str | os.PathLike[str], reports: Sequence[ClipReport], *,
+                           recordings: Mapping[str, str] | None = None,
                            app_id: str = "gbc_mj_summary") -> Path:
     """Write a dataset-level recording: a severity-sorted table, per-metric series and bar charts over clips.
 
@@ -770,7 +896,9 @@ def record_dataset_summary(path_rrd: str | os.PathLike[str], reports: Sequence[C
 
     Args:
         path_rrd: output ``.rrd`` file (written atomically).
-        reports: one report per clip.
+        reports: one report per clip: the whole dataset, recorded or not.
+        recordings: clip -> its ``.rrd`` relative to ``path_rrd``'s folder (the table links it, the clip log
+            names it); clips without one are listed all the same.
 
     Returns:
         The written path.
@@ -792,7 +920,8 @@ def record_dataset_summary(path_rrd: str | os.PathLike[str], reports: Sequence[C
         rec = rr.RecordingStream(app_id, send_properties=False)
         rec.save(tmp, default_blueprint=blueprint)
         try:
-            table = rr.TextDocument(summary_markdown(reports), media_type=rr.MediaType.MARKDOWN)
+            recordings = dict(recordings or {})
+            table = rr.TextDocument(summary_markdown(reports, recordings), media_type=rr.MediaType.MARKDOWN)
             rec.log("summary/table", table, static=True)
             counts = [sum(r.verdict == v for r in reports) for v in ("accepted", "rejected", "failed")]
             rec.log("summary/bars/verdicts", rr.BarChart(np.asarray(counts, np.float64)), static=True)
@@ -802,6 +931,7 @@ def record_dataset_summary(path_rrd: str | os.PathLike[str], reports: Sequence[C
                 rec.send_columns("summary/clips", indexes=idx, columns=rr.TextLog.columns(
                     text=[f"#{k} {reports[i].clip}: {reports[i].verdict}"
                           + (f" ({'; '.join(reports[i].reasons)})" if reports[i].reasons else "")
+                          + (f" -> {recordings[reports[i].clip]}" if reports[i].clip in recordings else "")
                           for k, i in enumerate(order)],
                     level=[_VERDICT_LEVEL[reports[i].verdict] for i in order]))
                 for m in metrics:

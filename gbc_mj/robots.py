@@ -261,7 +261,7 @@ def parse_robot_config(
         raise _err(path, "checkpoint", f"must be a file name, got {ckpt!r}")
     feet = _feet(data.get("feet", []), path)
     mapping = _mapping(data.get("mapping", []), path)
-    return RobotSpec(
+    spec = RobotSpec(
         name=name,
         source=src,
         root_body=root,
@@ -279,6 +279,9 @@ def parse_robot_config(
         checkpoint=None if ckpt is None else _resolve_rel(base, ckpt),
         config_path=path,
     )
+    if not spec.feet:  # grounding, contacts and the checks need feet: refuse here, not on every clip later
+        raise _err(path, "feet", "no [[feet]] tables; at least one foot (name, body) is needed")
+    return spec
 
 
 def _read_toml(path: Path) -> dict[str, Any]:

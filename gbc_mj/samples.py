@@ -23,6 +23,7 @@ from __future__ import annotations
 import io
 import logging
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -710,8 +711,20 @@ def varied_specs(count: int, *, seed: int = 0) -> tuple[SampleSpec, ...]:
 
 def write_samples(out_dir: str | Path, *, fps: float = SAMPLE_FPS, seed: int = 0,
                   specs: Sequence[SampleSpec] = DEFAULT_SPECS) -> list[Path]:
-    """Write the sample clips as ``out_dir/<name>_poses.npz`` (atomic writes); returns the paths in spec order."""
+    """Write the sample clips as ``out_dir/<name>_poses.npz`` (atomic writes); returns the paths in order.
+
+    Raises:
+        ConfigError: ``out_dir`` is an existing file, or a folder that cannot be created or written.
+    """
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: --out exists and is not a folder (the sample clips go into a folder)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{out}: cannot create the output folder ({exc.strerror or exc})") from None
+    if not os.access(out, os.W_OK):
+        raise ConfigError(f"{out}: the output folder is not writable")
     paths = []
     for name, arrays in sample_clips(fps, seed=seed, specs=specs).items():
         buf = io.BytesIO()

@@ -1,4 +1,4 @@
-"""The ``gbc-mj`` command line (shared/spec/cli-contract.md). Thin wrappers over library functions.
+"""The ``gbc-mj`` command line: thin wrappers over library functions (``gbc-mj COMMAND --help`` for each).
 
 Each sub-module ``robot``, ``motion``, ``train``, ``convert``, ``validate``, ``view`` exposes
 ``register(subparsers)``; the handler it sets with ``set_defaults(handler=...)`` returns either an exit code or a

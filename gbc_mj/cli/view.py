@@ -4,15 +4,16 @@ A GBC ``.pkl`` is replayed in MuJoCo on its robot, checked, and recorded (robot,
 penetrations, timelines, verdict). An ``.rrd`` is opened as it is. A ``TITLE.report.json`` opens the clip's
 ``TITLE.rrd`` beside it, else records its ``TITLE.pkl``, else (a rejected clip, not recorded by ``convert
 --rerun rejected|none``) converts its source again from ``--input`` (gbc_mj.viz.on_demand). With ``--save``
-nothing is opened
-(headless use): the recording is written to OUT (an ``.rrd`` input is copied there). Without ``--save`` the
-recording goes to a temporary file and the Rerun viewer (the ``rerun`` executable of rerun-sdk) is spawned
-on it.
+nothing is opened (headless use): the recording is written to OUT (an ``.rrd`` input is copied there).
+Without ``--save`` the recording goes to a temporary file and the Rerun viewer (the ``rerun`` executable of
+rerun-sdk) is spawned on it; without a display (no DISPLAY / WAYLAND_DISPLAY on Linux), or when the viewer
+exits with an error at once, the command exits 2 and says to use ``--save``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -52,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
     save = Path(args.save) if args.save else None
     if save is not None and save.suffix != ".rrd":
         raise ConfigError(f"--save {save}: the output must end in .rrd")
+    if save is None:
+        check_display(src)  # before the recording is built: fail fast, with the way out
     t0 = time.perf_counter()
     report = None
     if src.name.endswith(".report.json"):  # the clip's recording, else its .pkl, else its source again
@@ -92,8 +95,27 @@ def _is_rrd(path: Path) -> bool:
         return fh.read(3) == _RRD_MAGIC
 
 
+VIEWER_GRACE_S = 1.0  # a viewer that cannot open a window exits within this [s]; a working one keeps running
+
+
+def check_display(src: Path) -> None:
+    """Raise when this machine has no display for the viewer (Linux/BSD: neither DISPLAY nor WAYLAND_DISPLAY).
+
+    Raises:
+        GbcError: naming ``src`` and pointing at ``--save``.
+    """
+    if sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")) and not (
+            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise GbcError(f"{src}: no display to open the Rerun viewer on (DISPLAY and WAYLAND_DISPLAY are "
+                       "unset); write the recording with --save OUT.rrd and open it where there is a display")
+
+
 def spawn_viewer(path: Path) -> int:
-    """Start the Rerun viewer on ``path`` in the background; returns its pid."""
+    """Start the Rerun viewer on ``path`` in the background; returns its pid.
+
+    Raises:
+        GbcError: the viewer cannot start, or exits with an error within ``VIEWER_GRACE_S`` [s].
+    """
     exe = shutil.which("rerun")
     cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
     try:
@@ -101,6 +123,13 @@ def spawn_viewer(path: Path) -> int:
     except OSError as exc:
         raise GbcError(f"cannot start the Rerun viewer ({cmd[0]}): {exc}; "
                        "use --save OUT.rrd instead") from None
+    try:
+        code = proc.wait(timeout=VIEWER_GRACE_S)
+    except subprocess.TimeoutExpired:
+        return proc.pid  # still running: the viewer is up
+    if code != 0:
+        raise GbcError(f"{path}: the Rerun viewer ({cmd[0]}) exited with status {code} (no usable display?); "
+                       "use --save OUT.rrd to write the recording instead")
     return proc.pid
 
 

@@ -578,6 +578,8 @@ def spec_to_toml(spec: RobotSpec, toml_dir: Path) -> str:
     ]
     if spec.checkpoint is not None:
         out.append(f"checkpoint = {_toml_str(rel(spec.checkpoint))}")
+    else:
+        out.append(f"# checkpoint = {_toml_str(spec.name + '.pt')}  # the network `convert` uses by default")
     if spec.contact_exclusions:
         pairs = ", ".join(f"[{_toml_str(a)}, {_toml_str(b)}]" for a, b in spec.contact_exclusions)
         out.append(f"contact_exclusions = [{pairs}]")

@@ -16,7 +16,8 @@ _LOG = logging.getLogger("gbc_mj.cli.train")
 def _robot_args(p: argparse.ArgumentParser) -> None:
     from gbc_mj.cli._robot_args import add_robot_options
 
-    p.add_argument("--robot", default=None, help="built-in robot name or description file (default: g1)")
+    p.add_argument("--robot", default=None,
+                   help="robot name, description file (.urdf/.xacro/.xml) or robot .toml (default: g1)")
     add_robot_options(p)
 
 

@@ -80,8 +80,10 @@ def run(args: argparse.Namespace) -> int:
         raise GbcError(_single_file_reason(input_path, manifest["clips"][0]["reasons"]))
     t = manifest["totals"]
     emit(args, manifest,
-         f"{t['accepted']} accepted, {t['rejected']} rejected, {t['failed']} failed; {t['frames']} frames in "
-         f"{manifest['seconds']:.1f} s ({manifest['frames_per_s']} frames/s) -> {out / 'manifest.json'}")
+         f"{t['accepted']} accepted, {t['rejected']} rejected, {t['failed']} failed "
+         f"({manifest['resumed_clips']} up to date, skipped); {manifest['converted_frames']} frames "
+         f"converted in {manifest['seconds']:.1f} s ({manifest['frames_per_s']} frames/s) -> "
+         f"{out / 'manifest.json'}")
     return 0
 
 

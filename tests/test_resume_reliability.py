@@ -18,6 +18,7 @@ import pytest
 import gbc_mj.io.gbc
 import gbc_mj.pipeline
 from gbc_mj.cli import main
+from gbc_mj.errors import OutputInUse
 from gbc_mj.io.atomic import remove_partials
 from gbc_mj.io.lock import LOCK_NAME, FolderLock
 from gbc_mj.samples import sample_clips
@@ -252,3 +253,26 @@ def test_sources_are_relative_and_an_all_skipped_run_reports_no_work(
     assert again["resumed_clips"] == len(first["clips"]) and again["converted_clips"] == 0
     assert again["resumed_frames"] == first["totals"]["frames"] == again["totals"]["frames"]
     assert again["converted_frames"] == 0 and again["frames_per_s"] == 0.0
+
+
+def test_without_flock_a_live_pid_in_the_lock_file_holds_the_folder(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the file system has no flock (ENOLCK), the pid in the lock file decides."""
+    fcntl = pytest.importorskip("fcntl")
+
+    def no_flock(fd: int, op: int) -> None:
+        raise OSError(errno.ENOLCK, os.strerror(errno.ENOLCK))
+
+    monkeypatch.setattr(fcntl, "flock", no_flock)
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        out = tmp_path / "out"
+        out.mkdir()
+        (out / LOCK_NAME).write_text(f"{live.pid}\n")
+        with pytest.raises(OutputInUse, match=f"pid {live.pid}"):
+            FolderLock(out).acquire()
+    finally:
+        live.kill()
+        live.wait()
+    with FolderLock(out) as lock:  # its holder is gone now
+        assert lock.previous_pid == live.pid

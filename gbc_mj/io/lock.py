@@ -2,7 +2,8 @@
 
 The lock is ``DIR/.gbc_mj.lock`` holding the owner's pid, locked with ``flock``: the kernel drops the lock
 when its process dies however it dies (SIGKILL, OOM killer), so a lock file left by a dead run is taken over.
-Where ``flock`` is unavailable (Windows) the pid in the file decides: a live pid holds the folder.
+Where ``flock`` is unavailable (Windows, some network file systems) the pid in the file decides: a live pid
+holds the folder.
 """
 
 from __future__ import annotations
@@ -60,9 +61,7 @@ class FolderLock:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             holder = _read_pid(fd)
             try:
-                if fcntl is not None:
-                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                elif holder is not None and holder != os.getpid() and pid_alive(holder):
+                if not self._flock(fd) and holder is not None and holder != os.getpid() and pid_alive(holder):
                     raise BlockingIOError
             except BlockingIOError:
                 os.close(fd)
@@ -86,6 +85,23 @@ class FolderLock:
         os.lseek(fd, 0, os.SEEK_SET)
         os.write(fd, f"{os.getpid()}\n".encode("ascii"))
         self._fd, self._owner = fd, os.getpid()
+
+    @staticmethod
+    def _flock(fd: int) -> bool:
+        """``flock`` the file; False where the system or file system has none (then the pid decides).
+
+        Raises:
+            BlockingIOError: another process holds the lock.
+        """
+        if fcntl is None:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise
+        except OSError:  # ENOLCK / EOPNOTSUPP: e.g. some network file systems
+            return False
+        return True
 
     def release(self) -> None:
         """Give the folder back (a no-op in a forked child, which does not own the lock)."""

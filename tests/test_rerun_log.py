@@ -168,15 +168,13 @@ def test_clip_recording_entities(clip: tuple[Path, SimpleNamespace]) -> None:
     path, robot = clip
     ents = _entities(path)
     left, right = "/world/robot/pelvis/left_leg/q", "/world/robot/pelvis/right_leg/q"  # hinges: frame + q
-    expected_geoms = {
-        "/world/robot/pelvis/torso": "Boxes3D", "/world/robot/pelvis/head": "Ellipsoids3D",
-        "/world/robot/pelvis/belt": "Ellipsoids3D", "/world/robot/pelvis/hat": "Mesh3D",
-        f"{left}/left_thigh": "Capsules3D", f"{right}/right_thigh": "Cylinders3D",
-        f"{left}/left_foot/q/left_sole": "Boxes3D", "/world/floor": "Boxes3D",
+    expected_geoms = {  # each body's geoms on the body's own entity, one archetype per kind
+        "/world/robot/pelvis": ("Boxes3D", "Ellipsoids3D", "Mesh3D"), left: ("Capsules3D",),
+        right: ("Cylinders3D",), f"{left}/left_foot/q": ("Boxes3D",), "/world/floor": ("Boxes3D",),
     }
-    for ent, arch in expected_geoms.items():
-        assert ent in ents and arch in ents[ent], (ent, sorted(ents))
-    assert "Transform3D" in ents["/world/robot/pelvis/torso"]  # the geom's local pose
+    for ent, archs in expected_geoms.items():
+        assert ent in ents and all(a in ents[ent] for a in archs), (ent, sorted(ents))
+    assert not any(e.count("/") > 2 and e.rsplit("/", 1)[-1] in ("torso", "head", "hat") for e in ents)
     root = ents["/world/robot/pelvis"]  # the free root: translation + quaternion every frame
     assert "Transform3D:translation" in root and "Transform3D:quaternion" in root and f"rows={T}" in root
     for hinge in (left, right, f"{left}/left_foot/q", f"{right}/right_foot/q"):  # the angle every frame
@@ -340,8 +338,9 @@ def test_record_clip_real_replay(tmp_path: Path) -> None:
     assert "/world/robot/pelvis" in ents and "/plots/joint_pos/limits" in ents
     kinds = ("Boxes3D", "Ellipsoids3D", "Capsules3D", "Cylinders3D", "Mesh3D")
     geoms = [e for e, cols in ents.items() if e.startswith("/world/robot/") and any(k in cols for k in kinds)]
-    drawn = sum(1 for g in range(robot.model.ngeom) if robot.model.geom_bodyid[g] > 0)
-    assert len(geoms) == drawn  # every robot geom of the compiled model, each under its body
+    m = robot.model
+    bodies = {int(m.geom_bodyid[g]) for g in range(m.ngeom) if m.geom_bodyid[g] > 0 and m.geom_rgba[g][3] > 0}
+    assert len(geoms) == len(bodies)  # every body with a visible geom draws it on its own entity
 
 
 def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -460,6 +459,37 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str) -> None:
     hinge_rows = [e for e, c in temporal.items() if c[2] is not None]
     assert len(hinge_rows) >= (4 if which == "tiny" else 29)  # the joints travel as one angle per frame
     assert all(c[0] is None and c[1] is None for e, c in temporal.items() if c[2] is not None)
+
+
+def test_body_geometry_places_each_geom_in_the_body_frame() -> None:
+    """Instances carry their geom's pose (capsules from their end cap); a mesh has the pose baked in."""
+    from scipy.spatial.transform import Rotation
+
+    robot = _robot()
+    m = robot.model
+    geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 1 and m.geom_rgba[g][3] > 0]
+    archs = {type(a).__name__: a for a in rl.body_geometry(m, geoms, rl.robot_rgba(m))}
+    assert sorted(archs) == ["Boxes3D", "Ellipsoids3D", "Mesh3D"]
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "torso")
+    box = archs["Boxes3D"]
+    np.testing.assert_allclose(box.centers.as_arrow_array().to_pylist()[0], m.geom_pos[torso], atol=1e-6)
+    np.testing.assert_allclose(box.quaternions.as_arrow_array().to_pylist()[0],
+                               rl.wxyz_to_xyzw(m.geom_quat[torso]), atol=1e-6)
+    assert box.colors is None and box.fill_mode is None  # the blueprint's defaults (one per view)
+    assert len(archs["Ellipsoids3D"].half_sizes.as_arrow_array()) == 2  # head and belt: one batch
+    hat = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "hat")
+    mesh = int(m.geom_dataid[hat])
+    local = m.mesh_vert[m.mesh_vertadr[mesh]:m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+    want = Rotation.from_quat(m.geom_quat[hat], scalar_first=True).apply(local) + m.geom_pos[hat]
+    got = np.array(archs["Mesh3D"].vertex_positions.as_arrow_array().to_pylist())
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    leg = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "left_thigh")
+    cap = rl.body_geometry(m, [leg], rl.robot_rgba(m))[0]
+    start = np.array(cap.translations.as_arrow_array().to_pylist()[0])
+    length = cap.lengths.as_arrow_array().to_pylist()[0]
+    np.testing.assert_allclose(start + [0, 0, length / 2], m.geom_pos[leg], atol=1e-6)  # centred on the geom
+    m.geom_rgba[leg] = (1.0, 0.0, 0.0, 1.0)  # off the robot colour: the geom carries its own
+    assert rl.body_geometry(m, [leg], (128, 128, 128, 255))[0].colors is not None
 
 
 def test_geometry_chunks_cached_per_model() -> None:

@@ -134,32 +134,95 @@ def _colors(mask: np.ndarray, on: tuple[int, ...], off: tuple[int, ...]) -> np.n
 
 # -- static robot geometry -----------------------------------------------------------------------------------
 
-def _geom_archetype(model: mujoco.MjModel, g: int, rgba: np.ndarray) -> Any | None:
-    """The Rerun archetype drawing geom ``g`` at its entity's origin (its local pose is logged apart)."""
-    gtype = int(model.geom_type[g])
-    size = model.geom_size[g]
-    color = [rgba]
-    if gtype == mujoco.mjtGeom.mjGEOM_BOX:
-        return rr.Boxes3D(half_sizes=[size], colors=color, fill_mode="solid")
-    if gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
-        return rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=color, fill_mode="solid")
-    if gtype == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-        return rr.Ellipsoids3D(half_sizes=[size], colors=color, fill_mode="solid")
-    if gtype == mujoco.mjtGeom.mjGEOM_CAPSULE:  # Rerun capsules run from (0,0,0) to (0,0,length)
-        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[[0, 0, -size[1]]],
-                             colors=color, fill_mode="solid")
-    if gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
-        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=[[0, 0, 0]], colors=color,
-                              fill_mode="solid")
-    if gtype == mujoco.mjtGeom.mjGEOM_MESH:
+_PRIMITIVES = {mujoco.mjtGeom.mjGEOM_BOX: "box", mujoco.mjtGeom.mjGEOM_SPHERE: "ellipsoid",
+               mujoco.mjtGeom.mjGEOM_ELLIPSOID: "ellipsoid", mujoco.mjtGeom.mjGEOM_CAPSULE: "capsule",
+               mujoco.mjtGeom.mjGEOM_CYLINDER: "cylinder", mujoco.mjtGeom.mjGEOM_MESH: "mesh"}
+
+
+def robot_rgba(model: mujoco.MjModel) -> tuple[int, ...]:
+    """The most common colour (RGBA 0-255) of the robot's visible geoms: given once, as the 3D view's default
+    colour in the blueprint, instead of once per geom (each component of each entity costs ~0.5 kB of file
+    index); geoms of another colour carry their own."""
+    rgba = [tuple(int(v) for v in _rgba255(model, g)) for g in _visible_geoms(model)
+            if model.geom_bodyid[g] > 0]
+    if not rgba:
+        return (128, 128, 128, 255)
+    return max(set(rgba), key=rgba.count)
+
+
+def _rgba255(model: mujoco.MjModel, g: int) -> np.ndarray:
+    return (np.clip(model.geom_rgba[g], 0, 1) * 255).astype(np.uint8)
+
+
+def _visible_geoms(model: mujoco.MjModel) -> list[int]:
+    return [g for g in range(model.ngeom) if _rgba255(model, g)[3] > 0
+            and (int(model.geom_type[g]) in _PRIMITIVES or model.geom_bodyid[g] == 0)]
+
+
+def body_geometry(model: mujoco.MjModel, geoms: Sequence[int], default_rgba: Sequence[int]) -> list[Any]:
+    """The archetypes drawing ``geoms`` (all of one body) in the body's frame: one per primitive kind, each
+    geom an instance placed by its own centre/translation and quaternion; meshes merged into one ``Mesh3D``
+    with the geom poses baked into the vertices. Colours only where they differ from ``default_rgba``; the
+    solid fill mode is the blueprint's default (see :func:`clip_blueprint`)."""
+    kinds: dict[str, list[int]] = {}
+    for g in geoms:
+        kinds.setdefault(_PRIMITIVES[int(model.geom_type[g])], []).append(g)
+    out = [_primitives(model, kind, gs, default_rgba) for kind, gs in kinds.items() if kind != "mesh"]
+    if "mesh" in kinds:
+        out.append(_merged_mesh(model, kinds["mesh"], default_rgba))
+    return out
+
+
+def _primitives(model: mujoco.MjModel, kind: str, geoms: Sequence[int], default_rgba: Sequence[int]) -> Any:
+    """One batch of boxes / ellipsoids / capsules / cylinders, an instance per geom."""
+    from gbc_mj.transforms import quat_rotate
+
+    g = np.asarray(geoms)
+    size = np.asarray(model.geom_size[g], dtype=np.float64)
+    pos = np.asarray(model.geom_pos[g], dtype=np.float64)
+    quat = np.asarray(model.geom_quat[g], dtype=np.float64)
+    if kind == "capsule":  # Rerun capsules run from (0,0,0) to (0,0,length) in their instance frame
+        pos = pos + quat_rotate(quat, np.column_stack((np.zeros((len(g), 2)), -size[:, 1])))
+    sphere = np.asarray(model.geom_type[g]) == mujoco.mjtGeom.mjGEOM_SPHERE
+    size[sphere] = size[sphere][:, :1]  # a sphere's radius on all three axes
+    rgba = np.array([_rgba255(model, k) for k in g])
+    pose: dict[str, Any] = {}
+    if np.any(pos):
+        pose["translations" if kind == "capsule" else "centers"] = pos
+    if not np.allclose(quat, [1.0, 0.0, 0.0, 0.0]):
+        pose["quaternions"] = wxyz_to_xyzw(quat)
+    if np.any(rgba != np.asarray(default_rgba, np.uint8)):
+        pose["colors"] = rgba
+    if kind == "box":
+        return rr.Boxes3D(half_sizes=size, **pose)
+    if kind == "ellipsoid":
+        return rr.Ellipsoids3D(half_sizes=size, **pose)
+    if kind == "capsule":
+        return rr.Capsules3D(lengths=2 * size[:, 1], radii=size[:, 0], **pose)
+    return rr.Cylinders3D(lengths=2 * size[:, 1], radii=size[:, 0], **pose)
+
+
+def _merged_mesh(model: mujoco.MjModel, geoms: Sequence[int], default_rgba: Sequence[int]) -> Any:
+    """The mesh geoms of one body as one ``Mesh3D`` in the body frame (vertex colours only if needed)."""
+    from gbc_mj.transforms import quat_rotate
+
+    verts, faces, colors = [], [], []
+    n = 0
+    for g in geoms:
         m = int(model.geom_dataid[g])
         va, vn = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
         fa, fn = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
-        verts = _f32(model.mesh_vert[va:va + vn])
-        faces = np.ascontiguousarray(model.mesh_face[fa:fa + fn], dtype=np.uint32)
-        return rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
-                         vertex_normals=_vertex_normals(verts, faces), albedo_factor=rgba)
-    return None  # hfield / sdf / plane on a robot body: not drawn
+        local = np.asarray(model.mesh_vert[va:va + vn], dtype=np.float64)
+        quat = np.broadcast_to(np.asarray(model.geom_quat[g], dtype=np.float64), (vn, 4))
+        verts.append(quat_rotate(quat, local) + model.geom_pos[g])
+        faces.append(np.asarray(model.mesh_face[fa:fa + fn], dtype=np.int64) + n)
+        colors.append(np.tile(_rgba255(model, g), (vn, 1)))
+        n += vn
+    v = _f32(np.concatenate(verts))
+    f = np.ascontiguousarray(np.concatenate(faces), dtype=np.uint32)
+    c = np.concatenate(colors)
+    return rr.Mesh3D(vertex_positions=v, triangle_indices=f, vertex_normals=_vertex_normals(v, f),
+                     vertex_colors=c if np.any(c != np.asarray(default_rgba, np.uint8)) else None)
 
 
 def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -276,39 +339,34 @@ def robot_geometry_chunks(model: mujoco.MjModel) -> tuple[list[Any], list[str], 
 
 
 def _build_robot_geometry(rec: Any, model: mujoco.MjModel) -> tuple[list[str], list[int]]:
-    paths = body_entity_paths(model)
-    seen: set[str] = set()
-    drawn: set[int] = set()
-    for g in range(model.ngeom):
-        rgba = (np.clip(model.geom_rgba[g], 0, 1) * 255).astype(np.uint8)
-        if rgba[3] == 0:
-            continue
+    """Static chunks: the floor, each drawn body's geometry on its entity, and the fixed frames of the split
+    hinges and welded bodies (a quaternion only where it is not the identity). One chunk per entity."""
+    paths, frames = body_entity_paths(model), body_frame_paths(model)
+    default = robot_rgba(model)
+    per_entity: dict[str, list[Any]] = {}
+    by_body: dict[int, list[int]] = {}
+    for g in _visible_geoms(model):
         body = int(model.geom_bodyid[g])
         if body == 0:
             if int(model.geom_type[g]) == mujoco.mjtGeom.mjGEOM_PLANE:
                 sx, sy = (float(s) if s > 0 else _FLOOR_HALF_SIZE_M for s in model.geom_size[g][:2])
-                rec.log(f"{WORLD}/floor", rr.Boxes3D(half_sizes=[[sx, sy, 0.0005]],
-                                                     centers=[model.geom_pos[g] - [0, 0, 0.0005]],
-                                                     colors=[[200, 200, 200, 90]], fill_mode="solid"),
-                        static=True)
+                per_entity.setdefault(f"{WORLD}/floor", []).append(rr.Boxes3D(
+                    half_sizes=[[sx, sy, 0.0005]], centers=[model.geom_pos[g] - [0, 0, 0.0005]],
+                    colors=[[200, 200, 200, 90]]))
             continue
-        arch = _geom_archetype(model, g, rgba)
-        if arch is None:
-            continue
-        name = entity_name(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom_{g}")
-        path = f"{paths[body]}/{name}"
-        if path in seen:
-            path = f"{path}_{g}"
-        seen.add(path)
-        drawn.add(body)
-        local = rr.Transform3D(translation=model.geom_pos[g], quaternion=wxyz_to_xyzw(model.geom_quat[g]))
-        rec.log(path, local, arch, static=True)
-    frames = body_frame_paths(model)
-    for b in animated_bodies(model, sorted(drawn)):
+        by_body.setdefault(body, []).append(g)
+    for body, geoms in by_body.items():
+        per_entity.setdefault(paths[body], []).extend(body_geometry(model, geoms, default))
+    drawn = sorted(by_body)
+    for b in animated_bodies(model, drawn):
         if int(model.body_jntnum[b]) == 0 or is_split_hinge(model, b):  # the constant part of its pose
-            rec.log(frames[b], rr.Transform3D(translation=model.body_pos[b],
-                                              quaternion=wxyz_to_xyzw(model.body_quat[b])), static=True)
-    return paths, sorted(drawn)
+            q = np.asarray(model.body_quat[b], dtype=np.float64)
+            tf = (rr.Transform3D(translation=model.body_pos[b]) if np.allclose(q, [1.0, 0.0, 0.0, 0.0])
+                  else rr.Transform3D(translation=model.body_pos[b], quaternion=wxyz_to_xyzw(q)))
+            per_entity.setdefault(frames[b], []).insert(0, tf)
+    for path, archetypes in per_entity.items():
+        rec.log(path, *archetypes, static=True)
+    return paths, drawn
 
 
 # -- per-clip recording --------------------------------------------------------------------------------------
@@ -340,7 +398,8 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
     _check_inputs(robot, motion, replay, human_pos_w, torques)
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(app_id, recording_id=motion.title or None, send_properties=False)
-        rec.save(tmp, default_blueprint=clip_blueprint(with_torques=torques is not None))
+        rec.save(tmp, default_blueprint=clip_blueprint(with_torques=torques is not None,
+                                                        robot_color=robot_rgba(robot.model)))
         try:
             geometry, body_paths, drawn = robot_geometry_chunks(robot.model)
             sink = ChunkSink()  # everything per clip goes out in one send_chunks call
@@ -792,7 +851,19 @@ def _log_report(rec: _Sink, report: ClipReport) -> None:
                                                 level=[levels[i] for i in order]))
 
 
-def clip_blueprint(with_torques: bool = True) -> rrb.Blueprint:
+def robot_style_defaults(rgba: Sequence[int]) -> list[Any]:
+    """The 3D view's component defaults for the robot geometry: solid fill and the robot's colour (logged here
+    once instead of per geom)."""
+    color = [tuple(int(v) for v in rgba)]
+    return [rr.Boxes3D.from_fields(fill_mode="solid", colors=color),
+            rr.Ellipsoids3D.from_fields(fill_mode="solid", colors=color),
+            rr.Capsules3D.from_fields(fill_mode="solid", colors=color),
+            rr.Cylinders3D.from_fields(fill_mode="solid", colors=color),
+            rr.Mesh3D.from_fields(albedo_factor=color)]
+
+
+def clip_blueprint(with_torques: bool = True,
+                   robot_color: Sequence[int] = (128, 128, 128, 255)) -> rrb.Blueprint:
     """The default layout: the 3D scene over the events, the time series in tabs, the report on the right.
 
     Kept small on purpose: every view is two chunks in the file (~2.5 kB each with the file's chunk index),
@@ -801,13 +872,15 @@ def clip_blueprint(with_torques: bool = True) -> rrb.Blueprint:
 
     Args:
         with_torques: show the per-joint torque-ratio series in the limits tab.
+        robot_color: RGBA 0-255 of the robot's geoms (:func:`robot_rgba`): the 3D view's default colour.
     """
     limits = [f"/{PLOTS}/limit_ratios/**", f"/{PLOTS}/joint_vel/**"] + (
         [f"/{PLOTS}/torque_ratio/**"] if with_torques else [])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(origin=f"/{WORLD}", name="Robot, human, contacts (Z up)"),
+                rrb.Spatial3DView(origin=f"/{WORLD}", name="Robot, human, contacts (Z up)",
+                                  defaults=robot_style_defaults(robot_color)),
                 rrb.TextLogView(origin=f"/{REPORT}/events", name="Verdict and checks"),
                 row_shares=[3, 1]),
             rrb.Tabs(

@@ -105,7 +105,7 @@ def main() -> None:
                 "pen_max_m": c["penetration"].value, "pen_frac": c["penetration"].details["flagged_fraction"],
                 "skate_frac": c["foot_skating"].value, "skate_passed": c["foot_skating"].passed,
                 "torque_ratio": tq.value, "torque_passed": tq.passed,
-                "torque_worst_joint": robot.dof_names[int(tq.details["worst_joint"])],
+                "torque_worst_joint": tq.details["worst_joint"],  # a joint name since issue 19
                 "torque_worst_frame": tq.worst_frame,
                 "cop_outside_frac": tq.details.get("cop_outside_fraction", float("nan")),
                 "balance_s": c["balance"].value, "balance_passed": c["balance"].passed,

@@ -76,7 +76,8 @@ def _fail(path: str, msg: str) -> InvalidMotion:
 
 
 def _mib(n: float) -> str:
-    return f"{n / 2**20:,.1f} MiB"
+    """A size [B] for messages: MiB, or bytes below 0.1 MiB (a small configured limit stays readable)."""
+    return f"{n / 2**20:,.1f} MiB" if n >= 0.1 * 2**20 else f"{int(n):,} B"
 
 
 def _npy_header(fh: IO[bytes]) -> tuple[tuple[int, ...], np.dtype]:

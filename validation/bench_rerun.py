@@ -1,12 +1,12 @@
-"""Benchmark: Rerun recording cost per clip, against that clip's conversion time, and file size per minute.
+"""Benchmark: Rerun recording cost and size per clip, against that clip's conversion, at three clip lengths.
 
-For every built-in sample clip (``gbc_mj.samples``, 50 fps): convert it (load + retarget + post-process +
-replay + contacts + loop + checks, through ``gbc_mj.pipeline.ClipProcessor.process``; when a stage's module is
-missing the script falls back to the stages that exist and says which ran), then record it with
-``gbc_mj.viz.rerun_log.record_clip`` exactly as ``convert --rerun`` does, plus the human skeleton (human FK,
-scaling and alignment counted as recording time) and inverse-dynamics torques (computed outside the timing,
-as the torque check has them). Reports, per clip and as medians: recording time / conversion time (target
-<= 0.2), recording time [s], and file size per minute of motion [MB/min].
+Clips (``gbc_mj.samples``, 50 fps): the built-in samples (3-6 s), one walk of the AMASS mean clip length
+(12.8 s) and one long walk (60 s). Each is converted (load + retarget + post-process + contact fix + replay +
+contacts + loop + checks, through ``gbc_mj.pipeline.ClipProcessor.process``), then recorded exactly as
+``convert --rerun`` does: human overlay + inverse-dynamics torques + ``gbc_mj.viz.rerun_log.record_clip``.
+Every recording is checked with ``rerun rrd verify``. Reports, per clip and per length class: recording time /
+conversion time (issue 20 target <= 0.3 at 12.8 s), and file size per minute of motion [MB/min] (target <= 4).
+The machine's load average is recorded before and after (other people share its cores).
 
 Usage: ``python validation/bench_rerun.py [--robot g1] [--repeat 3]``; writes
 ``validation/reports/bench_rerun.{md,json}``.
@@ -15,10 +15,14 @@ Usage: ``python validation/bench_rerun.py [--robot g1] [--repeat 3]``; writes
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
+import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -26,11 +30,12 @@ from typing import Any
 
 import numpy as np
 
-
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 REPORTS = Path(__file__).resolve().parent / "reports"
-TARGET_RATIO = 0.2  # issue 7: recording time <= 0.2 x conversion time
+TARGET_RATIO = 0.3  # issue 20: recording time <= 0.3 x conversion time at the AMASS mean clip length
+TARGET_MB_PER_MIN = 4.0  # issue 20: <= 4 MB of recording per minute of motion
+MEAN_CLIP_S = 12.8  # AMASS mean clip length [s]
 
 
 def _convert_full(robot_name: str, path: Path, out_dir: Path, method: str) -> tuple[Any, ...]:
@@ -135,29 +140,113 @@ def _line_fit(frames: list[int], seconds: list[float]) -> tuple[float, float]:
     return float(a), float(b)
 
 
+def _verify(path: Path) -> bool:
+    """``rerun rrd verify`` on one recording (True when it passes)."""
+    exe = shutil.which("rerun")
+    cmd = [exe] if exe else [sys.executable, "-m", "rerun"]
+    out = subprocess.run([*cmd, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=300,
+                         check=False)
+    return out.returncode == 0 and "verified without error" in out.stdout + out.stderr
+
+
+def _length_class(duration_s: float, long_s: float) -> str:
+    if abs(duration_s - MEAN_CLIP_S) < 0.5:
+        return f"{MEAN_CLIP_S:g} s"
+    if abs(duration_s - long_s) < 0.5:
+        return f"{long_s:g} s"
+    return "3-6 s"
+
+
+def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, method: str,
+              pipeline_mode: str) -> list[str]:
+    lb, la = summary["load_average_before"], summary["load_average_after"]
+    classes, fit = summary["classes"], summary["fit_fixed_s_per_frame_s"]
+    sizes = summary["fit_size_fixed_mb_per_frame_mb"]
+    met = {True: "met", False: "not met"}
+    ratio_met = met[summary["ratio_target_met_at_mean_clip"]]
+    size_met = ", ".join(f"{k} **{met[ok]}**" for k, ok in summary["size_target_met"].items())
+    lines = [
+        "# Rerun recording benchmark", "",
+        f"Robot `{summary['robot']}`, retarget `{method}`, pipeline: {pipeline_mode}. Machine: "
+        f"{summary['machine']}, shared with other engineers: load average (1/5/15 min) "
+        f"{lb[0]}/{lb[1]}/{lb[2]} before, {la[0]}/{la[1]}/{la[2]} after.", "",
+        "Conversion = load + retarget + post-process + contact fix + replay + contacts + loop + checks (the "
+        "stages listed below). Recording = what the pipeline times as `rerun`: `human_overlay` + "
+        "`replay_torques` + `record_clip` (geometry, transforms, skeleton, contacts, penetrations, time "
+        f"series, report, blueprint) to an `.rrd`. Both are the best of {repeat} runs after one warm-up "
+        f"clip. Targets (issue 20): recording <= {TARGET_RATIO} x conversion at {MEAN_CLIP_S:g} s clips, "
+        f"<= {TARGET_MB_PER_MIN:g} MB per minute of motion. `rerun rrd verify` passes on "
+        f"{sum(r['verified'] for r in rows)}/{len(rows)} recordings.", "",
+        "| clip length | clips | recording / conversion (median, max) | recording [s] | conversion [s] | "
+        "MB/min (median, max) |",
+        "|---|---|---|---|---|---|",
+        *[f"| {k} | {v['clips']} | **{v['median_ratio']:.3f}**, {v['max_ratio']:.3f} | "
+          f"{v['median_recording_s']:.4f} | {v['median_conversion_s']:.4f} | "
+          f"**{v['median_mb_per_min']:.2f}**, {v['max_mb_per_min']:.2f} |" for k, v in classes.items()],
+        "",
+        f"- ratio target at {MEAN_CLIP_S:g} s: **{ratio_met}**; size target: {size_met}",
+        f"- least-squares lines over all {len(rows)} clips: recording = {fit['recording_s'][0] * 1e3:.1f} ms "
+        f"+ {fit['recording_s'][1] * 1e6:.1f} µs/frame, conversion = {fit['conversion_s'][0] * 1e3:.1f} ms + "
+        f"{fit['conversion_s'][1] * 1e6:.1f} µs/frame (ratio tends to {summary['asymptotic_ratio']:.3f}); "
+        f"size = {sizes[0] * 1e3:.0f} kB + {sizes[1] * 1e6:.0f} bytes/frame "
+        f"(tends to {summary['asymptotic_mb_per_min']:.2f} MB/min at 50 fps).",
+        "- where the bytes go: the fixed part is the static geometry, the blueprint, each chunk's schema "
+        "and the file's chunk index (`write_footer`, which `rerun rrd verify` needs): a table of chunks x "
+        "(entity, component) fields at ~13 bytes a cell, so it grows with the product of the two. Per frame, "
+        "after the "
+        "file's LZ4 compression, each row of each entity costs ~4 bytes of row id, ~4 of frame index and ~4 "
+        "per component of list offsets, plus its values: the robot (one float32 angle per hinge, ~16 bytes a "
+        "body), the human joints (22 x 12 bytes), the joint angles (29 float64: scalars are float64 in "
+        "rerun's schema), the other series and the contact markers. `gbc_mj/viz/rerun_log.py` says how the "
+        "layout keeps both down.",
+        "",
+        "| clip | class | frames | conversion [s] | recording [s] | record_clip [s] | overlay+torques [s] | "
+        "ratio | size [MB] | MB/min | verified | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['clip']} | {r['class']} | {r['frames']} | {r['conversion_s']:.3f} | "
+                     f"{r['recording_s']:.3f} | {r['record_clip_s']:.4f} | {r['overlay_torques_s']:.4f} | "
+                     f"{r['ratio']:.3f} | {r['size_mb']:.3f} | {r['mb_per_min']:.2f} | "
+                     f"{'yes' if r['verified'] else 'NO'} | {r['verdict']} |")
+    return lines + ["", f"Stages timed as conversion: {', '.join(rows[0]['stages'])}.", ""]
+
+
+def _classes(rows: list[dict[str, Any]], long_s: float) -> dict[str, dict[str, Any]]:
+    """Medians and maxima per clip-length class (3-6 s samples, the AMASS mean length, the long walk)."""
+    classes: dict[str, dict[str, Any]] = {}
+    for name in ("3-6 s", f"{MEAN_CLIP_S:g} s", f"{long_s:g} s"):
+        group = [r for r in rows if r["class"] == name]
+        if group:
+            classes[name] = {
+                "clips": len(group), "median_ratio": statistics.median(r["ratio"] for r in group),
+                "max_ratio": max(r["ratio"] for r in group),
+                "median_mb_per_min": statistics.median(r["mb_per_min"] for r in group),
+                "max_mb_per_min": max(r["mb_per_min"] for r in group),
+                "median_recording_s": statistics.median(r["recording_s"] for r in group),
+                "median_conversion_s": statistics.median(r["conversion_s"] for r in group)}
+    return classes
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robot", default="g1")
-    ap.add_argument("--repeat", type=int, default=3, help="recording repetitions per clip (median)")
-    ap.add_argument("--long-s", type=float, default=60.0,
-                    help="also bench one long walk of this many seconds (0 = none)")
+    ap.add_argument("--repeat", type=int, default=3, help="conversions and recordings per clip (best of N)")
+    ap.add_argument("--long-s", type=float, default=60.0, help="length of the long walk [s]")
     args = ap.parse_args(argv)
-    from gbc_mj.samples import write_samples
+    from gbc_mj.samples import DEFAULT_SPECS, write_samples
 
+    load_before = os.getloadavg()
     method = _method(args.robot)
     rows: list[dict[str, Any]] = []
     pipeline_mode = "full"
     with tempfile.TemporaryDirectory(prefix="bench_rerun_") as tmp:
         tmp_path = Path(tmp)
         clips = write_samples(tmp_path / "in")
-        if args.long_s > 0:
-            import dataclasses
-
-            from gbc_mj.samples import DEFAULT_SPECS
-
-            walk = next(sp for sp in DEFAULT_SPECS if sp.kind == "walk")
-            long_spec = dataclasses.replace(walk, name=f"walk_long{args.long_s:g}s", duration_s=args.long_s)
-            clips += write_samples(tmp_path / "in_long", specs=[long_spec])
+        walk = next(sp for sp in DEFAULT_SPECS if sp.kind == "walk")
+        extra = [dataclasses.replace(walk, name=f"walk_{d:g}s", duration_s=d)
+                 for d in (MEAN_CLIP_S, args.long_s)]
+        clips += write_samples(tmp_path / "in_long", specs=extra)
         try:  # warm-up (network load, model compile, geometry cache): not counted against the first clip
             warm = _convert_full(args.robot, clips[0], tmp_path / "warm", method)
             _record(warm[0], warm[2], warm[3], warm[4], tmp_path / "warm.rrd")
@@ -175,77 +264,43 @@ def main(argv: list[str] | None = None) -> int:
                 robot, human, motion, rep, report, conv_s, stages = _convert_partial(args.robot, path, method)
             out = tmp_path / "rrd" / f"{path.stem}.rrd"
             rec = [_record(robot, motion, rep, report, out) for _ in range(args.repeat)]
-            best = min(rec, key=lambda r: r[0])  # best of N, as the conversion
-            rec_s, extra_s = best
+            rec_s, extra_s = min(rec, key=lambda r: r[0])  # best of N, as the conversion
             size = out.stat().st_size
-            minutes = motion.num_frames * motion.dt / 60.0
-            rows.append({"clip": path.stem, "frames": motion.num_frames, "duration_s": round(minutes * 60, 3),
+            duration = motion.num_frames * motion.dt
+            minutes = duration / 60.0
+            rows.append({"clip": path.stem, "frames": motion.num_frames, "duration_s": round(duration, 3),
+                         "class": _length_class(duration, args.long_s),
                          "conversion_s": round(conv_s, 4), "recording_s": round(rec_s, 4),
                          "overlay_torques_s": round(extra_s, 4), "record_clip_s": round(rec_s - extra_s, 4),
                          "ratio": round(rec_s / conv_s, 4), "size_mb": round(size / 1e6, 4),
-                         "mb_per_min": round(size / 1e6 / minutes, 3), "stages": stages,
-                         "verdict": None if report is None else report.verdict,
-                         "long": path.stem.startswith("walk_long")})
-    short = [r for r in rows if not r["long"]]
-    ratios = [r["ratio"] for r in short]
-    fit = {k: _line_fit([r["frames"] for r in rows], [r[k] for r in rows]) for k in ("recording_s", "conversion_s")}
+                         "mb_per_min": round(size / 1e6 / minutes, 3), "verified": _verify(out),
+                         "stages": stages, "verdict": None if report is None else report.verdict})
+    load_after = os.getloadavg()
+    classes = _classes(rows, args.long_s)
+    frames = [r["frames"] for r in rows]
+    fit = {k: _line_fit(frames, [r[k] for r in rows]) for k in ("recording_s", "conversion_s")}
+    sizes = _line_fit(frames, [r["size_mb"] for r in rows])
+    mean = classes.get(f"{MEAN_CLIP_S:g} s", {})
     summary = {
-        "robot": args.robot, "retarget_method": method, "pipeline": pipeline_mode, "clips": len(short),
-        "median_ratio": statistics.median(ratios), "max_ratio": max(ratios), "target_ratio": TARGET_RATIO,
-        "clips_within_target": sum(r <= TARGET_RATIO for r in ratios),
-        "median_recording_s": statistics.median(r["recording_s"] for r in short),
-        "median_record_clip_s": statistics.median(r["record_clip_s"] for r in short),
-        "median_overlay_torques_s": statistics.median(r["overlay_torques_s"] for r in short),
-        "median_conversion_s": statistics.median(r["conversion_s"] for r in short),
-        "median_mb_per_min": statistics.median(r["mb_per_min"] for r in short),
-        "max_mb_per_min": max(r["mb_per_min"] for r in short),
-        "long_clips": [r for r in rows if r["long"]],
-        "fit_fixed_s_per_frame_s": fit,
+        "robot": args.robot, "retarget_method": method, "pipeline": pipeline_mode, "classes": classes,
+        "target_ratio": TARGET_RATIO, "target_mb_per_min": TARGET_MB_PER_MIN,
+        "ratio_target_met_at_mean_clip": bool(mean) and mean["median_ratio"] <= TARGET_RATIO,
+        "size_target_met": {k: v["max_mb_per_min"] <= TARGET_MB_PER_MIN for k, v in classes.items()},
+        "all_verified": all(r["verified"] for r in rows),
+        "fit_fixed_s_per_frame_s": fit, "fit_size_fixed_mb_per_frame_mb": sizes,
         "asymptotic_ratio": fit["recording_s"][1] / fit["conversion_s"][1],
+        "asymptotic_mb_per_min": sizes[1] * 50 * 60,
+        "load_average_before": [round(v, 2) for v in load_before],
+        "load_average_after": [round(v, 2) for v in load_after],
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}",
-        "note": "measured on a busy shared machine (2 cores, several engineers); ratios from the same run",
     }
     REPORTS.mkdir(parents=True, exist_ok=True)
     report_json = json.dumps({"summary": summary, "clips": rows}, indent=2) + "\n"
     (REPORTS / "bench_rerun.json").write_text(report_json)
-    lines = [
-        "# Rerun recording benchmark", "",
-        f"Robot `{args.robot}`, retarget `{method}`, pipeline: {pipeline_mode}. {summary['note']}.", "",
-        "Conversion = load + retarget + post-process + replay + contacts + loop + checks (the stages "
-        "listed per clip). Recording = what the pipeline times as `rerun`: `human_overlay` (human FK, "
-        "scaling, alignment) + `replay_torques` (inverse-dynamics torques from the replay's `qfrc_inverse`) + "
-        "`record_clip` (geometry, transforms, skeleton, contacts, penetrations, time series, report, "
-        f"blueprint) to an `.rrd`. Both are the best of {args.repeat} runs (the busy shared machine only adds "
-        "time, to conversion especially: torch threads), after one warm-up clip; medians over clips.", "",
-        f"- median recording / conversion ratio: **{summary['median_ratio']:.3f}** "
-        f"(max {summary['max_ratio']:.3f}; target <= {TARGET_RATIO}; "
-        f"{summary['clips_within_target']}/{len(short)} clips within target)",
-        f"- median recording time: {summary['median_recording_s']:.4f} s (record_clip "
-        f"{summary['median_record_clip_s']:.4f} s + overlay/torques {summary['median_overlay_torques_s']:.4f} s); "
-        f"median conversion time: {summary['median_conversion_s']:.3f} s",
-        *[f"- long clip `{r['clip']}` ({r['frames']} frames): conversion {r['conversion_s']:.3f} s, recording "
-          f"{r['recording_s']:.3f} s (record_clip {r['record_clip_s']:.3f} s), ratio **{r['ratio']:.3f}**, "
-          f"{r['mb_per_min']:.2f} MB/min" for r in summary["long_clips"]],
-        f"- target met on the built-in samples: **{'yes' if summary['median_ratio'] <= TARGET_RATIO else 'no'}**",
-        f"- least-squares line over all {len(rows)} clips: recording = {fit['recording_s'][0] * 1e3:.1f} ms + "
-        f"{fit['recording_s'][1] * 1e6:.1f} µs/frame, conversion = {fit['conversion_s'][0] * 1e3:.1f} ms + "
-        f"{fit['conversion_s'][1] * 1e6:.1f} µs/frame; the ratio tends to {summary['asymptotic_ratio']:.3f} on long "
-        "clips. The fixed part of a recording is Rerun's per-file cost (stream, default blueprint, encoding and "
-        "the file sink's flush) and our static chunks; on 3-6 s clips it is most of the recording.",
-        f"- file size per minute of motion: median **{summary['median_mb_per_min']:.2f} MB/min** "
-        f"(max {summary['max_mb_per_min']:.2f})", "",
-        "| clip | frames | conversion [s] | recording [s] | record_clip [s] | overlay+torques [s] | ratio | "
-        "size [MB] | MB/min | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(f"| {r['clip']} | {r['frames']} | {r['conversion_s']:.3f} | {r['recording_s']:.3f} | "
-                     f"{r['record_clip_s']:.4f} | {r['overlay_torques_s']:.4f} | {r['ratio']:.3f} | "
-                     f"{r['size_mb']:.2f} | {r['mb_per_min']:.2f} | {r['verdict']} |")
-    lines += ["", f"Stages timed as conversion: {', '.join(rows[0]['stages'])}.", ""]
+    lines = _markdown(summary, rows, args.repeat, method, pipeline_mode)
     (REPORTS / "bench_rerun.md").write_text("\n".join(lines))
-    print("\n".join(lines[:12]))
-    return 0
+    print("\n".join(lines[:14]))
+    return 0 if summary["all_verified"] else 1
 
 
 if __name__ == "__main__":

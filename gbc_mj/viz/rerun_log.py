@@ -7,8 +7,9 @@ Entity layout of a clip recording (world is right-handed Z-up, metres; quaternio
   relative to its parent. A body whose only joint is a hinge through its origin (:func:`is_split_hinge`) has
   its fixed frame (``body_pos``, ``body_quat``) as a static transform on ``<body>`` and the joint as one
   ``rotation_axis_angle`` per frame on ``<body>/q``; other jointed bodies (the free root) get translation +
-  quaternion per frame. Each geom is a static entity under its body's entity (:func:`body_entity_paths`), with
-  its local pose.
+  quaternion per frame. A body's geoms are static archetypes on its own entity (one batch per primitive kind,
+  each geom an instance with its pose; meshes merged with the poses baked in; the robot's colour and the solid
+  fill are the 3D view's blueprint defaults, :func:`body_geometry`).
 - ``world/human/joints``: the scaled, aligned human skeleton, 22 points per frame; the bones are the keypoint
   connections of the static annotation context on ``world/human``.
 - ``world/contacts/sim`` (foot sites, green = simulator contact), ``world/contacts/kinematic`` (floor markers,
@@ -21,12 +22,13 @@ Entity layout of a clip recording (world is right-handed Z-up, metres; quaternio
   ``plots/limit_ratios/{max,limit}``, ``plots/contacts/{state,height}``, ``plots/keypoint_error_cm``.
 - ``report/summary`` (static markdown) and ``report/events`` (verdict and each check at its worst frame).
 
-Size is what decides the layout (issue 20: <= 4 MB per minute of motion): each chunk costs ~2.5 kB in the file
-(its schema and its entry in the file's index), and after the file's LZ4 compression each row costs ~4 bytes
-of row id, ~4 of index and ~4 per component of list offsets, plus its values (float32 where rerun allows;
-scalars are float64 by rerun's schema). So every per-frame series is one columnar chunk on the one
-:data:`TIMELINE_FRAME` sequence timeline, related series share an entity, constants are static (or repeat
-exactly, which compresses to nothing), and the blueprint is small. A clip's chunks are collected by
+Size is what decides the layout (issue 20: <= 4 MB per minute of motion). Each chunk carries its own schema,
+and the file's chunk index (the footer ``rerun rrd verify`` needs) is a table of chunks x (entity, component)
+fields at ~13 bytes a cell, so both the number of chunks and of fields count; after the file's LZ4 compression
+each row costs ~4 bytes of row id, ~4 of index and ~4 per component of list offsets, plus its values (float32
+where rerun allows; scalars are float64 by rerun's schema). So every per-frame series is one columnar chunk on
+the one :data:`TIMELINE_FRAME` sequence timeline, related series share an entity, constants are static (or
+repeat exactly, which compresses to nothing), and the blueprint is small. A clip's chunks are collected by
 :class:`ChunkSink` and go to the stream in one ``send_chunks`` call; the static robot geometry and the series
 styles are built once per model and reused, and the bulk columns are converted to arrow once and sliced
 (rerun's per-call archetype overhead, ~0.2-0.3 ms, dominated a clip's cost). Recordings are written with
@@ -866,9 +868,10 @@ def clip_blueprint(with_torques: bool = True,
                    robot_color: Sequence[int] = (128, 128, 128, 255)) -> rrb.Blueprint:
     """The default layout: the 3D scene over the events, the time series in tabs, the report on the right.
 
-    Kept small on purpose: every view is two chunks in the file (~2.5 kB each with the file's chunk index),
-    so the tabs group the series: kinematics (root/CoM, joint angles vs limits, velocities), limits (limit
-    ratios, per-joint torque ratios), contacts (state, foot heights, floor distance / self-collision).
+    Kept small on purpose (every view is two chunks, with their fields in the file's chunk index), so three
+    tabs group the series: joint angles vs limits; velocities and limit ratios (per-joint velocities and
+    torque ratios of the joints near a limit, the max ratios); contacts, floor distance, root/CoM height and
+    keypoint error.
 
     Args:
         with_torques: show the per-joint torque-ratio series in the limits tab.

@@ -177,8 +177,9 @@ def test_clip_recording_entities(clip: tuple[Path, SimpleNamespace]) -> None:
     assert not any(e.count("/") > 2 and e.rsplit("/", 1)[-1] in ("torso", "head", "hat") for e in ents)
     root = ents["/world/robot/pelvis"]  # the free root: translation + quaternion every frame
     assert "Transform3D:translation" in root and "Transform3D:quaternion" in root and f"rows={T}" in root
-    for hinge in (left, right, f"{left}/left_foot/q", f"{right}/right_foot/q"):  # the angle every frame
-        assert "Transform3D:rotation_axis_angle" in ents[hinge] and f"rows={T}" in ents[hinge]
+    for hinge in (left, right, f"{left}/left_foot/q", f"{right}/right_foot/q"):  # the angle, where it moved
+        assert "Transform3D:rotation_axis_angle" in ents[hinge]
+        assert 0.5 * T < int(re.findall(r"rows=(\d+)", ents[hinge].split("rotation_axis_angle")[1])[0]) <= T
         assert "Transform3D:translation" in ents[hinge.removesuffix("/q")]  # the fixed frame, static
         assert f"rows={T}" not in ents[hinge.removesuffix("/q")]
     assert not any("imu" in e for e in ents)  # a body without geometry needs no transform
@@ -438,9 +439,27 @@ def _compose(robot: SimpleNamespace, static: dict, temporal: dict, t: int) -> tu
     return pos, np.stack([r.as_quat(scalar_first=True) for r in rot], axis=1)
 
 
-@pytest.mark.parametrize("which", ["tiny", "g1"])
-def test_logged_transforms_compose_to_the_replay_poses(which: str) -> None:
-    """The nested, parent-relative transforms of the recording give back every drawn body's world pose."""
+def _held(frames: dict[str, np.ndarray], temporal: dict[str, tuple], t: int) -> dict[str, tuple]:
+    """Latest-at: each entity's rows spread over all ``t`` frames (a frame with no row shows the last)."""
+    out = {}
+    for ent, cols in temporal.items():
+        rows = np.searchsorted(frames[ent], np.arange(t), side="right") - 1
+        out[ent] = tuple(None if c is None else c[rows] for c in cols)
+    return out
+
+
+def _row_frames(chunks: list[object]) -> dict[str, np.ndarray]:
+    return {c.entity_path: np.asarray(c.to_record_batch().column("frame").to_pylist())  # type: ignore
+            for c in chunks if not c.is_static}  # type: ignore[attr-defined]
+
+
+_COMPOSE_CASES = [("tiny", 0.0, 2e-5), ("g1", 0.0, 2e-5), ("tiny", 1e-4, 3e-4), ("g1", 1e-4, 1e-3)]
+
+
+@pytest.mark.parametrize("which, deadband, tol", _COMPOSE_CASES)
+def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: float, tol: float) -> None:
+    """The nested, parent-relative transforms of the recording give back every drawn body's world pose:
+    to float32 round-off with every frame written, within the deadband's bound when still joints skip rows."""
     if which == "tiny":
         robot = _robot()
         _, replay = _replay(robot)
@@ -449,16 +468,31 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str) -> None:
     m = robot.model
     geometry, _, drawn = rl.robot_geometry_chunks(m)
     sink = rl.ChunkSink()
-    rl._log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay)
+    rl._log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay, deadband=deadband)
+    t = replay.num_frames
     static, temporal = _logged_transforms(list(geometry) + sink.chunks)
-    pos, quat = _compose(robot, static, temporal, replay.num_frames)
-    np.testing.assert_allclose(pos[:, drawn], replay.body_pos_w[:, drawn], atol=2e-5)
+    frames = _row_frames(sink.chunks)
+    if deadband == 0:
+        assert all(len(f) == t for f in frames.values())
+    else:
+        assert sum(len(f) for f in frames.values()) < t * len(frames)  # still stretches skipped
+    pos, quat = _compose(robot, static, _held(frames, temporal, t), t)
+    np.testing.assert_allclose(pos[:, drawn], replay.body_pos_w[:, drawn], atol=tol)
     got, want = quat[:, drawn], replay.body_quat_w[:, drawn]
     err = np.minimum(np.abs(got - want).max(axis=-1), np.abs(got + want).max(axis=-1))
-    assert err.max() < 2e-5
+    assert err.max() < tol
     hinge_rows = [e for e, c in temporal.items() if c[2] is not None]
-    assert len(hinge_rows) >= (4 if which == "tiny" else 29)  # the joints travel as one angle per frame
+    assert len(hinge_rows) >= (4 if which == "tiny" else 29)  # the joints travel as one angle per row
     assert all(c[0] is None and c[1] is None for e, c in temporal.items() if c[2] is not None)
+
+
+def test_changed_rows_bound_the_held_value() -> None:
+    x = np.cumsum(np.random.default_rng(4).normal(scale=3e-5, size=(500, 2)), axis=0)
+    keep = rl.changed_rows(x, 1e-4)
+    assert keep[0] and 0 < keep.sum() < 500
+    held = x[np.flatnonzero(keep)[np.cumsum(keep) - 1]]  # latest-at of the kept rows
+    assert np.abs(held - x).max() < 1e-4
+    assert rl.changed_rows(x, 0.0).all()
 
 
 def test_body_geometry_places_each_geom_in_the_body_frame() -> None:

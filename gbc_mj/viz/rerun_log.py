@@ -87,6 +87,11 @@ _HUMAN_BONE_RADIUS_M = 0.008
 # limit; the rest stay under half their limit all clip long, which the max-ratio timeline already shows.
 # (All 29 G1 joints at 50 fps cost ~0.7 MB per minute each for velocities and torques: over the budget.)
 PER_JOINT_MIN_RATIO = 0.5
+# Recording deadband: a joint angle [rad] (or root coordinate [m], quaternion component) is written again when
+# it has moved by this much; the viewer holds the last value, so every drawn frame is within it of the exact
+# pose (1e-4 rad = 0.1 mm at 1 m; a hand at the end of a 7-joint chain is within ~0.5 mm). It drops the rows
+# of still joints: 15 % of a walk's, 60-80 % of a stand's or a jump's. 0 = every frame.
+POSE_DEADBAND = 1e-4
 _CONST_TOL_M = 1e-9  # a parent-relative translation varying less than this [m] is the constant it is
 _ZERO_TOL = 1e-9  # quaternion components below this are round-off of an exact 0 (hinge about a body axis)
 _FLOOR_HALF_SIZE_M = 5.0  # MuJoCo plane size 0 means infinite; draw 10 m x 10 m
@@ -528,51 +533,67 @@ def _axis_angle_meta() -> tuple[Any, Any]:
     return _AXIS_ANGLE[0], _AXIS_ANGLE[1]
 
 
+def changed_rows(x: np.ndarray, step: float) -> np.ndarray:
+    """(T,) mask of the rows a latest-at stream needs so that every frame shows a value within ``step`` of the
+    exact one in each component: row 0, and every row whose value left the ``step``-wide cell of the row
+    before. ``step`` 0 keeps every row.
+
+    Args:
+        x: (T,) or (T, D) values.
+    """
+    x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
+    keep = np.ones(x.shape[0], bool)
+    if step > 0 and x.shape[0] > 1:
+        cell = np.floor(x / step)
+        keep[1:] = (cell[1:] != cell[:-1]).any(axis=1)
+    return keep
+
+
 def _log_body_transforms(rec: _Sink, model: mujoco.MjModel, bodies: Sequence[int],
-                         replay: ReplayResult) -> None:
+                         replay: ReplayResult, *, deadband: float = POSE_DEADBAND) -> None:
     """The per-frame transforms of the animated bodies, each relative to its parent, one column per entity.
 
-    A split hinge (:func:`is_split_hinge`) gets one ``rotation_axis_angle`` per frame on ``<body>/q`` (its
-    fixed frame is static, in the geometry chunks): the axis is a constant, so per frame only the angle
-    [float32] varies. A body without joints has no per-frame data. Any other body (the free root, ball or
-    multi-joint bodies) gets translation + quaternion on its frame entity. Rows are converted to arrow once
-    per kind, then sliced per body.
+    A split hinge (:func:`is_split_hinge`) gets a ``rotation_axis_angle`` on ``<body>/q`` (its fixed frame is
+    static, in the geometry chunks): the axis is a constant, so per row only the angle [float32] varies. A
+    body without joints has no per-frame data. Any other body (the free root, ball or multi-joint bodies) gets
+    translation + quaternion on its frame entity. Rows are written where the pose changed by ``deadband``
+    (:func:`changed_rows`: [rad] for angles, [m] and quaternion components for the others); 0 = every frame.
     """
     t = replay.num_frames
     bodies = [b for b in bodies if int(model.body_jntnum[b]) > 0]
     if not bodies or t == 0:
         return
-    idx = _time_index(np.arange(t))
     frames, content = body_frame_paths(model), body_entity_paths(model)
     pos_l, quat_l = local_body_poses(model, bodies, replay.body_pos_w, replay.body_quat_w)
     split = np.array([is_split_hinge(model, b) for b in bodies])
     ang, ok = joint_rotations(model, [b for b, s in zip(bodies, split, strict=True) if s], quat_l[:, split])
     hinge_k = np.flatnonzero(split)[ok]
-    if hinge_k.size:
-        axes = np.asarray(model.jnt_axis)[np.asarray(model.body_jntadr)[np.asarray(bodies)[hinge_k]]]
-        aa = _axis_angle_array(np.repeat(axes, t, axis=0), ang[:, ok].T.reshape(-1))
-        _, desc = _axis_angle_meta()
-        for n, k in enumerate(hinge_k):
-            rec.send_columns(content[bodies[k]], indexes=idx,
-                             columns=[ComponentColumn(desc, _ArrowBatch(desc, aa.slice(n * t, t)))])
+    _, desc = _axis_angle_meta()
+    for n, k in enumerate(hinge_k):
+        b = bodies[k]
+        a = ang[:, ok][:, n]
+        keep = np.flatnonzero(changed_rows(a, deadband))
+        axis = np.asarray(model.jnt_axis[int(model.body_jntadr[b])])
+        arr = _axis_angle_array(np.repeat(axis[None], keep.size, axis=0), a[keep])
+        rec.send_columns(content[b], indexes=_time_index(keep),
+                         columns=[ComponentColumn(desc, _ArrowBatch(desc, arr))])
     rest = [k for k in range(len(bodies)) if k not in set(hinge_k.tolist())]
     if not rest:
         return
-    from gbc_mj.transforms import quat_conj, quat_mul, quat_rotate_inverse
+    from gbc_mj.transforms import quat_conj, quat_continuity, quat_mul, quat_rotate_inverse
 
     b_rest = np.asarray(bodies)[rest]
-    pos, quat = pos_l[:, rest], quat_l[:, rest]
+    pos, quat = pos_l[:, rest], quat_continuity(quat_l[:, rest], axis=0)  # a sign flip is no motion
     fixed = split[rest]  # split hinges the hinge model missed: the motion relative to their static frame
     if fixed.any():
         q0 = np.asarray(model.body_quat, dtype=np.float64)[b_rest[fixed]]
         pos[:, fixed] = quat_rotate_inverse(q0, pos[:, fixed] - np.asarray(model.body_pos)[b_rest[fixed]])
         quat[:, fixed] = quat_mul(quat_conj(q0), quat[:, fixed])
-    full = [(c.descriptor, c.component_batch.as_arrow_array()) for c in rr.Transform3D.columns(
-        translation=_f32(pos.transpose(1, 0, 2).reshape(-1, 3)),  # body-major
-        quaternion=_f32(wxyz_to_xyzw(quat).transpose(1, 0, 2).reshape(-1, 4)))]
     for n, b in enumerate(b_rest):
-        rec.send_columns(content[b] if fixed[n] else frames[b], indexes=idx,
-                         columns=[ComponentColumn(d, _ArrowBatch(d, a.slice(n * t, t))) for d, a in full])
+        keep = np.flatnonzero(changed_rows(np.concatenate((pos[:, n], quat[:, n]), axis=1), deadband))
+        cols = rr.Transform3D.columns(translation=_f32(pos[keep, n]),
+                                      quaternion=_f32(wxyz_to_xyzw(quat[keep, n])))
+        rec.send_columns(content[b] if fixed[n] else frames[b], indexes=_time_index(keep), columns=cols)
 
 
 def _log_human(rec: _Sink, human_pos_w: np.ndarray) -> None:

@@ -19,6 +19,7 @@ UPPER_ARM = FOREARM = 0.2  # [m]
 SHOULDER_Z = 0.35  # [m] above the torso origin
 WAIST_Z = 0.05  # [m] torso origin above the pelvis
 FOOT_DROP = 0.04  # [m] sole below the ankle
+SOLE_X, SOLE_LENGTH = 0.03, 0.2  # [m] sole box centre ahead of the ankle, and its length
 
 # role: (parent role, origin xyz in the parent, joint axis); sides: "{s}" = l / r, "{y}" = +1 / -1.
 _SIDE_ROLES = {
@@ -98,8 +99,8 @@ def _geom(role: str, d: Defects, side: str) -> str:
     if role == "ankle2":
         lift = d.lift_left_foot_m if left else 0.0
         pitch = d.foot_pitch_rad if left else 0.0
-        return (f'<collision><origin xyz="0.03 0 {-(FOOT_DROP - lift - 0.01)}" rpy="0 {pitch} 0"/>'
-                '<geometry><box size="0.2 0.08 0.02"/></geometry></collision>')
+        return (f'<collision><origin xyz="{SOLE_X} 0 {-(FOOT_DROP - lift - 0.01)}" rpy="0 {pitch} 0"/>'
+                f'<geometry><box size="{SOLE_LENGTH} 0.08 0.02"/></geometry></collision>')
     if role == "sh3":
         extra = _BOX.format(xyz="0 -0.09 -0.05", size="0.05 0.12 0.05") if d.arm_into_torso and left else ""
         return _capsule(-0.03, -(UPPER_ARM - 0.09), 0.03) + extra

@@ -14,7 +14,7 @@ import pytest
 from gbc_mj import cli
 from gbc_mj.robots import LIMB_JOINTS, get_robot, resolve_robot, unmapped_limbs
 from gbc_mj.sim.compile import compile_robot, description_text, write_mjcf
-from gbc_mj.sim.derive import matches
+from gbc_mj.sim.derive import TOE_BACK_FRACTION, matches
 
 
 @pytest.fixture(autouse=True)
@@ -55,6 +55,13 @@ def test_every_limb_found(tmp_path: Path, scheme_name: str) -> None:
         assert role in hb.EXPECTED_ROLES[f"L_{joint[2:]}"], (joint, role)
         assert side == joint[0].lower(), joint
     assert rows["Spine"] == ("torso", None) and rows["Head"] == ("head", None)
+    # toes: on the foot body, on the sole, TOE_BACK_FRACTION of its length behind its front
+    front = hb.SOLE_X + hb.SOLE_LENGTH / 2
+    toe_x = front - TOE_BACK_FRACTION * hb.SOLE_LENGTH
+    for s in ("L", "R"):
+        (toe,) = [m for m in spec.mapping if m.human == f"{s}_Toe"]
+        assert roles[toe.robot] == ("ankle2", s.lower())
+        assert toe.offset == pytest.approx((toe_x, 0.0, -hb.FOOT_DROP), abs=1e-6)
     assert [(f.name, roles[f.body]) for f in spec.feet] == [
         ("left_foot", ("ankle2", "l")),
         ("right_foot", ("ankle2", "r")),
@@ -102,6 +109,15 @@ def test_g1_without_names_matches_its_config(tmp_path: Path) -> None:
     assert got == want and len(got) == len(LIMB_JOINTS)
     assert [f.body for f in guess.feet] == [links[f.body] for f in cfg.feet]
     assert {m.human: m.robot for m in guess.mapping}["Spine"] == links["torso_link"]
+    # the toe point: the config's along the sole, on the sole's bottom face (the config's sits 1 cm above it)
+    robot = compile_robot(cfg)
+    sole = robot.model.geom("left_foot_sole")
+    bottom = float(sole.pos[2] - sole.size[2])
+    want_toe = {m.human: m.offset for m in cfg.mapping if m.human.endswith("_Toe")}
+    got_toe = {m.human: m.offset for m in guess.mapping if m.human.endswith("_Toe")}
+    assert set(got_toe) == set(want_toe) == {"L_Toe", "R_Toe"}
+    for h, off in got_toe.items():
+        assert off == pytest.approx((*want_toe[h][:2], bottom), abs=1e-6)
 
 
 def test_builtin_names_and_missing_rows_warned(caplog: pytest.LogCaptureFixture) -> None:

@@ -250,8 +250,10 @@ def test_resolve_robot_variants(models: Path, tmp_path: Path) -> None:
         ("Pelvis", "base_link"),
         ("L_Knee", "left_knee_link"),
         ("L_Ankle", "left_ankle_link"),
+        ("L_Toe", "left_ankle_link"),
         ("R_Knee", "right_knee_link"),
         ("R_Ankle", "right_ankle_link"),
+        ("R_Toe", "right_ankle_link"),
     ]
     with_cfg = resolve_robot(
         leg, config=models / "legbot" / "robot.toml", packages={"extra": tmp_path}, xacro_args={"k": "v"}

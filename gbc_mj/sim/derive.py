@@ -18,7 +18,8 @@ axes: x forward, y left, z up):
    sideways), the middle row the body half-way along the chain between them (path length). Rows keep the
    chain order top < middle < end; a row that cannot be placed is left out (and
    :func:`gbc_mj.robots.unmapped_limbs` reports it).
-3. **Centre rows**: ``Spine`` = a centre-line body named torso/waist/chest, else the arms' common body when
+3. **Toe rows**: a point on each ankle row's body, at the ball of the foot on the sole (:func:`_toe_row`).
+4. **Centre rows**: ``Spine`` = a centre-line body named torso/waist/chest, else the arms' common body when
    it is not the root; ``Head`` = a centre-line body named head, else the highest leaf outside the limbs
    above the arms' common body.
 
@@ -39,6 +40,7 @@ from gbc_mj.sim.robot_model import CompiledRobot, geom_floor_dist, is_collision_
 IN_LINE_FRACTION = 0.05  # top-row body within 5 % of the limb length of the end body's y (G1: 0.3 vs 5.5 cm)
 SIDE_FRACTION = 0.02  # a leaf off the centre line by more than 2 % of the robot's height has a side
 TIE_M = 1e-3  # [m] bodies whose lowest points differ by less are equally low (the deeper one wins)
+TOE_BACK_FRACTION = 0.1  # toe 10 % of the sole length behind its front (G1 config: x 0.115 on a 0.2 m sole)
 
 # human joint suffix -> (name patterns, pick "first"/"last" along the chain) groups in priority order. A
 # pattern is a tuple of consecutive name tokens; a one-token pattern of 4+ letters also matches as a prefix.
@@ -94,13 +96,18 @@ class _Tree:
         return out
 
 
-def _tree(robot: CompiledRobot) -> _Tree:
+def _zero_pose(robot: CompiledRobot) -> mujoco.MjData:
     model = robot.model
     d = mujoco.MjData(model)
     d.qpos[:] = model.qpos0
     adr = model.jnt_qposadr[robot.root_joint_id]
     d.qpos[adr : adr + 7] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
     mujoco.mj_kinematics(model, d)
+    return d
+
+
+def _tree(robot: CompiledRobot, d: mujoco.MjData) -> _Tree:
+    model = robot.model
     low = np.array(d.xpos[:, 2])
     gids = [g for g in range(model.ngeom) if is_collision_geom(model, g) and g != robot.floor_geom_id
             and model.geom_bodyid[g] > 0]
@@ -307,7 +314,8 @@ _ROW_ORDER = tuple(f"{s}_{h}" for s in ("L", "R") for h in (*LIMB_ROWS["leg"], *
 
 def guess_config(robot: CompiledRobot) -> tuple[tuple[FootSpec, ...], tuple[MappingEntry, ...]]:
     """Feet and mapping rows for ``robot`` (rules in the module docstring); entry 0 is the root pair."""
-    t = _tree(robot)
+    d = _zero_pose(robot)
+    t = _tree(robot, d)
     bodies = sorted(t.subtree(t.root))
     leaves = [b for b in bodies if b != t.root and not t.children[b]]
     height = float(t.pos[bodies, 2].max() - t.low[bodies].min())
@@ -318,8 +326,34 @@ def guess_config(robot: CompiledRobot) -> tuple[tuple[FootSpec, ...], tuple[Mapp
     _by_names(t, f)
     _centre(t, leaves, f)
     mapping = [MappingEntry("Pelvis", t.names[t.root])]
-    mapping += [MappingEntry(h, t.names[f.rows[h]]) for h in _ROW_ORDER if h in f.rows]
+    for h in _ROW_ORDER:
+        if h in f.rows:
+            mapping.append(MappingEntry(h, t.names[f.rows[h]]))
+        if h.endswith("_Ankle") and h in f.rows:
+            toe = _toe_row(robot, d, f.rows[h], h[0])
+            mapping += [toe] if toe is not None else []
     return tuple(sorted(f.feet, key=lambda x: x.name)), tuple(mapping)
+
+
+def _toe_row(robot: CompiledRobot, d: mujoco.MjData, foot: int, side: str) -> MappingEntry | None:
+    """``L_Toe``/``R_Toe`` as a point on the foot body: on the sole's bottom, :data:`TOE_BACK_FRACTION` of
+    the sole's length behind its front edge (the ball of the foot), at the sole's centre line; None for a
+    foot without a sole of some length. Without it the foot's pitch and yaw follow nothing."""
+    from gbc_mj.sim.check import FLAT_TOL_M, geom_points  # noqa: PLC0415 (check imports robots too)
+
+    m = robot.model
+    gids = [g for g in range(m.ngeom) if m.geom_bodyid[g] == foot and is_collision_geom(m, g)]
+    if not gids:
+        return None
+    pts = np.concatenate([geom_points(m, d, g) for g in gids])
+    sole = pts[pts[:, 2] <= pts[:, 2].min() + FLAT_TOL_M]
+    front, back = float(sole[:, 0].max()), float(sole[:, 0].min())
+    if front - back <= 0:
+        return None
+    p_w = np.array([front - TOE_BACK_FRACTION * (front - back), sole[:, 1].mean(), pts[:, 2].min()])
+    p_b = d.xmat[foot].reshape(3, 3).T @ (p_w - d.xpos[foot])
+    offset = tuple(float(x) + 0.0 for x in np.round(p_b, 6))  # + 0.0: no "-0.0" in written configs
+    return MappingEntry(f"{side}_Toe", m.body(foot).name, offset=offset)
 
 
 def guess_by_names(

@@ -288,7 +288,7 @@ class ClipProcessor:
                 provenance: dict[str, Any]) -> tuple[RobotMotion, ClipReport, Any]:
         """Retarget, post-process, replay, label contacts, find the loop, check. No files written."""
         from gbc_mj.post.process import postprocess
-        from gbc_mj.retarget.api import keypoint_error_stats, retarget
+        from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors_of, retarget
         from gbc_mj.validate.report import evaluate_clip
 
         cfg = self.cfg
@@ -332,6 +332,9 @@ class ClipProcessor:
         from gbc_mj.sim.replay import replay
 
         result = replay(self.robot, motion, self.cfg.replay)
+        if motion.num_frames == human.num_frames:  # the exported joints against the same human targets
+            report = dataclasses.replace(report, final_keypoint_error_cm=keypoint_error_stats(
+                keypoint_errors_of(self.robot, human, motion.joint_pos)))
         root = motion.root_pos_w + np.array([0.0, 0.0, result.root_z_offset_m])
         contacts = kinematic_contacts(result.foot_pos_w, result.foot_floor_dist, motion.dt, self.cfg.post.contacts)
         motion = motion.replace(root_pos_w=root, foot_names=self.robot.foot_names, foot_contact=contacts,

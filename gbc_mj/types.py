@@ -204,6 +204,8 @@ class RobotMotion:
         foot_names: (F,) foot names (robot config order).
         foot_contact: (T, F) kinematic-rule contact flags, or None until computed.
         foot_contact_sim: (T, F) simulator contact flags, or None until replayed.
+        foot_contact_human: (T, F) stance labels from the human source (heel or toe in stance), the constraint the
+            contact fix planted the feet with, or None.
         cyclic_subseq: loop-closure span (start, end) in frames, or None.
         title: clip title (file stem). fpath: folder relative to the input root.
         source_fps: rate of the source file [Hz].
@@ -222,6 +224,7 @@ class RobotMotion:
     foot_names: tuple[str, ...] = ()
     foot_contact: np.ndarray | None = None
     foot_contact_sim: np.ndarray | None = None
+    foot_contact_human: np.ndarray | None = None
     cyclic_subseq: tuple[int, int] | None = None
     title: str = ""
     fpath: str = ""
@@ -248,7 +251,7 @@ class RobotMotion:
         set_(self, "root_quat_w", q)
         set_(self, "human_pose_aa", _arr("human_pose_aa", self.human_pose_aa, (t, 66), owner=own))
         f = len(self.foot_names)
-        for name in ("foot_contact", "foot_contact_sim"):
+        for name in ("foot_contact", "foot_contact_sim", "foot_contact_human"):
             v = getattr(self, name)
             if v is not None:
                 set_(self, name, _arr(name, v, (t, f), owner=own, dtype=bool))
@@ -414,6 +417,8 @@ class ClipReport:
     retarget_method: str | None = None
     keypoint_error_cm: dict[str, float] | None = None  # mean, median, p95, max
     sim_vs_heuristic_agreement: float | None = None
+    sim_vs_human_agreement: float | None = None  # simulator contacts vs the human-source stance labels
+    final_keypoint_error_cm: dict[str, float] | None = None  # of the exported joints (after post and contact fix)
     timings_s: dict[str, float] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
 
@@ -439,12 +444,15 @@ class ClipReport:
         }
         retarget = data.get("retarget") or {}
         kp = retarget.get("keypoint_error_cm")
+        kpf = retarget.get("final_keypoint_error_cm")
         return cls(
             clip=data["clip"], verdict=data["verdict"], reasons=tuple(data.get("reasons", ())),
             frames=int(data.get("frames", 0)), fps=float(data.get("fps", 0.0)), robot=str(data.get("robot", "")),
             checks=checks, retarget_method=retarget.get("method"),
             keypoint_error_cm=None if kp is None else {k: num(v) for k, v in kp.items()},
             sim_vs_heuristic_agreement=(data.get("contacts") or {}).get("sim_vs_heuristic_agreement"),
+            sim_vs_human_agreement=(data.get("contacts") or {}).get("sim_vs_human_agreement"),
+            final_keypoint_error_cm=None if kpf is None else {k: num(v) for k, v in kpf.items()},
             timings_s=dict(data.get("timings_s") or {}), provenance=dict(data.get("provenance") or {}),
         )
 
@@ -462,9 +470,13 @@ class ClipReport:
                 "method": self.retarget_method,
                 "keypoint_error_cm": None if kp is None else {k: _json_float(kp[k]) for k in
                                                              ("mean", "median", "p95", "max")},
+                "final_keypoint_error_cm": None if self.final_keypoint_error_cm is None else {
+                    k: _json_float(self.final_keypoint_error_cm[k]) for k in ("mean", "median", "p95", "max")},
             },
             "contacts": {"sim_vs_heuristic_agreement": None if self.sim_vs_heuristic_agreement is None
-                         else _json_float(self.sim_vs_heuristic_agreement)},
+                         else _json_float(self.sim_vs_heuristic_agreement),
+                         "sim_vs_human_agreement": None if self.sim_vs_human_agreement is None
+                         else _json_float(self.sim_vs_human_agreement)},
             "timings_s": {k: round(float(v), 6) for k, v in self.timings_s.items()},
             "provenance": self.provenance,
         }

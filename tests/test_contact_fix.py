@@ -185,9 +185,10 @@ def test_torque_relevant_smoothness_on_sample_walk(robot, sample_walk) -> None:
     assert out.meta["contact_fix"]["max_joint_change_rad"] > 0.05
 
 
-def test_no_swing_lift_while_airborne(robot) -> None:
-    """Airborne phases (no foot in stance) keep their input heights: no clearance lift that lengthens flights."""
-    from gbc_mj.retarget.contact_fix import foot_targets
+def test_swing_clearance_everywhere_out_of_stance(robot) -> None:
+    """Out of stance a sole keeps the clearance (flights too: the simulator must see the human's flights, no
+    fewer contacts and no more); it ramps to the floor over clearance_ramp_s at touch-down, and stance is 0."""
+    from gbc_mj.retarget.contact_fix import foot_targets, swing_clearance
 
     ch = leg_chains(robot)[0]
     t = 60
@@ -195,8 +196,14 @@ def test_no_swing_lift_while_airborne(robot) -> None:
     p0[:, 0] = np.linspace(0.0, 1.2, t)  # 1 m/s forward, sole just above the floor
     p0[:, 2] = -ch.sole_pts[:, 2].min() + 0.002
     r0 = np.tile(np.eye(3), (t, 1, 1))
+    cfg = ContactFixConfig()
+    lifted, _ = foot_targets(p0, r0, np.zeros(t, dtype=bool), None, ch, 10, DT, cfg)
+    np.testing.assert_allclose(lifted[:, 2] - p0[:, 2], cfg.swing_clearance_m - 0.002, atol=1e-12)
     stance = np.zeros(t, dtype=bool)
-    lifted, _ = foot_targets(p0, r0, stance, None, ch, 10, DT, ContactFixConfig(), np.ones(t, dtype=bool))
-    kept, _ = foot_targets(p0, r0, stance, None, ch, 10, DT, ContactFixConfig(), np.zeros(t, dtype=bool))
-    assert (lifted[:, 2] - p0[:, 2]).max() > 0.01  # supported swing: lifted to the clearance
-    np.testing.assert_allclose(kept, p0, atol=1e-12)  # airborne: unchanged
+    stance[30:45] = True
+    need = swing_clearance(stance, DT, cfg)
+    ramp = int(round(cfg.clearance_ramp_s / DT))
+    assert (need[stance] == 0).all() and need[:30 - ramp].min() == cfg.swing_clearance_m
+    np.testing.assert_allclose(need[30 - np.arange(1, ramp + 1)], cfg.swing_clearance_m * np.arange(1, ramp + 1)
+                               / ramp)  # ramped down into touch-down
+    np.testing.assert_allclose(need[45:45 + ramp], need[29:29 - ramp:-1])  # up again after lift-off, symmetric

@@ -216,6 +216,23 @@ def test_record_clip_without_optional_parts(tmp_path: Path) -> None:
     assert "/world/contacts/kinematic" not in ents and "/plots/torque_ratio/joints" not in ents
 
 
+def test_still_human_is_one_row(tmp_path: Path) -> None:
+    robot = _robot()
+    motion, replay = _replay(robot)
+
+    def position_rows(human: np.ndarray) -> int:
+        path = rl.record_clip(tmp_path / "h.rrd", robot, motion, replay, human_pos_w=human)
+        cols = _entities(path)["/world/human/joints"]
+        return int(cols.split("Points3D:positions")[1].split("rows=")[1].split()[0])
+
+    still = np.broadcast_to(np.random.default_rng(5).normal(size=(1, 22, 3)), (T, 22, 3)).copy()
+    still[:, 3, 2] = 0.5e-4  # the middle of a deadband cell, so the next change stays inside it
+    still[T // 2:, 3, 2] += 1e-5  # below the deadband: no new row
+    assert position_rows(still) == 1
+    still[T // 2:, 3, 2] += 1e-3  # a real move: a second row
+    assert position_rows(still) == 2
+
+
 def test_record_clip_rejects_mismatched_inputs(tmp_path: Path) -> None:
     robot = _robot()
     motion, replay = _replay(robot)

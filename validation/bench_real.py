@@ -58,6 +58,9 @@ def run_robot(dirs: list[Path], robot: str, workers: int) -> tuple[list[dict], f
                     "checks": {k: {"value": v["value"], "threshold": v["threshold"], "passed": v["passed"]}
                                for k, v in checks.items()},
                     "keypoint_error_cm": (rep.get("retarget") or {}).get("keypoint_error_cm", {}).get("mean"),
+                    "final_keypoint_error_cm": ((rep.get("retarget") or {}).get("final_keypoint_error_cm")
+                                                or {}).get("mean"),
+                    "sim_vs_human_agreement": (rep.get("contacts") or {}).get("sim_vs_human_agreement"),
                     "contact_speed_mps": skate.get("mean_speed_mps"),
                     "sim_vs_kinematic_agreement": (rep.get("contacts") or {}).get("sim_vs_heuristic_agreement"),
                     "frames": rep.get("frames", 0)})
@@ -69,8 +72,9 @@ def summarise(rows: list[dict]) -> dict[str, object]:
     per_check = {c: sum(bool(r["checks"].get(c, {}).get("passed")) for r in loco) for c in KINEMATIC}
     all5 = sum(all(r["checks"].get(c, {}).get("passed") for c in KINEMATIC) for r in loco)
     speeds = [r["contact_speed_mps"] for r in loco if r["contact_speed_mps"] is not None]
-    agree = [r["sim_vs_kinematic_agreement"] for r in loco if r["sim_vs_kinematic_agreement"] is not None]
+    agree = [r["sim_vs_human_agreement"] for r in loco if r["sim_vs_human_agreement"] is not None]
     kp = [r["keypoint_error_cm"] for r in rows if r["keypoint_error_cm"] is not None]
+    kpf = [r["final_keypoint_error_cm"] for r in rows if r["final_keypoint_error_cm"] is not None]
     return {"clips": len(rows), "accepted": sum(r["verdict"] == "accepted" for r in rows),
             "failed": sum(r["verdict"] == "failed" for r in rows),
             "locomotion_clips": len(loco), "locomotion_all_five_kinematic": all5,
@@ -78,7 +82,8 @@ def summarise(rows: list[dict]) -> dict[str, object]:
             "locomotion_accepted": sum(r["verdict"] == "accepted" for r in loco),
             "locomotion_mean_contact_speed_mps": sum(speeds) / len(speeds) if speeds else None,
             "locomotion_min_agreement": min(agree) if agree else None,
-            "mean_keypoint_error_cm": sum(kp) / len(kp) if kp else None}
+            "mean_keypoint_error_cm": sum(kp) / len(kp) if kp else None,
+            "mean_final_keypoint_error_cm": sum(kpf) / len(kpf) if kpf else None}
 
 
 def _cell(r: dict, c: str) -> str:
@@ -114,7 +119,9 @@ def main() -> None:
              f"load average {load0:.2f} at start. Clips: {', '.join(d.name for d in a.dirs)} "
              "(../shared/motions). Default pipeline config, shipped network + Gauss-Newton step.", "",
              "Cells: check value and ✓/✗ (thresholds in the reports). contact speed = mean horizontal foot-site "
-             "speed while in simulator contact; agreement = simulator vs kinematic contacts.", ""]
+             "speed while in simulator contact; agreement = simulator contacts vs the human-source stance labels "
+             "/ vs the kinematic rule on the robot. kp err = keypoint error after retargeting; exported = of the "
+             "exported joints against the same targets.", ""]
     for robot, res in results["robots"].items():
         s = res["summary"]
         lines += [f"## {robot}", "",
@@ -125,18 +132,22 @@ def main() -> None:
                   + f"; accepted {s['locomotion_accepted']}. Mean contact speed "
                   + (f"{s['locomotion_mean_contact_speed_mps']:.3f} m/s" if s["locomotion_mean_contact_speed_mps"]
                      is not None else "-")
-                  + ", lowest agreement "
+                  + ", lowest simulator vs human-label agreement "
                   + (f"{s['locomotion_min_agreement']:.3f}" if s["locomotion_min_agreement"] is not None else "-")
-                  + (f"; mean keypoint error {s['mean_keypoint_error_cm']:.2f} cm." if s["mean_keypoint_error_cm"]
-                     is not None else "."), "",
-                  "| clip | type | verdict | kp err [cm] | contact speed [m/s] | agreement | "
-                  + " | ".join(checks) + " |",
-                  "|---|---|---|---|---|---|" + "---|" * len(checks)]
+                  + (f"; mean keypoint error {s['mean_keypoint_error_cm']:.2f} cm after retargeting"
+                     if s["mean_keypoint_error_cm"] is not None else "")
+                  + (f", {s['mean_final_keypoint_error_cm']:.2f} cm exported (after post-processing and the "
+                     "contact fix)." if s["mean_final_keypoint_error_cm"] is not None else "."), "",
+                  "| clip | type | verdict | kp err [cm] | exported kp err [cm] | contact speed [m/s] | "
+                  "agreement human / kinematic | " + " | ".join(checks) + " |",
+                  "|---|---|---|---|---|---|---|" + "---|" * len(checks)]
         for r in res["rows"]:
             kp = f"{r['keypoint_error_cm']:.2f}" if r["keypoint_error_cm"] is not None else "-"
             sp = f"{r['contact_speed_mps']:.3f}" if r["contact_speed_mps"] is not None else "-"
-            ag = f"{r['sim_vs_kinematic_agreement']:.3f}" if r["sim_vs_kinematic_agreement"] is not None else "-"
-            lines.append(f"| {r['clip']} | {r['type']} | {r['verdict']} | {kp} | {sp} | {ag} | "
+            kf = f"{r['final_keypoint_error_cm']:.2f}" if r["final_keypoint_error_cm"] is not None else "-"
+            ag = " / ".join(f"{r[k]:.3f}" if r[k] is not None else "-"
+                            for k in ("sim_vs_human_agreement", "sim_vs_kinematic_agreement"))
+            lines.append(f"| {r['clip']} | {r['type']} | {r['verdict']} | {kp} | {kf} | {sp} | {ag} | "
                          + " | ".join(_cell(r, c) for c in checks) + " |")
         lines.append("")
     (a.out / "bench_real.md").write_text("\n".join(lines) + "\n")

@@ -124,6 +124,16 @@ def keypoint_errors(robot: Any, joint_pos: np.ndarray, targets: np.ndarray) -> n
     return rowops.norm(robot_keypoints_rel(robot, joint_pos) - targets)
 
 
+def keypoint_errors_of(robot: Any, human: HumanMotion, joint_pos: np.ndarray, *,
+                       skeleton: Skeleton | None = None) -> np.ndarray:
+    """(T, K) keypoint errors [m] of any joint trajectory of ``human``'s frames (e.g. after post-processing and
+    the contact fix), against the same scaled human targets :func:`retarget` used (the shape fit of the clip's
+    own skeleton, or ``skeleton``, the built-in one when None)."""
+    sk = Skeleton.from_motion(human, skeleton or builtin_skeleton())
+    return keypoint_errors(robot, np.asarray(joint_pos, dtype=np.float64), human_targets(robot, human,
+                                                                                        shape_fit(robot, sk)))
+
+
 def keypoint_error_stats(err: np.ndarray, *, skip_root: bool = True) -> dict[str, float]:
     """{mean, median, p95, max} of keypoint errors [cm] over frames and keypoints.
 
@@ -148,6 +158,10 @@ def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarra
     q_r = q_r / rowops.norm(q_r, keepdims=True)
     pelvis_w = fit.skeleton.rest_joints_smpl[0][None] + np.asarray(motion.trans_w)
     off0 = np.asarray(robot.mapping_offsets[0], dtype=np.float64)
+    # The leg-length ratio, horizontally and vertically: the legs follow the human's joint angles on the robot's
+    # own leg lengths, so a human foot that stands still stays (nearly) still on the robot (measured on real
+    # walks: the keypoint scale instead doubled the planted feet's travel). Vertically the two scales differ by
+    # a near-constant (scale - trans_scale) x pelvis height, which the contact fix's ground alignment removes.
     pos = fit.trans_scale * pelvis_w - quat_rotate(q_r, np.broadcast_to(off0, pelvis_w.shape))
     return pos, q_r
 

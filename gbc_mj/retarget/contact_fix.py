@@ -76,6 +76,9 @@ class ContactFixConfig:
     # Stance rule: the post-processing contact thresholds (spec Known error A8: 0.3-0.5 m/s; 3/5 cm heights).
     contacts: ContactConfig = field(default_factory=ContactConfig)
     use_human: bool = True  # stance from the human source when one is given (ProtoMotions practice)
+    # a gap between human stance phases is a flight only where the pelvis falls freely: its mean vertical
+    # acceleration within this of -g (the flight check's ballistic tolerance, CheckConfig.ballistic_tol_mps2)
+    flight_tol_mps2: float = 3.0
     allow_roll: bool = False  # heel/toe roll where only the human heel or toe is down (else flat whole stance)
     # corrections fade in/out over this time around a stance segment (half-cosine); 0.08 s (4 frames) blends
     # doubled the joint-acceleration peaks and the inverse-dynamics torque of walks (bench_contact_fix)
@@ -83,23 +86,34 @@ class ContactFixConfig:
     ground_align: bool = True  # shift root z so stance soles sit on z = 0 before the foot targets
     ground_percentile: float = 50.0  # stance soles: the median is the floor (targets put every stance sole at 0)
     iterations: int = 3  # damped Gauss-Newton steps (square 6x6 systems, warm start: 3 reach < 1 mm where reachable)
+    max_iterations: int = 15  # frames still off their target after `iterations` get steps up to this many
     damping: float = 1e-3  # LM damping λ [m²] (leg Jacobian columns ~0.3 m): tames the straight-knee singularity
     max_step_rad: float = 0.25  # per-iteration joint step cap (trust region): no jump to another IK branch
     rot_weight_m: float = 0.1  # 1 rad of foot orientation error weighs as 0.1 m of position error
     reach_margin: float = 0.985  # targets beyond this fraction of the straight-leg hip->foot length lower the root
     reach_smooth_s: float = 0.25  # the root lowering is max-filtered and smoothed over this time
     max_root_lowering_m: float = 0.15  # beyond that a target is not the fix (the leg just gets as close as it can)
-    # the joint and root corrections are low-passed with the post stage's zero-phase Butterworth (order 2) before
-    # they are applied. 8 Hz, not the post stage's 5 Hz: at 5 Hz (and 3 Hz) the smoothed correction lets planted
-    # feet slide again at stance transitions (foot_skating fails on walk/jog, bench_contact_fix); 0 = off.
-    smooth_cutoff_hz: float = 8.0
+    # zero-phase Butterworth low-pass (order 2) of the joint and root corrections before the exact pass (which
+    # then re-solves only the stance frames it moved and swing soles it lowered into the contact band); 0 = off.
+    # On the sample walk the peak leg-joint acceleration is 1.47x the input's at 12 Hz, 1.52x at 8 Hz, 1.53x
+    # without (the 2-frame clearance ramps at touch-down and lift-off are the sharpest change left).
+    smooth_cutoff_hz: float = 12.0
     smooth_order: int = 2
     lift_smooth_s: float = 0.1  # the safety root lift is max-filtered and smoothed over this time
-    # a non-stance foot moving faster than swing_speed_mps keeps its sole >= swing_clearance_m up: above the
-    # simulator contact band (ReplayConfig.contact_tol_m = 0.01 m) and slower than the skating flag (0.1 m/s).
-    swing_speed_mps: float = 0.08
+    # a foot out of stance keeps its sole >= swing_clearance_m up, above the simulator contact band
+    # (ReplayConfig.contact_tol_m = 0.01 m), so simulator contacts are the human stance phases; the clearance
+    # ramps to 0 over clearance_ramp_s at touch-down and lift-off (2 frames at 50 Hz: one frame in the band).
+    # 0.02 s (no ramp) doubled the peak knee acceleration and made jump landings non-ballistic; 0.06 s put
+    # the short flights of a jog in the band (moving feet in contact: foot_skating failed on the sample jog)
     swing_clearance_m: float = 0.015
+    clearance_ramp_s: float = 0.04
     floor_tol_m: float = 1e-3  # sole points deeper than this after IK lift the root for those frames
+    # after the smoothing, frames whose foot is farther than this from its target (position [m], or orientation
+    # [rad] x rot_weight_m) are solved again exactly: planted feet held to 1 mm, swing soles above the band
+    exact_tol_m: float = 1e-3
+    edge_rounds: int = 3  # re-solves putting a stance foot that cannot lie flat on its lowest edge at z = 0
+    restart_tol_m: float = 5e-3  # a foot still this far from its target starts again from a bent knee
+    swing_far_m: float = 0.02  # a swing foot smoothed farther than this from its target is solved for the target
 
     def __post_init__(self) -> None:
         if not self.blend_s >= 0 or not self.reach_smooth_s >= 0:
@@ -355,13 +369,56 @@ def human_stance(human: HumanMotion, dt: float, scale: float, cfg: ContactFixCon
         el = np.arctan2(d[:, 2], rowops.norm(d[:, :2]))
         el0 = math.atan2(d_rest[1], math.hypot(d_rest[0], d_rest[2]))
         pitch.append(el - el0)
-    heights = np.array([[p[0][:, 2] - h[0], p[1][:, 2] - h[1]] for p, h in zip(pts, rest_h, strict=True)])
-    # (2 feet, 2 points, T) heights above each point's rest height; the floor: their robust low level
-    floor = float(np.percentile(heights.min(axis=(0, 1)), 5.0))
-    heights = (heights - floor) * scale
+    z = np.array([[p[0][:, 2], p[1][:, 2]] for p in pts])  # (2 feet, 2 points, T) [m]
+    rh = np.array(rest_h)  # (2, 2) each point's height above the sole when standing in the rest pose
+    # The floor: the robust low level of all points less their standing heights (as the loader's floor).
+    floor = float(np.percentile((z - rh[..., None]).min(axis=(0, 1)), 5.0))
+    # Each point's own stance level: where it rests when slow. Real mocap puts the ankle marker 1-3 cm higher
+    # in stance than the rest pose says (heel-strike pitch, soft tissue, marker placement), which made the
+    # rest-height rule label heel strikes late and leave walks without double support. The level is capped at
+    # the rest-pose expectation + the off threshold, so a foot held up all clip never becomes "stance".
+    level = np.empty((2, 2))
+    for f in range(2):
+        for k in range(2):
+            v = rowops.norm(finite_difference(pts[f][k], dt))
+            slow = v < cfg.contacts.speed_on_mps
+            zz = z[f, k][slow] if slow.sum() >= 3 else z[f, k]
+            expect = floor + rh[f, k]
+            level[f, k] = min(float(np.percentile(zz, 10.0)), expect + cfg.contacts.height_off_m / scale)
+    heights = (z - level[..., None]) * scale
     heel = kinematic_contacts(np.stack([p[0] for p in pts], 1) * scale, heights[:, 0].T, dt, cfg.contacts)
     toe = kinematic_contacts(np.stack([p[1] for p in pts], 1) * scale, heights[:, 1].T, dt, cfg.contacts)
+    _fill_nonballistic_gaps(heel, toe, heights, pos[:, 0, 2], dt, cfg.flight_tol_mps2)
     return heel, toe, np.stack(pitch, axis=1)
+
+
+def _fill_nonballistic_gaps(heel: np.ndarray, toe: np.ndarray, heights: np.ndarray, pelvis_z: np.ndarray,
+                            dt: float, tol_mps2: float) -> None:
+    """Frames with no foot in stance are a flight only if the body falls freely there.
+
+    Between two stance phases, a run of frames without any stance label whose human pelvis vertical
+    acceleration (the median over the run: take-off and landing frames at its ends push upwards even in a real
+    flight) departs from -g by more than ``tol_mps2`` cannot be a flight (a walk's
+    double support, where the centre of mass is lowest and accelerates upwards, mislabelled by noisy speed or
+    height gates). In those frames the lower foot (by its lower point) is put in stance, heel or toe, whichever
+    is lower. In a free-falling run only its frames whose own acceleration is off free fall are (take-off and
+    landing frames that the speed gate dropped: the body is pushed, so a foot supports it). In place on
+    ``heel``/``toe`` (T, 2); ``heights`` (2 feet, heel/toe, T) [m].
+    """
+    air = ~(heel | toe).any(axis=1)
+    if not air.any():
+        return
+    acc = finite_difference(finite_difference(pelvis_z, dt), dt)
+    for s, e in _runs(air):
+        if s == 0 or e == air.size:
+            continue  # a clip that starts or ends in the air: nothing to bridge
+        free_fall = abs(float(np.median(acc[s:e])) + 9.81) <= tol_mps2
+        for t in range(s, e):
+            if free_fall and acc[t] <= -9.81 + tol_mps2:
+                continue  # a real flight frame: the body falls freely
+            low = heights[:, :, t]  # (2 feet, heel/toe)
+            f = int(np.argmin(low.min(axis=1)))
+            (heel if low[f, 0] <= low[f, 1] else toe)[t, f] = True
 
 
 def _sole_world(p: np.ndarray, r: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -407,13 +464,12 @@ def _cos_blend(x: np.ndarray) -> np.ndarray:
 
 def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.ndarray | None, ch: LegChain,
                  blend_frames: int, dt: float = 0.02, cfg: ContactFixConfig | None = None,
-                 supported: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Target foot body poses (T, 3), (T, 3, 3) of one foot from its input poses and stance flags (T,).
 
     ``roll`` (T,) is the signed pitch [rad] (> 0: toes up, about the heel edge; < 0: heel up, about the toe edge)
-    to keep in stance frames, or None for flat. ``supported`` (T,) marks frames where some foot is in stance
-    (default: all); the swing clearance lift is applied only there, so airborne (flight) phases keep their
-    input heights.
+    to keep in stance frames, or None for flat. Out of stance the sole keeps :func:`swing_clearance` above the
+    floor (flights included: the simulator then sees the human's flights, no more and no less).
     """
     t = p0.shape[0]
     pt, rt = p0.copy(), r0.copy()
@@ -454,33 +510,86 @@ def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.nd
     low = rowops.amin(_sole_world(pt, rt, ch.sole_pts)[..., 2])
     pt[:, 2] += np.maximum(0.0, -low)  # swing (and blend) frames: never below the floor
     cfg = cfg or ContactFixConfig()
-    if cfg.swing_clearance_m > 0:  # a swing foot moving horizontally stays clear of the contact band
-        speed = rowops.norm(finite_difference(pt[:, :2], dt))
-        sup = np.ones(t, dtype=bool) if supported is None else np.asarray(supported, dtype=bool)
-        need = np.where(~stance & sup & (speed > cfg.swing_speed_mps),
-                        np.maximum(0.0, cfg.swing_clearance_m - np.maximum(low, 0.0)), 0.0)
-        lift = _smooth_max(need, 2)
-        pt[:, 2] += np.where(stance, 0.0, np.maximum(lift, need))
+    if cfg.swing_clearance_m > 0:  # a foot out of stance stays clear of the simulator's contact band
+        pt[:, 2] += np.maximum(0.0, swing_clearance(stance, dt, cfg) - np.maximum(low, 0.0))
     return pt, rt
+
+
+def swing_clearance(stance: np.ndarray, dt: float, cfg: ContactFixConfig) -> np.ndarray:
+    """Required sole height (T,) [m] of one foot: 0 in stance, ``swing_clearance_m`` out of it, ramped down over
+    the ``clearance_ramp_s`` before touch-down and after lift-off (the foot meets the floor as its planted
+    position is reached, not with a step)."""
+    t = stance.shape[0]
+    if not stance.any():
+        return np.full(t, cfg.swing_clearance_m)
+    idx = np.arange(t)
+    on = np.flatnonzero(stance)
+    before = np.searchsorted(on, idx)  # nearest stance frame on each side
+    nxt = np.where(before < on.size, on[np.minimum(before, on.size - 1)] - idx, t)
+    prv = np.where(before > 0, idx - on[np.maximum(before - 1, 0)], t)
+    d = np.minimum(np.abs(nxt), np.abs(prv)).astype(np.float64)
+    ramp = max(cfg.clearance_ramp_s / dt, 1.0)
+    return np.where(stance, 0.0, cfg.swing_clearance_m * np.minimum(1.0, d / ramp))
 
 
 def _solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
                rt: np.ndarray, lim: np.ndarray, cfg: ContactFixConfig) -> np.ndarray:
-    """Damped Gauss-Newton on the chain joints for the foot pose targets; returns the updated q (T, N)."""
+    """Damped Gauss-Newton on the chain joints for the foot pose targets; returns the updated q (T, N).
+
+    ``iterations`` steps for every frame; frames still farther than ``exact_tol_m`` from their target then get
+    up to ``max_iterations`` in all (a target far from the warm start, e.g. a swing foot the input had 10 cm
+    below the floor, needs more than the trust-region-capped few steps).
+    """
     cols = ch.cols
     lo, hi = lim[cols, 0], lim[cols, 1]
     wr = cfg.rot_weight_m
     eye = np.eye(len(cols)) * cfg.damping
-    for _ in range(int(cfg.iterations)):
-        p, r, jac, _ = ch.fk(root_p, root_r, q, jac=True)
-        err = np.concatenate((pt - p, wr * _log_rot(rt @ np.swapaxes(r, 1, 2))), axis=1)  # (T, 6)
+    sel = np.arange(q.shape[0])
+    q = q.copy()
+    for it in range(max(int(cfg.max_iterations), int(cfg.iterations))):
+        qs = q[sel]
+        p, r, jac, _ = ch.fk(root_p[sel], root_r[sel], qs, jac=True)
+        err = np.concatenate((pt[sel] - p, wr * _log_rot(rt[sel] @ np.swapaxes(r, 1, 2))), axis=1)  # (S, 6)
+        if it >= int(cfg.iterations):
+            keep = (rowops.norm(err) > cfg.exact_tol_m) & moving
+            if not keep.any():
+                break
+            sel, qs, err, jac = sel[keep], qs[keep], err[keep], jac[keep]
         jac = jac.copy()
         jac[:, 3:] *= wr
         jt = np.swapaxes(jac, 1, 2)
         dq = np.linalg.solve(jt @ jac + eye, (jt @ err[..., None]))[..., 0]
         big = rowops.amax(np.abs(dq))[:, None]
         dq *= np.minimum(1.0, cfg.max_step_rad / np.maximum(big, 1e-12))
-        q[:, cols] = np.clip(q[:, cols] + dq, lo, hi)
+        new = np.clip(qs[:, cols] + dq, lo, hi)
+        moving = rowops.amax(np.abs(new - qs[:, cols])) > 1e-5  # stalled frames (held by a limit) stop
+        qs[:, cols] = new
+        q[sel] = qs
+    return q
+
+
+def _solve_leg_restart(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
+                       rt: np.ndarray, lim: np.ndarray, cfg: ContactFixConfig, q_bent: np.ndarray) -> np.ndarray:
+    """:func:`_solve_leg`, then frames still off target start again from a bent-knee pose ``q_bent`` (N,).
+
+    A damped Gauss-Newton step cannot leave a straight knee held at its limit when the target needs it bent (the
+    knee column vanishes there): those frames are solved again from the robot's default (bent) leg pose and keep
+    whichever solution is nearer its target.
+    """
+    q = _solve_leg(ch, root_p, root_r, q, pt, rt, lim, cfg)
+
+    def resid(qq: np.ndarray, s: np.ndarray) -> np.ndarray:
+        p, r, _, _ = ch.fk(root_p[s], root_r[s], qq)
+        return rowops.norm(p - pt[s]) + cfg.rot_weight_m * rowops.norm(_log_rot(rt[s] @ np.swapaxes(r, 1, 2)))
+
+    p, _, _, _ = ch.fk(root_p, root_r, q)
+    bad = np.flatnonzero(rowops.norm(p - pt) > cfg.restart_tol_m)  # the foot still off: a straight-knee trap
+    if bad.size:
+        q2 = q[bad].copy()
+        q2[:, ch.cols] = q_bent[ch.cols]
+        q2 = _solve_leg(ch, root_p[bad], root_r[bad], q2, pt[bad], rt[bad], lim, cfg)
+        better = resid(q2, bad) < resid(q[bad], bad)
+        q[bad[better]] = q2[better]
     return q
 
 
@@ -558,7 +667,6 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
             _LOG.info("fix_contacts: human clip has %d frames, motion %d (or not 2 feet); robot-side stance",
                       human.num_frames, t)
         stance = _robot_stance(chains, feet, robot, motion, cfg)
-    supported = stance.any(axis=1)
     ground = 0.0
     if cfg.ground_align:
         sole = np.stack([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
@@ -568,7 +676,7 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
         feet = [(p - [0.0, 0.0, ground], r) for p, r in feet]
         hips = [h - [0.0, 0.0, ground] for h in hips]
     blend = int(round(cfg.blend_s / dt))
-    targets = [foot_targets(p, r, stance[:, i], None if roll is None else roll[:, i], ch, blend, dt, cfg, supported)
+    targets = [foot_targets(p, r, stance[:, i], None if roll is None else roll[:, i], ch, blend, dt, cfg)
                for i, ((p, r), ch) in enumerate(zip(feet, chains, strict=True))]
     # root lowering where a target is out of the leg's reach (the hip moves with the root: no FK needed)
     need = np.zeros(t)
@@ -581,13 +689,54 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
         need = np.maximum(need, np.clip(s, 0.0, cfg.max_root_lowering_m))
     lower = _smooth_max(need, int(round(cfg.reach_smooth_s / dt)))
     root_p[:, 2] -= lower
+    q_bent = np.clip(np.asarray(robot.default_joint_pos, dtype=np.float64), lim[:, 0], lim[:, 1])
     for ch, (pt, rt) in zip(chains, targets, strict=True):
-        q = _solve_leg(ch, root_p, root_r, q, pt, rt, lim, cfg)
+        q = _solve_leg_restart(ch, root_p, root_r, q, pt, rt, lim, cfg, q_bent)
+    q_exact = q.copy()
     # temporal smoothness: the joint and root corrections are low-passed (zero phase) before they are applied
     cols = np.concatenate([c.cols for c in chains])
     delta = _smooth_delta(np.column_stack((q[:, cols] - q_in[:, cols], root_p[:, 2] - root_in[:, 2])), dt, cfg)
     q[:, cols] = np.clip(q_in[:, cols] + delta[:, :-1], lim[cols, 0], lim[cols, 1])
     root_p[:, 2] = root_in[:, 2] + delta[:, -1]
+    # exact where it matters: the smoothing moves planted feet (they slide, sink or float by millimetres at the
+    # stance edges) and lowers swing soles into the contact band. Those frames only are solved again from the
+    # smoothed joints: stance feet to their planted pose (flat at z = 0, held), swing feet up to their
+    # clearance; elsewhere the smooth correction stands.
+    for i, (ch, (pt, rt)) in enumerate(zip(chains, targets, strict=True)):
+        p, r, _, _ = ch.fk(root_p, root_r, q)
+        st = stance[:, i]
+        off = st & ((rowops.norm(p - pt) > cfg.exact_tol_m)
+                    | (rowops.norm(_log_rot(rt @ np.swapaxes(r, 1, 2))) > cfg.exact_tol_m / cfg.rot_weight_m))
+        low = rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2])
+        deficit = np.where(st, 0.0, swing_clearance(st, dt, cfg) - low)
+        up = deficit > cfg.exact_tol_m
+        # a swing foot the smoothing left far from its target (clip ends) goes back to the target itself
+        far = rowops.norm(p - pt) > cfg.swing_far_m
+        lifted = p + np.maximum(deficit, 0.0)[:, None] * [0.0, 0.0, 1.0]
+        goal_p = np.where((st | far)[:, None], pt, lifted)
+        goal_r = np.where((st | far)[:, None, None], rt, r)
+        up |= ~st & far
+        sel = np.flatnonzero(off | up)
+        if sel.size:  # warm start from the unsmoothed solution (the smoothed one can be far off at clip ends)
+            qs = q[sel].copy()
+            qs[:, ch.cols] = q_exact[sel][:, ch.cols]
+            q[sel] = _solve_leg_restart(ch, root_p[sel], root_r[sel], qs, goal_p[sel], goal_r[sel], lim, cfg,
+                                        q_bent)
+        # a stance foot the ankle limits keep from lying flat rests on its lowest edge at z = 0, tilted as
+        # little as the limits allow (rather than dipping a corner into the floor, which made the safety lift
+        # raise the whole body and float the other foot)
+        for _ in range(cfg.edge_rounds):
+            p, r, _, _ = ch.fk(root_p, root_r, q)
+            low = rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2])
+            edge = np.flatnonzero(st & (np.abs(low) > cfg.floor_tol_m))
+            if not edge.size:
+                break
+            goal = p[edge] - low[edge, None] * [0.0, 0.0, 1.0]
+            q_try = _solve_leg(ch, root_p[edge], root_r[edge], q[edge], goal, r[edge], lim, cfg)
+            p2, r2, _, _ = ch.fk(root_p[edge], root_r[edge], q_try)
+            low2 = rowops.amin(_sole_world(p2, r2, ch.sole_pts)[..., 2])
+            ok = (np.abs(low2) < np.abs(low[edge])) & (rowops.norm(p2[:, :2] - p[edge, :2]) < cfg.swing_far_m)
+            q[edge[ok]] = q_try[ok]  # only where it helped (a straight knee can send the step astray)
     # safety: no sole point below the floor (a clamped or unreachable foot lifts the root, smoothly)
     final = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
     low = np.min([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
@@ -610,4 +759,5 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
                                            for i, r in enumerate(resid))),
         "seconds": seconds, "us_per_frame": seconds * 1e6 / t,
     }
-    return motion.replace(joint_pos=q, root_pos_w=root_p, meta=meta)
+    return motion.replace(joint_pos=q, root_pos_w=root_p, meta=meta,
+                          foot_contact_human=stance if source == "human" else motion.foot_contact_human)

@@ -41,6 +41,15 @@ def contact_agreement(motion: RobotMotion, replay_res: ReplayResult) -> float | 
     return float(np.mean(motion.foot_contact == replay_res.foot_contact_sim))
 
 
+def human_contact_agreement(motion: RobotMotion, replay_res: ReplayResult) -> float | None:
+    """Fraction of frames × feet where the simulator's contact equals the human-source stance label; None if the
+    motion carries no human labels."""
+    h = motion.foot_contact_human
+    if h is None or h.shape != replay_res.foot_contact_sim.shape:
+        return None
+    return float(np.mean(h == replay_res.foot_contact_sim))
+
+
 def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: Any = None) -> CheckResult:
     """Root velocities recomputed from the replayed root body states vs those derived from the motion.
 
@@ -119,7 +128,7 @@ def evaluate_clip(robot: Any, motion: RobotMotion, replay_res: ReplayResult, cfg
         clip=motion.title or "<untitled>", verdict="rejected" if reasons else "accepted", reasons=reasons,
         frames=motion.num_frames, fps=motion.fps, robot=str(robot.name), checks=checks,
         retarget_method=retarget_method, keypoint_error_cm=keypoint_error_cm, sim_vs_heuristic_agreement=agreement,
-        timings_s=tim,
+        sim_vs_human_agreement=human_contact_agreement(motion, replay_res), timings_s=tim,
         provenance={"source": motion.fpath, "robot_model_hash": str(getattr(robot, "model_hash", "")),
                     "check_config_hash": config_hash(cfg), "root_z_offset_m": float(replay_res.root_z_offset_m)})
 

@@ -597,10 +597,10 @@ def _log_body_transforms(rec: _Sink, model: mujoco.MjModel, bodies: Sequence[int
 
 
 def _log_human(rec: _Sink, human_pos_w: np.ndarray) -> None:
-    """The skeleton as one ``Points3D`` entity: per frame only the 22 joint positions; the bones are the
-    keypoint connections of a static annotation context (drawn by the viewer between the points)."""
+    """The skeleton as one ``Points3D`` entity: per row only the 22 joint positions (a row where any joint
+    moved by :data:`POSE_DEADBAND`); the bones are the keypoint connections of a static annotation context
+    (drawn by the viewer between the points)."""
     t = human_pos_w.shape[0]
-    idx = _time_index(np.arange(t))
     bones = [(p, j) for j, p in enumerate(BODY_PARENTS) if p >= 0]
     rec.log(HUMAN, rr.AnnotationContext([rr.ClassDescription(
         info=rr.AnnotationInfo(id=0, label="human", color=_HUMAN_COLOR),
@@ -609,9 +609,10 @@ def _log_human(rec: _Sink, human_pos_w: np.ndarray) -> None:
     joints = rr.Points3D.from_fields(radii=_HUMAN_JOINT_RADIUS_M, colors=_HUMAN_COLOR, class_ids=0,
                                      keypoint_ids=np.arange(len(BODY_JOINT_NAMES)), show_labels=False)
     rec.log(f"{HUMAN}/joints", joints, static=True)
-    rec.send_columns(f"{HUMAN}/joints", indexes=idx,
-                     columns=rr.Points3D.columns(positions=_f32(human_pos_w.reshape(-1, 3))).partition(
-                         np.full(t, 22)))
+    keep = np.flatnonzero(changed_rows(human_pos_w.reshape(t, -1), POSE_DEADBAND))  # [m], as the robot's
+    rec.send_columns(f"{HUMAN}/joints", indexes=_time_index(keep),
+                     columns=rr.Points3D.columns(positions=_f32(human_pos_w[keep].reshape(-1, 3))).partition(
+                         np.full(keep.size, human_pos_w.shape[1])))
 
 
 def _log_contacts(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,

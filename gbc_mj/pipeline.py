@@ -322,6 +322,9 @@ class ClipProcessor:
         report = evaluate_clip(self.robot, motion, replay_result, cfg.checks,
                                retarget_method=cfg.method + ("+ik" if cfg.refine else ""),
                                keypoint_error_cm=kp_stats, timings=timings)
+        if motion.num_frames == human.num_frames:  # the exported joints against the same human targets
+            report = dataclasses.replace(report, final_keypoint_error_cm=keypoint_error_stats(
+                keypoint_errors_of(self.robot, human, motion.joint_pos)))
         report = dataclasses.replace(report, clip=job.clip, provenance={**report.provenance, **provenance})
         timings["validate"] = time.perf_counter() - t
         return motion, report, replay_result
@@ -332,9 +335,6 @@ class ClipProcessor:
         from gbc_mj.sim.replay import replay
 
         result = replay(self.robot, motion, self.cfg.replay)
-        if motion.num_frames == human.num_frames:  # the exported joints against the same human targets
-            report = dataclasses.replace(report, final_keypoint_error_cm=keypoint_error_stats(
-                keypoint_errors_of(self.robot, human, motion.joint_pos)))
         root = motion.root_pos_w + np.array([0.0, 0.0, result.root_z_offset_m])
         contacts = kinematic_contacts(result.foot_pos_w, result.foot_floor_dist, motion.dt, self.cfg.post.contacts)
         motion = motion.replace(root_pos_w=root, foot_names=self.robot.foot_names, foot_contact=contacts,

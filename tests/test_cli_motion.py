@@ -14,7 +14,9 @@ from gbc_mj import cli
 from gbc_mj.cli import motion as motion_cli
 from gbc_mj.errors import GbcError
 
-KEYS = {"format", "frames", "fps", "duration_s", "pose_dims", "gender", "problems"}
+KEYS = {"format", "frames", "fps", "duration_s", "pose_dims", "gender", "problems",
+        # what was detected about the file's skeleton (cli-contract "Additions: Motion input")
+        "skeleton", "mapping", "up_axis", "forward_axis", "unit_scale_m", "height_m", "floor_offset_m", "warnings"}
 
 
 def _run(argv, capsys):

@@ -124,8 +124,10 @@ def test_slerp_repair_takes_short_arc(tmp_path):
 def test_motion_info_and_dispatch(tmp_path):
     p = _write(tmp_path / "c.npz", gender="neutral")
     info = motion_info(p)
-    assert info == {"format": "amass", "frames": 40, "fps": 120.0, "duration_s": pytest.approx(39 / 120),
+    base = {k: info[k] for k in ("format", "frames", "fps", "duration_s", "pose_dims", "gender", "problems")}
+    assert base == {"format": "amass", "frames": 40, "fps": 120.0, "duration_s": pytest.approx(39 / 120),
                     "pose_dims": 156, "gender": "neutral", "problems": []}
+    assert info["skeleton"] == "smplh" and info["up_axis"] == "z" and info["floor_offset_m"] == 0.0
     assert load_motion(p, 30.0).fps == pytest.approx(30.0)
     (tmp_path / "x.txt").write_text("hi")
     with pytest.raises(InvalidMotion, match="unsupported"):

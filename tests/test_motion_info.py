@@ -112,3 +112,26 @@ def test_unmappable_bvh_cli_and_batch(tmp_path):
     bad = next(c for k, c in clips.items() if "snake" in k)
     assert bad["verdict"] == "failed" and "L_Hip" in bad["reasons"][0] and "--bvh-map" in bad["reasons"][0]
     assert next(c for k, c in clips.items() if "ok" in k)["verdict"] in ("accepted", "rejected")
+
+
+def test_discovery_duration_reads_headers_only(tmp_path):
+    """--min-duration reads clip lengths from the .npy headers: a header declaring 1e9 frames is not unpacked."""
+    import io
+    import zipfile
+
+    from gbc_mj.io.motion import discover_motions
+
+    def npy(shape, payload=b""):
+        buf = io.BytesIO()
+        np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": shape})
+        return buf.getvalue() + payload
+
+    p = tmp_path / "bomb_poses.npz"
+    with zipfile.ZipFile(p, "w") as zf:
+        zf.writestr("poses.npy", npy((10**9, 156)))  # 1.2 TB declared, nothing behind it
+        zf.writestr("trans.npy", npy((10**9, 3)))
+        zf.writestr("mocap_framerate.npy", npy((), np.float64(120.0).tobytes()))
+    _amass(tmp_path / "short_poses.npz", 72, mocap_framerate=np.array(60.0))  # 30 frames: 0.48 s
+    d = discover_motions(tmp_path, min_duration_s=1.0)
+    assert [e.path.name for e in d.entries] == ["bomb_poses.npz"]  # kept: the loader's limits refuse it
+    assert [s.path.name for s in d.skipped] == ["short_poses.npz"]

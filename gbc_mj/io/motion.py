@@ -132,16 +132,29 @@ def _matches(rel: PurePosixPath, patterns: tuple[str, ...]) -> bool:
     return any(fnmatch.fnmatchcase(c, pat.strip("/")) for pat in patterns for c in cands)
 
 
+def _npy_shape(zf: zipfile.ZipFile, name: str) -> tuple[int, ...]:
+    """The shape an npz member's ``.npy`` header declares (nothing else is read)."""
+    with zf.open(name) as fh:
+        version = np.lib.format.read_magic(fh)
+        header = (np.lib.format.read_array_header_1_0(fh) if version == (1, 0)
+                  else np.lib.format.read_array_header_2_0(fh))
+    return tuple(int(d) for d in header[0])
+
+
 def _duration_s(path: Path) -> float | None:
     """Clip duration from the file's headers only; None when it cannot be read cheaply."""
     try:
         if path.suffix.lower() == ".bvh":
             info = bvh_header_info(path)
             return (info["frames"] - 1) * info["frame_time"]
+        with zipfile.ZipFile(path) as zf:  # sizes from the .npy headers: no array is unpacked but a scalar
+            names = set(zf.namelist())
+            n = int(_npy_shape(zf, "poses.npy")[0])
+            key = next(k for k in ("mocap_framerate.npy", "mocap_frame_rate.npy") if k in names)
+            if int(np.prod(_npy_shape(zf, key))) != 1:
+                return None
         with np.load(path, allow_pickle=False) as z:
-            n = z["poses"].shape[0]
-            key = next(k for k in ("mocap_framerate", "mocap_frame_rate") if k in z.files)
-            fps = float(np.asarray(z[key]).reshape(-1)[0])
+            fps = float(np.asarray(z[key[:-4]]).reshape(-1)[0])
         return (n - 1) / fps if fps > 0 else None
     except (InvalidMotion, StopIteration, OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
         return None

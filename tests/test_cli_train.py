@@ -142,11 +142,12 @@ def test_time_budget_alone_decides(clips_dir) -> None:
 
 
 def test_cli_max_seconds_without_epochs(clips_dir, tmp_path, capsys) -> None:
-    """`train --max-seconds S` (no --epochs) is stopped by the budget; with --epochs 1 the epochs end it."""
-    budget = 2.0
-    argv = ["train", "--robot", "g1", "--motions", str(clips_dir), "--no-progress", "--json", "--max-seconds",
-            str(budget)]
-    code, doc, _ = _run(capsys, [*argv, "--out", str(tmp_path / "a.pt")])
+    """`train --max-seconds S` (no --epochs) is stopped by the budget; with --epochs 1 (and a budget far
+    beyond one epoch) the epochs end it."""
+    budget, ample = 2.0, 600.0
+    argv = ["train", "--robot", "g1", "--motions", str(clips_dir), "--no-progress", "--json"]
+    code, doc, _ = _run(capsys, [*argv, "--out", str(tmp_path / "a.pt"), "--max-seconds", str(budget)])
     assert code == 0 and doc["stopped_by"] == "max_seconds" and doc["seconds"] >= budget
-    code, doc, _ = _run(capsys, [*argv, "--out", str(tmp_path / "b.pt"), "--epochs", "1"])
-    assert code == 0 and doc["stopped_by"] == "epochs" and doc["epochs"] == 1
+    code, doc, _ = _run(capsys, [*argv, "--out", str(tmp_path / "b.pt"), "--max-seconds", str(ample),
+                                 "--epochs", "1"])
+    assert code == 0 and doc["stopped_by"] == "epochs" and doc["epochs"] == 1 and doc["seconds"] < ample

@@ -70,6 +70,10 @@ def test_validate_uses_the_files_robot(files: Path, run) -> None:  # type: ignor
     code, out, _ = run("validate", str(files), "--json")
     robots = {r["clip"]: (r["robot"], r["verdict"]) for r in json.loads(out)["clips"]}
     assert code == 0 and robots == {"g1_stand": ("g1", "accepted"), "h1_stand": ("h1", "accepted")}
+    (files / "broken.pkl").write_bytes(b"not a pickle")  # unreadable: a failed record, the others judged
+    code, out, _ = run("validate", str(files), "--json")
+    verdicts = {r["clip"]: (r["robot"], r["verdict"]) for r in json.loads(out)["clips"]}
+    assert code == 0 and verdicts["h1_stand"] == ("h1", "accepted") and verdicts["broken"][1] == "failed"
     code, out, err = run("validate", str(files / "h1_stand.pkl"), "--robot", "g1", "--json")  # --robot wins
     assert code == 2 and out == "" and "h1_stand.pkl" in err
 

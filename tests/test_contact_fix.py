@@ -207,3 +207,69 @@ def test_swing_clearance_everywhere_out_of_stance(robot) -> None:
     np.testing.assert_allclose(need[30 - np.arange(1, ramp + 1)], cfg.swing_clearance_m * np.arange(1, ramp + 1)
                                / ramp)  # ramped down into touch-down
     np.testing.assert_allclose(need[45:45 + ramp], need[29:29 - ramp:-1])  # up again after lift-off, symmetric
+
+
+def test_gap_between_stance_phases_is_filled_unless_free_fall() -> None:
+    """A walk's double support mislabelled as 'no foot down' is support (the pelvis accelerates up), a jump's
+    flight (free fall) stays a flight; only the take-off and landing frames that are pushed are filled."""
+    from gbc_mj.retarget.contact_fix import _fill_nonballistic_gaps
+
+    t = 40
+    heel = np.zeros((t, 2), dtype=bool)
+    heel[:15, 0] = True
+    heel[25:, 1] = True
+    toe = np.zeros_like(heel)
+    heights = np.full((2, 2, t), 0.02)
+    heights[0, :, 15:25] = 0.03  # the left foot is the lower one in the gap
+    tt = np.arange(t) * DT
+    walk_z = 0.9 + 0.02 * np.cos(2 * np.pi * tt / (40 * DT))  # CoM low in the gap: upward acceleration
+    h1, t1 = heel.copy(), toe.copy()
+    _fill_nonballistic_gaps(h1, t1, heights, walk_z, DT, 3.0)
+    assert (h1 | t1).any(axis=1).all()  # the gap is support now
+    assert (h1[15:25, 1] | t1[15:25, 1]).all() and not (h1[15:25, 0] | t1[15:25, 0]).any()  # by the lower foot
+    jump_z = 0.9 + np.where((tt >= 15 * DT) & (tt < 25 * DT),
+                            0.5 * 9.81 * (tt - 15 * DT) * (25 * DT - tt), 0.0)  # a parabola: free fall
+    h2, t2 = heel.copy(), toe.copy()
+    _fill_nonballistic_gaps(h2, t2, heights, jump_z, DT, 3.0)
+    air = ~(h2 | t2).any(axis=1)
+    assert air[17:23].all()  # the flight's interior stays a flight
+    assert not air[:15].any() and not air[25:].any()
+
+
+def test_human_stance_labels_walk_and_jump_samples() -> None:
+    """Source-side labels: walks never leave the ground and have double support; jumps keep their flights."""
+    from gbc_mj.io.amass import motion_from_arrays
+    from gbc_mj.retarget.contact_fix import human_stance
+    from gbc_mj.samples import sample_clips
+
+    clips = sample_clips(50.0)
+    for name in ("walk", "walk_slow", "turn_left", "jump"):
+        h = motion_from_arrays(clips[name], source_path=f"{name}.npz", target_fps=50.0)
+        heel, toe, _ = human_stance(h, h.dt, 0.84, ContactFixConfig())
+        st = heel | toe
+        if name.startswith("jump"):
+            assert (~st.any(axis=1)).sum() >= 5  # at least one judged flight (0.1 s)
+        else:
+            assert st.any(axis=1).all() and st.all(axis=1).mean() > 0.05
+
+
+def test_straight_knee_trap_restarts_bent(robot) -> None:
+    """A foot target that needs a bent knee, from a knee held straight at its limit: the restart reaches it."""
+    from gbc_mj.retarget.contact_fix import _solve_leg_restart
+
+    ch = leg_chains(robot)[0]
+    lim = np.asarray(robot.joint_limits)
+    t = 6
+    q_goal = np.tile(robot.default_joint_pos, (t, 1))
+    q_goal[:, ch.cols[3]] = np.linspace(0.6, 1.2, t)  # knee bent (the 4th hinge of the G1 leg)
+    root_p = np.tile([0.0, 0.0, 0.75], (t, 1))
+    root_r = np.tile(np.eye(3), (t, 1, 1))
+    pt, rt, _, _ = ch.fk(root_p, root_r, q_goal)
+    q0 = q_goal.copy()
+    q0[:, ch.cols] = 0.0
+    q0[:, ch.cols[3]] = lim[ch.cols[3], 0]  # straight, at the knee's limit
+    cfg = ContactFixConfig()
+    q = _solve_leg_restart(ch, root_p, root_r, q0, pt, rt, lim, cfg, np.asarray(robot.default_joint_pos))
+    p, _, _, _ = ch.fk(root_p, root_r, q)
+    assert np.linalg.norm(p - pt, axis=1).max() < 1e-3
+    assert (q[:, ch.cols] >= lim[ch.cols, 0] - 1e-12).all() and (q[:, ch.cols] <= lim[ch.cols, 1] + 1e-12).all()

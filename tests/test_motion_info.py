@@ -111,7 +111,13 @@ def test_unmappable_bvh_cli_and_batch(tmp_path):
     clips = {c["clip"]: c for c in json.loads(r.stdout)["clips"]}
     bad = next(c for k, c in clips.items() if "snake" in k)
     assert bad["verdict"] == "failed" and "L_Hip" in bad["reasons"][0] and "--bvh-map" in bad["reasons"][0]
-    assert next(c for k, c in clips.items() if "ok" in k)["verdict"] in ("accepted", "rejected")
+    ok = next(c for k, c in clips.items() if "ok" in k)
+    assert ok["verdict"] in ("accepted", "rejected")
+    rep = json.loads((out / ok["report"]).read_text())
+    assert rep["provenance"]["source_skeleton"]["skeleton"] == "cmu"  # what the loader detected
+    assert 0.0 <= rep["contacts"]["sim_vs_human_agreement"] <= 1.0  # simulator vs human-source stance
+    kp, kpf = rep["retarget"]["keypoint_error_cm"], rep["retarget"]["final_keypoint_error_cm"]
+    assert kpf["mean"] > 0 and kpf["max"] >= kpf["p95"] >= kpf["median"] and kp["mean"] > 0
 
 
 def test_discovery_duration_reads_headers_only(tmp_path):

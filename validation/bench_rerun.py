@@ -5,8 +5,9 @@ Clips (``gbc_mj.samples``, 50 fps): the built-in samples (3-6 s), one walk of th
 contacts + loop + checks, through ``gbc_mj.pipeline.ClipProcessor.process``), then recorded exactly as
 ``convert --rerun`` does: human overlay + inverse-dynamics torques + ``gbc_mj.viz.rerun_log.record_clip``.
 Every recording is checked with ``rerun rrd verify``. Reports, per clip and per length class: recording time /
-conversion time (issue 20 target <= 0.3 at 12.8 s), and file size per minute of motion [MB/min] (target <= 4).
-The machine's load average is recorded before and after (other people share its cores).
+conversion time, as wall and as CPU time (issue 20 target <= 0.3 at 12.8 s, judged on CPU time, which other
+people's jobs on the shared cores stretch far less), and file size per minute of motion [MB/min] (target
+<= 4). Torch runs at one thread, as in the pipeline's workers. The load average is recorded before and after.
 
 Usage: ``python validation/bench_rerun.py [--robot g1] [--repeat 3]``; writes
 ``validation/reports/bench_rerun.{md,json}``.
@@ -48,61 +49,16 @@ def _convert_full(robot_name: str, path: Path, out_dir: Path, method: str) -> tu
     if proc is None:
         proc = ClipProcessor(robot_name, cfg, out_dir=out_dir)
         _convert_full.cache[(robot_name, method)] = proc  # type: ignore[attr-defined]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     human = load_motion(path, target_fps=cfg.fps)
     timings: dict[str, float] = {"load": time.perf_counter() - t0}
     job = ClipJob(path=path, rel_dir="", title=path.stem)
     motion, report, rep = proc.process(human, job, timings, {})
-    return proc.robot, human, motion, rep, report, time.perf_counter() - t0, sorted(timings)
+    return (proc.robot, human, motion, rep, report, time.perf_counter() - t0, sorted(timings),
+            time.process_time() - c0)
 
 
 _convert_full.cache = {}  # type: ignore[attr-defined]
-
-
-def _convert_partial(robot_name: str, path: Path, method: str) -> tuple[Any, ...]:
-    """The stages that exist, in pipeline order (used when the full pipeline cannot run yet)."""
-    from gbc_mj.io.motion import load_motion
-    from gbc_mj.robots import resolve_robot
-    from gbc_mj.sim.compile import compile_robot
-    from gbc_mj.sim.replay import ReplayConfig, replay
-
-    robot = compile_robot(resolve_robot(robot_name))
-    stages = ["load"]
-    t0 = time.perf_counter()
-    human = load_motion(path, target_fps=50.0)
-    from gbc_mj.retarget.api import retarget
-
-    motion = retarget(robot, human, method=method)
-    stages.append(f"retarget({method})")
-    try:
-        from gbc_mj.post.process import PostConfig, postprocess
-
-        motion = postprocess(motion, robot, PostConfig())
-        stages.append("post")
-    except ImportError:
-        pass
-    rep = replay(robot, motion, ReplayConfig())
-    stages.append("replay")
-    motion = motion.replace(root_pos_w=motion.root_pos_w + [0.0, 0.0, rep.root_z_offset_m],
-                            foot_names=robot.foot_names, foot_contact_sim=rep.foot_contact_sim)
-    try:
-        from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
-
-        contacts = kinematic_contacts(rep.foot_pos_w, rep.foot_floor_dist, motion.dt, ContactConfig())
-        motion = motion.replace(foot_contact=contacts)
-        stages.append("contacts")
-    except ImportError:
-        pass
-    report = None
-    try:
-        from gbc_mj.validate.checks import CheckConfig
-        from gbc_mj.validate.report import evaluate_clip
-
-        report = evaluate_clip(robot, motion, rep, CheckConfig())
-        stages.append("checks")
-    except ImportError:
-        pass
-    return robot, human, motion, rep, report, time.perf_counter() - t0, stages
 
 
 def _method(robot_name: str) -> str:
@@ -117,21 +73,22 @@ def _method(robot_name: str) -> str:
         return "ik"
 
 
-def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[float, float]:
+def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[float, float, float]:
     """Exactly what ``gbc_mj.pipeline`` times as ``timings["rerun"]``: human overlay + torques + record_clip.
 
     Returns:
-        (total recording time [s], the part spent in human_overlay + replay_torques [s]).
+        (total recording time [s], the part spent in human_overlay + replay_torques [s], CPU time [s] of
+        the process, rerun's encoding and file-writing threads included).
     """
     from gbc_mj.viz.overlay import human_overlay, replay_torques
     from gbc_mj.viz.rerun_log import record_clip
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     human_pos = human_overlay(robot, motion, rep)
     torques = replay_torques(robot, rep)
     t1 = time.perf_counter()
     record_clip(out, robot, motion, rep, report, human_pos, torques=torques)
-    return time.perf_counter() - t0, t1 - t0
+    return time.perf_counter() - t0, t1 - t0, time.process_time() - c0
 
 
 def _line_fit(frames: list[int], seconds: list[float]) -> tuple[float, float]:
@@ -157,8 +114,7 @@ def _length_class(duration_s: float, long_s: float) -> str:
     return "3-6 s"
 
 
-def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, method: str,
-              pipeline_mode: str) -> list[str]:
+def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, method: str) -> list[str]:
     lb, la = summary["load_average_before"], summary["load_average_after"]
     classes, fit = summary["classes"], summary["fit_fixed_s_per_frame_s"]
     sizes = summary["fit_size_fixed_mb_per_frame_mb"]
@@ -167,21 +123,26 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
     size_met = ", ".join(f"{k} **{met[ok]}**" for k, ok in summary["size_target_met"].items())
     lines = [
         "# Rerun recording benchmark", "",
-        f"Robot `{summary['robot']}`, retarget `{method}`, pipeline: {pipeline_mode}. Machine: "
+        f"Robot `{summary['robot']}`, retarget `{method}`, torch at one thread (as in the pipeline's "
+        "workers). Machine: "
         f"{summary['machine']}, shared with other engineers: load average (1/5/15 min) "
         f"{lb[0]}/{lb[1]}/{lb[2]} before, {la[0]}/{la[1]}/{la[2]} after.", "",
         "Conversion = load + retarget + post-process + contact fix + replay + contacts + loop + checks (the "
         "stages listed below). Recording = what the pipeline times as `rerun`: `human_overlay` + "
         "`replay_torques` + `record_clip` (geometry, transforms, skeleton, contacts, penetrations, time "
         f"series, report, blueprint) to an `.rrd`. Both are the best of {repeat} runs after one warm-up "
-        f"clip. Targets (issue 20): recording <= {TARGET_RATIO} x conversion at {MEAN_CLIP_S:g} s clips, "
+        "clip, as wall time and as CPU time of the process (rerun's encoding and file threads included): "
+        "other people's jobs stretch wall times on this machine, CPU times much less, so the target is "
+        f"judged on the CPU-time ratio. Targets (issue 20): recording <= {TARGET_RATIO} x conversion at "
+        f"{MEAN_CLIP_S:g} s clips, "
         f"<= {TARGET_MB_PER_MIN:g} MB per minute of motion. `rerun rrd verify` passes on "
         f"{sum(r['verified'] for r in rows)}/{len(rows)} recordings.", "",
-        "| clip length | clips | recording / conversion (median, max) | recording [s] | conversion [s] | "
-        "MB/min (median, max) |",
-        "|---|---|---|---|---|---|",
-        *[f"| {k} | {v['clips']} | **{v['median_ratio']:.3f}**, {v['max_ratio']:.3f} | "
-          f"{v['median_recording_s']:.4f} | {v['median_conversion_s']:.4f} | "
+        "| clip length | clips | recording / conversion, CPU (median, max) | same, wall (median) | "
+        "recording CPU [s] | conversion CPU [s] | MB/min (median, max) |",
+        "|---|---|---|---|---|---|---|",
+        *[f"| {k} | {v['clips']} | **{v['median_ratio_cpu']:.3f}**, {v['max_ratio_cpu']:.3f} | "
+          f"{v['median_ratio']:.3f} | {v['median_recording_cpu_s']:.4f} | "
+          f"{v['median_conversion_cpu_s']:.4f} | "
           f"**{v['median_mb_per_min']:.2f}**, {v['max_mb_per_min']:.2f} |" for k, v in classes.items()],
         "",
         f"- ratio target at {MEAN_CLIP_S:g} s: **{ratio_met}**; size target: {size_met}",
@@ -201,13 +162,14 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
         "layout keeps both down.",
         "",
         "| clip | class | frames | conversion [s] | recording [s] | record_clip [s] | overlay+torques [s] | "
-        "ratio | size [MB] | MB/min | verified | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "ratio (wall) | ratio (CPU) | size [MB] | MB/min | verified | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(f"| {r['clip']} | {r['class']} | {r['frames']} | {r['conversion_s']:.3f} | "
                      f"{r['recording_s']:.3f} | {r['record_clip_s']:.4f} | {r['overlay_torques_s']:.4f} | "
-                     f"{r['ratio']:.3f} | {r['size_mb']:.3f} | {r['mb_per_min']:.2f} | "
+                     f"{r['ratio']:.3f} | {r['ratio_cpu']:.3f} | {r['size_mb']:.3f} | "
+                     f"{r['mb_per_min']:.2f} | "
                      f"{'yes' if r['verified'] else 'NO'} | {r['verdict']} |")
     return lines + ["", f"Stages timed as conversion: {', '.join(rows[0]['stages'])}.", ""]
 
@@ -221,6 +183,10 @@ def _classes(rows: list[dict[str, Any]], long_s: float) -> dict[str, dict[str, A
             classes[name] = {
                 "clips": len(group), "median_ratio": statistics.median(r["ratio"] for r in group),
                 "max_ratio": max(r["ratio"] for r in group),
+                "median_ratio_cpu": statistics.median(r["ratio_cpu"] for r in group),
+                "max_ratio_cpu": max(r["ratio_cpu"] for r in group),
+                "median_recording_cpu_s": statistics.median(r["recording_cpu_s"] for r in group),
+                "median_conversion_cpu_s": statistics.median(r["conversion_cpu_s"] for r in group),
                 "median_mb_per_min": statistics.median(r["mb_per_min"] for r in group),
                 "max_mb_per_min": max(r["mb_per_min"] for r in group),
                 "median_recording_s": statistics.median(r["recording_s"] for r in group),
@@ -234,12 +200,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="conversions and recordings per clip (best of N)")
     ap.add_argument("--long-s", type=float, default=60.0, help="length of the long walk [s]")
     args = ap.parse_args(argv)
+    import torch
+
     from gbc_mj.samples import DEFAULT_SPECS, write_samples
 
+    torch.set_num_threads(1)  # as the pipeline's workers run it (gbc_mj.pipeline)
     load_before = os.getloadavg()
     method = _method(args.robot)
     rows: list[dict[str, Any]] = []
-    pipeline_mode = "full"
     with tempfile.TemporaryDirectory(prefix="bench_rerun_") as tmp:
         tmp_path = Path(tmp)
         clips = write_samples(tmp_path / "in")
@@ -247,24 +215,18 @@ def main(argv: list[str] | None = None) -> int:
         extra = [dataclasses.replace(walk, name=f"walk_{d:g}s", duration_s=d)
                  for d in (MEAN_CLIP_S, args.long_s)]
         clips += write_samples(tmp_path / "in_long", specs=extra)
-        try:  # warm-up (network load, model compile, geometry cache): not counted against the first clip
-            warm = _convert_full(args.robot, clips[0], tmp_path / "warm", method)
-            _record(warm[0], warm[2], warm[3], warm[4], tmp_path / "warm.rrd")
-        except ImportError:
-            pass
+        # warm-up (network load, model compile, geometry cache): not counted against the first clip
+        warm = _convert_full(args.robot, clips[0], tmp_path / "warm", method)
+        _record(warm[0], warm[2], warm[3], warm[4], tmp_path / "warm.rrd")
         for path in clips:
-            try:
-                out_dir = tmp_path / "out"
-                convs = [_convert_full(args.robot, path, out_dir, method) for _ in range(args.repeat)]
-                robot, human, motion, rep, report, _, stages = convs[-1]
-                conv_s = min(c[5] for c in convs)  # best of N: the busy shared machine only ever adds time
-                stages = [s for s in stages if s != "rerun"]
-            except ImportError as exc:
-                pipeline_mode = f"partial (full pipeline unavailable: {exc})"
-                robot, human, motion, rep, report, conv_s, stages = _convert_partial(args.robot, path, method)
+            convs = [_convert_full(args.robot, path, tmp_path / "out", method) for _ in range(args.repeat)]
+            robot, human, motion, rep, report, _, stages, _ = convs[-1]
+            conv_s = min(c[5] for c in convs)  # best of N: the busy shared machine only ever adds time
+            conv_cpu = min(c[7] for c in convs)
             out = tmp_path / "rrd" / f"{path.stem}.rrd"
             rec = [_record(robot, motion, rep, report, out) for _ in range(args.repeat)]
-            rec_s, extra_s = min(rec, key=lambda r: r[0])  # best of N, as the conversion
+            rec_s, extra_s, _ = min(rec, key=lambda r: r[0])  # best of N, as the conversion
+            rec_cpu = min(r[2] for r in rec)
             size = out.stat().st_size
             duration = motion.num_frames * motion.dt
             minutes = duration / 60.0
@@ -272,9 +234,11 @@ def main(argv: list[str] | None = None) -> int:
                          "class": _length_class(duration, args.long_s),
                          "conversion_s": round(conv_s, 4), "recording_s": round(rec_s, 4),
                          "overlay_torques_s": round(extra_s, 4), "record_clip_s": round(rec_s - extra_s, 4),
-                         "ratio": round(rec_s / conv_s, 4), "size_mb": round(size / 1e6, 4),
+                         "ratio": round(rec_s / conv_s, 4), "conversion_cpu_s": round(conv_cpu, 4),
+                         "recording_cpu_s": round(rec_cpu, 4), "ratio_cpu": round(rec_cpu / conv_cpu, 4),
+                         "size_mb": round(size / 1e6, 4),
                          "mb_per_min": round(size / 1e6 / minutes, 3), "verified": _verify(out),
-                         "stages": stages, "verdict": None if report is None else report.verdict})
+                         "stages": [st for st in stages if st != "rerun"], "verdict": report.verdict})
     load_after = os.getloadavg()
     classes = _classes(rows, args.long_s)
     frames = [r["frames"] for r in rows]
@@ -282,9 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     sizes = _line_fit(frames, [r["size_mb"] for r in rows])
     mean = classes.get(f"{MEAN_CLIP_S:g} s", {})
     summary = {
-        "robot": args.robot, "retarget_method": method, "pipeline": pipeline_mode, "classes": classes,
+        "robot": args.robot, "retarget_method": method, "classes": classes,
         "target_ratio": TARGET_RATIO, "target_mb_per_min": TARGET_MB_PER_MIN,
-        "ratio_target_met_at_mean_clip": bool(mean) and mean["median_ratio"] <= TARGET_RATIO,
+        "ratio_target_met_at_mean_clip": bool(mean) and mean["median_ratio_cpu"] <= TARGET_RATIO,
         "size_target_met": {k: v["max_mb_per_min"] <= TARGET_MB_PER_MIN for k, v in classes.items()},
         "all_verified": all(r["verified"] for r in rows),
         "fit_fixed_s_per_frame_s": fit, "fit_size_fixed_mb_per_frame_mb": sizes,
@@ -297,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     REPORTS.mkdir(parents=True, exist_ok=True)
     report_json = json.dumps({"summary": summary, "clips": rows}, indent=2) + "\n"
     (REPORTS / "bench_rerun.json").write_text(report_json)
-    lines = _markdown(summary, rows, args.repeat, method, pipeline_mode)
+    lines = _markdown(summary, rows, args.repeat, method)
     (REPORTS / "bench_rerun.md").write_text("\n".join(lines))
     print("\n".join(lines[:14]))
     return 0 if summary["all_verified"] else 1

@@ -487,33 +487,6 @@ def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: n
     return pos, quat
 
 
-def joint_rotations(model: mujoco.MjModel, bodies: Sequence[int], quat_local: np.ndarray) -> tuple[
-        np.ndarray, np.ndarray]:
-    """The per-frame part of each split-hinge body's parent-relative rotation (see :func:`is_split_hinge`):
-    ``R_local = R(body_quat) · R(axis, angle)``.
-
-    Args:
-        bodies: split-hinge body ids; quat_local: (T, len(bodies), 4) wxyz parent-relative rotations.
-
-    Returns:
-        (T, len(bodies)) angles [rad] and a (len(bodies),) mask of those the hinge model reproduces to 1e-9
-        (where it does not, the caller logs the full relative rotation instead).
-    """
-    from gbc_mj.transforms import quat_conj, quat_mul
-
-    b = np.asarray(bodies, dtype=np.int64)
-    t = quat_local.shape[0]
-    if b.size == 0:
-        return np.zeros((t, 0)), np.zeros(0, bool)
-    axis = np.asarray(model.jnt_axis, dtype=np.float64)[np.asarray(model.body_jntadr)[b]]  # (n, 3)
-    rel = quat_mul(quat_conj(np.asarray(model.body_quat, dtype=np.float64)[b]), quat_local)  # R(axis, angle)
-    ang = 2.0 * np.arctan2(np.einsum("tnk,nk->tn", rel[..., 1:], axis), rel[..., 0])
-    half = 0.5 * ang[..., None]
-    back = np.concatenate((np.cos(half), np.sin(half) * axis), axis=-1)
-    err = np.minimum(np.abs(back - rel).max(axis=-1), np.abs(back + rel).max(axis=-1))
-    return ang, (err.max(axis=0) < _ZERO_TOL) if t else np.ones(b.size, bool)
-
-
 def _axis_angle_array(axes: np.ndarray, angles: np.ndarray) -> Any:
     """``Transform3D:rotation_axis_angle`` arrow array of (R, 3) axes and (R,) angles [rad]."""
     typ, _ = _axis_angle_meta()
@@ -554,46 +527,43 @@ def _log_body_transforms(rec: _Sink, model: mujoco.MjModel, bodies: Sequence[int
     """The per-frame transforms of the animated bodies, each relative to its parent, one column per entity.
 
     A split hinge (:func:`is_split_hinge`) gets a ``rotation_axis_angle`` on ``<body>/q`` (its fixed frame is
-    static, in the geometry chunks): the axis is a constant, so per row only the angle [float32] varies. A
-    body without joints has no per-frame data. Any other body (the free root, ball or multi-joint bodies) gets
-    translation + quaternion on its frame entity. Rows are written where the pose changed by ``deadband``
-    (:func:`changed_rows`: [rad] for angles, [m] and quaternion components for the others); 0 = every frame.
+    static, in the geometry chunks): the joint axis and ``qpos - qpos0`` (the angle ``mj_kinematics`` turns
+    the body by), so per row only the angle [float32] varies. A body without joints has no per-frame data.
+    Any other body (the free root, ball or multi-joint bodies) gets translation + quaternion relative to its
+    parent on its frame entity. Rows are written where the pose changed by ``deadband`` (:func:`changed_rows`:
+    [rad] for angles, [m] and quaternion components for the others); 0 = every frame.
     """
+    from gbc_mj.transforms import quat_continuity
+
     t = replay.num_frames
     bodies = [b for b in bodies if int(model.body_jntnum[b]) > 0]
     if not bodies or t == 0:
         return
     frames, content = body_frame_paths(model), body_entity_paths(model)
-    pos_l, quat_l = local_body_poses(model, bodies, replay.body_pos_w, replay.body_quat_w)
-    split = np.array([is_split_hinge(model, b) for b in bodies])
-    ang, ok = joint_rotations(model, [b for b, s in zip(bodies, split, strict=True) if s], quat_l[:, split])
-    hinge_k = np.flatnonzero(split)[ok]
-    _, desc = _axis_angle_meta()
-    for n, k in enumerate(hinge_k):
-        b = bodies[k]
-        a = ang[:, ok][:, n]
-        keep = np.flatnonzero(changed_rows(a, deadband))
-        axis = np.asarray(model.jnt_axis[int(model.body_jntadr[b])])
-        arr = _axis_angle_array(np.repeat(axis[None], keep.size, axis=0), a[keep])
-        rec.send_columns(content[b], indexes=_time_index(keep),
-                         columns=[ComponentColumn(desc, _ArrowBatch(desc, arr))])
-    rest = [k for k in range(len(bodies)) if k not in set(hinge_k.tolist())]
+    split = [b for b in bodies if is_split_hinge(model, b)]
+    if split:
+        jnt = np.asarray(model.body_jntadr)[split]
+        adr = np.asarray(model.jnt_qposadr)[jnt]
+        angles = np.asarray(replay.qpos[:, adr], dtype=np.float64) - np.asarray(model.qpos0)[adr]  # (T, H)
+        keeps = [np.flatnonzero(changed_rows(angles[:, n], deadband)) for n in range(len(split))]
+        counts = np.array([k.size for k in keeps])
+        arr = _axis_angle_array(np.repeat(np.asarray(model.jnt_axis)[jnt], counts, axis=0),  # one conversion,
+                                np.concatenate([angles[k, n] for n, k in enumerate(keeps)]))  # then slices
+        _, desc = _axis_angle_meta()
+        starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        for b, keep, start in zip(split, keeps, starts, strict=True):
+            column = ComponentColumn(desc, _ArrowBatch(desc, arr.slice(int(start), keep.size)))
+            rec.send_columns(content[b], indexes=_time_index(keep), columns=[column])
+    rest = [b for b in bodies if b not in split]
     if not rest:
         return
-    from gbc_mj.transforms import quat_conj, quat_continuity, quat_mul, quat_rotate_inverse
-
-    b_rest = np.asarray(bodies)[rest]
-    pos, quat = pos_l[:, rest], quat_continuity(quat_l[:, rest], axis=0)  # a sign flip is no motion
-    fixed = split[rest]  # split hinges the hinge model missed: the motion relative to their static frame
-    if fixed.any():
-        q0 = np.asarray(model.body_quat, dtype=np.float64)[b_rest[fixed]]
-        pos[:, fixed] = quat_rotate_inverse(q0, pos[:, fixed] - np.asarray(model.body_pos)[b_rest[fixed]])
-        quat[:, fixed] = quat_mul(quat_conj(q0), quat[:, fixed])
-    for n, b in enumerate(b_rest):
+    pos, quat = local_body_poses(model, rest, replay.body_pos_w, replay.body_quat_w)
+    quat = quat_continuity(quat, axis=0)  # a sign flip is no motion
+    for n, b in enumerate(rest):
         keep = np.flatnonzero(changed_rows(np.concatenate((pos[:, n], quat[:, n]), axis=1), deadband))
         cols = rr.Transform3D.columns(translation=_f32(pos[keep, n]),
                                       quaternion=_f32(wxyz_to_xyzw(quat[keep, n])))
-        rec.send_columns(content[b] if fixed[n] else frames[b], indexes=_time_index(keep), columns=cols)
+        rec.send_columns(frames[b], indexes=_time_index(keep), columns=cols)
 
 
 def _log_human(rec: _Sink, human_pos_w: np.ndarray) -> None:

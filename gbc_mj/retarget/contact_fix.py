@@ -86,7 +86,8 @@ class ContactFixConfig:
     ground_align: bool = True  # shift root z so stance soles sit on z = 0 before the foot targets
     ground_percentile: float = 50.0  # stance soles: the median is the floor (targets put every stance sole at 0)
     iterations: int = 3  # damped Gauss-Newton steps (square 6x6 systems, warm start: 3 reach < 1 mm where reachable)
-    max_iterations: int = 15  # frames still off their target after `iterations` get steps up to this many
+    max_iterations: int = 8  # frames still off their target after `iterations` get steps up to this many
+    stall_rad: float = 1e-3  # a frame whose step moved no joint by more than this stops iterating (a limit holds it)
     damping: float = 1e-3  # LM damping λ [m²] (leg Jacobian columns ~0.3 m): tames the straight-knee singularity
     max_step_rad: float = 0.25  # per-iteration joint step cap (trust region): no jump to another IK branch
     rot_weight_m: float = 0.1  # 1 rad of foot orientation error weighs as 0.1 m of position error
@@ -112,7 +113,7 @@ class ContactFixConfig:
     # [rad] x rot_weight_m) are solved again exactly: planted feet held to 1 mm, swing soles above the band
     exact_tol_m: float = 1e-3
     edge_rounds: int = 3  # re-solves putting a stance foot that cannot lie flat on its lowest edge at z = 0
-    restart_tol_m: float = 5e-3  # a foot still this far from its target starts again from a bent knee
+    restart_tol_m: float = 0.01  # a foot still this far from its target starts again from a bent knee
     swing_far_m: float = 0.02  # a swing foot smoothed farther than this from its target is solved for the target
 
     def __post_init__(self) -> None:
@@ -562,7 +563,7 @@ def _solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarr
         big = rowops.amax(np.abs(dq))[:, None]
         dq *= np.minimum(1.0, cfg.max_step_rad / np.maximum(big, 1e-12))
         new = np.clip(qs[:, cols] + dq, lo, hi)
-        moving = rowops.amax(np.abs(new - qs[:, cols])) > 1e-5  # stalled frames (held by a limit) stop
+        moving = rowops.amax(np.abs(new - qs[:, cols])) > cfg.stall_rad  # stalled frames (held by a limit) stop
         qs[:, cols] = new
         q[sel] = qs
     return q
@@ -725,18 +726,23 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
         # a stance foot the ankle limits keep from lying flat rests on its lowest edge at z = 0, tilted as
         # little as the limits allow (rather than dipping a corner into the floor, which made the safety lift
         # raise the whole body and float the other foot)
+        edge = np.flatnonzero(st)
         for _ in range(cfg.edge_rounds):
-            p, r, _, _ = ch.fk(root_p, root_r, q)
-            low = rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2])
-            edge = np.flatnonzero(st & (np.abs(low) > cfg.floor_tol_m))
             if not edge.size:
                 break
-            goal = p[edge] - low[edge, None] * [0.0, 0.0, 1.0]
-            q_try = _solve_leg(ch, root_p[edge], root_r[edge], q[edge], goal, r[edge], lim, cfg)
+            p, r, _, _ = ch.fk(root_p[edge], root_r[edge], q[edge])
+            low = rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2])
+            bad = np.abs(low) > cfg.floor_tol_m
+            edge, p, r, low = edge[bad], p[bad], r[bad], low[bad]
+            if not edge.size:
+                break
+            goal = p - low[:, None] * [0.0, 0.0, 1.0]
+            q_try = _solve_leg(ch, root_p[edge], root_r[edge], q[edge], goal, r, lim, cfg)
             p2, r2, _, _ = ch.fk(root_p[edge], root_r[edge], q_try)
             low2 = rowops.amin(_sole_world(p2, r2, ch.sole_pts)[..., 2])
-            ok = (np.abs(low2) < np.abs(low[edge])) & (rowops.norm(p2[:, :2] - p[edge, :2]) < cfg.swing_far_m)
+            ok = (np.abs(low2) < np.abs(low)) & (rowops.norm(p2[:, :2] - p[:, :2]) < cfg.swing_far_m)
             q[edge[ok]] = q_try[ok]  # only where it helped (a straight knee can send the step astray)
+            edge = edge[ok]  # frames that did not improve are as good as the limits allow
     # safety: no sole point below the floor (a clamped or unreachable foot lifts the root, smoothly)
     final = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
     low = np.min([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in

@@ -2,7 +2,8 @@
 
 Each fixture is one small human skeleton (metres, Y up, facing +z, T-pose) written in code under another
 convention's joint names, turned into the file's up axis and length unit, and lifted off the floor by a known
-amount; the loader must find the roles, the axis, the unit and the floor, and its SMPL-layout FK must reproduce
+amount; the loader must find the roles, the axis, the unit and the floor, and its SMPL-layout FK must
+reproduce
 the BVH's own FK on every mapped joint.
 """
 
@@ -49,6 +50,7 @@ def _sided(fmt_l: str, fmt_r: str, role: str, side: str) -> str:
 
 def _names(conv: str) -> dict[str, str | None]:
     """Role -> joint name in a convention (None: the convention has no such joint)."""
+
     def both(**kw: tuple[str, str] | str | None) -> dict[str, str | None]:
         out: dict[str, str | None] = {}
         for role, v in kw.items():
@@ -60,69 +62,181 @@ def _names(conv: str) -> dict[str, str | None]:
         return out
 
     tables = {
-        "cmu": both(pelvis="Hips", hipdummy=("LHipJoint", "RHipJoint"), hip=("LeftHip", "RightHip"),
-                    knee=("LeftKnee", "RightKnee"), ankle=("LeftAnkle", "RightAnkle"), toe=("LeftToe", "RightToe"),
-                    spine1="lowerback", spine2="Chest", chest="Chest2", neck="Neck", head="Head",
-                    collar=("LeftCollar", "RightCollar"), shoulder=("LeftShoulder", "RightShoulder"),
-                    elbow=("LeftElbow", "RightElbow"), wrist=("LeftWrist", "RightWrist"),
-                    finger=("LFingers", "RFingers")),
-        "asf": both(pelvis="root", hipdummy=("lhipjoint", "rhipjoint"), hip=("lfemur", "rfemur"),
-                    knee=("ltibia", "rtibia"), ankle=("lfoot", "rfoot"), toe=("ltoes", "rtoes"),
-                    spine1="lowerback", spine2="upperback", chest="thorax", neck="lowerneck", head="head",
-                    collar=("lclavicle", "rclavicle"), shoulder=("lhumerus", "rhumerus"),
-                    elbow=("lradius", "rradius"), wrist=("lwrist", "rwrist"), finger=("lfingers", "rfingers")),
-        "mixamo": both(pelvis="mixamorig:Hips", hipdummy=None, hip=("mixamorig:LeftUpLeg", "mixamorig:RightUpLeg"),
-                       knee=("mixamorig:LeftLeg", "mixamorig:RightLeg"),
-                       ankle=("mixamorig:LeftFoot", "mixamorig:RightFoot"),
-                       toe=("mixamorig:LeftToeBase", "mixamorig:RightToeBase"), spine1="mixamorig:Spine",
-                       spine2="mixamorig:Spine1", chest="mixamorig:Spine2", neck="mixamorig:Neck",
-                       head="mixamorig:Head", collar=("mixamorig:LeftShoulder", "mixamorig:RightShoulder"),
-                       shoulder=("mixamorig:LeftArm", "mixamorig:RightArm"),
-                       elbow=("mixamorig:LeftForeArm", "mixamorig:RightForeArm"),
-                       wrist=("mixamorig:LeftHand", "mixamorig:RightHand"),
-                       finger=("mixamorig:LeftHandIndex1", "mixamorig:RightHandIndex1")),
-        "games105": both(pelvis="RootJoint", hipdummy=None, hip=("lHip", "rHip"), knee=("lKnee", "rKnee"),
-                         ankle=("lAnkle", "rAnkle"), toe=("lToeJoint", "rToeJoint"), spine1="pelvis_lowerback",
-                         spine2=None, chest="lowerback_torso", neck=None, head="torso_head",
-                         collar=("lTorso_Clavicle", "rTorso_Clavicle"), shoulder=("lShoulder", "rShoulder"),
-                         elbow=("lElbow", "rElbow"), wrist=("lWrist", "rWrist"), finger=None),
-        "daz": both(pelvis="hip", hipdummy=None, hip=("lThigh", "rThigh"), knee=("lShin", "rShin"),
-                    ankle=("lFoot", "rFoot"), toe=("lToe", "rToe"), spine1="abdomen", spine2="abdomen2",
-                    chest="chest", neck="neck", head="head", collar=("lCollar", "rCollar"),
-                    shoulder=("lShldr", "rShldr"), elbow=("lForeArm", "rForeArm"), wrist=("lHand", "rHand"),
-                    finger=("lIndex1", "rIndex1")),
-        "bandai": both(pelvis="Hips", hipdummy=None, hip=("UpperLeg_L", "UpperLeg_R"),
-                       knee=("LowerLeg_L", "LowerLeg_R"), ankle=("Foot_L", "Foot_R"), toe=("Toes_L", "Toes_R"),
-                       spine1="Spine", spine2=None, chest="Chest", neck="Neck", head="Head",
-                       collar=("Shoulder_L", "Shoulder_R"), shoulder=("UpperArm_L", "UpperArm_R"),
-                       elbow=("LowerArm_L", "LowerArm_R"), wrist=("Hand_L", "Hand_R"), finger=None),
-        "unreal": both(pelvis="pelvis", hipdummy=None, hip=("thigh_l", "thigh_r"), knee=("calf_l", "calf_r"),
-                       ankle=("foot_l", "foot_r"), toe=("ball_l", "ball_r"), spine1="spine_01",
-                       spine2="spine_02", chest="spine_03", neck="neck_01", head="head",
-                       collar=("clavicle_l", "clavicle_r"), shoulder=("upperarm_l", "upperarm_r"),
-                       elbow=("lowerarm_l", "lowerarm_r"), wrist=("hand_l", "hand_r"),
-                       finger=("index_01_l", "index_01_r")),
+        "cmu": both(
+            pelvis="Hips",
+            hipdummy=("LHipJoint", "RHipJoint"),
+            hip=("LeftHip", "RightHip"),
+            knee=("LeftKnee", "RightKnee"),
+            ankle=("LeftAnkle", "RightAnkle"),
+            toe=("LeftToe", "RightToe"),
+            spine1="lowerback",
+            spine2="Chest",
+            chest="Chest2",
+            neck="Neck",
+            head="Head",
+            collar=("LeftCollar", "RightCollar"),
+            shoulder=("LeftShoulder", "RightShoulder"),
+            elbow=("LeftElbow", "RightElbow"),
+            wrist=("LeftWrist", "RightWrist"),
+            finger=("LFingers", "RFingers"),
+        ),
+        "asf": both(
+            pelvis="root",
+            hipdummy=("lhipjoint", "rhipjoint"),
+            hip=("lfemur", "rfemur"),
+            knee=("ltibia", "rtibia"),
+            ankle=("lfoot", "rfoot"),
+            toe=("ltoes", "rtoes"),
+            spine1="lowerback",
+            spine2="upperback",
+            chest="thorax",
+            neck="lowerneck",
+            head="head",
+            collar=("lclavicle", "rclavicle"),
+            shoulder=("lhumerus", "rhumerus"),
+            elbow=("lradius", "rradius"),
+            wrist=("lwrist", "rwrist"),
+            finger=("lfingers", "rfingers"),
+        ),
+        "mixamo": both(
+            pelvis="mixamorig:Hips",
+            hipdummy=None,
+            hip=("mixamorig:LeftUpLeg", "mixamorig:RightUpLeg"),
+            knee=("mixamorig:LeftLeg", "mixamorig:RightLeg"),
+            ankle=("mixamorig:LeftFoot", "mixamorig:RightFoot"),
+            toe=("mixamorig:LeftToeBase", "mixamorig:RightToeBase"),
+            spine1="mixamorig:Spine",
+            spine2="mixamorig:Spine1",
+            chest="mixamorig:Spine2",
+            neck="mixamorig:Neck",
+            head="mixamorig:Head",
+            collar=("mixamorig:LeftShoulder", "mixamorig:RightShoulder"),
+            shoulder=("mixamorig:LeftArm", "mixamorig:RightArm"),
+            elbow=("mixamorig:LeftForeArm", "mixamorig:RightForeArm"),
+            wrist=("mixamorig:LeftHand", "mixamorig:RightHand"),
+            finger=("mixamorig:LeftHandIndex1", "mixamorig:RightHandIndex1"),
+        ),
+        "games105": both(
+            pelvis="RootJoint",
+            hipdummy=None,
+            hip=("lHip", "rHip"),
+            knee=("lKnee", "rKnee"),
+            ankle=("lAnkle", "rAnkle"),
+            toe=("lToeJoint", "rToeJoint"),
+            spine1="pelvis_lowerback",
+            spine2=None,
+            chest="lowerback_torso",
+            neck=None,
+            head="torso_head",
+            collar=("lTorso_Clavicle", "rTorso_Clavicle"),
+            shoulder=("lShoulder", "rShoulder"),
+            elbow=("lElbow", "rElbow"),
+            wrist=("lWrist", "rWrist"),
+            finger=None,
+        ),
+        "daz": both(
+            pelvis="hip",
+            hipdummy=None,
+            hip=("lThigh", "rThigh"),
+            knee=("lShin", "rShin"),
+            ankle=("lFoot", "rFoot"),
+            toe=("lToe", "rToe"),
+            spine1="abdomen",
+            spine2="abdomen2",
+            chest="chest",
+            neck="neck",
+            head="head",
+            collar=("lCollar", "rCollar"),
+            shoulder=("lShldr", "rShldr"),
+            elbow=("lForeArm", "rForeArm"),
+            wrist=("lHand", "rHand"),
+            finger=("lIndex1", "rIndex1"),
+        ),
+        "bandai": both(
+            pelvis="Hips",
+            hipdummy=None,
+            hip=("UpperLeg_L", "UpperLeg_R"),
+            knee=("LowerLeg_L", "LowerLeg_R"),
+            ankle=("Foot_L", "Foot_R"),
+            toe=("Toes_L", "Toes_R"),
+            spine1="Spine",
+            spine2=None,
+            chest="Chest",
+            neck="Neck",
+            head="Head",
+            collar=("Shoulder_L", "Shoulder_R"),
+            shoulder=("UpperArm_L", "UpperArm_R"),
+            elbow=("LowerArm_L", "LowerArm_R"),
+            wrist=("Hand_L", "Hand_R"),
+            finger=None,
+        ),
+        "unreal": both(
+            pelvis="pelvis",
+            hipdummy=None,
+            hip=("thigh_l", "thigh_r"),
+            knee=("calf_l", "calf_r"),
+            ankle=("foot_l", "foot_r"),
+            toe=("ball_l", "ball_r"),
+            spine1="spine_01",
+            spine2="spine_02",
+            chest="spine_03",
+            neck="neck_01",
+            head="head",
+            collar=("clavicle_l", "clavicle_r"),
+            shoulder=("upperarm_l", "upperarm_r"),
+            elbow=("lowerarm_l", "lowerarm_r"),
+            wrist=("hand_l", "hand_r"),
+            finger=("index_01_l", "index_01_r"),
+        ),
     }
     if conv == "generic":  # no name says anything: the hierarchy and the rest pose must
         roles = [r for r, _, _ in _BODY]
         out = {r: f"j{i}" for i, r in enumerate(roles) if r not in ("Lhipdummy", "Lfinger")}
-        out |= {"R" + r[1:]: f"k{i}" for i, r in enumerate(roles) if r.startswith("L")
-                and r not in ("Lhipdummy", "Lfinger")}
+        out |= {
+            "R" + r[1:]: f"k{i}"
+            for i, r in enumerate(roles)
+            if r.startswith("L") and r not in ("Lhipdummy", "Lfinger")
+        }
         return out
     return tables[conv]
 
 
 # SMPL joint -> role, the answer the loader must find.
-_SMPL_ROLE = {"Pelvis": "pelvis", "L_Hip": "Lhip", "R_Hip": "Rhip", "L_Knee": "Lknee", "R_Knee": "Rknee",
-              "L_Ankle": "Lankle", "R_Ankle": "Rankle", "L_Toe": "Ltoe", "R_Toe": "Rtoe", "Chest": "chest",
-              "Head": "head", "L_Thorax": "Lcollar", "R_Thorax": "Rcollar", "L_Shoulder": "Lshoulder",
-              "R_Shoulder": "Rshoulder", "L_Elbow": "Lelbow", "R_Elbow": "Relbow", "L_Wrist": "Lwrist",
-              "R_Wrist": "Rwrist"}
+_SMPL_ROLE = {
+    "Pelvis": "pelvis",
+    "L_Hip": "Lhip",
+    "R_Hip": "Rhip",
+    "L_Knee": "Lknee",
+    "R_Knee": "Rknee",
+    "L_Ankle": "Lankle",
+    "R_Ankle": "Rankle",
+    "L_Toe": "Ltoe",
+    "R_Toe": "Rtoe",
+    "Chest": "chest",
+    "Head": "head",
+    "L_Thorax": "Lcollar",
+    "R_Thorax": "Rcollar",
+    "L_Shoulder": "Lshoulder",
+    "R_Shoulder": "Rshoulder",
+    "L_Elbow": "Lelbow",
+    "R_Elbow": "Relbow",
+    "L_Wrist": "Lwrist",
+    "R_Wrist": "Rwrist",
+}
 
 
-def write_skeleton_bvh(path, conv: str, *, up: str = "y", unit: float = 0.01, lift_m: float = 0.05,
-                       frames: int = 6, seed: int = 0, root_channels: str | None = None,
-                       world_pos_joint: str | None = None) -> dict[str, str]:
+def write_skeleton_bvh(
+    path,
+    conv: str,
+    *,
+    up: str = "y",
+    unit: float = 0.01,
+    lift_m: float = 0.05,
+    frames: int = 6,
+    seed: int = 0,
+    root_channels: str | None = None,
+    world_pos_joint: str | None = None,
+) -> dict[str, str]:
     """Write a BVH of the test body; returns role -> joint name actually written.
 
     Args:
@@ -139,7 +253,7 @@ def write_skeleton_bvh(path, conv: str, *, up: str = "y", unit: float = 0.01, li
     to_file = rot @ UP_ROTATIONS["y"]
     joints = []
     for role, parent, off in _BODY:
-        for side in (("L", "R") if role.startswith("L") else ("",)):
+        for side in ("L", "R") if role.startswith("L") else ("",):
             r = side + role[1:] if side else role
             p = None if parent is None else (side + parent[1:] if parent.startswith("L") and side else parent)
             o = np.array(off) * ([-1, 1, 1] if side == "R" else [1, 1, 1])
@@ -177,14 +291,22 @@ def write_skeleton_bvh(path, conv: str, *, up: str = "y", unit: float = 0.01, li
         else:
             ch = rot_order.split()[2:]
         channels.append((r, ch))
-        lines = [f"{pad}{head} {names[r]}", f"{pad}{{", f"{pad}  OFFSET {o[0]:.6f} {o[1]:.6f} {o[2]:.6f}",
-                 f"{pad}  CHANNELS {len(ch)} {' '.join(ch)}"]
+        lines = [
+            f"{pad}{head} {names[r]}",
+            f"{pad}{{",
+            f"{pad}  OFFSET {o[0]:.6f} {o[1]:.6f} {o[2]:.6f}",
+            f"{pad}  CHANNELS {len(ch)} {' '.join(ch)}",
+        ]
         for c in children[r]:
             lines += emit(c, depth + 1)
         if not children[r]:
             e = to_file @ np.array(_END.get("L" + r[1:] if r[0] in "LR" else r, (0.0, 0.05, 0.0))) / unit
-            lines += [f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {e[0]:.6f} {e[1]:.6f} {e[2]:.6f}",
-                      f"{pad}  }}"]
+            lines += [
+                f"{pad}  End Site",
+                f"{pad}  {{",
+                f"{pad}    OFFSET {e[0]:.6f} {e[1]:.6f} {e[2]:.6f}",
+                f"{pad}  }}",
+            ]
         lines.append(f"{pad}}}")
         return lines
 
@@ -209,8 +331,12 @@ def write_skeleton_bvh(path, conv: str, *, up: str = "y", unit: float = 0.01, li
         rows.append(row)
     data = np.array(rows)
     if world_pos_joint is not None:
-        text_h = "\n".join(text) + "\nMOTION\nFrames: 1\nFrame Time: 0.01\n" + " ".join(
-            "0" for _ in range(data.shape[1])) + "\n"
+        text_h = (
+            "\n".join(text)
+            + "\nMOTION\nFrames: 1\nFrame Time: 0.01\n"
+            + " ".join("0" for _ in range(data.shape[1]))
+            + "\n"
+        )
         path.write_text(text_h)
         d = _parse(path)
         col = 0
@@ -219,10 +345,10 @@ def write_skeleton_bvh(path, conv: str, *, up: str = "y", unit: float = 0.01, li
                 break
             col += len(j.channels)
         tmp = data.copy()
-        tmp[:, col:col + 3] = 0.0
+        tmp[:, col : col + 3] = 0.0
         d.frames = tmp
         pos, _ = bvh_fk(d, frozenset())
-        data[:, col:col + 3] = pos[:, [x.name for x in d.joints].index(names[world_pos_joint])]
+        data[:, col : col + 3] = pos[:, [x.name for x in d.joints].index(names[world_pos_joint])]
     body = "\n".join(text) + f"\nMOTION\nFrames: {frames}\nFrame Time: 0.0083333\n"
     body += "\n".join(" ".join(f"{v:.6f}" for v in row) for row in data) + "\n"
     path.write_text(body)
@@ -230,7 +356,7 @@ def write_skeleton_bvh(path, conv: str, *, up: str = "y", unit: float = 0.01, li
 
 
 def _check_fk_matches(path, m, atol=1e-6):
-    """SMPL FK of the loaded motion = the BVH's own FK (turned Z-up, metres, floor removed) on mapped joints."""
+    """SMPL FK of the loaded motion = the BVH's own FK (Z-up, metres, floor removed) on mapped joints."""
     si = m.source_skeleton
     d = _parse(path)
     pos, _ = bvh_fk(d, _translating_joints(d)[0])
@@ -274,13 +400,15 @@ def test_convention_roles_axes_unit_floor(tmp_path, conv, up, unit, label):
     p0 = tmp_path / "low.bvh"
     write_skeleton_bvh(p0, conv, up=up, unit=unit, lift_m=0.0)
     assert si.floor_offset_m - load_bvh(p0, target_fps=None).source_skeleton.floor_offset_m == pytest.approx(
-        0.05, abs=1e-6)
+        0.05, abs=1e-6
+    )
     _check_fk_matches(p, m)
     j, _ = motion_fk(m)
     assert (j[:, 15, 2] > j[:, 0, 2]).all()  # upright
     assert abs(j[:, [7, 8, 10, 11], 2].min()) < 0.03  # feet at floor level
     # left is left: the left hip lies on the body's +x (SMPL left) side
     from gbc_mj.transforms import quat_rotate_inverse
+
     _, q = motion_fk(m)
     rel = quat_rotate_inverse(q[:, 0], j[:, 1] - j[:, 2])
     assert (rel[:, 0] > 0).all()
@@ -289,8 +417,12 @@ def test_convention_roles_axes_unit_floor(tmp_path, conv, up, unit, label):
 def test_odd_channel_orders_and_six_channel_joints(tmp_path):
     """A root with interleaved position/rotation channels and a joint carrying its world position."""
     p = tmp_path / "odd.bvh"
-    write_skeleton_bvh(p, "mixamo", root_channels="Yrotation Xposition Zrotation Yposition Xrotation Zposition",
-                       world_pos_joint="chest")
+    write_skeleton_bvh(
+        p,
+        "mixamo",
+        root_channels="Yrotation Xposition Zrotation Yposition Xrotation Zposition",
+        world_pos_joint="chest",
+    )
     m = load_bvh(p, target_fps=None)
     assert any("hold world positions" in w for w in m.source_skeleton.warnings)
     _check_fk_matches(p, m)
@@ -348,10 +480,19 @@ def test_overrides_up_scale_map(tmp_path):
 
 def test_unmappable_skeleton_names_roles_and_way_out(tmp_path):
     p = tmp_path / "snake.bvh"
-    chain = "".join(f"JOINT s{i}\n{{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(5))
-    text = ("HIERARCHY\nROOT base\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation "
-            "Yrotation\n" + chain + "End Site\n{\nOFFSET 0 5 0\n}\n" + "}\n" * 6 +
-            "MOTION\nFrames: 2\nFrame Time: 0.01\n" + "\n".join(" ".join(["0"] * 21) for _ in range(2)) + "\n")
+    chain = "".join(
+        f"JOINT s{i}\n{{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(5)
+    )
+    text = (
+        "HIERARCHY\nROOT base\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation "
+        "Yrotation\n"
+        + chain
+        + "End Site\n{\nOFFSET 0 5 0\n}\n"
+        + "}\n" * 6
+        + "MOTION\nFrames: 2\nFrame Time: 0.01\n"
+        + "\n".join(" ".join(["0"] * 21) for _ in range(2))
+        + "\n"
+    )
     p.write_text(text)
     with pytest.raises(InvalidMotion) as ei:
         load_bvh(p)
@@ -389,27 +530,64 @@ def test_motion_decides_up_over_rest_pose(tmp_path):
     assert (j[:, 15, 2] > j[:, 0, 2] + 0.3).all()
 
 
-@pytest.mark.parametrize("name, side, role", [
-    ("LHipJoint", "L", "hipdummy"), ("LeftHip", "L", "thigh"), ("lfemur", "L", "thigh"), ("rtibia", "R", "knee"),
-    ("mixamorig:LeftUpLeg", "L", "thigh"), ("mixamorig:LeftLeg", "L", "knee"), ("lHip", "L", "thigh"),
-    ("UpperLeg_L", "L", "thigh"), ("LowerLeg_R", "R", "knee"), ("thigh_l", "L", "thigh"), ("calf_r", "R", "knee"),
-    ("Bip01_L_Thigh", "L", "thigh"), ("lShldrBend", "L", "upperarm"), ("lThighTwist", "L", "extra"),
-    ("LeftHandIndex1", "L", "extra"), ("RightHandEnd", "R", "extra"), ("LeftShoulder", "L", "shoulder"),
-    ("lTorso_Clavicle", "L", "clavicle"), ("torso_head", None, "head"), ("Hips", None, "pelvis"),
-    ("hip", None, "pelvis"), ("LeftForeArm", "L", "elbow"), ("lhand", "L", "wrist"), ("RThumb", "R", "extra"),
-    ("LeftToeBase", "L", "toe"), ("ball_l", "L", "toe"), ("Spine3", None, "spine"), ("lowerneck", None, "neck"),
-])
+@pytest.mark.parametrize(
+    "name, side, role",
+    [
+        ("LHipJoint", "L", "hipdummy"),
+        ("LeftHip", "L", "thigh"),
+        ("lfemur", "L", "thigh"),
+        ("rtibia", "R", "knee"),
+        ("mixamorig:LeftUpLeg", "L", "thigh"),
+        ("mixamorig:LeftLeg", "L", "knee"),
+        ("lHip", "L", "thigh"),
+        ("UpperLeg_L", "L", "thigh"),
+        ("LowerLeg_R", "R", "knee"),
+        ("thigh_l", "L", "thigh"),
+        ("calf_r", "R", "knee"),
+        ("Bip01_L_Thigh", "L", "thigh"),
+        ("lShldrBend", "L", "upperarm"),
+        ("lThighTwist", "L", "extra"),
+        ("LeftHandIndex1", "L", "extra"),
+        ("RightHandEnd", "R", "extra"),
+        ("LeftShoulder", "L", "shoulder"),
+        ("lTorso_Clavicle", "L", "clavicle"),
+        ("torso_head", None, "head"),
+        ("Hips", None, "pelvis"),
+        ("hip", None, "pelvis"),
+        ("LeftForeArm", "L", "elbow"),
+        ("lhand", "L", "wrist"),
+        ("RThumb", "R", "extra"),
+        ("LeftToeBase", "L", "toe"),
+        ("ball_l", "L", "toe"),
+        ("Spine3", None, "spine"),
+        ("lowerneck", None, "neck"),
+    ],
+)
 def test_read_name(name, side, role):
     r = read_name(name)
     assert (r.side, r.role) == (side, role)
 
 
-@pytest.mark.parametrize("stem", [
-    "cmu131_02_start_walk_stop", "cmu01_01_forward_jumps_turn", "cmu14_14_jacks_jog_squats",
-    "cmu_jumping_jacks_30fps", "fair_walking", "fair_running", "fair_jumping_in_place", "fair_skipping",
-    "asf_walk_circle", "asf_karate_front_kick", "g105_walk_straight", "g105_walk_turn_left", "g105_idle",
-    "pymo_walk_figure8_AV_8Walk_Meredith", "mocapbank_stand_crouch",
-])
+@pytest.mark.parametrize(
+    "stem",
+    [
+        "cmu131_02_start_walk_stop",
+        "cmu01_01_forward_jumps_turn",
+        "cmu14_14_jacks_jog_squats",
+        "cmu_jumping_jacks_30fps",
+        "fair_walking",
+        "fair_running",
+        "fair_jumping_in_place",
+        "fair_skipping",
+        "asf_walk_circle",
+        "asf_karate_front_kick",
+        "g105_walk_straight",
+        "g105_walk_turn_left",
+        "g105_idle",
+        "pymo_walk_figure8_AV_8Walk_Meredith",
+        "mocapbank_stand_crouch",
+    ],
+)
 def test_shared_real_clips_upright_plausible_grounded(shared_dir, stem):
     path = shared_dir / "motions" / "real" / f"{stem}.bvh"
     if not path.exists():

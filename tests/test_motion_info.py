@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_bvh_skeletons import write_skeleton_bvh
 
 from gbc_mj.config import load_pipeline_config
 from gbc_mj.errors import ConfigError
@@ -16,26 +17,38 @@ from gbc_mj.io.amass import load_amass
 from gbc_mj.io.bvh import BvhConfig
 from gbc_mj.io.motion import motion_info
 
-from test_bvh_skeletons import write_skeleton_bvh
-
 KEYS = ("skeleton", "mapping", "up_axis", "unit_scale_m", "height_m", "floor_offset_m", "warnings")
 
 
 def _amass(path, width, **extra):
     rng = np.random.default_rng(1)
     t = 30
-    d = {"poses": rng.normal(scale=0.2, size=(t, width)), "trans": np.zeros((t, 3)) + [0, 0, 0.9],
-         "betas": np.zeros(16), **extra}
+    d = {
+        "poses": rng.normal(scale=0.2, size=(t, width)),
+        "trans": np.zeros((t, 3)) + [0, 0, 0.9],
+        "betas": np.zeros(16),
+        **extra,
+    }
     np.savez(path, **d)
     return path
 
 
-@pytest.mark.parametrize("width, label, extra", [
-    (72, "smpl", {"mocap_framerate": np.array(60.0), "gender": "neutral"}),
-    (165, "smplx", {"mocap_frame_rate": np.array(120.0), "gender": np.bytes_(b"male"),
-                    "surface_model_type": "smplx"}),
-    (156, "smplh", {"mocap_framerate": np.array(120.0), "gender": np.array("female")}),
-])
+@pytest.mark.parametrize(
+    "width, label, extra",
+    [
+        (72, "smpl", {"mocap_framerate": np.array(60.0), "gender": "neutral"}),
+        (
+            165,
+            "smplx",
+            {
+                "mocap_frame_rate": np.array(120.0),
+                "gender": np.bytes_(b"male"),
+                "surface_model_type": "smplx",
+            },
+        ),
+        (156, "smplh", {"mocap_framerate": np.array(120.0), "gender": np.array("female")}),
+    ],
+)
 def test_amass_variants_and_info(tmp_path, width, label, extra):
     p = _amass(tmp_path / f"w{width}_poses.npz", width, **extra)
     m = load_amass(p, target_fps=None)
@@ -58,7 +71,9 @@ def test_bvh_info_keys_and_overrides(tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "gbc_mj", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "gbc_mj", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_cli_motion_info_json_and_bad_map(tmp_path):
@@ -97,13 +112,24 @@ def test_unmappable_bvh_cli_and_batch(tmp_path):
     src = tmp_path / "in"
     src.mkdir()
     p = src / "snake.bvh"
-    chain = "".join(f"JOINT s{i}\n{{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(5))
-    p.write_text("HIERARCHY\nROOT base\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation "
-                 "Xrotation Yrotation\n" + chain + "End Site\n{\nOFFSET 0 5 0\n}\n" + "}\n" * 6 +
-                 "MOTION\nFrames: 60\nFrame Time: 0.01\n" + "\n".join(" ".join(["0"] * 21) for _ in range(60)) + "\n")
+    chain = "".join(
+        f"JOINT s{i}\n{{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(5)
+    )
+    p.write_text(
+        "HIERARCHY\nROOT base\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation "
+        "Xrotation Yrotation\n"
+        + chain
+        + "End Site\n{\nOFFSET 0 5 0\n}\n"
+        + "}\n" * 6
+        + "MOTION\nFrames: 60\nFrame Time: 0.01\n"
+        + "\n".join(" ".join(["0"] * 21) for _ in range(60))
+        + "\n"
+    )
     r = _cli("motion", "info", str(p))
     lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(lines) == 1 and lines[0].count("snake.bvh") == 1 and "--bvh-map" in lines[0]
+    assert (
+        r.returncode == 2 and len(lines) == 1 and lines[0].count("snake.bvh") == 1 and "--bvh-map" in lines[0]
+    )
     write_skeleton_bvh(src / "ok.bvh", "cmu", frames=180)
     out = tmp_path / "out"
     r = _cli("convert", "--input", str(src), "--out", str(out), "--workers", "1", "--no-progress", "--json")
@@ -121,7 +147,7 @@ def test_unmappable_bvh_cli_and_batch(tmp_path):
 
 
 def test_discovery_duration_reads_headers_only(tmp_path):
-    """--min-duration reads clip lengths from the .npy headers: a header declaring 1e9 frames is not unpacked."""
+    """--min-duration reads clip lengths from .npy headers: a header declaring 1e9 frames is not unpacked."""
     import io
     import zipfile
 

@@ -22,7 +22,6 @@ import tempfile
 import time
 from pathlib import Path
 
-
 from gbc_mj import __version__
 from gbc_mj.human.fk import motion_fk
 from gbc_mj.io.amass import load_amass

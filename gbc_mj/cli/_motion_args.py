@@ -12,12 +12,25 @@ def add_bvh_options(p: argparse.ArgumentParser) -> None:
     """``--bvh-up``, ``--bvh-scale`` and ``--bvh-map`` (the rare BVH file whose axes, unit or joints are not
     detected)."""
     g = p.add_argument_group("BVH input (detected by default)")
-    g.add_argument("--bvh-up", choices=[c for c in UP_CHOICES if c != "auto"], default=None,
-                   help="the BVH file's up axis (default: detected from the motion)")
-    g.add_argument("--bvh-scale", type=float, default=None, metavar="METRES_PER_UNIT",
-                   help="metres per BVH length unit (default: detected from the skeleton's size)")
-    g.add_argument("--bvh-map", default=None, metavar="FILE.toml",
-                   help='SMPL joint = "source joint" lines that override the detected joint mapping')
+    g.add_argument(
+        "--bvh-up",
+        choices=[c for c in UP_CHOICES if c != "auto"],
+        default=None,
+        help="the BVH file's up axis (default: detected from the motion)",
+    )
+    g.add_argument(
+        "--bvh-scale",
+        type=float,
+        default=None,
+        metavar="METRES_PER_UNIT",
+        help="metres per BVH length unit (default: detected from the skeleton's size)",
+    )
+    g.add_argument(
+        "--bvh-map",
+        default=None,
+        metavar="FILE.toml",
+        help='SMPL joint = "source joint" lines that override the detected joint mapping',
+    )
 
 
 def bvh_config(args: argparse.Namespace, base: BvhConfig | None = None) -> BvhConfig:

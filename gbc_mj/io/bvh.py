@@ -1,14 +1,19 @@
 """BVH motions -> :class:`gbc_mj.types.HumanMotion` in SMPL layout (Z up, metres).
 
-Steps: parse the hierarchy and frames (any channel order per joint, 3 or 6 channels), map the BVH joints onto the
+Steps: parse the hierarchy and frames (any channel order per joint, 3 or 6 channels), map the BVH joints onto
+the
 22 SMPL joints by name, hierarchy and rest geometry (:mod:`gbc_mj.io.bvh_roles`), run the BVH's own FK, detect
-the up axis and the length unit (:mod:`gbc_mj.io.bvh_frame`), turn the file's up axis onto +Z, and re-express the
+the up axis and the length unit (:mod:`gbc_mj.io.bvh_frame`), turn the file's up axis onto +Z, and re-express
+the
 rotations relative to SMPL's T-pose rest: for every SMPL joint k with a BVH driver joint D,
-Q_k(t) = G_D(t) · G_D,restᵀ · A_k · W, where W is the upright body frame of the BVH rest pose (SMPL body axes in
+Q_k(t) = G_D(t) · G_D,restᵀ · A_k · W, where W is the upright body frame of the BVH rest pose (SMPL body axes
+in
 the world) and A_k the rotation turning SMPL's rest bone direction onto the BVH rest bone direction. The SMPL
-skeleton's global bone directions then match the BVH's in every frame whatever the BVH rest pose (T- or A-pose,
+skeleton's global bone directions then match the BVH's in every frame whatever the BVH rest pose (T- or
+A-pose,
 splayed legs). The clip carries ``rest_joints_smpl``: a T-pose skeleton with the BVH's bone lengths, so its FK
-reproduces the BVH joint positions. Finally the floor under the stance feet is found and put at z = 0; what was
+reproduces the BVH joint positions. Finally the floor under the stance feet is found and put at z = 0; what
+was
 detected lands in ``HumanMotion.source_skeleton``.
 """
 
@@ -57,7 +62,8 @@ class BvhConfig:
             "cmu"), or metres per file unit (``--bvh-scale``).
         up: "auto" (detected from the motion) or the file's up axis: "y", "z", "-y", "-z", "x", "-x"
             (``--bvh-up``).
-        map: SMPL joint name -> BVH joint name, applied over what was detected (``--bvh-map``); a string is read
+        map: SMPL joint name -> BVH joint name, applied over what was detected (``--bvh-map``); a string is
+        read
             as the path of such a TOML file (relative to the working folder).
         max_fps: plausibility bound on the file's rate [Hz], as for AMASS input.
         ground: put the detected floor under the stance feet at z = 0.
@@ -74,9 +80,11 @@ class BvhConfig:
             raise ConfigError(f"BVH up axis {self.up!r}; valid: {', '.join(UP_CHOICES)}")
         if isinstance(self.scale, str):
             if self.scale != "auto" and self.scale not in UNITS_M:
-                raise ConfigError(f"BVH scale {self.scale!r}; valid: auto, {', '.join(UNITS_M)} or metres per "
+                units = ", ".join(UNITS_M)
+                raise ConfigError(f"BVH scale {self.scale!r}; valid: auto, {units} or metres per "
                                   "unit")
-        elif isinstance(self.scale, bool) or not (isinstance(self.scale, (int, float)) and np.isfinite(self.scale)
+        elif isinstance(self.scale, bool) or not (isinstance(self.scale, (int, float))
+                                                  and np.isfinite(self.scale)
                                                   and self.scale > 0):
             raise ConfigError(f"BVH scale {self.scale!r}; valid: a positive number of metres per unit")
         if isinstance(self.map, (str, os.PathLike)):
@@ -90,7 +98,8 @@ class BvhConfig:
 def _check_map(table: dict[str, Any], where: str) -> dict[str, str]:
     for k, v in table.items():
         if not isinstance(v, str):
-            raise ConfigError(f"{where}: {k} = {v!r}; each entry maps an SMPL joint to a source joint name (a "
+            raise ConfigError(f"{where}: {k} = {v!r}; each entry maps an SMPL joint to a source joint name "
+                              "(a "
                               "string)")
         if k not in BODY_JOINT_NAMES:
             raise ConfigError(f"{where}: unknown SMPL joint {k!r}; valid: {', '.join(BODY_JOINT_NAMES)}")
@@ -198,7 +207,8 @@ def _parse(path: Path, *, header_only: bool = False) -> BvhData:
                 for c in chans:
                     if c.lower() not in ("xposition", "yposition", "zposition", "xrotation", "yrotation",
                                          "zrotation"):
-                        raise InvalidMotion(f"{path}:{ln}: unknown channel {c!r}; valid: X/Y/Z position/rotation")
+                        raise InvalidMotion(f"{path}:{ln}: unknown channel {c!r}; valid: X/Y/Z "
+                                            "position/rotation")
                 joints[stack[-1]].channels = [c.lower() for c in chans]
                 i += 2 + n
             elif w == "}":
@@ -294,7 +304,8 @@ def _translating_joints(d: BvhData) -> tuple[frozenset[int] | None, list[str]]:
     """Non-root joints whose position channels are local translations (kept), not world positions (ignored).
 
     Some exporters write every joint's world position into its position channels. A channel track that lies
-    nearer to the joint's world position (FK with offsets) than to its own offset is such a copy: using it as a
+    nearer to the joint's world position (FK with offsets) than to its own offset is such a copy: using it as
+    a
     local translation would throw the body metres apart, so the offset is used instead.
     """
     moving = [j for j, jt in enumerate(d.joints) if jt.parent >= 0 and any(c.endswith("position")
@@ -343,7 +354,8 @@ def _unit_scale(stature_units: float, units: str | float, path: Path) -> float:
         raise InvalidMotion(f"{path}: units {units!r}; valid: auto, {', '.join(UNITS_M)} or a number")
     found = detect_unit(stature_units)
     if found is None:
-        raise InvalidMotion(f"{path}: cannot tell the BVH length unit: the skeleton is {stature_units:.4g} units "
+        raise InvalidMotion(f"{path}: cannot tell the BVH length unit: the skeleton is {stature_units:.4g} "
+                            "units "
                             f"tall, which is not a 0.9-2.6 m body in {', '.join(UNITS_M)}; pass --bvh-scale "
                             "METRES_PER_UNIT")
     return found[1]
@@ -397,14 +409,17 @@ def _descendant_dir(d: BvhData, rest_w: np.ndarray, j: int, rot: np.ndarray) -> 
 def _smpl_rest(rest_w: np.ndarray, bmap: dict[int, int], w: np.ndarray) -> np.ndarray:
     """SMPL T-pose rest joints [m] carrying the BVH's bone lengths.
 
-    A bone between mapped joints keeps its BVH length along SMPL's rest direction (frame joints: the BVH offset
-    itself in the body frame). A mapped joint whose SMPL parent has no source joint is placed at the BVH offset
+    A bone between mapped joints keeps its BVH length along SMPL's rest direction (frame joints: the BVH
+    offset
+    itself in the body frame). A mapped joint whose SMPL parent has no source joint is placed at the BVH
+    offset
     from its nearest mapped ancestor (body frame), the joints between spread along it by SMPL's length ratios.
     """
     canon = builtin_skeleton()
     c_off = canon.offsets
     legs = [(a, b) for a, b in ((1, 4), (4, 7), (2, 5), (5, 8)) if a in bmap and b in bmap]
-    leg_b = float(np.mean([np.linalg.norm(rest_w[bmap[a]] - rest_w[bmap[b]]) for a, b in legs])) if legs else 0.0
+    leg_b = (float(np.mean([np.linalg.norm(rest_w[bmap[a]] - rest_w[bmap[b]]) for a, b in legs]))
+             if legs else 0.0)
     size = leg_b / float(np.mean(canon.bone_lengths[[4, 7, 5, 8]])) if leg_b > 0 else 1.0
     rest = np.zeros((22, 3))
     rest[0] = canon.rest_joints_smpl[0] * size
@@ -415,7 +430,8 @@ def _smpl_rest(rest_w: np.ndarray, bmap: dict[int, int], w: np.ndarray) -> np.nd
         p = BODY_PARENTS[k]
         if k in bmap and p in bmap:
             dv = rest_w[bmap[k]] - rest_w[bmap[p]]
-            rest[k] = rest[p] + (w.T @ dv if p in _FRAME_JOINTS else _unit(c_off[k]) * float(np.linalg.norm(dv)))
+            bone = w.T @ dv if p in _FRAME_JOINTS else _unit(c_off[k]) * float(np.linalg.norm(dv))
+            rest[k] = rest[p] + bone
             done.add(k)
             continue
         # k has no source joint: if a mapped descendant continues the chain, span the gap to it
@@ -447,7 +463,8 @@ def _smpl_rest(rest_w: np.ndarray, bmap: dict[int, int], w: np.ndarray) -> np.nd
 
 def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                                     np.ndarray, SourceSkeleton]:
-    """Map a parsed BVH onto SMPL: (root_orient (T,3), pose_body (T,21,3), trans (T,3), rest (22,3), detected).
+    """Map a parsed BVH onto SMPL: (root_orient (T,3), pose_body (T,21,3), trans (T,3), rest (22,3),
+    detected).
 
     ``trans`` is not yet grounded (the floor is found on the SMPL-layout motion, see :func:`load_bvh`).
     """
@@ -517,8 +534,8 @@ def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.
 
 
 def _floor_height(m: HumanMotion) -> float:
-    """Height of the floor under the motion's stance feet [m]: the toe joints' low percentile less their height
-    above the sole when standing (the skeleton's own ``floor_y``)."""
+    """Height of the floor under the motion's stance feet [m]: the toe joints' low percentile less their
+    height above the sole when standing (the skeleton's own ``floor_y``)."""
     sk = Skeleton.from_motion(m)
     joints, _ = motion_fk(m, skeleton=sk)
     toe_above_sole = float(min(sk.rest_joints_smpl[10, 1], sk.rest_joints_smpl[11, 1]) - sk.floor_y)
@@ -528,10 +545,12 @@ def _floor_height(m: HumanMotion) -> float:
 
 def load_bvh(path: str | os.PathLike[str], *, target_fps: float | None = 50.0,
              name_map: dict[str, str] | None = None, cfg: BvhConfig | None = None) -> HumanMotion:
-    """Load a BVH file as an SMPL-layout HumanMotion (Z up, metres, floor at z = 0), resampled to ``target_fps``.
+    """Load a BVH file as an SMPL-layout HumanMotion (Z up, metres, floor at z = 0), resampled to
+    ``target_fps``.
 
     Args:
-        path: the ``.bvh`` file (any common naming convention, Y- or Z-up, any length unit, any channel order).
+        path: the ``.bvh`` file (any common naming convention, Y- or Z-up, any length unit, any channel
+        order).
         target_fps: output rate [Hz]; None keeps the file's rate.
         name_map: SMPL joint name -> BVH joint name overrides (merged over ``cfg.name_map``).
         cfg: unit, up-axis, joint-map and plausibility settings.

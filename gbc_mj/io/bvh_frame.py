@@ -1,11 +1,14 @@
 """A BVH file's up axis and length unit, detected from the mapped skeleton and its motion.
 
 Up axis: the median over frames of the vector from the feet (ankles/toes) to the head (or the highest mapped
-spine joint) points up whatever the file's convention (Y-up, Z-up, either sign); the rest pose decides only when
+spine joint) points up whatever the file's convention (Y-up, Z-up, either sign); the rest pose decides only
+when
 the motion never stands (the median vector is short against the body's size). Unit: the skeleton's size is
-measured as mean leg length (hip -> knee -> ankle) plus the pelvis -> head path, both sums of bone lengths and so
+measured as mean leg length (hip -> knee -> ankle) plus the pelvis -> head path, both sums of bone lengths and
+so
 independent of the rest pose, and compared with the same measure of the built-in 1.70 m skeleton. Of the usual
-units (m, cm, mm, inch, CMU's own 1/0.45 inch) the one putting the stature nearest 1.70 m (log scale) is taken;
+units (m, cm, mm, inch, CMU's own 1/0.45 inch) the one putting the stature nearest 1.70 m (log scale) is
+taken;
 a body outside 0.9-2.6 m in every unit is refused.
 """
 
@@ -16,13 +19,14 @@ import numpy as np
 from gbc_mj.human.joints import BODY_PARENTS
 from gbc_mj.human.skeleton import REFERENCE_HEIGHT_M, builtin_skeleton
 
-# Rotations taking each possible up axis of a file onto +Z (world: Z up), the horizontal axes kept right-handed.
+# Rotations taking each possible up axis of a file onto +Z (world: Z up), the horizontal axes kept
+# right-handed.
 UP_ROTATIONS: dict[str, np.ndarray] = {
     "z": np.eye(3),
     "-z": np.diag([1.0, -1.0, -1.0]),
-    "y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),   # +90° about x
+    "y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),  # +90° about x
     "-y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),  # -90° about x
-    "x": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),   # -90° about y
+    "x": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),  # -90° about y
     "-x": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),  # +90° about y
 }
 # Length units [m per file unit]. CMU's ASF "length 0.45" unit is 1/0.45 inch.
@@ -65,11 +69,15 @@ def detect_up(pos: np.ndarray, rest: np.ndarray, joints: dict[int, int]) -> tupl
         notes.append("the motion never stands upright: the up axis is taken from the rest pose")
     label = axis_label(v)
     if abs(v[int(np.argmax(np.abs(v)))]) < 0.7 * np.linalg.norm(v):
-        notes.append(f"the body leans far from every axis (feet->head {np.round(v / np.linalg.norm(v), 2)}); "
-                     f"up taken as {label}")
+        notes.append(
+            f"the body leans far from every axis (feet->head {np.round(v / np.linalg.norm(v), 2)}); "
+            f"up taken as {label}"
+        )
     if axis_label(rest_v) != label and np.linalg.norm(v) >= 0.3 * size:
-        notes.append(f"the rest pose stands along {axis_label(rest_v)}, the motion along {label}; the motion's "
-                     "axis is used")
+        notes.append(
+            f"the rest pose stands along {axis_label(rest_v)}, the motion along {label}; the motion's "
+            "axis is used"
+        )
     return label, notes
 
 
@@ -87,8 +95,11 @@ def _path_length(rest: np.ndarray, parents: list[int], top: int, bottom: int) ->
 
 def body_measure(rest: np.ndarray, parents: list[int], joints: dict[int, int]) -> float:
     """Mean hip->knee->ankle length plus the pelvis->head path, summed bone lengths [file units]."""
-    legs = [_path_length(rest, parents, joints[h], joints[a]) for h, a in ((1, 7), (2, 8))
-            if h in joints and a in joints]
+    legs = [
+        _path_length(rest, parents, joints[h], joints[a])
+        for h, a in ((1, 7), (2, 8))
+        if h in joints and a in joints
+    ]
     leg = float(np.mean(legs)) if legs else 0.0
     top = _top(joints)
     spine = _path_length(rest, parents, joints[0], top) if top is not None and 0 in joints else 0.0

@@ -2,19 +2,27 @@
 
 A BVH skeleton is mapped onto the 22 SMPL body joints in three steps:
 
-1. **Names.** Each joint name is split into words (namespace prefixes such as ``mixamorig:`` dropped, camelCase,
-   ``_``/``.``/``-`` and glued side prefixes as in ASF's ``lfemur`` split), its side read from ``l``/``left`` /
-   ``r``/``right`` words, and its role from anatomical words of the usual conventions (CMU cgspeed, ASF, Vicon,
-   Biovision, MotionBuilder/HumanIK, Mixamo, LAFAN1, Daz, GAMES-105, Bandai ``UpperLeg_L``, Unreal, 3ds Max Biped).
+1. **Names.** Each joint name is split into words (namespace prefixes such as ``mixamorig:`` dropped,
+camelCase,
+   ``_``/``.``/``-`` and glued side prefixes as in ASF's ``lfemur`` split), its side read from ``l``/``left``
+   /
+   ``r``/``right`` words, and its role from anatomical words of the usual conventions (CMU cgspeed, ASF,
+   Vicon,
+   Biovision, MotionBuilder/HumanIK, Mixamo, LAFAN1, Daz, GAMES-105, Bandai ``UpperLeg_L``, Unreal, 3ds Max
+   Biped).
    Fingers, thumbs, twist/roll helpers and end markers are never mapped.
-2. **Hierarchy.** The pelvis is the lowest common ancestor of both ankles and the head; the chest (SMPL Spine3)
-   the one of both wrists and the head. Along each leg path the hip is the last thigh joint, the knee the first
+2. **Hierarchy.** The pelvis is the lowest common ancestor of both ankles and the head; the chest (SMPL
+Spine3)
+   the one of both wrists and the head. Along each leg path the hip is the last thigh joint, the knee the
+   first
    knee joint below it, and so on; a dummy such as CMU's ``LHipJoint`` (a bone from the pelvis to the hip) is
    skipped because the real hip joint follows it. Torso/Spine take the spine joints nearest 1/3 and 2/3 of the
    pelvis-chest path; the arm's clavicle and shoulder are told apart by the chain, not by the word "shoulder"
    (Mixamo's ``LeftShoulder`` is a clavicle, CMU's a shoulder).
-3. **Geometry**, when names do not say: the legs are the two mirror-image chains that hang below the branch point
-   in the rest pose, the arms the two in the upper body, and left/right comes from the rest pose (forward = the
+3. **Geometry**, when names do not say: the legs are the two mirror-image chains that hang below the branch
+point
+   in the rest pose, the arms the two in the upper body, and left/right comes from the rest pose (forward =
+   the
    toes' direction, left = up × forward).
 
 All positions here are in the BVH's own frame and units; nothing is assumed about either.
@@ -30,20 +38,100 @@ import numpy as np
 from gbc_mj.human.joints import BODY_JOINT_NAMES
 
 # Roles used on the source skeleton (more than SMPL's because conventions differ in where they put joints).
-_EXTRA_WORDS = ("finger", "thumb", "index", "middle", "ring", "pinky", "little", "handend", "footend", "twist", "roll", "eye", "jaw", "tongue", "hair", "nose", "weapon", "prop", "breast", "metacarp",
-                "carpal", "handthumb", "toeend", "headtop")
+_EXTRA_WORDS = (
+    "finger",
+    "thumb",
+    "index",
+    "middle",
+    "ring",
+    "pinky",
+    "little",
+    "handend",
+    "footend",
+    "twist",
+    "roll",
+    "eye",
+    "jaw",
+    "tongue",
+    "hair",
+    "nose",
+    "weapon",
+    "prop",
+    "breast",
+    "metacarp",
+    "carpal",
+    "handthumb",
+    "toeend",
+    "headtop",
+)
 _EXTRA_WHOLE_WORDS = ("dummy", "ik", "pole", "target", "helper", "null", "end", "nub", "site", "tip", "top")
-_VOCAB = ("hipjoint", "femur", "tibia", "foot", "toes", "toe", "thigh", "shin", "calf", "knee", "ankle", "hip",
-          "clavicle", "collar", "humerus", "radius", "ulna", "wrist", "hand", "elbow", "shoulder", "upleg",
-          "leg", "arm", "forearm", "uparm", "upperarm", "lowarm", "lowerarm", "shldr", "ball", "heel")
+_VOCAB = (
+    "hipjoint",
+    "femur",
+    "tibia",
+    "foot",
+    "toes",
+    "toe",
+    "thigh",
+    "shin",
+    "calf",
+    "knee",
+    "ankle",
+    "hip",
+    "clavicle",
+    "collar",
+    "humerus",
+    "radius",
+    "ulna",
+    "wrist",
+    "hand",
+    "elbow",
+    "shoulder",
+    "upleg",
+    "leg",
+    "arm",
+    "forearm",
+    "uparm",
+    "upperarm",
+    "lowarm",
+    "lowerarm",
+    "shldr",
+    "ball",
+    "heel",
+)
 # Namespace-like prefixes of rigging tools, dropped before reading the name.
-_PREFIXES = ("mixamorig", "bip01", "bip001", "character1", "character", "def", "rig", "skel", "jnt", "bone",
-             "b", "j", "cc", "base", "mcp")
+_PREFIXES = (
+    "mixamorig",
+    "bip01",
+    "bip001",
+    "character1",
+    "character",
+    "def",
+    "rig",
+    "skel",
+    "jnt",
+    "bone",
+    "b",
+    "j",
+    "cc",
+    "base",
+    "mcp",
+)
 
 CONVENTIONS: dict[str, tuple[str, ...]] = {
-    # convention -> names that identify it (lower case, namespace stripped); the one with most hits is reported.
-    "cmu": ("lhipjoint", "lefthip", "leftknee", "leftankle", "lowerback", "chest2", "leftcollar", "leftwrist",
-            "lowerneck"),
+    # convention -> names that identify it (lower case, namespace stripped); the one with most hits is
+    # reported.
+    "cmu": (
+        "lhipjoint",
+        "lefthip",
+        "leftknee",
+        "leftankle",
+        "lowerback",
+        "chest2",
+        "leftcollar",
+        "leftwrist",
+        "lowerneck",
+    ),
     "cmu_daz": ("lhipjoint", "leftupleg", "leftleg", "leftfoot", "lowerback", "spine1", "leftforearm"),
     "asf": ("lfemur", "ltibia", "lfoot", "ltoes", "lhumerus", "lradius", "lclavicle", "thorax", "upperback"),
     "mixamo": ("mixamorig:hips", "mixamorig:leftupleg", "mixamorig:leftarm", "mixamorig:spine2"),
@@ -64,7 +152,7 @@ REQUIRED_ROLES = ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_
 
 @dataclass(frozen=True)
 class JointName:
-    """One BVH joint name read as words: side (``"L"``, ``"R"`` or None) and role word (see :func:`read_name`)."""
+    """One BVH joint name read as words: side (``"L"``, ``"R"`` or None) and role (see :func:`read_name`)."""
 
     side: str | None
     role: str | None
@@ -80,7 +168,7 @@ def _split_words(name: str) -> list[str]:
     out: list[str] = []
     for w in low:  # glued side prefixes: ASF "lfemur", "rtoes"; all-lower "leftupleg"
         for side in ("left", "right", "l", "r"):
-            rest = w[len(side):]
+            rest = w[len(side) :]
             if w.startswith(side) and rest and any(rest.startswith(v) for v in _VOCAB) and w not in _VOCAB:
                 out += [side, rest]
                 break
@@ -95,7 +183,8 @@ def read_name(name: str) -> JointName:
     """Side and role of a joint from its name alone.
 
     Roles: ``extra`` (fingers, twist helpers, end markers: never mapped), ``hipdummy``, ``thigh``, ``knee``,
-    ``ankle``, ``toe``, ``clavicle``, ``shoulder`` (the word "shoulder": a clavicle or a shoulder, decided on the
+    ``ankle``, ``toe``, ``clavicle``, ``shoulder`` (the word "shoulder": a clavicle or a shoulder, decided on
+    the
     chain), ``upperarm``, ``elbow``, ``wrist``, ``head``, ``neck``, ``spine``, ``pelvis``, or None.
     """
     words = _split_words(name)
@@ -144,8 +233,22 @@ def _role(core: str, side: str | None) -> str | None:  # noqa: PLR0911, PLR0912 
         return "head"
     if "neck" in core:
         return "neck"
-    if any(w in core for w in ("spine", "chest", "back", "abdom", "torso", "thorax", "waist", "belly", "lumbar",
-                               "thoracic", "stomach")):
+    if any(
+        w in core
+        for w in (
+            "spine",
+            "chest",
+            "back",
+            "abdom",
+            "torso",
+            "thorax",
+            "waist",
+            "belly",
+            "lumbar",
+            "thoracic",
+            "stomach",
+        )
+    ):
         return "spine"
     if any(w in core for w in ("hips", "pelvis", "hip", "root", "cog", "center", "centre")):
         return "pelvis"
@@ -243,7 +346,7 @@ def _last(path: list[int], reads: list[JointName], roles: tuple[str, ...]) -> in
 
 
 def _distinct(tree: _Tree, path: list[int], top: int) -> list[int]:
-    """Joints of ``path`` not at the same rest position as the joint before them (zero-length bones dropped)."""
+    """Joints of ``path`` not at the rest position of the joint before them (zero-length bones dropped)."""
     out, prev = [], tree.rest[top]
     for j in path:
         if np.linalg.norm(tree.rest[j] - prev) > 1e-6 * max(1.0, float(np.abs(tree.rest).max())):
@@ -258,7 +361,7 @@ def _leg_roles(tree: _Tree, reads: list[JointName], pelvis: int, end: int) -> di
     hip = _last(path, reads, ("thigh",))
     if hip is None:
         hip = _last(path, reads, ("hipdummy",))
-    knee = _first(path[path.index(hip) + 1:] if hip is not None else path, reads, ("knee",))
+    knee = _first(path[path.index(hip) + 1 :] if hip is not None else path, reads, ("knee",))
     ankle = _first(path, reads, ("ankle",))
     toe = _first(path, reads, ("toe",))
     dist = _distinct(tree, path, pelvis)
@@ -267,8 +370,10 @@ def _leg_roles(tree: _Tree, reads: list[JointName], pelvis: int, end: int) -> di
             ankle = dist[2] if len(dist) >= 3 else None
         above = [j for j in dist if j in tree.ancestors(ankle)[1:]] if ankle is not None else []
         if len(above) >= 3 and hip is None:  # a short pelvis->hip bone first (CMU LHipJoint style)
-            lens = [float(np.linalg.norm(tree.rest[b] - tree.rest[a])) for a, b in zip(above, above[1:] + [ankle],
-                                                                                          strict=True)]
+            lens = [
+                float(np.linalg.norm(tree.rest[b] - tree.rest[a]))
+                for a, b in zip(above, above[1:] + [ankle], strict=True)
+            ]
             above = above[1:] if lens[0] < 0.5 * max(lens[1:]) else above
         if hip is None and above:
             hip = above[0]
@@ -329,12 +434,15 @@ def _side_candidates(reads: list[JointName], role: str, side: str, exclude: set[
 def _geometric_limbs(tree: _Tree, reads: list[JointName]) -> tuple[dict[str, int], list[str]]:
     """Both legs, both arms and the head from the hierarchy and rest pose alone (names unused).
 
-    The legs are the most similar pair of long sibling subtrees nearest the root; the arms the pair nearest the
+    The legs are the most similar pair of long sibling subtrees nearest the root; the arms the pair nearest
+    the
     legs' branch point inside the remaining (upper-body) subtree; the head the longest remaining chain there.
-    Left/right: up = from the feet to the arms' branch point, forward = the feet's last bones, left = up × forward.
+    Left/right: up = from the feet to the arms' branch point, forward = the feet's last bones, left = up ×
+    forward.
 
     Returns:
-        {"pelvis", "L_leg", "R_leg" (the legs' first joints), "L_arm", "R_arm", "head"} (arms/head when found).
+        {"pelvis", "L_leg", "R_leg" (the legs' first joints), "L_arm", "R_arm", "head"} (arms/head when
+        found).
     """
     usable = {j for j in range(len(reads)) if reads[j].role != "extra"}
 
@@ -343,13 +451,23 @@ def _geometric_limbs(tree: _Tree, reads: list[JointName]) -> tuple[dict[str, int
 
     def pair_under(j: int, min_len: float) -> tuple[int, int] | None:
         kids = [c for c in tree.children[j] if c in usable and length(c) > min_len]
-        pairs = [(a, b) for i, a in enumerate(kids) for b in kids[i + 1:]
-                 if min(length(a), length(b)) > 0.9 * max(length(a), length(b))]
+        pairs = [
+            (a, b)
+            for i, a in enumerate(kids)
+            for b in kids[i + 1 :]
+            if min(length(a), length(b)) > 0.9 * max(length(a), length(b))
+        ]
         return max(pairs, key=lambda ab: min(length(ab[0]), length(ab[1]))) if pairs else None
 
     scale = max(tree.reach(0), 1e-12)
-    legs = next(((j, pr) for j in sorted(usable, key=lambda j: tree.depth[j])
-                 if (pr := pair_under(j, 0.25 * scale)) is not None), None)
+    legs = next(
+        (
+            (j, pr)
+            for j in sorted(usable, key=lambda j: tree.depth[j])
+            if (pr := pair_under(j, 0.25 * scale)) is not None
+        ),
+        None,
+    )
     if legs is None:
         return {}, ["no pair of leg chains found in the hierarchy"]
     branch, (la, lb) = legs
@@ -391,9 +509,12 @@ def _geometric_limbs(tree: _Tree, reads: list[JointName]) -> tuple[dict[str, int
 
 
 def _geometric_leg(tree: _Tree, reads: list[JointName], pelvis: int, first: int) -> dict[str, int]:
-    """Hip/knee/ankle/toe on an unnamed leg chain: a short last bone is the foot (then the leaf is the toe)."""
-    chain = _distinct(tree, [j for j in tree.path(pelvis, _deep_leaf(tree, reads, first))
-                             if reads[j].role != "extra"], pelvis)
+    """Hip/knee/ankle/toe on an unnamed leg chain: a short last bone is the foot (the leaf is the toe)."""
+    chain = _distinct(
+        tree,
+        [j for j in tree.path(pelvis, _deep_leaf(tree, reads, first)) if reads[j].role != "extra"],
+        pelvis,
+    )
     lens = [float(np.linalg.norm(tree.rest[j] - tree.rest[tree.parents[j]])) for j in chain]
     if len(chain) >= 4 and lens[-1] < 0.5 * lens[-2]:
         return dict(zip(("hip", "knee", "ankle", "toe"), chain[-4:], strict=True))
@@ -402,8 +523,9 @@ def _geometric_leg(tree: _Tree, reads: list[JointName], pelvis: int, first: int)
     return {}
 
 
-def map_skeleton(names: list[str], parents: list[int], rest: np.ndarray,
-                 overrides: dict[str, str] | None = None) -> SkeletonMap:
+def map_skeleton(
+    names: list[str], parents: list[int], rest: np.ndarray, overrides: dict[str, str] | None = None
+) -> SkeletonMap:
     """SMPL roles of a BVH skeleton.
 
     Args:
@@ -452,8 +574,11 @@ def map_skeleton(names: list[str], parents: list[int], rest: np.ndarray,
         legs = {s: _geometric_leg(tree, reads, pelvis, ends[f"{s}_leg"]) for s in ("L", "R")}
         for s in ("L", "R"):
             if f"{s}_arm" in ends:
-                arm = [j for j in tree.path(ends["chest"], _deep_leaf(tree, reads, ends[f"{s}_arm"]))
-                       if reads[j].role != "extra"]
+                arm = [
+                    j
+                    for j in tree.path(ends["chest"], _deep_leaf(tree, reads, ends[f"{s}_arm"]))
+                    if reads[j].role != "extra"
+                ]
                 arm_end[s] = _wrist_on_chain(tree, arm)
     idx: dict[int, int] = {0: pelvis}
     for s, k in (("L", 0), ("R", 1)):
@@ -478,7 +603,7 @@ def map_skeleton(names: list[str], parents: list[int], rest: np.ndarray,
                 picks = list(range(len(between)))
             else:
                 first = int(np.argmin(np.abs(cum[:-1] - total / 3)))
-                picks = [first, first + 1 + int(np.argmin(np.abs(cum[first + 1:] - 2 * total / 3)))]
+                picks = [first, first + 1 + int(np.argmin(np.abs(cum[first + 1 :] - 2 * total / 3)))]
             for smpl, i in zip((3, 6), picks, strict=False):
                 idx[smpl] = between[i]
     if head is not None and pelvis in tree.ancestors(head) and head != pelvis:
@@ -502,10 +627,14 @@ def map_skeleton(names: list[str], parents: list[int], rest: np.ndarray,
 
 
 def _apply_overrides(idx: dict[int, int], names: list[str], overrides: dict[str, str]) -> None:
-    low = {n.lower(): i for i, n in enumerate(names)} | {n.split(":")[-1].lower(): i for i, n in enumerate(names)}
+    low = {n.lower(): i for i, n in enumerate(names)} | {
+        n.split(":")[-1].lower(): i for i, n in enumerate(names)
+    }
     for smpl, bvh in overrides.items():
         if smpl not in BODY_JOINT_NAMES:
-            raise KeyError(f"unknown SMPL joint {smpl!r} in the joint map; valid: {', '.join(BODY_JOINT_NAMES)}")
+            raise KeyError(
+                f"unknown SMPL joint {smpl!r} in the joint map; valid: {', '.join(BODY_JOINT_NAMES)}"
+            )
         if str(bvh).lower() not in low:
             raise KeyError(f"the joint map names source joint {bvh!r} for {smpl}; the file has no such joint")
         idx[BODY_JOINT_NAMES.index(smpl)] = low[str(bvh).lower()]
@@ -521,7 +650,7 @@ def _deep_leaf(tree: _Tree, reads: list[JointName], j: int) -> int:
 
 
 def _wrist_on_chain(tree: _Tree, arm: list[int]) -> int:
-    """On an unnamed arm chain: the first joint whose children fan out (fingers), else the fourth distinct joint
+    """On an unnamed arm chain: the first joint whose children fan out (fingers), else the fourth joint
     from the chest (clavicle, shoulder, elbow, wrist), else the last."""
     for j in arm:
         if len(tree.children[j]) >= 2:

@@ -547,6 +547,7 @@ def _solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarr
     eye = np.eye(len(cols)) * cfg.damping
     sel = np.arange(q.shape[0])
     q = q.copy()
+    moving = np.ones(sel.size, dtype=bool)
     for it in range(max(int(cfg.max_iterations), int(cfg.iterations))):
         qs = q[sel]
         p, r, jac, _ = ch.fk(root_p[sel], root_r[sel], qs, jac=True)

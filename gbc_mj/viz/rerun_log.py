@@ -82,7 +82,6 @@ _PEN_RADIUS_MAX_M = 0.08
 _FOOT_RADIUS_M = 0.025
 _FLOOR_POINT_RADIUS_M = 0.006
 _HUMAN_JOINT_RADIUS_M = 0.02
-_HUMAN_BONE_RADIUS_M = 0.008
 # Per-joint velocity and torque-ratio series are kept for the joints whose peak reaches this fraction of their
 # limit; the rest stay under half their limit all clip long, which the max-ratio timeline already shows.
 # (All 29 G1 joints at 50 fps cost ~0.7 MB per minute each for velocities and torques: over the budget.)
@@ -92,8 +91,7 @@ PER_JOINT_MIN_RATIO = 0.5
 # pose (1e-4 rad = 0.1 mm at 1 m; a hand at the end of a 7-joint chain is within ~0.5 mm). It drops the rows
 # of still joints: 15 % of a walk's, 60-80 % of a stand's or a jump's. 0 = every frame.
 POSE_DEADBAND = 1e-4
-_CONST_TOL_M = 1e-9  # a parent-relative translation varying less than this [m] is the constant it is
-_ZERO_TOL = 1e-9  # quaternion components below this are round-off of an exact 0 (hinge about a body axis)
+_JOINT_AT_ORIGIN_M = 1e-9  # a hinge anchored this close to its body's origin [m] turns about the origin
 _FLOOR_HALF_SIZE_M = 5.0  # MuJoCo plane size 0 means infinite; draw 10 m x 10 m
 
 _GREEN = (40, 200, 80, 255)
@@ -102,7 +100,6 @@ _BLUE = (50, 120, 255, 255)
 _BLUE_FAINT = (50, 120, 255, 50)
 _RED = (230, 40, 40, 255)
 _ORANGE = (255, 150, 0, 255)
-_YELLOW = (240, 220, 40, 255)
 _LIMIT_COLOR = (255, 80, 80, 160)
 _PALETTE = ((31, 119, 180, 255), (255, 127, 14, 255), (44, 160, 44, 255), (214, 39, 40, 255),
             (148, 103, 189, 255), (140, 86, 75, 255), (227, 119, 194, 255), (127, 127, 127, 255),
@@ -253,7 +250,7 @@ def is_split_hinge(model: mujoco.MjModel, body: int) -> bool:
         return False
     j = int(model.body_jntadr[body])
     return (int(model.jnt_type[j]) == mujoco.mjtJoint.mjJNT_HINGE
-            and float(np.abs(model.jnt_pos[j]).max()) < _CONST_TOL_M)
+            and float(np.abs(model.jnt_pos[j]).max()) < _JOINT_AT_ORIGIN_M)
 
 
 def body_frame_paths(model: mujoco.MjModel) -> list[str]:
@@ -468,9 +465,7 @@ def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: n
         body_pos_w: (T, nbody, 3) world positions [m]; body_quat_w: (T, nbody, 4) wxyz.
 
     Returns:
-        (T, len(bodies), 3) translations [m] and (T, len(bodies), 4) wxyz quaternions. A translation that is
-        constant to 1e-9 m (a hinge child) is written as one exact value on every frame and round-off
-        quaternion components (|x| < 1e-9) as 0, so the recording's compression sees repeated bytes.
+        (T, len(bodies), 3) translations [m] and (T, len(bodies), 4) wxyz quaternions.
     """
     from gbc_mj.transforms import quat_conj, quat_mul, quat_rotate_inverse
 
@@ -480,11 +475,7 @@ def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: n
     world = par == 0
     pos_p[:, world], quat_p[:, world] = 0.0, (1.0, 0.0, 0.0, 0.0)
     pos = quat_rotate_inverse(quat_p, body_pos_w[:, b] - pos_p)
-    quat = quat_mul(quat_conj(quat_p), body_quat_w[:, b])
-    const = np.ptp(pos, axis=0).max(axis=1) < _CONST_TOL_M if pos.shape[0] else np.zeros(len(b), bool)
-    pos[:, const] = pos[:1, const]
-    quat[np.abs(quat) < _ZERO_TOL] = 0.0
-    return pos, quat
+    return pos, quat_mul(quat_conj(quat_p), body_quat_w[:, b])
 
 
 def _axis_angle_array(axes: np.ndarray, angles: np.ndarray) -> Any:

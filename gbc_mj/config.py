@@ -21,6 +21,7 @@ from gbc_mj.errors import ConfigError
 from gbc_mj.io.amass import AmassConfig
 from gbc_mj.io.bvh import BvhConfig
 from gbc_mj.post.process import PostConfig
+from gbc_mj.retarget.collision import CollisionConfig
 from gbc_mj.retarget.contact_fix import ContactFixConfig
 from gbc_mj.retarget.polish import PolishConfig
 from gbc_mj.sim.replay import ReplayConfig
@@ -38,6 +39,7 @@ class PipelineConfig:
     method: str = "network"  # "network" (the shipped/given PoseTransformer) or "ik" (the reference solver)
     refine: bool = False  # run the IK refine step after the network
     polish: PolishConfig = field(default_factory=PolishConfig)  # Gauss–Newton step after the network
+    collision: CollisionConfig = field(default_factory=CollisionConfig)  # self-collision, after contact_fix
     flipped: bool = False  # also write the left/right mirrored copy TITLE_flipped.pkl
     rerun: str = "none"  # TITLE.rrd per clip: "all", "rejected" (rejected and failed clips only) or "none"
     export: tuple[str, ...] = ()  # formats written beside each accepted .pkl (gbc_mj.io.export.FORMATS)

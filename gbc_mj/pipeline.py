@@ -32,9 +32,11 @@ from gbc_mj.config import PipelineConfig
 from gbc_mj.errors import CompileError, GbcError
 from gbc_mj.io.atomic import atomic_write_text, remove_partials
 from gbc_mj.io.lock import FolderLock
+from gbc_mj.retarget.collision import CollisionConfig
 from gbc_mj.types import ClipReport, HumanMotion, RobotMotion
 
 _LOG = logging.getLogger(__name__)
+_NO_COLLISION_STEP = CollisionConfig(enabled=False)  # retarget() without it: the pipeline runs it after contact_fix
 
 REPORT_SUFFIX = ".report.json"
 # provenance["failure"] of a failed clip. Only an input failure is final while the fingerprint is unchanged.
@@ -293,8 +295,9 @@ class ClipProcessor:
 
         cfg = self.cfg
         t = time.perf_counter()
+        # self-collision avoidance runs once, on the final joints after the contact fix (below), not in retarget()
         motion = retarget(self.robot, human, method=cfg.method, ckpt=self.network, refine=cfg.refine,
-                          polish_cfg=cfg.polish)
+                          polish_cfg=cfg.polish, collision_cfg=_NO_COLLISION_STEP)
         motion = motion.replace(title=job.title, fpath=job.rel_dir, source_fps=human.source_fps)
         timings["retarget"] = time.perf_counter() - t
         kp_stats = keypoint_error_stats(motion.keypoint_error_m) if motion.keypoint_error_m is not None else None
@@ -313,6 +316,13 @@ class ClipProcessor:
             t = time.perf_counter()
             motion = fix_contacts(self.robot, motion, human, cfg.contact_fix)
             timings["contact_fix"] = time.perf_counter() - t
+
+        if cfg.collision.enabled:  # last joint edit before the replay: the low-pass and the leg IK move limbs too
+            from gbc_mj.retarget.collision import avoid_self_collision_motion
+
+            t = time.perf_counter()
+            motion = avoid_self_collision_motion(self.robot, motion, cfg.collision)
+            timings["self_collision"] = time.perf_counter() - t
 
         t = time.perf_counter()
         motion, replay_result = self.ground_and_label(motion)

@@ -24,11 +24,13 @@ from gbc_mj import rowops
 from gbc_mj.errors import CheckpointError, ConfigError, InvalidMotion
 from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
 from gbc_mj.retarget.checkpoint import load_checkpoint
+from gbc_mj.retarget.collision import CollisionConfig, avoid_self_collision
 from gbc_mj.retarget.fit import ShapeFit, fit_skeleton, human_keypoints_robot_frame
 from gbc_mj.retarget.ik import IKConfig, solve_ik
 from gbc_mj.retarget.network import PoseTransformer, predict
 from gbc_mj.retarget.polish import PolishConfig, polish
 from gbc_mj.retarget.torch_fk import TorchFK
+from gbc_mj.sim.kinematics import kinematics, root_at_origin_qpos
 from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_continuity, quat_mul, quat_rotate, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
 
@@ -103,16 +105,17 @@ def human_targets(robot: Any, motion: HumanMotion, fit: ShapeFit) -> np.ndarray:
                                        fit.scale)
 
 
-def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192) -> np.ndarray:
+def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192,
+                        frames: Any = None) -> np.ndarray:
     """(T, K, 3) robot mapping keypoints relative to keypoint 0, root at identity [m].
 
     Evaluated with MuJoCo's own ``mj_kinematics`` (float64; a few µs a frame, several times cheaper than the
     torch FK for plain evaluation), so the reported error is measured on the compiled model itself.
+    ``frames``: that kinematics (``gbc_mj.sim.kinematics.KinematicFrames`` of ``joint_pos``, root at the
+    origin) when the caller has it already.
     """
-    from gbc_mj.sim.kinematics import kinematics, root_at_origin_qpos
-
     del batch  # kept for callers; MuJoCo needs no batching
-    fr = kinematics(robot.model, root_at_origin_qpos(robot, joint_pos))
+    fr = frames if frames is not None else kinematics(robot.model, root_at_origin_qpos(robot, joint_pos))
     bodies = np.asarray(robot.mapping_body_ids)
     offsets = np.asarray(robot.mapping_offsets, dtype=np.float64)
     kp = fr.body_pos_w[:, bodies] + np.einsum("tkij,kj->tki", fr.body_mat_w[:, bodies], offsets)
@@ -169,7 +172,8 @@ def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarra
 # --------------------------------------------------------------------------------------------------- main
 def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any = None,
              refine: bool = False, *, skeleton: Skeleton | None = None, ik_cfg: IKConfig = IKConfig(),
-             body_model: Any = None, polish_cfg: PolishConfig = PolishConfig()) -> RobotMotion:
+             body_model: Any = None, polish_cfg: PolishConfig = PolishConfig(),
+             collision_cfg: CollisionConfig = CollisionConfig()) -> RobotMotion:
     """Retarget one clip.
 
     Args:
@@ -184,6 +188,8 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any
         body_model: a ``gbc_mj.human.body_model.BodyModel``: its betas are fitted to the robot too (the network
             was trained on its own fitted skeleton and is used unchanged).
         polish_cfg: Gauss–Newton polish of the network's output (``steps=0``: the bare network).
+        collision_cfg: self-collision avoidance after the polish / IK (:mod:`gbc_mj.retarget.collision`;
+            ``enabled=False``: off). Its statistics go to ``meta["self_collision"]``.
 
     Returns:
         A :class:`RobotMotion` (joint_pos clamped to the limits, joint_pos_raw before the clamp, keypoint errors).
@@ -223,7 +229,17 @@ def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any
         if refine and method == "network":
             meta["retarget_method"] = "network+ik"
     joint_pos = np.clip(raw, lim[:, 0], lim[:, 1])
-    err = keypoint_errors(robot, joint_pos, targets)
+    frames = kinematics(robot.model, root_at_origin_qpos(robot, joint_pos))  # shared by both steps below
+    changed = None
+    if collision_cfg.enabled:
+        col = avoid_self_collision(robot, joint_pos, motion.dt, collision_cfg, frames=frames)
+        changed = col.changed
+        raw = raw + (col.joint_pos - joint_pos)  # the correction applies to the pre-clamp output too
+        joint_pos = col.joint_pos
+        meta["self_collision"] = col.stats.as_dict()
+    err = rowops.norm(robot_keypoints_rel(robot, joint_pos, frames=frames) - targets)
+    if changed is not None and changed.any():
+        err[changed] = keypoint_errors(robot, joint_pos[changed], targets[changed])
     root_pos, root_quat = root_pose(robot, motion, fit)
     seconds = time.perf_counter() - t0
     meta["retarget_seconds"] = seconds

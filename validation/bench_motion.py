@@ -109,6 +109,7 @@ def main() -> None:
         "version": __version__, "python": platform.python_version(), "machine": platform.machine(),
         "cpu_count": os.cpu_count(), "repeats": a.repeats, "target_fps": 50.0,
         "note": "single process; medians over repeats; measured on a shared, busy machine",
+        "load_average_at_start": os.getloadavg()[0],
     }
     with tempfile.TemporaryDirectory() as tmp:
         amass = write_samples(tmp)
@@ -128,7 +129,8 @@ def main() -> None:
     (a.out / "bench_motion.json").write_text(json.dumps(results, indent=2) + "\n")
     lines = ["# Motion input benchmark (load + resample to 50 Hz + human FK)", "",
              f"gbc_mj {__version__}, Python {results['python']}, {results['machine']}, "
-             f"{results['cpu_count']} CPUs; {a.repeats} repeats, medians. {results['note']}.", "",
+             f"{results['cpu_count']} CPUs; {a.repeats} repeats, medians. {results['note']} (load average "
+             f"{results['load_average_at_start']:.2f} at the start, {os.getloadavg()[0]:.2f} at the end).", "",
              "| input | clips | source frames | load [f/s] | resample [f/s] | FK [out f/s] | end-to-end [src f/s] |",
              "|---|---|---|---|---|---|---|"]
     for key in ("amass_samples_120hz", "bvh", "bvh_real"):

@@ -50,7 +50,9 @@
         xyz="0.025001 0 -0.12412" axis="0 0 1" lo="-2.7576" hi="2.7576" reflect="${reflect}" effort="88" velocity="32"/>
     <link name="${side}_hip_yaw_link">
       <xacro:gbc_inertial m="1.702" com="-0.057709 ${-reflect*0.010981} -0.15078" ixx="0.0057774" iyy="0.0076124" izz="0.003149"/>
-      <xacro:gbc_capsule name="${side}_thigh" r="0.05" x0="-0.01" y0="0" z0="-0.045" x1="-0.068" y1="${reflect*0.002}" z1="-0.155"/>
+      <!-- Thigh: r = 0.044 puts the sides at the link mesh's lateral extent (y -0.045 .. 0.043); the earlier
+           r = 0.05 reached 0.5-0.8 cm past it (validation/reports/collision_primitives.md). -->
+      <xacro:gbc_capsule name="${side}_thigh" r="0.044" x0="-0.01" y0="0" z0="-0.045" x1="-0.068" y1="${reflect*0.002}" z1="-0.155"/>
     </link>
 
     <xacro:gbc_joint name="${side}_knee_joint" parent="${side}_hip_yaw_link" child="${side}_knee_link"

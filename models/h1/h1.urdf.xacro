@@ -49,7 +49,10 @@
         xyz="0 ${reflect*0.11536} 0" axis="0 1 0" lower="-3.14" upper="2.53" effort="200" velocity="23"/>
     <link name="${side}_hip_pitch_link">
       <xacro:gbc_inertial m="4.953" com="0.007636 ${-reflect*0.029298} -0.08267" ixx="0.096268791" iyy="0.095311563" izz="0.008309394"/>
-      <xacro:gbc_capsule name="${side}_thigh" r="0.055" x0="0" y0="${-reflect*0.025}" z0="-0.06" x1="0" y1="0" z1="-0.33"/>
+      <!-- Thigh: fitted to Unitree's link mesh below the hip motor (z -0.32 .. -0.07: x -0.006 .. 0.060,
+           y -0.039 .. 0.026 on the left), validation/reports/collision_primitives.md; the earlier r = 0.055
+           capsule on the joint axis reached 2.5 cm past the mesh's outer side and 5 cm past its back. -->
+      <xacro:gbc_capsule name="${side}_thigh" r="0.033" x0="0.027" y0="${-reflect*0.0065}" z0="-0.07" x1="0.027" y1="${-reflect*0.0065}" z1="-0.36"/>
     </link>
 
     <xacro:gbc_joint name="${side}_knee_joint" parent="${side}_hip_pitch_link" child="${side}_knee_link"
@@ -105,15 +108,18 @@
         xyz="0 0 -0.1343" axis="0 0 1" lo="-1.3" hi="4.45" reflect="${reflect}" effort="18" velocity="20"/>
     <link name="${side}_shoulder_yaw_link">
       <xacro:gbc_inertial m="0.862" com="0.01365 ${reflect*0.002767} -0.16266" ixx="0.003664" iyy="0.0040789" izz="0.00066383"/>
-      <xacro:gbc_capsule name="${side}_upper_arm" r="0.04" x0="0.005" y0="0" z0="-0.03" x1="0.015" y1="0" z1="-0.17"/>
+      <!-- r = 0.03: the link mesh is 0.030 either side laterally (0.04 reached 1 cm past it). -->
+      <xacro:gbc_capsule name="${side}_upper_arm" r="0.03" x0="0.005" y0="0" z0="-0.03" x1="0.015" y1="0" z1="-0.17"/>
     </link>
 
     <xacro:gbc_joint name="${side}_elbow_joint" parent="${side}_shoulder_yaw_link" child="${side}_elbow_link"
         xyz="0.0185 0 -0.198" axis="0 1 0" lower="-1.25" upper="2.61" effort="18" velocity="20"/>
     <link name="${side}_elbow_link">
       <xacro:gbc_inertial m="0.745" com="0.164862 ${reflect*0.000118} -0.015734" ixx="0.00042388" iyy="0.0060062" izz="0.0060023"/>
-      <xacro:gbc_capsule name="${side}_forearm" r="0.035" x0="0.02" y0="0" z0="-0.005" x1="0.20" y1="0" z1="-0.015"/>
-      <xacro:gbc_sphere name="${side}_hand" r="0.042" x="0.235" y="0" z="-0.015"/>
+      <!-- forearm r = 0.03 and hand r = 0.031: the link mesh is 0.030-0.031 either side laterally up to its end
+           at x = 0.27 (0.035 / 0.042 reached 0.5 / 1.1 cm past it). -->
+      <xacro:gbc_capsule name="${side}_forearm" r="0.03" x0="0.02" y0="0" z0="-0.005" x1="0.20" y1="0" z1="-0.015"/>
+      <xacro:gbc_sphere name="${side}_hand" r="0.031" x="0.235" y="0" z="-0.015"/>
     </link>
   </xacro:macro>
 

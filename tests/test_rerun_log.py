@@ -15,6 +15,7 @@ import pytest
 from gbc_mj.errors import ConfigError
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.viz import rerun_log as rl
+from gbc_mj.viz import rerun_robot as rr_robot
 
 RERUN = shutil.which("rerun")
 pytestmark = pytest.mark.skipif(RERUN is None, reason="the rerun CLI (rerun-sdk) is not on PATH")
@@ -320,7 +321,7 @@ def test_only_viz_imports_rerun(repo_root: Path) -> None:
     pattern = re.compile(r"^\s*(import\s+rerun\b|from\s+rerun\b)", re.M)
     offenders = [p.relative_to(repo_root).as_posix() for p in sorted((repo_root / "gbc_mj").rglob("*.py"))
                  if pattern.search(p.read_text(encoding="utf-8"))]
-    assert offenders == ["gbc_mj/viz/rerun_log.py"]
+    assert offenders == ["gbc_mj/viz/rerun_log.py", "gbc_mj/viz/rerun_robot.py"]
 
 
 # -- integration: the real robot, replay, GBC io and the view command ----------------------------------------
@@ -485,7 +486,7 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: flo
     m = robot.model
     geometry, _, drawn = rl.robot_geometry_chunks(m)
     sink = rl.ChunkSink()
-    rl._log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay, deadband=deadband)
+    rr_robot.log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay, deadband=deadband)
     t = replay.num_frames
     static, temporal = _logged_transforms(list(geometry) + sink.chunks)
     frames = _row_frames(sink.chunks)
@@ -571,7 +572,7 @@ def test_replay_torques_reuse_replay_inverse_dynamics() -> None:
 def test_fast_scalars_match_rerun_conversion() -> None:
     import rerun as rr
 
-    idx = rl._time_index(np.arange(5))
+    idx = rr_robot.time_index(np.arange(5))
     for values in (np.arange(5.0), np.arange(15.0).reshape(5, 3)):
         sink = rl.ChunkSink()
         rl._send_series(sink, "plots/x", idx, values, ["a", "b", "c"][: 1 if values.ndim == 1 else 3])

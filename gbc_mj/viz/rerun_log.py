@@ -1,4 +1,4 @@
-"""Rerun recordings for review: one ``.rrd`` per clip, and a dataset summary. The only module importing rerun.
+"""Rerun recordings for review: one ``.rrd`` per clip and a dataset summary (rerun: here and in rerun_robot).
 
 Entity layout of a clip recording (world is right-handed Z-up, metres; quaternions become xyzw only here):
 
@@ -40,7 +40,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -59,17 +58,37 @@ from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.types import ClipReport, ReplayResult, RobotMotion
 from gbc_mj.viz.overlay import align_human_to_robot as align_human_to_robot
 from gbc_mj.viz.overlay import heading_offset as heading_offset
+from gbc_mj.viz.rerun_robot import POSE_DEADBAND as POSE_DEADBAND
+from gbc_mj.viz.rerun_robot import ROBOT as ROBOT
+from gbc_mj.viz.rerun_robot import TIMELINE_FRAME as TIMELINE_FRAME
+from gbc_mj.viz.rerun_robot import WORLD as WORLD
+from gbc_mj.viz.rerun_robot import (
+    ArrowBatch,
+    Sink,
+    f32,
+    log_body_transforms,
+    robot_style_defaults,
+    time_index,
+)
+from gbc_mj.viz.rerun_robot import ChunkSink as ChunkSink
+from gbc_mj.viz.rerun_robot import animated_bodies as animated_bodies
+from gbc_mj.viz.rerun_robot import body_entity_paths as body_entity_paths
+from gbc_mj.viz.rerun_robot import body_frame_paths as body_frame_paths
+from gbc_mj.viz.rerun_robot import body_geometry as body_geometry
+from gbc_mj.viz.rerun_robot import changed_rows as changed_rows
+from gbc_mj.viz.rerun_robot import entity_name as entity_name
+from gbc_mj.viz.rerun_robot import is_split_hinge as is_split_hinge
+from gbc_mj.viz.rerun_robot import robot_geometry_chunks as robot_geometry_chunks
+from gbc_mj.viz.rerun_robot import robot_rgba as robot_rgba
+from gbc_mj.viz.rerun_robot import wxyz_to_xyzw as wxyz_to_xyzw
 
 if TYPE_CHECKING:
     from gbc_mj.sim.compile import CompiledRobot
 
 _LOG = logging.getLogger(__name__)
 
-TIMELINE_FRAME = "frame"  # sequence timeline: frame index k
 TIMELINE_CLIP = "clip"  # sequence timeline of the dataset summary: rank by severity (0 = worst)
 
-WORLD = "world"
-ROBOT = "world/robot"
 HUMAN = "world/human"
 PLOTS = "plots"
 REPORT = "report"
@@ -86,13 +105,6 @@ _HUMAN_JOINT_RADIUS_M = 0.02
 # limit; the rest stay under half their limit all clip long, which the max-ratio timeline already shows.
 # (All 29 G1 joints at 50 fps cost ~0.7 MB per minute each for velocities and torques: over the budget.)
 PER_JOINT_MIN_RATIO = 0.5
-# Recording deadband: a joint angle [rad] (or root coordinate [m], quaternion component) is written again when
-# it has moved by this much; the viewer holds the last value, so every drawn frame is within it of the exact
-# pose (1e-4 rad = 0.1 mm at 1 m; a hand at the end of a 7-joint chain is within ~0.5 mm). It drops the rows
-# of still joints: 15 % of a walk's, 60-80 % of a stand's or a jump's. 0 = every frame.
-POSE_DEADBAND = 1e-4
-_JOINT_AT_ORIGIN_M = 1e-9  # a hinge anchored this close to its body's origin [m] turns about the origin
-_FLOOR_HALF_SIZE_M = 5.0  # MuJoCo plane size 0 means infinite; draw 10 m x 10 m
 
 _GREEN = (40, 200, 80, 255)
 _GREY = (150, 150, 150, 160)
@@ -108,269 +120,10 @@ _HUMAN_COLOR = (255, 120, 200, 200)
 
 _VERDICT_LEVEL = {"accepted": "INFO", "rejected": "WARN", "failed": "ERROR"}
 _VERDICT_RANK = {"failed": 2, "rejected": 1, "accepted": 0}
-_ENTITY_BAD = re.compile(r"[^A-Za-z0-9_\-.]")
-
-
-def entity_name(name: str) -> str:
-    """A model name made safe as one entity-path part (anything outside ``[A-Za-z0-9_-.]`` becomes ``_``)."""
-    return _ENTITY_BAD.sub("_", name) or "_"
-
-
-def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    """(..., 4) wxyz -> (..., 4) xyzw (Rerun's order)."""
-    q = np.asarray(q)
-    return q[..., [1, 2, 3, 0]]
-
-
-def _time_index(frames: np.ndarray) -> list[rr.TimeColumn]:
-    """The index of a column: the frame sequence (one timeline only: a second costs ~4 bytes a row)."""
-    frames = np.asarray(frames, dtype=np.int64)
-    return [rr.TimeColumn(TIMELINE_FRAME, sequence=frames)]
-
-
-def _f32(x: Any) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=np.float32)
 
 
 def _colors(mask: np.ndarray, on: tuple[int, ...], off: tuple[int, ...]) -> np.ndarray:
     return np.where(np.asarray(mask, bool).reshape(-1, 1), np.array(on, np.uint8), np.array(off, np.uint8))
-
-
-# -- static robot geometry -----------------------------------------------------------------------------------
-
-_PRIMITIVES = {mujoco.mjtGeom.mjGEOM_BOX: "box", mujoco.mjtGeom.mjGEOM_SPHERE: "ellipsoid",
-               mujoco.mjtGeom.mjGEOM_ELLIPSOID: "ellipsoid", mujoco.mjtGeom.mjGEOM_CAPSULE: "capsule",
-               mujoco.mjtGeom.mjGEOM_CYLINDER: "cylinder", mujoco.mjtGeom.mjGEOM_MESH: "mesh"}
-
-
-def robot_rgba(model: mujoco.MjModel) -> tuple[int, ...]:
-    """The most common colour (RGBA 0-255) of the robot's visible geoms: given once, as the 3D view's default
-    colour in the blueprint, instead of once per geom (each component of each entity costs ~0.5 kB of file
-    index); geoms of another colour carry their own."""
-    rgba = [tuple(int(v) for v in _rgba255(model, g)) for g in _visible_geoms(model)
-            if model.geom_bodyid[g] > 0]
-    if not rgba:
-        return (128, 128, 128, 255)
-    return max(set(rgba), key=rgba.count)
-
-
-def _rgba255(model: mujoco.MjModel, g: int) -> np.ndarray:
-    return (np.clip(model.geom_rgba[g], 0, 1) * 255).astype(np.uint8)
-
-
-def _visible_geoms(model: mujoco.MjModel) -> list[int]:
-    return [g for g in range(model.ngeom) if _rgba255(model, g)[3] > 0
-            and (int(model.geom_type[g]) in _PRIMITIVES or model.geom_bodyid[g] == 0)]
-
-
-def body_geometry(model: mujoco.MjModel, geoms: Sequence[int], default_rgba: Sequence[int]) -> list[Any]:
-    """The archetypes drawing ``geoms`` (all of one body) in the body's frame: one per primitive kind, each
-    geom an instance placed by its own centre/translation and quaternion; meshes merged into one ``Mesh3D``
-    with the geom poses baked into the vertices. Colours only where they differ from ``default_rgba``; the
-    solid fill mode is the blueprint's default (see :func:`clip_blueprint`)."""
-    kinds: dict[str, list[int]] = {}
-    for g in geoms:
-        kinds.setdefault(_PRIMITIVES[int(model.geom_type[g])], []).append(g)
-    out = [_primitives(model, kind, gs, default_rgba) for kind, gs in kinds.items() if kind != "mesh"]
-    if "mesh" in kinds:
-        out.append(_merged_mesh(model, kinds["mesh"], default_rgba))
-    return out
-
-
-def _primitives(model: mujoco.MjModel, kind: str, geoms: Sequence[int], default_rgba: Sequence[int]) -> Any:
-    """One batch of boxes / ellipsoids / capsules / cylinders, an instance per geom."""
-    from gbc_mj.transforms import quat_rotate
-
-    g = np.asarray(geoms)
-    size = np.asarray(model.geom_size[g], dtype=np.float64)
-    pos = np.asarray(model.geom_pos[g], dtype=np.float64)
-    quat = np.asarray(model.geom_quat[g], dtype=np.float64)
-    if kind == "capsule":  # Rerun capsules run from (0,0,0) to (0,0,length) in their instance frame
-        pos = pos + quat_rotate(quat, np.column_stack((np.zeros((len(g), 2)), -size[:, 1])))
-    sphere = np.asarray(model.geom_type[g]) == mujoco.mjtGeom.mjGEOM_SPHERE
-    size[sphere] = size[sphere][:, :1]  # a sphere's radius on all three axes
-    rgba = np.array([_rgba255(model, k) for k in g])
-    pose: dict[str, Any] = {}
-    if np.any(pos):
-        pose["translations" if kind == "capsule" else "centers"] = pos
-    if not np.allclose(quat, [1.0, 0.0, 0.0, 0.0]):
-        pose["quaternions"] = wxyz_to_xyzw(quat)
-    if np.any(rgba != np.asarray(default_rgba, np.uint8)):
-        pose["colors"] = rgba
-    if kind == "box":
-        return rr.Boxes3D(half_sizes=size, **pose)
-    if kind == "ellipsoid":
-        return rr.Ellipsoids3D(half_sizes=size, **pose)
-    if kind == "capsule":
-        return rr.Capsules3D(lengths=2 * size[:, 1], radii=size[:, 0], **pose)
-    return rr.Cylinders3D(lengths=2 * size[:, 1], radii=size[:, 0], **pose)
-
-
-def _merged_mesh(model: mujoco.MjModel, geoms: Sequence[int], default_rgba: Sequence[int]) -> Any:
-    """The mesh geoms of one body as one ``Mesh3D`` in the body frame (vertex colours only if needed)."""
-    from gbc_mj.transforms import quat_rotate
-
-    verts, faces, colors = [], [], []
-    n = 0
-    for g in geoms:
-        m = int(model.geom_dataid[g])
-        va, vn = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
-        fa, fn = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
-        local = np.asarray(model.mesh_vert[va:va + vn], dtype=np.float64)
-        quat = np.broadcast_to(np.asarray(model.geom_quat[g], dtype=np.float64), (vn, 4))
-        verts.append(quat_rotate(quat, local) + model.geom_pos[g])
-        faces.append(np.asarray(model.mesh_face[fa:fa + fn], dtype=np.int64) + n)
-        colors.append(np.tile(_rgba255(model, g), (vn, 1)))
-        n += vn
-    v = _f32(np.concatenate(verts))
-    f = np.ascontiguousarray(np.concatenate(faces), dtype=np.uint32)
-    c = np.concatenate(colors)
-    return rr.Mesh3D(vertex_positions=v, triangle_indices=f, vertex_normals=_vertex_normals(v, f),
-                     vertex_colors=c if np.any(c != np.asarray(default_rgba, np.uint8)) else None)
-
-
-def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals (V, 3) float32, so meshes are shaded."""
-    tri = verts[faces]
-    fnorm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    vn = np.zeros_like(verts)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fnorm)
-    n = np.linalg.norm(vn, axis=1, keepdims=True)
-    return _f32(vn / np.where(n > 0, n, 1.0))
-
-
-HINGE_CHILD = "q"  # single-hinge body: ``<body>`` holds its fixed frame, ``<body>/q`` the joint rotation
-
-
-def is_split_hinge(model: mujoco.MjModel, body: int) -> bool:
-    """A body whose only joint is a hinge through its origin: its parent-relative pose is a constant frame
-    (``body_pos``, ``body_quat``, logged once) followed by one rotation about the joint axis (per frame)."""
-    if int(model.body_jntnum[body]) != 1:
-        return False
-    j = int(model.body_jntadr[body])
-    return (int(model.jnt_type[j]) == mujoco.mjtJoint.mjJNT_HINGE
-            and float(np.abs(model.jnt_pos[j]).max()) < _JOINT_AT_ORIGIN_M)
-
-
-def body_frame_paths(model: mujoco.MjModel) -> list[str]:
-    """Entity path of every body's frame, nested as the kinematic tree (``world/robot/pelvis/<child>/q/...``):
-    each body's transform is logged relative to its parent. Index = body id; body 0 is ``world``."""
-    frames = [WORLD]
-    content = [WORLD]
-    seen: set[str] = set()
-    for b in range(1, model.nbody):
-        parent = int(model.body_parentid[b])
-        name = entity_name(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}")
-        path = f"{ROBOT if parent == 0 else content[parent]}/{name}"
-        if path in seen:
-            path = f"{path}_{b}"
-        seen.add(path)
-        frames.append(path)
-        content.append(f"{path}/{HINGE_CHILD}" if is_split_hinge(model, b) else path)
-    return frames
-
-
-def body_entity_paths(model: mujoco.MjModel) -> list[str]:
-    """Entity path under which each body's geometry and child bodies live (index = body id): the body's frame
-    path, or ``<frame>/q`` for a split hinge (:func:`is_split_hinge`)."""
-    return [f"{p}/{HINGE_CHILD}" if b and is_split_hinge(model, b) else p
-            for b, p in enumerate(body_frame_paths(model))]
-
-
-def animated_bodies(model: mujoco.MjModel, drawn: Sequence[int]) -> list[int]:
-    """The drawn bodies and every ancestor of one (a nested transform needs its parents), in id order."""
-    keep: set[int] = set()
-    for body in drawn:
-        b = int(body)
-        while b > 0 and b not in keep:
-            keep.add(b)
-            b = int(model.body_parentid[b])
-    return sorted(keep)
-
-
-class ChunkSink:
-    """Collects what would be ``rec.log(..., static=True)`` / ``rec.send_columns(...)`` calls as Rerun chunks,
-    so a whole recording goes to the stream in ONE ``send_chunks`` call (each ``log``/``send_columns`` call
-    costs ~0.3 ms of fixed overhead; building a chunk costs a fraction of that)."""
-
-    def __init__(self) -> None:
-        self.chunks: list[rr.chunk.Chunk] = []
-
-    def log(self, path: str, *archetypes: Any, static: bool = True) -> None:
-        """One static row of ``archetypes`` at ``path`` (only static data goes in this way)."""
-        if not static:
-            raise ValueError("ChunkSink.log: only static data (temporal data goes in through send_columns)")
-        cols = []
-        for arch in archetypes:
-            for batch in arch.as_component_batches():
-                n = len(batch.as_arrow_array())
-                cols.append(ComponentColumn(batch.component_descriptor(), batch, lengths=[n]))
-        self.chunks.append(rr.chunk.Chunk.from_columns(path, [], cols))
-
-    def send_columns(self, path: str, indexes: Sequence[Any], columns: Any) -> None:
-        """Columnar data at ``path`` (as ``RecordingStream.send_columns``)."""
-        self.chunks.append(rr.chunk.Chunk.from_columns(path, indexes, columns))
-
-    def flush_to(self, rec: rr.RecordingStream) -> None:
-        """Send every collected chunk in one call."""
-        if self.chunks:
-            rec.send_chunks(self.chunks)
-        self.chunks = []
-
-
-_Sink = rr.RecordingStream | ChunkSink  # where the _log_* helpers write (both have log / send_columns)
-
-_GEOMETRY_CACHE: dict[int, tuple[mujoco.MjModel, list[Any], list[str], list[int]]] = {}
-_GEOMETRY_CACHE_SIZE = 8  # models whose static geometry chunks are kept (one per robot in a batch run)
-
-
-def robot_geometry_chunks(model: mujoco.MjModel) -> tuple[list[Any], list[str], list[int]]:
-    """The static floor + robot geometry as Rerun chunks, built once per model and reused by every clip.
-
-    Returns:
-        (chunks, body entity paths (index = body id), ids of the bodies that got geometry).
-    """
-    hit = _GEOMETRY_CACHE.get(id(model))
-    if hit is not None and hit[0] is model:
-        return hit[1], hit[2], hit[3]
-    sink = ChunkSink()
-    paths, drawn = _build_robot_geometry(sink, model)
-    _GEOMETRY_CACHE[id(model)] = (model, sink.chunks, paths, drawn)  # holds the model: its id stays unique
-    while len(_GEOMETRY_CACHE) > _GEOMETRY_CACHE_SIZE:
-        del _GEOMETRY_CACHE[next(iter(_GEOMETRY_CACHE))]
-    return sink.chunks, paths, drawn
-
-
-def _build_robot_geometry(rec: Any, model: mujoco.MjModel) -> tuple[list[str], list[int]]:
-    """Static chunks: the floor, each drawn body's geometry on its entity, and the fixed frames of the split
-    hinges and welded bodies (a quaternion only where it is not the identity). One chunk per entity."""
-    paths, frames = body_entity_paths(model), body_frame_paths(model)
-    default = robot_rgba(model)
-    per_entity: dict[str, list[Any]] = {}
-    by_body: dict[int, list[int]] = {}
-    for g in _visible_geoms(model):
-        body = int(model.geom_bodyid[g])
-        if body == 0:
-            if int(model.geom_type[g]) == mujoco.mjtGeom.mjGEOM_PLANE:
-                sx, sy = (float(s) if s > 0 else _FLOOR_HALF_SIZE_M for s in model.geom_size[g][:2])
-                per_entity.setdefault(f"{WORLD}/floor", []).append(rr.Boxes3D(
-                    half_sizes=[[sx, sy, 0.0005]], centers=[model.geom_pos[g] - [0, 0, 0.0005]],
-                    colors=[[200, 200, 200, 90]]))
-            continue
-        by_body.setdefault(body, []).append(g)
-    for body, geoms in by_body.items():
-        per_entity.setdefault(paths[body], []).extend(body_geometry(model, geoms, default))
-    drawn = sorted(by_body)
-    for b in animated_bodies(model, drawn):
-        if int(model.body_jntnum[b]) == 0 or is_split_hinge(model, b):  # the constant part of its pose
-            q = np.asarray(model.body_quat[b], dtype=np.float64)
-            tf = (rr.Transform3D(translation=model.body_pos[b]) if np.allclose(q, [1.0, 0.0, 0.0, 0.0])
-                  else rr.Transform3D(translation=model.body_pos[b], quaternion=wxyz_to_xyzw(q)))
-            per_entity.setdefault(frames[b], []).insert(0, tf)
-    for path, archetypes in per_entity.items():
-        rec.log(path, *archetypes, static=True)
-    return paths, drawn
 
 
 # -- per-clip recording --------------------------------------------------------------------------------------
@@ -409,7 +162,7 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
             sink = ChunkSink()  # everything per clip goes out in one send_chunks call
             sink.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             sink.chunks.extend(geometry)
-            _log_body_transforms(sink, robot.model, animated_bodies(robot.model, drawn), replay)
+            log_body_transforms(sink, robot.model, animated_bodies(robot.model, drawn), replay)
             if human_pos_w is not None:
                 _log_human(sink, np.asarray(human_pos_w))
             _log_contacts(sink, robot, motion, replay, body_paths)
@@ -442,122 +195,7 @@ def _check_inputs(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResul
         raise ConfigError(f"{own}: torques has shape {np.shape(torques)}, expected ({t}, {n})")
 
 
-class _ArrowBatch:
-    """A ready arrow array posing as a component batch (``ComponentBatchLike``): lets one archetype conversion
-    be sliced into many columns without converting again."""
-
-    def __init__(self, descriptor: Any, array: Any) -> None:
-        self._descriptor, self._array = descriptor, array
-
-    def component_descriptor(self) -> Any:
-        return self._descriptor
-
-    def as_arrow_array(self) -> Any:
-        return self._array
-
-
-def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: np.ndarray,
-                     body_quat_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each body's pose relative to its parent body (the world's children: world pose).
-
-    Args:
-        bodies: body ids (each one's parent must be 0 or also in the model's tree; any id is fine).
-        body_pos_w: (T, nbody, 3) world positions [m]; body_quat_w: (T, nbody, 4) wxyz.
-
-    Returns:
-        (T, len(bodies), 3) translations [m] and (T, len(bodies), 4) wxyz quaternions.
-    """
-    from gbc_mj.transforms import quat_conj, quat_mul, quat_rotate_inverse
-
-    b = np.asarray(bodies, dtype=np.int64)
-    par = np.asarray(model.body_parentid, dtype=np.int64)[b]
-    pos_p, quat_p = body_pos_w[:, par].copy(), body_quat_w[:, par].copy()
-    world = par == 0
-    pos_p[:, world], quat_p[:, world] = 0.0, (1.0, 0.0, 0.0, 0.0)
-    pos = quat_rotate_inverse(quat_p, body_pos_w[:, b] - pos_p)
-    return pos, quat_mul(quat_conj(quat_p), body_quat_w[:, b])
-
-
-def _axis_angle_array(axes: np.ndarray, angles: np.ndarray) -> Any:
-    """``Transform3D:rotation_axis_angle`` arrow array of (R, 3) axes and (R,) angles [rad]."""
-    typ, _ = _axis_angle_meta()
-    axis = pa.FixedSizeListArray.from_arrays(pa.array(_f32(axes).reshape(-1)), type=typ.field(0).type)
-    return pa.StructArray.from_arrays([axis, pa.array(_f32(angles))], fields=[typ.field(0), typ.field(1)])
-
-
-_AXIS_ANGLE: list[Any] = []
-
-
-def _axis_angle_meta() -> tuple[Any, Any]:
-    """(arrow type, component descriptor) of ``Transform3D:rotation_axis_angle``, taken from rerun once."""
-    if not _AXIS_ANGLE:
-        col = next(iter(rr.Transform3D.columns(rotation_axis_angle=rr.RotationAxisAngle(axis=[0, 0, 1],
-                                                                                        radians=0.0))))
-        _AXIS_ANGLE.extend((col.component_batch.as_arrow_array().type, col.descriptor))
-    return _AXIS_ANGLE[0], _AXIS_ANGLE[1]
-
-
-def changed_rows(x: np.ndarray, step: float) -> np.ndarray:
-    """(T,) mask of the rows a latest-at stream needs so that every frame shows a value within ``step`` of the
-    exact one in each component: row 0, and every row whose value left the ``step``-wide cell of the row
-    before. ``step`` 0 keeps every row.
-
-    Args:
-        x: (T,) or (T, D) values.
-    """
-    x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
-    keep = np.ones(x.shape[0], bool)
-    if step > 0 and x.shape[0] > 1:
-        cell = np.floor(x / step)
-        keep[1:] = (cell[1:] != cell[:-1]).any(axis=1)
-    return keep
-
-
-def _log_body_transforms(rec: _Sink, model: mujoco.MjModel, bodies: Sequence[int],
-                         replay: ReplayResult, *, deadband: float = POSE_DEADBAND) -> None:
-    """The per-frame transforms of the animated bodies, each relative to its parent, one column per entity.
-
-    A split hinge (:func:`is_split_hinge`) gets a ``rotation_axis_angle`` on ``<body>/q`` (its fixed frame is
-    static, in the geometry chunks): the joint axis and ``qpos - qpos0`` (the angle ``mj_kinematics`` turns
-    the body by), so per row only the angle [float32] varies. A body without joints has no per-frame data.
-    Any other body (the free root, ball or multi-joint bodies) gets translation + quaternion relative to its
-    parent on its frame entity. Rows are written where the pose changed by ``deadband`` (:func:`changed_rows`:
-    [rad] for angles, [m] and quaternion components for the others); 0 = every frame.
-    """
-    from gbc_mj.transforms import quat_continuity
-
-    t = replay.num_frames
-    bodies = [b for b in bodies if int(model.body_jntnum[b]) > 0]
-    if not bodies or t == 0:
-        return
-    frames, content = body_frame_paths(model), body_entity_paths(model)
-    split = [b for b in bodies if is_split_hinge(model, b)]
-    if split:
-        jnt = np.asarray(model.body_jntadr)[split]
-        adr = np.asarray(model.jnt_qposadr)[jnt]
-        angles = np.asarray(replay.qpos[:, adr], dtype=np.float64) - np.asarray(model.qpos0)[adr]  # (T, H)
-        keeps = [np.flatnonzero(changed_rows(angles[:, n], deadband)) for n in range(len(split))]
-        counts = np.array([k.size for k in keeps])
-        arr = _axis_angle_array(np.repeat(np.asarray(model.jnt_axis)[jnt], counts, axis=0),  # one conversion,
-                                np.concatenate([angles[k, n] for n, k in enumerate(keeps)]))  # then slices
-        _, desc = _axis_angle_meta()
-        starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-        for b, keep, start in zip(split, keeps, starts, strict=True):
-            column = ComponentColumn(desc, _ArrowBatch(desc, arr.slice(int(start), keep.size)))
-            rec.send_columns(content[b], indexes=_time_index(keep), columns=[column])
-    rest = [b for b in bodies if b not in split]
-    if not rest:
-        return
-    pos, quat = local_body_poses(model, rest, replay.body_pos_w, replay.body_quat_w)
-    quat = quat_continuity(quat, axis=0)  # a sign flip is no motion
-    for n, b in enumerate(rest):
-        keep = np.flatnonzero(changed_rows(np.concatenate((pos[:, n], quat[:, n]), axis=1), deadband))
-        cols = rr.Transform3D.columns(translation=_f32(pos[keep, n]),
-                                      quaternion=_f32(wxyz_to_xyzw(quat[keep, n])))
-        rec.send_columns(frames[b], indexes=_time_index(keep), columns=cols)
-
-
-def _log_human(rec: _Sink, human_pos_w: np.ndarray) -> None:
+def _log_human(rec: Sink, human_pos_w: np.ndarray) -> None:
     """The skeleton as one ``Points3D`` entity: per row only the 22 joint positions (a row where any joint
     moved by :data:`POSE_DEADBAND`); the bones are the keypoint connections of a static annotation context
     (drawn by the viewer between the points)."""
@@ -571,18 +209,18 @@ def _log_human(rec: _Sink, human_pos_w: np.ndarray) -> None:
                                      keypoint_ids=np.arange(len(BODY_JOINT_NAMES)), show_labels=False)
     rec.log(f"{HUMAN}/joints", joints, static=True)
     keep = np.flatnonzero(changed_rows(human_pos_w.reshape(t, -1), POSE_DEADBAND))  # [m], as the robot's
-    rec.send_columns(f"{HUMAN}/joints", indexes=_time_index(keep),
-                     columns=rr.Points3D.columns(positions=_f32(human_pos_w[keep].reshape(-1, 3))).partition(
+    rec.send_columns(f"{HUMAN}/joints", indexes=time_index(keep),
+                     columns=rr.Points3D.columns(positions=f32(human_pos_w[keep].reshape(-1, 3))).partition(
                          np.full(keep.size, human_pos_w.shape[1])))
 
 
-def _log_contacts(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+def _log_contacts(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                   body_paths: list[str]) -> None:
     t = replay.num_frames
-    idx = _time_index(np.arange(t))
+    idx = time_index(np.arange(t))
     f = replay.foot_pos_w.shape[1]
     if f:
-        feet = _f32(replay.foot_pos_w.reshape(-1, 3))
+        feet = f32(replay.foot_pos_w.reshape(-1, 3))
         rec.log(f"{WORLD}/contacts/sim", rr.Points3D.from_fields(radii=_FOOT_RADIUS_M), static=True)
         rec.send_columns(f"{WORLD}/contacts/sim", indexes=idx, columns=rr.Points3D.columns(
             positions=feet, colors=_colors(replay.foot_contact_sim, _GREEN, _GREY)).partition(np.full(t, f)))
@@ -605,12 +243,12 @@ def _log_contacts(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay:
     rec.log(f"{WORLD}/contacts/floor_points", rr.Points3D.from_fields(radii=_FLOOR_POINT_RADIUS_M,
                                                                       colors=_ORANGE), static=True)
     _send_sparse(rec, f"{WORLD}/contacts/floor_points", t, frame[other],
-                 rr.Points3D.columns(positions=_f32(pos[other])))
+                 rr.Points3D.columns(positions=f32(pos[other])))
     pen = dist < 0
     depth = -dist[pen]
     _send_sparse(rec, f"{WORLD}/penetration/floor", t, frame[pen], rr.Points3D.columns(
-        positions=_f32(pos[pen]), colors=_colors(foot[pen] >= 0, _ORANGE, _RED),
-        radii=_f32(np.minimum(_PEN_RADIUS_BASE_M + _PEN_RADIUS_GAIN * depth, _PEN_RADIUS_MAX_M))))
+        positions=f32(pos[pen]), colors=_colors(foot[pen] >= 0, _ORANGE, _RED),
+        radii=f32(np.minimum(_PEN_RADIUS_BASE_M + _PEN_RADIUS_GAIN * depth, _PEN_RADIUS_MAX_M))))
     # Self-collision: a marker between the two deepest-penetrating bodies' origins.
     depth_self = replay.self_collision_depth
     hit = depth_self > 0
@@ -627,8 +265,8 @@ def _log_contacts(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay:
     names = [f"{body_name[a]} / {body_name[b]}"
              for a, b in (replay.self_collision_pair[k] if replay.self_collision_pair is not None else [])]
     cols = rr.Points3D.columns(
-        positions=_f32(mid), colors=np.tile(np.array(_RED, np.uint8), (k.size, 1)),
-        radii=_f32(np.minimum(_PEN_RADIUS_BASE_M + _PEN_RADIUS_GAIN * depth_self[k], _PEN_RADIUS_MAX_M)),
+        positions=f32(mid), colors=np.tile(np.array(_RED, np.uint8), (k.size, 1)),
+        radii=f32(np.minimum(_PEN_RADIUS_BASE_M + _PEN_RADIUS_GAIN * depth_self[k], _PEN_RADIUS_MAX_M)),
         labels=names if names else None)
     _send_sparse(rec, f"{WORLD}/penetration/self", t, k, cols)
 
@@ -653,16 +291,16 @@ def sparse_rows(frames: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
     return rows, counts[rows].astype(np.int64)
 
 
-def _send_sparse(rec: _Sink, path: str, t: int, frames: np.ndarray, columns: Any) -> None:
+def _send_sparse(rec: Sink, path: str, t: int, frames: np.ndarray, columns: Any) -> None:
     rows, counts = sparse_rows(frames, t)
-    rec.send_columns(path, indexes=_time_index(rows), columns=columns.partition(counts))
+    rec.send_columns(path, indexes=time_index(rows), columns=columns.partition(counts))
 
 
 _STYLE_CACHE: dict[tuple[Any, ...], Any] = {}
 _STYLE_CACHE_SIZE = 512  # static series-style chunks kept (a few dozen per robot)
 
 
-def _send_series(rec: _Sink, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
+def _send_series(rec: Sink, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
                  names: Sequence[str], colors: Sequence[tuple[int, ...]] | None = None) -> None:
     """A (T,) or (T, K) series at ``path``: its static ``SeriesLines`` style, then one ``Scalars`` column.
 
@@ -688,7 +326,7 @@ def _send_series(rec: _Sink, path: str, idx: list[rr.TimeColumn], values: np.nda
     desc = _scalars_descriptor()
     t = values.shape[0]
     width = 1 if values.ndim == 1 else values.shape[1]
-    col = ComponentColumn(desc, _ArrowBatch(desc, pa.array(values.reshape(-1))), lengths=np.full(t, width))
+    col = ComponentColumn(desc, ArrowBatch(desc, pa.array(values.reshape(-1))), lengths=np.full(t, width))
     rec.send_columns(path, indexes=idx, columns=[col])
 
 
@@ -707,13 +345,13 @@ def _near_limit(ratio_max: np.ndarray) -> np.ndarray:
     return np.flatnonzero(ratio_max >= PER_JOINT_MIN_RATIO)
 
 
-def _log_series(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                 torques: np.ndarray | None) -> None:
     """The metric timelines. Each entity is one multi-series ``Scalars`` column: a row per frame costs ~12
     bytes of row id, index and offsets after compression, whatever its width, so related series share one."""
     t = replay.num_frames
-    idx = _time_index(np.arange(t))
-    ends = _time_index(np.array([0, t - 1]))  # constant lines: a 2-row series (first, last frame)
+    idx = time_index(np.arange(t))
+    ends = time_index(np.array([0, t - 1]))  # constant lines: a 2-row series (first, last frame)
     root = replay.body_pos_w[:, robot.root_body_id]
     _send_series(rec, f"{PLOTS}/root", idx, np.column_stack((root[:, 2], replay.com_pos_w[:, 2])),
                  ["root z [m]", "CoM z [m]"])
@@ -764,7 +402,7 @@ def _log_series(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: R
                      ["mean keypoint error [cm]"])
 
 
-def _log_contact_series(rec: _Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+def _log_contact_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                         idx: list[rr.TimeColumn]) -> None:
     """Per foot: simulator and kinematic contact state (one entity), floor distance (another)."""
     f = replay.foot_pos_w.shape[1]
@@ -816,7 +454,7 @@ def report_markdown(report: ClipReport) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _log_report(rec: _Sink, report: ClipReport) -> None:
+def _log_report(rec: Sink, report: ClipReport) -> None:
     rec.log(f"{REPORT}/summary", rr.TextDocument(report_markdown(report), media_type=rr.MediaType.MARKDOWN),
             static=True)
     last = max(report.frames - 1, 0)
@@ -831,20 +469,9 @@ def _log_report(rec: _Sink, report: ClipReport) -> None:
                      f"(threshold {_fmt(c.threshold)}){'' if c.worst_frame is not None else ' [clip-level]'}")
         levels.append("DEBUG" if c.passed else "ERROR")
     order = np.argsort(frames, kind="stable")
-    rec.send_columns(f"{REPORT}/events", indexes=_time_index(np.asarray(frames)[order]),
+    rec.send_columns(f"{REPORT}/events", indexes=time_index(np.asarray(frames)[order]),
                      columns=rr.TextLog.columns(text=[texts[i] for i in order],
                                                 level=[levels[i] for i in order]))
-
-
-def robot_style_defaults(rgba: Sequence[int]) -> list[Any]:
-    """The 3D view's component defaults for the robot geometry: solid fill and the robot's colour (logged here
-    once instead of per geom)."""
-    color = [tuple(int(v) for v in rgba)]
-    return [rr.Boxes3D.from_fields(fill_mode="solid", colors=color),
-            rr.Ellipsoids3D.from_fields(fill_mode="solid", colors=color),
-            rr.Capsules3D.from_fields(fill_mode="solid", colors=color),
-            rr.Cylinders3D.from_fields(fill_mode="solid", colors=color),
-            rr.Mesh3D.from_fields(albedo_factor=color)]
 
 
 def clip_blueprint(with_torques: bool = True,

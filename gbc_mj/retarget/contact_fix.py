@@ -86,7 +86,7 @@ class ContactFixConfig:
     ground_align: bool = True  # shift root z so stance soles sit on z = 0 before the foot targets
     ground_percentile: float = 50.0  # stance soles: the median is the floor (targets put every stance sole at 0)
     iterations: int = 3  # damped Gauss-Newton steps (square 6x6 systems, warm start: 3 reach < 1 mm where reachable)
-    max_iterations: int = 8  # frames still off their target after `iterations` get steps up to this many
+    max_iterations: int = 6  # frames still off their target after `iterations` get steps up to this many
     stall_rad: float = 1e-3  # a frame whose step moved no joint by more than this stops iterating (a limit holds it)
     damping: float = 1e-3  # LM damping λ [m²] (leg Jacobian columns ~0.3 m): tames the straight-knee singularity
     max_step_rad: float = 0.25  # per-iteration joint step cap (trust region): no jump to another IK branch
@@ -552,10 +552,13 @@ def _solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarr
         qs = q[sel]
         p, r, jac, _ = ch.fk(root_p[sel], root_r[sel], qs, jac=True)
         err = np.concatenate((pt[sel] - p, wr * _log_rot(rt[sel] @ np.swapaxes(r, 1, 2))), axis=1)  # (S, 6)
+        # frames already at their target stop at once; past `iterations`, so do stalled ones
+        keep = rowops.norm(err) > 0.1 * cfg.exact_tol_m
         if it >= int(cfg.iterations):
-            keep = (rowops.norm(err) > cfg.exact_tol_m) & moving
-            if not keep.any():
-                break
+            keep &= (rowops.norm(err) > cfg.exact_tol_m) & moving
+        if not keep.any():
+            break
+        if not keep.all():
             sel, qs, err, jac = sel[keep], qs[keep], err[keep], jac[keep]
         jac = jac.copy()
         jac[:, 3:] *= wr

@@ -185,3 +185,8 @@ def test_joint_order_duplicates_and_bad_inputs(tmp_path: Path, robot: object,
     assert "bad.pkl" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="valid"):
         ex.export_path("x.pkl", "bvh")
+    pkl, _ = _save(tmp_path, robot)
+    capsys.readouterr()
+    assert main(["export", str(pkl), "--format", "csv", "--out", str(tmp_path / "o"), "--robot", "h1"]) == 2
+    err = capsys.readouterr().err.strip()  # a G1 file on H1: its joints are missing; the file is named
+    assert len(err.splitlines()) == 1 and str(pkl) in err and "missing" in err

@@ -15,7 +15,7 @@ from typing import Any
 
 from gbc_mj.cli import emit
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
-from gbc_mj.errors import ConfigError, FormatError
+from gbc_mj.errors import ConfigError, FormatError, GbcError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -75,11 +75,14 @@ def run(args: argparse.Namespace) -> int:
         robot = robots.get(str(name))
         if robot is None:
             robot = robots[str(name)] = compile_robot(resolve_robot(str(name), **robot_options(args)))
-        motion = gbc_to_motion(data, robot)
         dest = out_dir / rel.parent / (rel.stem + SUFFIXES[args.format])
         if order is not None:
             joint_permutation(robot.dof_names, order, source=f"{args.joint_order} (robot {robot.name!r})")
-        export_motion(robot, motion, dest, args.format, source=src.as_posix(), joint_order=order)
+        try:
+            motion = gbc_to_motion(data, robot)
+            export_motion(robot, motion, dest, args.format, source=src.as_posix(), joint_order=order)
+        except GbcError as exc:  # name the file (the motion's own messages name its title)
+            raise type(exc)(f"{src}: {exc}") from None
         written.append({"input": str(src), "output": str(dest), "format": args.format, "robot": robot.name,
                         "frames": motion.num_frames})
     emit(args, {"exports": written},

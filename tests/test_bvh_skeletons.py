@@ -189,6 +189,42 @@ def _names(conv: str) -> dict[str, str | None]:
             finger=("index_01_l", "index_01_r"),
         ),
     }
+    tables["biped"] = both(  # 3ds Max Biped: names with spaces
+        pelvis="Bip01 Pelvis",
+        hipdummy=None,
+        hip=("Bip01 L Thigh", "Bip01 R Thigh"),
+        knee=("Bip01 L Calf", "Bip01 R Calf"),
+        ankle=("Bip01 L Foot", "Bip01 R Foot"),
+        toe=("Bip01 L Toe0", "Bip01 R Toe0"),
+        spine1="Bip01 Spine",
+        spine2="Bip01 Spine1",
+        chest="Bip01 Spine2",
+        neck="Bip01 Neck",
+        head="Bip01 Head",
+        collar=("Bip01 L Clavicle", "Bip01 R Clavicle"),
+        shoulder=("Bip01 L UpperArm", "Bip01 R UpperArm"),
+        elbow=("Bip01 L Forearm", "Bip01 R Forearm"),
+        wrist=("Bip01 L Hand", "Bip01 R Hand"),
+        finger=("Bip01 L Finger0", "Bip01 R Finger0"),
+    )
+    tables["unity"] = both(  # Unity humanoid avatar
+        pelvis="Hips",
+        hipdummy=None,
+        hip=("LeftUpperLeg", "RightUpperLeg"),
+        knee=("LeftLowerLeg", "RightLowerLeg"),
+        ankle=("LeftFoot", "RightFoot"),
+        toe=("LeftToes", "RightToes"),
+        spine1="Spine",
+        spine2="Chest",
+        chest="UpperChest",
+        neck="Neck",
+        head="Head",
+        collar=("LeftShoulder", "RightShoulder"),
+        shoulder=("LeftUpperArm", "RightUpperArm"),
+        elbow=("LeftLowerArm", "RightLowerArm"),
+        wrist=("LeftHand", "RightHand"),
+        finger=("LeftIndexProximal", "RightIndexProximal"),
+    )
     if conv == "generic":  # no name says anything: the hierarchy and the rest pose must
         roles = [r for r, _, _ in _BODY]
         out = {r: f"j{i}" for i, r in enumerate(roles) if r not in ("Lhipdummy", "Lfinger")}
@@ -377,6 +413,8 @@ CASES = [  # convention, up, unit, expected skeleton label
     ("bandai", "z", 0.01, "bandai"),
     ("unreal", "z", 0.01, "unreal"),
     ("cmu", "-y", 0.001, "cmu"),
+    ("biped", "z", 0.0254, "3dsmax_biped"),
+    ("unity", "y", 1.0, None),
     ("generic", "y", 0.01, "generic"),
     ("generic", "z", 1.0, "generic"),
 ]
@@ -388,7 +426,7 @@ def test_convention_roles_axes_unit_floor(tmp_path, conv, up, unit, label):
     written = write_skeleton_bvh(p, conv, up=up, unit=unit, lift_m=0.05)
     m = load_bvh(p, target_fps=None)
     si = m.source_skeleton
-    assert si.skeleton == label
+    assert label is None or si.skeleton == label
     assert si.up_axis == up
     assert si.unit_scale_m == pytest.approx(unit, rel=1e-12)
     mapping = dict(si.mapping)

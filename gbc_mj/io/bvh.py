@@ -179,11 +179,17 @@ def _parse(path: Path, *, header_only: bool = False) -> BvhData:
             w, ln = tok[i]
             u = w.upper()
             if u in ("ROOT", "JOINT"):
-                (name,) = need(2, "a joint name")[1:]
+                need(2, "a joint name")
+                k = i + 1  # the name is the rest of the line: 3ds Max writes "Bip01 L Thigh"
+                while k + 1 < len(tok) and tok[k + 1][1] == ln and tok[k + 1][0] != "{":
+                    k += 1
+                name = " ".join(t for t, _ in tok[i + 1:k + 1])
                 joints.append(_Joint(name, stack[-1] if stack else -1, np.zeros(3), []))
                 if stack:
                     joints[stack[-1]].children.append(len(joints) - 1)
-                i += 2
+                i = k + 1
+                if i >= len(tok):
+                    raise InvalidMotion(f"{path}: truncated hierarchy (expected '{{' after joint {name})")
                 if tok[i][0] != "{":
                     raise InvalidMotion(f"{path}:{tok[i][1]}: expected '{{' after joint {name}")
                 stack.append(len(joints) - 1)

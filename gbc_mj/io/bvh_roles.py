@@ -328,7 +328,8 @@ def detect_convention(names: list[str]) -> str:
     """The naming convention with the most matching joint names, ``"generic"`` when none matches."""
     if sum(n.lower().startswith("mixamorig") for n in names) >= 3:
         return "mixamo"
-    low = {n.lower() for n in names} | {n.split(":")[-1].lower() for n in names}
+    norm = [re.sub(r"[\s\-]+", "_", n.lower()) for n in names]  # "Bip01 L Thigh" -> "bip01_l_thigh"
+    low = set(norm) | {n.split(":")[-1] for n in norm}
     best, hits = "generic", 0
     for conv, keys in CONVENTIONS.items():
         h = sum(k in low for k in keys)

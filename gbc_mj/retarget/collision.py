@@ -362,6 +362,16 @@ def _geom_centres(plan: _Plan, fr: KinematicFrames, rows: np.ndarray) -> tuple[n
     return centre, bm
 
 
+def _mv(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(S, 3) m @ v for (S, 3, 3) m and (S, 3) v, written out (faster than a reduction over a 3-axis)."""
+    return m[:, :, 0] * v[:, 0:1] + m[:, :, 1] * v[:, 1:2] + m[:, :, 2] * v[:, 2:3]
+
+
+def _mtv(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(S, 3) mᵀ @ v for (S, 3, 3) m and (S, 3) v."""
+    return m[:, 0, :] * v[:, 0:1] + m[:, 1, :] * v[:, 1:2] + m[:, 2, :] * v[:, 2:3]
+
+
 def _lower_bound(plan: _Plan, centre: np.ndarray, bmat: np.ndarray, *, fi: np.ndarray, ia: np.ndarray,
                  ib: np.ndarray) -> np.ndarray:
     """(S,) lower bounds on the distance of geom slots ``ia``/``ib`` at rows ``fi`` of ``centre``/``bmat``:
@@ -370,8 +380,8 @@ def _lower_bound(plan: _Plan, centre: np.ndarray, bmat: np.ndarray, *, fi: np.nd
     ma, mb = bmat[fi, ia], bmat[fi, ib]  # (S, 3, 3) body orientations
     ca, cb = centre[fi, ia], centre[fi, ib]
     dc = cb - ca
-    ha = (ma * plan.seg_half32[ia][:, None, :]).sum(-1)  # half segments, world (body-frame ones rotated)
-    hb = (mb * plan.seg_half32[ib][:, None, :]).sum(-1)
+    ha = _mv(ma, plan.seg_half32[ia])  # half segments, world (body-frame ones rotated)
+    hb = _mv(mb, plan.seg_half32[ib])
     box_a, box_b = plan.is_box[ia], plan.is_box[ib]
     lower = np.full(len(fi), -np.inf, dtype=np.float32)
     cap = np.flatnonzero(~box_a & ~box_b)
@@ -387,8 +397,8 @@ def _lower_bound(plan: _Plan, centre: np.ndarray, bmat: np.ndarray, *, fi: np.nd
         axes = m_box[sel]
         if not plan.box_axis_aligned:
             axes = np.matmul(axes, plan.geom_rot32[g_box[sel]])  # columns: the box's face normals, world
-        gap = np.abs((axes * dc[sel][:, :, None]).sum(1)) - plan.box_half32[g_box[sel]]  # (S', 3)
-        ext = np.abs((axes * h_oth[sel][:, :, None]).sum(1)) + plan.seg_radius32[g_oth[sel]][:, None]
+        gap = np.abs(_mtv(axes, dc[sel])) - plan.box_half32[g_box[sel]]  # (S', 3) along each face normal
+        ext = np.abs(_mtv(axes, h_oth[sel])) + plan.seg_radius32[g_oth[sel]][:, None]
         both = np.flatnonzero(o_is_box[sel])
         if len(both):  # box against box: the other box's half extent along each normal
             oth_axes = m_oth[sel[both]]

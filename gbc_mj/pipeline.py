@@ -36,7 +36,7 @@ from gbc_mj.retarget.collision import CollisionConfig
 from gbc_mj.types import ClipReport, HumanMotion, RobotMotion
 
 _LOG = logging.getLogger(__name__)
-_NO_COLLISION_STEP = CollisionConfig(enabled=False)  # retarget() without it: the pipeline runs it after contact_fix
+_NO_COLLISION_STEP = CollisionConfig(enabled=False)  # retarget() without it: it runs after contact_fix
 
 REPORT_SUFFIX = ".report.json"
 # provenance["failure"] of a failed clip. Only an input failure is final while the fingerprint is unchanged.
@@ -295,7 +295,7 @@ class ClipProcessor:
 
         cfg = self.cfg
         t = time.perf_counter()
-        # self-collision avoidance runs once, on the final joints after the contact fix (below), not in retarget()
+        # self-collision avoidance runs once, on the final joints after the contact fix (below)
         motion = retarget(self.robot, human, method=cfg.method, ckpt=self.network, refine=cfg.refine,
                           polish_cfg=cfg.polish, collision_cfg=_NO_COLLISION_STEP)
         motion = motion.replace(title=job.title, fpath=job.rel_dir, source_fps=human.source_fps)
@@ -317,7 +317,7 @@ class ClipProcessor:
             motion = fix_contacts(self.robot, motion, human, cfg.contact_fix)
             timings["contact_fix"] = time.perf_counter() - t
 
-        if cfg.collision.enabled:  # last joint edit before the replay: the low-pass and the leg IK move limbs too
+        if cfg.collision.enabled:  # the last joint edit: the low-pass and the leg IK move limbs too
             from gbc_mj.retarget.collision import avoid_self_collision_motion
 
             t = time.perf_counter()

@@ -691,16 +691,19 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
 
 def _iterate(robot: Any, plan: _Plan, q: np.ndarray, fr: KinematicFrames, con: Contacts, *, lo: np.ndarray,
              hi: np.ndarray, cfg: CollisionConfig) -> np.ndarray:
-    """Up to ``cfg.iterations`` steps on the frames ``q`` (F, N) (kinematics ``fr``, contacts ``con``), each
-    followed by a fresh measurement; frames already at ``accept_m`` drop out."""
+    """Up to ``cfg.iterations`` steps on the frames ``q`` (F, N) (kinematics ``fr``, updated in place;
+    contacts ``con``), each followed by a fresh measurement of the frames it moved; frames already at
+    ``accept_m`` drop out."""
     q = q.copy()
     frozen = np.zeros_like(q, dtype=bool)
     for _ in range(int(cfg.iterations)):
         sel, dq = _solve(plan, fr, q, con, lo=lo, hi=hi, frozen=frozen, cfg=cfg)
         q[sel] += dq
         frozen[sel] |= (q[sel] <= lo + 1e-12) | (q[sel] >= hi - 1e-12)
-        fr = kinematics(robot.model, root_at_origin_qpos(robot, q))
-        con = find_contacts(robot, fr, float(cfg.margin_m))
+        sub = kinematics(robot.model, root_at_origin_qpos(robot, q[sel]))
+        for name in ("body_pos_w", "body_mat_w", "joint_anchor_w", "joint_axis_w"):
+            getattr(fr, name)[sel] = getattr(sub, name)
+        con = find_contacts(robot, fr, float(cfg.margin_m), rows=sel)
         if len(con.frame) == 0 or con.dist.min() >= cfg.accept_m - _TOL_M:
             break
         worst = np.unique(con.frame[con.dist < cfg.accept_m - _TOL_M])  # keep treating only those

@@ -122,7 +122,7 @@ def _arm_into_torso(frames: int) -> np.ndarray:
 # ------------------------------------------------------------------------------------------------ behaviour
 def test_interpenetrating_bodies_end_at_least_margin_apart(toy) -> None:
     q = _arm_into_torso(150)
-    cfg = CollisionConfig(margin_m=0.01, accept_m=0.01)
+    cfg = CollisionConfig(margin_m=0.01, accept_m=0.01, margin_min_dofs=0)
     before = _min_dist(toy, q)
     assert before.min() < -0.03  # the fixture really interpenetrates
     res = avoid_self_collision(toy, q, 0.02, cfg)
@@ -138,7 +138,7 @@ def test_crossed_legs_are_separated(toy) -> None:
     q[:, 3] = -0.15 * np.sin(np.linspace(0, np.pi, 60))  # both hips roll inwards: feet 7 cm into each other
     q[:, 4] = 0.15 * np.sin(np.linspace(0, np.pi, 60))
     assert _min_dist(toy, q).min() < -0.05
-    res = avoid_self_collision(toy, q, 0.02, CollisionConfig(margin_m=0.01, accept_m=0.01))
+    res = avoid_self_collision(toy, q, 0.02, CollisionConfig(margin_m=0.01, accept_m=0.01, margin_min_dofs=0))
     assert _min_dist(toy, res.joint_pos).min() >= 0.01 - 1e-4
 
 
@@ -149,7 +149,7 @@ def test_joint_limits_respected(toy, rng) -> None:
     q[30:50, 0] = lim[0, 0]
     q += rng.normal(0, 0.02, q.shape)
     q = np.clip(q, lim[:, 0], lim[:, 1])
-    res = avoid_self_collision(toy, q, 0.02, CollisionConfig(max_step_rad=0.5, rounds=8))
+    res = avoid_self_collision(toy, q, 0.02, CollisionConfig(max_step_rad=0.5, rounds=8, margin_min_dofs=0))
     assert np.all(res.joint_pos >= lim[:, 0]) and np.all(res.joint_pos <= lim[:, 1])
     assert _min_dist(toy, res.joint_pos).min() > 0.0
 
@@ -157,7 +157,7 @@ def test_joint_limits_respected(toy, rng) -> None:
 def test_frames_without_contact_are_untouched(toy) -> None:
     q = _arm_into_torso(400)  # contact only around the middle
     dt = 0.02
-    cfg = CollisionConfig()
+    cfg = CollisionConfig(margin_min_dofs=0)
     before = _min_dist(toy, q, cfg.margin_m)
     contact = np.flatnonzero(before < cfg.margin_m)
     res = avoid_self_collision(toy, q, dt, cfg)
@@ -177,7 +177,7 @@ def test_frames_without_contact_are_untouched(toy) -> None:
 
 def test_correction_is_smooth_in_time(toy) -> None:
     q = _arm_into_torso(200)
-    res = avoid_self_collision(toy, q, 0.02, CollisionConfig())
+    res = avoid_self_collision(toy, q, 0.02, CollisionConfig(margin_min_dofs=0))
     corr = res.joint_pos - q
     peak = np.abs(corr).max()
     assert peak > 0.05  # [rad]: a real correction
@@ -185,8 +185,20 @@ def test_correction_is_smooth_in_time(toy) -> None:
     # differences far below its size
     assert np.abs(np.diff(corr, 2, axis=0)).max() < 0.05 * peak
     off = res.joint_pos.copy()
-    res_raw = avoid_self_collision(toy, q, 0.02, CollisionConfig(smooth_sigma_s=0.0))
+    res_raw = avoid_self_collision(toy, q, 0.02, CollisionConfig(smooth_sigma_s=0.0, margin_min_dofs=0))
     assert np.abs(np.diff(res_raw.joint_pos - q, 2, axis=0)).max() > np.abs(np.diff(off - q, 2, axis=0)).max()
+
+
+def test_close_pairs_only_stop_penetrating(toy) -> None:
+    """The legs are two dofs apart (< margin_min_dofs = 3): pushed out of each other, not to the margin."""
+    q = np.zeros((60, len(_DOFS)))
+    q[:, 3] = -0.15 * np.sin(np.linspace(0, np.pi, 60))
+    q[:, 4] = 0.15 * np.sin(np.linspace(0, np.pi, 60))
+    near = avoid_self_collision(toy, q, 0.02, CollisionConfig())
+    wide = avoid_self_collision(toy, q, 0.02, CollisionConfig(margin_min_dofs=0))
+    d_near = _min_dist(toy, near.joint_pos)
+    assert d_near.min() >= -1e-4 and d_near.min() < CollisionConfig().accept_m
+    assert np.abs(near.joint_pos - q).max() < np.abs(wide.joint_pos - q).max()
 
 
 def test_disabled_and_bad_config(toy) -> None:
@@ -194,7 +206,8 @@ def test_disabled_and_bad_config(toy) -> None:
     res = avoid_self_collision(toy, q, 0.02, CollisionConfig(enabled=False))
     assert np.array_equal(res.joint_pos, q) and not res.changed.any()
     for bad in ({"margin_m": -0.01}, {"accept_m": 0.02, "margin_m": 0.01}, {"iterations": 0}, {"rounds": 0},
-                {"damping": 0.0}, {"dof_weight": 0.0}, {"smooth_sigma_s": -1.0}, {"max_step_rad": 0.0}):
+                {"damping": 0.0}, {"dof_weight": 0.0}, {"smooth_sigma_s": -1.0}, {"max_step_rad": 0.0},
+                {"foot_weight": 0.5}, {"margin_min_dofs": -1}):
         with pytest.raises(ConfigError):
             CollisionConfig(**bad)
     with pytest.raises(ValueError):
@@ -302,3 +315,25 @@ def test_g1_hand_out_of_thigh_at_small_keypoint_cost(g1) -> None:
     legs = [i for i, n in enumerate(names) if "hip" in n or "knee" in n or "ankle" in n]
     arm = [i for i, n in enumerate(names) if n.startswith("left_") and i not in legs]
     assert np.abs(res.joint_pos - q)[:, legs].max() < 0.2 * np.abs(res.joint_pos - q)[:, arm].max()
+
+
+def test_g1_planted_leg_stays_swing_leg_gives_way(g1) -> None:
+    """Shanks crossing with the left foot planted: the right (swing) leg makes the room."""
+    names = list(g1.dof_names)
+    t = np.linspace(0, 1, 100)
+    q = np.tile(g1.default_joint_pos, (100, 1))
+    bump = np.exp(-((t - 0.5) / 0.15) ** 2)
+    q[:, names.index("left_hip_roll_joint")] = -0.35 * bump
+    q[:, names.index("right_hip_roll_joint")] = 0.35 * bump
+    assert _min_dist(g1, q).min() < -0.01
+    stance = np.zeros((100, 2), bool)
+    stance[:, 0] = True  # feet in robot order: left, right
+    res = avoid_self_collision(g1, q, 0.02, CollisionConfig(), stance=stance)
+    assert _min_dist(g1, res.joint_pos).min() >= CollisionConfig().accept_m - 1e-4
+    leg = [i for i, n in enumerate(names) if "hip" in n or "knee" in n or "ankle" in n]
+    left = [i for i in leg if names[i].startswith("left_")]
+    right = [i for i in leg if names[i].startswith("right_")]
+    dq = np.abs(res.joint_pos - q)
+    both = np.abs(avoid_self_collision(g1, q, 0.02, CollisionConfig()).joint_pos - q)  # no stance: symmetric
+    assert both[:, left].max() > 0.5 * both[:, right].max()
+    assert dq[:, left].max() < 0.2 * dq[:, right].max()

@@ -72,6 +72,13 @@ class CollisionConfig:
         accept_m: a round ends a frame's treatment once every pair is at least this far apart [m]
             (between 0 and ``margin_m``).
         max_step_rad: largest change of any dof in one iteration [rad] (a trust region for the linearisation).
+        margin_min_dofs: pairs with fewer dofs between their bodies (a motor housing and the link two joints
+            up: a G1 hip-roll motor and the pelvis) only have to stop penetrating (margin and accept 0); the
+            margin is for limbs against the body and each other (hands, forearms vs torso, pelvis, thighs;
+            knee-knee; foot-foot), where a small joint change buys the clearance.
+        foot_weight: the metric of the dofs that move a planted foot times this [1]: a few millimetres of leg
+            motion under a planted foot already read as foot skating, so a hand leaves a thigh by the arm and
+            crossing feet or knees part by the swing leg.
     """
 
     enabled: bool = True
@@ -84,6 +91,8 @@ class CollisionConfig:
     smooth_sigma_s: float = 0.04
     accept_m: float = 0.005
     max_step_rad: float = 0.2
+    foot_weight: float = 100.0
+    margin_min_dofs: int = 3
 
     def __post_init__(self) -> None:
         if not self.margin_m >= 0:
@@ -97,6 +106,10 @@ class CollisionConfig:
         if not self.damping > 0 or not self.dof_weight > 0 or not self.keypoint_weight >= 0:
             raise ConfigError("CollisionConfig.damping and dof_weight must be > 0 and keypoint_weight >= 0, "
                               f"got {self.damping}, {self.dof_weight}, {self.keypoint_weight}")
+        if int(self.margin_min_dofs) < 0:
+            raise ConfigError(f"CollisionConfig.margin_min_dofs must be >= 0, got {self.margin_min_dofs}")
+        if not self.foot_weight >= 1:
+            raise ConfigError(f"CollisionConfig.foot_weight must be >= 1, got {self.foot_weight}")
         if not self.max_step_rad > 0:
             raise ConfigError(f"CollisionConfig.max_step_rad must be > 0 [rad], got {self.max_step_rad}")
         if not self.smooth_sigma_s >= 0:
@@ -182,6 +195,8 @@ class _Plan:
     kp_bodies: np.ndarray  # (K,) mapping bodies
     kp_offsets: np.ndarray  # (K, 3)
     kp_weights: np.ndarray  # (K,)
+    foot_dofs: np.ndarray  # (F, N) bool: the dof moves foot f's body
+    pair_dofs: np.ndarray  # (P,) number of dofs that move one of the pair's bodies and not the other
 
 
 _PLANS: dict[str, _Plan] = {}
@@ -273,9 +288,25 @@ def _plan(robot: Any) -> _Plan:
         ancestry=np.asarray(fk.ancestry, dtype=bool), dof_joint=np.asarray(fk.dof_joint_ids, dtype=np.int64),
         dof_hinge=hinge, kp_bodies=np.array(robot.mapping_body_ids, dtype=np.int64),
         kp_offsets=np.array(robot.mapping_offsets, dtype=np.float64),
-        kp_weights=np.array(robot.mapping_weights, dtype=np.float64))
+        kp_weights=np.array(robot.mapping_weights, dtype=np.float64),
+        foot_dofs=_foot_dofs(robot, np.asarray(fk.ancestry, dtype=bool)),
+        pair_dofs=np.array([int(np.sum(np.asarray(fk.ancestry)[m.geom_bodyid[a]]
+                                       != np.asarray(fk.ancestry)[m.geom_bodyid[b]])) for a, b in pairs],
+                           dtype=np.int64))
     _PLANS[key] = plan
     return plan
+
+
+def _foot_dofs(robot: Any, ancestry: np.ndarray) -> np.ndarray:
+    """(F, N): per foot (robot order), the dofs that move its body (its site's body, else its geoms')."""
+    m = robot.model
+    sites = np.asarray(getattr(robot, "foot_site_ids", ()), dtype=np.int64)
+    geoms = tuple(getattr(robot, "foot_geom_ids", ()))
+    out = []
+    for f in range(max(len(sites), len(geoms))):
+        b = int(m.site_bodyid[sites[f]]) if f < len(sites) else int(m.geom_bodyid[geoms[f][0]])
+        out.append(ancestry[b])
+    return np.asarray(out, dtype=bool).reshape(-1, ancestry.shape[1])
 
 
 def _lipschitz(m: mujoco.MjModel, pairs: list[tuple[int, int]], *, ancestry: np.ndarray,
@@ -544,14 +575,15 @@ def _point_jac(plan: _Plan, fr: KinematicFrames, frames: np.ndarray, bodies: np.
     return col.transpose(0, 2, 1)
 
 
-def _metric(plan: _Plan, fr: KinematicFrames, frames: np.ndarray, cfg: CollisionConfig) -> np.ndarray:
+def _metric(plan: _Plan, fr: KinematicFrames, frames: np.ndarray, cfg: CollisionConfig,
+            heavy: np.ndarray) -> np.ndarray:
     """(F, N) diagonal metric α + β Σ_k w_k |∂p_k/∂q_j|² (keypoints relative to keypoint 0) at ``frames``.
     """
     f = len(frames)
     n = len(plan.dof_joint)
     out = np.full((f, n), float(cfg.dof_weight))
     if cfg.keypoint_weight == 0 or f == 0:
-        return out
+        return np.where(heavy, out * cfg.foot_weight, out)
     kb = plan.kp_bodies
     kmat = fr.body_mat_w[frames][:, kb]
     kp = fr.body_pos_w[frames][:, kb] + np.einsum("fkij,kj->fki", kmat, plan.kp_offsets)
@@ -566,20 +598,21 @@ def _metric(plan: _Plan, fr: KinematicFrames, frames: np.ndarray, cfg: Collision
         v = np.where(plan.dof_hinge[cols][None, :, None],
                      np.cross(axis[:, cols], kp[:, k, None, :] - anchor[:, cols]), axis[:, cols])
         out[:, cols] += cfg.keypoint_weight * plan.kp_weights[k] * (v * v).sum(-1)
-    return out
+    return np.where(heavy, out * cfg.foot_weight, out)  # (F, N) heavy: legs of planted feet
 
 
 def _solve(plan: _Plan, fr: KinematicFrames, q: np.ndarray, con: Contacts, *, lo: np.ndarray, hi: np.ndarray,
-           frozen: np.ndarray, cfg: CollisionConfig) -> tuple[np.ndarray, np.ndarray]:
+           frozen: np.ndarray, heavy: np.ndarray, target: np.ndarray, cfg: CollisionConfig
+           ) -> tuple[np.ndarray, np.ndarray]:
     """One damped least-squares step on the frames in ``con``: (rows (F,), Δq (F, N)), inside the limits."""
     rows, inv = np.unique(con.frame, return_inverse=True)
     ga, gb = plan.geom_body[plan.pair_a[con.pair]], plan.geom_body[plan.pair_b[con.pair]]
     j2 = _point_jac(plan, fr, con.frame, gb, con.p2)
     j1 = _point_jac(plan, fr, con.frame, ga, con.p1)
     jc = np.einsum("ci,cij->cj", con.normal, j2 - j1)  # (C, N): ∂dist/∂q
-    minv = 1.0 / _metric(plan, fr, rows, cfg)  # (F, N)
+    minv = 1.0 / _metric(plan, fr, rows, cfg, heavy[rows])  # (F, N)
     minv = np.where(frozen[rows], 0.0, minv)
-    resid = cfg.margin_m - con.dist  # (C,) > 0
+    resid = target[con.pair] - con.dist  # (C,) > 0
     # pad the contacts of each frame to the largest count: (F, Cmax) systems, solved batched
     order = np.argsort(inv, kind="stable")
     inv_s = inv[order]
@@ -615,7 +648,8 @@ def _spread(inc: np.ndarray, sigma_frames: float) -> np.ndarray:
 
 def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
                          cfg: CollisionConfig = CollisionConfig(), *,
-                         frames: KinematicFrames | None = None) -> CollisionResult:
+                         frames: KinematicFrames | None = None,
+                         stance: np.ndarray | None = None) -> CollisionResult:
     """Push every collidable non-adjacent geom pair to at least ``cfg.margin_m`` apart, smoothly in time.
 
     Args:
@@ -625,6 +659,9 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
         cfg: settings.
         frames: ``kinematics(robot.model, root_at_origin_qpos(robot, joint_pos))`` if the caller has it
             already (the root pose does not change self-distances).
+        stance: (T, F) bool per foot (robot order), the frames its foot is planted: the dofs moving a planted
+            foot cost ``cfg.foot_weight`` times more, so a swing leg or an arm makes the room. None: every leg
+            dof costs that much in every frame.
 
     Returns:
         A :class:`CollisionResult` (joint angles inside the limits; rows without a contact and outside the
@@ -648,12 +685,16 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
     hi = np.where(np.isfinite(lim[:, 1]), lim[:, 1], np.inf)
     fr = frames if frames is not None else kinematics(robot.model, root_at_origin_qpos(robot, q0))
     margin = float(cfg.margin_m)
-    con = find_contacts(robot, fr, margin, joint_pos=q0)
+    wide = plan.pair_dofs >= int(cfg.margin_min_dofs)
+    target = np.where(wide, margin, 0.0)  # (P,) clearance each pair is pushed to
+    accept = np.where(wide, float(cfg.accept_m), 0.0) - _TOL_M  # (P,) and the one it must reach
+    con = _subset_below(find_contacts(robot, fr, margin, joint_pos=q0), target)
     if len(con.frame) == 0:
         return CollisionResult(q0.copy(), np.zeros(t, bool),
                                dataclasses.replace(unchanged, seconds=time.perf_counter() - t0))
     before_frames = len(np.unique(con.frame))
     min_before = float(con.dist.min())
+    heavy = _heavy_dofs(plan, stance, q0.shape)
     sigma = float(cfg.smooth_sigma_s) / float(dt) if cfg.smooth_sigma_s > 0 else 0.0
     total = np.zeros_like(q0)  # the accumulated, smoothed correction
     q = q0.copy()
@@ -663,7 +704,8 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
         q_loc = q[rows].copy()
         fr_loc = kinematics(robot.model, root_at_origin_qpos(robot, q_loc))
         con_loc = dataclasses.replace(con, frame=np.searchsorted(rows, con.frame))
-        q_loc = _iterate(robot, plan, q_loc, fr_loc, con_loc, lo=lo, hi=hi, cfg=cfg)
+        q_loc = _iterate(robot, plan, q_loc, fr_loc, con_loc, lo=lo, hi=hi, heavy=heavy[rows], target=target,
+                         accept=accept, cfg=cfg)
         inc = np.zeros_like(q0)
         inc[rows] = q_loc - q[rows]
         total += _spread(inc, sigma)
@@ -672,16 +714,16 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
         q[moved] = np.clip(q0[moved] + total[moved], lo, hi)
         total[moved] = q[moved] - q0[moved]
         fr_m = kinematics(robot.model, root_at_origin_qpos(robot, q[moved]))
-        check = find_contacts(robot, fr_m, margin)
-        bad = np.unique(check.frame[check.dist < cfg.accept_m - _TOL_M])
+        check = _subset_below(find_contacts(robot, fr_m, margin), target)
+        bad = np.unique(check.frame[check.dist < accept[check.pair]])
         if len(bad) == 0:
             break
         check = _subset(check, np.isin(check.frame, bad))
         con = dataclasses.replace(check, frame=moved[check.frame])
     changed = np.any(q != q0, axis=1)
     fr_m = kinematics(robot.model, root_at_origin_qpos(robot, q[changed]))
-    final = find_contacts(robot, fr_m, margin)
-    below = final.dist < cfg.accept_m - _TOL_M
+    final = _subset_below(find_contacts(robot, fr_m, margin), target)
+    below = final.dist < accept[final.pair]
     stats = CollisionStats(
         frames_in_contact=before_frames, frames_changed=int(changed.sum()), min_dist_before_m=min_before,
         min_dist_after_m=float(final.dist.min()) if len(final.dist) else float("inf"),
@@ -689,24 +731,36 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
     return CollisionResult(q, changed, stats)
 
 
+def _heavy_dofs(plan: _Plan, stance: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+    """(T, N) bool: the dofs that move a planted foot in each frame (every leg dof when ``stance`` is None).
+    """
+    if stance is None:
+        return np.broadcast_to(plan.foot_dofs.any(0), shape)
+    st = np.asarray(stance, dtype=bool).reshape(shape[0], -1)
+    nf = min(st.shape[1], plan.foot_dofs.shape[0])
+    return (st[:, :nf, None] & plan.foot_dofs[None, :nf]).any(1)
+
+
 def _iterate(robot: Any, plan: _Plan, q: np.ndarray, fr: KinematicFrames, con: Contacts, *, lo: np.ndarray,
-             hi: np.ndarray, cfg: CollisionConfig) -> np.ndarray:
+             hi: np.ndarray, heavy: np.ndarray, target: np.ndarray, accept: np.ndarray,
+             cfg: CollisionConfig) -> np.ndarray:
     """Up to ``cfg.iterations`` steps on the frames ``q`` (F, N) (kinematics ``fr``, updated in place;
     contacts ``con``), each followed by a fresh measurement of the frames it moved; frames already at
     ``accept_m`` drop out."""
     q = q.copy()
     frozen = np.zeros_like(q, dtype=bool)
     for _ in range(int(cfg.iterations)):
-        sel, dq = _solve(plan, fr, q, con, lo=lo, hi=hi, frozen=frozen, cfg=cfg)
+        sel, dq = _solve(plan, fr, q, con, lo=lo, hi=hi, frozen=frozen, heavy=heavy, target=target, cfg=cfg)
         q[sel] += dq
         frozen[sel] |= (q[sel] <= lo + 1e-12) | (q[sel] >= hi - 1e-12)
         sub = kinematics(robot.model, root_at_origin_qpos(robot, q[sel]))
         for name in ("body_pos_w", "body_mat_w", "joint_anchor_w", "joint_axis_w"):
             getattr(fr, name)[sel] = getattr(sub, name)
-        con = find_contacts(robot, fr, float(cfg.margin_m), rows=sel)
-        if len(con.frame) == 0 or con.dist.min() >= cfg.accept_m - _TOL_M:
+        con = _subset_below(find_contacts(robot, fr, float(cfg.margin_m), rows=sel), target)
+        short = con.dist < accept[con.pair]
+        if not short.any():
             break
-        worst = np.unique(con.frame[con.dist < cfg.accept_m - _TOL_M])  # keep treating only those
+        worst = np.unique(con.frame[short])  # keep treating only those
         con = _subset(con, np.isin(con.frame, worst))
     return q
 
@@ -717,10 +771,16 @@ def avoid_self_collision_motion(robot: Any, motion: Any, cfg: CollisionConfig = 
     the statistics."""
     if not cfg.enabled:
         return motion
-    res = avoid_self_collision(robot, motion.joint_pos, motion.dt, cfg)
+    stance = motion.foot_contact_human if motion.foot_contact_human is not None else motion.foot_contact
+    res = avoid_self_collision(robot, motion.joint_pos, motion.dt, cfg, stance=stance)
     raw = motion.joint_pos_raw + (res.joint_pos - motion.joint_pos)
     return motion.replace(joint_pos=res.joint_pos, joint_pos_raw=raw,
                           meta={**motion.meta, "self_collision": res.stats.as_dict()})
+
+
+def _subset_below(con: Contacts, target: np.ndarray) -> Contacts:
+    """The contacts closer than their pair's target clearance."""
+    return _subset(con, con.dist < target[con.pair])
 
 
 def _subset(con: Contacts, keep: np.ndarray) -> Contacts:

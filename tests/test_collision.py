@@ -269,6 +269,24 @@ def test_window_bounds_on_smooth_motion_equal_slow_reference(g1, rng) -> None:
     np.testing.assert_allclose([fast[k] for k in ref], [ref[k] for k in ref], atol=1e-6)
 
 
+def test_per_pair_thresholds_equal_slow_reference(g1, rng) -> None:
+    """A threshold per pair (0 for some: penetrations only) finds exactly the reference's pairs below it."""
+    lim = g1.joint_limits
+    t = np.arange(200)[:, None] * 0.02
+    phase, freq = rng.uniform(0, 2 * np.pi, lim.shape[0]), rng.uniform(0.5, 2.5, lim.shape[0])
+    q = np.clip(g1.default_joint_pos + 0.7 * np.sin(2 * np.pi * freq * t + phase), lim[:, 0], lim[:, 1])
+    plan = col._plan(g1)
+    thr = np.where(rng.uniform(size=len(plan.pair_a)) < 0.5, 0.0, 0.02)
+    by_geoms = {(int(plan.geoms[plan.pair_a[p]]), int(plan.geoms[plan.pair_b[p]])): thr[p]
+                for p in range(len(thr))}
+    ref = {k: v for k, v in _reference_distances(g1, q, 0.02).items() if v < by_geoms[(k[1], k[2])]}
+    fr = kinematics(g1.model, root_at_origin_qpos(g1, q))
+    con = find_contacts(g1, fr, thr, joint_pos=q)
+    fast = {(int(f), int(plan.geoms[plan.pair_a[p]]), int(plan.geoms[plan.pair_b[p]])): float(dd)
+            for f, p, dd in zip(con.frame, con.pair, con.dist, strict=True)}
+    assert len(ref) > 10 and set(fast) == set(ref)
+
+
 def test_distance_gradient_matches_finite_differences(g1, rng) -> None:
     lim = g1.joint_limits
     q = np.clip(g1.default_joint_pos + rng.normal(0, 0.5, (200, lim.shape[0])), lim[:, 0], lim[:, 1])

@@ -441,9 +441,10 @@ def _lower_bound(plan: _Plan, centre: np.ndarray, bmat: np.ndarray, *, fi: np.nd
     return lower
 
 
-def candidates(plan: _Plan, fr: KinematicFrames, rows: np.ndarray, threshold: float,
+def candidates(plan: _Plan, fr: KinematicFrames, rows: np.ndarray, threshold: float | np.ndarray,
                joint_pos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(frame rows, pairs) whose geoms may be closer than ``threshold`` [m], grouped by frame.
+    """(frame rows, pairs) whose geoms may be closer than ``threshold`` [m] (a number, or one per pair (P,)),
+    grouped by frame.
 
     Conservative tests, each on the survivors of the one before:
 
@@ -467,7 +468,9 @@ def candidates(plan: _Plan, fr: KinematicFrames, rows: np.ndarray, threshold: fl
     pair_id = np.full((g, g), -1, dtype=np.int64)
     pair_id[a, b] = np.arange(len(a))
     rb = plan.rbound.astype(np.float32)
-    thr = np.float32(threshold)
+    thr_p = np.broadcast_to(np.asarray(threshold, dtype=np.float32), (len(a),))  # (P,)
+    thr_g = np.zeros((g, g), dtype=np.float32)
+    thr_g[a, b] = thr_p
     centre, bmat = _geom_centres(plan, fr, rows)
     f_all = len(rows)
     nw = -(-f_all // _WINDOW)
@@ -481,14 +484,14 @@ def candidates(plan: _Plan, fr: KinematicFrames, rows: np.ndarray, threshold: fl
     for k in range(3):
         dd = c_mid[:, None, :, k] - c_mid[:, :, None, k]
         d2 += dd * dd
-    reach = rad[:, :, None] + rad[:, None, :] + thr
+    reach = rad[:, :, None] + rad[:, None, :] + thr_g[None]
     w, ia, ib = np.nonzero((d2 < reach * reach) & is_pair[None])
     if len(w) and joint_pos is not None:
         q = np.asarray(joint_pos, dtype=np.float32)
         dq = np.abs(q[idx] - q[mid][:, None]).max(1)  # (nw, N)
         pid = pair_id[ia, ib]
         lip = (dq[w] * plan.lipschitz[pid]).sum(-1)
-        still = _lower_bound(plan, centre, bmat, fi=mid[w], ia=ia, ib=ib) - lip < thr
+        still = _lower_bound(plan, centre, bmat, fi=mid[w], ia=ia, ib=ib) - lip < thr_p[pid]
         w, ia, ib = w[still], ia[still], ib[still]
     if len(w) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -500,19 +503,20 @@ def candidates(plan: _Plan, fr: KinematicFrames, rows: np.ndarray, threshold: fl
         ok[last] = np.tile(np.arange(_WINDOW), len(last) // _WINDOW) < f_all - (nw - 1) * _WINDOW
         fi, ia, ib = fi[ok], ia[ok], ib[ok]
     dc = centre[fi, ib] - centre[fi, ia]
-    near = (dc * dc).sum(-1) < (rb[ia] + rb[ib] + thr) ** 2
+    near = (dc * dc).sum(-1) < (rb[ia] + rb[ib] + thr_g[ia, ib]) ** 2
     fi, ia, ib = fi[near], ia[near], ib[near]
     if len(fi) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     order = np.argsort(fi, kind="stable")  # grouped by frame, as the narrow phase wants them
     fi, ia, ib = fi[order], ia[order], ib[order]
-    keep = _lower_bound(plan, centre, bmat, fi=fi, ia=ia, ib=ib) < thr
+    keep = _lower_bound(plan, centre, bmat, fi=fi, ia=ia, ib=ib) < thr_g[ia, ib]
     return rows[fi[keep]], pair_id[ia[keep], ib[keep]]
 
 
 def narrow_phase(robot: Any, plan: _Plan, fr: KinematicFrames, frames: np.ndarray, pairs: np.ndarray, *,
-                 threshold: float) -> Contacts:
-    """MuJoCo's ``mj_geomDistance`` on each (frame, pair); the pairs closer than ``threshold`` are returned.
+                 threshold: float | np.ndarray) -> Contacts:
+    """MuJoCo's ``mj_geomDistance`` on each (frame, pair); the pairs closer than ``threshold`` (a number, or
+    one per pair) are returned.
 
     ``frames`` index ``fr``'s rows and must be grouped (sorted) by frame. The two geoms' world poses are
     written into a scratch ``MjData`` (``geom_xpos``/``geom_xmat``, what the distance functions read), so no
@@ -520,6 +524,7 @@ def narrow_phase(robot: Any, plan: _Plan, fr: KinematicFrames, frames: np.ndarra
     """
     m = robot.model
     d = scratch_data(m)
+    th = np.broadcast_to(np.asarray(threshold, dtype=np.float64), (len(plan.pair_a),))[pairs]  # (C,)
     n = len(frames)
     dist = np.full(n, np.inf)
     fromto = np.zeros((n, 6))
@@ -536,9 +541,9 @@ def narrow_phase(robot: Any, plan: _Plan, fr: KinematicFrames, frames: np.ndarra
             xpos[gids] = centre[u]
             xmat[gids] = gmat[u]
             for c in range(start[u], ends[u]):
-                dist[c] = dist_fn(m, d, int(ga[c]), int(gb[c]), threshold, ft)
+                dist[c] = dist_fn(m, d, int(ga[c]), int(gb[c]), float(th[c]), ft)
                 fromto[c] = ft
-    keep = dist < threshold
+    keep = dist < th
     fr_k, pr_k, dist_k, ft_k = frames[keep], pairs[keep], dist[keep], fromto[keep]
     p1, p2 = ft_k[:, :3], ft_k[:, 3:]
     seg = p2 - p1
@@ -554,8 +559,8 @@ def narrow_phase(robot: Any, plan: _Plan, fr: KinematicFrames, frames: np.ndarra
     return Contacts(fr_k, pr_k, dist_k, p1, p2, normal)
 
 
-def find_contacts(robot: Any, fr: KinematicFrames, threshold: float, rows: np.ndarray | None = None,
-                  joint_pos: np.ndarray | None = None) -> Contacts:
+def find_contacts(robot: Any, fr: KinematicFrames, threshold: float | np.ndarray,
+                  rows: np.ndarray | None = None, joint_pos: np.ndarray | None = None) -> Contacts:
     """Every collidable geom pair closer than ``threshold`` [m] in the frames ``rows`` of ``fr`` (all: None).
     ``joint_pos`` (the joint angles of all of ``fr``'s frames) enables the joint-space window bound."""
     plan = _plan(robot)
@@ -688,7 +693,7 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
     wide = plan.pair_dofs >= int(cfg.margin_min_dofs)
     target = np.where(wide, margin, 0.0)  # (P,) clearance each pair is pushed to
     accept = np.where(wide, float(cfg.accept_m), 0.0) - _TOL_M  # (P,) and the one it must reach
-    con = _subset_below(find_contacts(robot, fr, margin, joint_pos=q0), target)
+    con = _subset_below(find_contacts(robot, fr, target, joint_pos=q0), target)
     if len(con.frame) == 0:
         return CollisionResult(q0.copy(), np.zeros(t, bool),
                                dataclasses.replace(unchanged, seconds=time.perf_counter() - t0))
@@ -714,7 +719,7 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
         q[moved] = np.clip(q0[moved] + total[moved], lo, hi)
         total[moved] = q[moved] - q0[moved]
         fr_m = kinematics(robot.model, root_at_origin_qpos(robot, q[moved]))
-        check = _subset_below(find_contacts(robot, fr_m, margin), target)
+        check = _subset_below(find_contacts(robot, fr_m, target), target)
         bad = np.unique(check.frame[check.dist < accept[check.pair]])
         if len(bad) == 0:
             break
@@ -722,7 +727,7 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
         con = dataclasses.replace(check, frame=moved[check.frame])
     changed = np.any(q != q0, axis=1)
     fr_m = kinematics(robot.model, root_at_origin_qpos(robot, q[changed]))
-    final = _subset_below(find_contacts(robot, fr_m, margin), target)
+    final = _subset_below(find_contacts(robot, fr_m, target), target)
     below = final.dist < accept[final.pair]
     stats = CollisionStats(
         frames_in_contact=before_frames, frames_changed=int(changed.sum()), min_dist_before_m=min_before,
@@ -756,7 +761,7 @@ def _iterate(robot: Any, plan: _Plan, q: np.ndarray, fr: KinematicFrames, con: C
         sub = kinematics(robot.model, root_at_origin_qpos(robot, q[sel]))
         for name in ("body_pos_w", "body_mat_w", "joint_anchor_w", "joint_axis_w"):
             getattr(fr, name)[sel] = getattr(sub, name)
-        con = _subset_below(find_contacts(robot, fr, float(cfg.margin_m), rows=sel), target)
+        con = _subset_below(find_contacts(robot, fr, target, rows=sel), target)
         short = con.dist < accept[con.pair]
         if not short.any():
             break

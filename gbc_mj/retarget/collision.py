@@ -2,11 +2,12 @@
 
 The retargeted pose follows the human's keypoints, and a human's hands hang and swing where a robot has wide
 hip motors, a box torso and a pelvis (on real clips: G1 hands 5-7 cm inside the hip links and the torso). This
-step moves the joints the least it can so that every pair of geoms MuJoCo would collide (different bodies, not
-parent and child, not excluded, contype/conaffinity compatible: the rule of ``mj_collision``) is at least
-``margin_m`` apart, on the compiled model the checks replay. The pipeline runs it on the final joint angles,
-after the post-processing low-pass and the foot planting (both move limbs); ``retarget()`` runs it after its
-Gauss–Newton polish when called on its own.
+step moves the joints the least it can so that no pair of geoms MuJoCo would collide (different bodies, not
+parent and child, not excluded, contype/conaffinity compatible: the rule of ``mj_collision``) penetrates and
+pairs at least ``margin_min_dofs`` dofs apart (limbs against the body and each other) are ``margin_m`` apart,
+on the compiled model the checks replay; the legs of planted feet are the last to move. The pipeline runs it
+on the final joint angles, after the post-processing low-pass and the foot planting (both move limbs);
+``retarget()`` runs it after its Gauss–Newton polish when called on its own.
 
 Cost decides the layout (the whole pipeline must stay above 10 k output frames/s on 2 cores):
 
@@ -655,7 +656,7 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
                          cfg: CollisionConfig = CollisionConfig(), *,
                          frames: KinematicFrames | None = None,
                          stance: np.ndarray | None = None) -> CollisionResult:
-    """Push every collidable non-adjacent geom pair to at least ``cfg.margin_m`` apart, smoothly in time.
+    """Push collidable non-adjacent geom pairs apart (to ``cfg.margin_m`` or out of contact), smoothly.
 
     Args:
         robot: the ``CompiledRobot``.

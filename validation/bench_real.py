@@ -94,6 +94,30 @@ def _cell(r: dict, c: str) -> str:
     return f"{v['value']:.3g} {mark}"
 
 
+def _compare(base: dict, now: dict) -> list[str]:
+    """Summary of an earlier run (``--baseline``) against this one, per robot."""
+    keys = (("locomotion_all_five_kinematic", "walk/turn/run/idle clips passing all five kinematic checks", "d"),
+            ("locomotion_mean_contact_speed_mps", "mean foot speed in simulator contact [m/s]", ".3f"),
+            ("locomotion_min_agreement", "lowest simulator vs human-label agreement", ".3f"),
+            ("mean_keypoint_error_cm", "keypoint error after retargeting [cm]", ".2f"),
+            ("mean_final_keypoint_error_cm", "keypoint error of the exported joints [cm]", ".2f"),
+            ("accepted", "clips accepted", "d"))
+    out = ["## Against the baseline", "", f"Baseline: gbc_mj {base.get('version')} run of "
+           f"{', '.join(Path(d).name for d in base.get('dirs', []))} (--baseline).", "",
+           "| robot | figure | baseline | now |", "|---|---|---|---|"]
+    for robot, res in now["robots"].items():
+        b = (base.get("robots", {}).get(robot) or {}).get("summary", {})
+        for k, label, fmt in keys:
+            vb, vn = b.get(k), res["summary"].get(k)
+            out.append(f"| {robot} | {label} | {'-' if vb is None else format(vb, fmt)} | "
+                       f"{'-' if vn is None else format(vn, fmt)} |")
+        for c in KINEMATIC:
+            vb = (b.get("locomotion_per_check") or {}).get(c)
+            out.append(f"| {robot} | walk/turn/run/idle passing {c} | {'-' if vb is None else vb} | "
+                       f"{res['summary']['locomotion_per_check'][c]} |")
+    return out + [""]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     shared = REPO.parent / "shared" / "motions"
@@ -102,6 +126,8 @@ def main() -> None:
     ap.add_argument("--robots", nargs="+", default=["g1", "h1"])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=REPO / "validation" / "reports")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="a bench_real.json of an earlier version, compared in a table")
     a = ap.parse_args()
     load0 = os.getloadavg()[0]
     results: dict[str, object] = {"version": __version__, "python": platform.python_version(),
@@ -150,6 +176,8 @@ def main() -> None:
             lines.append(f"| {r['clip']} | {r['type']} | {r['verdict']} | {kp} | {kf} | {sp} | {ag} | "
                          + " | ".join(_cell(r, c) for c in checks) + " |")
         lines.append("")
+    if a.baseline is not None:
+        lines += _compare(json.loads(a.baseline.read_text()), results)
     (a.out / "bench_real.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -638,3 +638,16 @@ def test_shared_real_clips_upright_plausible_grounded(shared_dir, stem):
     assert abs(j[:, [7, 8, 10, 11], 2].min()) <= 0.03
     assert not math.isnan(si.floor_offset_m)
     _check_fk_matches(path, m, atol=0.08)  # CMU's two-joint neck is one SMPL joint: head within 8 cm
+
+
+def test_feet_unit_and_mirrored_names_warning(tmp_path):
+    """A skeleton in feet is read as feet; left/right names that contradict the toes' direction are reported."""
+    p = tmp_path / "ft.bvh"
+    write_skeleton_bvh(p, "mixamo", unit=0.3048)
+    m = load_bvh(p, target_fps=None)
+    assert m.source_skeleton.unit_scale_m == 0.3048 and 1.4 < m.source_skeleton.height_m < 2.0
+    assert not any("swapped" in w for w in m.source_skeleton.warnings)
+    text = p.read_text().replace("Left", "Tmp").replace("Right", "Left").replace("Tmp", "Right")
+    q = tmp_path / "mirrored.bvh"
+    q.write_text(text)
+    assert any("swapped" in w for w in load_bvh(q, target_fps=None).source_skeleton.warnings)

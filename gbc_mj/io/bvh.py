@@ -532,10 +532,17 @@ def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.
     aa = mat_to_rotvec(local)
     trans = pos_w[:, bmap[0]] - rest[0]
     fwd_src = ru.T @ w[:, 2]  # the rest body's forward, back in the file's frame
+    toes = [(bmap[a], bmap[t]) for a, t in ((7, 10), (8, 11)) if a in bmap and t in bmap]
+    if toes and smap.sides_from == "names":
+        toe_dir = np.mean([rest_w[t] - rest_w[a] for a, t in toes], axis=0)
+        if float(_unit(toe_dir - (toe_dir @ upv) * upv) @ w[:, 2]) < -0.5:
+            notes.append("the toes point backwards for the sides the names give: left and right may be swapped "
+                         "(a mirrored, left-handed export?); check with --bvh-map")
     info = SourceSkeleton(
         skeleton=smap.convention, mapping=tuple(smap.named(d.names).items()), up_axis=up,
-        forward_axis=axis_label(fwd_src), unit_scale_m=scale, height_m=stature_u * scale, floor_offset_m=0.0,
-        warnings=tuple(notes))
+        forward_axis=axis_label(fwd_src), unit_scale_m=scale,
+        height_m=Skeleton(rest, BODY_PARENTS, "bvh").height_m,  # the SMPL skeleton the clip is carried on
+        floor_offset_m=0.0, warnings=tuple(notes))
     return aa[:, 0], aa[:, 1:], trans, rest, info
 
 

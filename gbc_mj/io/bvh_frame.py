@@ -7,7 +7,7 @@ the motion never stands (the median vector is short against the body's size). Un
 measured as mean leg length (hip -> knee -> ankle) plus the pelvis -> head path, both sums of bone lengths and
 so
 independent of the rest pose, and compared with the same measure of the built-in 1.70 m skeleton. Of the usual
-units (m, cm, mm, inch, CMU's own 1/0.45 inch) the one putting the stature nearest 1.70 m (log scale) is
+units (m, cm, mm, inch, CMU's own 1/0.45 inch, feet) the one putting the stature nearest 1.70 m (log scale) is
 taken;
 a body outside 0.9-2.6 m in every unit is refused.
 """
@@ -30,7 +30,9 @@ UP_ROTATIONS: dict[str, np.ndarray] = {
     "-x": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),  # +90° about y
 }
 # Length units [m per file unit]. CMU's ASF "length 0.45" unit is 1/0.45 inch.
-UNITS_M: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
+# (Decimetres are left out on purpose: a 1.2 m child in CMU units would read as 2.1 m in dm.)
+UNITS_M: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45,
+                             "ft": 0.3048}
 STATURE_RANGE_M = (0.9, 2.6)
 
 

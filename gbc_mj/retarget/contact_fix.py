@@ -112,7 +112,7 @@ class ContactFixConfig:
     # after the smoothing, frames whose foot is farther than this from its target (position [m], or orientation
     # [rad] x rot_weight_m) are solved again exactly: planted feet held to 1 mm, swing soles above the band
     exact_tol_m: float = 1e-3
-    edge_rounds: int = 3  # re-solves putting a stance foot that cannot lie flat on its lowest edge at z = 0
+    edge_rounds: int = 1  # re-solves putting a stance foot that cannot lie flat on its lowest edge at z = 0
     restart_tol_m: float = 0.01  # a foot still this far from its target starts again from a bent knee
     swing_far_m: float = 0.02  # a swing foot smoothed farther than this from its target is solved for the target
 
@@ -708,8 +708,9 @@ def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = No
     # smoothed joints: stance feet to their planted pose (flat at z = 0, held), swing feet up to their
     # clearance; elsewhere the smooth correction stands.
     for i, (ch, (pt, rt)) in enumerate(zip(chains, targets, strict=True)):
-        p, r, _, _ = ch.fk(root_p, root_r, q)
         st = stance[:, i]
+        q[np.ix_(st, ch.cols)] = q_exact[np.ix_(st, ch.cols)]  # stance: the exact solution (the root barely moved)
+        p, r, _, _ = ch.fk(root_p, root_r, q)
         off = st & ((rowops.norm(p - pt) > cfg.exact_tol_m)
                     | (rowops.norm(_log_rot(rt @ np.swapaxes(r, 1, 2))) > cfg.exact_tol_m / cfg.rot_weight_m))
         low = rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2])

@@ -334,7 +334,7 @@ class ClipProcessor:
                                keypoint_error_cm=kp_stats, timings=timings)
         if motion.num_frames == human.num_frames:  # the exported joints against the same human targets
             report = dataclasses.replace(report, final_keypoint_error_cm=keypoint_error_stats(
-                keypoint_errors_of(self.robot, human, motion.joint_pos)))
+                keypoint_errors_of(self.robot, human, motion.joint_pos, replay=replay_result)))
         report = dataclasses.replace(report, clip=job.clip, provenance={**report.provenance, **provenance})
         timings["validate"] = time.perf_counter() - t
         return motion, report, replay_result

@@ -273,3 +273,17 @@ def test_straight_knee_trap_restarts_bent(robot) -> None:
     p, _, _, _ = ch.fk(root_p, root_r, q)
     assert np.linalg.norm(p - pt, axis=1).max() < 1e-3
     assert (q[:, ch.cols] >= lim[ch.cols, 0] - 1e-12).all() and (q[:, ch.cols] <= lim[ch.cols, 1] + 1e-12).all()
+
+
+def test_exported_keypoint_error_from_the_replay_equals_mj_kinematics(robot, sample_walk) -> None:
+    """The report's exported keypoint error reuses the replay's body poses: the same numbers as a fresh
+    mj_kinematics pass (root-relative, root frame), and it sees the contact fix's leg changes."""
+    from gbc_mj.retarget.api import keypoint_errors_of
+    from gbc_mj.sim.replay import ReplayConfig, replay
+
+    h, m, out = sample_walk
+    res = replay(robot, out, ReplayConfig())
+    a = keypoint_errors_of(robot, h, out.joint_pos)
+    b = keypoint_errors_of(robot, h, out.joint_pos, replay=res)
+    np.testing.assert_allclose(b, a, atol=1e-9)
+    assert not np.allclose(a, keypoint_errors_of(robot, h, m.joint_pos))

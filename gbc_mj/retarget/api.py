@@ -128,13 +128,25 @@ def keypoint_errors(robot: Any, joint_pos: np.ndarray, targets: np.ndarray) -> n
 
 
 def keypoint_errors_of(robot: Any, human: HumanMotion, joint_pos: np.ndarray, *,
-                       skeleton: Skeleton | None = None) -> np.ndarray:
+                       skeleton: Skeleton | None = None, replay: Any = None) -> np.ndarray:
     """(T, K) keypoint errors [m] of any joint trajectory of ``human``'s frames (e.g. after post-processing and
     the contact fix), against the same scaled human targets :func:`retarget` used (the shape fit of the clip's
-    own skeleton, or ``skeleton``, the built-in one when None)."""
+    own skeleton, or ``skeleton``, the built-in one when None).
+
+    ``replay``: a :class:`gbc_mj.types.ReplayResult` of those joints; its body poses give the robot keypoints
+    (root-relative, in the root frame) without another ``mj_kinematics`` pass.
+    """
     sk = Skeleton.from_motion(human, skeleton or builtin_skeleton())
-    return keypoint_errors(robot, np.asarray(joint_pos, dtype=np.float64), human_targets(robot, human,
-                                                                                        shape_fit(robot, sk)))
+    targets = human_targets(robot, human, shape_fit(robot, sk))
+    if replay is None:
+        return keypoint_errors(robot, np.asarray(joint_pos, dtype=np.float64), targets)
+    bodies = np.asarray(robot.mapping_body_ids)
+    offsets = np.asarray(robot.mapping_offsets, dtype=np.float64)
+    q = np.asarray(replay.body_quat_w[:, bodies], dtype=np.float64)  # (T, K, 4)
+    kp = replay.body_pos_w[:, bodies] + quat_rotate(q, np.broadcast_to(offsets, q.shape[:-1] + (3,)))
+    q_root = np.asarray(replay.body_quat_w[:, int(robot.root_body_id)], dtype=np.float64)[:, None]
+    rel = quat_rotate(quat_conj(q_root), kp - kp[:, :1])  # world -> root frame
+    return rowops.norm(rel - targets)
 
 
 def keypoint_error_stats(err: np.ndarray, *, skip_root: bool = True) -> dict[str, float]:

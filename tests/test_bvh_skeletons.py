@@ -3,8 +3,7 @@
 Each fixture is one small human skeleton (metres, Y up, facing +z, T-pose) written in code under another
 convention's joint names, turned into the file's up axis and length unit, and lifted off the floor by a known
 amount; the loader must find the roles, the axis, the unit and the floor, and its SMPL-layout FK must
-reproduce
-the BVH's own FK on every mapped joint.
+reproduce the BVH's own FK on every mapped joint.
 """
 
 from __future__ import annotations
@@ -280,8 +279,8 @@ def write_skeleton_bvh(
         up: the file's up axis ("y" or "z", either sign); the file frame is the world turned accordingly.
         unit: metres per file unit.
         lift_m: the floor's height in the file (the body stands on it) [m].
-        root_channels: the root's 6-channel order (default Xposition Yposition Zposition Zrotation Xrotation
-            Yrotation).
+        root_channels: the root's 6-channel order (default Xposition Yposition Zposition Zrotation
+            Xrotation Yrotation).
         world_pos_joint: a role whose joint gets 6 channels carrying its world position (an exporter quirk).
     """
     names = _names(conv)
@@ -641,7 +640,7 @@ def test_shared_real_clips_upright_plausible_grounded(shared_dir, stem):
 
 
 def test_feet_unit_and_mirrored_names_warning(tmp_path):
-    """A skeleton in feet is read as feet; left/right names that contradict the toes' direction are reported."""
+    """A skeleton in feet is read as feet; left/right names that contradict the toes are reported."""
     p = tmp_path / "ft.bvh"
     write_skeleton_bvh(p, "mixamo", unit=0.3048)
     m = load_bvh(p, target_fps=None)

@@ -1,20 +1,15 @@
 """BVH motions -> :class:`gbc_mj.types.HumanMotion` in SMPL layout (Z up, metres).
 
 Steps: parse the hierarchy and frames (any channel order per joint, 3 or 6 channels), map the BVH joints onto
-the
-22 SMPL joints by name, hierarchy and rest geometry (:mod:`gbc_mj.io.bvh_roles`), run the BVH's own FK, detect
-the up axis and the length unit (:mod:`gbc_mj.io.bvh_frame`), turn the file's up axis onto +Z, and re-express
-the
-rotations relative to SMPL's T-pose rest: for every SMPL joint k with a BVH driver joint D,
+the 22 SMPL joints by name, hierarchy and rest geometry (:mod:`gbc_mj.io.bvh_roles`), run the BVH's own FK,
+detect the up axis and the length unit (:mod:`gbc_mj.io.bvh_frame`), turn the file's up axis onto +Z, and
+re-express the rotations relative to SMPL's T-pose rest: for every SMPL joint k with a BVH driver joint D,
 Q_k(t) = G_D(t) · G_D,restᵀ · A_k · W, where W is the upright body frame of the BVH rest pose (SMPL body axes
-in
-the world) and A_k the rotation turning SMPL's rest bone direction onto the BVH rest bone direction. The SMPL
-skeleton's global bone directions then match the BVH's in every frame whatever the BVH rest pose (T- or
-A-pose,
-splayed legs). The clip carries ``rest_joints_smpl``: a T-pose skeleton with the BVH's bone lengths, so its FK
-reproduces the BVH joint positions. Finally the floor under the stance feet is found and put at z = 0; what
-was
-detected lands in ``HumanMotion.source_skeleton``.
+in the world) and A_k the rotation turning SMPL's rest bone direction onto the BVH rest bone direction. The
+SMPL skeleton's global bone directions then match the BVH's in every frame whatever the BVH rest pose (T- or
+A-pose, splayed legs). The clip carries ``rest_joints_smpl``: a T-pose skeleton with the BVH's bone lengths,
+so its FK reproduces the BVH joint positions. Finally the floor under the stance feet is found and put at z =
+0; what was detected lands in ``HumanMotion.source_skeleton``.
 """
 
 from __future__ import annotations
@@ -62,9 +57,8 @@ class BvhConfig:
             "cmu"), or metres per file unit (``--bvh-scale``).
         up: "auto" (detected from the motion) or the file's up axis: "y", "z", "-y", "-z", "x", "-x"
             (``--bvh-up``).
-        map: SMPL joint name -> BVH joint name, applied over what was detected (``--bvh-map``); a string is
-        read
-            as the path of such a TOML file (relative to the working folder).
+        map: SMPL joint name -> BVH joint name, applied over what was detected (``--bvh-map``); a string
+            is read as the path of such a TOML file (relative to the working folder).
         max_fps: plausibility bound on the file's rate [Hz], as for AMASS input.
         ground: put the detected floor under the stance feet at z = 0.
     """
@@ -311,8 +305,7 @@ def _translating_joints(d: BvhData) -> tuple[frozenset[int] | None, list[str]]:
 
     Some exporters write every joint's world position into its position channels. A channel track that lies
     nearer to the joint's world position (FK with offsets) than to its own offset is such a copy: using it as
-    a
-    local translation would throw the body metres apart, so the offset is used instead.
+    a local translation would throw the body metres apart, so the offset is used instead.
     """
     moving = [j for j, jt in enumerate(d.joints) if jt.parent >= 0 and any(c.endswith("position")
                                                                             for c in jt.channels)]
@@ -416,10 +409,9 @@ def _smpl_rest(rest_w: np.ndarray, bmap: dict[int, int], w: np.ndarray) -> np.nd
     """SMPL T-pose rest joints [m] carrying the BVH's bone lengths.
 
     A bone between mapped joints keeps its BVH length along SMPL's rest direction (frame joints: the BVH
-    offset
-    itself in the body frame). A mapped joint whose SMPL parent has no source joint is placed at the BVH
-    offset
-    from its nearest mapped ancestor (body frame), the joints between spread along it by SMPL's length ratios.
+    offset itself in the body frame). A mapped joint whose SMPL parent has no source joint is placed at the
+    BVH offset from its nearest mapped ancestor (body frame), the joints between spread along it by SMPL's
+    length ratios.
     """
     canon = builtin_skeleton()
     c_off = canon.offsets
@@ -536,7 +528,8 @@ def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.
     if toes and smap.sides_from == "names":
         toe_dir = np.mean([rest_w[t] - rest_w[a] for a, t in toes], axis=0)
         if float(_unit(toe_dir - (toe_dir @ upv) * upv) @ w[:, 2]) < -0.5:
-            notes.append("the toes point backwards for the sides the names give: left and right may be swapped "
+            notes.append("the toes point backwards for the sides the names give: left and right may be "
+                         "swapped "
                          "(a mirrored, left-handed export?); check with --bvh-map")
     info = SourceSkeleton(
         skeleton=smap.convention, mapping=tuple(smap.named(d.names).items()), up_axis=up,
@@ -563,7 +556,7 @@ def load_bvh(path: str | os.PathLike[str], *, target_fps: float | None = 50.0,
 
     Args:
         path: the ``.bvh`` file (any common naming convention, Y- or Z-up, any length unit, any channel
-        order).
+            order).
         target_fps: output rate [Hz]; None keeps the file's rate.
         name_map: SMPL joint name -> BVH joint name overrides (merged over ``cfg.name_map``).
         cfg: unit, up-axis, joint-map and plausibility settings.

@@ -2,14 +2,11 @@
 
 Up axis: the median over frames of the vector from the feet (ankles/toes) to the head (or the highest mapped
 spine joint) points up whatever the file's convention (Y-up, Z-up, either sign); the rest pose decides only
-when
-the motion never stands (the median vector is short against the body's size). Unit: the skeleton's size is
-measured as mean leg length (hip -> knee -> ankle) plus the pelvis -> head path, both sums of bone lengths and
-so
-independent of the rest pose, and compared with the same measure of the built-in 1.70 m skeleton. Of the usual
-units (m, cm, mm, inch, CMU's own 1/0.45 inch, feet) the one putting the stature nearest 1.70 m (log scale) is
-taken;
-a body outside 0.9-2.6 m in every unit is refused.
+when the motion never stands (the median vector is short against the body's size). Unit: the skeleton's size
+is measured as mean leg length (hip -> knee -> ankle) plus the pelvis -> head path, both sums of bone lengths
+and so independent of the rest pose, and compared with the same measure of the built-in 1.70 m skeleton. Of
+the usual units (m, cm, mm, inch, CMU's own 1/0.45 inch, feet) the one putting the stature nearest 1.70 m (log
+scale) is taken; a body outside 0.9-2.6 m in every unit is refused.
 """
 
 from __future__ import annotations

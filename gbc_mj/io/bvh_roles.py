@@ -3,27 +3,20 @@
 A BVH skeleton is mapped onto the 22 SMPL body joints in three steps:
 
 1. **Names.** Each joint name is split into words (namespace prefixes such as ``mixamorig:`` dropped,
-camelCase,
-   ``_``/``.``/``-`` and glued side prefixes as in ASF's ``lfemur`` split), its side read from ``l``/``left``
-   /
-   ``r``/``right`` words, and its role from anatomical words of the usual conventions (CMU cgspeed, ASF,
-   Vicon,
-   Biovision, MotionBuilder/HumanIK, Mixamo, LAFAN1, Daz, GAMES-105, Bandai ``UpperLeg_L``, Unreal, 3ds Max
-   Biped).
+   camelCase, ``_``/``.``/``-`` and glued side prefixes as in ASF's ``lfemur`` split), its side read from
+   ``l``/``left`` / ``r``/``right`` words, and its role from anatomical words of the usual conventions (CMU
+   cgspeed, ASF, Vicon, Biovision, MotionBuilder/HumanIK, Mixamo, LAFAN1, Daz, GAMES-105, Bandai
+   ``UpperLeg_L``, Unreal, 3ds Max Biped).
    Fingers, thumbs, twist/roll helpers and end markers are never mapped.
 2. **Hierarchy.** The pelvis is the lowest common ancestor of both ankles and the head; the chest (SMPL
-Spine3)
-   the one of both wrists and the head. Along each leg path the hip is the last thigh joint, the knee the
-   first
-   knee joint below it, and so on; a dummy such as CMU's ``LHipJoint`` (a bone from the pelvis to the hip) is
-   skipped because the real hip joint follows it. Torso/Spine take the spine joints nearest 1/3 and 2/3 of the
-   pelvis-chest path; the arm's clavicle and shoulder are told apart by the chain, not by the word "shoulder"
-   (Mixamo's ``LeftShoulder`` is a clavicle, CMU's a shoulder).
+   Spine3) the one of both wrists and the head. Along each leg path the hip is the last thigh joint, the knee
+   the first knee joint below it, and so on; a dummy such as CMU's ``LHipJoint`` (a bone from the pelvis to
+   the hip) is skipped because the real hip joint follows it. Torso/Spine take the spine joints nearest 1/3
+   and 2/3 of the pelvis-chest path; the arm's clavicle and shoulder are told apart by the chain, not by the
+   word "shoulder" (Mixamo's ``LeftShoulder`` is a clavicle, CMU's a shoulder).
 3. **Geometry**, when names do not say: the legs are the two mirror-image chains that hang below the branch
-point
-   in the rest pose, the arms the two in the upper body, and left/right comes from the rest pose (forward =
-   the
-   toes' direction, left = up × forward).
+   point in the rest pose, the arms the two in the upper body, and left/right comes from the rest pose
+   (forward = the toes' direction, left = up × forward).
 
 All positions here are in the BVH's own frame and units; nothing is assumed about either.
 """
@@ -184,8 +177,7 @@ def read_name(name: str) -> JointName:
 
     Roles: ``extra`` (fingers, twist helpers, end markers: never mapped), ``hipdummy``, ``thigh``, ``knee``,
     ``ankle``, ``toe``, ``clavicle``, ``shoulder`` (the word "shoulder": a clavicle or a shoulder, decided on
-    the
-    chain), ``upperarm``, ``elbow``, ``wrist``, ``head``, ``neck``, ``spine``, ``pelvis``, or None.
+    the chain), ``upperarm``, ``elbow``, ``wrist``, ``head``, ``neck``, ``spine``, ``pelvis``, or None.
     """
     words = _split_words(name)
     side = None
@@ -436,10 +428,9 @@ def _geometric_limbs(tree: _Tree, reads: list[JointName]) -> tuple[dict[str, int
     """Both legs, both arms and the head from the hierarchy and rest pose alone (names unused).
 
     The legs are the most similar pair of long sibling subtrees nearest the root; the arms the pair nearest
-    the
-    legs' branch point inside the remaining (upper-body) subtree; the head the longest remaining chain there.
-    Left/right: up = from the feet to the arms' branch point, forward = the feet's last bones, left = up ×
-    forward.
+    the legs' branch point inside the remaining (upper-body) subtree; the head the longest remaining chain
+    there. Left/right: up = from the feet to the arms' branch point, forward = the feet's last bones, left =
+    up × forward.
 
     Returns:
         {"pelvis", "L_leg", "R_leg" (the legs' first joints), "L_arm", "R_arm", "head"} (arms/head when

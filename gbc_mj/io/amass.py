@@ -80,7 +80,7 @@ def _mib(n: float) -> str:
     return f"{n / 2**20:,.1f} MiB" if n >= 0.1 * 2**20 else f"{int(n):,} B"
 
 
-def _npy_header(fh: IO[bytes]) -> tuple[tuple[int, ...], np.dtype]:
+def npy_header(fh: IO[bytes]) -> tuple[tuple[int, ...], np.dtype]:
     """(shape, dtype) from the header of a ``.npy`` stream, reading nothing past the header."""
     version = np.lib.format.read_magic(fh)
     if version == (1, 0):
@@ -125,7 +125,7 @@ def check_npz_limits(path: str | os.PathLike[str], cfg: AmassConfig = AmassConfi
                     continue
                 with zf.open(info) as fh:
                     try:
-                        shape, dtype = _npy_header(fh)
+                        shape, dtype = npy_header(fh)
                     except ValueError as exc:
                         raise _fail(p, f"key {key!r} has a malformed .npy header ({exc})") from None
                 if dtype.hasobject:

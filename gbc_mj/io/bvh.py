@@ -75,8 +75,7 @@ class BvhConfig:
         if isinstance(self.scale, str):
             if self.scale != "auto" and self.scale not in UNITS_M:
                 units = ", ".join(UNITS_M)
-                raise ConfigError(f"BVH scale {self.scale!r}; valid: auto, {units} or metres per "
-                                  "unit")
+                raise ConfigError(f"BVH scale {self.scale!r}; valid: auto, {units} or metres per unit")
         elif isinstance(self.scale, bool) or not (isinstance(self.scale, (int, float))
                                                   and np.isfinite(self.scale)
                                                   and self.scale > 0):
@@ -93,8 +92,7 @@ def _check_map(table: dict[str, Any], where: str) -> dict[str, str]:
     for k, v in table.items():
         if not isinstance(v, str):
             raise ConfigError(f"{where}: {k} = {v!r}; each entry maps an SMPL joint to a source joint name "
-                              "(a "
-                              "string)")
+                              "(a string)")
         if k not in BODY_JOINT_NAMES:
             raise ConfigError(f"{where}: unknown SMPL joint {k!r}; valid: {', '.join(BODY_JOINT_NAMES)}")
     return table
@@ -342,21 +340,17 @@ def _rest_positions(d: BvhData) -> np.ndarray:
 
 
 def _unit_scale(stature_units: float, units: str | float, path: Path) -> float:
-    """Metres per file unit: the given unit, or the usual unit that makes the body 0.9-2.6 m tall."""
+    """Metres per file unit: the given unit (``BvhConfig`` has checked it), or the usual unit that makes the
+    body 0.9-2.6 m tall."""
     if not isinstance(units, str):
-        if not (np.isfinite(units) and units > 0):
-            raise InvalidMotion(f"{path}: BVH scale {units!r}; valid: a positive number of metres per unit")
         return float(units)
-    if units in UNITS_M:
-        return UNITS_M[units]
     if units != "auto":
-        raise InvalidMotion(f"{path}: units {units!r}; valid: auto, {', '.join(UNITS_M)} or a number")
+        return UNITS_M[units]
     found = detect_unit(stature_units)
     if found is None:
         raise InvalidMotion(f"{path}: cannot tell the BVH length unit: the skeleton is {stature_units:.4g} "
-                            "units "
-                            f"tall, which is not a 0.9-2.6 m body in {', '.join(UNITS_M)}; pass --bvh-scale "
-                            "METRES_PER_UNIT")
+                            f"units tall, which is not a 0.9-2.6 m body in {', '.join(UNITS_M)}; pass "
+                            "--bvh-scale METRES_PER_UNIT")
     return found[1]
 
 
@@ -529,8 +523,7 @@ def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.
         toe_dir = np.mean([rest_w[t] - rest_w[a] for a, t in toes], axis=0)
         if float(_unit(toe_dir - (toe_dir @ upv) * upv) @ w[:, 2]) < -0.5:
             notes.append("the toes point backwards for the sides the names give: left and right may be "
-                         "swapped "
-                         "(a mirrored, left-handed export?); check with --bvh-map")
+                         "swapped (a mirrored, left-handed export?); check with --bvh-map")
     info = SourceSkeleton(
         skeleton=smap.convention, mapping=tuple(smap.named(d.names).items()), up_axis=up,
         forward_axis=axis_label(fwd_src), unit_scale_m=scale,

@@ -279,6 +279,11 @@ class _Tree:
         self.depth = [0] * len(parents)
         for j, p in enumerate(parents):  # BVH lists parents before children
             self.depth[j] = self.depth[p] + 1 if p >= 0 else 0
+        self._reach = [0.0] * len(parents)  # longest rest path to a leaf, children before parents
+        for j in range(len(parents) - 1, -1, -1):
+            for c in self.children[j]:
+                bone = float(np.linalg.norm(rest[c] - rest[j]))
+                self._reach[j] = max(self._reach[j], bone + self._reach[c])
 
     def ancestors(self, j: int) -> list[int]:
         """j and its ancestors up to the root, j first."""
@@ -310,10 +315,7 @@ class _Tree:
 
     def reach(self, j: int) -> float:
         """Longest rest path length from j down to a leaf [BVH units]."""
-        best = 0.0
-        for c in self.children[j]:
-            best = max(best, float(np.linalg.norm(self.rest[c] - self.rest[j])) + self.reach(c))
-        return best
+        return self._reach[j]
 
 
 def detect_convention(names: list[str]) -> str:
@@ -420,8 +422,8 @@ _SMPL_LEG = {"hip": (1, 2), "knee": (4, 5), "ankle": (7, 8), "toe": (10, 11)}
 _SMPL_ARM = {"clavicle": (13, 14), "shoulder": (16, 17), "elbow": (18, 19), "wrist": (20, 21)}
 
 
-def _side_candidates(reads: list[JointName], role: str, side: str, exclude: set[int]) -> list[int]:
-    return [j for j, r in enumerate(reads) if r.role == role and r.side == side and j not in exclude]
+def _side_candidates(reads: list[JointName], role: str, side: str) -> list[int]:
+    return [j for j, r in enumerate(reads) if r.role == role and r.side == side]
 
 
 def _geometric_limbs(tree: _Tree, reads: list[JointName]) -> tuple[dict[str, int], list[str]]:
@@ -536,8 +538,8 @@ def map_skeleton(
     reads = [read_name(n) for n in names]
     warnings: list[str] = []
     sides_from = "names"
-    ankles = {s: _side_candidates(reads, "ankle", s, set()) for s in ("L", "R")}
-    wrists = {s: _side_candidates(reads, "wrist", s, set()) for s in ("L", "R")}
+    ankles = {s: _side_candidates(reads, "ankle", s) for s in ("L", "R")}
+    wrists = {s: _side_candidates(reads, "wrist", s) for s in ("L", "R")}
     heads = [j for j, r in enumerate(reads) if r.role == "head" and r.side is None]
     head = min(heads, key=lambda j: tree.depth[j]) if heads else None
     legs: dict[str, dict[str, int]] = {}

@@ -15,7 +15,7 @@ import numpy as np
 from gbc_mj.errors import InvalidMotion
 from gbc_mj.human.joints import BODY_JOINT_NAMES
 from gbc_mj.human.skeleton import Skeleton
-from gbc_mj.io.amass import POSE_LAYOUTS, AmassConfig, load_amass
+from gbc_mj.io.amass import POSE_LAYOUTS, AmassConfig, load_amass, npy_header
 from gbc_mj.io.bvh import BvhConfig, bvh_header_info, load_bvh
 from gbc_mj.types import HumanMotion
 
@@ -135,10 +135,7 @@ def _matches(rel: PurePosixPath, patterns: tuple[str, ...]) -> bool:
 def _npy_shape(zf: zipfile.ZipFile, name: str) -> tuple[int, ...]:
     """The shape an npz member's ``.npy`` header declares (nothing else is read)."""
     with zf.open(name) as fh:
-        version = np.lib.format.read_magic(fh)
-        header = (np.lib.format.read_array_header_1_0(fh) if version == (1, 0)
-                  else np.lib.format.read_array_header_2_0(fh))
-    return tuple(int(d) for d in header[0])
+        return npy_header(fh)[0]
 
 
 def _duration_s(path: Path) -> float | None:

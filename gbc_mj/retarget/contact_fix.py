@@ -474,7 +474,6 @@ def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.nd
     """
     t = p0.shape[0]
     pt, rt = p0.copy(), r0.copy()
-    weight = np.zeros(t)
     seg_p = np.zeros((t, 3))
     seg_r = np.tile(np.eye(3), (t, 1, 1))
     yaw_in = np.arctan2(r0[:, 1, 0], r0[:, 0, 0])
@@ -507,7 +506,6 @@ def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.nd
     pt = p0 + w[:, None] * (seg_p - p0)
     dw = _log_rot(seg_r @ np.swapaxes(r0, 1, 2)) * w[:, None]
     rt = _exp_rot(dw) @ r0
-    weight[:] = w
     low = rowops.amin(_sole_world(pt, rt, ch.sole_pts)[..., 2])
     pt[:, 2] += np.maximum(0.0, -low)  # swing (and blend) frames: never below the floor
     cfg = cfg or ContactFixConfig()

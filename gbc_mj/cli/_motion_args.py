@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.io.bvh import UP_CHOICES, BvhConfig, read_joint_map
@@ -36,11 +37,14 @@ def add_bvh_options(p: argparse.ArgumentParser) -> None:
 def bvh_config(args: argparse.Namespace, base: BvhConfig | None = None) -> BvhConfig:
     """The BVH settings of ``base`` (default: all detected) with the command line's overrides."""
     base = base or BvhConfig()
-    up = base.up if getattr(args, "bvh_up", None) is None else args.bvh_up
-    scale = base.scale if getattr(args, "bvh_scale", None) is None else args.bvh_scale
-    if not isinstance(scale, str) and not scale > 0:
-        raise ConfigError(f"--bvh-scale must be a positive number of metres per unit, got {scale!r}")
-    jmap = base.map
+    changes: dict[str, object] = {}
+    if getattr(args, "bvh_up", None) is not None:
+        changes["up"] = args.bvh_up  # argparse has checked the choice
+    if getattr(args, "bvh_scale", None) is not None:
+        if not args.bvh_scale > 0:  # BvhConfig would refuse it too; this names the flag
+            raise ConfigError(f"--bvh-scale must be a positive number of metres per unit, got "
+                              f"{args.bvh_scale!r}")
+        changes["scale"] = args.bvh_scale
     if getattr(args, "bvh_map", None):
-        jmap = dict(base.map or {}) | read_joint_map(args.bvh_map)
-    return BvhConfig(scale=scale, up=up, map=jmap, max_fps=base.max_fps, ground=base.ground)
+        changes["map"] = dict(base.map or {}) | read_joint_map(args.bvh_map)
+    return dataclasses.replace(base, **changes)

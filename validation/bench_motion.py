@@ -88,7 +88,7 @@ def detect_table(paths: list[Path], robots: tuple[str, ...]) -> list[dict[str, o
             "head_above_pelvis": round(float((j[:, 15, 2] > j[:, 0, 2]).mean()), 4),
             "lowest_foot_cm": round(float(j[:, [7, 8, 10, 11], 2].min()) * 100, 2),
             "unmapped": [w for w in si.warnings if w.startswith("no source joint")]}
-        m50 = load_motion(p, 50.0)
+        m50 = resample_motion(m, 50.0)  # the clip already loaded, at the pipeline rate
         for r, robot in loaded.items():
             rm = retarget(robot, m50)
             row[f"{r}_keypoint_error_cm"] = round(float(rm.keypoint_error_m.mean()) * 100, 2)

@@ -266,34 +266,30 @@ def _plan(robot: Any) -> _Plan:
         h, r = _bounding_capsule(int(m.geom_type[g]), np.asarray(m.geom_size[g]), float(m.geom_rbound[g]))
         half[i], half_local[i], rad[i] = rot[i] @ h, h, r
     fk = TorchFK(robot, torch.float64)  # its ancestry table and dof -> joint map
-    hinge = np.asarray(m.jnt_type)[fk.dof_joint_ids] == int(mujoco.mjtJoint.mjJNT_HINGE)
+    ancestry = np.asarray(fk.ancestry, dtype=bool)
+    dof_joint = np.asarray(fk.dof_joint_ids, dtype=np.int64)
+    hinge = np.asarray(m.jnt_type)[dof_joint] == int(mujoco.mjtJoint.mjJNT_HINGE)
     is_box = np.asarray(m.geom_type)[geoms] == int(mujoco.mjtGeom.mjGEOM_BOX)
+    box_half = np.where(is_box[:, None], np.asarray(m.geom_size, np.float64)[geoms], 0.0)
     plan = _Plan(
         geoms=geoms, geom_body=np.asarray(m.geom_bodyid)[geoms],
         geom_pos=np.asarray(m.geom_pos, np.float64)[geoms], geom_rot=rot, seg_half=half,
         geom_half_local=half_local.astype(np.float32), seg_radius=rad,
         rbound=np.asarray(m.geom_rbound, np.float64)[geoms],
-        box_half=np.where((np.asarray(m.geom_type)[geoms] == int(mujoco.mjtGeom.mjGEOM_BOX))[:, None],
-                          np.asarray(m.geom_size, np.float64)[geoms], 0.0),
-        is_box=np.asarray(m.geom_type)[geoms] == int(mujoco.mjtGeom.mjGEOM_BOX),
-        box_axis_aligned=bool(np.allclose(rot[is_box], np.eye(3))),
+        box_half=box_half, is_box=is_box, box_axis_aligned=bool(np.allclose(rot[is_box], np.eye(3))),
         seg_half32=half.astype(np.float32), seg_radius32=rad.astype(np.float32),
-        box_half32=np.where((np.asarray(m.geom_type)[geoms] == int(mujoco.mjtGeom.mjGEOM_BOX))[:, None],
-                            np.asarray(m.geom_size, np.float64)[geoms], 0.0).astype(np.float32),
-        geom_rot32=rot.astype(np.float32),
-        lipschitz=_lipschitz(m, pairs, ancestry=np.asarray(fk.ancestry, dtype=bool),
-                             dof_joint=np.asarray(fk.dof_joint_ids, dtype=np.int64), hinge=hinge
+        box_half32=box_half.astype(np.float32), geom_rot32=rot.astype(np.float32),
+        lipschitz=_lipschitz(m, pairs, ancestry=ancestry, dof_joint=dof_joint, hinge=hinge
                              ).astype(np.float32),
         pair_a=np.array([slot[a] for a, _ in pairs], dtype=np.int64),
         pair_b=np.array([slot[b] for _, b in pairs], dtype=np.int64),
-        ancestry=np.asarray(fk.ancestry, dtype=bool), dof_joint=np.asarray(fk.dof_joint_ids, dtype=np.int64),
+        ancestry=ancestry, dof_joint=dof_joint,
         dof_hinge=hinge, kp_bodies=np.array(robot.mapping_body_ids, dtype=np.int64),
         kp_offsets=np.array(robot.mapping_offsets, dtype=np.float64),
         kp_weights=np.array(robot.mapping_weights, dtype=np.float64),
-        foot_dofs=_foot_dofs(robot, np.asarray(fk.ancestry, dtype=bool)),
-        pair_dofs=np.array([int(np.sum(np.asarray(fk.ancestry)[m.geom_bodyid[a]]
-                                       != np.asarray(fk.ancestry)[m.geom_bodyid[b]])) for a, b in pairs],
-                           dtype=np.int64))
+        foot_dofs=_foot_dofs(robot, ancestry),
+        pair_dofs=np.array([int(np.sum(ancestry[m.geom_bodyid[a]] != ancestry[m.geom_bodyid[b]]))
+                            for a, b in pairs], dtype=np.int64))
     _PLANS[key] = plan
     return plan
 
@@ -704,7 +700,6 @@ def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
     sigma = float(cfg.smooth_sigma_s) / float(dt) if cfg.smooth_sigma_s > 0 else 0.0
     total = np.zeros_like(q0)  # the accumulated, smoothed correction
     q = q0.copy()
-    moved = np.zeros(0, np.int64)
     for _ in range(int(cfg.rounds)):
         rows = np.unique(con.frame)  # frames to treat this round (global)
         q_loc = q[rows].copy()

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _replay_fixtures import clean_motion, g1_robot
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -30,3 +31,15 @@ def shared_dir() -> Path:
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="module")
+def g1(tmp_path_factory):
+    """The built-in G1, compiled once per test module (a module's own ``g1`` fixture takes precedence)."""
+    return g1_robot(tmp_path_factory.mktemp("robots"))
+
+
+@pytest.fixture(scope="module")
+def clean(g1):
+    """A 300-frame standing clip with upper-body sway on ``g1`` (:func:`_replay_fixtures.clean_motion`)."""
+    return clean_motion(g1, 300)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from _replay_fixtures import clean_motion, g1_robot
+from _replay_fixtures import clean_motion
 
 import gbc_mj.cli
 from gbc_mj.cli import main
@@ -18,16 +18,6 @@ from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.types import ClipReport
 from gbc_mj.validate.checks import CheckConfig, joint_limits
 from gbc_mj.validate.report import evaluate_clip
-
-
-@pytest.fixture(scope="module")
-def g1(tmp_path_factory):
-    return g1_robot(tmp_path_factory.mktemp("robots"))
-
-
-@pytest.fixture(scope="module")
-def clean(g1):
-    return clean_motion(g1, 300)
 
 
 def _report(robot, motion, grounding=False):

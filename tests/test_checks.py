@@ -9,20 +9,10 @@ from gbc_mj.sim.replay import ReplayConfig, replay, replay_qpos
 from gbc_mj.validate.checks import CheckConfig, _longest_run
 from gbc_mj.validate.report import evaluate_clip
 
-from _replay_fixtures import clean_motion, g1_robot
+from _replay_fixtures import clean_motion
 
 CONTRACT = ("penetration", "flight", "foot_skating", "joint_limits", "joint_velocity", "root_velocity", "jerk",
             "torque", "balance", "self_collision")
-
-
-@pytest.fixture(scope="module")
-def g1(tmp_path_factory):
-    return g1_robot(tmp_path_factory.mktemp("robots"))
-
-
-@pytest.fixture(scope="module")
-def clean(g1):
-    return clean_motion(g1, 300)
 
 
 def _report(robot, motion, grounding=True):

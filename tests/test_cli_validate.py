@@ -11,12 +11,7 @@ import torch
 from gbc_mj.cli import main
 from gbc_mj.io.gbc import save_gbc
 
-from _replay_fixtures import clean_motion, g1_robot
-
-
-@pytest.fixture(scope="module")
-def g1(tmp_path_factory):
-    return g1_robot(tmp_path_factory.mktemp("robots"))
+from _replay_fixtures import clean_motion
 
 
 def _with_contacts(m):

@@ -12,12 +12,7 @@ from gbc_mj.sim.dynamics import centre_of_pressure, inverse_dynamics, inverse_qf
 from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.transforms import quat_mul, rotvec_to_quat
 
-from _replay_fixtures import clean_motion, g1_robot
-
-
-@pytest.fixture(scope="module")
-def g1(tmp_path_factory):
-    return g1_robot(tmp_path_factory.mktemp("robots"))
+from _replay_fixtures import clean_motion
 
 
 def _tumbling(g1, frames=80, dt=0.01):

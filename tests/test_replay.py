@@ -11,11 +11,6 @@ from gbc_mj.sim.replay import ReplayConfig, motion_qpos, replay, replay_many, re
 from _replay_fixtures import clean_motion, g1_robot
 
 
-@pytest.fixture(scope="module")
-def g1(tmp_path_factory):
-    return g1_robot(tmp_path_factory.mktemp("robots"))
-
-
 def _walkish(robot, frames=120):
     """A clip with varied contacts: one leg lifting and landing, the root bobbing, arms swinging."""
     m = clean_motion(robot, frames)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _datasets import write_sample_dataset
 
 from gbc_mj.cli import build_parser, main
 
@@ -17,17 +18,7 @@ RERUN = shutil.which("rerun")
 
 def _dataset(root: Path) -> Path:
     """Three 2 s sample clips (a stand is accepted, a jump and a fast walk are rejected at the defaults)."""
-    from gbc_mj.samples import sample_clips
-
-    clips = sample_clips()
-    for k, name in enumerate(("stand", "jump", "walk_fast")):
-        arrays = dict(clips[name])
-        n = int(2.0 * float(arrays["mocap_framerate"]))
-        arrays["poses"], arrays["trans"] = arrays["poses"][:n], arrays["trans"][:n]
-        sub = root / f"s{k % 2}"
-        sub.mkdir(parents=True, exist_ok=True)
-        np.savez(sub / f"{name}_poses.npz", **arrays)
-    return root
+    return write_sample_dataset(root, ("stand", "jump", "walk_fast"), lambda k: f"s{k % 2}")
 
 
 def _verify(path: Path) -> None:

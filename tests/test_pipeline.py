@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _datasets import write_sample_dataset
 
 from gbc_mj.cli import main
 
@@ -20,20 +21,8 @@ _VOLATILE_REPORT_KEYS = ("timings_s",)
 
 
 def _small_dataset(root: Path, n_clips: int = 3, seconds: float = 2.0) -> Path:
-    from gbc_mj.samples import sample_clips
-
-    clips = sample_clips()
-    names = ["walk", "jump", "squat", "turn_left"][:n_clips]
-    for k, name in enumerate(names):
-        arrays = dict(clips[name])
-        fps = float(arrays["mocap_framerate"])
-        n = int(seconds * fps)
-        for key in ("poses", "trans"):
-            arrays[key] = arrays[key][:n]
-        sub = root / "DS" / f"subject{k % 2}"
-        sub.mkdir(parents=True, exist_ok=True)
-        np.savez(sub / f"{name}_poses.npz", **arrays)
-    return root
+    return write_sample_dataset(root, ["walk", "jump", "squat", "turn_left"][:n_clips],
+                                lambda k: f"DS/subject{k % 2}", seconds)
 
 
 def _digest_tree(out: Path) -> dict[str, str]:

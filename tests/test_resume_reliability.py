@@ -12,8 +12,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
+from _datasets import write_sample_dataset
 
 import gbc_mj.io.gbc
 import gbc_mj.pipeline
@@ -21,20 +21,10 @@ from gbc_mj.cli import main
 from gbc_mj.errors import OutputInUse
 from gbc_mj.io.atomic import remove_partials
 from gbc_mj.io.lock import LOCK_NAME, FolderLock
-from gbc_mj.samples import sample_clips
 
 
 def _dataset(root: Path, names: tuple[str, ...] = ("stand", "squat"), seconds: float = 2.0) -> Path:
-    clips = sample_clips()
-    for k, name in enumerate(names):
-        arrays = dict(clips[name])
-        n = int(seconds * float(arrays["mocap_framerate"]))
-        for key in ("poses", "trans"):
-            arrays[key] = arrays[key][:n]
-        sub = root / "DS" / f"s{k}"
-        sub.mkdir(parents=True, exist_ok=True)
-        np.savez(sub / f"{name}_poses.npz", **arrays)
-    return root
+    return write_sample_dataset(root, names, lambda k: f"DS/s{k}", seconds)
 
 
 @pytest.fixture(scope="module")

@@ -236,16 +236,32 @@ def test_pair_rule_matches_mj_collision(g1, rng) -> None:
     assert seen > 100
 
 
+def _smooth_q(robot, rng, frames: int, amplitude: float) -> np.ndarray:
+    """(frames, N) sinusoids of random phase and frequency (0.5-2.5 Hz at 50 fps) about the default pose,
+    clipped to the limits."""
+    lim = robot.joint_limits
+    t = np.arange(frames)[:, None] * 0.02
+    phase, freq = rng.uniform(0, 2 * np.pi, lim.shape[0]), rng.uniform(0.5, 2.5, lim.shape[0])
+    return np.clip(robot.default_joint_pos + amplitude * np.sin(2 * np.pi * freq * t + phase), lim[:, 0],
+                   lim[:, 1])
+
+
+def _fast_distances(robot, q: np.ndarray, threshold, joint_pos: np.ndarray | None = None
+                    ) -> dict[tuple[int, int, int], float]:
+    """find_contacts on ``q`` as {(frame, geom a, geom b): distance}, the keys of _reference_distances."""
+    fr = kinematics(robot.model, root_at_origin_qpos(robot, q))
+    con = find_contacts(robot, fr, threshold, joint_pos=joint_pos)
+    plan = col._plan(robot)
+    return {(int(f), int(plan.geoms[plan.pair_a[p]]), int(plan.geoms[plan.pair_b[p]])): float(dd)
+            for f, p, dd in zip(con.frame, con.pair, con.dist, strict=True)}
+
+
 def test_fast_contacts_equal_slow_reference(g1, rng) -> None:
     lim = g1.joint_limits
     q = np.clip(g1.default_joint_pos + rng.normal(0, 0.5, (120, lim.shape[0])), lim[:, 0], lim[:, 1])
     threshold = 0.02
     ref = _reference_distances(g1, q, threshold)
-    fr = kinematics(g1.model, root_at_origin_qpos(g1, q))
-    con = find_contacts(g1, fr, threshold)
-    plan = col._plan(g1)
-    fast = {(int(f), int(plan.geoms[plan.pair_a[p]]), int(plan.geoms[plan.pair_b[p]])): float(dd)
-            for f, p, dd in zip(con.frame, con.pair, con.dist, strict=True)}
+    fast = _fast_distances(g1, q, threshold)
     assert len(ref) > 50  # penetrations and near misses both occur
     assert set(fast) == set(ref)  # the broad phase misses nothing and reports nothing spurious
     np.testing.assert_allclose([fast[k] for k in ref], [ref[k] for k in ref], atol=1e-6)
@@ -253,17 +269,10 @@ def test_fast_contacts_equal_slow_reference(g1, rng) -> None:
 
 def test_window_bounds_on_smooth_motion_equal_slow_reference(g1, rng) -> None:
     """On a smooth trajectory (where the window and joint-space bounds prune most work) nothing is missed."""
-    lim = g1.joint_limits
-    t = np.arange(240)[:, None] * 0.02
-    phase, freq = rng.uniform(0, 2 * np.pi, lim.shape[0]), rng.uniform(0.5, 2.5, lim.shape[0])
-    q = np.clip(g1.default_joint_pos + 0.6 * np.sin(2 * np.pi * freq * t + phase), lim[:, 0], lim[:, 1])
+    q = _smooth_q(g1, rng, 240, 0.6)
     threshold = 0.01
     ref = _reference_distances(g1, q, threshold)
-    fr = kinematics(g1.model, root_at_origin_qpos(g1, q))
-    con = find_contacts(g1, fr, threshold, joint_pos=q)
-    plan = col._plan(g1)
-    fast = {(int(f), int(plan.geoms[plan.pair_a[p]]), int(plan.geoms[plan.pair_b[p]])): float(dd)
-            for f, p, dd in zip(con.frame, con.pair, con.dist, strict=True)}
+    fast = _fast_distances(g1, q, threshold, joint_pos=q)
     assert len(ref) > 20
     assert set(fast) == set(ref)
     np.testing.assert_allclose([fast[k] for k in ref], [ref[k] for k in ref], atol=1e-6)
@@ -271,19 +280,13 @@ def test_window_bounds_on_smooth_motion_equal_slow_reference(g1, rng) -> None:
 
 def test_per_pair_thresholds_equal_slow_reference(g1, rng) -> None:
     """A threshold per pair (0 for some: penetrations only) finds exactly the reference's pairs below it."""
-    lim = g1.joint_limits
-    t = np.arange(200)[:, None] * 0.02
-    phase, freq = rng.uniform(0, 2 * np.pi, lim.shape[0]), rng.uniform(0.5, 2.5, lim.shape[0])
-    q = np.clip(g1.default_joint_pos + 0.7 * np.sin(2 * np.pi * freq * t + phase), lim[:, 0], lim[:, 1])
+    q = _smooth_q(g1, rng, 200, 0.7)
     plan = col._plan(g1)
     thr = np.where(rng.uniform(size=len(plan.pair_a)) < 0.5, 0.0, 0.02)
     by_geoms = {(int(plan.geoms[plan.pair_a[p]]), int(plan.geoms[plan.pair_b[p]])): thr[p]
                 for p in range(len(thr))}
     ref = {k: v for k, v in _reference_distances(g1, q, 0.02).items() if v < by_geoms[(k[1], k[2])]}
-    fr = kinematics(g1.model, root_at_origin_qpos(g1, q))
-    con = find_contacts(g1, fr, thr, joint_pos=q)
-    fast = {(int(f), int(plan.geoms[plan.pair_a[p]]), int(plan.geoms[plan.pair_b[p]])): float(dd)
-            for f, p, dd in zip(con.frame, con.pair, con.dist, strict=True)}
+    fast = _fast_distances(g1, q, thr, joint_pos=q)
     assert len(ref) > 10 and set(fast) == set(ref)
 
 

@@ -50,6 +50,7 @@ from gbc_mj.errors import ConfigError
 from gbc_mj.retarget.torch_fk import TorchFK
 from gbc_mj.sim.kinematics import KinematicFrames, kinematics, root_at_origin_qpos, scratch_data
 from gbc_mj.sim.robot_model import is_collision_geom
+from gbc_mj.transforms import cross3
 
 _LOG = logging.getLogger(__name__)
 
@@ -572,7 +573,7 @@ def _point_jac(plan: _Plan, fr: KinematicFrames, frames: np.ndarray, bodies: np.
     """(C, 3, N) Jacobian of world points ``pts`` (C, 3) fixed to ``bodies`` (C,) w.r.t. the dofs."""
     axis = fr.joint_axis_w[frames][:, plan.dof_joint]  # (C, N, 3)
     anchor = fr.joint_anchor_w[frames][:, plan.dof_joint]
-    col = np.where(plan.dof_hinge[None, :, None], np.cross(axis, pts[:, None, :] - anchor), axis)
+    col = np.where(plan.dof_hinge[None, :, None], cross3(axis, pts[:, None, :] - anchor), axis)
     col *= plan.ancestry[bodies][:, :, None]
     return col.transpose(0, 2, 1)
 
@@ -598,7 +599,7 @@ def _metric(plan: _Plan, fr: KinematicFrames, frames: np.ndarray, cfg: Collision
         if len(cols) == 0:
             continue
         v = np.where(plan.dof_hinge[cols][None, :, None],
-                     np.cross(axis[:, cols], kp[:, k, None, :] - anchor[:, cols]), axis[:, cols])
+                     cross3(axis[:, cols], kp[:, k, None, :] - anchor[:, cols]), axis[:, cols])
         out[:, cols] += cfg.keypoint_weight * plan.kp_weights[k] * (v * v).sum(-1)
     return np.where(heavy, out * cfg.foot_weight, out)  # (F, N) heavy: legs of planted feet
 

@@ -365,7 +365,8 @@ class ReplayResult:
 class CheckResult:
     """One feasibility check: the same fields as a check entry in ``TITLE.report.json``.
 
-    ``value`` and ``threshold`` are in ``unit``; ``passed`` is the verdict; ``worst_frame`` the frame where the
+    ``value`` and ``threshold`` are in ``unit``; ``passed`` is the verdict (None: the check cannot apply to this
+    robot or clip, ``reason`` says why; it counts as not passed); ``worst_frame`` the frame where the
     value is worst (None for clip-level values). ``details`` holds extra numbers, and names (``worst_joint``)
     as strings. ``reason`` says which criterion failed, with that criterion's own value and threshold, when
     it is not the headline ``value`` vs ``threshold`` (None: the headline one, or passed).
@@ -374,7 +375,7 @@ class CheckResult:
     name: str
     value: float
     threshold: float
-    passed: bool
+    passed: bool | None
     worst_frame: int | None
     unit: str
     details: dict[str, float | str] = field(default_factory=dict)
@@ -384,7 +385,7 @@ class CheckResult:
         out: dict[str, Any] = {
             "value": _json_float(self.value),
             "threshold": _json_float(self.threshold),
-            "passed": bool(self.passed),
+            "passed": None if self.passed is None else bool(self.passed),
             "worst_frame": None if self.worst_frame is None else int(self.worst_frame),
             "unit": self.unit,
         }
@@ -421,6 +422,8 @@ class ClipReport:
     final_keypoint_error_cm: dict[str, float] | None = None  # of the exported joints (after post and contact fix)
     timings_s: dict[str, float] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
+    # the dynamics correction: root_displacement_cm {"mean", "max"}, torque_ratio_before/after, ... (or None)
+    dynamics: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.verdict not in ("accepted", "rejected", "failed"):
@@ -435,7 +438,8 @@ class ClipReport:
             return float("nan") if v is None else float(v)
 
         checks = {
-            k: CheckResult(k, num(v.get("value")), num(v.get("threshold")), bool(v.get("passed")),
+            k: CheckResult(k, num(v.get("value")), num(v.get("threshold")),
+                           None if v.get("passed") is None else bool(v.get("passed")),
                            v.get("worst_frame"), str(v.get("unit", "")),
                            {dk: dv if isinstance(dv, str) else num(dv)
                             for dk, dv in (v.get("details") or {}).items()},
@@ -454,6 +458,7 @@ class ClipReport:
             sim_vs_human_agreement=(data.get("contacts") or {}).get("sim_vs_human_agreement"),
             final_keypoint_error_cm=None if kpf is None else {k: num(v) for k, v in kpf.items()},
             timings_s=dict(data.get("timings_s") or {}), provenance=dict(data.get("provenance") or {}),
+            dynamics=data.get("dynamics"),
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -479,4 +484,5 @@ class ClipReport:
                          else _json_float(self.sim_vs_human_agreement)},
             "timings_s": {k: round(float(v), 6) for k, v in self.timings_s.items()},
             "provenance": self.provenance,
+            **({} if self.dynamics is None else {"dynamics": self.dynamics}),
         }

@@ -62,6 +62,7 @@ from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
 from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.post.filters import lowpass
 from gbc_mj.post.ground import robust_ground_offset
+from gbc_mj.sim.contacts import geom_local_points
 from gbc_mj.transforms import quat_to_mat, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
 
@@ -225,31 +226,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
 
 
-def _geom_points(model: mujoco.MjModel, g: int) -> np.ndarray:
-    """Points bounding geom ``g`` from below, in its body frame: box corners, sphere/capsule/cylinder extremes,
-    mesh vertices."""
-    gt, size = int(model.geom_type[g]), np.asarray(model.geom_size[g], dtype=np.float64)
-    T = mujoco.mjtGeom
-    if gt == T.mjGEOM_BOX:
-        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size
-    elif gt == T.mjGEOM_SPHERE:
-        local = np.vstack((np.eye(3), -np.eye(3))) * size[0]
-    elif gt in (T.mjGEOM_CAPSULE, T.mjGEOM_CYLINDER):
-        ring = np.array([[math.cos(a), math.sin(a), 0.0] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
-        ends = [e * size[1] for e in (-1.0, 1.0)]
-        local = np.vstack([ring * size[0] + [0, 0, e] for e in ends])
-        if gt == T.mjGEOM_CAPSULE:
-            local = np.vstack((local, [[0, 0, e + math.copysign(size[0], e)] for e in ends]))
-    elif gt == T.mjGEOM_MESH:
-        m = int(model.geom_dataid[g])
-        a, n = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
-        local = np.asarray(model.mesh_vert[a:a + n], dtype=np.float64)
-    else:
-        raise ConfigError(f"contact_fix: foot geom {g} has unsupported type {gt}; valid: box, sphere, capsule, "
-                          "cylinder, mesh")
-    return np.asarray(model.geom_pos[g]) + local @ _mat_of(model.geom_quat[g]).T
-
-
 def leg_chains(robot: Any) -> tuple[LegChain, ...]:
     """One :class:`LegChain` per foot of ``robot`` (cached on the model hash)."""
     key = str(robot.model_hash)
@@ -279,7 +255,7 @@ def leg_chains(robot: Any) -> tuple[LegChain, ...]:
                 ax = np.asarray(model.jnt_axis[j], dtype=np.float64)
                 js.append((col_of[j], ax / np.linalg.norm(ax), np.asarray(model.jnt_pos[j], dtype=np.float64)))
             joints.append(tuple(js))
-        pts = np.vstack([_geom_points(model, g) for g in geoms])
+        pts = np.vstack([geom_local_points(model, g) for g in geoms])
         lo = pts[:, 2].min()
         bottom = pts[pts[:, 2] < lo + 1e-6]
         heel = np.array([bottom[:, 0].min(), bottom[:, 1].mean(), lo])

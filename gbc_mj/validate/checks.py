@@ -7,7 +7,6 @@ Check names are fixed by the CLI contract. Every check is vectorised over frames
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -16,8 +15,8 @@ import numpy as np
 
 from gbc_mj import rowops
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
-from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
 from gbc_mj.sim.dynamics import InverseDynamics
+from gbc_mj.sim.wrench import AIRBORNE, INFEASIBLE, ContactWrench, WrenchConfig, contact_wrench
 from gbc_mj.types import CheckResult, ReplayResult, RobotMotion
 
 GRAVITY = 9.81
@@ -61,18 +60,16 @@ class CheckConfig:
     jerk_max_fraction: float = 0.10  # §1 proposed: reject when > 10 % of windows are high
     jerk_min_path_m: float = 0.02  # windows with less root travel are skipped (NJ divides by path²)
     root_jerk_warn_mps3: float = 50.0  # PHUMA mean root jerk (3 Hz low-pass), reported
-    # torque and root wrench (§7)
-    torque_warn_ratio: float = 1.0  # §1: > 1.0 on > 5 % of frames is a warning
-    torque_warn_fraction: float = 0.05
-    torque_fail_ratio: float = 1.5  # §1 proposed: > 1.5 anywhere rejects
-    friction_mu: float = 1.0  # §7: mu 0.8-1.0 (the looser end: retargeted data has small tangential noise)
-    wrench_tol_frac: float = 0.05  # slack on the wrench rules, as a fraction of m·g
-    airborne_force_frac: float = 0.3  # airborne: residual |F| <= 0.3 m·g counts as near-ballistic
-    cop_margin_m: float = 0.05  # CoP may lie this far outside the contact polygon (foot sole edges, noise)
-    wrench_max_fraction: float = 0.10  # §1 contact_wrench: reject when violated on > 10 % of frames
-    # balance (§8)
-    balance_dist_m: float = 0.1  # PBHC: stable when within 0.1 m
-    balance_run_s: float = 100.0 / 30.0  # PBHC: 100 frames at 30 fps, scaled to the fps
+    # torque (§7) and balance (§8): exact contact-wrench computation (gbc_mj.sim.wrench)
+    torque_fail_ratio: float = 1.0  # the smallest achievable max |τ|/effort must not exceed the effort limit
+    torque_warn_fraction: float = 0.05  # reported: frames within 10 % of a limit
+    friction_mu: float = 0.8  # issue 18: pyramid friction at each sole vertex (rubber on floor ~0.8-1.0)
+    airborne_force_frac: float = 0.3  # ballistic: residual |F| <= 0.3 m·g (3 m/s², the flight check's tolerance)
+    # A stance frame is unbalanced when no contact force at the active sole vertices gives the root wrench (the
+    # ZMP outside the support polygon, friction or yaw beyond the cone); an airborne one when it is not ballistic.
+    # The fraction allows the frames where a sole touches down or lifts off inside the simulator's 1 cm contact
+    # band (one or two frames per step at 50 fps), nothing more.
+    balance_max_fraction: float = 0.02
     # self-collision (§9)
     self_flag_m: float = 0.03  # ProtoMotions: a frame counts at > 0.03 m
     self_max_m: float = 0.05  # ProtoMotions: any > 0.05 m rejects
@@ -339,103 +336,68 @@ def _phuma_mean_jerk(root_pos_w: np.ndarray, dt: float) -> float:
     return float(rowops.norm(j).mean())
 
 
-def support_of(replay: ReplayResult, tol_m: float) -> SupportPolygons:
-    """Support polygons of a replay: the floor contact points within ``tol_m`` [m], per frame."""
-    sel = replay.contact_dist <= tol_m
-    return support_polygons(replay.contact_pos_w[sel, :2], replay.contact_frame[sel], replay.num_frames)
-
-
-def _support_distance(replay: ReplayResult, points_xy: np.ndarray, tol_m: float,
-                      support: SupportPolygons | None) -> np.ndarray:
-    return support_distance(support if support is not None else support_of(replay, tol_m), points_xy)
-
-
-def torque(dyn: InverseDynamics, effort_limits: np.ndarray, mass_kg: float, replay: ReplayResult,
-           cfg: CheckConfig, support: SupportPolygons | None = None, *,
+def torque(cw: ContactWrench, effort_limits: np.ndarray, dt: float, cfg: CheckConfig, *,
            dof_names: Sequence[str] | None = None) -> CheckResult:
-    """Joint torque ratio |τ|/τ_max (inverse dynamics with the residual handed to the feet) and the root wrench.
+    """The smallest achievable joint-torque ratio max_j |τ_j| / effort_j per frame, over the contact forces that
+    give the root wrench (:func:`gbc_mj.sim.wrench.contact_wrench`), against 1.0 × effort.
 
-    Pass rule: max ratio <= ``torque_fail_ratio`` AND the wrench rules hold on all but ``wrench_max_fraction``
-    of the frames. Wrench rules, with slack ``wrench_tol_frac``·m·g: in contact, F_z >= 0 (unilateral),
-    |F_xy| <= μ·F_z (friction cone) and the CoP within ``cop_margin_m`` of the contact polygon; airborne,
-    |F| <= ``airborne_force_frac``·m·g (near-ballistic).
+    Judged on the frames where such forces exist and airborne frames (frames without any are ``balance``'s); on
+    a clip with none, on all frames with the bilateral split. The value is the minimum where the computation is
+    exact (details ``exact`` = 1) and an upper bound of it otherwise; a robot without effort limits gets
+    ``passed`` = None ("not applicable") with the reason.
     """
-    lim = np.where(np.isfinite(effort_limits) & (effort_limits > 0), effort_limits, np.inf)
-    ratio = np.abs(dyn.joint_torque) / lim
-    per_frame = rowops.amax(ratio)
+    lim = np.asarray(effort_limits, dtype=np.float64)
+    if not (np.isfinite(lim) & (lim > 0)).any():
+        return CheckResult("torque", float("nan"), cfg.torque_fail_ratio, None, None, "ratio",
+                           reason="torque: not applicable: the robot has no joint effort limits")
+    judged = cw.status != INFEASIBLE
+    if not judged.any():
+        judged = np.ones_like(judged)
+    per_frame = np.where(judged, cw.torque_ratio, -np.inf)
     worst = int(np.argmax(per_frame))
-    weight = mass_kg * GRAVITY
-    slack = cfg.wrench_tol_frac * weight
-    f = dyn.root_force_w
-    fz, fxy = f[:, 2], rowops.norm(f[:, :2])
-    contact = replay.min_floor_dist <= cfg.contact_tol_m
-    unilateral = contact & (fz < -slack)
-    friction = contact & (fxy > cfg.friction_mu * np.maximum(fz, 0.0) + slack)
-    cop_d = _support_distance(replay, np.nan_to_num(dyn.cop_w[:, :2], nan=0.0), cfg.contact_tol_m, support)
-    cop_out = contact & np.isfinite(dyn.cop_w[:, 0]) & (cop_d > cfg.cop_margin_m)
-    airborne = ~contact & (rowops.norm(f) > cfg.airborne_force_frac * weight)
-    bad = unilateral | friction | cop_out | airborne
-    wfrac = float(bad.mean())
-    over = float(np.mean(per_frame > cfg.torque_warn_ratio))
-    passed = bool(per_frame[worst] <= cfg.torque_fail_ratio and wfrac <= cfg.wrench_max_fraction)
-    worst_joint = joint_name(dof_names, int(np.argmax(ratio[worst])))
+    lim_ok = np.where(np.isfinite(lim) & (lim > 0), lim, np.inf)
+    worst_joint = joint_name(dof_names, int(np.argmax(np.abs(cw.joint_torque[worst]) / lim_ok)))
+    over = judged & (cw.torque_ratio > cfg.torque_fail_ratio)
+    value = float(per_frame[worst])
+    passed = bool(value <= cfg.torque_fail_ratio)
     reason = None
-    if wfrac > cfg.wrench_max_fraction:  # the root wrench rules, not the headline torque ratio
-        parts = {"unilateral": unilateral, "friction": friction, "cop outside": cop_out, "airborne": airborne}
-        split = ", ".join(f"{k} {v.mean():.3g}" for k, v in parts.items())
-        reason = (f"torque: root wrench rules violated on {wfrac:.4g} of frames vs threshold "
-                  f"{cfg.wrench_max_fraction:g} ({split})")
-        if per_frame[worst] > cfg.torque_fail_ratio:
-            reason += (f"; torque ratio {per_frame[worst]:.4g} ({worst_joint}, frame {worst}) vs threshold "
-                       f"{cfg.torque_fail_ratio:g}")
-    elif not passed:
-        reason = (f"torque: {per_frame[worst]:.4g} ratio vs threshold {cfg.torque_fail_ratio:g} "
-                  f"({worst_joint}, worst frame {worst})")
-    return CheckResult("torque", float(per_frame[worst]), cfg.torque_fail_ratio, passed, worst, "ratio",
-                       {"worst_joint": worst_joint, "over_limit_fraction": over,
-                        "over_limit_warn": float(over > cfg.torque_warn_fraction),
-                        "wrench_violation_fraction": wfrac, "wrench_fraction_threshold": cfg.wrench_max_fraction,
-                        "unilateral_fraction": float(unilateral.mean()), "friction_fraction": float(friction.mean()),
-                        "cop_outside_fraction": float(cop_out.mean()), "airborne_force_fraction": float(airborne.mean()),
-                        "max_abs_torque_nm": float(np.abs(dyn.joint_torque).max())}, reason=reason)
+    if not passed:
+        frames = np.flatnonzero(over)
+        reason = (f"torque: {value:.4g} ratio vs threshold {cfg.torque_fail_ratio:g} ({worst_joint}, worst frame "
+                  f"{worst}; {frames.size} frames over, {frames[0] * dt:.3g}-{frames[-1] * dt:.3g} s)")
+    near = float(np.mean(judged & (cw.torque_ratio > 0.9 * cfg.torque_fail_ratio)))
+    return CheckResult("torque", value, cfg.torque_fail_ratio, passed, worst, "ratio",
+                       {"worst_joint": worst_joint, "exact": float(cw.max_exact), "frames_over": float(over.sum()),
+                        "near_limit_fraction": near, "near_limit_warn": float(near > cfg.torque_warn_fraction),
+                        "lp_frames": float(cw.lp_frames),
+                        "max_abs_torque_nm": float(np.abs(cw.joint_torque[judged]).max())}, reason=reason)
 
 
-def balance(dyn: InverseDynamics, replay: ReplayResult, cfg: CheckConfig,
-            support: SupportPolygons | None = None) -> CheckResult:
-    """CoM / ZMP ground projection vs the support polygon of the simulator's floor contacts (PBHC rule).
-
-    A contact frame is unstable when its ZMP (CoP of the inverse-dynamics residual; the CoM where the ZMP is
-    undefined) lies more than ``balance_dist_m`` outside the polygon. The clip fails on an unstable run of
-    ``balance_run_s`` (PBHC's 100 frames at 30 fps, scaled to the fps) or when the first or last frame is
-    statically unstable (CoM projection, which has no finite-difference end effects). Airborne frames are left
-    to the ``flight`` check.
-    """
-    dt = replay.dt
-    support = support if support is not None else support_of(replay, cfg.contact_tol_m)
-    com_d = _support_distance(replay, replay.com_pos_w[:, :2], cfg.contact_tol_m, support)
-    zmp = np.where(np.isfinite(dyn.cop_w[:, :2]), dyn.cop_w[:, :2], replay.com_pos_w[:, :2])
-    zmp_d = _support_distance(replay, zmp, cfg.contact_tol_m, support)
-    contact = np.isfinite(zmp_d)
-    unstable = contact & (zmp_d > cfg.balance_dist_m)
-    run_frames = max(1, int(math.ceil(cfg.balance_run_s / dt - 1e-9)))
-    n, start = _longest_run(unstable)
-    ends_bad = [i for i in (0, replay.num_frames - 1) if np.isfinite(com_d[i]) and com_d[i] > cfg.balance_dist_m]
-    passed = n < run_frames and not ends_bad
+def balance(cw: ContactWrench, dt: float, cfg: CheckConfig) -> CheckResult:
+    """Dynamic balance from the same contact-wrench computation: in stance frames some contact force at the
+    active sole vertices (unilateral, in the friction pyramid) must give the root wrench exactly (so the ZMP lies
+    in the support polygon); airborne frames must be ballistic (residual |F| ≤ ``airborne_force_frac``·m·g).
+    Fails when unbalanced frames exceed ``balance_max_fraction`` of the clip. Value: that fraction."""
+    stance_bad = cw.status == INFEASIBLE
+    air_bad = (cw.status == AIRBORNE) & (cw.residual_force_frac > cfg.airborne_force_frac)
+    bad = stance_bad | air_bad
+    frac = float(bad.mean()) if bad.size else 0.0
+    passed = frac <= cfg.balance_max_fraction
+    zmp = np.where(np.isfinite(cw.zmp_dist_m), cw.zmp_dist_m, -np.inf)
+    worst = int(np.argmax(zmp)) if stance_bad.any() else (int(np.flatnonzero(bad)[0]) if bad.any() else None)
+    n_run, start = _longest_run(bad)
     reason = None
-    if ends_bad:  # the first/last frame rule, not the headline unstable run
-        which = " and ".join("first" if i == 0 else "last" for i in ends_bad)
-        reason = (f"balance: {which} frame statically unstable: CoM {max(com_d[i] for i in ends_bad):.4g} m "
-                  f"outside the support vs threshold {cfg.balance_dist_m:g} m")
-        if n >= run_frames:
-            reason += f"; unstable run {n * dt:.4g} s vs threshold {run_frames * dt:.4g} s"
-    finite = np.where(contact, zmp_d, -np.inf)
-    return CheckResult("balance", n * dt, run_frames * dt, bool(passed), start if n else (ends_bad[0] if ends_bad
-                                                                                         else None), "s",
-                       {"unstable_fraction": float(unstable.mean()), "first_last_unstable": float(len(ends_bad)),
-                        "max_zmp_dist_m": float(finite.max()) if contact.any() else 0.0,
-                        "max_com_dist_m": float(np.where(np.isfinite(com_d), com_d, -np.inf).max())
-                        if np.isfinite(com_d).any() else 0.0, "dist_threshold_m": cfg.balance_dist_m,
-                        "run_frames": float(run_frames)}, reason=reason)
+    if not passed:
+        reason = (f"balance: {frac:.4g} of frames unbalanced vs threshold {cfg.balance_max_fraction:g} "
+                  f"({int(stance_bad.sum())} stance frames without a feasible contact force, ZMP up to "
+                  f"{max(float(zmp.max()), 0.0) * 100:.3g} cm outside the support; {int(air_bad.sum())} airborne "
+                  f"frames not ballistic; longest run {n_run * dt:.3g} s from {start * dt:.3g} s)")
+    stance = cw.status != AIRBORNE
+    return CheckResult("balance", frac, cfg.balance_max_fraction, bool(passed), worst, "fraction",
+                       {"infeasible_stance_fraction": float(stance_bad[stance].mean()) if stance.any() else 0.0,
+                        "non_ballistic_frames": float(air_bad.sum()),
+                        "max_zmp_outside_m": float(max(zmp.max(), 0.0)) if np.isfinite(zmp).any() else 0.0,
+                        "longest_unbalanced_run_s": n_run * dt, "friction_mu": cfg.friction_mu}, reason=reason)
 
 
 def self_collision(replay: ReplayResult, cfg: CheckConfig) -> CheckResult:
@@ -467,6 +429,11 @@ def keypoint_error(keypoint_error_cm: dict[str, float], cfg: CheckConfig) -> Che
                        {k: float(keypoint_error_cm[k]) for k in ("mean", "median", "p95")})
 
 
+def wrench_config(cfg: CheckConfig) -> WrenchConfig:
+    """The contact-wrench settings the torque and balance checks use."""
+    return WrenchConfig(mu=cfg.friction_mu, contact_tol_m=cfg.contact_tol_m, need_exact_above=cfg.torque_fail_ratio)
+
+
 def all_checks(robot: Any, motion: RobotMotion, replay: ReplayResult, dyn: InverseDynamics,
                cfg: CheckConfig) -> dict[str, CheckResult]:
     """Every check of the contract (plus ``body_speed``), in the contract's order."""
@@ -475,7 +442,7 @@ def all_checks(robot: Any, motion: RobotMotion, replay: ReplayResult, dyn: Inver
     idx = motion_joint_order(robot, motion)
     raw, pos = motion.joint_pos_raw[:, idx], motion.joint_pos[:, idx]
     root_pos, root_quat = motion.root_pos_w, motion.root_quat_w  # grounding shifts z by a constant only
-    support = support_of(replay, cfg.contact_tol_m)
+    cw = contact_wrench(robot, replay, dyn, wrench_config(cfg))
     out = [
         penetration(replay, cfg),
         flight(replay, cfg),
@@ -485,9 +452,8 @@ def all_checks(robot: Any, motion: RobotMotion, replay: ReplayResult, dyn: Inver
                        dof_names=robot.dof_names),
         root_velocity(root_pos, root_quat, motion.dt, cfg),
         jerk(root_pos, motion.dt, cfg),
-        torque(dyn, np.asarray(robot.effort_limits, dtype=np.float64), float(robot.mass_kg), replay, cfg,
-               support, dof_names=robot.dof_names),
-        balance(dyn, replay, cfg, support),
+        torque(cw, np.asarray(robot.effort_limits, dtype=np.float64), motion.dt, cfg, dof_names=robot.dof_names),
+        balance(cw, motion.dt, cfg),
         self_collision(replay, cfg),
         body_speed(replay.body_pos_w, motion.dt, cfg),
     ]

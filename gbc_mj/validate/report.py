@@ -130,7 +130,21 @@ def evaluate_clip(robot: Any, motion: RobotMotion, replay_res: ReplayResult, cfg
         retarget_method=retarget_method, keypoint_error_cm=keypoint_error_cm, sim_vs_heuristic_agreement=agreement,
         sim_vs_human_agreement=human_contact_agreement(motion, replay_res), timings_s=tim,
         provenance={"source": motion.fpath, "robot_model_hash": str(getattr(robot, "model_hash", "")),
-                    "check_config_hash": config_hash(cfg), "root_z_offset_m": float(replay_res.root_z_offset_m)})
+                    "check_config_hash": config_hash(cfg), "root_z_offset_m": float(replay_res.root_z_offset_m)},
+        dynamics=dynamics_block(motion, checks))
+
+
+def dynamics_block(motion: RobotMotion, checks: dict[str, CheckResult]) -> dict[str, Any] | None:
+    """The report's ``dynamics`` block: what the dynamics correction recorded in ``motion.meta["dynamics_fix"]``
+    (root displacement, the ratio before it) with the torque check's ratio after it; None without a correction."""
+    fix = motion.meta.get("dynamics_fix") if isinstance(motion.meta, dict) else None
+    if not isinstance(fix, dict):
+        return None
+    out = dict(fix)
+    tq = checks.get("torque")
+    if tq is not None:
+        out["torque_ratio_after"] = None if not np.isfinite(tq.value) else float(tq.value)
+    return out
 
 
 def validate_gbc_file(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig | None = None,

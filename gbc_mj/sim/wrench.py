@@ -1,0 +1,741 @@
+"""Exact contact-wrench feasibility and the smallest joint torques of a kinematic trajectory.
+
+The root rows of the inverse dynamics (:mod:`gbc_mj.sim.dynamics`) are the wrench the floor must supply. Here it
+is supplied by forces at the sole vertices of the feet in simulator contact: the corners of each foot's collision
+geoms within ``contact_tol_m`` of the floor (:func:`sole_points`), projected onto the floor z = 0, each force in
+the friction pyramid |f_x| ≤ μ f_z, |f_y| ≤ μ f_z (axes along the foot's heading; its edges are
+e_z + μ(±e_x ± e_y)). Per frame:
+
+- **feasible**: some such forces give the root wrench exactly (unilateral, friction, ZMP inside the support
+  polygon, yaw moment within what friction can hold);
+- **torque ratio**: the smallest achievable max_j |τ_j| / effort_j over those forces, τ = qfrc − Σ Jᵀ f.
+
+Fast path, vectorised over frames:
+
+- airborne (no foot in contact): no contact force; τ = qfrc exactly;
+- one foot whose active vertices are a rectangle (a flat box sole: 4 corners; an edge: 2; a corner: 1): the
+  foot's wrench is the whole root wrench (the torques depend on the net foot wrench only, so they are unique);
+  feasibility is the closed-form contact wrench cone of a rectangle (Caron, Pham, Nakamura, RSS 2015: 16
+  inequalities in f and τ at the rectangle's centre);
+- two feet with rectangle supports: the effort-weighted least-squares split of the root wrench between them; if
+  both feet's wrenches lie in their cones the frame is feasible and that split's ratio is an upper bound of the
+  minimum. Only where needed a linear program (scipy's HiGHS) over the vertex forces decides: splits outside the
+  cones (feasibility), frames whose bound exceeds ``need_exact_above`` (the verdict), and the frames with the
+  largest bounds, in decreasing order, until the clip's maximum is attained by an exact frame (at most
+  ``max_lp_frames``; ``ContactWrench.max_exact`` says whether it was).
+
+:func:`contact_wrench_reference` solves the same LP on every contact frame: the slow reference the fast path is
+tested against. Infeasible frames (no force exists) get the ratio of the unconstrained (bilateral) least-squares
+split in both, flagged by ``status``. Units SI; world frame Z-up; the floor is z = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy.optimize import linprog
+from scipy.spatial import ConvexHull, QhullError
+
+from gbc_mj import rowops
+from gbc_mj.errors import ConfigError
+from gbc_mj.sim.compile import CompiledRobot
+from gbc_mj.sim.contacts import geom_local_points, support_distance, support_polygons
+from gbc_mj.sim.dynamics import InverseDynamics, _unit_quat_to_mat
+from gbc_mj.transforms import cross3
+from gbc_mj.types import ReplayResult
+
+_J = mujoco.mjtJoint
+GRAVITY = 9.81
+AIRBORNE, FEASIBLE, INFEASIBLE = 0, 1, 2
+_RECT_TOL_M = 1e-6   # vertices this close to a bounding-box corner of the active set count as on it
+_ZMP_TOL_M = 1e-9  # a ZMP this close outside the hull counts as on it
+_FEAS_TOL = 1e-7     # cone rows may exceed 0 by this x m·g (x 1 m for moments): the LP solver's own tolerance
+
+
+@dataclass(frozen=True)
+class WrenchConfig:
+    """Settings of :func:`contact_wrench`.
+
+    Attributes:
+        mu: friction coefficient of the pyramid at each sole vertex.
+        contact_tol_m: a sole vertex of a foot in simulator contact supports when it is this close to the floor [m].
+        need_exact_above: frames whose upper bound exceeds this torque ratio get the exact LP (the verdict's).
+        max_lp_frames: at most this many extra LPs make the clip's maximum exact (0: the bound is reported, with
+            ``ContactWrench.max_exact`` saying whether it is the minimum).
+        batch_lp_from: this many LPs or more go to HiGHS as one block LP.
+    """
+
+    mu: float = 0.8
+    contact_tol_m: float = 0.01
+    need_exact_above: float = 1.0
+    max_lp_frames: int = 0
+    batch_lp_from: int = 6
+
+    def __post_init__(self) -> None:
+        if not (self.mu > 0 and self.contact_tol_m >= 0 and self.max_lp_frames >= 0):
+            raise ConfigError(f"WrenchConfig: mu > 0, contact_tol_m >= 0, max_lp_frames >= 0 required, got {self}")
+
+
+@dataclass(frozen=True)
+class ContactWrench:
+    """Per-frame contact-wrench results of a trajectory.
+
+    Attributes:
+        status: (T,) int8: ``AIRBORNE`` (0), ``FEASIBLE`` (1), ``INFEASIBLE`` (2: no contact force gives the wrench).
+        torque_ratio: (T,) max_j |τ_j| / effort_j of the chosen forces: the minimum where ``exact``, an upper bound
+            of it elsewhere on feasible frames; on infeasible frames that of the bilateral least-squares split.
+        exact: (T,) the ratio is the exact minimum (airborne, single rectangular support, or an LP).
+        joint_torque: (T, N) the torques of the chosen forces [N·m] (robot dof order).
+        zmp_dist_m: (T,) signed distance of the ZMP to the support polygon of the active vertices [m] (> 0
+            outside; nan airborne or where the vertical force is ≤ 0).
+        residual_force_frac: (T,) |root force| / (m·g): in airborne frames the ballistic residual.
+        lp_frames: LPs solved. max_exact: the clip's max ratio over feasible and airborne frames is exact.
+    """
+
+    status: np.ndarray
+    torque_ratio: np.ndarray
+    exact: np.ndarray
+    joint_torque: np.ndarray
+    zmp_dist_m: np.ndarray
+    residual_force_frac: np.ndarray
+    lp_frames: int
+    max_exact: bool
+
+
+@dataclass(frozen=True)
+class _Frames:
+    """Everything per frame that the fast path and the reference share."""
+
+    force: np.ndarray        # (T, 3) root force [N] (world)
+    moment: np.ndarray       # (T, 3) root moment about the world origin [N·m]
+    qfrc: np.ndarray         # (T, N) joint rows of the inverse dynamics
+    effort: np.ndarray       # (N,) limits (inf where none)
+    feet: list[dict]         # per foot: body, cols (dofs on its chain), rows (T, C, 6), pts (T, K, 3), act (T, K),
+                             # ax/ay (T, 3) pyramid axes
+    weight: float            # m·g [N]
+
+
+def sole_points(model: mujoco.MjModel, geom_ids: tuple[int, ...]) -> np.ndarray:
+    """(K, 3) vertices of a foot's sole in its body frame: the points bounding its collision geoms from below
+    (box corners, ...) within 2 mm of the lowest, reduced to their 2-D convex hull (a box: its 4 bottom corners)."""
+    pts = np.vstack([geom_local_points(model, int(g)) for g in geom_ids])
+    low = pts[pts[:, 2] < pts[:, 2].min() + 2e-3]
+    low = np.unique(np.round(low, 12), axis=0)
+    if low.shape[0] > 3:
+        try:
+            low = low[ConvexHull(low[:, :2]).vertices]
+        except QhullError:  # collinear: keep the two extremes along the line
+            d = low[:, :2] - low[0, :2]
+            axis = d[np.argmax(rowops.norm(d))]
+            s = d @ axis
+            low = low[[int(np.argmin(s)), int(np.argmax(s))]]
+    return low
+
+
+def _chain_dofs(model: mujoco.MjModel, body: int, root_body: int) -> tuple[np.ndarray, np.ndarray]:
+    """(joint ids, dof columns in the robot's qvel) of the hinge/slide joints from ``body`` up to the root body."""
+    jid = []
+    b = body
+    while b > 0 and b != root_body:
+        for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
+            if int(model.jnt_type[j]) not in (_J.mjJNT_HINGE, _J.mjJNT_SLIDE):
+                raise ConfigError(f"contact wrench: joint {j} on a leg is not a hinge or slide")
+            jid.append(j)
+        b = int(model.body_parentid[b])
+    jid_a = np.array(jid, dtype=np.int64)
+    return jid_a, np.asarray(model.jnt_dofadr[jid_a], dtype=np.int64)
+
+
+def _frames(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cfg: WrenchConfig) -> _Frames:
+    model = robot.model
+    root = int(robot.root_body_id)
+    root_pos = replay.body_pos_w[:, root]
+    force = np.asarray(dyn.root_force_w, dtype=np.float64)
+    moment = np.asarray(dyn.root_torque_w, dtype=np.float64) + cross3(root_pos, force)  # about the world origin
+    dof = np.asarray(robot.dof_adr, dtype=np.int64)
+    col_of = {int(d): c for c, d in enumerate(dof)}
+    lim = np.asarray(robot.effort_limits, dtype=np.float64)
+    effort = np.where(np.isfinite(lim) & (lim > 0), lim, np.inf)
+    feet = []
+    for f, geoms in enumerate(robot.foot_geom_ids):
+        body = int(model.site_bodyid[robot.foot_site_ids[f]])
+        local = sole_points(model, geoms)
+        pos, rot = replay.body_pos_w[:, body], _unit_quat_to_mat(replay.body_quat_w[:, body])
+        pts = pos[:, None] + np.einsum("tab,kb->tka", rot, local)
+        contact = np.asarray(replay.foot_contact_sim[:, f], dtype=bool)
+        act = contact[:, None] & (pts[..., 2] <= cfg.contact_tol_m)
+        lowest = np.argmin(pts[..., 2], axis=1)
+        none = contact & ~act.any(axis=1)
+        act[np.flatnonzero(none), lowest[none]] = True
+        pts = pts.copy()
+        pts[..., 2] = 0.0                                              # contact on the floor plane
+        ax = rot[:, :, 0].copy()
+        ax[:, 2] = 0.0
+        n = rowops.norm(ax)
+        ax = np.where(n[:, None] > 1e-6, ax / np.maximum(n, 1e-12)[:, None], [1.0, 0.0, 0.0])
+        ay = np.stack((-ax[:, 1], ax[:, 0], np.zeros_like(n)), axis=1)
+        jid, dofs = _chain_dofs(model, body, root)
+        if replay.joint_anchor_w is not None and replay.joint_axis_w is not None:
+            anchor, axis = replay.joint_anchor_w[:, jid], replay.joint_axis_w[:, jid]
+        else:
+            jb = model.jnt_bodyid[jid]
+            r = _unit_quat_to_mat(replay.body_quat_w[:, jb])
+            anchor = replay.body_pos_w[:, jb] + np.einsum("tjab,jb->tja", r, model.jnt_pos[jid])
+            axis = np.einsum("tjab,jb->tja", r, model.jnt_axis[jid])
+        hinge = (model.jnt_type[jid] == _J.mjJNT_HINGE)[None, :, None]
+        # generalized force of joint j from a wrench [F; M about the world origin] on the foot: hinge
+        # axis·(M − a × F) = F·(a × axis)... written as rows [axis × (0 − a)ᵀ ; axis]; slide: [axis; 0]
+        rows = np.concatenate((np.where(hinge, cross3(axis, -anchor), axis), np.where(hinge, axis, 0.0)), axis=2)
+        feet.append({"body": body, "cols": np.array([col_of[int(d)] for d in dofs], dtype=np.int64), "rows": rows,
+                     "pts": pts, "act": act, "ax": ax, "ay": ay})
+    weight = float(robot.mass_kg) * GRAVITY
+    return _Frames(force, moment, np.asarray(dyn.qfrc, dtype=np.float64)[:, dof], effort, feet, weight)
+
+
+def _rectangles(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame, a rectangle along the foot's pyramid axes for its active vertices:
+    (ok (T,), centre (T, 3), half sizes X (T,), Y (T,), whole (T,)).
+
+    ``whole``: the active vertices are exactly that rectangle's corners (4 corners, an edge, a point), so its
+    cone is the support's cone. Otherwise, for 4 vertices that are not a rectangle (a tilted sole's projection),
+    ``ok`` with ``~whole`` is an inner rectangle (the middle two u and v values) whose corners lie in the
+    vertices' hull: forces inside its cone are forces of the real support (sufficient only)."""
+    pts, act, ax, ay = foot["pts"], foot["act"], foot["ax"], foot["ay"]
+    n = act.sum(axis=1)
+    u = np.einsum("tkc,tc->tk", pts, ax)
+    v = np.einsum("tkc,tc->tk", pts, ay)
+    big = 1e9
+    umin, umax = np.where(act, u, big).min(axis=1), np.where(act, u, -big).max(axis=1)
+    vmin, vmax = np.where(act, v, big).min(axis=1), np.where(act, v, -big).max(axis=1)
+    on_u = (np.abs(u - umin[:, None]) <= _RECT_TOL_M) | (np.abs(u - umax[:, None]) <= _RECT_TOL_M)
+    on_v = (np.abs(v - vmin[:, None]) <= _RECT_TOL_M) | (np.abs(v - vmax[:, None]) <= _RECT_TOL_M)
+    corner = ~act | (on_u & on_v)
+    code = (np.abs(u - umax[:, None]) <= _RECT_TOL_M).astype(np.int64) * 2 + (
+        np.abs(v - vmax[:, None]) <= _RECT_TOL_M)
+    hit = np.zeros((pts.shape[0], 4), dtype=bool)
+    for c in range(4):
+        hit[:, c] = (act & (code == c)).any(axis=1)
+    du, dv = umax - umin, vmax - vmin
+    four = (n == 4) & corner.all(axis=1) & hit.all(axis=1)
+    two = (n == 2) & ((du <= _RECT_TOL_M) | (dv <= _RECT_TOL_M))
+    whole = (n == 1) | two | four
+    lo_u, hi_u, lo_v, hi_v = umin, umax, vmin, vmax
+    inner = np.zeros_like(whole)
+    quad = np.flatnonzero((n == 4) & ~whole)
+    if quad.size:
+        k = np.argsort(~act[quad], axis=1, kind="stable")[:, :4]                # the 4 active vertices
+        qu, qv = np.take_along_axis(u[quad], k, axis=1), np.take_along_axis(v[quad], k, axis=1)
+        su, sv = np.sort(qu, axis=1), np.sort(qv, axis=1)
+        iu, iv = su[:, 1:3], sv[:, 1:3]
+        ang = np.arctan2(qv - qv.mean(axis=1, keepdims=True), qu - qu.mean(axis=1, keepdims=True))
+        o = np.argsort(ang, axis=1)
+        qu, qv = np.take_along_axis(qu, o, axis=1), np.take_along_axis(qv, o, axis=1)
+        eu, ev = np.roll(qu, -1, axis=1) - qu, np.roll(qv, -1, axis=1) - qv      # counter-clockwise edges
+        inside = np.ones(quad.size, dtype=bool)
+        for cu in (iu[:, 0], iu[:, 1]):
+            for cv in (iv[:, 0], iv[:, 1]):
+                cross = eu * (cv[:, None] - qv) - ev * (cu[:, None] - qu)
+                inside &= (cross >= -1e-12).all(axis=1)
+        inner[quad] = inside
+        lo_u, hi_u = lo_u.copy(), hi_u.copy()
+        lo_v, hi_v = lo_v.copy(), hi_v.copy()
+        lo_u[quad], hi_u[quad], lo_v[quad], hi_v[quad] = iu[:, 0], iu[:, 1], iv[:, 0], iv[:, 1]
+    ok = whole | inner
+    uc, vc = 0.5 * (lo_u + hi_u), 0.5 * (lo_v + hi_v)
+    centre = uc[:, None] * ax + vc[:, None] * ay
+    return ok, centre, np.where(ok, 0.5 * (hi_u - lo_u), 0.0), np.where(ok, 0.5 * (hi_v - lo_v), 0.0), whole
+
+
+def cwc_violation(f_local: np.ndarray, tau_local: np.ndarray, half_x: np.ndarray, half_y: np.ndarray,
+                  mu: float) -> np.ndarray:
+    """(T,) largest row of the closed-form contact wrench cone of a rectangle (≤ 0: the wrench is in the cone).
+
+    ``f_local``/``tau_local`` (T, 3): force and moment about the rectangle's centre in its frame (x, y along its
+    sides, z the floor normal); ``half_x``/``half_y`` (T,) half sizes [m]. Caron, Pham & Nakamura (RSS 2015),
+    the exact face form of the cone spanned by the four corners' friction pyramids. Force rows are in N, moment
+    rows in N·m.
+    """
+    fx, fy, fz = f_local[:, 0], f_local[:, 1], f_local[:, 2]
+    tx, ty, tz = tau_local[:, 0], tau_local[:, 1], tau_local[:, 2]
+    x, y = half_x, half_y
+    tmin = -mu * (x + y) * fz + np.abs(y * fx - mu * tx) + np.abs(x * fy - mu * ty)
+    tmax = mu * (x + y) * fz - np.abs(y * fx + mu * tx) - np.abs(x * fy + mu * ty)
+    rows = np.stack((-fz, np.abs(fx) - mu * fz, np.abs(fy) - mu * fz, np.abs(tx) - y * fz, np.abs(ty) - x * fz,
+                     tmin - tz, tz - tmax), axis=1)
+    return rows.max(axis=1)
+
+
+def _foot_wrench_local(force: np.ndarray, moment_o: np.ndarray, centre: np.ndarray, ax: np.ndarray,
+                       ay: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A wrench (force, moment about the world origin) as force/moment about ``centre`` in the (ax, ay, z) frame."""
+    m_c = moment_o - cross3(centre, force)
+
+    def loc(v: np.ndarray) -> np.ndarray:
+        return np.stack((np.einsum("tc,tc->t", v, ax), np.einsum("tc,tc->t", v, ay), v[:, 2]), axis=1)
+
+    return loc(force), loc(m_c)
+
+
+def _ratio(tau: np.ndarray, effort: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r = np.abs(tau) / effort
+    return rowops.amax(r), np.argmax(r, axis=1)
+
+
+def _apply(fr: _Frames, sel: np.ndarray, wrenches: list[np.ndarray | None]) -> np.ndarray:
+    """(S, N) joint torques qfrc − Σ_f Jᵀ W_f on frames ``sel`` for foot wrenches W_f (S, 6) [F; M about O]."""
+    tau = fr.qfrc[sel].copy()
+    for foot, w in zip(fr.feet, wrenches, strict=True):
+        if w is not None:
+            tau[:, foot["cols"]] -= np.einsum("tjc,tc->tj", foot["rows"][sel], w)
+    return tau
+
+
+def _lstsq_split(fr: _Frames, sel: np.ndarray, feet: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Split of the root wrench between two feet on frames ``sel`` that minimises Σ_j (τ_j / effort_j)² over
+    W_a, W_b = W − W_a (wrenches about the world origin). Unconstrained: the cone test judges it. (Reweighting
+    it toward the min-max split was tried: it leaves the cones more often and the bound got worse.)"""
+    a, b = (fr.feet[i] for i in feet)
+    w_tot = np.concatenate((fr.force[sel], fr.moment[sel]), axis=1)              # (S, 6)
+    n = fr.qfrc.shape[1]
+    # τ = q − A_a W_a − A_b (W − W_a) = (q − A_b W) − (A_a − A_b) W_a  (A_f: (S, N, 6) full-width rows)
+    s = sel.size
+    aa = np.zeros((s, n, 6))
+    ab = np.zeros((s, n, 6))
+    aa[:, a["cols"]] = a["rows"][sel]
+    ab[:, b["cols"]] = b["rows"][sel]
+    d = 1.0 / fr.effort                                                         # 0 where no limit
+    m = (aa - ab) * d[None, :, None]
+    rhs = (fr.qfrc[sel] - np.einsum("tjc,tc->tj", ab, w_tot)) * d[None]
+    mt = np.swapaxes(m, 1, 2)
+    reg = 1e-9 * np.eye(6)
+    w_a = np.linalg.solve(mt @ m + reg, (mt @ rhs[..., None]))[..., 0]
+    return w_a, w_tot - w_a
+
+def _lp(fr: _Frames, t: int, mu: float) -> tuple[bool, float, np.ndarray]:
+    """The per-frame LP: min s s.t. Σ λ·[g; p × g] = root wrench, λ ≥ 0 (pyramid edges g at each active vertex),
+    |τ_j| ≤ s·effort_j. Returns (feasible, min ratio, joint torques)."""
+    w = fr.weight
+    cols_g, rows_eq = [], []
+    tau_rows = {}
+    for fi, foot in enumerate(fr.feet):
+        act = np.flatnonzero(foot["act"][t])
+        if not act.size:
+            continue
+        ax, ay = foot["ax"][t], foot["ay"][t]
+        gens = np.array([[0.0, 0.0, 1.0] + mu * (sx * ax + sy * ay) for sx in (-1, 1) for sy in (-1, 1)])
+        for k in act:
+            p = foot["pts"][t, k]
+            for g in gens:
+                rows_eq.append(np.r_[g, np.cross(p, g)])
+                cols_g.append(fi)
+        tau_rows[fi] = foot["rows"][t]
+    n = fr.qfrc.shape[1]
+    ng = len(rows_eq)
+    gen = np.array(rows_eq).T * w                                            # (6, G) per unit λ (λ in m·g)
+    # joint torque contribution of each λ: τ -= rows_f · gen[:, g]
+    jac = np.zeros((n, ng))
+    for gi, fi in enumerate(cols_g):
+        jac[fr.feet[fi]["cols"], gi] += tau_rows[fi] @ gen[:, gi]
+    q = fr.qfrc[t]
+    lim = fr.effort
+    fin = np.isfinite(lim)
+    free = ~jac.any(axis=1)
+    s_lo = float(np.max(np.abs(q[free & fin]) / lim[free & fin])) if (free & fin).any() else 0.0
+    rows = np.flatnonzero(~free & fin)
+    # ±(q − J λ) ≤ s·lim   ->   −J λ − lim s ≤ −q ;  J λ − lim s ≤ q
+    a_ub = np.vstack((np.hstack((-jac[rows], -lim[rows, None])), np.hstack((jac[rows], -lim[rows, None]))))
+    b_ub = np.r_[-q[rows], q[rows]]
+    scale = np.r_[np.full(3, 1.0 / w), np.full(3, 1.0 / w)]
+    a_eq = np.hstack((gen * scale[:, None], np.zeros((6, 1))))
+    b_eq = np.r_[fr.force[t], fr.moment[t]] * scale
+    c = np.zeros(ng + 1)
+    c[-1] = 1.0
+    res = linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq,
+                  bounds=[(0, None)] * ng + [(s_lo, None)], method="highs")
+    if res.status != 0:
+        return False, math.inf, q.copy()
+    lam = res.x[:ng]
+    tau = q - jac @ lam
+    return True, float(rowops.amax(np.abs(tau)[None] / lim[None])[0]), tau
+
+
+def _lp_blocks(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                                np.ndarray, np.ndarray]:
+    """The per-frame LP data of frames ``sel``, stacked: generator wrench columns ``gen`` (S, 6, G) scaled to m·g
+    units, bounds mask ``on`` (S, G) (inactive vertices' λ are fixed at 0), torque rows ``jac`` (S, R, G) of the
+    R limited chain joints ``rows`` (R,), their inverse-dynamics torques ``q`` (S, R) and the ratio floor
+    ``s_lo`` (S,) of the joints no contact force reaches."""
+    w = fr.weight
+    gens, ons, jacs = [], [], []
+    n = fr.qfrc.shape[1]
+    s = sel.size
+    signs = np.array([(sx, sy) for sx in (-1, 1) for sy in (-1, 1)], dtype=np.float64)        # (4, 2)
+    for foot in fr.feet:
+        ax, ay = foot["ax"][sel], foot["ay"][sel]
+        g = np.array([0.0, 0.0, 1.0])[None, None] + mu * (signs[None, :, :1] * ax[:, None] +
+                                                           signs[None, :, 1:] * ay[:, None])  # (S, 4, 3)
+        p = foot["pts"][sel]                                                                   # (S, K, 3)
+        gg = np.broadcast_to(g[:, None], (s, p.shape[1], 4, 3))
+        pp = np.broadcast_to(p[:, :, None], gg.shape)
+        col = np.concatenate((gg, cross3(pp, gg)), axis=-1).reshape(s, -1, 6)                   # (S, K*4, 6)
+        gens.append(col)
+        ons.append(np.repeat(foot["act"][sel], 4, axis=1))
+        full = np.zeros((s, n, col.shape[1]))
+        full[:, foot["cols"]] = np.einsum("tjc,tgc->tjg", foot["rows"][sel], col) * w
+        jacs.append(full)
+    gen = np.swapaxes(np.concatenate(gens, axis=1), 1, 2)                                     # (S, 6, G)
+    jac = np.concatenate(jacs, axis=2)                                                         # (S, N, G)
+    reached = np.zeros(n, dtype=bool)
+    for foot in fr.feet:
+        reached[foot["cols"]] = True
+    fin = np.isfinite(fr.effort)
+    rows = np.flatnonzero(reached & fin)
+    free = ~reached & fin
+    q = fr.qfrc[sel]
+    s_lo = (np.abs(q[:, free]) / fr.effort[free]).max(axis=1) if free.any() else np.zeros(s)
+    return gen, np.concatenate(ons, axis=1), jac[:, rows], rows, q[:, rows], s_lo
+
+
+def _block_lp(c: np.ndarray, a_eq: list, b_eq: np.ndarray, a_ub: list | None, b_ub: np.ndarray | None,
+              lo: np.ndarray, hi: np.ndarray, shape_eq: tuple[int, int], shape_ub: tuple[int, int]
+              ) -> np.ndarray | None:
+    """One HiGHS solve of stacked independent frame LPs given as COO triplets; the solution or None."""
+    from scipy.sparse import coo_array
+
+    eq = coo_array((a_eq[2], (a_eq[0], a_eq[1])), shape=shape_eq).tocsr()
+    ub = None if a_ub is None else coo_array((a_ub[2], (a_ub[0], a_ub[1])), shape=shape_ub).tocsr()
+    res = linprog(c, A_ub=ub, b_ub=b_ub, A_eq=eq, b_eq=b_eq, bounds=np.stack((lo, hi), axis=1), method="highs")
+    return res.x if res.status == 0 else None
+
+
+def _lp_batch(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The LPs of frames ``sel`` in two HiGHS calls over all of them at once (the frames are independent, so
+    minimising the sum of the per-frame objectives minimises each). Phase 1 finds which frames are feasible
+    (min Σ |e| with the root-wrench equality relaxed by e); phase 2 the min ratio s on the feasible ones.
+    Returns (feasible (S,), ratio (S,), torques (S, N)) in the order of ``sel``."""
+    s = sel.size
+    gen, on, jac, rows, q, s_lo = _lp_blocks(fr, sel, mu)
+    g = gen.shape[2]
+    b = (np.concatenate((fr.force[sel], fr.moment[sel]), axis=1) / fr.weight).reshape(-1)
+    tt, ii, kk = np.meshgrid(np.arange(s), np.arange(6), np.arange(g), indexing="ij")
+    # phase 1: variables per frame [λ (G), e+ (6), e- (6)]
+    nv1 = g + 12
+    r_eq = (tt * 6 + ii).ravel()
+    c_eq = (tt * nv1 + kk).ravel()
+    v_eq = gen.ravel()
+    te, ie = np.meshgrid(np.arange(s), np.arange(6), indexing="ij")
+    r_sl = np.concatenate(((te * 6 + ie).ravel(),) * 2)
+    c_sl = np.concatenate(((te * nv1 + g + ie).ravel(), (te * nv1 + g + 6 + ie).ravel()))
+    v_sl = np.concatenate((np.ones(s * 6), -np.ones(s * 6)))
+    c1 = np.tile(np.r_[np.zeros(g), np.ones(12)], s)
+    hi1 = np.tile(np.r_[np.zeros(g), np.full(12, np.inf)], s)
+    hi1.reshape(s, nv1)[:, :g] = np.where(on, np.inf, 0.0)
+    x1 = _block_lp(c1, [np.r_[r_eq, r_sl], np.r_[c_eq, c_sl], np.r_[v_eq, v_sl]], b, None, None,
+                   np.zeros(s * nv1), hi1, (6 * s, s * nv1), (0, 0))
+    if x1 is None:
+        raise RuntimeError("contact wrench: the feasibility LP failed")
+    resid = x1.reshape(s, nv1)[:, g:].sum(axis=1)
+    feas = resid <= _FEAS_TOL
+    ratio = np.full(s, np.inf)
+    tau = fr.qfrc[sel].copy()
+    idx = np.flatnonzero(feas)
+    if not idx.size:
+        return feas, ratio, tau
+    m = idx.size
+    gen, on, jac, q, s_lo = gen[idx], on[idx], jac[idx], q[idx], s_lo[idx]
+    b = (np.concatenate((fr.force[sel[idx]], fr.moment[sel[idx]]), axis=1) / fr.weight).reshape(-1)
+    nv = g + 1
+    tt, ii, kk = np.meshgrid(np.arange(m), np.arange(6), np.arange(g), indexing="ij")
+    a_eq = [(tt * 6 + ii).ravel(), (tt * nv + kk).ravel(), gen.ravel()]
+    nr = rows.size
+    lim = fr.effort[rows]
+    tr, rr, kr = np.meshgrid(np.arange(m), np.arange(nr), np.arange(g), indexing="ij")
+    # −J λ − lim s ≤ −q  (rows 0..nr-1 of each frame) and J λ − lim s ≤ q (rows nr..2nr-1)
+    jr = jac.ravel()
+    ub_r = np.concatenate(((tr * 2 * nr + rr).ravel(), (tr * 2 * nr + nr + rr).ravel()))
+    ub_c = np.concatenate(((tr * nv + kr).ravel(),) * 2)
+    ub_v = np.concatenate((-jr, jr))
+    ts, rs = np.meshgrid(np.arange(m), np.arange(2 * nr), indexing="ij")
+    ub_r = np.concatenate((ub_r, (ts * 2 * nr + rs).ravel()))
+    ub_c = np.concatenate((ub_c, (ts * nv + g).ravel()))
+    ub_v = np.concatenate((ub_v, -np.tile(np.r_[lim, lim], m)))
+    b_ub = np.concatenate((-q, q), axis=1).ravel()
+    c2 = np.tile(np.r_[np.zeros(g), 1.0], m)
+    lo2 = np.zeros(m * nv)
+    lo2.reshape(m, nv)[:, g] = s_lo
+    hi2 = np.full(m * nv, np.inf)
+    hi2.reshape(m, nv)[:, :g] = np.where(on, np.inf, 0.0)
+    x2 = _block_lp(c2, a_eq, b, [ub_r, ub_c, ub_v], b_ub, lo2, hi2, (6 * m, m * nv), (2 * nr * m, m * nv))
+    if x2 is None:
+        raise RuntimeError("contact wrench: the torque LP failed on frames that are feasible")
+    lam = x2.reshape(m, nv)[:, :g]
+    t_rows = q - np.einsum("trg,tg->tr", jac, lam)
+    tau_f = fr.qfrc[sel[idx]].copy()
+    tau_f[:, rows] = t_rows
+    tau[idx] = tau_f
+    ratio[idx] = _ratio(tau_f, fr.effort)[0]
+    return feas, ratio, tau
+
+
+def _prepare(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cfg: WrenchConfig
+             ) -> tuple[_Frames, np.ndarray, np.ndarray]:
+    fr = _frames(robot, replay, dyn, cfg)
+    in_contact = np.stack([f["act"].any(axis=1) for f in fr.feet], axis=1)   # (T, F)
+    zmp = _zmp_distance(fr, in_contact)
+    return fr, in_contact, zmp
+
+
+def _zmp_distance(fr: _Frames, in_contact: np.ndarray) -> np.ndarray:
+    """(T,) signed distance of the ZMP (the root wrench's centre of pressure on z = 0) to the active vertices' hull."""
+    t = fr.force.shape[0]
+    fz = fr.force[:, 2]
+    ok = fz > _FEAS_TOL * fr.weight
+    safe = np.where(ok, fz, 1.0)
+    zmp = np.stack((-fr.moment[:, 1] / safe, fr.moment[:, 0] / safe), axis=1)  # moment about O with p_z = 0
+    pts, frames = [], []
+    for foot in fr.feet:
+        ti, ki = np.nonzero(foot["act"])
+        pts.append(foot["pts"][ti, ki, :2])
+        frames.append(ti)
+    dist = support_distance(support_polygons(np.concatenate(pts), np.concatenate(frames), t), zmp)
+    out = np.where(in_contact.any(axis=1) & ok, dist, np.nan)
+    return out
+
+
+def _bilateral(fr: _Frames, t: np.ndarray, in_contact: np.ndarray) -> np.ndarray:
+    """(S, N) torques on frames ``t`` of the unconstrained (bilateral) least-squares split of two feet, or the
+    unique wrench of one foot; three or more feet: the inverse dynamics' joint rows (no split rule)."""
+    out = fr.qfrc[t].copy()
+    inc = in_contact[t]
+    n = inc.sum(axis=1)
+    w = np.concatenate((fr.force[t], fr.moment[t]), axis=1)
+    for fi in range(len(fr.feet)):
+        k = np.flatnonzero((n == 1) & inc[:, fi])
+        if k.size:
+            out[k] = _apply(fr, t[k], [w[k] if i == fi else None for i in range(len(fr.feet))])
+    k = np.flatnonzero(n == 2)
+    if k.size and len(fr.feet) == 2:
+        w_a, w_b = _lstsq_split(fr, t[k], (0, 1))
+        out[k] = _apply(fr, t[k], [w_a, w_b])
+    return out
+
+
+def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A second candidate split of two feet's support, from the ZMP z: z is a convex combination of three active
+    vertices (the most interior such triangle, searched over all triangles at once); the weights of foot a's
+    vertices sum to α and place its centre of pressure at a. Foot a then takes α·F at a plus α of the yaw moment
+    about z, foot b the rest; their forces have no moment about z, so the split reproduces the root wrench.
+    Returns (W_a, W_b (S, 6) [F; M about O], ok (S,): a containing triangle exists)."""
+    pts = np.concatenate([fr.feet[f]["pts"][sel, :, :2] for f in (0, 1)], axis=1)           # (S, P, 2)
+    act = np.concatenate([fr.feet[f]["act"][sel] for f in (0, 1)], axis=1)
+    of_a = np.r_[np.ones(fr.feet[0]["pts"].shape[1], bool), np.zeros(fr.feet[1]["pts"].shape[1], bool)]
+    force, moment = fr.force[sel], fr.moment[sel]
+    fz = np.where(force[:, 2] > 0, force[:, 2], 1.0)
+    z = np.stack((-moment[:, 1] / fz, moment[:, 0] / fz), axis=1)
+    p = pts.shape[1]
+    tri = np.array([(i, j, k) for i in range(p) for j in range(i + 1, p) for k in range(j + 1, p)])
+    a, b, c = pts[:, tri[:, 0]], pts[:, tri[:, 1]], pts[:, tri[:, 2]]                       # (S, M, 2)
+    e1, e2, ez = b - a, c - a, z[:, None] - a
+    det = e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0]
+    good = (np.abs(det) > 1e-10) & act[:, tri].all(axis=2)
+    sd = np.where(good, det, 1.0)
+    w1 = (ez[..., 0] * e2[..., 1] - ez[..., 1] * e2[..., 0]) / sd
+    w2 = (e1[..., 0] * ez[..., 1] - e1[..., 1] * ez[..., 0]) / sd
+    w = np.stack((1.0 - w1 - w2, w1, w2), axis=-1)                                            # (S, M, 3)
+    score = np.where(good, w.min(axis=-1), -np.inf)
+    best = np.argmax(score, axis=1)
+    ok = score[np.arange(sel.size), best] >= -1e-12
+    wb = np.clip(w[np.arange(sel.size), best], 0.0, 1.0)
+    tb = tri[best]                                                                            # (S, 3)
+    in_a = of_a[tb]
+    alpha = (wb * in_a).sum(axis=1)
+    pa = (wb[..., None] * pts[np.arange(sel.size)[:, None], tb] * in_a[..., None]).sum(axis=1)
+    pb = (wb[..., None] * pts[np.arange(sel.size)[:, None], tb] * ~in_a[..., None]).sum(axis=1)
+    pa = np.where(alpha[:, None] > 1e-12, pa / np.maximum(alpha, 1e-12)[:, None], z)
+    pb = np.where(alpha[:, None] < 1 - 1e-12, pb / np.maximum(1 - alpha, 1e-12)[:, None], z)
+    tau_n = moment[:, 2] - (z[:, 0] * force[:, 1] - z[:, 1] * force[:, 0])                 # yaw moment about z
+    out = []
+    for share, pc in ((alpha, pa), (1.0 - alpha, pb)):
+        f = share[:, None] * force
+        pc3 = np.concatenate((pc, np.zeros((sel.size, 1))), axis=1)
+        m = cross3(pc3, f)
+        m[:, 2] += share * tau_n
+        out.append(np.concatenate((f, m), axis=1))
+    return out[0], out[1], ok
+
+
+def _centre_split(fr: _Frames, sel: np.ndarray, rect: list[tuple]) -> tuple[np.ndarray, np.ndarray]:
+    """The first candidate split from the ZMP z: α from z's position along the segment between the two rectangle
+    centres (clipped to [0, 1]), both centres of pressure shifted by z's offset from that segment
+    (α·a + (1 − α)·b = z); the force is shared by α, the yaw moment about z in proportion to what each foot's
+    rectangle can hold (μ(X + Y) f_z). Returns (W_a, W_b) (S, 6) [F; M about O]; the cone test judges them."""
+    force, moment = fr.force[sel], fr.moment[sel]
+    fz = np.where(force[:, 2] > 0, force[:, 2], 1.0)
+    z = np.stack((-moment[:, 1] / fz, moment[:, 0] / fz), axis=1)
+    ca, cb = rect[0][1][sel, :2], rect[1][1][sel, :2]
+    seg = cb - ca
+    u = np.einsum("ti,ti->t", z - ca, seg) / np.maximum(np.einsum("ti,ti->t", seg, seg), 1e-12)
+    alpha = 1.0 - np.clip(u, 0.0, 1.0)
+    d = z - (alpha[:, None] * ca + (1.0 - alpha)[:, None] * cb)
+    tau_n = moment[:, 2] - (z[:, 0] * force[:, 1] - z[:, 1] * force[:, 0])
+    cap_a = alpha * (rect[0][2][sel] + rect[0][3][sel])
+    cap_b = (1.0 - alpha) * (rect[1][2][sel] + rect[1][3][sel])
+    yaw_a = np.where(cap_a + cap_b > 0, cap_a / np.maximum(cap_a + cap_b, 1e-12), alpha)
+    out = []
+    for share, pc, ys in ((alpha, ca + d, yaw_a), (1.0 - alpha, cb + d, 1.0 - yaw_a)):
+        f = share[:, None] * force
+        m = cross3(np.concatenate((pc, np.zeros((sel.size, 1))), axis=1), f)
+        m[:, 2] += ys * tau_n
+        out.append(np.concatenate((f, m), axis=1))
+    return out[0], out[1]
+
+
+def _split_violation(fr: _Frames, sel: np.ndarray, rect: list[tuple], ws: tuple[np.ndarray, np.ndarray],
+                     mu: float) -> np.ndarray:
+    """(S,) largest cone row (m·g units) of a two-foot split's wrenches."""
+    viol = np.full(sel.size, -np.inf)
+    for fi, w in zip((0, 1), ws, strict=True):
+        _, centre, hx, hy, _ = rect[fi]
+        f_l, m_l = _foot_wrench_local(w[:, :3], w[:, 3:], centre[sel], fr.feet[fi]["ax"][sel],
+                                      fr.feet[fi]["ay"][sel])
+        viol = np.maximum(viol, _cwc_scaled(f_l, m_l, hx[sel], hy[sel], mu, fr.weight))
+    return viol
+
+
+def contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics,
+                   cfg: WrenchConfig | None = None) -> ContactWrench:
+    """Feasibility and the smallest joint-torque ratio per frame (the fast path; see the module docstring).
+
+    Args:
+        robot: the compiled robot (feet, effort limits, mass). replay: its replay (body poses, joint axes,
+            simulator foot contacts). dyn: the inverse dynamics of the same states (``replay_dynamics``).
+        cfg: settings.
+    """
+    cfg = cfg or WrenchConfig()
+    fr, in_contact, zmp = _prepare(robot, replay, dyn, cfg)
+    t = fr.force.shape[0]
+    nfeet = in_contact.sum(axis=1)
+    status = np.full(t, FEASIBLE, dtype=np.int8)
+    status[nfeet == 0] = AIRBORNE
+    tau = fr.qfrc.copy()
+    exact = nfeet == 0
+    need_lp = np.zeros(t, dtype=bool)
+    rect = [_rectangles(f) for f in fr.feet]
+    for fi, foot in enumerate(fr.feet):                                          # single support
+        ok, centre, hx, hy, whole = rect[fi]
+        sel = np.flatnonzero((nfeet == 1) & in_contact[:, fi] & ok)
+        if sel.size:
+            w = np.concatenate((fr.force[sel], fr.moment[sel]), axis=1)
+            f_l, m_l = _foot_wrench_local(fr.force[sel], fr.moment[sel], centre[sel], foot["ax"][sel],
+                                          foot["ay"][sel])
+            viol = _cwc_scaled(f_l, m_l, hx[sel], hy[sel], cfg.mu, fr.weight)
+            out = viol > _FEAS_TOL
+            status[sel[out & whole[sel]]] = INFEASIBLE
+            need_lp[sel[out & ~whole[sel]]] = True          # outside an inner rectangle's cone: undecided
+            tau[sel] = _apply(fr, sel, [w if i == fi else None for i in range(len(fr.feet))])
+            exact[sel] = True                                # one foot: the torques are unique
+        need_lp |= (nfeet == 1) & in_contact[:, fi] & ~ok
+    # ZMP outside the active vertices' hull (or no upward force): no contact force exists, exactly (the single
+    # rectangular supports above were decided by their cone, which contains this test)
+    outside = (nfeet >= 1) & ~(zmp <= _ZMP_TOL_M) & ~(exact & ~need_lp)
+    status[outside] = INFEASIBLE
+    exact[outside] = True
+    need_lp &= ~outside
+    two = np.flatnonzero((nfeet == 2) & ~outside)
+    if len(fr.feet) == 2 and two.size:
+        ok2 = rect[0][0][two] & rect[1][0][two]
+        sel = two[ok2]
+        need_lp[two[~ok2]] = True
+        if sel.size:
+            w_a, w_b = _lstsq_split(fr, sel, (0, 1))
+            z_a, z_b = _centre_split(fr, sel, rect)
+            ok_ls = _split_violation(fr, sel, rect, (w_a, w_b), cfg.mu) <= _FEAS_TOL
+            ok_z = _split_violation(fr, sel, rect, (z_a, z_b), cfg.mu) <= _FEAS_TOL
+            t_a, t_b, t_ok = _zmp_split(fr, sel, rect)                 # the triangle split where that one fails
+            ok_t = ~ok_z & t_ok & (_split_violation(fr, sel, rect, (t_a, t_b), cfg.mu) <= _FEAS_TOL)
+            z_a, z_b = np.where(ok_t[:, None], t_a, z_a), np.where(ok_t[:, None], t_b, z_b)
+            ok_z |= ok_t
+            r_ls = _ratio(_apply(fr, sel, [w_a, w_b]), fr.effort)[0]
+            t_z = _apply(fr, sel, [z_a, z_b])
+            use_z = ok_z & (~ok_ls | (_ratio(t_z, fr.effort)[0] < r_ls))
+            tau[sel] = np.where(use_z[:, None], t_z, _apply(fr, sel, [w_a, w_b]))
+            need_lp[sel[~ok_ls & ~ok_z]] = True
+    need_lp |= (nfeet > 2) & ~outside
+    if outside.any():
+        tau[outside] = _bilateral(fr, np.flatnonzero(outside), in_contact)
+    ratio, _ = _ratio(tau, fr.effort)
+    need_lp |= (status == FEASIBLE) & ~exact & (ratio > cfg.need_exact_above)
+    lp_count = 0
+
+    def solve(ti: int) -> None:
+        nonlocal lp_count
+        lp_count += 1
+        feas, r, tq = _lp(fr, ti, cfg.mu)
+        exact[ti] = True
+        if feas:
+            status[ti], ratio[ti], tau[ti] = FEASIBLE, r, tq
+        else:
+            status[ti] = INFEASIBLE
+            tau[ti] = _bilateral(fr, np.array([ti]), in_contact)[0]
+
+    todo = np.flatnonzero(need_lp)
+    if todo.size >= cfg.batch_lp_from:             # one HiGHS call for all: ~3x cheaper per frame
+        feas, r, tq = _lp_batch(fr, todo, cfg.mu)
+        lp_count += int(todo.size)
+        exact[todo] = True
+        status[todo] = np.where(feas, FEASIBLE, INFEASIBLE)
+        tau[todo] = tq
+        bad = todo[~feas]
+        if bad.size:
+            tau[bad] = _bilateral(fr, bad, in_contact)
+    else:
+        for ti in todo:
+            solve(int(ti))
+    ratio, _ = _ratio(tau, fr.effort)
+    # the clip's maximum over feasible/airborne frames: LPs on the largest bounds until an exact frame leads
+    judged = status != INFEASIBLE
+    extra = 0
+    while judged.any():
+        cand = np.where(judged, ratio, -np.inf)
+        top = int(np.argmax(cand))
+        if exact[top] or extra >= cfg.max_lp_frames:
+            break
+        solve(top)
+        extra += 1
+        judged[top] = status[top] != INFEASIBLE
+        ratio[top] = _ratio(tau[top:top + 1], fr.effort)[0][0]
+    top_exact = bool(exact[int(np.argmax(np.where(judged, ratio, -np.inf)))]) if judged.any() else True
+    return ContactWrench(status=status, torque_ratio=ratio, exact=exact, joint_torque=tau, zmp_dist_m=zmp,
+                         residual_force_frac=rowops.norm(fr.force) / fr.weight, lp_frames=lp_count,
+                         max_exact=top_exact)
+
+
+def _cwc_scaled(f_l: np.ndarray, m_l: np.ndarray, hx: np.ndarray, hy: np.ndarray, mu: float,
+                weight: float) -> np.ndarray:
+    """:func:`cwc_violation` in units of m·g (moments per metre), for one tolerance on every row."""
+    return cwc_violation(f_l / weight, m_l / weight, hx, hy, mu)
+
+
+def contact_wrench_reference(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics,
+                             cfg: WrenchConfig | None = None) -> ContactWrench:
+    """The slow reference: the LP on every contact frame (airborne frames as in the fast path)."""
+    cfg = cfg or WrenchConfig()
+    fr, in_contact, zmp = _prepare(robot, replay, dyn, cfg)
+    t = fr.force.shape[0]
+    status = np.full(t, AIRBORNE, dtype=np.int8)
+    tau = fr.qfrc.copy()
+    contact = np.flatnonzero(in_contact.any(axis=1))
+    for ti in contact:
+        feas, _, tq = _lp(fr, int(ti), cfg.mu)
+        status[ti] = FEASIBLE if feas else INFEASIBLE
+        tau[ti] = tq
+    bad = np.flatnonzero(status == INFEASIBLE)
+    if bad.size:
+        tau[bad] = _bilateral(fr, bad, in_contact)
+    ratio, _ = _ratio(tau, fr.effort)
+    return ContactWrench(status=status, torque_ratio=ratio, exact=np.ones(t, dtype=bool), joint_torque=tau,
+                         zmp_dist_m=zmp, residual_force_frac=rowops.norm(fr.force) / fr.weight,
+                         lp_frames=int(contact.size), max_exact=True)

@@ -200,9 +200,10 @@ def _rectangles(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     (ok (T,), centre (T, 3), half sizes X (T,), Y (T,), whole (T,)).
 
     ``whole``: the active vertices are exactly that rectangle's corners (4 corners, an edge, a point), so its
-    cone is the support's cone. Otherwise, for 4 vertices that are not a rectangle (a tilted sole's projection),
-    ``ok`` with ``~whole`` is an inner rectangle (the middle two u and v values) whose corners lie in the
-    vertices' hull: forces inside its cone are forces of the real support (sufficient only)."""
+    cone is the support's cone. Otherwise ``ok`` with ``~whole`` is an inner rectangle whose corners lie in the
+    vertices' hull, so forces inside its cone are forces of the real support (sufficient only): for 4 vertices
+    that are not a rectangle (a tilted sole's projection) the middle two u and v values; for 3 vertices, or 2 on
+    a diagonal, the longest edge between two of them (or one vertex)."""
     pts, act, ax, ay = foot["pts"], foot["act"], foot["ax"], foot["ay"]
     n = act.sum(axis=1)
     u = np.einsum("tkc,tc->tk", pts, ax)
@@ -243,6 +244,30 @@ def _rectangles(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
         lo_u, hi_u = lo_u.copy(), hi_u.copy()
         lo_v, hi_v = lo_v.copy(), hi_v.copy()
         lo_u[quad], hi_u[quad], lo_v[quad], hi_v[quad] = iu[:, 0], iu[:, 1], iv[:, 0], iv[:, 1]
+    # three vertices, or two on a diagonal: the longest pair of them that shares u or v (an edge), else one vertex
+    odd = np.flatnonzero(((n == 3) | ((n == 2) & ~two)))
+    if odd.size:
+        lo_u, hi_u = lo_u.copy(), hi_u.copy()
+        lo_v, hi_v = lo_v.copy(), hi_v.copy()
+        uu, vv, aa = u[odd], v[odd], act[odd]
+        k = uu.shape[1]
+        best_len = np.full(odd.size, -1.0)
+        for i in range(k):
+            for j in range(k):
+                pair = aa[:, i] & aa[:, j]
+                if i == j:
+                    length = np.where(pair, 0.0, -1.0)
+                else:
+                    same_v = np.abs(vv[:, i] - vv[:, j]) <= _RECT_TOL_M
+                    same_u = np.abs(uu[:, i] - uu[:, j]) <= _RECT_TOL_M
+                    length = np.where(pair & (same_u | same_v), np.abs(uu[:, i] - uu[:, j])
+                                      + np.abs(vv[:, i] - vv[:, j]), -1.0)
+                take = length > best_len
+                best_len = np.where(take, length, best_len)
+                for arr, val in ((lo_u, np.minimum(uu[:, i], uu[:, j])), (hi_u, np.maximum(uu[:, i], uu[:, j])),
+                                 (lo_v, np.minimum(vv[:, i], vv[:, j])), (hi_v, np.maximum(vv[:, i], vv[:, j]))):
+                    arr[odd[take]] = val[take]
+        inner[odd] = best_len >= 0
     ok = whole | inner
     uc, vc = 0.5 * (lo_u + hi_u), 0.5 * (lo_v + hi_v)
     centre = uc[:, None] * ax + vc[:, None] * ay
@@ -523,48 +548,71 @@ def _bilateral(fr: _Frames, t: np.ndarray, in_contact: np.ndarray) -> np.ndarray
     return out
 
 
-def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A second candidate split of two feet's support, from the ZMP z: z is a convex combination of three active
-    vertices (the most interior such triangle, searched over all triangles at once); the weights of foot a's
-    vertices sum to α and place its centre of pressure at a. Foot a then takes α·F at a plus α of the yaw moment
-    about z, foot b the rest; their forces have no moment about z, so the split reproduces the root wrench.
-    Returns (W_a, W_b (S, 6) [F; M about O], ok (S,): a containing triangle exists)."""
-    pts = np.concatenate([fr.feet[f]["pts"][sel, :, :2] for f in (0, 1)], axis=1)           # (S, P, 2)
-    act = np.concatenate([fr.feet[f]["act"][sel] for f in (0, 1)], axis=1)
-    of_a = np.r_[np.ones(fr.feet[0]["pts"].shape[1], bool), np.zeros(fr.feet[1]["pts"].shape[1], bool)]
+def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple], shrink: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A candidate split of two feet's support from the ZMP z: z as a convex combination of three corners of the
+    two rectangles shrunk by ``shrink`` about their centres (the most interior such triangle, all 56 at once);
+    the weights of foot a's corners sum to α and place its centre of pressure at a. Foot a takes α·F at a, foot
+    b the rest at b (these forces have no moment about z), and the yaw moment about z is shared in proportion to
+    what each foot can hold at its centre of pressure (μ·f_z·(X − |u| + Y − |v|)). Shrinking keeps the centres
+    of pressure off the corners, where a foot can hold no yaw moment. Returns (W_a, W_b (S, 6) [F; M about O],
+    ok (S,): a containing triangle exists)."""
+    n = sel.size
+    signs = np.array([(sx, sy) for sx in (-1, 1) for sy in (-1, 1)], dtype=np.float64)
+    corners = []
+    for f in (0, 1):
+        _, centre, hx, hy, _ = rect[f]
+        ax, ay = fr.feet[f]["ax"][sel, :2], fr.feet[f]["ay"][sel, :2]
+        k = 1.0 - shrink
+        corners.append(centre[sel, None, :2] + signs[None, :, :1] * (k * hx[sel])[:, None, None] * ax[:, None]
+                       + signs[None, :, 1:] * (k * hy[sel])[:, None, None] * ay[:, None])
+    pts = np.concatenate(corners, axis=1)                                                     # (S, 8, 2)
+    of_a = np.r_[np.ones(4, bool), np.zeros(4, bool)]
     force, moment = fr.force[sel], fr.moment[sel]
     fz = np.where(force[:, 2] > 0, force[:, 2], 1.0)
     z = np.stack((-moment[:, 1] / fz, moment[:, 0] / fz), axis=1)
-    p = pts.shape[1]
-    tri = np.array([(i, j, k) for i in range(p) for j in range(i + 1, p) for k in range(j + 1, p)])
-    a, b, c = pts[:, tri[:, 0]], pts[:, tri[:, 1]], pts[:, tri[:, 2]]                       # (S, M, 2)
+    a, b, c = pts[:, _TRIANGLES[:, 0]], pts[:, _TRIANGLES[:, 1]], pts[:, _TRIANGLES[:, 2]]     # (S, M, 2)
     e1, e2, ez = b - a, c - a, z[:, None] - a
     det = e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0]
-    good = (np.abs(det) > 1e-10) & act[:, tri].all(axis=2)
+    good = np.abs(det) > 1e-12
     sd = np.where(good, det, 1.0)
     w1 = (ez[..., 0] * e2[..., 1] - ez[..., 1] * e2[..., 0]) / sd
     w2 = (e1[..., 0] * ez[..., 1] - e1[..., 1] * ez[..., 0]) / sd
     w = np.stack((1.0 - w1 - w2, w1, w2), axis=-1)                                            # (S, M, 3)
     score = np.where(good, w.min(axis=-1), -np.inf)
     best = np.argmax(score, axis=1)
-    ok = score[np.arange(sel.size), best] >= -1e-12
-    wb = np.clip(w[np.arange(sel.size), best], 0.0, 1.0)
-    tb = tri[best]                                                                            # (S, 3)
+    rows = np.arange(n)
+    ok = score[rows, best] >= -1e-12
+    wb = np.clip(w[rows, best], 0.0, 1.0)
+    tb = _TRIANGLES[best]                                                                     # (S, 3)
     in_a = of_a[tb]
     alpha = (wb * in_a).sum(axis=1)
-    pa = (wb[..., None] * pts[np.arange(sel.size)[:, None], tb] * in_a[..., None]).sum(axis=1)
-    pb = (wb[..., None] * pts[np.arange(sel.size)[:, None], tb] * ~in_a[..., None]).sum(axis=1)
+    p3 = pts[rows[:, None], tb]                                                               # (S, 3, 2)
+    pa = (wb[..., None] * p3 * in_a[..., None]).sum(axis=1)
+    pb = (wb[..., None] * p3 * ~in_a[..., None]).sum(axis=1)
     pa = np.where(alpha[:, None] > 1e-12, pa / np.maximum(alpha, 1e-12)[:, None], z)
     pb = np.where(alpha[:, None] < 1 - 1e-12, pb / np.maximum(1 - alpha, 1e-12)[:, None], z)
     tau_n = moment[:, 2] - (z[:, 0] * force[:, 1] - z[:, 1] * force[:, 0])                 # yaw moment about z
+    cap = []
+    for f, share, pc in ((0, alpha, pa), (1, 1.0 - alpha, pb)):
+        _, centre, hx, hy, _ = rect[f]
+        rel = pc - centre[sel, :2]
+        u = np.abs(np.einsum("ti,ti->t", rel, fr.feet[f]["ax"][sel, :2]))
+        v = np.abs(np.einsum("ti,ti->t", rel, fr.feet[f]["ay"][sel, :2]))
+        cap.append(share * np.maximum(hx[sel] - u + hy[sel] - v, 0.0))
+    tot = cap[0] + cap[1]
+    yaw_a = np.where(tot > 0, cap[0] / np.where(tot > 0, tot, 1.0), alpha)
     out = []
-    for share, pc in ((alpha, pa), (1.0 - alpha, pb)):
+    for share, pc, ys in ((alpha, pa, yaw_a), (1.0 - alpha, pb, 1.0 - yaw_a)):
         f = share[:, None] * force
-        pc3 = np.concatenate((pc, np.zeros((sel.size, 1))), axis=1)
-        m = cross3(pc3, f)
-        m[:, 2] += share * tau_n
+        m = cross3(np.concatenate((pc, np.zeros((n, 1))), axis=1), f)
+        m[:, 2] += ys * tau_n
         out.append(np.concatenate((f, m), axis=1))
     return out[0], out[1], ok
+
+
+_TRIANGLES = np.array([(i, j, k) for i in range(8) for j in range(i + 1, 8) for k in range(j + 1, 8)])
+_SHRINK = (0.5, 0.25, 0.0)  # the rectangles' shrink levels tried by the triangle split, most interior first
 
 
 def _centre_split(fr: _Frames, sel: np.ndarray, rect: list[tuple]) -> tuple[np.ndarray, np.ndarray]:
@@ -654,10 +702,13 @@ def contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynam
             z_a, z_b = _centre_split(fr, sel, rect)
             ok_ls = _split_violation(fr, sel, rect, (w_a, w_b), cfg.mu) <= _FEAS_TOL
             ok_z = _split_violation(fr, sel, rect, (z_a, z_b), cfg.mu) <= _FEAS_TOL
-            t_a, t_b, t_ok = _zmp_split(fr, sel, rect)                 # the triangle split where that one fails
-            ok_t = ~ok_z & t_ok & (_split_violation(fr, sel, rect, (t_a, t_b), cfg.mu) <= _FEAS_TOL)
-            z_a, z_b = np.where(ok_t[:, None], t_a, z_a), np.where(ok_t[:, None], t_b, z_b)
-            ok_z |= ok_t
+            for shrink in _SHRINK:                                     # the triangle splits where that fails
+                if ok_z.all():
+                    break
+                t_a, t_b, t_ok = _zmp_split(fr, sel, rect, shrink)
+                ok_t = ~ok_z & t_ok & (_split_violation(fr, sel, rect, (t_a, t_b), cfg.mu) <= _FEAS_TOL)
+                z_a, z_b = np.where(ok_t[:, None], t_a, z_a), np.where(ok_t[:, None], t_b, z_b)
+                ok_z |= ok_t
             r_ls = _ratio(_apply(fr, sel, [w_a, w_b]), fr.effort)[0]
             t_z = _apply(fr, sel, [z_a, z_b])
             use_z = ok_z & (~ok_ls | (_ratio(t_z, fr.effort)[0] < r_ls))
@@ -667,7 +718,11 @@ def contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynam
     if outside.any():
         tau[outside] = _bilateral(fr, np.flatnonzero(outside), in_contact)
     ratio, _ = _ratio(tau, fr.effort)
-    need_lp |= (status == FEASIBLE) & ~exact & (ratio > cfg.need_exact_above)
+    # bounds above the limit need the exact minimum (the verdict), unless an exact frame is worse already: then
+    # neither the verdict nor the clip's maximum can change
+    known = (exact | (status == INFEASIBLE)) & ~need_lp & (status != INFEASIBLE)
+    floor = max(cfg.need_exact_above, float(ratio[known].max()) if known.any() else -np.inf)
+    need_lp |= (status == FEASIBLE) & ~exact & (ratio > floor)
     lp_count = 0
 
     def solve(ti: int) -> None:

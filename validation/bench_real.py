@@ -32,6 +32,9 @@ MOTION_TYPES = (("jack", "jumps"), ("jump", "jumps"), ("hop", "jumps"), ("skip",
                 ("crouch", "crouch"), ("squat", "crouch"), ("run", "run"), ("jog", "run"), ("turn", "turn"),
                 ("circle", "turn"), ("figure8", "turn"), ("walk", "walk"), ("idle", "idle"), ("stand", "idle"))
 LOCOMOTION = ("walk", "turn", "run", "idle")
+DYNAMICS_TYPES = ("walk", "turn", "idle")  # issue 18's acceptance figure (runs are reported on their own)
+ALL_CHECKS = ("penetration", "flight", "foot_skating", "joint_limits", "joint_velocity", "root_velocity", "jerk",
+              "torque", "balance", "self_collision")
 
 
 def motion_type(stem: str) -> str:
@@ -63,6 +66,7 @@ def run_robot(dirs: list[Path], robot: str, workers: int) -> tuple[list[dict], f
                     "sim_vs_human_agreement": (rep.get("contacts") or {}).get("sim_vs_human_agreement"),
                     "contact_speed_mps": skate.get("mean_speed_mps"),
                     "sim_vs_kinematic_agreement": (rep.get("contacts") or {}).get("sim_vs_heuristic_agreement"),
+                    "dynamics": rep.get("dynamics"),
                     "frames": rep.get("frames", 0)})
     return rows, seconds
 
@@ -74,6 +78,12 @@ def summarise(rows: list[dict]) -> dict[str, object]:
     speeds = [r["contact_speed_mps"] for r in loco if r["contact_speed_mps"] is not None]
     agree = [r["sim_vs_human_agreement"] for r in loco if r["sim_vs_human_agreement"] is not None]
     kp = [r["keypoint_error_cm"] for r in rows if r["keypoint_error_cm"] is not None]
+    wti = [r for r in rows if r["type"] in DYNAMICS_TYPES]
+    runs = [r for r in rows if r["type"] == "run"]
+    shifts = [(r.get("dynamics") or {}).get("root_displacement_cm") or {} for r in rows
+              if r["verdict"] == "accepted"]
+    means = [d["mean"] for d in shifts if d.get("mean") is not None]
+    maxes = [d["max"] for d in shifts if d.get("max") is not None]
     kpf = [r["final_keypoint_error_cm"] for r in rows if r["final_keypoint_error_cm"] is not None]
     return {"clips": len(rows), "accepted": sum(r["verdict"] == "accepted" for r in rows),
             "failed": sum(r["verdict"] == "failed" for r in rows),
@@ -83,7 +93,14 @@ def summarise(rows: list[dict]) -> dict[str, object]:
             "locomotion_mean_contact_speed_mps": sum(speeds) / len(speeds) if speeds else None,
             "locomotion_min_agreement": min(agree) if agree else None,
             "mean_keypoint_error_cm": sum(kp) / len(kp) if kp else None,
-            "mean_final_keypoint_error_cm": sum(kpf) / len(kpf) if kpf else None}
+            "mean_final_keypoint_error_cm": sum(kpf) / len(kpf) if kpf else None,
+            "walk_turn_idle_clips": len(wti),
+            "walk_turn_idle_accepted": sum(r["verdict"] == "accepted" for r in wti),
+            "run_clips": len(runs), "run_accepted": sum(r["verdict"] == "accepted" for r in runs),
+            "per_check_passed": {c: sum(bool(r["checks"].get(c, {}).get("passed")) for r in rows
+                                        if r["verdict"] != "failed") for c in ALL_CHECKS},
+            "accepted_root_shift_mean_cm": sum(means) / len(means) if means else None,
+            "accepted_root_shift_max_cm": max(maxes) if maxes else None}
 
 
 def _cell(r: dict, c: str) -> str:
@@ -101,7 +118,8 @@ def _compare(base: dict, now: dict) -> list[str]:
             ("locomotion_min_agreement", "lowest simulator vs human-label agreement", ".3f"),
             ("mean_keypoint_error_cm", "keypoint error after retargeting [cm]", ".2f"),
             ("mean_final_keypoint_error_cm", "keypoint error of the exported joints [cm]", ".2f"),
-            ("accepted", "clips accepted", "d"))
+            ("accepted", "clips accepted", "d"), ("walk_turn_idle_accepted", "walk/turn/idle clips accepted", "d"),
+            ("run_accepted", "run clips accepted", "d"))
     out = ["## Against the baseline", "", f"Baseline: gbc_mj {base.get('version')} run of "
            f"{', '.join(Path(d).name for d in base.get('dirs', []))} (--baseline).", "",
            "| robot | figure | baseline | now |", "|---|---|---|---|"]
@@ -164,16 +182,32 @@ def main() -> None:
                      if s["mean_keypoint_error_cm"] is not None else "")
                   + (f", {s['mean_final_keypoint_error_cm']:.2f} cm exported (after post-processing and the "
                      "contact fix)." if s["mean_final_keypoint_error_cm"] is not None else "."), "",
+                  f"Dynamics: walk/turn/idle clips accepted {s['walk_turn_idle_accepted']}/"
+                  f"{s['walk_turn_idle_clips']}, runs {s['run_accepted']}/{s['run_clips']}; root shift of the "
+                  "dynamics correction on accepted clips: mean "
+                  + ("-" if s["accepted_root_shift_mean_cm"] is None else f"{s['accepted_root_shift_mean_cm']:.2f}")
+                  + " cm, max "
+                  + ("-" if s["accepted_root_shift_max_cm"] is None else f"{s['accepted_root_shift_max_cm']:.2f}")
+                  + " cm. Clips passing each check: "
+                  + ", ".join(f"{c} {n}" for c, n in s["per_check_passed"].items()) + ".", "",
                   "| clip | type | verdict | kp err [cm] | exported kp err [cm] | contact speed [m/s] | "
-                  "agreement human / kinematic | " + " | ".join(checks) + " |",
-                  "|---|---|---|---|---|---|---|" + "---|" * len(checks)]
+                  "agreement human / kinematic | root shift mean/max [cm] | torque before | "
+                  + " | ".join(checks) + " |",
+                  "|---|---|---|---|---|---|---|---|---|" + "---|" * len(checks)]
         for r in res["rows"]:
             kp = f"{r['keypoint_error_cm']:.2f}" if r["keypoint_error_cm"] is not None else "-"
             sp = f"{r['contact_speed_mps']:.3f}" if r["contact_speed_mps"] is not None else "-"
             kf = f"{r['final_keypoint_error_cm']:.2f}" if r["final_keypoint_error_cm"] is not None else "-"
             ag = " / ".join(f"{r[k]:.3f}" if r[k] is not None else "-"
                             for k in ("sim_vs_human_agreement", "sim_vs_kinematic_agreement"))
-            lines.append(f"| {r['clip']} | {r['type']} | {r['verdict']} | {kp} | {kf} | {sp} | {ag} | "
+            dyn = r.get("dynamics") or {}
+            sh = dyn.get("root_displacement_cm") or {}
+            shift = (f"{sh['mean']:.2f} / {sh['max']:.2f}" if sh.get("mean") is not None and sh.get("max")
+                     is not None else "-")
+            tb = dyn.get("torque_ratio_before")
+            before = f"{tb:.3g}" if isinstance(tb, (int, float)) else "-"
+            lines.append(f"| {r['clip']} | {r['type']} | {r['verdict']} | {kp} | {kf} | {sp} | {ag} | {shift} | "
+                         f"{before} | "
                          + " | ".join(_cell(r, c) for c in checks) + " |")
         lines.append("")
     if a.baseline is not None:

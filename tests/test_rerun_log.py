@@ -11,6 +11,7 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 import pytest
+import rerun as rr
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
@@ -168,39 +169,103 @@ def test_clip_recording_verifies(clip: tuple[Path, SimpleNamespace]) -> None:
 def test_clip_recording_entities(clip: tuple[Path, SimpleNamespace]) -> None:
     path, robot = clip
     ents = _entities(path)
-    left, right = "/world/robot/pelvis/left_leg/q", "/world/robot/pelvis/right_leg/q"  # hinges: frame + q
+    left, right = "/world/robot/pelvis/left_leg", "/world/robot/pelvis/right_leg"  # one entity per body
     expected_geoms = {  # each body's geoms on the body's own entity, one archetype per kind
         "/world/robot/pelvis": ("Boxes3D", "Ellipsoids3D", "Mesh3D"), left: ("Capsules3D",),
-        right: ("Cylinders3D",), f"{left}/left_foot/q": ("Boxes3D",), "/world/floor": ("Boxes3D",),
+        right: ("Cylinders3D",), f"{left}/left_foot": ("Boxes3D",), "/world/floor": ("Boxes3D",),
     }
     for ent, archs in expected_geoms.items():
         assert ent in ents and all(a in ents[ent] for a in archs), (ent, sorted(ents))
-    assert not any(e.count("/") > 2 and e.rsplit("/", 1)[-1] in ("torso", "head", "hat") for e in ents)
+    assert not any(e.startswith("/world/robot") and e.rsplit("/", 1)[-1] in ("torso", "head", "hat", "q")
+                   for e in ents)
     root = ents["/world/robot/pelvis"]  # the free root: translation + quaternion every frame
     assert "Transform3D:translation" in root and "Transform3D:quaternion" in root and f"rows={T}" in root
-    for hinge in (left, right, f"{left}/left_foot/q", f"{right}/right_foot/q"):  # the angle, where it moved
-        assert "Transform3D:rotation_axis_angle" in ents[hinge]
-        assert 0.5 * T < int(re.findall(r"rows=(\d+)", ents[hinge].split("rotation_axis_angle")[1])[0]) <= T
-        assert "Transform3D:translation" in ents[hinge.removesuffix("/q")]  # the fixed frame, static
-        assert f"rows={T}" not in ents[hinge.removesuffix("/q")]
+    for hinge in (left, right, f"{left}/left_foot", f"{right}/right_foot"):  # fixed frame + angle per row
+        assert "Transform3D:rotation_axis_angle" in ents[hinge] and "Transform3D:translation" in ents[hinge]
+        assert 0.5 * T < int(re.findall(r"rows=(\d+)", ents[hinge])[0]) <= T
+    for ent in [e for e in ents if e.startswith("/world/robot")]:  # geometry rides in the transform chunk
+        assert ents[ent].count("rows=") == 1, ent
     assert not any("imu" in e for e in ents)  # a body without geometry needs no transform
     assert "/world" in ents and "ViewCoordinates" in ents["/world"]
     assert "AnnotationContext" in ents["/world/human"] and "/world/human/bones" not in ents
-    for ent in ("/world/human/joints", "/world/contacts/sim",
-                "/world/contacts/kinematic", "/world/contacts/floor_points", "/world/penetration/floor",
-                "/world/penetration/self",
-                "/report/summary", "/report/events", "/plots/root", "/plots/floor",
-                "/plots/keypoint_error_cm", "/plots/contacts/state", "/plots/contacts/height",
-                "/plots/limit_ratios/max", "/plots/limit_ratios/limit", "/plots/joint_vel/qd",
-                "/plots/torque_ratio/joints"):
+    for ent in ("/world/human/joints", "/world/contacts/feet", "/world/contacts/floor_points",
+                "/world/penetration/floor", "/world/penetration/self", "/report/summary", "/report/events",
+                "/plots/ground", "/plots/limits/series", "/plots/limits/one"):
         assert ent in ents, (ent, sorted(ents))
+    for gone in ("/world/contacts/sim", "/world/contacts/kinematic", "/plots/root", "/plots/floor",
+                 "/plots/torque_ratio/joints", "/plots/joint_vel/qd"):  # merged into the entities above
+        assert gone not in ents
     assert f"rows={T}" in ents["/plots/joint_pos/q"] and "rows=2" in ents["/plots/joint_pos/limits"]
     # sparse: rows at frame 0, at the penetrating contacts' frame 5 and the frame after it
     assert "rows=3" in ents["/world/penetration/floor"]
     assert "rows=3" in ents["/world/contacts/floor_points"]  # the one non-foot contact (frame 5)
+    assert ents["/world/contacts/floor_points"].count("rows=") == 1  # its style in row 0, no static chunk
     assert "TextLog" in ents["/report/events"] and "TextDocument" in ents["/report/summary"]
     # the blueprint travels with the recording
     assert any(e.startswith("/viewport") or e.startswith("/container") for e in ents)
+
+
+def _chunks(path: Path) -> dict[str, list[object]]:
+    """Entity path -> the recording's chunks at that entity (read back with rerun's own reader)."""
+    reader = rr.chunk.RrdReader(path)
+    out: dict[str, list[object]] = {}
+    for chunk in reader.stream(store=reader.recordings()[0]).to_chunks():
+        out.setdefault(chunk.entity_path, []).append(chunk)
+    return out
+
+
+def _column(chunks: list[object], name: str) -> list[object]:
+    """The rows of component ``name`` over ``chunks`` (None where a row holds none)."""
+    rows: list[object] = []
+    for c in chunks:
+        rb = c.to_record_batch()  # type: ignore[attr-defined]
+        if name in rb.schema.names:
+            rows += rb.column(name).to_pylist()
+    return rows
+
+
+def test_merged_plot_entities_name_every_series(clip: tuple[Path, SimpleNamespace]) -> None:
+    """One multi-series entity per view: every series keeps its name and gets a colour."""
+    path, robot = clip
+    chunks = _chunks(path)
+    ground = _column(chunks["/plots/ground"], "SeriesLines:names")[0]
+    assert ground[:4] == ["left_foot sim", "left_foot kinematic (x0.9)", "right_foot sim",
+                          "right_foot kinematic (x0.9)"]
+    assert {"min floor distance [m]", "root z [m]", "mean keypoint error [cm]"} <= set(ground)
+    limits = _column(chunks["/plots/limits/series"], "SeriesLines:names")[0]
+    assert limits[:2] == ["max |qd| / velocity limit", "max |tau| / effort limit"]
+    assert "left_hip |tau| / limit" in limits  # joint 0 reaches 0.6 of its effort limit
+    assert "right_hip [rad/s]" in limits  # no velocity limit: always shown
+    for ent, names in (("/plots/ground", ground), ("/plots/limits/series", limits)):
+        assert len(_column(chunks[ent], "SeriesLines:colors")[0]) == len(names)
+        values = [r for r in _column(chunks[ent], "Scalars:scalars") if r is not None]
+        assert len(values) == T and all(len(r) == len(names) for r in values)
+
+
+def test_foot_markers_colours_only_where_a_state_flips(clip: tuple[Path, SimpleNamespace]) -> None:
+    """Sim markers at the foot sites, kinematic ones under them on the floor; latest-at of the sparse colour
+    rows gives every frame's contact colours."""
+    path, robot = clip
+    motion, replay = _replay(robot)
+    (feet,) = _chunks(path)["/world/contacts/feet"]
+    pos = np.array(_column([feet], "Points3D:positions"), dtype=np.float64)
+    assert pos.shape == (T, 4, 3)
+    np.testing.assert_allclose(pos[:, :2], replay.foot_pos_w, atol=1e-6)
+    np.testing.assert_allclose(pos[:, 2:, :2], replay.foot_pos_w[:, :, :2], atol=1e-6)
+    assert np.all(pos[:, 2:, 2] == 0.0)
+    colors = _column([feet], "Points3D:colors")
+    kept = [k for k, c in enumerate(colors) if c is not None]
+    assert kept[0] == 0 and len(kept) < T  # states hold for stretches
+    held = [colors[kept[np.searchsorted(kept, k, side="right") - 1]] for k in range(T)]
+
+    def packed(mask: np.ndarray, on: tuple[int, ...], off: tuple[int, ...]) -> list[int]:
+        return [int.from_bytes(bytes(on if m else off), "big") for m in mask]
+
+    for k in range(T):
+        assert held[k] == (packed(replay.foot_contact_sim[k], rl._GREEN, rl._GREY)
+                           + packed(motion.foot_contact[k], rl._BLUE, rl._BLUE_FAINT))
+    radii = _column([feet], "Points3D:radii")
+    assert radii[0] is not None and len(radii[0]) == 4 and all(r is None for r in radii[1:])
 
 
 def test_record_clip_without_optional_parts(tmp_path: Path) -> None:
@@ -214,7 +279,11 @@ def test_record_clip_without_optional_parts(tmp_path: Path) -> None:
     _verify(path)
     ents = _entities(path)
     assert "/world/human/joints" not in ents and "/report/summary" not in ents
-    assert "/world/contacts/kinematic" not in ents and "/plots/torque_ratio/joints" not in ents
+    chunks = _chunks(path)
+    assert len(_column(chunks["/world/contacts/feet"], "Points3D:positions")[0]) == 2  # no kinematic markers
+    names = _column(chunks["/plots/limits/series"], "SeriesLines:names")[0]
+    assert not any("tau" in n for n in names)  # no torques: no torque ratios
+    assert "mean keypoint error [cm]" not in _column(chunks["/plots/ground"], "SeriesLines:names")[0]
 
 
 def test_still_human_is_one_row(tmp_path: Path) -> None:
@@ -379,8 +448,8 @@ def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert args.handler(args) == 0
     _verify(out)
     ents = _entities(out)
-    for ent in ("/world/robot/pelvis", "/world/human/joints", "/plots/limit_ratios/max",
-                "/world/contacts/sim"):
+    for ent in ("/world/robot/pelvis", "/world/human/joints", "/plots/limits/series",
+                "/world/contacts/feet"):
         assert ent in ents, ent
     copy = tmp_path / "copy.rrd"
     args = parser.parse_args(["view", str(out), "--save", str(copy)])
@@ -484,11 +553,13 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: flo
     else:
         robot, _, replay = _g1_clip(30)
     m = robot.model
-    geometry, _, drawn = rl.robot_geometry_chunks(m)
+    geometry = rl.robot_geometry_chunks(m)
+    drawn = geometry.drawn
     sink = rl.ChunkSink()
-    rr_robot.log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay, deadband=deadband)
+    rr_robot.log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay, deadband=deadband,
+                                 geometry=geometry.per_frame)
     t = replay.num_frames
-    static, temporal = _logged_transforms(list(geometry) + sink.chunks)
+    static, temporal = _logged_transforms(list(geometry.chunks) + sink.chunks)
     frames = _row_frames(sink.chunks)
     if deadband == 0:
         assert all(len(f) == t for f in frames.values())
@@ -501,7 +572,9 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: flo
     assert err.max() < tol
     hinge_rows = [e for e, c in temporal.items() if c[2] is not None]
     assert len(hinge_rows) >= (4 if which == "tiny" else 29)  # the joints travel as one angle per row
-    assert all(c[0] is None and c[1] is None for e, c in temporal.items() if c[2] is not None)
+    for e, (tr, _, aa) in temporal.items():  # per row only the angle varies: the fixed frame and axis repeat
+        if aa is not None:
+            assert tr is not None and np.all(tr == tr[0]) and np.all(aa[:, :3] == aa[0, :3]), e
 
 
 def test_changed_rows_bound_the_held_value() -> None:
@@ -548,9 +621,9 @@ def test_geometry_chunks_cached_per_model() -> None:
     robot = _robot()
     a = rl.robot_geometry_chunks(robot.model)
     b = rl.robot_geometry_chunks(robot.model)
-    assert a[0] is b[0] and a[1] == rl.body_entity_paths(robot.model)
+    assert a is b and a.paths == rl.body_entity_paths(robot.model)
     other = mujoco.MjModel.from_xml_string(MJCF)
-    assert rl.robot_geometry_chunks(other)[0] is not a[0]
+    assert rl.robot_geometry_chunks(other) is not a
 
 
 def test_replay_torques_reuse_replay_inverse_dynamics() -> None:

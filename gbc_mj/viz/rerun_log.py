@@ -64,9 +64,12 @@ from gbc_mj.viz.rerun_robot import TIMELINE_FRAME as TIMELINE_FRAME
 from gbc_mj.viz.rerun_robot import WORLD as WORLD
 from gbc_mj.viz.rerun_robot import (
     ArrowBatch,
+    ListColumn,
     Sink,
     f32,
+    first_row_only,
     log_body_transforms,
+    robot_geom_kinds,
     robot_style_defaults,
     time_index,
 )
@@ -126,6 +129,27 @@ def _colors(mask: np.ndarray, on: tuple[int, ...], off: tuple[int, ...]) -> np.n
     return np.where(np.asarray(mask, bool).reshape(-1, 1), np.array(on, np.uint8), np.array(off, np.uint8))
 
 
+def _first_row(archetype: Any, rows: int) -> list[Any]:
+    """The components of ``archetype`` (one batch each) as columns that hold them in row 0 only, so a style
+    that never changes rides in the entity's per-frame chunk instead of a static chunk of its own."""
+    return [first_row_only(b.component_descriptor(), b.as_arrow_array(), rows)
+            for b in archetype.as_component_batches()]
+
+
+def _when_changed(column: Any, per_row: int, rows: int) -> ListColumn:
+    """A ``per_row``-instance column (e.g. the colours of ``rr.Points3D.columns``, all ``rows`` rows) kept
+    only in the rows where it differs from the row before (row 0 always): null elsewhere, which latest-at
+    reads as "unchanged" (a contact state flips a few times a clip; its colours need not repeat per frame)."""
+    values = column.component_batch.as_arrow_array()
+    flat = values.to_numpy(zero_copy_only=False).reshape(rows, -1)
+    keep = np.ones(rows, bool)
+    keep[1:] = (flat[1:] != flat[:-1]).any(axis=1)
+    offsets = np.concatenate(([0], np.cumsum(np.where(keep, per_row, 0)))).astype(np.int32)
+    take = pa.array(np.flatnonzero(np.repeat(keep, per_row)))
+    return ListColumn(column.descriptor, pa.ListArray.from_arrays(pa.array(offsets), values.take(take),
+                                                                  mask=pa.array(~keep)))
+
+
 # -- per-clip recording --------------------------------------------------------------------------------------
 
 def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: RobotMotion,
@@ -155,17 +179,18 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
     _check_inputs(robot, motion, replay, human_pos_w, torques)
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(app_id, recording_id=motion.title or None, send_properties=False)
-        rec.save(tmp, default_blueprint=clip_blueprint(with_torques=torques is not None,
-                                                        robot_color=robot_rgba(robot.model)))
+        rec.save(tmp, default_blueprint=clip_blueprint(robot_color=robot_rgba(robot.model),
+                                                        kinds=robot_geom_kinds(robot.model)))
         try:
-            geometry, body_paths, drawn = robot_geometry_chunks(robot.model)
+            geometry = robot_geometry_chunks(robot.model)
             sink = ChunkSink()  # everything per clip goes out in one send_chunks call
             sink.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-            sink.chunks.extend(geometry)
-            log_body_transforms(sink, robot.model, animated_bodies(robot.model, drawn), replay)
+            sink.chunks.extend(geometry.chunks)
+            log_body_transforms(sink, robot.model, animated_bodies(robot.model, geometry.drawn), replay,
+                                geometry=geometry.per_frame)
             if human_pos_w is not None:
                 _log_human(sink, np.asarray(human_pos_w))
-            _log_contacts(sink, robot, motion, replay, body_paths)
+            _log_contacts(sink, robot, motion, replay)
             _log_series(sink, robot, motion, replay, torques)
             if report is not None:
                 _log_report(sink, report)
@@ -207,31 +232,36 @@ def _log_human(rec: Sink, human_pos_w: np.ndarray) -> None:
         keypoint_connections=bones)]), static=True)
     joints = rr.Points3D.from_fields(radii=_HUMAN_JOINT_RADIUS_M, colors=_HUMAN_COLOR, class_ids=0,
                                      keypoint_ids=np.arange(len(BODY_JOINT_NAMES)), show_labels=False)
-    rec.log(f"{HUMAN}/joints", joints, static=True)
     keep = np.flatnonzero(changed_rows(human_pos_w.reshape(t, -1), POSE_DEADBAND))  # [m], as the robot's
     rec.send_columns(f"{HUMAN}/joints", indexes=time_index(keep),
-                     columns=rr.Points3D.columns(positions=f32(human_pos_w[keep].reshape(-1, 3))).partition(
-                         np.full(keep.size, human_pos_w.shape[1])))
+                     columns=[*rr.Points3D.columns(positions=f32(human_pos_w[keep].reshape(-1, 3))).partition(
+                         np.full(keep.size, human_pos_w.shape[1])), *_first_row(joints, keep.size)])
 
 
-def _log_contacts(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
-                  body_paths: list[str]) -> None:
+def _log_contacts(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult) -> None:
     t = replay.num_frames
     idx = time_index(np.arange(t))
     f = replay.foot_pos_w.shape[1]
     if f:
-        feet = f32(replay.foot_pos_w.reshape(-1, 3))
-        rec.log(f"{WORLD}/contacts/sim", rr.Points3D.from_fields(radii=_FOOT_RADIUS_M), static=True)
-        rec.send_columns(f"{WORLD}/contacts/sim", indexes=idx, columns=rr.Points3D.columns(
-            positions=feet, colors=_colors(replay.foot_contact_sim, _GREEN, _GREY)).partition(np.full(t, f)))
+        # One entity for the foot markers: the simulator's (green = contact) at the foot sites, then the
+        # kinematic rule's (blue) under them on the floor; colours only where a state flips.
+        feet = np.asarray(replay.foot_pos_w, np.float64)
+        marks, colors, radii = [feet], [_colors(replay.foot_contact_sim.reshape(-1), _GREEN, _GREY)], \
+            [np.full(f, _FOOT_RADIUS_M)]
         if motion.foot_contact is not None and motion.foot_contact.shape[1] == f:
             on_floor = feet.copy()
-            on_floor[:, 2] = 0.0
-            rec.log(f"{WORLD}/contacts/kinematic", rr.Points3D.from_fields(radii=1.6 * _FOOT_RADIUS_M),
-                    static=True)
-            rec.send_columns(f"{WORLD}/contacts/kinematic", indexes=idx, columns=rr.Points3D.columns(
-                positions=on_floor, colors=_colors(motion.foot_contact, _BLUE, _BLUE_FAINT)).partition(
-                    np.full(t, f)))
+            on_floor[..., 2] = 0.0
+            marks.append(on_floor)
+            colors.append(_colors(motion.foot_contact.reshape(-1), _BLUE, _BLUE_FAINT))
+            radii.append(np.full(f, 1.6 * _FOOT_RADIUS_M))
+        n = f * len(marks)
+        rgba = np.concatenate([c.reshape(t, f, 4) for c in colors], axis=1).reshape(-1, 4)
+        cols = rr.Points3D.columns(positions=f32(np.concatenate(marks, axis=1).reshape(-1, 3)),
+                                   colors=rgba).partition(np.full(t, n))
+        pos_col, col_col = (c for c in cols)
+        rec.send_columns(f"{WORLD}/contacts/feet", indexes=idx, columns=[
+            pos_col, _when_changed(col_col, n, t),
+            *_first_row(rr.Points3D.from_fields(radii=f32(np.concatenate(radii))), t)])
     # Robot-floor contacts of geoms other than the feet (a knee or hand on the floor: the feet have their
     # markers above), and every penetrating contact as a marker sized by its depth.
     frame = replay.contact_frame
@@ -240,10 +270,9 @@ def _log_contacts(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: 
     frame, pos, dist, foot = frame[order], replay.contact_pos_w[order], replay.contact_dist[order], \
         replay.contact_foot[order]
     other = foot < 0
-    rec.log(f"{WORLD}/contacts/floor_points", rr.Points3D.from_fields(radii=_FLOOR_POINT_RADIUS_M,
-                                                                      colors=_ORANGE), static=True)
     _send_sparse(rec, f"{WORLD}/contacts/floor_points", t, frame[other],
-                 rr.Points3D.columns(positions=f32(pos[other])))
+                 rr.Points3D.columns(positions=f32(pos[other])),
+                 style=rr.Points3D.from_fields(radii=_FLOOR_POINT_RADIUS_M, colors=_ORANGE))
     pen = dist < 0
     depth = -dist[pen]
     _send_sparse(rec, f"{WORLD}/penetration/floor", t, frame[pen], rr.Points3D.columns(
@@ -291,9 +320,12 @@ def sparse_rows(frames: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
     return rows, counts[rows].astype(np.int64)
 
 
-def _send_sparse(rec: Sink, path: str, t: int, frames: np.ndarray, columns: Any) -> None:
+def _send_sparse(rec: Sink, path: str, t: int, frames: np.ndarray, columns: Any, *,
+                 style: Any = None) -> None:
+    """Sparse per-frame points (:func:`sparse_rows`), with a constant ``style`` archetype in row 0."""
     rows, counts = sparse_rows(frames, t)
-    rec.send_columns(path, indexes=time_index(rows), columns=columns.partition(counts))
+    rec.send_columns(path, indexes=time_index(rows), columns=[
+        *columns.partition(counts), *([] if style is None else _first_row(style, rows.size))])
 
 
 _STYLE_CACHE: dict[tuple[Any, ...], Any] = {}
@@ -345,19 +377,41 @@ def _near_limit(ratio_max: np.ndarray) -> np.ndarray:
     return np.flatnonzero(ratio_max >= PER_JOINT_MIN_RATIO)
 
 
+class _Series:
+    """Series gathered for one multi-series ``Scalars`` entity: (T,) columns with their names and colours."""
+
+    def __init__(self) -> None:
+        self.cols: list[np.ndarray] = []
+        self.names: list[str] = []
+        self.colors: list[tuple[int, ...]] = []
+
+    def add(self, values: np.ndarray, names: Sequence[str], colors: Sequence[tuple[int, ...]] | None = None,
+            ) -> None:
+        values = np.asarray(values, dtype=np.float64)
+        values = values.reshape(len(values), -1)
+        if colors is None:  # the next colours of the palette, so every series of the entity has one
+            colors = [_PALETTE[(len(self.colors) + k) % len(_PALETTE)] for k in range(values.shape[1])]
+        self.cols.extend(values.T)
+        self.names.extend(names)
+        self.colors.extend(tuple(c) for c in colors)
+
+    def send(self, rec: Sink, path: str, idx: list[rr.TimeColumn]) -> None:
+        if self.cols:
+            _send_series(rec, path, idx, np.column_stack(self.cols), self.names, self.colors)
+
+
 def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                 torques: np.ndarray | None) -> None:
-    """The metric timelines. Each entity is one multi-series ``Scalars`` column: a row per frame costs ~12
-    bytes of row id, index and offsets after compression, whatever its width, so related series share one."""
+    """The metric timelines, one multi-series ``Scalars`` entity per view of the blueprint (a row costs ~12
+    bytes of row id, index and offsets after compression whatever its width, and each entity's component
+    ~1 kB of file index and chunk schema, so the series of a view share one entity):
+    ``plots/joint_pos/q`` (+ the constant ``limits``), ``plots/limits/series`` (max velocity and torque
+    ratios, per-joint velocities and torque ratios of the joints near a limit; + the constant
+    ``plots/limits/one``), ``plots/ground`` (contact states, foot floor distances, min floor distance,
+    self-collision depth, root and CoM height, keypoint error)."""
     t = replay.num_frames
     idx = time_index(np.arange(t))
     ends = time_index(np.array([0, t - 1]))  # constant lines: a 2-row series (first, last frame)
-    root = replay.body_pos_w[:, robot.root_body_id]
-    _send_series(rec, f"{PLOTS}/root", idx, np.column_stack((root[:, 2], replay.com_pos_w[:, 2])),
-                 ["root z [m]", "CoM z [m]"])
-    floor = np.column_stack((replay.min_floor_dist, replay.self_collision_depth))
-    _send_series(rec, f"{PLOTS}/floor", idx, floor, ["min floor distance [m]", "self-collision depth [m]"],
-                 [_BLUE, _RED])
     q = motion.joint_pos
     qd = finite_difference(q, motion.dt)
     lim = np.asarray(robot.joint_limits, dtype=np.float64)
@@ -369,58 +423,55 @@ def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: Re
     lohi = lim.T.reshape(-1)  # lo of every joint, then hi of every joint, drawn faint in the joint's colour
     _send_series(rec, f"{PLOTS}/joint_pos/limits", ends, np.stack((lohi, lohi)),
                  [f"{n} lo" for n in names] + [f"{n} hi" for n in names], [(*c[:3], 110) for c in colors] * 2)
-    ratio_names = ["1 = limit"]
-    ratio_cols: list[np.ndarray] = []
+    ratios, per_joint = _Series(), _Series()
     vknown = np.flatnonzero(np.isfinite(vlim) & (vlim > 0))
     if vknown.size:
         vratio = np.abs(qd[:, vknown]) / vlim[vknown]
-        ratio_cols.append(vratio.max(axis=1))
-        ratio_names.append("max |qd| / velocity limit")
+        ratios.add(vratio.max(axis=1), ["max |qd| / velocity limit"], [_ORANGE])
         unknown = np.setdiff1d(np.arange(len(names)), vknown)  # no limit: no way to call them far from it
         shown = np.union1d(vknown[_near_limit(vratio.max(axis=0))], unknown)
     else:
         shown = np.arange(len(names))
     if shown.size:
-        _send_series(rec, f"{PLOTS}/joint_vel/qd", idx, qd[:, shown], [f"{names[j]} [rad/s]" for j in shown])
+        per_joint.add(qd[:, shown], [f"{names[j]} [rad/s]" for j in shown])
     if torques is not None:
         known = np.flatnonzero(np.isfinite(eff) & (eff > 0))
         if known.size:
             ratio = np.abs(np.asarray(torques, np.float64)[:, known]) / eff[known]
             near = _near_limit(ratio.max(axis=0))
             if near.size:
-                _send_series(rec, f"{PLOTS}/torque_ratio/joints", idx, ratio[:, near],
-                             [f"{names[known[j]]} |tau| / limit" for j in near])
-            ratio_cols.append(ratio.max(axis=1))
-            ratio_names.append("max |tau| / effort limit")
-    if ratio_cols:
-        _send_series(rec, f"{PLOTS}/limit_ratios/max", idx, np.column_stack(ratio_cols), ratio_names[1:],
-                     [_ORANGE, _RED][:len(ratio_cols)])
-        _send_series(rec, f"{PLOTS}/limit_ratios/limit", ends, np.ones(2), ratio_names[:1], [_LIMIT_COLOR])
-    _log_contact_series(rec, robot, motion, replay, idx)
+                per_joint.add(ratio[:, near], [f"{names[known[j]]} |tau| / limit" for j in near])
+            ratios.add(ratio.max(axis=1), ["max |tau| / effort limit"], [_RED])
+    if ratios.cols:
+        _send_series(rec, f"{PLOTS}/limits/one", ends, np.ones(2), ["1 = limit"], [_LIMIT_COLOR])
+    for col, name in zip(per_joint.cols, per_joint.names, strict=True):  # after the max ratios, the palette
+        ratios.add(col, [name])  # continuing from their colours
+    ratios.send(rec, f"{PLOTS}/limits/series", idx)
+    ground = _Series()
+    _contact_series(ground, robot, motion, replay)
+    ground.add(np.column_stack((replay.min_floor_dist, replay.self_collision_depth)),
+               ["min floor distance [m]", "self-collision depth [m]"], [_BLUE, _RED])
+    root = replay.body_pos_w[:, robot.root_body_id]
+    ground.add(np.column_stack((root[:, 2], replay.com_pos_w[:, 2])), ["root z [m]", "CoM z [m]"])
     if motion.keypoint_error_m is not None:
-        _send_series(rec, f"{PLOTS}/keypoint_error_cm", idx, 100.0 * motion.keypoint_error_m.mean(axis=1),
-                     ["mean keypoint error [cm]"])
+        ground.add(100.0 * motion.keypoint_error_m.mean(axis=1), ["mean keypoint error [cm]"])
+    ground.send(rec, f"{PLOTS}/ground", idx)
 
 
-def _log_contact_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
-                        idx: list[rr.TimeColumn]) -> None:
-    """Per foot: simulator and kinematic contact state (one entity), floor distance (another)."""
+def _contact_series(out: _Series, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult) -> None:
+    """Per foot: simulator and kinematic contact state, then each foot's floor distance."""
     f = replay.foot_pos_w.shape[1]
     if f:
         feet = [robot.foot_names[i] if i < len(robot.foot_names) else f"foot_{i}" for i in range(f)]
         kin = motion.foot_contact is not None and motion.foot_contact.shape[1] == f
-        cols, labels, cc = [], [], []
         for i, foot in enumerate(feet):
-            cols.append(replay.foot_contact_sim[:, i].astype(np.float64))
-            labels.append(f"{foot} sim")
-            cc.append(_PALETTE[(2 * i) % len(_PALETTE)])
+            out.add(replay.foot_contact_sim[:, i].astype(np.float64), [f"{foot} sim"],
+                    [_PALETTE[(2 * i) % len(_PALETTE)]])
             if kin:
-                cols.append(motion.foot_contact[:, i].astype(np.float64) * 0.9)  # 0.9: both lines visible
-                labels.append(f"{foot} kinematic (x0.9)")
-                cc.append(_PALETTE[(2 * i + 1) % len(_PALETTE)])
-        _send_series(rec, f"{PLOTS}/contacts/state", idx, np.column_stack(cols), labels, cc)
-        _send_series(rec, f"{PLOTS}/contacts/height", idx, replay.foot_floor_dist,
-                     [f"{foot} floor distance [m]" for foot in feet])
+                out.add(motion.foot_contact[:, i].astype(np.float64) * 0.9,  # 0.9: both lines visible
+                        [f"{foot} kinematic (x0.9)"], [_PALETTE[(2 * i + 1) % len(_PALETTE)]])
+        out.add(replay.foot_floor_dist, [f"{foot} floor distance [m]" for foot in feet],
+                [_PALETTE[(2 * f + i) % len(_PALETTE)] for i in range(f)])
 
 
 # -- reports -------------------------------------------------------------------------------------------------
@@ -474,34 +525,31 @@ def _log_report(rec: Sink, report: ClipReport) -> None:
                                                 level=[levels[i] for i in order]))
 
 
-def clip_blueprint(with_torques: bool = True,
-                   robot_color: Sequence[int] = (128, 128, 128, 255)) -> rrb.Blueprint:
+def clip_blueprint(robot_color: Sequence[int] = (128, 128, 128, 255),
+                   kinds: Sequence[str] | None = None) -> rrb.Blueprint:
     """The default layout: the 3D scene over the events, the time series in tabs, the report on the right.
 
-    Kept small on purpose (every view is two chunks, with their fields in the file's chunk index), so three
-    tabs group the series: joint angles vs limits; velocities and limit ratios (per-joint velocities and
-    torque ratios of the joints near a limit, the max ratios); contacts, floor distance, root/CoM height and
-    keypoint error.
+    Kept small on purpose (each view is two entities, each container one, with their fields in the file's
+    chunk index), so three tabs, one plot entity each, group the series: joint angles vs limits; velocities
+    and limit ratios (the max ratios, per-joint velocities and torque ratios of the joints near a limit);
+    contacts, floor distance, root/CoM height and keypoint error.
 
     Args:
-        with_torques: show the per-joint torque-ratio series in the limits tab.
         robot_color: RGBA 0-255 of the robot's geoms (:func:`robot_rgba`): the 3D view's default colour.
+        kinds: the geometry archetypes the robot uses (:func:`robot_geom_kinds`; None = all): only those get
+            the view's defaults.
     """
-    limits = [f"/{PLOTS}/limit_ratios/**", f"/{PLOTS}/joint_vel/**"] + (
-        [f"/{PLOTS}/torque_ratio/**"] if with_torques else [])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial3DView(origin=f"/{WORLD}", name="Robot, human, contacts (Z up)",
-                                  defaults=robot_style_defaults(robot_color)),
+                                  defaults=robot_style_defaults(robot_color, kinds)),
                 rrb.TextLogView(origin=f"/{REPORT}/events", name="Verdict and checks"),
                 row_shares=[3, 1]),
             rrb.Tabs(
                 rrb.TimeSeriesView(origin=f"/{PLOTS}/joint_pos", name="Joint angles vs limits"),
-                rrb.TimeSeriesView(origin=f"/{PLOTS}", name="Velocities and limit ratios", contents=limits),
-                rrb.TimeSeriesView(origin=f"/{PLOTS}", name="Contacts, floor, root, keypoints",
-                                   contents=[f"/{PLOTS}/contacts/**", f"/{PLOTS}/floor", f"/{PLOTS}/root",
-                                             f"/{PLOTS}/keypoint_error_cm"])),
+                rrb.TimeSeriesView(origin=f"/{PLOTS}/limits", name="Velocities and limit ratios"),
+                rrb.TimeSeriesView(origin=f"/{PLOTS}/ground", name="Contacts, floor, root, keypoints")),
             rrb.TextDocumentView(origin=f"/{REPORT}/summary", name="Report"),
             column_shares=[3, 2, 1.3]),
         collapse_panels=False,

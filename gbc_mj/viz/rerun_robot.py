@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -157,12 +157,10 @@ def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return f32(vn / np.where(n > 0, n, 1.0))
 
 
-HINGE_CHILD = "q"  # single-hinge body: ``<body>`` holds its fixed frame, ``<body>/q`` the joint rotation
-
-
 def is_split_hinge(model: mujoco.MjModel, body: int) -> bool:
     """A body whose only joint is a hinge through its origin: its parent-relative pose is a constant frame
-    (``body_pos``, ``body_quat``, logged once) followed by one rotation about the joint axis (per frame)."""
+    (``body_pos``, ``body_quat``) followed by one rotation about the joint axis, so per frame only the angle
+    varies (:func:`log_body_transforms`)."""
     if int(model.body_jntnum[body]) != 1:
         return False
     j = int(model.body_jntadr[body])
@@ -171,28 +169,26 @@ def is_split_hinge(model: mujoco.MjModel, body: int) -> bool:
 
 
 def body_frame_paths(model: mujoco.MjModel) -> list[str]:
-    """Entity path of every body's frame, nested as the kinematic tree (``world/robot/pelvis/<child>/q/...``):
-    each body's transform is logged relative to its parent. Index = body id; body 0 is ``world``."""
-    frames = [WORLD]
-    content = [WORLD]
+    """Entity path of every body, nested as the kinematic tree (``world/robot/pelvis/<child>/...``): each
+    body's transform is logged relative to its parent, and the body's geometry lives on the same entity.
+    Index = body id; body 0 is ``world``."""
+    paths = [WORLD]
     seen: set[str] = set()
     for b in range(1, model.nbody):
         parent = int(model.body_parentid[b])
         name = entity_name(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}")
-        path = f"{ROBOT if parent == 0 else content[parent]}/{name}"
+        path = f"{ROBOT if parent == 0 else paths[parent]}/{name}"
         if path in seen:
             path = f"{path}_{b}"
         seen.add(path)
-        frames.append(path)
-        content.append(f"{path}/{HINGE_CHILD}" if is_split_hinge(model, b) else path)
-    return frames
+        paths.append(path)
+    return paths
 
 
 def body_entity_paths(model: mujoco.MjModel) -> list[str]:
-    """Entity path under which each body's geometry and child bodies live (index = body id): the body's frame
-    path, or ``<frame>/q`` for a split hinge (:func:`is_split_hinge`)."""
-    return [f"{p}/{HINGE_CHILD}" if b and is_split_hinge(model, b) else p
-            for b, p in enumerate(body_frame_paths(model))]
+    """Entity path under which each body's geometry and child bodies live (index = body id): the body's own
+    entity (:func:`body_frame_paths`; one entity per body holds its transform and its geometry)."""
+    return body_frame_paths(model)
 
 
 def animated_bodies(model: mujoco.MjModel, drawn: Sequence[int]) -> list[int]:
@@ -239,63 +235,9 @@ class ChunkSink:
 Sink = rr.RecordingStream | ChunkSink  # where the _log_* helpers write (both have log / send_columns)
 
 
-_GEOMETRY_CACHE: dict[int, tuple[mujoco.MjModel, list[Any], list[str], list[int]]] = {}
-
-
-_GEOMETRY_CACHE_SIZE = 8  # models whose static geometry chunks are kept (one per robot in a batch run)
-
-
-def robot_geometry_chunks(model: mujoco.MjModel) -> tuple[list[Any], list[str], list[int]]:
-    """The static floor + robot geometry as Rerun chunks, built once per model and reused by every clip.
-
-    Returns:
-        (chunks, body entity paths (index = body id), ids of the bodies that got geometry).
-    """
-    hit = _GEOMETRY_CACHE.get(id(model))
-    if hit is not None and hit[0] is model:
-        return hit[1], hit[2], hit[3]
-    sink = ChunkSink()
-    paths, drawn = _build_robot_geometry(sink, model)
-    _GEOMETRY_CACHE[id(model)] = (model, sink.chunks, paths, drawn)  # holds the model: its id stays unique
-    while len(_GEOMETRY_CACHE) > _GEOMETRY_CACHE_SIZE:
-        del _GEOMETRY_CACHE[next(iter(_GEOMETRY_CACHE))]
-    return sink.chunks, paths, drawn
-
-
-def _build_robot_geometry(rec: Any, model: mujoco.MjModel) -> tuple[list[str], list[int]]:
-    """Static chunks: the floor, each drawn body's geometry on its entity, and the fixed frames of the split
-    hinges and welded bodies (a quaternion only where it is not the identity). One chunk per entity."""
-    paths, frames = body_entity_paths(model), body_frame_paths(model)
-    default = robot_rgba(model)
-    per_entity: dict[str, list[Any]] = {}
-    by_body: dict[int, list[int]] = {}
-    for g in _visible_geoms(model):
-        body = int(model.geom_bodyid[g])
-        if body == 0:
-            if int(model.geom_type[g]) == mujoco.mjtGeom.mjGEOM_PLANE:
-                sx, sy = (float(s) if s > 0 else _FLOOR_HALF_SIZE_M for s in model.geom_size[g][:2])
-                per_entity.setdefault(f"{WORLD}/floor", []).append(rr.Boxes3D(
-                    half_sizes=[[sx, sy, 0.0005]], centers=[model.geom_pos[g] - [0, 0, 0.0005]],
-                    colors=[[200, 200, 200, 90]]))
-            continue
-        by_body.setdefault(body, []).append(g)
-    for body, geoms in by_body.items():
-        per_entity.setdefault(paths[body], []).extend(body_geometry(model, geoms, default))
-    drawn = sorted(by_body)
-    for b in animated_bodies(model, drawn):
-        if int(model.body_jntnum[b]) == 0 or is_split_hinge(model, b):  # the constant part of its pose
-            q = np.asarray(model.body_quat[b], dtype=np.float64)
-            tf = (rr.Transform3D(translation=model.body_pos[b]) if np.allclose(q, [1.0, 0.0, 0.0, 0.0])
-                  else rr.Transform3D(translation=model.body_pos[b], quaternion=wxyz_to_xyzw(q)))
-            per_entity.setdefault(frames[b], []).insert(0, tf)
-    for path, archetypes in per_entity.items():
-        rec.log(path, *archetypes, static=True)
-    return paths, drawn
-
-
-class ArrowBatch:
-    """A ready arrow array posing as a component batch (``ComponentBatchLike``): lets one archetype conversion
-    be sliced into many columns without converting again."""
+class ListColumn:
+    """A ready arrow ``ListArray`` (one list per row, None = no value in that row) posing as a component
+    column: what ``Chunk.from_columns`` / ``send_columns`` take, built without rerun's per-call conversion."""
 
     def __init__(self, descriptor: Any, array: Any) -> None:
         self._descriptor, self._array = descriptor, array
@@ -305,6 +247,82 @@ class ArrowBatch:
 
     def as_arrow_array(self) -> Any:
         return self._array
+
+
+def first_row_only(descriptor: Any, values: Any, rows: int) -> ListColumn:
+    """A column that holds ``values`` (one batch) in row 0 and nothing (null) in the other ``rows - 1`` rows:
+    how data that never changes rides in a per-frame chunk instead of a static chunk of its own (latest-at
+    finds row 0 at every frame; a null cell costs ~nothing after compression, a chunk ~1 kB)."""
+    n = len(values)
+    offsets = np.full(rows + 1, n, dtype=np.int32)
+    offsets[0] = 0
+    mask = np.ones(rows, bool)
+    mask[0] = False
+    return ListColumn(descriptor, pa.ListArray.from_arrays(pa.array(offsets), values, mask=pa.array(mask)))
+
+
+class RobotGeometry(NamedTuple):
+    """The robot's drawing, built once per model (:func:`robot_geometry_chunks`)."""
+
+    chunks: list[Any]  # static chunks: the floor, and bodies without joints (fixed transform + geometry)
+    paths: list[str]  # entity path of every body (index = body id)
+    drawn: list[int]  # ids of the bodies that have geometry
+    per_frame: dict[int, list[tuple[Any, Any]]]  # jointed body -> its geometry (descriptor, arrow values),
+    # sent in row 0 of the body's per-frame transform chunk (:func:`log_body_transforms`)
+
+
+_GEOMETRY_CACHE: dict[int, tuple[mujoco.MjModel, RobotGeometry]] = {}
+
+
+_GEOMETRY_CACHE_SIZE = 8  # models whose static geometry chunks are kept (one per robot in a batch run)
+
+
+def robot_geometry_chunks(model: mujoco.MjModel) -> RobotGeometry:
+    """The floor + robot geometry, built once per model and reused by every clip: static chunks for what has
+    no joint, and each jointed body's geometry as arrow arrays for the first row of its transform chunk."""
+    hit = _GEOMETRY_CACHE.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    geometry = _build_robot_geometry(model)
+    _GEOMETRY_CACHE[id(model)] = (model, geometry)  # holds the model: its id stays unique
+    while len(_GEOMETRY_CACHE) > _GEOMETRY_CACHE_SIZE:
+        del _GEOMETRY_CACHE[next(iter(_GEOMETRY_CACHE))]
+    return geometry
+
+
+def _build_robot_geometry(model: mujoco.MjModel) -> RobotGeometry:
+    """The floor and each drawn body's geometry (one batch per primitive kind); bodies without joints get a
+    static chunk with their fixed frame (a quaternion only where it is not the identity) and geometry."""
+    paths = body_frame_paths(model)
+    default = robot_rgba(model)
+    sink = ChunkSink()
+    by_body: dict[int, list[int]] = {}
+    for g in _visible_geoms(model):
+        body = int(model.geom_bodyid[g])
+        if body == 0:
+            if int(model.geom_type[g]) == mujoco.mjtGeom.mjGEOM_PLANE:
+                sx, sy = (float(s) if s > 0 else _FLOOR_HALF_SIZE_M for s in model.geom_size[g][:2])
+                sink.log(f"{WORLD}/floor", rr.Boxes3D(
+                    half_sizes=[[sx, sy, 0.0005]], centers=[model.geom_pos[g] - [0, 0, 0.0005]],
+                    colors=[[200, 200, 200, 90]]), static=True)
+            continue
+        by_body.setdefault(body, []).append(g)
+    drawn = sorted(by_body)
+    per_frame: dict[int, list[tuple[Any, Any]]] = {}
+    for b in animated_bodies(model, drawn):
+        archetypes = body_geometry(model, by_body[b], default) if b in by_body else []
+        if int(model.body_jntnum[b]) > 0:
+            per_frame[b] = [(batch.component_descriptor(), batch.as_arrow_array())
+                            for arch in archetypes for batch in arch.as_component_batches()]
+            continue
+        q = np.asarray(model.body_quat[b], dtype=np.float64)  # welded: its whole pose is constant
+        tf = (rr.Transform3D(translation=model.body_pos[b]) if np.allclose(q, [1.0, 0.0, 0.0, 0.0])
+              else rr.Transform3D(translation=model.body_pos[b], quaternion=wxyz_to_xyzw(q)))
+        sink.log(paths[b], tf, *archetypes, static=True)
+    return RobotGeometry(sink.chunks, paths, drawn, per_frame)
+
+
+ArrowBatch = ListColumn  # a ready arrow array posing as a component batch (``ComponentBatchLike``)
 
 
 def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: np.ndarray,
@@ -329,6 +347,25 @@ def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: n
     return pos, quat_mul(quat_conj(quat_p), body_quat_w[:, b])
 
 
+_TRANSFORM_META: dict[str, tuple[Any, Any]] = {}
+
+
+def _transform_meta(field: str) -> tuple[Any, Any]:
+    """(arrow type, component descriptor) of ``Transform3D:<field>``, taken from rerun once."""
+    if not _TRANSFORM_META:
+        cols = rr.Transform3D.columns(translation=[[0.0, 0.0, 0.0]], quaternion=[[0.0, 0.0, 0.0, 1.0]],
+                                      rotation_axis_angle=rr.RotationAxisAngle(axis=[0, 0, 1], radians=0.0))
+        for col in cols:
+            name = str(col.descriptor).rsplit(":", 1)[-1]
+            _TRANSFORM_META[name] = (col.component_batch.as_arrow_array().type, col.descriptor)
+    return _TRANSFORM_META[field]
+
+
+def _axis_angle_meta() -> tuple[Any, Any]:
+    """(arrow type, component descriptor) of ``Transform3D:rotation_axis_angle``."""
+    return _transform_meta("rotation_axis_angle")
+
+
 def _axis_angle_array(axes: np.ndarray, angles: np.ndarray) -> Any:
     """``Transform3D:rotation_axis_angle`` arrow array of (R, 3) axes and (R,) angles [rad]."""
     typ, _ = _axis_angle_meta()
@@ -336,16 +373,17 @@ def _axis_angle_array(axes: np.ndarray, angles: np.ndarray) -> Any:
     return pa.StructArray.from_arrays([axis, pa.array(f32(angles))], fields=[typ.field(0), typ.field(1)])
 
 
-_AXIS_ANGLE: list[Any] = []
+def _vec_array(field: str, values: np.ndarray) -> Any:
+    """(R, 3) translations or (R, 4) xyzw quaternions as the arrow array of ``Transform3D:<field>``."""
+    typ, _ = _transform_meta(field)
+    return pa.FixedSizeListArray.from_arrays(pa.array(f32(values).reshape(-1)), type=typ)
 
 
-def _axis_angle_meta() -> tuple[Any, Any]:
-    """(arrow type, component descriptor) of ``Transform3D:rotation_axis_angle``, taken from rerun once."""
-    if not _AXIS_ANGLE:
-        col = next(iter(rr.Transform3D.columns(rotation_axis_angle=rr.RotationAxisAngle(axis=[0, 0, 1],
-                                                                                        radians=0.0))))
-        _AXIS_ANGLE.extend((col.component_batch.as_arrow_array().type, col.descriptor))
-    return _AXIS_ANGLE[0], _AXIS_ANGLE[1]
+def _unit_lists(field: str, values: Any) -> ListColumn:
+    """One value per row: the ``Transform3D:<field>`` column of the arrow array ``values``."""
+    _, desc = _transform_meta(field)
+    return ListColumn(desc, pa.ListArray.from_arrays(pa.array(np.arange(len(values) + 1, dtype=np.int32)),
+                                                     values))
 
 
 def changed_rows(x: np.ndarray, step: float) -> np.ndarray:
@@ -365,23 +403,36 @@ def changed_rows(x: np.ndarray, step: float) -> np.ndarray:
 
 
 def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
-                         replay: ReplayResult, *, deadband: float = POSE_DEADBAND) -> None:
-    """The per-frame transforms of the animated bodies, each relative to its parent, one column per entity.
+                        replay: ReplayResult, *, deadband: float = POSE_DEADBAND,
+                        geometry: dict[int, list[tuple[Any, Any]]] | None = None) -> None:
+    """The per-frame transforms of the animated bodies, each relative to its parent: ONE chunk per body, on
+    the body's own entity, that also carries the body's geometry in its first row (``geometry``, from
+    :func:`robot_geometry_chunks`).
 
-    A split hinge (:func:`is_split_hinge`) gets a ``rotation_axis_angle`` on ``<body>/q`` (its fixed frame is
-    static, in the geometry chunks): the joint axis and ``qpos - qpos0`` (the angle ``mj_kinematics`` turns
-    the body by), so per row only the angle [float32] varies. A body without joints has no per-frame data.
-    Any other body (the free root, ball or multi-joint bodies) gets translation + quaternion relative to its
-    parent on its frame entity. Rows are written where the pose changed by ``deadband`` (:func:`changed_rows`:
-    [rad] for angles, [m] and quaternion components for the others); 0 = every frame.
+    A split hinge (:func:`is_split_hinge`) gets, in every row, its fixed frame as ``translation`` (and
+    ``quaternion`` where ``body_quat`` is not the identity) plus a ``rotation_axis_angle`` about the joint
+    axis turned into the parent frame (``body_quat * axis``) by ``qpos - qpos0`` (the angle ``mj_kinematics``
+    turns the body by): rerun applies quaternion, then axis-angle, then translation, which is MuJoCo's
+    ``pos + quat * R(axis, angle)``. Rerun's transforms take all their parts from the same row, so the
+    constant parts repeat (identical bytes, which the file's compression reduces to nearly nothing); per row
+    only the angle [float32] varies. Any other jointed body (the free root, ball or multi-joint bodies) gets
+    translation + quaternion relative to its parent. A body without joints has no per-frame data (its pose
+    and geometry are static). Rows are written where the pose changed by ``deadband``
+    (:func:`changed_rows`: [rad] for angles, [m] and quaternion components for the others); 0 = every frame.
     """
-    from gbc_mj.transforms import quat_continuity
+    from gbc_mj.transforms import quat_continuity, quat_rotate
 
     t = replay.num_frames
     bodies = [b for b in bodies if int(model.body_jntnum[b]) > 0]
     if not bodies or t == 0:
         return
-    frames, content = body_frame_paths(model), body_entity_paths(model)
+    geometry = geometry or {}
+    paths = body_frame_paths(model)
+
+    def send(b: int, keep: np.ndarray, columns: list[Any]) -> None:
+        columns += [first_row_only(desc, values, keep.size) for desc, values in geometry.get(b, [])]
+        rec.send_columns(paths[b], indexes=time_index(keep), columns=columns)
+
     split = [b for b in bodies if is_split_hinge(model, b)]
     if split:
         jnt = np.asarray(model.body_jntadr)[split]
@@ -389,31 +440,47 @@ def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
         angles = np.asarray(replay.qpos[:, adr], dtype=np.float64) - np.asarray(model.qpos0)[adr]  # (T, H)
         keeps = [np.flatnonzero(changed_rows(angles[:, n], deadband)) for n in range(len(split))]
         counts = np.array([k.size for k in keeps])
-        arr = _axis_angle_array(np.repeat(np.asarray(model.jnt_axis)[jnt], counts, axis=0),  # one conversion,
-                                np.concatenate([angles[k, n] for n, k in enumerate(keeps)]))  # then slices
-        _, desc = _axis_angle_meta()
+        body_quat = np.asarray(model.body_quat, dtype=np.float64)[split]
+        axes = quat_rotate(body_quat, np.asarray(model.jnt_axis, dtype=np.float64)[jnt])  # in the parent
+        rows = np.repeat(np.arange(len(split)), counts)  # one conversion per field for all hinges, sliced
+        aa = _axis_angle_array(axes[rows], np.concatenate([angles[k, n] for n, k in enumerate(keeps)]))
+        trans = _vec_array("translation", np.asarray(model.body_pos, dtype=np.float64)[split][rows])
+        quat = _vec_array("quaternion", wxyz_to_xyzw(body_quat)[rows])
         starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-        for b, keep, start in zip(split, keeps, starts, strict=True):
-            column = ComponentColumn(desc, ArrowBatch(desc, arr.slice(int(start), keep.size)))
-            rec.send_columns(content[b], indexes=time_index(keep), columns=[column])
+        for n, (b, keep, start) in enumerate(zip(split, keeps, starts, strict=True)):
+            sl = slice(int(start), int(start) + keep.size)
+            cols = [_unit_lists("translation", trans[sl]), _unit_lists("rotation_axis_angle", aa[sl])]
+            if not np.allclose(body_quat[n], [1.0, 0.0, 0.0, 0.0]):
+                cols.append(_unit_lists("quaternion", quat[sl]))
+            send(b, keep, cols)
     rest = [b for b in bodies if b not in split]
     if not rest:
         return
-    pos, quat = local_body_poses(model, rest, replay.body_pos_w, replay.body_quat_w)
-    quat = quat_continuity(quat, axis=0)  # a sign flip is no motion
+    pos, quat_l = local_body_poses(model, rest, replay.body_pos_w, replay.body_quat_w)
+    quat_l = quat_continuity(quat_l, axis=0)  # a sign flip is no motion
     for n, b in enumerate(rest):
-        keep = np.flatnonzero(changed_rows(np.concatenate((pos[:, n], quat[:, n]), axis=1), deadband))
-        cols = rr.Transform3D.columns(translation=f32(pos[keep, n]),
-                                      quaternion=f32(wxyz_to_xyzw(quat[keep, n])))
-        rec.send_columns(frames[b], indexes=time_index(keep), columns=cols)
+        keep = np.flatnonzero(changed_rows(np.concatenate((pos[:, n], quat_l[:, n]), axis=1), deadband))
+        send(b, keep, [_unit_lists("translation", _vec_array("translation", pos[keep, n])),
+                       _unit_lists("quaternion", _vec_array("quaternion", wxyz_to_xyzw(quat_l[keep, n])))])
 
 
-def robot_style_defaults(rgba: Sequence[int]) -> list[Any]:
+def robot_geom_kinds(model: mujoco.MjModel) -> list[str]:
+    """The geometry archetypes (``Boxes3D``, ...) the robot's visible geoms are drawn with."""
+    names = {"box": "Boxes3D", "ellipsoid": "Ellipsoids3D", "capsule": "Capsules3D",
+             "cylinder": "Cylinders3D", "mesh": "Mesh3D"}
+    found = {names[_PRIMITIVES[int(model.geom_type[g])]] for g in _visible_geoms(model)
+             if model.geom_bodyid[g] > 0}
+    return [k for k in names.values() if k in found]
+
+
+def robot_style_defaults(rgba: Sequence[int], kinds: Sequence[str] | None = None) -> list[Any]:
     """The 3D view's component defaults for the robot geometry: solid fill and the robot's colour (logged here
-    once instead of per geom)."""
+    once instead of per geom), for the archetypes in ``kinds`` (None = all; each default is a field of the
+    file's chunk index)."""
     color = [tuple(int(v) for v in rgba)]
-    return [rr.Boxes3D.from_fields(fill_mode="solid", colors=color),
-            rr.Ellipsoids3D.from_fields(fill_mode="solid", colors=color),
-            rr.Capsules3D.from_fields(fill_mode="solid", colors=color),
-            rr.Cylinders3D.from_fields(fill_mode="solid", colors=color),
-            rr.Mesh3D.from_fields(albedo_factor=color)]
+    defaults = {"Boxes3D": rr.Boxes3D.from_fields(fill_mode="solid", colors=color),
+                "Ellipsoids3D": rr.Ellipsoids3D.from_fields(fill_mode="solid", colors=color),
+                "Capsules3D": rr.Capsules3D.from_fields(fill_mode="solid", colors=color),
+                "Cylinders3D": rr.Cylinders3D.from_fields(fill_mode="solid", colors=color),
+                "Mesh3D": rr.Mesh3D.from_fields(albedo_factor=color)}
+    return [v for k, v in defaults.items() if kinds is None or k in kinds]

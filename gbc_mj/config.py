@@ -1,8 +1,8 @@
 """PipelineConfig: the per-stage configs composed into one frozen object, with a stable hash.
 
 Each stage owns its config dataclass next to its code (``AmassConfig`` in io/amass.py, ``BvhConfig`` in
-io/bvh.py, ``PostConfig`` in post/process.py, ``ReplayConfig`` in sim/replay.py, ``CheckConfig`` in
-validate/checks.py). Defaults live in code.
+io/bvh.py, ``PostConfig`` in post/process.py, ``DynamicsFixConfig`` in post/dynamics_fix.py, ``ReplayConfig``
+in sim/replay.py, ``CheckConfig`` in validate/checks.py). Defaults live in code.
 A TOML file can override any field, nested tables included: ``[post.filter] cutoff_hz = 4.0`` (the dataclasses
 are the schema).
 """
@@ -20,13 +20,13 @@ from typing import Any
 from gbc_mj.errors import ConfigError
 from gbc_mj.io.amass import AmassConfig
 from gbc_mj.io.bvh import BvhConfig
+from gbc_mj.post.dynamics_fix import DynamicsFixConfig
 from gbc_mj.post.process import PostConfig
 from gbc_mj.retarget.collision import CollisionConfig
 from gbc_mj.retarget.contact_fix import ContactFixConfig
 from gbc_mj.retarget.polish import PolishConfig
 from gbc_mj.sim.replay import ReplayConfig
 from gbc_mj.validate.checks import CheckConfig
-
 
 RERUN_MODES = ("all", "rejected", "none")  # convert --rerun: which clips get a TITLE.rrd
 
@@ -48,6 +48,8 @@ class PipelineConfig:
     amass: AmassConfig = field(default_factory=AmassConfig)
     post: PostConfig = field(default_factory=PostConfig)
     contact_fix: ContactFixConfig = field(default_factory=ContactFixConfig)
+    # root shift that puts the multibody ZMP inside the support polygon, after self-collision (post/dynamics_fix)
+    dynamics_fix: DynamicsFixConfig = field(default_factory=DynamicsFixConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     checks: CheckConfig = field(default_factory=CheckConfig)
     bvh: BvhConfig = field(default_factory=BvhConfig)  # [bvh] up / scale / map: BVH axes, unit and joints

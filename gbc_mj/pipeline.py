@@ -324,6 +324,13 @@ class ClipProcessor:
             motion = avoid_self_collision_motion(self.robot, motion, cfg.collision)
             timings["self_collision"] = time.perf_counter() - t
 
+        if cfg.dynamics_fix.enabled:  # the root path, once the joints are final: ZMP inside the support polygon
+            from gbc_mj.post.dynamics_fix import correct_dynamics
+
+            t = time.perf_counter()
+            motion = correct_dynamics(self.robot, motion, cfg.dynamics_fix)
+            timings["dynamics_fix"] = time.perf_counter() - t
+
         t = time.perf_counter()
         motion, replay_result = self.ground_and_label(motion)
         timings["replay"] = time.perf_counter() - t

@@ -1,0 +1,640 @@
+"""Dynamics correction: move the root so the whole-body ZMP stays inside the support polygon (issue 18).
+
+Runs after the contact fix (stance soles flat and still on z = 0) and the self-collision step, before the
+replay. Z-up world, SI units, wxyz quaternions, time on axis 0 (:mod:`gbc_mj.conventions`).
+
+1. **Stance** from the motion itself: a foot supports where its lowest sole point is within
+   ``stance_height_m`` of z = 0 and it moves slower than ``stance_speed_mps``; the support polygon of a frame
+   is the convex hull of those soles' points on the floor (the leg chains' ``sole_pts``).
+2. **Multibody ZMP** of every frame by Newton-Euler on the body trajectories: body CoMs and inertial frames
+   from one ``mj_kinematics`` pass, accelerations and the spin angular-momentum rate by the project's central
+   differences applied twice (the stencil of ``qacc_from_qvel(qvel_from_qpos(·))``), then the point on z = 0
+   where the required contact wrench has no horizontal moment. This is the centre of pressure of the
+   ``mj_inverse`` root wrench up to O(dt²) differencing terms (tests: < 3 mm), at a fraction of its cost.
+3. **Shift** δ(t) of the root, horizontal: the bodies above the legs translate rigidly by δ, so their share
+   of the ZMP moves *exactly* linearly, ΔZMP = a(t)·δ − b(t)·δ̈ with a = m_u(c̈_uz + g)/F_z and
+   b = m_u·c_uz/F_z (a cart-table model with time-varying coefficients; the legs' share is the factor ``κ``,
+   the mass fraction of each leg body that moves with the hip). δ solves one banded least-squares problem
+   over the whole clip: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² plus a stiff squared-hinge penalty on every support
+   polygon edge (inset by the margin) that the predicted ZMP crosses, by active-set (semi-smooth Newton)
+   iterations, each one banded Cholesky; airborne frames get δ̈ = 0 only (the flight stays ballistic). The
+   legs are then re-solved by the contact fix's leg IK with every foot's world pose held, the multibody ZMP
+   recomputed (upper body: the exact shift of its Newton-Euler sums; legs: their own FK) and the problem
+   solved again around the new state until every stance ZMP lies inside by the margin: Yamane & Nakamura's
+   dynamics filter idea on the cart-table model.
+4. **Bounded**: a clip whose shift would exceed ``max_shift_m`` gets that shift scaled down to the bound (the
+   same smooth shape, a partial correction) and ``converged = False`` with the shift it would need. The reach
+   of a leg is kept by lowering the root a little where a held foot would be out of reach.
+
+Only clips whose ZMP leaves the inset polygon are changed; frames shifted less than ``min_shift_m`` keep
+their joints, so a clip already inside comes back with identical arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import solveh_banded
+
+from gbc_mj import rowops
+from gbc_mj.errors import ConfigError
+from gbc_mj.post.derivatives import finite_difference
+from gbc_mj.retarget.contact_fix import (
+    ContactFixConfig,
+    LegChain,
+    _smooth_max,
+    _sole_world,
+    _solve_leg_restart,
+    leg_chains,
+)
+from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
+from gbc_mj.sim.kinematics import buffer_address, raw_bytes, scratch_data
+from gbc_mj.transforms import quat_to_mat
+from gbc_mj.types import RobotMotion
+
+_MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: no ZMP (as gbc_mj.sim.dynamics: near flight)
+
+
+@dataclass(frozen=True)
+class DynamicsFixConfig:
+    """Settings of :func:`correct_dynamics` (SI units)."""
+
+    enabled: bool = True
+    # ZMP kept this far inside the support polygon [m]: covers the gap between this stage's Newton-Euler ZMP
+    # and the checks' mj_rne one (a few mm at 50 Hz, tests) and leaves the CWC torque LP some room at the edge
+    zmp_margin_m: float = 0.01
+    max_shift_m: float = 0.10  # larger root displacements are not applied (issue 18: max <= 10 cm accepted)
+    iterations: int = 4  # outer rounds: QP on the linear model -> leg IK -> multibody ZMP
+    tol_m: float = 1e-3  # converged when every stance ZMP is inside by zmp_margin_m - tol_m
+    # regularisation of the shift: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² per frame. τ_a penalises the fast root
+    # oscillations that would move the ZMP through -b·δ̈ with a tiny displacement (jerky torques); 0.12 s
+    # keeps a walk's ~0.9 Hz lateral sway cheap (τ_a·ω ~ 0.7) and 3 Hz wiggles expensive (~2.3)
+    vel_time_s: float = 0.2
+    acc_time_s: float = 0.12
+    zmp_weight: float = 1e4  # squared-hinge weight of a ZMP constraint violation, relative to |δ|² (stiff)
+    flight_weight: float = 1e3  # airborne frames: δ̈ = 0 weight, relative to the τ_a⁴|δ̈|² term
+    extra_margin_m: float = 0.002  # the QP aims this much deeper than the margin (linear-model error)
+    # a foot supports where its lowest sole point is within this of the floor [m], the simulator's contact
+    # band (ReplayConfig.contact_tol_m): the feet the checks see in contact. Stance soles sit at 0 +- 1 mm,
+    # but a foot the leg cannot reach floats up to ~8 mm (sample walk_fast) and a rolling one tilts; its sole
+    # points this close to the floor span its support polygon ...
+    stance_height_m: float = 0.01
+    # ... where it moves slower than this towards its previous or next frame [m/s]: planted feet are still to
+    # ~0.01 m/s, a stance foot the legs cannot hold slides at up to ~0.2 m/s (walk_fast) and still carries the
+    # body; a swing foot in the touch-down ramp frame (7.5 mm up) moves at ~0.4 m/s
+    stance_speed_mps: float = 0.3
+    min_shift_m: float = 1e-5  # frames shifted less than this keep their joints and root (no IK there)
+    reach_margin: float = 0.985  # a held foot beyond this fraction of the straight leg lowers the root
+    reach_smooth_s: float = 0.25  # that lowering is max-filtered and smoothed over this time [s]
+
+    def __post_init__(self) -> None:
+        if not self.zmp_margin_m >= 0 or not self.max_shift_m > 0:
+            raise ConfigError(f"DynamicsFixConfig: zmp_margin_m must be >= 0 and max_shift_m > 0 [m], got "
+                              f"{self.zmp_margin_m}, {self.max_shift_m}")
+        if int(self.iterations) < 1:
+            raise ConfigError(f"DynamicsFixConfig.iterations must be >= 1, got {self.iterations}")
+        if min(self.vel_time_s, self.acc_time_s, self.zmp_weight, self.flight_weight) < 0:
+            raise ConfigError(f"DynamicsFixConfig: vel_time_s, acc_time_s, zmp_weight, flight_weight must be "
+                              f">= 0, got {self.vel_time_s}, {self.acc_time_s}, {self.zmp_weight}, "
+                              f"{self.flight_weight}")
+
+
+# ------------------------------------------------------------------------------------------- body model
+@dataclass(frozen=True)
+class _Bodies:
+    """Inertial data of the robot's bodies, split into the legs (per chain, root side first) and the rest."""
+
+    mass: np.ndarray  # (B,) [kg], body 0 (world) excluded: index b-1 <-> body b
+    inertia: np.ndarray  # (B, 3) principal inertia [kg m²]
+    ipos: np.ndarray  # (B, 3) CoM in the body frame [m]
+    imat: np.ndarray  # (B, 3, 3) inertial frame -> body frame
+    legs: tuple[np.ndarray, ...]  # per chain: body ids (0-based into the arrays above), root side first
+    upper: np.ndarray  # ids of every other body (root included): they translate rigidly with the root
+    kappa: float  # (m_upper + Σ_legs m_i·s_i) / m_upper: effective moved mass of a root shift with feet held
+    gravity: float  # [m/s²]
+
+
+def _bodies(robot: Any) -> _Bodies:
+    """The :class:`_Bodies` of ``robot`` (cached on its model hash)."""
+    key = str(robot.model_hash)
+    hit = _BODY_CACHE.get(key)
+    if hit is None:
+        hit = _BODY_CACHE[key] = _make_bodies(robot)
+    return hit
+
+
+_BODY_CACHE: dict[str, _Bodies] = {}
+
+
+def _make_bodies(robot: Any) -> _Bodies:
+    model = robot.model
+    nb = int(model.nbody)
+    mass = np.asarray(model.body_mass[1:], dtype=np.float64)
+    legs = []
+    for f in robot.spec.feet:
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.body)
+        path = []
+        while b != robot.root_body_id and b > 0:
+            path.append(b - 1)
+            b = int(model.body_parentid[b])
+        legs.append(np.array(path[::-1], dtype=np.int64))
+    in_leg = np.zeros(nb - 1, dtype=bool)
+    for ids in legs:
+        in_leg[ids] = True
+    upper = np.flatnonzero(~in_leg)
+    # share of each leg body's CoM motion when the hip moves and the foot is held: its distance from the foot
+    # along the hip-foot line, in the default pose (zero joints: only a fraction, so rough is fine)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    moved = 0.0
+    for ids, ch in zip(legs, leg_chains(robot), strict=True):
+        hip = np.asarray(data.xanchor[int(model.body_jntadr[ids[0] + 1])])
+        foot = np.asarray(data.xpos[ids[-1] + 1])
+        axis = hip - foot
+        s = np.clip((data.xipos[ids + 1] - foot) @ axis / max(float(axis @ axis), 1e-9), 0.0, 1.0)
+        moved += float(mass[ids] @ s)
+        del ch
+    m_u = float(mass[upper].sum())
+    return _Bodies(mass, np.asarray(model.body_inertia[1:], dtype=np.float64),
+                   np.asarray(model.body_ipos[1:], dtype=np.float64),
+                   quat_to_mat(np.asarray(model.body_iquat[1:], dtype=np.float64)), tuple(legs), upper,
+                   (m_u + moved) / max(m_u, 1e-9), float(np.linalg.norm(model.opt.gravity)))
+
+
+def _body_frames(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``mj_kinematics`` of every row of ``qpos`` (T, Q): body CoMs (T, B, 3) [m] and inertial frames
+    (T, B, 3, 3) (MuJoCo's ``xipos``/``ximat``, world body dropped), one byte copy out per frame."""
+    data = scratch_data(model)
+    base = buffer_address(data.qpos)
+    lo = buffer_address(data.xipos) - base
+    off_mat = buffer_address(data.ximat) - base - lo
+    n = off_mat + data.ximat.nbytes
+    src = raw_bytes(base + lo, n)
+    t, nb = qpos.shape[0], int(model.nbody)
+    out = np.empty((t, n), dtype=np.uint8)
+    dq, kin = data.qpos, mujoco.mj_kinematics
+    for i in range(t):
+        dq[:] = qpos[i]
+        kin(model, data)
+        out[i] = src
+    pos = out[:, :nb * 24].view(np.float64).reshape(t, nb, 3)[:, 1:]
+    mat = out[:, off_mat:off_mat + nb * 72].view(np.float64).reshape(t, nb, 3, 3)[:, 1:]
+    return np.ascontiguousarray(pos), np.ascontiguousarray(mat)
+
+
+def _spin_momentum(mat: np.ndarray, inertia: np.ndarray, dt: float) -> np.ndarray:
+    """Σ_k R_k·I_k·ω_k (T, 3) [kg m²/s]: the bodies' spin angular momentum about their own CoMs, world frame.
+
+    Body-frame ω from the skew part of Rᵀ·Ṙ with Ṙ by :func:`finite_difference` (central; first order in the
+    rotation per frame: sin(|ω|·dt)/dt, 0.2 % low at 5 rad/s and 50 Hz), written out component-wise: numpy's
+    batched 3x3 products cost more than this arithmetic. (T, K, 3, 3) frames, (K, 3) principal inertias.
+    """
+    d = finite_difference(mat, dt)
+
+    def a(i: int, j: int) -> np.ndarray:  # (Rᵀ·Ṙ)[i, j] = col_i(R)·col_j(Ṙ)
+        return (mat[..., 0, i] * d[..., 0, j] + mat[..., 1, i] * d[..., 1, j] + mat[..., 2, i] * d[..., 2, j])
+
+    lb = inertia * np.stack((0.5 * (a(2, 1) - a(1, 2)), 0.5 * (a(0, 2) - a(2, 0)), 0.5 * (a(1, 0) - a(0, 1))),
+                            axis=-1)
+    return (mat * lb[..., None, :]).sum(axis=-1).sum(axis=1)
+
+
+def _ne_sums(mass: np.ndarray, inertia: np.ndarray, pos: np.ndarray, mat: np.ndarray, *, dt: float,
+             g: float) -> np.ndarray:
+    """(T, 3) Newton-Euler sums of a set of bodies: [F_z, N_x, N_y] with ZMP = (N_x, N_y) / F_z.
+
+    F_z = Σ m(z̈ + g) [N]; N_x = Σ m(x(z̈ + g) − z·ẍ) − L̇_y, N_y = Σ m(y(z̈ + g) − z·ÿ) + L̇_x [N·m], with
+    L = Σ R·I·Rᵀ·ω the bodies' spin angular momentum. Inputs: (K,) masses, (K, 3) principal inertias,
+    (T, K, 3) CoMs and (T, K, 3, 3) inertial frames.
+    """
+    acc = finite_difference(finite_difference(pos, dt), dt)
+    az = acc[..., 2] + g
+    x, y, z = pos[..., 0], pos[..., 1], pos[..., 2]
+    ld = finite_difference(_spin_momentum(mat, inertia, dt), dt)
+    return np.stack(((az * mass).sum(1), ((x * az - z * acc[..., 0]) * mass).sum(1) - ld[:, 1],
+                     ((y * az - z * acc[..., 1]) * mass).sum(1) + ld[:, 0]), axis=1)
+
+
+def _leg_frames(ch: LegChain, bd: _Bodies, ids: np.ndarray, root_p: np.ndarray, root_r: np.ndarray, *,
+                q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CoMs (T, K, 3) and inertial frames (T, K, 3, 3) of one leg's bodies by the chain FK (same maths as
+    :meth:`LegChain.fk`, every body kept)."""
+    p, r = root_p, root_r
+    t = p.shape[0]
+    cp, cr = [], []
+
+    def rm(m: np.ndarray) -> np.ndarray:  # (T, 3, 3) @ constant (3, 3) as one (3T, 3) x (3, 3) product
+        return (r.reshape(-1, 3) @ m).reshape(t, 3, 3)
+
+    def rv(v: np.ndarray) -> np.ndarray:
+        return (r.reshape(-1, 3) @ v).reshape(t, 3)
+
+    for k, (bp, br, js) in enumerate(zip(ch.body_pos, ch.body_rot, ch.joints, strict=True)):
+        p = p + rv(bp)
+        r = rm(br)
+        for col, axis, anchor in js:
+            a_w = p + rv(anchor)
+            th = q[:, col]
+            kx = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+            r = r + np.sin(th)[:, None, None] * rm(kx) + (1.0 - np.cos(th))[:, None, None] * rm(kx @ kx)
+            p = a_w - rv(anchor)
+        b = ids[k]
+        cp.append(p + rv(bd.ipos[b]))
+        cr.append(rm(bd.imat[b]))
+    return np.stack(cp, axis=1), np.stack(cr, axis=1)
+
+
+# ------------------------------------------------------------------------------------------- stance, support
+def planted_feet(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.ndarray]], dt: float,
+                 cfg: DynamicsFixConfig) -> tuple[np.ndarray, SupportPolygons]:
+    """Planted feet (T, F) and each frame's support polygon (hull of the planted soles' points on the floor).
+
+    Planted: the foot's lowest sole point within ``stance_height_m`` of z = 0 and its body origin slower than
+    ``stance_speed_mps`` towards its previous or its next frame; its support points are its sole points within
+    ``stance_height_m`` of the floor.
+    Planted feet hold still, so the hull is found once per run of frames with the same planted feet and the
+    same support points (within 0.5 mm of the run's first frame), not per frame.
+    """
+    t = feet[0][0].shape[0]
+    planted = np.zeros((t, len(chains)), dtype=bool)
+    soles, ons = [], []
+    for i, (ch, (p, r)) in enumerate(zip(chains, feet, strict=True)):
+        sole = _sole_world(p, r, ch.sole_pts)  # (T, P, 3)
+        low = rowops.amin(sole[..., 2])
+        step = rowops.norm(np.diff(p, axis=0)) / dt  # a planted run's first/last frame is still on one side
+        speed = np.minimum(np.r_[step[:1], step], np.r_[step, step[-1:]])
+        planted[:, i] = (np.abs(low) <= cfg.stance_height_m) & (speed <= cfg.stance_speed_mps)
+        soles.append(sole[..., :2])
+        ons.append(planted[:, i][:, None] & (sole[..., 2] <= cfg.stance_height_m))
+    sole_xy = np.concatenate(soles, axis=1)  # (T, P_all, 2)
+    on = np.concatenate(ons, axis=1)  # (T, P_all)
+    start = np.r_[True, (on[1:] != on[:-1]).any(axis=1)]
+    rep = np.maximum.accumulate(np.where(start, np.arange(t), 0))  # each frame's run start
+    dev = np.where(on, np.abs(sole_xy - sole_xy[rep]).max(axis=-1), 0.0).max(axis=1)
+    own = (dev > 5e-4) | start  # frames that get their own hull (run starts and frames that moved)
+    rep = np.where(own, np.arange(t), rep)
+    rep = np.maximum.accumulate(np.where(own, np.arange(t), 0))
+    has = on.any(axis=1)
+    keys = np.flatnonzero(own & has)
+    f, k = np.nonzero(on[keys])
+    sp_own = support_polygons(sole_xy[keys[f], k], keys[f], t)
+    stance = np.flatnonzero(has)
+    idx = np.searchsorted(sp_own.frames, rep[stance])
+    return planted, SupportPolygons(stance, sp_own.edge_a[idx], sp_own.edge_d[idx], sp_own.degenerate[idx], t)
+
+
+def _half_planes(sp: SupportPolygons, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inset half-planes n·z <= h of the non-degenerate hulls: frame (R,), outward unit normal (R, 2) and
+    h (R,) [m]."""
+    ok = ~sp.degenerate
+    e, a = sp.edge_d[ok], sp.edge_a[ok]
+    ln = np.sqrt((e ** 2).sum(-1))
+    n = np.stack((e[..., 1], -e[..., 0]), axis=-1) / np.maximum(ln, 1e-12)[..., None]
+    h = (n * a).sum(-1) - margin
+    frame = np.repeat(sp.frames[ok], e.shape[1])
+    keep = ln.reshape(-1) > 1e-9
+    return frame[keep], n.reshape(-1, 2)[keep], h.reshape(-1)[keep]
+
+
+# ------------------------------------------------------------------------------------------- the shift QP
+def _band_of(op: Any, t: int, half: int) -> np.ndarray:
+    """(T, 2·half + 1) band of a linear operator on (T,) signals whose rows reach at most ``half`` frames:
+    column ``half + o`` of row t is its coefficient of frame t + o. Found with 2·half + 1 probes (combs of
+    unit impulses 2·half + 1 apart: each row sees exactly one impulse of each comb)."""
+    w = 2 * half + 1
+    out = np.zeros((t, w))
+    rows = np.arange(t)
+    for r in range(w):
+        e = np.zeros(t)
+        e[r::w] = 1.0
+        y = op(e)
+        o = (r - rows + half) % w - half  # the offset of this comb's impulse in row t's window
+        ok = (rows + o >= 0) & (rows + o < t)
+        out[rows[ok], half + o[ok]] = y[ok]
+    return out
+
+
+def _wide_acc(x: np.ndarray, dt: float) -> np.ndarray:
+    """d²x/dt² as the checks get it: :func:`finite_difference` applied twice (rows reach ±2 frames)."""
+    return finite_difference(finite_difference(x, dt), dt)
+
+
+def _regulariser_band(t: int, dt: float, air: np.ndarray, cfg: DynamicsFixConfig) -> np.ndarray:
+    """(T, 9) band (offsets -4..4) of |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² (+ the flight rows' wide δ̈²), per axis."""
+    d1 = sp.diags([-np.ones(t - 1), np.ones(t - 1)], [0, 1], shape=(t - 1, t)) / dt
+    ones = np.ones(t - 2)
+    d2 = sp.diags([ones, -2 * ones, ones], [0, 1, 2], shape=(t - 2, t)) / dt ** 2
+    r = sp.identity(t, format="csr") + cfg.vel_time_s ** 2 * (d1.T @ d1) + cfg.acc_time_s ** 4 * (d2.T @ d2)
+    band = _band_of(lambda e: r @ e, t, 4)
+    if air.any():  # Σ_air (DW δ)_t²: DW rows reach ±2, so DWᵀ·S·DW reaches ±4
+        k = cfg.flight_weight * cfg.acc_time_s ** 4
+        band += _band_of(lambda e: k * _wide_acc(np.where(air, _wide_acc(e, dt), 0.0), dt), t, 4)
+    return band
+
+
+def _solve_banded(blocks: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve the symmetric positive definite block-banded system of 2x2 blocks ``blocks`` (5, T, 2, 2) (block
+    (t, t + k) = blocks[k, t]) for rhs (T, 2), frames interleaved (x0, y0, x1, ...) so that LAPACK's banded
+    Cholesky (half bandwidth 9) applies."""
+    t = rhs.shape[0]
+    n, u = 2 * t, 9
+    ab = np.zeros((u + 1, n))
+    tt = np.arange(t)
+    for k in range(5):
+        m = t - k
+        for c in range(2):
+            for c2 in range(2):
+                if k == 0 and c > c2:
+                    continue
+                i, j = 2 * tt[:m] + c, 2 * (tt[:m] + k) + c2
+                ab[u + i - j, j] = blocks[k, :m, c, c2]
+    return solveh_banded(ab, rhs.reshape(-1), check_finite=False).reshape(t, 2)
+
+
+def _solve_shift(reg_band: np.ndarray, stencil: np.ndarray, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+                 *, offset: np.ndarray, cfg: DynamicsFixConfig, active: np.ndarray | None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Shift δ (T, 2) minimising Σ δᵀ·reg·δ + w Σ_rows max(0, n·(offset + ΔZMP(δ))_frame − h)².
+
+    ΔZMP(δ)_t = Σ_o stencil[t, 2 + o]·δ_{t+o} (o = -2..2). Active-set (semi-smooth Newton) iterations on the
+    squared hinge, one banded Cholesky each; ``active`` warm-starts the set. Returns (δ, final active rows).
+    """
+    frame, normal, h = rows
+    t = offset.shape[0]
+    w = cfg.zmp_weight
+    rhs_all = h - (normal * offset[frame]).sum(1)
+    active = (rhs_all < 0) if active is None else active.copy()
+    base = np.zeros((5, t, 2, 2))
+    for k in range(5):
+        base[k, :, 0, 0] = base[k, :, 1, 1] = reg_band[:, 4 + k]
+    nn = normal[:, :, None] * normal[:, None, :]  # (R, 2, 2)
+    prod = {(o, o2): stencil[:, 2 + o] * stencil[:, 2 + o2] for o in range(-2, 3) for o2 in range(o, 3)}
+    delta = np.zeros((t, 2))
+    for _ in range(40):
+        wt = np.zeros((t, 2, 2))  # Σ_active w·n·nᵀ per frame, and Σ w·n·rhs
+        np.add.at(wt, frame[active], w * nn[active])
+        ut = np.zeros((t, 2))
+        np.add.at(ut, frame[active], (w * rhs_all[active])[:, None] * normal[active])
+        blocks = base.copy()
+        rhs = np.zeros((t, 2))
+        for o in range(-2, 3):  # frame t's ZMP row reaches frames t + o
+            lo, hi = max(0, -o), min(t, t - o)
+            rhs[lo + o:hi + o] += stencil[lo:hi, 2 + o, None] * ut[lo:hi]
+            for o2 in range(o, 3):
+                lo2, hi2 = max(lo, -o2), min(hi, t - o2)
+                blocks[o2 - o, lo2 + o:hi2 + o] += prod[(o, o2)][lo2:hi2, None, None] * wt[lo2:hi2]
+        delta = _solve_banded(blocks, rhs)
+        dz = _apply_stencil(stencil, delta)
+        lhs = (normal * dz[frame]).sum(1)
+        new = (lhs > rhs_all) | (active & (lhs > rhs_all - 1e-12))
+        changed = not np.array_equal(new, active)
+        active = new
+        if not changed:
+            break
+    return delta, active
+
+
+# ------------------------------------------------------------------------------------------- the stage
+def multibody_zmp(robot: Any, motion: RobotMotion) -> np.ndarray:
+    """(T, 2) whole-body ZMP on z = 0 [m] of a motion by Newton-Euler on its body trajectories (nan where
+    F_z < 5 % of m·g)."""
+    bd = _bodies(robot)
+    qpos = robot.qpos_from(motion.root_pos_w, motion.root_quat_w, motion.joint_pos)
+    pos, mat = _body_frames(robot.model, np.asarray(qpos, dtype=np.float64))
+    s = _ne_sums(bd.mass, bd.inertia, pos, mat, dt=motion.dt, g=bd.gravity)
+    return _zmp(s, float(bd.mass.sum()) * bd.gravity)
+
+
+def _zmp(s: np.ndarray, weight: float) -> np.ndarray:
+    ok = s[:, 0] >= _MIN_FZ_FRAC * weight
+    z = s[:, 1:] / np.where(ok, s[:, 0], 1.0)[:, None]
+    z[~ok] = np.nan
+    return z
+
+
+def _shift_upper(s_u: np.ndarray, m_u: float, c_u: np.ndarray, cdd_u: np.ndarray, d: np.ndarray, *,
+                 dt: float, g: float) -> np.ndarray:
+    """Newton-Euler sums [F_z, N_x, N_y] (T, 3) of a rigid body set (sums ``s_u``, mass ``m_u`` [kg], CoM
+    ``c_u`` (T, 3) and its acceleration ``cdd_u``) translated by d (T, 3) [m]: exact, closed form."""
+    dd = _wide_acc(d, dt)
+    out = s_u.copy()
+    out[:, 0] += m_u * dd[:, 2]
+    for k, i in ((1, 0), (2, 1)):
+        out[:, k] += m_u * (dd[:, 2] * c_u[:, i] + d[:, i] * (cdd_u[:, 2] + g) + d[:, i] * dd[:, 2]
+                            - dd[:, i] * c_u[:, 2] - d[:, 2] * cdd_u[:, i] - d[:, 2] * dd[:, i])
+    return out
+
+
+@dataclass(frozen=True)
+class _Clip:
+    """What the rounds of one clip share: the input, its feet and supports, the upper body's Newton-Euler
+    sums."""
+
+    robot: Any
+    bd: _Bodies
+    chains: tuple[LegChain, ...]
+    dt: float
+    q0: np.ndarray  # (T, N) input joints
+    root0: np.ndarray  # (T, 3) input root position [m]
+    root_r: np.ndarray  # (T, 3, 3) root orientation (kept)
+    feet: list[tuple[np.ndarray, np.ndarray]]  # per foot: held world pose (T, 3), (T, 3, 3)
+    hips: list[np.ndarray]  # per foot: the hip anchor (T, 3) [m] of the input
+    planted: np.ndarray  # (T, F)
+    support: SupportPolygons
+    s_up: np.ndarray  # (T, 3) Newton-Euler sums of the upper body (everything but the legs)
+    m_u: float  # its mass [kg]
+    c_u: np.ndarray  # (T, 3) its CoM [m]
+    cdd_u: np.ndarray  # (T, 3) the CoM's acceleration [m/s²]
+    s_legs: np.ndarray  # (T, 3) the legs' sums of the input
+
+    @property
+    def weight(self) -> float:
+        return float(self.bd.mass.sum()) * self.bd.gravity
+
+    def legs_sums(self, root_p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(T, 3) the legs' Newton-Euler sums for root positions (T, 3) and joints (T, N)."""
+        out = np.zeros((q.shape[0], 3))
+        bd = self.bd
+        for ch, ids in zip(self.chains, bd.legs, strict=True):
+            lp, lm = _leg_frames(ch, bd, ids, root_p, self.root_r, q=q)
+            out += _ne_sums(bd.mass[ids], bd.inertia[ids], lp, lm, dt=self.dt, g=bd.gravity)
+        return out
+
+    def distance(self, zmp: np.ndarray, stance: np.ndarray) -> np.ndarray:
+        """(T,) signed ZMP distance to the support polygon [m] (> 0 outside) in stance frames, else nan."""
+        return np.where(stance, support_distance(self.support, np.nan_to_num(zmp)), np.nan)
+
+
+def _clip(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig) -> _Clip:
+    chains = leg_chains(robot)
+    bd = _bodies(robot)
+    dt = motion.dt
+    q0 = np.asarray(motion.joint_pos, dtype=np.float64)
+    root0 = np.asarray(motion.root_pos_w, dtype=np.float64)
+    root_r = np.ascontiguousarray(quat_to_mat(np.asarray(motion.root_quat_w, dtype=np.float64)))
+    fk0 = [ch.fk(root0, root_r, q0) for ch in chains]
+    feet = [(p, r) for p, r, _, _ in fk0]
+    planted, support = planted_feet(chains, feet, dt, cfg)
+    # upper body from one mj_kinematics pass; the legs (the same numbers) from it too
+    qpos = np.asarray(robot.qpos_from(root0, motion.root_quat_w, q0), dtype=np.float64)
+    pos, mat = _body_frames(robot.model, qpos)
+    u, legs = bd.upper, np.concatenate(bd.legs)
+    m_u = float(bd.mass[u].sum())
+    c_u = (pos[:, u] * bd.mass[u, None]).sum(1) / m_u
+    s_up = _ne_sums(bd.mass[u], bd.inertia[u], pos[:, u], mat[:, u], dt=dt, g=bd.gravity)
+    s_legs = _ne_sums(bd.mass[legs], bd.inertia[legs], pos[:, legs], mat[:, legs], dt=dt, g=bd.gravity)
+    return _Clip(robot, bd, chains, dt, q0, root0, root_r, feet, [h for _, _, _, h in fk0], planted, support,
+                 s_up, m_u, c_u, _wide_acc(c_u, dt), s_legs)
+
+
+def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | None = None) -> RobotMotion:
+    """Shift the root so the whole-body ZMP lies inside the support polygon by a margin in every stance frame.
+
+    Args:
+        robot: the ``CompiledRobot`` (hinge legs from the root body to each foot body).
+        motion: a motion after the contact fix (planted feet flat and still on z = 0), robot dof order.
+        cfg: settings.
+
+    Returns:
+        A new :class:`RobotMotion` with ``root_pos_w`` shifted (x, y; z lowered only where a held foot would
+        be out of reach) and the leg joints re-solved so every foot keeps its world pose; the other joints,
+        orientation and timing untouched. ``meta["dynamics_fix"]`` records (JSON numbers, no timings: the
+        report carries it) ``root_displacement_cm`` {"mean", "max"} applied and
+        ``root_displacement_needed_cm`` (the unbounded shift's max), the ZMP-outside fractions (outside the
+        polygon / inside by less than the margin) and max distance [m] over the stance frames before/after,
+        ``converged``, ``iterations``, the largest leg joint change [rad] and foot residual [m].
+        A clip already inside (or with ``enabled`` False) comes back with its arrays unchanged.
+
+    Raises:
+        ConfigError: the motion's joints differ from the robot's.
+    """
+    cfg = cfg or DynamicsFixConfig()
+    if tuple(motion.dof_names) != tuple(robot.dof_names):
+        raise ConfigError(f"correct_dynamics: motion dof_names {motion.dof_names} differ from robot "
+                          f"{robot.name!r}'s {robot.dof_names}")
+    info: dict[str, Any] = {"enabled": bool(cfg.enabled), "applied": False}
+    if not cfg.enabled or motion.num_frames < 5:
+        return motion.replace(meta={**motion.meta, "dynamics_fix": info})
+    clip = _clip(robot, motion, cfg)
+    zmp0 = _zmp(clip.s_up + clip.s_legs, clip.weight)
+    stance = clip.planted.any(axis=1) & np.isfinite(zmp0[:, 0])
+    sd0 = clip.distance(zmp0, stance)
+    info.update(_stats("before", sd0, stance, cfg), stance_fraction=float(clip.planted.any(axis=1).mean()),
+                degenerate_support_fraction=float(clip.support.degenerate.sum() / max(int(stance.sum()), 1)))
+    if not (stance & (sd0 > -cfg.zmp_margin_m + cfg.tol_m)).any():
+        info.update(_stats("after", sd0, stance, cfg), converged=True, iterations=0,
+                    root_displacement_cm={"mean": 0.0, "max": 0.0}, root_displacement_needed_cm=0.0,
+                    root_lowering_max_cm=0.0, max_leg_joint_change_rad=0.0, max_foot_residual_m=0.0)
+        return motion.replace(meta={**motion.meta, "dynamics_fix": info})
+    root_p, q, sd, rounds = _rounds(clip, zmp0, stance, cfg)
+    shift = rowops.norm(root_p - clip.root0)
+    legs = np.concatenate([c.cols for c in clip.chains])
+    resid = max(float(rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - p0).max())
+                for ch, (p0, _) in zip(clip.chains, clip.feet, strict=True))
+    info.update(_stats("after", sd, stance, cfg), **rounds,
+                root_displacement_cm={"mean": float(shift.mean() * 100), "max": float(shift.max() * 100)},
+                root_lowering_max_cm=float(max(0.0, (clip.root0[:, 2] - root_p[:, 2]).max()) * 100),
+                max_leg_joint_change_rad=float(np.abs(q[:, legs] - clip.q0[:, legs]).max()),
+                max_foot_residual_m=resid)
+    return motion.replace(joint_pos=q, root_pos_w=root_p, meta={**motion.meta, "dynamics_fix": info})
+
+
+def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    """The outer rounds (QP on the linear model -> leg IK -> multibody ZMP) until every stance ZMP is inside.
+
+    Returns root positions (T, 3), joints (T, N), the final ZMP distances (T,) and the round figures.
+    """
+    t, dt, bd = clip.q0.shape[0], clip.dt, clip.bd
+    frame, normal, h = _half_planes(clip.support, cfg.zmp_margin_m + cfg.extra_margin_m)
+    sel = stance[frame]
+    frame, normal, h = frame[sel], normal[sel], h[sel]
+    reg_band = _regulariser_band(t, dt, ~clip.planted.any(axis=1), cfg)
+    dw = _band_of(lambda e: _wide_acc(e, dt), t, 2)  # (T, 5): the checks' d²/dt² stencil
+    lims = np.asarray(clip.robot.joint_limits, dtype=np.float64)
+    q_bent = np.clip(np.asarray(clip.robot.default_joint_pos, dtype=np.float64), lims[:, 0], lims[:, 1])
+    delta = np.zeros((t, 3))
+    q, root_p, zmp, s_tot = clip.q0, clip.root0, zmp0, clip.s_up + clip.s_legs
+    sd = clip.distance(zmp0, stance)
+    needed, converged, act, it = 0.0, False, None, 0
+    for it in range(1, int(cfg.iterations) + 1):
+        fz = np.where(np.abs(s_tot[:, 0]) > 1e-9, s_tot[:, 0], 1.0)
+        stencil = -(bd.kappa * clip.m_u * clip.c_u[:, 2] / fz)[:, None] * dw
+        stencil[:, 2] += bd.kappa * clip.m_u * (clip.cdd_u[:, 2] + bd.gravity) / fz
+        offset = np.nan_to_num(zmp) - _apply_stencil(stencil, delta[:, :2])  # affine model around this shift
+        d_xy, act = _solve_shift(reg_band, stencil, (frame, normal, h), offset=offset, cfg=cfg, active=act)
+        big = float(rowops.norm(d_xy).max())
+        needed = max(needed, big)
+        bounded = big > cfg.max_shift_m  # too far: the same shape scaled to the bound, and no more rounds
+        if bounded:
+            d_xy *= cfg.max_shift_m / big
+        d_xy[rowops.norm(d_xy) < cfg.min_shift_m] = 0.0
+        low = _lowering(clip, d_xy, cfg)
+        room = np.sqrt(np.maximum(cfg.max_shift_m ** 2 - low ** 2, 0.0))  # the bound holds for |(δ_xy, δ_z)|
+        d_xy *= np.minimum(1.0, room / np.maximum(rowops.norm(d_xy), 1e-12))[:, None]
+        delta = np.column_stack((d_xy, -low))
+        moved = np.flatnonzero(np.abs(delta).max(axis=1) > 0)
+        root_p = clip.root0 + delta
+        q_new = clip.q0.copy()
+        q_new[moved] = q[moved]  # warm start: the last round's legs
+        for ch, (pt, rt) in zip(clip.chains, clip.feet, strict=True):
+            q_new[moved] = _solve_leg_restart(ch, root_p[moved], clip.root_r[moved], q_new[moved], pt[moved],
+                                              rt[moved], lims, _IK, q_bent)
+        q = q_new
+        s_tot = (_shift_upper(clip.s_up, clip.m_u, clip.c_u, clip.cdd_u, delta, dt=dt, g=bd.gravity)
+                 + clip.legs_sums(root_p, q))
+        zmp = _zmp(s_tot, clip.weight)
+        sd = clip.distance(zmp, stance)
+        if not (stance & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any():
+            converged = True
+            break
+        if bounded:
+            break
+    return root_p, q, sd, {"applied": True, "converged": bool(converged and needed <= cfg.max_shift_m),
+                           "iterations": int(it), "root_displacement_needed_cm": float(needed * 100)}
+
+
+_IK = ContactFixConfig()  # the contact fix's leg IK settings (damped Gauss-Newton, 1 mm exact tolerance)
+
+
+def _apply_stencil(stencil: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(T, 2): Σ_o stencil[t, 2 + o]·x_{t+o} for a (T, 5) stencil over offsets -2..2."""
+    t = x.shape[0]
+    out = stencil[:, 2, None] * x
+    for o in (-2, -1, 1, 2):
+        lo, hi = max(0, -o), min(t, t - o)
+        out[lo:hi] += stencil[lo:hi, 2 + o, None] * x[lo + o:hi + o]
+    return out
+
+
+def _lowering(clip: _Clip, d_xy: np.ndarray, cfg: DynamicsFixConfig) -> np.ndarray:
+    """Root lowering (T,) [m] keeping each held foot within ``reach_margin`` of its straight leg (or as close
+    as the input had it), smooth (max-filter + Gaussian, as the contact fix's reach step)."""
+    need = np.zeros(d_xy.shape[0])
+    for ch, hip, (p, _) in zip(clip.chains, clip.hips, clip.feet, strict=True):
+        new_hip = hip.copy()
+        new_hip[:, :2] += d_xy
+        d = p - new_hip
+        lim_len = np.maximum(ch.reach_m * cfg.reach_margin,
+                             np.minimum(rowops.norm(p - hip), ch.reach_m * 0.999))
+        rad = lim_len ** 2 - (d[:, :2] ** 2).sum(axis=1)
+        s = np.where(rad > 0, -d[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
+        need = np.maximum(need, np.clip(s, 0.0, 0.1))
+    if not need.any():
+        return need
+    return _smooth_max(need, int(round(cfg.reach_smooth_s / clip.dt)))
+
+
+def _stats(tag: str, sd: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig) -> dict[str, float]:
+    """ZMP-outside figures of the stance frames: fraction outside the polygon, outside the inset polygon, max
+    distance outside [m] (0 when inside everywhere)."""
+    n = max(int(stance.sum()), 1)
+    v = sd[stance]
+    return {f"zmp_outside_fraction_{tag}": float((v > 0).sum() / n),
+            f"zmp_outside_margin_fraction_{tag}": float((v > -cfg.zmp_margin_m + cfg.tol_m).sum() / n),
+            f"zmp_outside_max_m_{tag}": float(max(v.max(), 0.0)) if v.size else 0.0}
+

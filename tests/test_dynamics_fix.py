@@ -1,0 +1,220 @@
+"""Dynamics correction (gbc_mj.post.dynamics_fix): ZMP into the support polygon by a root shift, feet held."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import mujoco
+import numpy as np
+import pytest
+from _replay_fixtures import clean_motion
+
+from gbc_mj.config import PipelineConfig, load_pipeline_config
+from gbc_mj.errors import ConfigError
+from gbc_mj.post import dynamics_fix as dfx
+from gbc_mj.post.dynamics_fix import DynamicsFixConfig, correct_dynamics, multibody_zmp
+from gbc_mj.retarget.contact_fix import ContactFixConfig, _sole_world, _solve_leg_restart, leg_chains
+from gbc_mj.sim.dynamics import centre_of_pressure, inverse_qfrc, qacc_from_qvel, qvel_from_qpos
+from gbc_mj.transforms import quat_rotate, quat_to_mat
+from gbc_mj.types import RobotMotion
+
+
+def _feet(robot, motion: RobotMotion) -> list[tuple[np.ndarray, np.ndarray]]:
+    rr = quat_to_mat(motion.root_quat_w)
+    return [ch.fk(motion.root_pos_w, rr, motion.joint_pos)[:2] for ch in leg_chains(robot)]
+
+
+def _grounded(robot, motion: RobotMotion) -> RobotMotion:
+    """The clip with its lowest sole point on z = 0 (the contact fix's output has its stance soles there)."""
+    low = min(float(_sole_world(p, r, ch.sole_pts)[..., 2].min())
+              for ch, (p, r) in zip(leg_chains(robot), _feet(robot, motion), strict=True))
+    return motion.replace(root_pos_w=motion.root_pos_w - [0.0, 0.0, low])
+
+
+def _shifted(robot, motion: RobotMotion, d: np.ndarray) -> RobotMotion:
+    """The root moved by ``d`` (3,) [m] with both feet held (legs re-solved)."""
+    root = motion.root_pos_w + d
+    rr = quat_to_mat(motion.root_quat_w)
+    q = np.array(motion.joint_pos)
+    lims = np.asarray(robot.joint_limits)
+    for ch, (p, r) in zip(leg_chains(robot), _feet(robot, motion), strict=True):
+        q = _solve_leg_restart(ch, root, rr, q, p, r, lims, ContactFixConfig(),
+                               np.asarray(robot.default_joint_pos))
+    return motion.replace(root_pos_w=root, joint_pos=q)
+
+
+@pytest.fixture(scope="module")
+def standing(g1) -> RobotMotion:
+    """Both feet flat on the floor, gentle upper-body sway: the ZMP well inside the two-foot polygon."""
+    return _grounded(g1, clean_motion(g1, 200))
+
+
+@pytest.fixture(scope="module")
+def leaning(g1, standing) -> RobotMotion:
+    """Standing, torso pitched forward 0.5 rad, arms forward, hips 8 cm ahead of the ankles: the ZMP ~3 cm
+    past the toes in every frame."""
+    names = list(g1.dof_names)
+    jp = np.array(standing.joint_pos)
+    jp[:, names.index("waist_pitch_joint")] = 0.5
+    jp[:, names.index("left_shoulder_pitch_joint")] = -1.2
+    jp[:, names.index("right_shoulder_pitch_joint")] = -1.2
+    jp = np.clip(jp, g1.joint_limits[:, 0], g1.joint_limits[:, 1])
+    return _shifted(g1, standing.replace(joint_pos=jp), np.array([0.08, 0.0, 0.0]))
+
+
+def _outside(robot, motion: RobotMotion, cfg: DynamicsFixConfig) -> np.ndarray:
+    """Signed distance (T,) [m] of the multibody ZMP to the support polygon (> 0 outside)."""
+    chains = leg_chains(robot)
+    _, sp = dfx.planted_feet(chains, _feet(robot, motion), motion.dt, cfg)
+    return dfx.support_distance(sp, np.nan_to_num(multibody_zmp(robot, motion)))
+
+
+def test_leg_frames_match_mujoco(g1, rng):
+    """The per-body leg FK (CoMs, inertial frames) equals mj_kinematics' xipos / ximat."""
+    t = 7
+    lims = np.asarray(g1.joint_limits)
+    q = rng.uniform(lims[:, 0], lims[:, 1], size=(t, lims.shape[0]))
+    root = rng.normal(size=(t, 3))
+    quat = rng.normal(size=(t, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    qpos = np.asarray(g1.qpos_from(root, quat, q))
+    pos, mat = dfx._body_frames(g1.model, qpos)
+    d = mujoco.MjData(g1.model)
+    mujoco.mj_kinematics(g1.model, (d.qpos.__setitem__(slice(None), qpos[3]), d)[1])
+    assert np.allclose(pos[3], d.xipos[1:], atol=1e-12)
+    assert np.allclose(mat[3], d.ximat[1:].reshape(-1, 3, 3), atol=1e-12)
+    bd = dfx._bodies(g1)
+    for ch, ids in zip(leg_chains(g1), bd.legs, strict=True):
+        lp, lm = dfx._leg_frames(ch, bd, ids, root, quat_to_mat(quat), q=q)
+        assert np.allclose(lp, pos[:, ids], atol=1e-10)
+        assert np.allclose(lm, mat[:, ids], atol=1e-10)
+
+
+def test_multibody_zmp_matches_inverse_dynamics(g1, leaning):
+    """Newton-Euler on body trajectories = the centre of pressure of mj_inverse's root wrench (finite
+    difference qvel/qacc) up to differencing terms: within 3 mm on a swaying, leaning stance."""
+    m = leaning
+    qpos = np.asarray(g1.qpos_from(m.root_pos_w, m.root_quat_w, m.joint_pos))
+    qvel = qvel_from_qpos(g1.model, qpos, m.dt)
+    qfrc = inverse_qfrc(g1.model, qpos, qvel, qacc_from_qvel(qvel, m.dt))
+    cop = centre_of_pressure(qfrc[:, :3], quat_rotate(m.root_quat_w, qfrc[:, 3:6]), m.root_pos_w, 1.0)
+    zmp = multibody_zmp(g1, m)
+    inner = slice(3, -3)  # the one-sided end differences differ in kind
+    assert np.abs(zmp[inner] - cop[inner, :2]).max() < 3e-3
+
+
+def test_clean_clip_unchanged(g1, standing):
+    out = correct_dynamics(g1, standing)
+    info = out.meta["dynamics_fix"]
+    assert info["applied"] is False and info["zmp_outside_fraction_before"] == 0.0
+    assert np.array_equal(out.joint_pos, standing.joint_pos)
+    assert np.array_equal(out.root_pos_w, standing.root_pos_w)
+    json.dumps(info)
+
+
+def test_leaning_clip_corrected(g1, leaning):
+    cfg = DynamicsFixConfig()
+    before = _outside(g1, leaning, cfg)
+    assert (before > 0.01).all()  # the fixture: ZMP past the toes everywhere
+    out = correct_dynamics(g1, leaning, cfg)
+    info = out.meta["dynamics_fix"]
+    after = _outside(g1, out, cfg)
+    assert info["converged"] and info["zmp_outside_fraction_after"] == 0.0
+    assert after.max() <= -cfg.zmp_margin_m + cfg.tol_m
+    assert 2.0 < info["root_displacement_cm"]["max"] <= cfg.max_shift_m * 100
+    # feet held: every foot pose as before (sub-mm), soles flat on the floor, nothing below it
+    for (p0, r0), (p1, r1) in zip(_feet(g1, leaning), _feet(g1, out), strict=True):
+        assert np.abs(p1 - p0).max() < 5e-4
+        assert np.abs(r1 - r0).max() < 5e-3
+    for ch, (p, r) in zip(leg_chains(g1), _feet(g1, out), strict=True):
+        assert _sole_world(p, r, ch.sole_pts)[..., 2].min() > -1e-3
+    # upper body, orientation and timing untouched; legs inside their limits; mostly horizontal
+    legs = np.concatenate([c.cols for c in leg_chains(g1)])
+    other = np.setdiff1d(np.arange(len(g1.dof_names)), legs)
+    assert np.array_equal(out.joint_pos[:, other], leaning.joint_pos[:, other])
+    assert np.array_equal(out.root_quat_w, leaning.root_quat_w) and out.dt == leaning.dt
+    lims = np.asarray(g1.joint_limits)
+    assert (out.joint_pos >= lims[:, 0] - 1e-12).all() and (out.joint_pos <= lims[:, 1] + 1e-12).all()
+    shift = out.root_pos_w - leaning.root_pos_w
+    assert np.abs(shift[:, 2]).max() < 0.5 * np.linalg.norm(shift[:, :2], axis=1).max()
+    assert shift[:, 0].mean() < -0.02  # backwards: the ZMP was past the toes
+
+
+def test_shift_bound(g1, leaning):
+    cfg = DynamicsFixConfig(max_shift_m=0.01)
+    info = correct_dynamics(g1, leaning, cfg).meta["dynamics_fix"]
+    assert info["root_displacement_cm"]["max"] <= 1.0 + 1e-9
+    assert info["root_displacement_needed_cm"] > 2.0 and not info["converged"]
+    assert info["zmp_outside_max_m_after"] < info["zmp_outside_max_m_before"]  # the bounded part still helps
+
+
+def test_disabled_is_identity(g1, leaning):
+    out = correct_dynamics(g1, leaning, DynamicsFixConfig(enabled=False))
+    assert np.array_equal(out.joint_pos, leaning.joint_pos)
+    assert np.array_equal(out.root_pos_w, leaning.root_pos_w)
+
+
+def test_upper_body_shift_is_exact(g1, leaning, rng):
+    """The Newton-Euler sums of a rigidly translated body set = the closed form of _shift_upper."""
+    m = leaning
+    bd = dfx._bodies(g1)
+    qpos = np.asarray(g1.qpos_from(m.root_pos_w, m.root_quat_w, m.joint_pos))
+    pos, mat = dfx._body_frames(g1.model, qpos)
+    u = bd.upper
+    d = np.cumsum(rng.normal(scale=1e-3, size=(m.num_frames, 3)), axis=0)
+    s0 = dfx._ne_sums(bd.mass[u], bd.inertia[u], pos[:, u], mat[:, u], dt=m.dt, g=bd.gravity)
+    s1 = dfx._ne_sums(bd.mass[u], bd.inertia[u], pos[:, u] + d[:, None], mat[:, u], dt=m.dt,
+                      g=bd.gravity)
+    m_u = float(bd.mass[u].sum())
+    c_u = (pos[:, u] * bd.mass[u, None]).sum(1) / m_u
+    cdd = dfx._wide_acc(c_u, m.dt)
+    shifted = dfx._shift_upper(s0, m_u, c_u, cdd, d, dt=m.dt, g=bd.gravity)
+    assert np.allclose(shifted, s1, rtol=1e-9, atol=1e-6)
+
+
+def test_linear_model_predicts_multibody_zmp(g1, standing):
+    """The QP's cart-table map a·δ − b·δ̈ (κ for the legs) predicts the multibody ZMP change of a smooth root
+    shift with the feet held to within 15 %."""
+    t = standing.num_frames
+    ts = np.arange(t) * standing.dt
+    d = np.zeros((t, 3))
+    d[:, 0] = 0.02 * np.sin(2 * np.pi * 0.8 * ts)
+    moved = _shifted(g1, standing, d)
+    dz = multibody_zmp(g1, moved) - multibody_zmp(g1, standing)
+    bd = dfx._bodies(g1)
+    qpos = np.asarray(g1.qpos_from(standing.root_pos_w, standing.root_quat_w, standing.joint_pos))
+    pos, mat = dfx._body_frames(g1.model, qpos)
+    u = bd.upper
+    m_u = float(bd.mass[u].sum())
+    c_u = (pos[:, u] * bd.mass[u, None]).sum(1) / m_u
+    fz = dfx._ne_sums(bd.mass, bd.inertia, pos, mat, dt=standing.dt, g=bd.gravity)[:, 0]
+    a = bd.kappa * m_u * (dfx._wide_acc(c_u, standing.dt)[:, 2] + bd.gravity) / fz
+    b = bd.kappa * m_u * c_u[:, 2] / fz
+    pred = a * d[:, 0] - b * dfx._wide_acc(d[:, 0], standing.dt)
+    inner = slice(5, -5)
+    assert np.abs(dz[inner, 0] - pred[inner]).max() < 0.15 * np.abs(pred[inner]).max()
+
+
+def test_band_of_matches_operator():
+    t, dt = 23, 0.02
+    band = dfx._band_of(lambda e: dfx._wide_acc(e, dt), t, 2)
+    x = np.random.default_rng(1).normal(size=(t, 2))
+    assert np.allclose(dfx._apply_stencil(band, x), dfx._wide_acc(x, dt), atol=1e-9)
+
+
+def test_config_from_toml(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text("[dynamics_fix]\nzmp_margin_m = 0.02\nenabled = false\n")
+    cfg = load_pipeline_config(path)
+    assert cfg.dynamics_fix == DynamicsFixConfig(zmp_margin_m=0.02, enabled=False)
+    assert cfg.hash() != PipelineConfig().hash()
+    assert dataclasses.asdict(PipelineConfig())["dynamics_fix"]["enabled"] is True
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"iterations": 0}, "iterations"), ({"zmp_margin_m": -1.0}, "margin"),
+    ({"max_shift_m": 0.0}, "max_shift_m"), ({"acc_time_s": -1.0}, "acc_time")])
+def test_config_validation(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        DynamicsFixConfig(**kwargs)

@@ -3,36 +3,49 @@
 Entity layout of a clip recording (world is right-handed Z-up, metres; quaternions become xyzw only here):
 
 - ``world`` view coordinates, ``world/floor``; the robot as a tree of entities that follows the kinematic
-  tree, ``world/robot/pelvis/left_hip_pitch_link/q/left_hip_roll_link/q/...``: each body's transform is
-  relative to its parent. A body whose only joint is a hinge through its origin (:func:`is_split_hinge`) has
-  its fixed frame (``body_pos``, ``body_quat``) as a static transform on ``<body>`` and the joint as one
-  ``rotation_axis_angle`` per frame on ``<body>/q``; other jointed bodies (the free root) get translation +
-  quaternion per frame. A body's geoms are static archetypes on its own entity (one batch per primitive kind,
-  each geom an instance with its pose; meshes merged with the poses baked in; the robot's colour and the solid
-  fill are the 3D view's blueprint defaults, :func:`body_geometry`).
-- ``world/human/joints``: the scaled, aligned human skeleton, 22 points per frame; the bones are the keypoint
-  connections of the static annotation context on ``world/human``.
-- ``world/contacts/sim`` (foot sites, green = simulator contact), ``world/contacts/kinematic`` (floor markers,
-  blue = kinematic-rule contact), ``world/contacts/floor_points`` (floor contacts of non-foot geoms),
-  ``world/penetration/floor`` and ``world/penetration/self`` (markers whose radius grows with the depth); the
-  sparse ones have rows only where something happens (:func:`sparse_rows`).
-- ``plots/root`` (root and CoM height), ``plots/floor`` (min floor distance, self-collision depth),
-  ``plots/joint_pos/q`` and ``plots/joint_pos/limits``, ``plots/joint_vel/qd`` and
-  ``plots/torque_ratio/joints`` (the joints that come within :data:`PER_JOINT_MIN_RATIO` of a limit),
-  ``plots/limit_ratios/{max,limit}``, ``plots/contacts/{state,height}``, ``plots/keypoint_error_cm``.
+  tree, ``world/robot/pelvis/left_hip_pitch_link/left_hip_roll_link/...``, one entity per body that holds
+  both its transform (relative to its parent) and its geometry. A body whose only joint is a hinge through
+  its origin (:func:`is_split_hinge`) gets, per row, its fixed frame (``translation`` = ``body_pos``,
+  ``quaternion`` = ``body_quat`` where that is not the identity) and the joint as a ``rotation_axis_angle``
+  about the axis in the parent frame; other jointed bodies (the free root) get translation + quaternion. The
+  geometry (one batch per primitive kind, each geom an instance with its pose; meshes merged with the poses
+  baked in, :func:`body_geometry`) sits in the first row of the same chunk; the robot's colour and the solid
+  fill are the 3D view's blueprint defaults. Bodies without joints are static.
+- ``world/human/joints``: the scaled, aligned human skeleton, 22 points per frame (its style in row 0); the
+  bones are the keypoint connections of the static annotation context on ``world/human``.
+- ``world/contacts/feet``: per foot a simulator marker at the foot site (green = contact) and a kinematic
+  one under it on the floor (blue = kinematic-rule contact), colours written only where a state flips;
+  ``world/contacts/floor_points`` (floor contacts of non-foot geoms), ``world/penetration/floor`` and
+  ``world/penetration/self`` (markers whose radius grows with the depth): rows only where something happens
+  (:func:`sparse_rows`).
+- One multi-series plot entity per time-series tab: ``plots/joint_pos/q`` (+ the two-row constant
+  ``plots/joint_pos/limits``); ``plots/limits/series`` (max |qd| and |tau| ratios to their limits, then the
+  velocities and torque ratios of the joints that come within :data:`PER_JOINT_MIN_RATIO` of a limit; + the
+  constant ``plots/limits/one``); ``plots/ground`` (sim and kinematic contact state and floor distance per
+  foot, min floor distance, self-collision depth, root and CoM height, keypoint error).
 - ``report/summary`` (static markdown) and ``report/events`` (verdict and each check at its worst frame).
 
-Size is what decides the layout (issue 20: <= 4 MB per minute of motion). Each chunk carries its own schema,
-and the file's chunk index (the footer ``rerun rrd verify`` needs) is a table of chunks x (entity, component)
-fields at ~13 bytes a cell, so both the number of chunks and of fields count; after the file's LZ4 compression
-each row costs ~4 bytes of row id, ~4 of index and ~4 per component of list offsets, plus its values (float32
-where rerun allows; scalars are float64 by rerun's schema). So every per-frame series is one columnar chunk on
-the one :data:`TIMELINE_FRAME` sequence timeline, related series share an entity, constants are static (or
-repeat exactly, which compresses to nothing), and the blueprint is small. A clip's chunks are collected by
-:class:`ChunkSink` and go to the stream in one ``send_chunks`` call; the static robot geometry and the series
-styles are built once per model and reused, and the bulk columns are converted to arrow once and sliced
-(rerun's per-call archetype overhead, ~0.2-0.3 ms, dominated a clip's cost). Recordings are written with
-``RecordingStream.save`` (never a viewer) into a temporary file that is renamed into place when complete.
+Size is what decides the layout (issue 20: <= 4 MB per minute of motion); measured on rerun 0.41
+(``validation/bench_rerun.py`` reports the split per clip):
+
+- Fixed per file. The footer ``rerun rrd verify`` needs holds an uncompressed arrow schema with one field per
+  (entity, component): ~0.5 kB + 2 bytes per character of the entity path each. Each chunk carries its own
+  schema: ~1 kB compressed, +~0.2 kB per component. So data that never changes rides in row 0 of the
+  entity's per-frame chunk (:func:`first_row_only`: the null cells of the other rows cost nothing after
+  compression) instead of a static chunk of its own, an entity's transform and geometry share one chunk,
+  related series share an entity, and the blueprint has only the views it needs (~60 kB even so: views and
+  containers are entities of their own, each with its fields and chunks).
+- Per row, after the file's LZ4 compression: ~4 bytes of row id, ~4 of frame index and ~4 of list offsets
+  (shared by all components of the row), plus the values. Values that repeat exactly (a body's fixed frame
+  and joint axis in every row) cost nearly nothing; float32 positions and angles and rerun's float64 scalars
+  do not compress. So per frame a robot costs ~17 bytes per moving body (rows are written only where the
+  pose moved by :data:`POSE_DEADBAND`, :func:`changed_rows`), the human 22 x 12 bytes, a scalar 8 bytes.
+
+A clip's chunks are collected by :class:`ChunkSink` and go to the stream in one ``send_chunks`` call; the
+robot geometry and the series styles are built once per model and reused, and the bulk columns are
+converted to arrow once and sliced (rerun's per-call archetype overhead, ~0.2-0.3 ms, dominated a clip's
+cost). Recordings are written with ``RecordingStream.save`` (never a viewer) into a temporary file that is
+renamed into place when complete.
 """
 
 from __future__ import annotations

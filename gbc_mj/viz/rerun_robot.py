@@ -1,5 +1,6 @@
-"""The robot in a Rerun recording: entity paths that follow the kinematic tree, static geometry from the
-compiled MjModel, the per-frame parent-relative transforms, and the chunk helpers the recorders share.
+"""The robot in a Rerun recording: entity paths that follow the kinematic tree, the geometry from the
+compiled MjModel (built once per model), the per-frame parent-relative transforms that carry it (one chunk
+per body), and the chunk helpers the recorders share.
 
 Part of the recorder (:mod:`gbc_mj.viz.rerun_log` documents the whole layout and what each chunk, field and
 row costs in the file). Quaternions are wxyz everywhere else in gbc_mj; they become xyzw only here and in

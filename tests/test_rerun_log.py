@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import mujoco
 import numpy as np
+import pyarrow as pa
 import pytest
 import rerun as rr
 
@@ -654,3 +655,25 @@ def test_fast_scalars_match_rerun_conversion() -> None:
         slow = rr.chunk.Chunk.from_columns("plots/x", idx, rr.Scalars.columns(scalars=values))
         assert data.to_record_batch().column("Scalars:scalars").equals(
             slow.to_record_batch().column("Scalars:scalars"))
+
+
+def test_first_row_only_holds_values_in_row_zero() -> None:
+    values = pa.array([1.0, 2.0], pa.float32())
+    col = rr_robot.first_row_only("Capsules3D:radii", values, 4).as_arrow_array()
+    assert col.to_pylist() == [[1.0, 2.0], None, None, None]  # null = no data in that row (latest-at: row 0)
+    assert len(rr_robot.first_row_only("Capsules3D:radii", values, 0).as_arrow_array()) == 0
+
+
+def test_g1_recording_size_budget(tmp_path: Path) -> None:
+    """The file-index and chunk costs that set a recording's fixed size stay down: one chunk per robot body,
+    no static chunk for a jointed body, and at most ~200 (entity, component) fields (each ~0.7 kB of
+    footer on the G1 tree)."""
+    robot, motion, rep = _g1_clip()
+    path = rl.record_clip(tmp_path / "g1.rrd", robot, motion, rep, _report())
+    chunks = _chunks(path)
+    robot_ents = [e for e in chunks if e.startswith("/world/robot")]
+    assert all(len(chunks[e]) == 1 for e in robot_ents)
+    assert not any(c.is_static for e in robot_ents for c in chunks[e])  # type: ignore[attr-defined]
+    fields = {(e, n) for e, cs in chunks.items() for c in cs
+              for n in c.to_record_batch().schema.names if ":" in n}  # type: ignore[attr-defined]
+    assert len(fields) <= 200, len(fields)

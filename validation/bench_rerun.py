@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import json
 import os
 import platform
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -106,6 +108,119 @@ def _verify(path: Path) -> bool:
     return out.returncode == 0 and "verified without error" in out.stdout + out.stderr
 
 
+_GROUPS = (("robot", "/world/robot"), ("human", "/world/human"), ("floor", "/world/floor"),
+           ("contacts+penetration", "/world/"),
+           ("plots", "/plots/"), ("report", "/report/"), ("world", "/world"))
+
+
+def _group(entity: str) -> str:
+    if entity.startswith(("/view", "/container", "/viewport")):
+        return "blueprint"
+    return next((name for name, prefix in _GROUPS if entity.startswith(prefix)), "other")
+
+
+def _varint(b: bytes, i: int) -> tuple[int, int]:
+    r = s = 0
+    while True:
+        c = b[i]
+        i += 1
+        r |= (c & 0x7F) << s
+        s += 7
+        if c < 0x80:
+            return r, i
+
+
+def _proto_fields(b: bytes) -> list[tuple[int, Any]]:
+    """(field number, int or bytes) of one protobuf message, without a schema (varints and byte strings)."""
+    i, out = 0, []
+    while i < len(b):
+        key, i = _varint(b, i)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            v, i = _varint(b, i)
+            out.append((number, v))
+        elif wire == 2:
+            n, i = _varint(b, i)
+            out.append((number, b[i:i + n]))
+            i += n
+        else:
+            i += 8 if wire == 1 else 4
+    return out
+
+
+def _bytes_split(path: Path) -> dict[str, Any]:
+    """Where a recording's bytes go, read from the file itself (rerun 0.41's RRD framing: 12-byte header,
+    then messages of u64 kind + u64 length + protobuf; kind 2 = an arrow chunk, kind 0 = the end with the
+    footer): per entity group the chunks and their bytes, and the footer's size and fields per store."""
+    data = path.read_bytes()
+    groups: dict[str, list[int]] = {}
+    off, footer, stores = 12, 0, []
+    while off + 16 <= len(data):
+        kind = int.from_bytes(data[off:off + 8], "little")
+        n = int.from_bytes(data[off + 8:off + 16], "little")
+        body = data[off + 16:off + 16 + n]
+        off += 16 + n
+        if kind == 2:
+            msg = dict(_proto_fields(body))
+            raw = (pa.decompress(msg[5], decompressed_size=msg[3], codec="lz4_raw").to_pybytes()
+                   if msg.get(2) == 2 else msg[5])
+            meta = pa.ipc.open_stream(io.BytesIO(raw)).schema.metadata or {}
+            g = groups.setdefault(_group(meta.get(b"rerun:entity_path", b"?").decode()), [0, 0])
+            g[0] += 1
+            g[1] += n + 16
+        elif kind == 0:
+            footer = n + 16
+            for _, store in _proto_fields(body):
+                parts = dict(_proto_fields(store))
+                kind_of = dict(_proto_fields(parts[1])).get(1)  # StoreId.kind: 1 recording, 2 blueprint
+                schema_ipc = dict(_proto_fields(parts[2]))[1]
+                stores.append(("recording" if kind_of == 1 else "blueprint", len(store),
+                               len(pa.ipc.open_stream(io.BytesIO(schema_ipc)).schema)))
+            break
+    return {"total_bytes": len(data), "footer_bytes": footer,
+            "footer_stores": {k: {"bytes": b, "fields": f} for k, b, f in stores},
+            "chunks": {k: {"chunks": v[0], "bytes": v[1]} for k, v in sorted(groups.items())}}
+
+
+def _split_or_none(path: Path) -> dict[str, Any] | None:
+    """:func:`_bytes_split`, or None where the file's framing is not the one it reads (another rerun)."""
+    try:
+        return _bytes_split(path)
+    except (KeyError, ValueError, IndexError, OSError) as exc:
+        print(f"bytes split unavailable for {path.name}: {exc!r}", file=sys.stderr)
+        return None
+
+
+def _split_table(rows: list[dict[str, Any]]) -> list[str]:
+    """Markdown: where the bytes of one clip per length class go (the median-size clip of each class)."""
+    picks = []
+    for name in dict.fromkeys(r["class"] for r in rows):
+        group = sorted((r for r in rows if r["class"] == name and r.get("bytes_split")),
+                       key=lambda r: r["size_mb"])
+        if group:
+            picks.append(group[len(group) // 2])
+    if not picks:
+        return []
+    lines = ["Where the bytes go, read from the files (the median-size clip of each class; kB = 1000 bytes):",
+             "", "| part | " + " | ".join(f"{r['clip']} ({r['frames']} frames)" for r in picks) + " |",
+             "|---|" + "---|" * len(picks)]
+    for store in ("recording", "blueprint"):
+        cells = [r["bytes_split"]["footer_stores"].get(store) for r in picks]
+        lines.append(f"| footer: {store} chunk index | " + " | ".join(
+            "–" if c is None else f"{c['bytes'] / 1e3:.1f} kB ({c['fields']} fields)" for c in cells) + " |")
+    def largest(g: str) -> int:
+        return max(r["bytes_split"]["chunks"].get(g, {"bytes": 0})["bytes"] for r in picks)
+
+    groups = sorted({g for r in picks for g in r["bytes_split"]["chunks"]}, key=lambda g: -largest(g))
+    for g in groups:
+        cells = [r["bytes_split"]["chunks"].get(g) for r in picks]
+        lines.append(f"| chunks: {g} | " + " | ".join(
+            "–" if c is None else f"{c['bytes'] / 1e3:.1f} kB ({c['chunks']} chunks)" for c in cells) + " |")
+    lines.append("| **total** | " + " | ".join(f"**{r['bytes_split']['total_bytes'] / 1e3:.1f} kB**"
+                                               for r in picks) + " |")
+    return [*lines, ""]
+
+
 def _length_class(duration_s: float, long_s: float) -> str:
     if abs(duration_s - MEAN_CLIP_S) < 0.5:
         return f"{MEAN_CLIP_S:g} s"
@@ -151,15 +266,15 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
         f"{fit['conversion_s'][1] * 1e6:.1f} µs/frame (ratio tends to {summary['asymptotic_ratio']:.3f}); "
         f"size = {sizes[0] * 1e3:.0f} kB + {sizes[1] * 1e6:.0f} bytes/frame "
         f"(tends to {summary['asymptotic_mb_per_min']:.2f} MB/min at 50 fps).",
-        "- where the bytes go: the fixed part is the static geometry, the blueprint, each chunk's schema "
-        "and the file's chunk index (`write_footer`, which `rerun rrd verify` needs): a table of chunks x "
-        "(entity, component) fields at ~13 bytes a cell, so it grows with the product of the two. Per frame, "
-        "after the "
-        "file's LZ4 compression, each row of each entity costs ~4 bytes of row id, ~4 of frame index and ~4 "
-        "per component of list offsets, plus its values: the robot (one float32 angle per hinge, ~16 bytes a "
-        "body), the human joints (22 x 12 bytes), the joint angles (29 float64: scalars are float64 in "
-        "rerun's schema), the other series and the contact markers. `gbc_mj/viz/rerun_log.py` says how the "
-        "layout keeps both down.",
+        "- where the bytes go (table below): per file, the footer `rerun rrd verify` needs, an uncompressed "
+        "arrow schema with one field per (entity, component) at ~0.5 kB + 2 bytes per character of the "
+        "entity path, and each chunk's own schema (~1 kB compressed); the blueprint is ~60 kB of both. Per "
+        "frame, after the file's LZ4 compression, each row of each entity costs ~12 bytes of row id, frame "
+        "index and list offsets plus its values, which do not compress: the robot ~17 bytes per moving body "
+        "(one float32 angle each; the fixed frame repeats and costs nothing), the human joints 22 x 12 "
+        "bytes, "
+        "the joint angles 29 x 8 (rerun's scalars are float64), the other series 8 bytes each, the foot "
+        "markers ~50. `gbc_mj/viz/rerun_log.py` documents the layout that keeps both down.",
         "",
         "| clip | class | frames | conversion [s] | recording [s] | record_clip [s] | overlay+torques [s] | "
         "ratio (wall) | ratio (CPU) | size [MB] | MB/min | verified | verdict |",
@@ -171,7 +286,8 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
                      f"{r['ratio']:.3f} | {r['ratio_cpu']:.3f} | {r['size_mb']:.3f} | "
                      f"{r['mb_per_min']:.2f} | "
                      f"{'yes' if r['verified'] else 'NO'} | {r['verdict']} |")
-    return lines + ["", f"Stages timed as conversion: {', '.join(rows[0]['stages'])}.", ""]
+    return [*lines, "", f"Stages timed as conversion: {', '.join(rows[0]['stages'])}.", "",
+            *_split_table(rows)]
 
 
 def _classes(rows: list[dict[str, Any]], long_s: float) -> dict[str, dict[str, Any]]:
@@ -238,6 +354,7 @@ def main(argv: list[str] | None = None) -> int:
                          "recording_cpu_s": round(rec_cpu, 4), "ratio_cpu": round(rec_cpu / conv_cpu, 4),
                          "size_mb": round(size / 1e6, 4),
                          "mb_per_min": round(size / 1e6 / minutes, 3), "verified": _verify(out),
+                         "bytes_split": _split_or_none(out),
                          "stages": [st for st in stages if st != "rerun"], "verdict": report.verdict})
     load_after = os.getloadavg()
     classes = _classes(rows, args.long_s)

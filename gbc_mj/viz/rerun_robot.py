@@ -254,11 +254,11 @@ def first_row_only(descriptor: Any, values: Any, rows: int) -> ListColumn:
     """A column that holds ``values`` (one batch) in row 0 and nothing (null) in the other ``rows - 1`` rows:
     how data that never changes rides in a per-frame chunk instead of a static chunk of its own (latest-at
     finds row 0 at every frame; a null cell costs ~nothing after compression, a chunk ~1 kB)."""
-    n = len(values)
+    n = len(values) if rows else 0
     offsets = np.full(rows + 1, n, dtype=np.int32)
     offsets[0] = 0
     mask = np.ones(rows, bool)
-    mask[0] = False
+    mask[:1] = False
     return ListColumn(descriptor, pa.ListArray.from_arrays(pa.array(offsets), values, mask=pa.array(mask)))
 
 

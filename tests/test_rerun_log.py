@@ -677,3 +677,12 @@ def test_g1_recording_size_budget(tmp_path: Path) -> None:
     fields = {(e, n) for e, cs in chunks.items() for c in cs
               for n in c.to_record_batch().schema.names if ":" in n}  # type: ignore[attr-defined]
     assert len(fields) <= 200, len(fields)
+
+
+def test_clip_series_keep_float32_precision(clip: tuple[Path, SimpleNamespace]) -> None:
+    """The plotted values are the exact ones rounded to float32 (what compresses), never worse."""
+    path, robot = clip
+    motion, _ = _replay(robot)
+    rows = np.array(_column(_chunks(path)["/plots/joint_pos/q"], "Scalars:scalars"), dtype=np.float64)
+    np.testing.assert_array_equal(rows, motion.joint_pos.astype(np.float32).astype(np.float64))
+    np.testing.assert_allclose(rows, motion.joint_pos, rtol=1e-7, atol=1e-12)

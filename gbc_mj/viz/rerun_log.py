@@ -346,14 +346,23 @@ _STYLE_CACHE_SIZE = 512  # static series-style chunks kept (a few dozen per robo
 
 
 def _send_series(rec: Sink, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
-                 names: Sequence[str], colors: Sequence[tuple[int, ...]] | None = None) -> None:
+                 names: Sequence[str], colors: Sequence[tuple[int, ...]] | None = None, *,
+                 exact: bool = False) -> None:
     """A (T,) or (T, K) series at ``path``: its static ``SeriesLines`` style, then one ``Scalars`` column.
+
+    Rerun's scalars are float64; unless ``exact``, the values are rounded to float32 precision first
+    (relative error <= 6e-8, the robot's transforms' own precision, far below what a plot or its hover
+    readout shows): a float64 with float32's mantissa ends in zero bytes, which the file's compression takes
+    ~27 % off (full float64 mantissas do not compress at all).
 
     Into a :class:`ChunkSink`, the style chunk is cached by (path, names, colours) (the same for every clip of
     a robot) and the scalars go straight from the float64 array into arrow (the data ``Scalars.columns``
     would build, without its per-call archetype overhead).
     """
     values = np.ascontiguousarray(values, dtype=np.float64)
+    if not exact:
+        with np.errstate(over="ignore"):  # beyond float32's range: inf, as rerun would draw it anyway
+            values = values.astype(np.float32).astype(np.float64)
     colors_l = None if colors is None else [tuple(c) for c in colors]
     if not isinstance(rec, ChunkSink):
         rec.log(path, rr.SeriesLines(names=list(names), colors=colors_l), static=True)
@@ -690,7 +699,7 @@ def record_dataset_summary(path_rrd: str | os.PathLike[str], reports: Sequence[C
                     rec.log(f"summary/bars/{name}", rr.BarChart(np.nan_to_num(vals, nan=0.0, posinf=0.0,
                                                                               neginf=0.0)), static=True)
                     _send_series(rec, f"summary/metrics/{name}", idx, np.column_stack((vals, thr)),
-                                 [m, f"{m} threshold"])
+                                 [m, f"{m} threshold"], exact=True)
         finally:
             rec.flush()
             rec.disconnect()

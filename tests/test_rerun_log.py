@@ -280,6 +280,8 @@ def test_record_clip_without_optional_parts(tmp_path: Path) -> None:
     _verify(path)
     ents = _entities(path)
     assert "/world/human/joints" not in ents and "/report/summary" not in ents
+    for ent in ("/world/contacts/floor_points", "/world/penetration/floor"):  # no contact at all: no entity
+        assert ent not in ents
     chunks = _chunks(path)
     assert len(_column(chunks["/world/contacts/feet"], "Points3D:positions")[0]) == 2  # no kinematic markers
     names = _column(chunks["/plots/limits/series"], "SeriesLines:names")[0]

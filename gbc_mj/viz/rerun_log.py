@@ -17,7 +17,7 @@ Entity layout of a clip recording (world is right-handed Z-up, metres; quaternio
   one under it on the floor (blue = kinematic-rule contact), colours written only where a state flips;
   ``world/contacts/floor_points`` (floor contacts of non-foot geoms), ``world/penetration/floor`` and
   ``world/penetration/self`` (markers whose radius grows with the depth): rows only where something happens
-  (:func:`sparse_rows`).
+  (:func:`sparse_rows`), and no entity at all in a clip where nothing does.
 - One multi-series plot entity per time-series tab: ``plots/joint_pos/q`` (+ the two-row constant
   ``plots/joint_pos/limits``); ``plots/limits/series`` (max |qd| and |tau| ratios to their limits, then the
   velocities and torque ratios of the joints that come within :data:`PER_JOINT_MIN_RATIO` of a limit; + the
@@ -335,7 +335,10 @@ def sparse_rows(frames: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _send_sparse(rec: Sink, path: str, t: int, frames: np.ndarray, columns: Any, *,
                  style: Any = None) -> None:
-    """Sparse per-frame points (:func:`sparse_rows`), with a constant ``style`` archetype in row 0."""
+    """Sparse per-frame points (:func:`sparse_rows`), with a constant ``style`` archetype in row 0; nothing
+    at all (no entity: each costs ~4 kB of chunk schema and file index) when no frame has a point."""
+    if len(frames) == 0:
+        return
     rows, counts = sparse_rows(frames, t)
     rec.send_columns(path, indexes=time_index(rows), columns=[
         *columns.partition(counts), *([] if style is None else _first_row(style, rows.size))])

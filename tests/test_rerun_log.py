@@ -688,3 +688,24 @@ def test_clip_series_keep_float32_precision(clip: tuple[Path, SimpleNamespace]) 
     rows = np.array(_column(_chunks(path)["/plots/joint_pos/q"], "Scalars:scalars"), dtype=np.float64)
     np.testing.assert_array_equal(rows, motion.joint_pos.astype(np.float32).astype(np.float64))
     np.testing.assert_allclose(rows, motion.joint_pos, rtol=1e-7, atol=1e-12)
+
+
+def test_rerun_latest_at_fills_row_zero_and_sparse_colours(clip: tuple[Path, SimpleNamespace]) -> None:
+    """Rerun's own latest-at (its dataframe engine, the store semantics the viewer queries) reads a body's
+    row-0 geometry and the last written foot colours at every frame: a null cell is "no data", not a clear."""
+    pytest.importorskip("datafusion")
+    path, robot = clip
+    motion, replay = _replay(robot)
+    reader = rr.chunk.RrdReader(path)
+    store = rr.chunk.ChunkStore.from_chunks(reader.stream(store=reader.recordings()[0]).to_chunks())
+    frames = np.arange(T)
+    leg = "/world/robot/pelvis/left_leg"
+    table = store.reader(index="frame", contents=[leg, "/world/contacts/feet"], fill_latest_at=True,
+                         using_index_values=frames).to_arrow_table()
+    radii = table.column(f"{leg}:Capsules3D:radii").to_pylist()
+    assert all(r == pytest.approx([0.03]) for r in radii)
+    colors = table.column("/world/contacts/feet:Points3D:colors").to_pylist()
+    green = int.from_bytes(bytes(rl._GREEN), "big")
+    grey = int.from_bytes(bytes(rl._GREY), "big")
+    for k in frames:
+        assert colors[k][:2] == [green if c else grey for c in replay.foot_contact_sim[k]]

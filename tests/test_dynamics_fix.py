@@ -92,16 +92,17 @@ def test_leg_frames_match_mujoco(g1, rng):
 
 
 def test_multibody_zmp_matches_inverse_dynamics(g1, leaning):
-    """Newton-Euler on body trajectories = the centre of pressure of mj_inverse's root wrench (finite
-    difference qvel/qacc) up to differencing terms: within 3 mm on a swaying, leaning stance."""
+    """The stage's ZMP is the centre of pressure of mj_inverse's root wrench (finite-difference qvel/qacc),
+    the checks' own; Newton-Euler on the body trajectories (the legs' model) agrees within 3 mm on a smooth
+    clip."""
     m = leaning
     qpos = np.asarray(g1.qpos_from(m.root_pos_w, m.root_quat_w, m.joint_pos))
     qvel = qvel_from_qpos(g1.model, qpos, m.dt)
     qfrc = inverse_qfrc(g1.model, qpos, qvel, qacc_from_qvel(qvel, m.dt))
     cop = centre_of_pressure(qfrc[:, :3], quat_rotate(m.root_quat_w, qfrc[:, 3:6]), m.root_pos_w, 1.0)
-    zmp = multibody_zmp(g1, m)
+    assert np.allclose(multibody_zmp(g1, m), cop[:, :2], atol=1e-9)
     inner = slice(3, -3)  # the one-sided end differences differ in kind
-    assert np.abs(zmp[inner] - cop[inner, :2]).max() < 3e-3
+    assert np.abs(dfx.newton_euler_zmp(g1, m)[inner] - cop[inner, :2]).max() < 3e-3
 
 
 def test_clean_clip_unchanged(g1, standing):
@@ -121,7 +122,8 @@ def test_leaning_clip_corrected(g1, leaning):
     info = out.meta["dynamics_fix"]
     after = _outside(g1, out, cfg)
     assert info["converged"] and info["zmp_outside_fraction_after"] == 0.0
-    assert after.max() <= -cfg.zmp_margin_m + cfg.tol_m
+    # inside by the margin where constrained: all but the two frames at each end (one-sided differences)
+    assert after[2:-2].max() <= -cfg.zmp_margin_m + cfg.tol_m and after.max() < 0
     assert 2.0 < info["root_displacement_cm"]["max"] <= cfg.max_shift_m * 100
     # feet held: every foot pose as before (sub-mm), soles flat on the floor, nothing below it
     for (p0, r0), (p1, r1) in zip(_feet(g1, leaning), _feet(g1, out), strict=True):
@@ -201,6 +203,44 @@ def test_band_of_matches_operator():
     band = dfx._band_of(lambda e: dfx._wide_acc(e, dt), t, 2)
     x = np.random.default_rng(1).normal(size=(t, 2))
     assert np.allclose(dfx._apply_stencil(band, x), dfx._wide_acc(x, dt), atol=1e-9)
+
+
+def test_regulariser_band_matches_dense():
+    """The banded regulariser (matrix-free probes) = the dense |δ|² + τ_v²|D1δ|² + τ_a⁴|D2δ|² + flight
+    rows."""
+    t, dt = 40, 0.02
+    air = np.zeros(t, dtype=bool)
+    air[10:16] = True
+    cfg = DynamicsFixConfig()
+    eye = np.eye(t)
+    d1, d2 = np.diff(eye, axis=0) / dt, np.diff(eye, 2, axis=0) / dt ** 2
+    dw = np.stack([dfx._wide_acc(eye[:, j], dt) for j in range(t)], axis=1)
+    wv = np.full(t - 1, cfg.vel_time_s ** 2)
+    wv[:3] = wv[-3:] = cfg.vel_time_s ** 2 * cfg.flight_weight  # the shift starts and ends at rest
+    dense = (eye + d1.T @ (wv[:, None] * d1) + cfg.acc_time_s ** 4 * d2.T @ d2
+             + cfg.flight_weight * cfg.acc_time_s ** 4 * dw[air].T @ dw[air])
+    band = dfx._regulariser_band(t, dt, air, cfg)
+    for o in range(-4, 5):
+        rows = np.arange(max(0, -o), min(t, t - o))
+        assert np.allclose(band[rows, 4 + o], dense[rows, rows + o], rtol=1e-12, atol=1e-9)
+
+
+def test_solve_shift_satisfies_constraints(rng):
+    """The banded active-set QP puts every constrained ZMP inside its half-planes (up to the hinge's
+    stiffness)."""
+    t, dt = 120, 0.02
+    cfg = DynamicsFixConfig()
+    band = dfx._regulariser_band(t, dt, np.zeros(t, dtype=bool), cfg)
+    stencil = -0.05 * dfx._band_of(lambda e: dfx._wide_acc(e, dt), t, 2)
+    stencil[:, 2] += 0.7
+    offset = np.column_stack((0.05 * np.sin(np.arange(t) * 0.2), 0.03 * np.cos(np.arange(t) * 0.1)))
+    frame = np.repeat(np.arange(t), 4)  # the box |x| <= 0.02, |y| <= 0.01 in every frame
+    normal = np.tile([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], (t, 1))
+    h = np.tile([0.02, 0.02, 0.01, 0.01], t)
+    delta, _ = dfx._solve_shift(band, stencil, (frame, normal, h), offset=offset, cfg=cfg, active=None)
+    zmp = offset + dfx._apply_stencil(stencil, delta)
+    assert (np.abs(zmp[:, 0]) <= 0.02 + 1e-4).all() and (np.abs(zmp[:, 1]) <= 0.01 + 1e-4).all()
+    assert np.abs(delta).max() < 0.1
 
 
 def test_config_from_toml(tmp_path):

@@ -6,11 +6,8 @@ replay. Z-up world, SI units, wxyz quaternions, time on axis 0 (:mod:`gbc_mj.con
 1. **Stance** from the motion itself: a foot supports where its lowest sole point is within
    ``stance_height_m`` of z = 0 and it moves slower than ``stance_speed_mps``; the support polygon of a frame
    is the convex hull of those soles' points on the floor (the leg chains' ``sole_pts``).
-2. **Multibody ZMP** of every frame by Newton-Euler on the body trajectories: body CoMs and inertial frames
-   from one ``mj_kinematics`` pass, accelerations and the spin angular-momentum rate by the project's central
-   differences applied twice (the stencil of ``qacc_from_qvel(qvel_from_qpos(·))``), then the point on z = 0
-   where the required contact wrench has no horizontal moment. This is the centre of pressure of the
-   ``mj_inverse`` root wrench up to O(dt²) differencing terms (tests: < 3 mm), at a fraction of its cost.
+2. **Multibody ZMP** of every frame as the checks get it: the centre of pressure on z = 0 of the root wrench
+   of ``mj_rne`` with finite-difference qvel/qacc (one kinematics + RNE pass over the input, ~9 µs/frame).
 3. **Shift** δ(t) of the root, horizontal: the bodies above the legs translate rigidly by δ, so their share
    of the ZMP moves *exactly* linearly, ΔZMP = a(t)·δ − b(t)·δ̈ with a = m_u(c̈_uz + g)/F_z and
    b = m_u·c_uz/F_z (a cart-table model with time-varying coefficients; the legs' share is the factor ``κ``,
@@ -18,10 +15,11 @@ replay. Z-up world, SI units, wxyz quaternions, time on axis 0 (:mod:`gbc_mj.con
    over the whole clip: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² plus a stiff squared-hinge penalty on every support
    polygon edge (inset by the margin) that the predicted ZMP crosses, by active-set (semi-smooth Newton)
    iterations, each one banded Cholesky; airborne frames get δ̈ = 0 only (the flight stays ballistic). The
-   legs are then re-solved by the contact fix's leg IK with every foot's world pose held, the multibody ZMP
-   recomputed (upper body: the exact shift of its Newton-Euler sums; legs: their own FK) and the problem
-   solved again around the new state until every stance ZMP lies inside by the margin: Yamane & Nakamura's
-   dynamics filter idea on the cart-table model.
+   legs follow to first order (J·Δq = −δ per foot) while the rounds search and are then re-solved by the
+   contact fix's leg IK with every foot's world pose held; the ZMP after a shift is the input's mj_rne one
+   plus the upper body's exact change plus the change of the legs' own Newton-Euler sums (body trajectories
+   by their chain FK, differenced), and the problem is solved again around the new state until every stance
+   ZMP lies inside by the margin: Yamane & Nakamura's dynamics filter idea on the cart-table model.
 4. **Bounded**: a clip whose shift would exceed ``max_shift_m`` gets that shift scaled down to the bound (the
    same smooth shape, a partial correction) and ``converged = False`` with the shift it would need. The reach
    of a leg is kept by lowering the root a little where a held foot would be out of reach.
@@ -32,12 +30,12 @@ their joints, so a clip already inside comes back with identical arrays.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
-import scipy.sparse as sp
 from scipy.linalg import solveh_banded
 
 from gbc_mj import rowops
@@ -52,11 +50,13 @@ from gbc_mj.retarget.contact_fix import (
     leg_chains,
 )
 from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
+from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos, rne_to_inverse
 from gbc_mj.sim.kinematics import buffer_address, raw_bytes, scratch_data
-from gbc_mj.transforms import quat_to_mat
+from gbc_mj.transforms import quat_rotate, quat_to_mat
 from gbc_mj.types import RobotMotion
 
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: no ZMP (as gbc_mj.sim.dynamics: near flight)
+_EDGE_FRAMES = 2  # frames at each clip end without a ZMP constraint (one-sided differences)
 
 
 @dataclass(frozen=True)
@@ -64,8 +64,8 @@ class DynamicsFixConfig:
     """Settings of :func:`correct_dynamics` (SI units)."""
 
     enabled: bool = True
-    # ZMP kept this far inside the support polygon [m]: covers the gap between this stage's Newton-Euler ZMP
-    # and the checks' mj_rne one (a few mm at 50 Hz, tests) and leaves the CWC torque LP some room at the edge
+    # ZMP kept this far inside the support polygon [m]: the checks' ZMP is this stage's own (mj_rne), so it
+    # covers the linearised legs' error (~1 mm) and leaves the contact-wrench LP (yaw friction) some room
     zmp_margin_m: float = 0.01
     max_shift_m: float = 0.10  # larger root displacements are not applied (issue 18: max <= 10 cm accepted)
     iterations: int = 4  # outer rounds: QP on the linear model -> leg IK -> multibody ZMP
@@ -165,6 +165,38 @@ def _make_bodies(robot: Any) -> _Bodies:
                    (m_u + moved) / max(m_u, 1e-9), float(np.linalg.norm(model.opt.gravity)))
 
 
+def _rne_pass(robot: Any, qpos: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse dynamics of (T, Q) states as the replay and the checks compute it (finite-difference qvel/qacc,
+    ``mj_kinematics`` + ``mj_comPos`` + ``mj_comVel`` + ``mj_rne``, contacts off): the Newton-Euler sums
+    [F_z, N_x, N_y] (T, 3) of the root wrench (:func:`_ne_sums`' convention: ZMP = (N_x, N_y) / F_z) and the
+    body CoMs (T, B, 3) [m] (``xipos``, world body dropped)."""
+    model = robot.model
+    qvel = qvel_from_qpos(model, qpos, dt)
+    qacc = qacc_from_qvel(qvel, dt)
+    data = scratch_data(model)
+    src = raw_bytes(buffer_address(data.xipos), data.xipos.nbytes)
+    t, nb = qpos.shape[0], int(model.nbody)
+    xip = np.empty((t, data.xipos.nbytes), dtype=np.uint8)
+    rne = np.empty((t, model.nv))
+    dq, dv, da = data.qpos, data.qvel, data.qacc
+    kin, compos, comvel, rne_f = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_comVel, mujoco.mj_rne
+    for i in range(t):
+        dq[:] = qpos[i]
+        dv[:] = qvel[i]
+        da[:] = qacc[i]
+        kin(model, data)
+        compos(model, data)
+        comvel(model, data)
+        rne_f(model, data, 1, rne[i])
+        xip[i] = src
+    qfrc = rne_to_inverse(model, qpos, qvel, qacc, rne)
+    adr = int(model.jnt_dofadr[int(model.body_jntadr[robot.root_body_id])])
+    force = qfrc[:, adr:adr + 3]
+    moment = quat_rotate(qpos[:, 3:7], qfrc[:, adr + 3:adr + 6]) + np.cross(qpos[:, :3], force)  # about 0
+    sums = np.stack((force[:, 2], -moment[:, 1], moment[:, 0]), axis=1)
+    return sums, xip.view(np.float64).reshape(t, nb, 3)[:, 1:]
+
+
 def _body_frames(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``mj_kinematics`` of every row of ``qpos`` (T, Q): body CoMs (T, B, 3) [m] and inertial frames
     (T, B, 3, 3) (MuJoCo's ``xipos``/``ximat``, world body dropped), one byte copy out per frame."""
@@ -220,9 +252,10 @@ def _ne_sums(mass: np.ndarray, inertia: np.ndarray, pos: np.ndarray, mat: np.nda
 
 
 def _leg_frames(ch: LegChain, bd: _Bodies, ids: np.ndarray, root_p: np.ndarray, root_r: np.ndarray, *,
-                q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                q: np.ndarray, hinges: list | None = None) -> tuple[np.ndarray, np.ndarray]:
     """CoMs (T, K, 3) and inertial frames (T, K, 3, 3) of one leg's bodies by the chain FK (same maths as
-    :meth:`LegChain.fk`, every body kept)."""
+    :meth:`LegChain.fk`, every body kept). ``hinges``: a list that gets (anchor (T, 3), axis (T, 3), body
+    index) of every hinge, chain order (= ``ch.cols``)."""
     p, r = root_p, root_r
     t = p.shape[0]
     cp, cr = [], []
@@ -238,6 +271,8 @@ def _leg_frames(ch: LegChain, bd: _Bodies, ids: np.ndarray, root_p: np.ndarray, 
         r = rm(br)
         for col, axis, anchor in js:
             a_w = p + rv(anchor)
+            if hinges is not None:
+                hinges.append((a_w, rv(axis), k))
             th = q[:, col]
             kx = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
             r = r + np.sin(th)[:, None, None] * rm(kx) + (1.0 - np.cos(th))[:, None, None] * rm(kx @ kx)
@@ -287,15 +322,15 @@ def planted_feet(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.n
     return planted, SupportPolygons(stance, sp_own.edge_a[idx], sp_own.edge_d[idx], sp_own.degenerate[idx], t)
 
 
-def _half_planes(sp: SupportPolygons, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _half_planes(poly: SupportPolygons, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inset half-planes n·z <= h of the non-degenerate hulls: frame (R,), outward unit normal (R, 2) and
     h (R,) [m]."""
-    ok = ~sp.degenerate
-    e, a = sp.edge_d[ok], sp.edge_a[ok]
+    ok = ~poly.degenerate
+    e, a = poly.edge_d[ok], poly.edge_a[ok]
     ln = np.sqrt((e ** 2).sum(-1))
     n = np.stack((e[..., 1], -e[..., 0]), axis=-1) / np.maximum(ln, 1e-12)[..., None]
     h = (n * a).sum(-1) - margin
-    frame = np.repeat(sp.frames[ok], e.shape[1])
+    frame = np.repeat(poly.frames[ok], e.shape[1])
     keep = ln.reshape(-1) > 1e-9
     return frame[keep], n.reshape(-1, 2)[keep], h.reshape(-1)[keep]
 
@@ -324,35 +359,45 @@ def _wide_acc(x: np.ndarray, dt: float) -> np.ndarray:
 
 
 def _regulariser_band(t: int, dt: float, air: np.ndarray, cfg: DynamicsFixConfig) -> np.ndarray:
-    """(T, 9) band (offsets -4..4) of |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² (+ the flight rows' wide δ̈²), per axis."""
-    d1 = sp.diags([-np.ones(t - 1), np.ones(t - 1)], [0, 1], shape=(t - 1, t)) / dt
-    ones = np.ones(t - 2)
-    d2 = sp.diags([ones, -2 * ones, ones], [0, 1, 2], shape=(t - 2, t)) / dt ** 2
-    r = sp.identity(t, format="csr") + cfg.vel_time_s ** 2 * (d1.T @ d1) + cfg.acc_time_s ** 4 * (d2.T @ d2)
-    band = _band_of(lambda e: r @ e, t, 4)
-    if air.any():  # Σ_air (DW δ)_t²: DW rows reach ±2, so DWᵀ·S·DW reaches ±4
-        k = cfg.flight_weight * cfg.acc_time_s ** 4
-        band += _band_of(lambda e: k * _wide_acc(np.where(air, _wide_acc(e, dt), 0.0), dt), t, 4)
-    return band
+    """(T, 9) band (offsets -4..4) of |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² (+ the flight rows' wide δ̈²), per axis:
+    the operator δ -> δ + τ_v²·D1ᵀD1·δ + τ_a⁴·D2ᵀD2·δ (+ DWᵀ·S_air·DW·δ) with D1, D2 forward differences."""
+
+    def d1t(y: np.ndarray) -> np.ndarray:  # adjoint of np.diff (T) -> (T - 1)
+        return np.r_[-y[:1], -np.diff(y), y[-1:]]
+
+    kv, ka = cfg.vel_time_s ** 2 / dt ** 2, cfg.acc_time_s ** 4 / dt ** 4
+    kf = cfg.flight_weight * cfg.acc_time_s ** 4
+
+    # the shift starts and ends at rest: its first and last velocities weigh as much as a flight's δ̈ (free
+    # ends would let the QP ride the cart-table's unstable mode: a shift that runs off at the clip ends)
+    wv = np.full(t - 1, kv)
+    wv[:_EDGE_FRAMES + 1] = wv[t - 2 - _EDGE_FRAMES:] = kv * cfg.flight_weight
+
+    def op(e: np.ndarray) -> np.ndarray:
+        out = e + d1t(wv * np.diff(e)) + ka * d1t(d1t(np.diff(e, 2)))
+        if air.any():  # Σ_air (DW δ)_t²: DW rows reach ±2, so DWᵀ·S·DW reaches ±4
+            out = out + kf * _wide_acc_t(np.where(air, _wide_acc(e, dt), 0.0), dt)
+        return out
+
+    return _band_of(op, t, 4)
 
 
-def _solve_banded(blocks: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve the symmetric positive definite block-banded system of 2x2 blocks ``blocks`` (5, T, 2, 2) (block
-    (t, t + k) = blocks[k, t]) for rhs (T, 2), frames interleaved (x0, y0, x1, ...) so that LAPACK's banded
-    Cholesky (half bandwidth 9) applies."""
-    t = rhs.shape[0]
-    n, u = 2 * t, 9
-    ab = np.zeros((u + 1, n))
-    tt = np.arange(t)
-    for k in range(5):
-        m = t - k
-        for c in range(2):
-            for c2 in range(2):
-                if k == 0 and c > c2:
-                    continue
-                i, j = 2 * tt[:m] + c, 2 * (tt[:m] + k) + c2
-                ab[u + i - j, j] = blocks[k, :m, c, c2]
-    return solveh_banded(ab, rhs.reshape(-1), check_finite=False).reshape(t, 2)
+def _wide_acc_t(y: np.ndarray, dt: float) -> np.ndarray:
+    """Adjoint of :func:`_wide_acc` (its transpose applied to y (T,)): FDᵀ·FDᵀ·y."""
+    return _fd_t(_fd_t(y, dt), dt)
+
+
+def _fd_t(y: np.ndarray, dt: float) -> np.ndarray:
+    """Transpose of :func:`finite_difference`'s (T, T) matrix applied to y (T,)."""
+    t = y.shape[0]
+    out = np.zeros(t)
+    out[0] -= y[0] / dt
+    out[1] += y[0] / dt
+    out[t - 2] -= y[t - 1] / dt
+    out[t - 1] += y[t - 1] / dt
+    out[:t - 2] -= 0.5 * y[1:t - 1] / dt
+    out[2:] += 0.5 * y[1:t - 1] / dt
+    return out
 
 
 def _solve_shift(reg_band: np.ndarray, stencil: np.ndarray, rows: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -361,36 +406,47 @@ def _solve_shift(reg_band: np.ndarray, stencil: np.ndarray, rows: tuple[np.ndarr
     """Shift δ (T, 2) minimising Σ δᵀ·reg·δ + w Σ_rows max(0, n·(offset + ΔZMP(δ))_frame − h)².
 
     ΔZMP(δ)_t = Σ_o stencil[t, 2 + o]·δ_{t+o} (o = -2..2). Active-set (semi-smooth Newton) iterations on the
-    squared hinge, one banded Cholesky each; ``active`` warm-starts the set. Returns (δ, final active rows).
+    squared hinge, one banded Cholesky each (frames interleaved x0, y0, x1, ...: half bandwidth 9, LAPACK's
+    upper band storage ``ab[9 + i - j, j] = A[i, j]``); ``active`` warm-starts the set. Returns (δ, the final
+    active rows).
     """
     frame, normal, h = rows
     t = offset.shape[0]
     w = cfg.zmp_weight
     rhs_all = h - (normal * offset[frame]).sum(1)
     active = (rhs_all < 0) if active is None else active.copy()
-    base = np.zeros((5, t, 2, 2))
-    for k in range(5):
-        base[k, :, 0, 0] = base[k, :, 1, 1] = reg_band[:, 4 + k]
-    nn = normal[:, :, None] * normal[:, None, :]  # (R, 2, 2)
-    prod = {(o, o2): stencil[:, 2 + o] * stencil[:, 2 + o2] for o in range(-2, 3) for o2 in range(o, 3)}
+    ab_reg = np.zeros((10, 2 * t))
+    for k in range(5):  # the regulariser: the same band on x and y, blocks r·I
+        for c in range(2):
+            ab_reg[9 - 2 * k, 2 * k + c::2] = reg_band[:t - k, 4 + k]
+    pairs = [(o, o2, stencil[:, 2 + o] * stencil[:, 2 + o2]) for o in range(-2, 3) for o2 in range(o, 3)]
+    nxx, nxy, nyy = normal[:, 0] ** 2, normal[:, 0] * normal[:, 1], normal[:, 1] ** 2
     delta = np.zeros((t, 2))
-    for _ in range(40):
-        wt = np.zeros((t, 2, 2))  # Σ_active w·n·nᵀ per frame, and Σ w·n·rhs
-        np.add.at(wt, frame[active], w * nn[active])
-        ut = np.zeros((t, 2))
-        np.add.at(ut, frame[active], (w * rhs_all[active])[:, None] * normal[active])
-        blocks = base.copy()
+    for it in range(40):
+        fa = frame[active]
+        wts = [np.bincount(fa, weights=w * v[active], minlength=t) for v in (nxx, nxy, nyy)]
+        wsym = {(0, 0): wts[0], (0, 1): wts[1], (1, 0): wts[1], (1, 1): wts[2]}
+        ut = np.stack([np.bincount(fa, weights=w * rhs_all[active] * normal[active, c], minlength=t)
+                       for c in range(2)], axis=1)
+        ab = ab_reg.copy()
         rhs = np.zeros((t, 2))
         for o in range(-2, 3):  # frame t's ZMP row reaches frames t + o
             lo, hi = max(0, -o), min(t, t - o)
             rhs[lo + o:hi + o] += stencil[lo:hi, 2 + o, None] * ut[lo:hi]
-            for o2 in range(o, 3):
-                lo2, hi2 = max(lo, -o2), min(hi, t - o2)
-                blocks[o2 - o, lo2 + o:hi2 + o] += prod[(o, o2)][lo2:hi2, None, None] * wt[lo2:hi2]
-        delta = _solve_banded(blocks, rhs)
-        dz = _apply_stencil(stencil, delta)
-        lhs = (normal * dz[frame]).sum(1)
-        new = (lhs > rhs_all) | (active & (lhs > rhs_all - 1e-12))
+        for o, o2, pr in pairs:  # block (t + o, t + o2) += stencil_o·stencil_o2·W_t
+            k = o2 - o
+            lo, hi = max(0, -o), min(t, t - o2)
+            for c in range(2):
+                for c2 in range(2):
+                    if k == 0 and c > c2:
+                        continue
+                    j0 = 2 * (lo + o2) + c2
+                    ab[9 - 2 * k - c2 + c, j0:j0 + 2 * (hi - lo):2] += pr[lo:hi] * wsym[(c, c2)][lo:hi]
+        delta = solveh_banded(ab, rhs.reshape(-1), check_finite=False).reshape(t, 2)
+        lhs = (normal * _apply_stencil(stencil, delta)[frame]).sum(1)
+        new = lhs > rhs_all
+        if it >= 3:  # rows may cycle in and out: from here on rows only join (finite: it terminates)
+            new |= active
         changed = not np.array_equal(new, active)
         active = new
         if not changed:
@@ -400,13 +456,23 @@ def _solve_shift(reg_band: np.ndarray, stencil: np.ndarray, rows: tuple[np.ndarr
 
 # ------------------------------------------------------------------------------------------- the stage
 def multibody_zmp(robot: Any, motion: RobotMotion) -> np.ndarray:
-    """(T, 2) whole-body ZMP on z = 0 [m] of a motion by Newton-Euler on its body trajectories (nan where
-    F_z < 5 % of m·g)."""
+    """(T, 2) whole-body ZMP on z = 0 [m] of a motion: the centre of pressure of its ``mj_rne`` root wrench
+    (finite-difference qvel/qacc, as the replay and the checks), nan where F_z < 5 % of m·g."""
     bd = _bodies(robot)
-    qpos = robot.qpos_from(motion.root_pos_w, motion.root_quat_w, motion.joint_pos)
-    pos, mat = _body_frames(robot.model, np.asarray(qpos, dtype=np.float64))
-    s = _ne_sums(bd.mass, bd.inertia, pos, mat, dt=motion.dt, g=bd.gravity)
-    return _zmp(s, float(bd.mass.sum()) * bd.gravity)
+    qpos = np.asarray(robot.qpos_from(motion.root_pos_w, motion.root_quat_w, motion.joint_pos),
+                      dtype=np.float64)
+    return _zmp(_rne_pass(robot, qpos, motion.dt)[0], float(bd.mass.sum()) * bd.gravity)
+
+
+def newton_euler_zmp(robot: Any, motion: RobotMotion) -> np.ndarray:
+    """(T, 2) the same ZMP by Newton-Euler on the body trajectories (CoMs and inertial frames differenced):
+    the model this stage moves the legs' share with; equal to :func:`multibody_zmp` up to O(dt²) terms."""
+    bd = _bodies(robot)
+    qpos = np.asarray(robot.qpos_from(motion.root_pos_w, motion.root_quat_w, motion.joint_pos),
+                      dtype=np.float64)
+    pos, mat = _body_frames(robot.model, qpos)
+    return _zmp(_ne_sums(bd.mass, bd.inertia, pos, mat, dt=motion.dt, g=bd.gravity), float(bd.mass.sum())
+                * bd.gravity)
 
 
 def _zmp(s: np.ndarray, weight: float) -> np.ndarray:
@@ -445,11 +511,18 @@ class _Clip:
     hips: list[np.ndarray]  # per foot: the hip anchor (T, 3) [m] of the input
     planted: np.ndarray  # (T, F)
     support: SupportPolygons
-    s_up: np.ndarray  # (T, 3) Newton-Euler sums of the upper body (everything but the legs)
-    m_u: float  # its mass [kg]
+    s_base: np.ndarray  # (T, 3) Newton-Euler sums [F_z, N_x, N_y] of the input's root wrench (mj_rne)
+    m_u: float  # the upper body's (everything but the legs) mass [kg]
     c_u: np.ndarray  # (T, 3) its CoM [m]
     cdd_u: np.ndarray  # (T, 3) the CoM's acceleration [m/s²]
-    s_legs: np.ndarray  # (T, 3) the legs' sums of the input
+    s_legs: np.ndarray  # (T, 3) the legs' own Newton-Euler sums of the input (chain FK)
+
+    def sums(self, delta: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(T, 3) root-wrench sums after a root shift ``delta`` (T, 3) [m] with legs ``q``: the input's mj_rne
+        sums + the upper body's exact change + the change of the legs' Newton-Euler sums."""
+        up = _shift_upper(np.zeros_like(self.s_base), self.m_u, self.c_u, self.cdd_u, delta, dt=self.dt,
+                          g=self.bd.gravity)
+        return self.s_base + up + self.legs_sums(self.root0 + delta, q) - self.s_legs
 
     @property
     def weight(self) -> float:
@@ -457,12 +530,12 @@ class _Clip:
 
     def legs_sums(self, root_p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(T, 3) the legs' Newton-Euler sums for root positions (T, 3) and joints (T, N)."""
-        out = np.zeros((q.shape[0], 3))
         bd = self.bd
-        for ch, ids in zip(self.chains, bd.legs, strict=True):
-            lp, lm = _leg_frames(ch, bd, ids, root_p, self.root_r, q=q)
-            out += _ne_sums(bd.mass[ids], bd.inertia[ids], lp, lm, dt=self.dt, g=bd.gravity)
-        return out
+        frames = [_leg_frames(ch, bd, ids, root_p, self.root_r, q=q) for ch, ids in
+                  zip(self.chains, bd.legs, strict=True)]
+        legs = np.concatenate(bd.legs)
+        return _ne_sums(bd.mass[legs], bd.inertia[legs], np.concatenate([f[0] for f in frames], axis=1),
+                        np.concatenate([f[1] for f in frames], axis=1), dt=self.dt, g=bd.gravity)
 
     def distance(self, zmp: np.ndarray, stance: np.ndarray) -> np.ndarray:
         """(T,) signed ZMP distance to the support polygon [m] (> 0 outside) in stance frames, else nan."""
@@ -479,16 +552,15 @@ def _clip(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig) -> _Clip:
     fk0 = [ch.fk(root0, root_r, q0) for ch in chains]
     feet = [(p, r) for p, r, _, _ in fk0]
     planted, support = planted_feet(chains, feet, dt, cfg)
-    # upper body from one mj_kinematics pass; the legs (the same numbers) from it too
+    # the input's inverse dynamics exactly as the checks get it; the shift's effect is added to it
     qpos = np.asarray(robot.qpos_from(root0, motion.root_quat_w, q0), dtype=np.float64)
-    pos, mat = _body_frames(robot.model, qpos)
-    u, legs = bd.upper, np.concatenate(bd.legs)
+    s_base, pos = _rne_pass(robot, qpos, dt)
+    u = bd.upper
     m_u = float(bd.mass[u].sum())
     c_u = (pos[:, u] * bd.mass[u, None]).sum(1) / m_u
-    s_up = _ne_sums(bd.mass[u], bd.inertia[u], pos[:, u], mat[:, u], dt=dt, g=bd.gravity)
-    s_legs = _ne_sums(bd.mass[legs], bd.inertia[legs], pos[:, legs], mat[:, legs], dt=dt, g=bd.gravity)
-    return _Clip(robot, bd, chains, dt, q0, root0, root_r, feet, [h for _, _, _, h in fk0], planted, support,
-                 s_up, m_u, c_u, _wide_acc(c_u, dt), s_legs)
+    clip = _Clip(robot, bd, chains, dt, q0, root0, root_r, feet, [h for _, _, _, h in fk0], planted, support,
+                 s_base, m_u, c_u, _wide_acc(c_u, dt), np.zeros((q0.shape[0], 3)))
+    return dataclasses.replace(clip, s_legs=clip.legs_sums(root0, q0))
 
 
 def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | None = None) -> RobotMotion:
@@ -520,17 +592,23 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
     if not cfg.enabled or motion.num_frames < 5:
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
     clip = _clip(robot, motion, cfg)
-    zmp0 = _zmp(clip.s_up + clip.s_legs, clip.weight)
+    zmp0 = _zmp(clip.s_base, clip.weight)
     stance = clip.planted.any(axis=1) & np.isfinite(zmp0[:, 0])
     sd0 = clip.distance(zmp0, stance)
     info.update(_stats("before", sd0, stance, cfg), stance_fraction=float(clip.planted.any(axis=1).mean()),
                 degenerate_support_fraction=float(clip.support.degenerate.sum() / max(int(stance.sum()), 1)))
-    if not (stance & (sd0 > -cfg.zmp_margin_m + cfg.tol_m)).any():
+    inner = stance.copy()  # the ends' one-sided differences are not constrained (see _rounds)
+    inner[:_EDGE_FRAMES] = inner[motion.num_frames - _EDGE_FRAMES:] = False
+    if not (inner & (sd0 > -cfg.zmp_margin_m + cfg.tol_m)).any():
         info.update(_stats("after", sd0, stance, cfg), converged=True, iterations=0,
                     root_displacement_cm={"mean": 0.0, "max": 0.0}, root_displacement_needed_cm=0.0,
                     root_lowering_max_cm=0.0, max_leg_joint_change_rad=0.0, max_foot_residual_m=0.0)
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
-    root_p, q, sd, rounds = _rounds(clip, zmp0, stance, cfg)
+    try:
+        root_p, q, sd, rounds = _rounds(clip, zmp0, stance, cfg)
+    except np.linalg.LinAlgError as exc:  # pragma: no cover - a degenerate clip: leave it as it is, say why
+        info.update(_stats("after", sd0, stance, cfg), converged=False, iterations=0, error=str(exc))
+        return motion.replace(meta={**motion.meta, "dynamics_fix": info})
     shift = rowops.norm(root_p - clip.root0)
     legs = np.concatenate([c.cols for c in clip.chains])
     resid = max(float(rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - p0).max())
@@ -545,57 +623,142 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
 
 def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-    """The outer rounds (QP on the linear model -> leg IK -> multibody ZMP) until every stance ZMP is inside.
+    """The outer rounds (QP on the linear model -> legs -> multibody ZMP) until every stance ZMP is inside.
 
-    Returns root positions (T, 3), joints (T, N), the final ZMP distances (T,) and the round figures.
+    The legs follow the shift to first order (feet held: J·Δq = −δ) while the rounds search; the exact leg IK
+    runs once the ZMP of that is inside (or in the last round), and its ZMP decides. Returns root positions
+    (T, 3), joints (T, N), the final ZMP distances (T,) and the round figures.
     """
     t, dt, bd = clip.q0.shape[0], clip.dt, clip.bd
     frame, normal, h = _half_planes(clip.support, cfg.zmp_margin_m + cfg.extra_margin_m)
-    sel = stance[frame]
-    frame, normal, h = frame[sel], normal[sel], h[sel]
-    reg_band = _regulariser_band(t, dt, ~clip.planted.any(axis=1), cfg)
+    # the first and last two frames' accelerations are one-sided differences: a constraint there would buy a
+    # large shift for a number that is mostly differencing error (g105_walk_straight: 14 cm for frame 0)
+    sel = stance[frame] & (frame >= _EDGE_FRAMES) & (frame < t - _EDGE_FRAMES)
+    rows = (frame[sel], normal[sel], h[sel])
+    reg_band = _regulariser_band(t, dt, ~clip.planted.any(axis=1), cfg)  # airborne frames: δ̈ = 0
+    judged = stance.copy()  # the frames convergence is judged on: the constrained ones
+    judged[:_EDGE_FRAMES] = judged[t - _EDGE_FRAMES:] = False
     dw = _band_of(lambda e: _wide_acc(e, dt), t, 2)  # (T, 5): the checks' d²/dt² stencil
-    lims = np.asarray(clip.robot.joint_limits, dtype=np.float64)
-    q_bent = np.clip(np.asarray(clip.robot.default_joint_pos, dtype=np.float64), lims[:, 0], lims[:, 1])
+    legs = _Legs(clip)
     delta = np.zeros((t, 3))
-    q, root_p, zmp, s_tot = clip.q0, clip.root0, zmp0, clip.s_up + clip.s_legs
+    q, zmp, fz = clip.q0, zmp0, clip.s_base[:, 0]
     sd = clip.distance(zmp0, stance)
+    corr = np.zeros((t, 2))  # exact − linearised-legs ZMP at the last exact evaluation
     needed, converged, act, it = 0.0, False, None, 0
     for it in range(1, int(cfg.iterations) + 1):
-        fz = np.where(np.abs(s_tot[:, 0]) > 1e-9, s_tot[:, 0], 1.0)
+        # F_z at or below the ZMP threshold (a round can take a near-flight frame there): the map of the
+        # threshold, not an unbounded one (b ~ 1/F_z would swamp the banded Cholesky)
+        fz = np.maximum(fz, _MIN_FZ_FRAC * clip.weight)
         stencil = -(bd.kappa * clip.m_u * clip.c_u[:, 2] / fz)[:, None] * dw
         stencil[:, 2] += bd.kappa * clip.m_u * (clip.cdd_u[:, 2] + bd.gravity) / fz
         offset = np.nan_to_num(zmp) - _apply_stencil(stencil, delta[:, :2])  # affine model around this shift
-        d_xy, act = _solve_shift(reg_band, stencil, (frame, normal, h), offset=offset, cfg=cfg, active=act)
-        big = float(rowops.norm(d_xy).max())
-        needed = max(needed, big)
-        bounded = big > cfg.max_shift_m  # too far: the same shape scaled to the bound, and no more rounds
-        if bounded:
-            d_xy *= cfg.max_shift_m / big
-        d_xy[rowops.norm(d_xy) < cfg.min_shift_m] = 0.0
-        low = _lowering(clip, d_xy, cfg)
-        room = np.sqrt(np.maximum(cfg.max_shift_m ** 2 - low ** 2, 0.0))  # the bound holds for |(δ_xy, δ_z)|
-        d_xy *= np.minimum(1.0, room / np.maximum(rowops.norm(d_xy), 1e-12))[:, None]
-        delta = np.column_stack((d_xy, -low))
+        d_xy, act = _solve_shift(reg_band, stencil, rows, offset=offset, cfg=cfg, active=act)
+        needed = max(needed, float(rowops.norm(d_xy).max()))
+        bounded = needed > cfg.max_shift_m  # too far: the same shape scaled to the bound, and no more rounds
+        delta = _bounded_shift(clip, d_xy, cfg)
+        s_lin = clip.s_base + legs.delta_sums(delta) + _shift_upper(
+            np.zeros_like(clip.s_base), clip.m_u, clip.c_u, clip.cdd_u, delta, dt=dt, g=bd.gravity)
+        zmp, fz = _zmp(s_lin, clip.weight) + corr, s_lin[:, 0]
+        sd = clip.distance(zmp, stance)
+        if (judged & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any() and not bounded and it < int(cfg.iterations):
+            continue
+        q = legs.exact(delta)
+        s_tot = clip.sums(delta, q)
+        zmp_exact = _zmp(s_tot, clip.weight)
+        corr = np.nan_to_num(zmp_exact - (zmp - corr))
+        zmp, fz = zmp_exact, s_tot[:, 0]
+        sd = clip.distance(zmp, stance)
+        converged = not (judged & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any()
+        if converged or bounded:
+            break
+    figures = {"applied": True, "converged": bool(converged and not bounded), "iterations": int(it),
+               "root_displacement_needed_cm": float(needed * 100)}
+    return clip.root0 + delta, q, sd, figures
+
+
+def _bounded_shift(clip: _Clip, d_xy: np.ndarray, cfg: DynamicsFixConfig) -> np.ndarray:
+    """The root shift (T, 3) [m] of a horizontal solution (T, 2): scaled into ``max_shift_m`` if larger, tiny
+    frames zeroed, and the root lowered where a held foot would be out of reach (within the bound too)."""
+    d_xy = d_xy.copy()
+    big = float(rowops.norm(d_xy).max())
+    if big > cfg.max_shift_m:
+        d_xy *= cfg.max_shift_m / big
+    d_xy[rowops.norm(d_xy) < cfg.min_shift_m] = 0.0
+    low = _lowering(clip, d_xy, cfg)
+    room = np.sqrt(np.maximum(cfg.max_shift_m ** 2 - low ** 2, 0.0))  # the bound holds for |(δ_xy, δ_z)|
+    d_xy *= np.minimum(1.0, room / np.maximum(rowops.norm(d_xy), 1e-12))[:, None]
+    return np.column_stack((d_xy, -low))
+
+
+class _Legs:
+    """The legs of a shifted root with every foot's world pose held: first order, or by the leg IK."""
+
+    def __init__(self, clip: _Clip) -> None:
+        self.clip = clip
+        self.lims = np.asarray(clip.robot.joint_limits, dtype=np.float64)
+        self.q_bent = np.clip(np.asarray(clip.robot.default_joint_pos, dtype=np.float64), self.lims[:, 0],
+                              self.lims[:, 1])
+        # per leg (dof columns, gain (T, J, 3)): Δq = −gain·δ holds the foot's pose to first order when the
+        # root moves by δ (damped least squares on the foot Jacobian of the input)
+        self.gains = []
+        for ch in clip.chains:
+            _, _, jac, _ = ch.fk(clip.root0, clip.root_r, clip.q0, jac=True)
+            jt = np.swapaxes(jac, 1, 2)  # (T, J, 6)
+            lhs = jt @ jac + np.eye(jac.shape[2]) * _IK.damping
+            self.gains.append((ch.cols, np.linalg.solve(lhs, jt[:, :, :3])))
+        self.q_lin = clip.q0
+        # the legs' CoMs move by e_i = S_i·δ to first order, S_i = I − J_i·gain (J_i: the CoM's Jacobian wrt
+        # its leg's hinges), which gives their Newton-Euler change without FK (spin change neglected)
+        bd = clip.bd
+        pos, mov = [], []
+        for ch, ids, (_, gain) in zip(clip.chains, bd.legs, self.gains, strict=True):
+            hinges: list = []
+            lp, _ = _leg_frames(ch, bd, ids, clip.root0, clip.root_r, q=clip.q0, hinges=hinges)
+            jac = np.zeros(lp.shape + (len(hinges),))  # (T, K, 3, J)
+            for h, (a_w, ax_w, kb) in enumerate(hinges):
+                jac[:, kb:, :, h] = np.cross(ax_w[:, None], lp[:, kb:] - a_w[:, None])
+            mov.append(np.eye(3) - np.einsum("tkaj,tjb->tkab", jac, gain))
+            pos.append(lp)
+        self.move = np.concatenate(mov, axis=1)  # (T, L, 3, 3)
+        self.pos0 = np.concatenate(pos, axis=1)  # (T, L, 3) leg CoMs of the input
+        self.acc0 = _wide_acc(self.pos0, clip.dt)
+        self.mass = bd.mass[np.concatenate(bd.legs)]
+
+    def delta_sums(self, delta: np.ndarray) -> np.ndarray:
+        """(T, 3) change of the legs' Newton-Euler sums [F_z, N_x, N_y] for a root shift (T, 3), first order
+        in the legs' motion (each CoM moved by S_i·δ, exact in that displacement)."""
+        e = np.einsum("tkab,tb->tka", self.move, delta)
+        ee = _wide_acc(e, self.clip.dt)
+        p, a, g, m = self.pos0, self.acc0, self.clip.bd.gravity, self.mass
+        out = np.empty((delta.shape[0], 3))
+        out[:, 0] = (ee[..., 2] * m).sum(1)
+        for k, i in ((1, 0), (2, 1)):
+            rate = (ee[..., 2] * p[..., i] + e[..., i] * (a[..., 2] + g) + e[..., i] * ee[..., 2]
+                    - ee[..., i] * p[..., 2] - e[..., 2] * a[..., i] - e[..., 2] * ee[..., i])
+            out[:, k] = (rate * m).sum(1)
+        return out
+
+    def linear(self, delta: np.ndarray) -> np.ndarray:
+        """(T, N) joints for root shift ``delta`` (T, 3) [m] to first order (inside the limits)."""
+        q = self.clip.q0.copy()
+        lo, hi = self.lims[:, 0], self.lims[:, 1]
+        for cols, gain in self.gains:
+            dq = (gain * delta[:, None, :]).sum(axis=2)
+            q[:, cols] = np.clip(self.clip.q0[:, cols] - dq, lo[cols], hi[cols])
+        self.q_lin = q
+        return q
+
+    def exact(self, delta: np.ndarray) -> np.ndarray:
+        """(T, N) joints for root shift ``delta`` (T, 3) by the leg IK from the first-order guess (only the
+        frames that move; the others keep the input joints exactly)."""
+        clip = self.clip
+        q = self.linear(delta)
         moved = np.flatnonzero(np.abs(delta).max(axis=1) > 0)
         root_p = clip.root0 + delta
-        q_new = clip.q0.copy()
-        q_new[moved] = q[moved]  # warm start: the last round's legs
         for ch, (pt, rt) in zip(clip.chains, clip.feet, strict=True):
-            q_new[moved] = _solve_leg_restart(ch, root_p[moved], clip.root_r[moved], q_new[moved], pt[moved],
-                                              rt[moved], lims, _IK, q_bent)
-        q = q_new
-        s_tot = (_shift_upper(clip.s_up, clip.m_u, clip.c_u, clip.cdd_u, delta, dt=dt, g=bd.gravity)
-                 + clip.legs_sums(root_p, q))
-        zmp = _zmp(s_tot, clip.weight)
-        sd = clip.distance(zmp, stance)
-        if not (stance & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any():
-            converged = True
-            break
-        if bounded:
-            break
-    return root_p, q, sd, {"applied": True, "converged": bool(converged and needed <= cfg.max_shift_m),
-                           "iterations": int(it), "root_displacement_needed_cm": float(needed * 100)}
+            q[moved] = _solve_leg_restart(ch, root_p[moved], clip.root_r[moved], q[moved], pt[moved],
+                                          rt[moved], self.lims, _IK, self.q_bent)
+        return q
 
 
 _IK = ContactFixConfig()  # the contact fix's leg IK settings (damped Gauss-Newton, 1 mm exact tolerance)

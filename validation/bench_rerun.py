@@ -273,8 +273,9 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
         "index and list offsets plus its values, which do not compress: the robot ~17 bytes per moving body "
         "(one float32 angle each; the fixed frame repeats and costs nothing), the human joints 22 x 12 "
         "bytes, "
-        "the joint angles 29 x 8 (rerun's scalars are float64), the other series 8 bytes each, the foot "
-        "markers ~50. `gbc_mj/viz/rerun_log.py` documents the layout that keeps both down.",
+        "the joint angles 29 x ~6 (rerun's scalars are float64; rounded to float32 precision their low "
+        "bytes are zero and compress), the other series ~6 bytes each, the foot markers ~50. "
+        "`gbc_mj/viz/rerun_log.py` documents the layout that keeps both down.",
         "",
         "| clip | class | frames | conversion [s] | recording [s] | record_clip [s] | overlay+torques [s] | "
         "ratio (wall) | ratio (CPU) | size [MB] | MB/min | verified | verdict |",

@@ -38,8 +38,10 @@ Size is what decides the layout (issue 20: <= 4 MB per minute of motion); measur
 - Per row, after the file's LZ4 compression: ~4 bytes of row id, ~4 of frame index and ~4 of list offsets
   (shared by all components of the row), plus the values. Values that repeat exactly (a body's fixed frame
   and joint axis in every row) cost nearly nothing; float32 positions and angles and rerun's float64 scalars
-  do not compress. So per frame a robot costs ~17 bytes per moving body (rows are written only where the
-  pose moved by :data:`POSE_DEADBAND`, :func:`changed_rows`), the human 22 x 12 bytes, a scalar 8 bytes.
+  do not compress, except float64 scalars rounded to float32 precision (their zero low bytes: ~6 bytes
+  instead of 8, :func:`_send_series`). So per frame a robot costs ~17 bytes per moving body (rows are
+  written only where the pose moved by :data:`POSE_DEADBAND`, :func:`changed_rows`), the human 22 x 12
+  bytes, a scalar ~6.
 
 A clip's chunks are collected by :class:`ChunkSink` and go to the stream in one ``send_chunks`` call; the
 robot geometry and the series styles are built once per model and reused, and the bulk columns are
@@ -271,9 +273,9 @@ def _log_contacts(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: 
         rgba = np.concatenate([c.reshape(t, f, 4) for c in colors], axis=1).reshape(-1, 4)
         cols = rr.Points3D.columns(positions=f32(np.concatenate(marks, axis=1).reshape(-1, 3)),
                                    colors=rgba).partition(np.full(t, n))
-        pos_col, col_col = (c for c in cols)
+        by_name = {str(c.descriptor).rsplit(":", 1)[-1]: c for c in cols}
         rec.send_columns(f"{WORLD}/contacts/feet", indexes=idx, columns=[
-            pos_col, _when_changed(col_col, n, t),
+            by_name["positions"], _when_changed(by_name["colors"], n, t),
             *_first_row(rr.Points3D.from_fields(radii=f32(np.concatenate(radii))), t)])
     # Robot-floor contacts of geoms other than the feet (a knee or hand on the floor: the feet have their
     # markers above), and every penetrating contact as a marker sized by its depth.

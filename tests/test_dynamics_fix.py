@@ -124,7 +124,7 @@ def test_leaning_clip_corrected(g1, leaning):
     assert info["converged"] and info["zmp_outside_fraction_after"] == 0.0
     # inside by the margin where constrained: all but the two frames at each end (one-sided differences)
     assert after[2:-2].max() <= -cfg.zmp_margin_m + cfg.tol_m and after.max() < 0
-    assert 2.0 < info["root_displacement_cm"]["max"] <= cfg.max_shift_m * 100
+    assert 2.0 < info["shift_max_cm"] <= cfg.max_shift_m * 100
     # feet held: every foot pose as before (sub-mm), soles flat on the floor, nothing below it
     for (p0, r0), (p1, r1) in zip(_feet(g1, leaning), _feet(g1, out), strict=True):
         assert np.abs(p1 - p0).max() < 5e-4
@@ -146,8 +146,8 @@ def test_leaning_clip_corrected(g1, leaning):
 def test_shift_bound(g1, leaning):
     cfg = DynamicsFixConfig(max_shift_m=0.01)
     info = correct_dynamics(g1, leaning, cfg).meta["dynamics_fix"]
-    assert info["root_displacement_cm"]["max"] <= 1.0 + 1e-9
-    assert info["root_displacement_needed_cm"] > 2.0 and not info["converged"]
+    assert info["shift_max_cm"] <= 1.0 + 1e-9
+    assert info["needed_shift_max_cm"] > 2.0 and not info["converged"]
     assert info["zmp_outside_max_m_after"] < info["zmp_outside_max_m_before"]  # the bounded part still helps
 
 

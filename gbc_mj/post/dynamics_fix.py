@@ -574,10 +574,10 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
     Returns:
         A new :class:`RobotMotion` with ``root_pos_w`` shifted (x, y; z lowered only where a held foot would
         be out of reach) and the leg joints re-solved so every foot keeps its world pose; the other joints,
-        orientation and timing untouched. ``meta["dynamics_fix"]`` records (JSON numbers, no timings: the
-        report carries it) ``root_displacement_cm`` {"mean", "max"} applied and
-        ``root_displacement_needed_cm`` (the unbounded shift's max), the ZMP-outside fractions (outside the
-        polygon / inside by less than the margin) and max distance [m] over the stance frames before/after,
+        orientation and timing untouched. ``meta["dynamics_fix"]`` records plain JSON numbers (no timings:
+        the report carries it): ``shift_mean_cm`` / ``shift_max_cm`` (the root displacement applied),
+        ``needed_shift_max_cm`` (the unbounded shift's max), the ZMP-outside fractions (outside the polygon /
+        inside by less than the margin) and max distance [m] over the stance frames before/after,
         ``converged``, ``iterations``, the largest leg joint change [rad] and foot residual [m].
         A clip already inside (or with ``enabled`` False) comes back with its arrays unchanged.
 
@@ -601,7 +601,7 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
     inner[:_EDGE_FRAMES] = inner[motion.num_frames - _EDGE_FRAMES:] = False
     if not (inner & (sd0 > -cfg.zmp_margin_m + cfg.tol_m)).any():
         info.update(_stats("after", sd0, stance, cfg), converged=True, iterations=0,
-                    root_displacement_cm={"mean": 0.0, "max": 0.0}, root_displacement_needed_cm=0.0,
+                    shift_mean_cm=0.0, shift_max_cm=0.0, needed_shift_max_cm=0.0,
                     root_lowering_max_cm=0.0, max_leg_joint_change_rad=0.0, max_foot_residual_m=0.0)
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
     try:
@@ -614,7 +614,7 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
     resid = max(float(rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - p0).max())
                 for ch, (p0, _) in zip(clip.chains, clip.feet, strict=True))
     info.update(_stats("after", sd, stance, cfg), **rounds,
-                root_displacement_cm={"mean": float(shift.mean() * 100), "max": float(shift.max() * 100)},
+                shift_mean_cm=float(shift.mean() * 100), shift_max_cm=float(shift.max() * 100),
                 root_lowering_max_cm=float(max(0.0, (clip.root0[:, 2] - root_p[:, 2]).max()) * 100),
                 max_leg_joint_change_rad=float(np.abs(q[:, legs] - clip.q0[:, legs]).max()),
                 max_foot_residual_m=resid)
@@ -672,7 +672,7 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
         if converged or bounded:
             break
     figures = {"applied": True, "converged": bool(converged and not bounded), "iterations": int(it),
-               "root_displacement_needed_cm": float(needed * 100)}
+               "needed_shift_max_cm": float(needed * 100)}
     return clip.root0 + delta, q, sd, figures
 
 
@@ -716,8 +716,12 @@ class _Legs:
             lp, _ = _leg_frames(ch, bd, ids, clip.root0, clip.root_r, q=clip.q0, hinges=hinges)
             jac = np.zeros(lp.shape + (len(hinges),))  # (T, K, 3, J)
             for h, (a_w, ax_w, kb) in enumerate(hinges):
-                jac[:, kb:, :, h] = np.cross(ax_w[:, None], lp[:, kb:] - a_w[:, None])
-            mov.append(np.eye(3) - np.einsum("tkaj,tjb->tkab", jac, gain))
+                d = lp[:, kb:] - a_w[:, None]
+                ax = ax_w[:, None]
+                jac[:, kb:, 0, h] = ax[..., 1] * d[..., 2] - ax[..., 2] * d[..., 1]
+                jac[:, kb:, 1, h] = ax[..., 2] * d[..., 0] - ax[..., 0] * d[..., 2]
+                jac[:, kb:, 2, h] = ax[..., 0] * d[..., 1] - ax[..., 1] * d[..., 0]
+            mov.append(np.eye(3) - jac @ gain[:, None])
             pos.append(lp)
         self.move = np.concatenate(mov, axis=1)  # (T, L, 3, 3)
         self.pos0 = np.concatenate(pos, axis=1)  # (T, L, 3) leg CoMs of the input
@@ -761,7 +765,10 @@ class _Legs:
         return q
 
 
-_IK = ContactFixConfig()  # the contact fix's leg IK settings (damped Gauss-Newton, 1 mm exact tolerance)
+# the contact fix's leg IK (damped Gauss-Newton), from the first-order legs: one step for every frame, more
+# (up to 4) only where a foot is still 0.1 mm off its held pose (the contact fix's 3 + 6 steps from its own
+# farther start cost twice as much here)
+_IK = ContactFixConfig(iterations=1, max_iterations=4, exact_tol_m=1e-4)
 
 
 def _apply_stencil(stencil: np.ndarray, x: np.ndarray) -> np.ndarray:

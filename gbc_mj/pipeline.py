@@ -280,7 +280,7 @@ class ClipProcessor:
             t = time.perf_counter()
             record_clip(base.with_name(base.name + ".rrd"), self.robot, motion, replay_result, report,
                         human_pos_w=human_overlay(self.robot, motion, replay_result),
-                        torques=replay_torques(self.robot, replay_result))
+                        torques=replay_torques(self.robot, replay_result, self.cfg.checks))
             timings["rerun"] = time.perf_counter() - t
         outputs = {p.name: output_record(p) for p in self.expected_outputs(job, report.verdict)}
         return dataclasses.replace(report, timings_s=dict(timings),
@@ -288,7 +288,8 @@ class ClipProcessor:
 
     def process(self, human: HumanMotion, job: ClipJob, timings: dict[str, float],
                 provenance: dict[str, Any]) -> tuple[RobotMotion, ClipReport, Any]:
-        """Retarget, post-process, replay, label contacts, find the loop, check. No files written."""
+        """Retarget, post-process, plant the feet, avoid self-collision, correct the dynamics (root shift so the
+        ZMP stays in the support polygon), replay, label contacts, find the loop, check. No files written."""
         from gbc_mj.post.process import postprocess
         from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors_of, retarget
         from gbc_mj.validate.report import evaluate_clip

@@ -5,14 +5,13 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from _replay_fixtures import clean_motion
 from scipy.spatial import ConvexHull
 
 from gbc_mj.sim.contacts import support_signed_distance
 from gbc_mj.sim.dynamics import centre_of_pressure, inverse_dynamics, inverse_qfrc, qvel_from_qpos
 from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.transforms import quat_mul, rotvec_to_quat
-
-from _replay_fixtures import clean_motion
 
 
 def _tumbling(g1, frames=80, dt=0.01):
@@ -67,15 +66,12 @@ def test_static_standing_residual_is_weight_and_cop_inside_feet(g1):
                                                                                                (60, 1)))
     res = replay(g1, static)
     dyn = inverse_dynamics(g1, res.qpos, res.dt, body_pos_w=res.body_pos_w, body_quat_w=res.body_quat_w,
-                           support=res.foot_contact_sim, foot_pos_w=res.foot_pos_w, qfrc=res.qfrc_inverse)
+                           qfrc=res.qfrc_inverse)
     weight = g1.mass_kg * 9.81
     np.testing.assert_allclose(dyn.root_force_w, np.broadcast_to([0, 0, weight], (60, 3)), atol=1e-6 * weight)
     np.testing.assert_allclose(dyn.cop_w[:, :2], res.com_pos_w[:, :2], atol=1e-9)  # static: ZMP = CoM projection
     d = support_signed_distance(res.contact_pos_w[:, :2], res.contact_frame, dyn.cop_w[:, :2])
     assert np.all(d < -0.02)
-    # the residual is carried by the feet: the root rows vanish and the foot forces sum to the weight
-    np.testing.assert_allclose(dyn.distributed_residual, 0.0, atol=1e-6 * weight)
-    np.testing.assert_allclose(dyn.foot_force_w.sum(axis=1)[:, 2], weight, rtol=1e-9)
 
 
 def test_cop_of_a_pure_force():
@@ -164,45 +160,15 @@ def test_inverse_dynamics_memo_is_shared_and_invalidated_by_changes(g1):
                                                   joint_pos=q[:, g1.qpos_adr], joint_pos_raw=q[:, g1.qpos_adr])
     res = replay(g1, m, ReplayConfig(grounding=False))
 
-    def run(qpos, support):
-        return inverse_dynamics(g1, qpos, dt, body_pos_w=res.body_pos_w, body_quat_w=res.body_quat_w,
-                                support=support, foot_pos_w=res.foot_pos_w, qfrc=res.qfrc_inverse)
+    def run(qpos, qfrc=res.qfrc_inverse):
+        return inverse_dynamics(g1, qpos, dt, body_pos_w=res.body_pos_w, body_quat_w=res.body_quat_w, qfrc=qfrc)
 
-    first = run(res.qpos, res.foot_contact_sim)
-    assert run(res.qpos, res.foot_contact_sim) is first
-    flipped = ~res.foot_contact_sim  # another support array: another result
-    assert run(res.qpos, flipped) is not first
+    first = run(res.qpos)
+    assert run(res.qpos) is first
+    assert run(res.qpos, res.qfrc_inverse.copy()) is not first  # another forces array: another result
     qpos = res.qpos.copy()
-    a = run(qpos, res.foot_contact_sim)
+    a = run(qpos)
     qpos[5, 2] += 0.01  # changed in place: recomputed, and not equal to the stale result
-    b = run(qpos, res.foot_contact_sim)
+    b = run(qpos)
     assert b is not a
     assert not np.array_equal(a.qvel, b.qvel)
-
-
-def test_foot_wrench_jacobian_matches_mj_jac_on_both_paths(g1):
-    """Jᵀ·[F; M] of a wrench on a foot: MuJoCo's joint anchors (the replay's) and anchors rebuilt from body
-    poses both equal mj_jac's transpose applied to the wrench, frame by frame (free joint: F world, M body)."""
-    from gbc_mj.sim.dynamics import _wrench_qfrc
-
-    q, dt = _tumbling(g1, frames=12)
-    m = clean_motion(g1, q.shape[0], dt).replace(root_pos_w=q[:, :3], root_quat_w=q[:, 3:7],
-                                                  joint_pos=q[:, g1.qpos_adr], joint_pos_raw=q[:, g1.qpos_adr])
-    res = replay(g1, m, ReplayConfig(grounding=False))
-    rng = np.random.default_rng(3)
-    t = q.shape[0]
-    point, force, moment = res.foot_pos_w[:, 0], rng.normal(size=(t, 3)) * 50, rng.normal(size=(t, 3)) * 5
-    body = int(g1.model.site_bodyid[g1.foot_site_ids[0]])
-    fast = _wrench_qfrc(g1.model, body, point, force, moment, res.body_pos_w, res.body_quat_w,
-                        res.joint_anchor_w, res.joint_axis_w)
-    slow = _wrench_qfrc(g1.model, body, point, force, moment, res.body_pos_w, res.body_quat_w)
-    np.testing.assert_allclose(fast, slow, atol=1e-9)
-    d = mujoco.MjData(g1.model)
-    jp, jr = np.zeros((3, g1.model.nv)), np.zeros((3, g1.model.nv))
-    for k in range(t):
-        d.qpos[:] = res.qpos[k]
-        mujoco.mj_kinematics(g1.model, d)
-        mujoco.mj_comPos(g1.model, d)
-        mujoco.mj_jac(g1.model, d, jp, jr, point[k], body)
-        want = jp.T @ force[k] + jr.T @ moment[k]
-        np.testing.assert_allclose(fast[k], want, atol=1e-8)

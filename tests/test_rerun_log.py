@@ -629,18 +629,21 @@ def test_geometry_chunks_cached_per_model() -> None:
     assert rl.robot_geometry_chunks(other) is not a
 
 
-def test_replay_torques_reuse_replay_inverse_dynamics() -> None:
-    """The plotted torques come from the replay's qfrc_inverse (as the torque check's) and equal a fresh
-    mj_inverse pass on the same states."""
+def test_replay_torques_are_the_checked_ones() -> None:
+    """The plotted torques are the torque check's (the contact-wrench computation on the replay's own
+    qfrc_inverse), equal to a fresh mj_inverse pass on copies of the same states."""
+    from dataclasses import replace
+
     from gbc_mj.sim.dynamics import inverse_dynamics
+    from gbc_mj.sim.wrench import contact_wrench
     from gbc_mj.viz.overlay import replay_torques
 
     robot, _, rep = _g1_clip(40)
     assert rep.qfrc_inverse is not None
     tau = replay_torques(robot, rep)
-    fresh = inverse_dynamics(robot, rep.qpos.copy(), rep.dt, body_pos_w=rep.body_pos_w,
-                             body_quat_w=rep.body_quat_w, support=rep.foot_contact_sim,
-                             foot_pos_w=rep.foot_pos_w).joint_torque
+    fresh_rep = replace(rep, qpos=rep.qpos.copy(), qfrc_inverse=None)
+    dyn = inverse_dynamics(robot, fresh_rep.qpos, rep.dt, body_pos_w=rep.body_pos_w, body_quat_w=rep.body_quat_w)
+    fresh = contact_wrench(robot, fresh_rep, dyn).joint_torque
     assert tau is not None and tau.shape == fresh.shape
     np.testing.assert_allclose(tau, fresh, rtol=1e-6, atol=1e-6 * max(1.0, float(np.abs(fresh).max())))
 

@@ -3,6 +3,9 @@ path against the per-frame LP reference on the same frames, and the torque/balan
 
 from __future__ import annotations
 
+import dataclasses
+
+import mujoco
 import numpy as np
 import pytest
 from _replay_fixtures import clean_motion
@@ -138,6 +141,30 @@ def test_torque_not_applicable_without_effort_limits(g1, clean) -> None:
     res = torque(cw, np.full(len(g1.dof_names), np.inf), clean.dt, CheckConfig())
     assert res.passed is None and "not applicable" in res.reason
     assert res.to_json()["passed"] is None
+
+
+def test_foot_wrench_rows_match_mj_jac_on_both_paths(g1, lean_replay) -> None:
+    """The generalized force of a wrench [F; M about the origin] on a foot, from the replay's joint anchors and
+    from anchors rebuilt from body poses, equals mj_jac's transpose applied to it (the foot's chain columns)."""
+    rep, dyn = lean_replay
+    rng = np.random.default_rng(3)
+    rebuilt = dataclasses.replace(rep, joint_anchor_w=None, joint_axis_w=None)
+    fast = W._frames(g1, rep, dyn, W.WrenchConfig()).feet
+    slow = W._frames(g1, rebuilt, dyn, W.WrenchConfig()).feet
+    d = mujoco.MjData(g1.model)
+    jp, jr = np.zeros((3, g1.model.nv)), np.zeros((3, g1.model.nv))
+    dof = np.asarray(g1.dof_adr)
+    for foot, other in zip(fast, slow, strict=True):
+        np.testing.assert_allclose(foot["rows"], other["rows"], atol=1e-9)
+        for k in range(0, rep.num_frames, 17):
+            f, m_o = rng.normal(size=3) * 50, rng.normal(size=3) * 5
+            p = rep.body_pos_w[k, foot["body"]] + rng.normal(size=3) * 0.05
+            d.qpos[:] = rep.qpos[k]
+            mujoco.mj_kinematics(g1.model, d)
+            mujoco.mj_comPos(g1.model, d)
+            mujoco.mj_jac(g1.model, d, jp, jr, p, foot["body"])
+            want = (jp.T @ f + jr.T @ (m_o - np.cross(p, f)))[dof][foot["cols"]]
+            np.testing.assert_allclose(foot["rows"][k] @ np.r_[f, m_o], want, atol=1e-8)
 
 
 def test_sole_points_of_a_box_foot_are_its_bottom_corners(g1) -> None:

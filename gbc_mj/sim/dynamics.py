@@ -5,11 +5,8 @@ MuJoCo's velocity conventions: hinge/slide rates; free joint = world-frame linea
 **body-frame** angular velocity; ball joint = angular velocity in the child frame (the same as
 ``mj_differentiatePos``). ``mj_inverse`` (contacts disabled) then gives the generalized forces; its first six
 entries are the external wrench the environment must supply at the root: force (world) and torque (root body
-frame, about the root origin).
-
-Contact distribution: the residual wrench is handed to the feet in contact (split along the line between two
-feet at the centre of pressure, or by inverse distance), and the joint torques are corrected by Jᵀ·w of those foot
-wrenches, so a standing robot carries its weight through its legs. The root rows of the corrected forces vanish.
+frame, about the root origin). How the feet can supply it, and the joint torques that follow, is
+:mod:`gbc_mj.sim.wrench`'s (exact contact-wrench feasibility).
 """
 
 from __future__ import annotations
@@ -24,9 +21,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from gbc_mj import rowops
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
-from gbc_mj.transforms import cross3, quat_rotate, quat_rotate_inverse
+from gbc_mj.transforms import quat_rotate, quat_rotate_inverse
 
 _J = mujoco.mjtJoint
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: the centre of pressure is undefined (near flight)
@@ -140,9 +136,6 @@ class InverseDynamics:
         root_torque_w: (T, 3) residual torque about the root origin [N·m], world.
         cop_w: (T, 3) centre of pressure (= ZMP on flat ground) of the residual on the floor plane z = 0 [m];
             nan where |F_z| < 5 % of m·g.
-        joint_torque: (T, N) joint torques [N·m] after handing the residual to the feet in contact.
-        foot_force_w: (T, F, 3) force per foot [N] of that distribution (0 for feet not in contact).
-        distributed_residual: (T, 6) root rows left after the distribution (≈ 0 where feet are in contact).
     """
 
     qvel: np.ndarray
@@ -151,9 +144,6 @@ class InverseDynamics:
     root_force_w: np.ndarray
     root_torque_w: np.ndarray
     cop_w: np.ndarray
-    joint_torque: np.ndarray
-    foot_force_w: np.ndarray
-    distributed_residual: np.ndarray
 
 
 def centre_of_pressure(force_w: np.ndarray, torque_w: np.ndarray, point_w: np.ndarray,
@@ -172,27 +162,7 @@ def centre_of_pressure(force_w: np.ndarray, torque_w: np.ndarray, point_w: np.nd
     return cop
 
 
-def _foot_weights(cop_xy: np.ndarray, feet_xy: np.ndarray, support: np.ndarray) -> np.ndarray:
-    """(T, F) split of the residual over the feet in contact (rows sum to 1 where any foot is in contact)."""
-    t, f = support.shape
-    w = np.zeros((t, f))
-    centre = np.where(np.isfinite(cop_xy), cop_xy, 0.0)
-    no_cop = ~np.isfinite(cop_xy).all(axis=1)
-    n = support.sum(axis=1)
-    inv = 1.0 / (rowops.norm(feet_xy - centre[:, None]) + 1e-3)
-    w = np.where(support, inv, 0.0)
-    w[no_cop] = support[no_cop]
-    if f == 2:  # two feet: position of the CoP along the segment between them (the classic ZMP split)
-        both = (n == 2) & ~no_cop
-        seg = feet_xy[:, 1] - feet_xy[:, 0]
-        s = np.einsum("ti,ti->t", centre - feet_xy[:, 0], seg) / np.maximum(np.einsum("ti,ti->t", seg, seg), 1e-12)
-        s = np.clip(s, 0.0, 1.0)
-        w[both, 0], w[both, 1] = 1.0 - s[both], s[both]
-    tot = w.sum(axis=1, keepdims=True)
-    return np.where(tot > 0, w / np.where(tot > 0, tot, 1.0), 0.0)
-
-
-def _unit_quat_to_mat(q: np.ndarray) -> np.ndarray:
+def unit_quat_to_mat(q: np.ndarray) -> np.ndarray:
     """(..., 4) unit wxyz (MuJoCo's ``xquat``, already normalised) -> (..., 3, 3)."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
@@ -201,84 +171,22 @@ def _unit_quat_to_mat(q: np.ndarray) -> np.ndarray:
     return m.reshape(q.shape[:-1] + (3, 3))
 
 
-def _chain_joints(model: mujoco.MjModel, body: int) -> tuple[np.ndarray, np.ndarray]:
-    """(joint ids, their bodies) of every joint between ``body`` and the world."""
-    jid, jbody, b = [], [], body
-    while b > 0:
-        for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
-            jid.append(j)
-            jbody.append(b)
-        b = int(model.body_parentid[b])
-    return np.array(jid, dtype=np.int64), np.array(jbody, dtype=np.int64)
-
-
-def _wrench_qfrc(model: mujoco.MjModel, body: int, point_w: np.ndarray, force_w: np.ndarray, torque_w: np.ndarray,
-                 body_pos: np.ndarray, body_quat: np.ndarray, joint_anchor_w: np.ndarray | None = None,
-                 joint_axis_w: np.ndarray | None = None) -> np.ndarray:
-    """(T, V) generalized force Jᵀ·[F; M] of a wrench (F at ``point_w``, moment M) on ``body``, in bulk.
-
-    All joints between ``body`` and the world are evaluated at once: hinge rows axis·(M + (p − anchor) × F),
-    slide rows axis·F, free rows F (world) and Rᵀ·(M + (p − origin) × F) (body frame), ball rows likewise.
-    Joint anchors and axes are MuJoCo's own (``joint_anchor_w``/``joint_axis_w``, from the replay) when given,
-    else they are rebuilt from the body poses.
-    """
-    t = point_w.shape[0]
-    out = np.zeros((t, model.nv))
-    jid_a, jbody = _chain_joints(model, body)
-    if not jid_a.size:
-        return out
-    if joint_anchor_w is not None and joint_axis_w is not None:
-        anchor, axis = joint_anchor_w[:, jid_a], joint_axis_w[:, jid_a]
-    else:
-        r = _unit_quat_to_mat(body_quat[:, jbody])                            # (T, J, 3, 3)
-        anchor = body_pos[:, jbody] + np.einsum("tjab,jb->tja", r, model.jnt_pos[jid_a])
-        axis = np.einsum("tjab,jb->tja", r, model.jnt_axis[jid_a])
-    moment = torque_w[:, None] + cross3(point_w[:, None] - anchor, force_w[:, None])    # (T, J, 3)
-    typ = model.jnt_type[jid_a]
-    da = model.jnt_dofadr[jid_a]
-    hinge, slide = typ == _J.mjJNT_HINGE, typ == _J.mjJNT_SLIDE
-    if hinge.any():
-        a, mo = axis[:, hinge], moment[:, hinge]
-        out[:, da[hinge]] = a[..., 0] * mo[..., 0] + a[..., 1] * mo[..., 1] + a[..., 2] * mo[..., 2]
-    if slide.any():
-        a = axis[:, slide]
-        out[:, da[slide]] = (a[..., 0] * force_w[:, None, 0] + a[..., 1] * force_w[:, None, 1]
-                             + a[..., 2] * force_w[:, None, 2])
-    for k in np.flatnonzero(~hinge & ~slide):
-        d = int(da[k])
-        local = quat_rotate_inverse(body_quat[:, jbody[k]], moment[:, k])
-        if typ[k] == _J.mjJNT_FREE:
-            out[:, d:d + 3] = force_w
-            out[:, d + 3:d + 6] = local
-        else:
-            out[:, d:d + 3] = local
-    return out
-
-
 def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
-                     body_quat_w: np.ndarray, support: np.ndarray | None = None,
-                     foot_pos_w: np.ndarray | None = None, qfrc: np.ndarray | None = None,
-                     joint_anchor_w: np.ndarray | None = None,
-                     joint_axis_w: np.ndarray | None = None) -> InverseDynamics:
-    """Joint torques and the root residual of a trajectory.
+                     body_quat_w: np.ndarray, qfrc: np.ndarray | None = None) -> InverseDynamics:
+    """Generalized forces and the root residual of a trajectory.
 
     Args:
         robot: a :class:`gbc_mj.sim.compile.CompiledRobot`.
         qpos: (T, Q) states. dt: frame period [s].
         body_pos_w: (T, B, 3), body_quat_w: (T, B, 4) body poses of those states (from the replay).
-        support: (T, F) feet in contact (simulator), or None for no distribution.
-        foot_pos_w: (T, F, 3) foot sites [m] where the foot wrenches act (required with ``support``).
         qfrc: (T, V) precomputed ``mj_inverse`` forces (e.g. ``ReplayResult.qfrc_inverse``), or None to run
             ``mj_inverse`` here.
-        joint_anchor_w, joint_axis_w: (T, J, 3) MuJoCo's joint anchors/axes of those states (the replay's), or
-            None to rebuild them from the body poses.
 
     Returns:
         :class:`InverseDynamics`. A second call with the very same (unmodified, replay-owned) arrays returns
         the first call's result.
     """
-    inputs = (robot, qpos, float(dt), body_pos_w, body_quat_w, support, foot_pos_w, qfrc, joint_anchor_w,
-              joint_axis_w)
+    inputs = (robot, qpos, float(dt), body_pos_w, body_quat_w, qfrc)
     digest = _digest(*(x for x in inputs if isinstance(x, np.ndarray)))
     with _FD_LOCK:
         hit = _DYN_MEMO.get(id(qpos))
@@ -286,9 +194,7 @@ def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.
             (r() if isinstance(r, weakref.ref) else r) is x or (isinstance(x, float) and r == x)
             for r, x in zip(hit[0], inputs, strict=True)):
         return hit[2]
-    result = _inverse_dynamics(robot, qpos, dt, body_pos_w=body_pos_w, body_quat_w=body_quat_w,
-                               support=support, foot_pos_w=foot_pos_w, qfrc=qfrc, joint_anchor_w=joint_anchor_w,
-                               joint_axis_w=joint_axis_w)
+    result = _inverse_dynamics(robot, qpos, dt, body_pos_w=body_pos_w, body_quat_w=body_quat_w, qfrc=qfrc)
     refs = tuple(weakref.ref(x) if isinstance(x, np.ndarray) else x for x in inputs)
     with _FD_LOCK:
         _DYN_MEMO[id(qpos)] = (refs, digest, result)
@@ -313,9 +219,7 @@ def _digest(*arrays: np.ndarray) -> tuple[int, ...]:
 
 
 def _inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
-                      body_quat_w: np.ndarray, support: np.ndarray | None, foot_pos_w: np.ndarray | None,
-                      qfrc: np.ndarray | None, joint_anchor_w: np.ndarray | None,
-                      joint_axis_w: np.ndarray | None) -> InverseDynamics:
+                      body_quat_w: np.ndarray, qfrc: np.ndarray | None) -> InverseDynamics:
     model = robot.model
     qvel, qacc = derivatives(model, qpos, dt)
     if qfrc is None:
@@ -327,34 +231,12 @@ def _inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np
     torque = quat_rotate(root_quat, qfrc[:, da + 3:da + 6])
     weight = float(robot.mass_kg) * float(np.linalg.norm(model.opt.gravity))
     cop = centre_of_pressure(force, torque, root_pos, _MIN_FZ_FRAC * weight)
-    dof = np.asarray(robot.dof_adr, dtype=np.int64)
-    t = qpos.shape[0]
-    nf = 0 if support is None else support.shape[1]
-    foot_force = np.zeros((t, nf, 3))
-    corr = np.zeros_like(qfrc)
-    if support is not None and foot_pos_w is not None and support.any():
-        w = _foot_weights(cop[:, :2], foot_pos_w[..., :2], support)
-        centre = np.where(np.isfinite(cop), cop, np.nan)
-        fallback = (foot_pos_w * support[..., None]).sum(axis=1) / np.maximum(support.sum(axis=1), 1)[:, None]
-        centre = np.where(np.isfinite(centre), centre, fallback)
-        m_c = torque - cross3(centre - root_pos, force)               # residual moment about the CoP
-        for f in range(nf):
-            body = int(model.site_bodyid[robot.foot_site_ids[f]])
-            ff = w[:, f:f + 1] * force
-            mf = w[:, f:f + 1] * m_c + cross3(centre - foot_pos_w[:, f], ff)
-            foot_force[:, f] = ff
-            corr += _wrench_qfrc(model, body, foot_pos_w[:, f], ff, mf, body_pos_w, body_quat_w, joint_anchor_w,
-                                 joint_axis_w)
-    return InverseDynamics(qvel=qvel, qacc=qacc, qfrc=qfrc, root_force_w=force, root_torque_w=torque, cop_w=cop,
-                           joint_torque=(qfrc - corr)[:, dof], foot_force_w=foot_force,
-                           distributed_residual=(qfrc - corr)[:, da:da + 6])
+    return InverseDynamics(qvel=qvel, qacc=qacc, qfrc=qfrc, root_force_w=force, root_torque_w=torque, cop_w=cop)
 
 
 def replay_dynamics(robot: Any, replay: Any) -> InverseDynamics:
-    """:func:`inverse_dynamics` of a :class:`gbc_mj.types.ReplayResult`: its states, body poses, simulator foot
-    contacts, inverse-dynamics forces and joint anchors. The torque check and the recording's torque plots
-    both call this, so they share one (memoised) computation."""
+    """:func:`inverse_dynamics` of a :class:`gbc_mj.types.ReplayResult`: its states, body poses and
+    inverse-dynamics forces. The checks and the recording's torque plots both call this, so they share one
+    (memoised) computation."""
     return inverse_dynamics(robot, replay.qpos, replay.dt, body_pos_w=replay.body_pos_w,
-                            body_quat_w=replay.body_quat_w, support=replay.foot_contact_sim,
-                            foot_pos_w=replay.foot_pos_w, qfrc=replay.qfrc_inverse,
-                            joint_anchor_w=replay.joint_anchor_w, joint_axis_w=replay.joint_axis_w)
+                            body_quat_w=replay.body_quat_w, qfrc=replay.qfrc_inverse)

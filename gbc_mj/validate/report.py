@@ -135,15 +135,19 @@ def evaluate_clip(robot: Any, motion: RobotMotion, replay_res: ReplayResult, cfg
 
 
 def dynamics_block(motion: RobotMotion, checks: dict[str, CheckResult]) -> dict[str, Any] | None:
-    """The report's ``dynamics`` block: what the dynamics correction recorded in ``motion.meta["dynamics_fix"]``
-    (root displacement, the ratio before it) with the torque check's ratio after it; None without a correction."""
+    """The report's ``dynamics`` block: the dynamics correction's record (``motion.meta["dynamics_fix"]``) under
+    the contract's names: ``root_displacement_cm`` {"mean", "max"} (the applied root shift), ``torque_ratio_before``
+    (the torque check's value on the motion before the correction, where the pipeline measured it) and
+    ``torque_ratio_after`` (the torque check's value), plus the correction's own fields. None without a
+    correction."""
     fix = motion.meta.get("dynamics_fix") if isinstance(motion.meta, dict) else None
     if not isinstance(fix, dict):
         return None
-    out = dict(fix)
+    out: dict[str, Any] = {"root_displacement_cm": {"mean": fix.get("shift_mean_cm"), "max": fix.get("shift_max_cm")},
+                           "torque_ratio_before": fix.get("torque_ratio_before")}
     tq = checks.get("torque")
-    if tq is not None:
-        out["torque_ratio_after"] = None if not np.isfinite(tq.value) else float(tq.value)
+    out["torque_ratio_after"] = None if tq is None or not np.isfinite(tq.value) else float(tq.value)
+    out.update({k: v for k, v in fix.items() if k not in out})
     return out
 
 

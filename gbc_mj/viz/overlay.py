@@ -1,5 +1,5 @@
 """What a recording shows beside the robot, computed without rerun: the human skeleton over the robot's root
-path, and inverse-dynamics torques. Shared by ``gbc-mj convert --rerun`` and ``gbc-mj view``."""
+path, and the joint torques of the checked contact forces. Shared by ``gbc-mj convert --rerun`` and ``gbc-mj view``."""
 
 from __future__ import annotations
 
@@ -17,20 +17,20 @@ from gbc_mj.types import ReplayResult, RobotMotion
 _LOG = logging.getLogger(__name__)
 
 
-def replay_torques(robot: Any, replay: ReplayResult) -> np.ndarray | None:
-    """Inverse-dynamics joint torques (T, N) [N·m] with the weight carried by the feet in contact; or None.
-
-    Uses the replay's own ``qfrc_inverse`` (and its cached derivatives) when present, exactly as the torque
-    check does (``gbc_mj.validate.report.evaluate_clip``), so the plotted ratios are the checked ones and no
-    inverse dynamics is recomputed.
-    """
+def replay_torques(robot: Any, replay: ReplayResult, checks: Any = None) -> np.ndarray | None:
+    """Joint torques (T, N) [N·m] of the smallest-ratio contact forces (:func:`gbc_mj.sim.wrench.contact_wrench`
+    with the settings of ``checks``, a :class:`gbc_mj.validate.checks.CheckConfig`, default when None): the
+    torques the torque check judges, from the replay's own ``qfrc_inverse``; or None if they cannot be had."""
     from gbc_mj.sim.dynamics import replay_dynamics
+    from gbc_mj.sim.wrench import contact_wrench
+    from gbc_mj.validate.checks import CheckConfig, wrench_config
 
     try:
-        return replay_dynamics(robot, replay).joint_torque
+        cw = contact_wrench(robot, replay, replay_dynamics(robot, replay), wrench_config(checks or CheckConfig()))
     except (GbcError, ValueError) as exc:  # a recording without torque plots is still worth having
         _LOG.warning("torques unavailable: %s", exc)
         return None
+    return cw.joint_torque
 
 
 def human_overlay(robot: Any, motion: RobotMotion, replay: ReplayResult) -> np.ndarray:

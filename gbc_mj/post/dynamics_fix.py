@@ -57,6 +57,7 @@ from gbc_mj.types import RobotMotion
 
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: no ZMP (as gbc_mj.sim.dynamics: near flight)
 _EDGE_FRAMES = 2  # frames at each clip end without a ZMP constraint (one-sided differences)
+_HOLD_TOL_M = 3e-3  # a foot farther than this from its held pose after the leg IK: no shift at that frame
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,9 @@ class DynamicsFixConfig:
     # covers the linearised legs' error (~1 mm) and leaves the contact-wrench LP (yaw friction) some room
     zmp_margin_m: float = 0.01
     max_shift_m: float = 0.10  # larger root displacements are not applied (issue 18: max <= 10 cm accepted)
-    iterations: int = 4  # outer rounds: QP on the linear model -> leg IK -> multibody ZMP
+    # outer rounds (QP -> first-order legs -> ZMP; the leg IK once inside): walks converge in 2-3, and a 4th
+    # round moved the ZMP-outside-margin fraction of the samples by 0.006 for 15 % more time
+    iterations: int = 3
     tol_m: float = 1e-3  # converged when every stance ZMP is inside by zmp_margin_m - tol_m
     # regularisation of the shift: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² per frame. τ_a penalises the fast root
     # oscillations that would move the ZMP through -b·δ̈ with a tiny displacement (jerky torques); 0.12 s
@@ -663,6 +666,13 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
         if (judged & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any() and not bounded and it < int(cfg.iterations):
             continue
         q = legs.exact(delta)
+        lost = legs.residual(delta, q) > _HOLD_TOL_M
+        if lost.any():  # feet the legs cannot hold there (5-dof legs, straight knees): no shift around them
+            near = _smooth_max(lost.astype(np.float64), int(round(cfg.reach_smooth_s / dt)))
+            keep = 1.0 - np.clip(2.0 * near, 0.0, 1.0)
+            keep[lost] = 0.0
+            delta = delta * keep[:, None]
+            q = legs.exact(delta)
         s_tot = clip.sums(delta, q)
         zmp_exact = _zmp(s_tot, clip.weight)
         corr = np.nan_to_num(zmp_exact - (zmp - corr))
@@ -762,13 +772,31 @@ class _Legs:
         for ch, (pt, rt) in zip(clip.chains, clip.feet, strict=True):
             q[moved] = _solve_leg_restart(ch, root_p[moved], clip.root_r[moved], q[moved], pt[moved],
                                           rt[moved], self.lims, _IK, self.q_bent)
+            # a nearly straight leg can stall far from its foot (H1 jog: 19 cm): those frames again from the
+            # input's own legs, with the contact fix's full step budget, keeping whichever is nearer
+            p, _, _, _ = ch.fk(root_p, clip.root_r, q)
+            off = np.flatnonzero(rowops.norm(p - pt) > 2.0 * _IK.exact_tol_m)
+            if off.size:
+                q2 = _solve_leg_restart(ch, root_p[off], clip.root_r[off], clip.q0[off], pt[off], rt[off],
+                                        self.lims, _IK_FULL, self.q_bent)
+                p2, _, _, _ = ch.fk(root_p[off], clip.root_r[off], q2)
+                better = rowops.norm(p2 - pt[off]) < rowops.norm(p[off] - pt[off])
+                q[np.ix_(off[better], ch.cols)] = q2[better][:, ch.cols]
         return q
 
+    def residual(self, delta: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(T,) the largest foot position error [m] of joints ``q`` (T, N) at root shift ``delta`` (T, 3)."""
+        clip = self.clip
+        root_p = clip.root0 + delta
+        return np.max([rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - pt)
+                       for ch, (pt, _) in zip(clip.chains, clip.feet, strict=True)], axis=0)
 
-# the contact fix's leg IK (damped Gauss-Newton), from the first-order legs: one step for every frame, more
-# (up to 4) only where a foot is still 0.1 mm off its held pose (the contact fix's 3 + 6 steps from its own
-# farther start cost twice as much here)
-_IK = ContactFixConfig(iterations=1, max_iterations=4, exact_tol_m=1e-4)
+
+# the contact fix's leg IK (damped Gauss-Newton) from the first-order legs: one step where a foot is more than
+# 0.1 mm off its held pose, up to 4 where it is still 1 mm off (the contact fix's own tolerance; its 3 + 6
+# steps from a farther start cost twice as much here)
+_IK = ContactFixConfig(iterations=1, max_iterations=4, exact_tol_m=1e-3)
+_IK_FULL = ContactFixConfig(max_iterations=12)
 
 
 def _apply_stencil(stencil: np.ndarray, x: np.ndarray) -> np.ndarray:

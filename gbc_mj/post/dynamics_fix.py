@@ -57,7 +57,6 @@ from gbc_mj.types import RobotMotion
 
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: no ZMP (as gbc_mj.sim.dynamics: near flight)
 _EDGE_FRAMES = 2  # frames at each clip end without a ZMP constraint (one-sided differences)
-_HOLD_TOL_M = 3e-3  # a foot farther than this from its held pose after the leg IK: no shift at that frame
 
 
 @dataclass(frozen=True)
@@ -91,6 +90,11 @@ class DynamicsFixConfig:
     # body; a swing foot in the touch-down ramp frame (7.5 mm up) moves at ~0.4 m/s
     stance_speed_mps: float = 0.3
     min_shift_m: float = 1e-5  # frames shifted less than this keep their joints and root (no IK there)
+    # a foot the leg IK leaves farther than this from its held pose [m] gets no shift at that frame (faded in
+    # and out): H1's 5-dof legs cannot keep a foot's full pose under a lateral shift (median 1.3 mm off on the
+    # clips tried, 77 mm at the worst frame unguarded); 5 mm instead of 3 let H1's ZMP-outside fraction after
+    # fall from 0.21 to 0.17 (G1 unchanged)
+    hold_tol_m: float = 3e-3
     reach_margin: float = 0.985  # a held foot beyond this fraction of the straight leg lowers the root
     reach_smooth_s: float = 0.25  # that lowering is max-filtered and smoothed over this time [s]
 
@@ -666,7 +670,7 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
         if (judged & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any() and not bounded and it < int(cfg.iterations):
             continue
         q = legs.exact(delta)
-        lost = legs.residual(delta, q) > _HOLD_TOL_M
+        lost = legs.residual(delta, q) > cfg.hold_tol_m
         if lost.any():  # feet the legs cannot hold there (5-dof legs, straight knees): no shift around them
             near = _smooth_max(lost.astype(np.float64), int(round(cfg.reach_smooth_s / dt)))
             keep = 1.0 - np.clip(2.0 * near, 0.0, 1.0)

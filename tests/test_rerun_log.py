@@ -68,7 +68,9 @@ def _robot() -> SimpleNamespace:
     model = mujoco.MjModel.from_xml_string(MJCF)
     return SimpleNamespace(
         name="tiny", model=model, dof_names=DOFS,
-        joint_limits=np.array([[-1.5, 1.5], [0.0, 2.5], [-1.5, 1.5], [0.0, 2.5]]),
+        # the left knee (0.8 +- 0.3 rad) comes within 0.1 rad, under 10 % of its range, of its upper limit:
+        # the one joint-angle plot; the other joints stay > 0.3 of their range away
+        joint_limits=np.array([[-1.5, 1.5], [0.0, 1.2], [-1.5, 1.5], [0.0, 2.5]]),
         velocity_limits=np.array([10.0, 10.0, np.nan, 10.0]),
         effort_limits=np.array([50.0, 50.0, 50.0, 0.0]),
         foot_names=FEET, root_body_id=1, standing_root_height_m=0.6,
@@ -197,13 +199,17 @@ def test_clip_recording_entities(clip: tuple[Path, SimpleNamespace]) -> None:
                  "/plots/torque_ratio/joints", "/plots/joint_vel/qd"):  # merged into the entities above
         assert gone not in ents
     assert f"rows={T}" in ents["/plots/joint_pos/q"] and "rows=2" in ents["/plots/joint_pos/limits"]
+    assert "Scalars:scalars" in ents["/plots/joint_pos/q"]
     # sparse: rows at frame 0, at the penetrating contacts' frame 5 and the frame after it
     assert "rows=3" in ents["/world/penetration/floor"]
     assert "rows=3" in ents["/world/contacts/floor_points"]  # the one non-foot contact (frame 5)
     assert ents["/world/contacts/floor_points"].count("rows=") == 1  # its style in row 0, no static chunk
     assert "TextLog" in ents["/report/events"] and "TextDocument" in ents["/report/summary"]
-    # the blueprint travels with the recording
-    assert any(e.startswith("/viewport") or e.startswith("/container") for e in ents)
+    # no blueprint in the recording: the layout is the dataset's blueprint.rbl
+    assert not any(e.startswith(("/viewport", "/container", "/view")) for e in ents)
+    reader = rr.chunk.RrdReader(path)
+    assert reader.blueprints() == [] and len(reader.recordings()) == 1
+    assert not rl.has_blueprint(path)
 
 
 def _chunks(path: Path) -> dict[str, list[object]]:
@@ -234,7 +240,8 @@ def test_merged_plot_entities_name_every_series(clip: tuple[Path, SimpleNamespac
                           "right_foot kinematic (x0.9)"]
     assert {"min floor distance [m]", "root z [m]", "mean keypoint error [cm]"} <= set(ground)
     limits = _column(chunks["/plots/limits/series"], "SeriesLines:names")[0]
-    assert limits[:2] == ["max |qd| / velocity limit", "max |tau| / effort limit"]
+    assert limits[:3] == ["max |q - mid| / half range", "max |qd| / velocity limit",
+                          "max |tau| / effort limit"]
     assert "left_hip |tau| / limit" in limits  # joint 0 reaches 0.6 of its effort limit
     assert "right_hip [rad/s]" in limits  # no velocity limit: always shown
     for ent, names in (("/plots/ground", ground), ("/plots/limits/series", limits)):
@@ -398,7 +405,7 @@ def test_only_viz_imports_rerun(repo_root: Path) -> None:
 
 # -- integration: the real robot, replay, GBC io and the view command ----------------------------------------
 
-def _g1_clip(frames: int = 60) -> tuple[object, RobotMotion, ReplayResult]:
+def _g1_clip(frames: int = 60, amplitude: float = 0.15) -> tuple[object, RobotMotion, ReplayResult]:
     pytest.importorskip("gbc_mj.sim.replay")
     from gbc_mj.robots import get_robot
     from gbc_mj.sim.compile import compile_robot
@@ -406,7 +413,7 @@ def _g1_clip(frames: int = 60) -> tuple[object, RobotMotion, ReplayResult]:
 
     robot = compile_robot(get_robot("g1"))
     t = np.arange(frames) * DT
-    q = robot.default_joint_pos + 0.15 * np.sin(2 * np.pi * t)[:, None]
+    q = robot.default_joint_pos + amplitude * np.sin(2 * np.pi * t)[:, None]
     q = np.clip(q, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
     root = np.column_stack((0.4 * t, np.zeros(frames), np.full(frames, robot.standing_root_height_m)))
     quat = np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1))
@@ -426,7 +433,9 @@ def test_record_clip_real_replay(tmp_path: Path) -> None:
     path = rl.record_clip(tmp_path / "g1.rrd", robot, motion, rep, _report())
     _verify(path)
     ents = _entities(path)
-    assert "/world/robot/pelvis" in ents and "/plots/joint_pos/limits" in ents
+    assert "/world/robot/pelvis" in ents
+    near = rl.joints_near_limit(motion.joint_pos, robot.joint_limits)
+    assert ("/plots/joint_pos/limits" in ents) == (near.size > 0)
     kinds = ("Boxes3D", "Ellipsoids3D", "Capsules3D", "Cylinders3D", "Mesh3D")
     geoms = [e for e, cols in ents.items() if e.startswith("/world/robot/") and any(k in cols for k in kinds)]
     m = robot.model
@@ -443,7 +452,7 @@ def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
     robot, motion, _ = _g1_clip()
     pkl = save_gbc(tmp_path / "g1_sway.pkl", motion, robot)
-    monkeypatch.setattr(view, "spawn_viewer", lambda p: pytest.fail("--save must never open a viewer"))
+    monkeypatch.setattr(view, "spawn_viewer", lambda *a: pytest.fail("--save must never open a viewer"))
     parser = argparse.ArgumentParser()
     view.register(parser.add_subparsers())
     out = tmp_path / "out" / "g1_sway.rrd"
@@ -543,18 +552,65 @@ def _row_frames(chunks: list[object]) -> dict[str, np.ndarray]:
             for c in chunks if not c.is_static}  # type: ignore[attr-defined]
 
 
-_COMPOSE_CASES = [("tiny", 0.0, 2e-5), ("g1", 0.0, 2e-5), ("tiny", 1e-4, 3e-4), ("g1", 1e-4, 1e-3)]
+_FLOAT32_TOL = 2e-5  # [m], [1]: the float32 transforms composed over the tree, every frame written
 
 
-@pytest.mark.parametrize("which, deadband, tol", _COMPOSE_CASES)
-def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: float, tol: float) -> None:
+def deadband_bound(model: mujoco.MjModel, deadband: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per body, how far the held (latest-at) pose can be from the exact one when each transform is written
+    only where it left its ``deadband`` cell (rr_robot.changed_rows: every held value is within ``deadband``
+    of the exact one, per component): (nbody,) position bound [m] and (nbody,) rotation-angle bound [rad].
+
+    Per jointed ancestor-or-self ``a`` of the body, its error turns everything below it: a split hinge by
+    < deadband [rad]; another jointed body (the free root) by 4 asin(deadband) (unit quaternions whose
+    components differ by < deadband are < 2 deadband apart, and |q - q'| = 2 sin(angle / 4)), and it shifts
+    by < sqrt(3) deadband [m]. A rotation by e about a point r away moves it by 2 r sin(e / 2) <= e r, where r
+    is bounded by the summed body offsets from ``a`` down to the body (joints sit at body origins). Angles add
+    along the chain (the rotation metric is bi-invariant); positions add to first order (the second-order
+    terms, ~deadband^2 x 1 m, are below the float32 slack)."""
+    nb = model.nbody
+    pos_bound, ang_bound = np.zeros(nb), np.zeros(nb)
+    offset = np.linalg.norm(np.asarray(model.body_pos, dtype=np.float64), axis=1)
+    for b in range(1, nb):
+        a, reach = b, 0.0  # reach: bound on the distance from a's origin to b's origin [m]
+        while a > 0:
+            if int(model.body_jntnum[a]) > 0:
+                if rr_robot.is_split_hinge(model, a):
+                    ang, shift = deadband, 0.0
+                else:
+                    ang, shift = 4.0 * np.arcsin(min(deadband, 1.0)), np.sqrt(3.0) * deadband
+                ang_bound[b] += ang
+                pos_bound[b] += shift + ang * reach
+            reach += offset[a]
+            a = int(model.body_parentid[a])
+    return pos_bound, ang_bound
+
+
+def test_deadband_bound_of_the_g1() -> None:
+    """The bound at the recording's deadband, as the rerun_robot.POSE_DEADBAND comment quotes it."""
+    robot, _, _ = _g1_clip(2)
+    m = robot.model
+    pos, ang = deadband_bound(m, rr_robot.POSE_DEADBAND)
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
+    hand = [b for b, name in enumerate(names) if "wrist_yaw" in name]
+    assert hand and pos.max() == pytest.approx(pos[hand].max())  # the hands are the worst off
+    assert 5e-3 < pos.max() < 1e-2 and ang.max() < 1.5e-2  # 8 mm, 0.8 deg at 1e-3 rad
+    assert deadband_bound(m, 1e-4)[0].max() == pytest.approx(0.1 * pos.max(), rel=1e-3)
+
+
+_DB = rr_robot.POSE_DEADBAND
+_COMPOSE_CASES = [("tiny", 0.0), ("g1", 0.0), ("tiny", _DB), ("g1", _DB), ("g1_slow", _DB), ("g1_slow", 1e-4)]
+
+
+@pytest.mark.parametrize("which, deadband", _COMPOSE_CASES)
+def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: float) -> None:
     """The nested, parent-relative transforms of the recording give back every drawn body's world pose:
-    to float32 round-off with every frame written, within the deadband's bound when still joints skip rows."""
+    to float32 round-off with every frame written; with still joints skipping rows, within the deadband's
+    bound (:func:`deadband_bound`, per body) plus that round-off."""
     if which == "tiny":
         robot = _robot()
         _, replay = _replay(robot)
-    else:
-        robot, _, replay = _g1_clip(30)
+    else:  # g1_slow: every joint moves < 1e-3 rad a frame, so rows skip and held values lag
+        robot, _, replay = _g1_clip(30) if which == "g1" else _g1_clip(50, amplitude=0.005)
     m = robot.model
     geometry = rl.robot_geometry_chunks(m)
     drawn = geometry.drawn
@@ -569,10 +625,18 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: flo
     else:
         assert sum(len(f) for f in frames.values()) < t * len(frames)  # still stretches skipped
     pos, quat = _compose(robot, static, _held(frames, temporal, t), t)
-    np.testing.assert_allclose(pos[:, drawn], replay.body_pos_w[:, drawn], atol=tol)
+    pos_bound, ang_bound = deadband_bound(m, deadband)
+    pos_err = np.linalg.norm(pos[:, drawn] - replay.body_pos_w[:, drawn], axis=-1)  # (T, drawn) [m]
+    assert np.all(pos_err <= pos_bound[drawn] + _FLOAT32_TOL), (pos_err.max(), pos_bound[drawn].max())
     got, want = quat[:, drawn], replay.body_quat_w[:, drawn]
-    err = np.minimum(np.abs(got - want).max(axis=-1), np.abs(got + want).max(axis=-1))
-    assert err.max() < tol
+    ang_err = 2.0 * np.arccos(np.clip(np.abs((got * want).sum(axis=-1)), 0.0, 1.0))  # rotation angle [rad]
+    # arccos near 1 amplifies float32 round-off: sqrt(2 x 1e-7)-sized angles are noise, not error
+    assert np.all(ang_err <= ang_bound[drawn] + 1e-3 * (deadband == 0) + _FLOAT32_TOL), ang_err.max()
+    quat_err = np.minimum(np.abs(got - want).max(axis=-1), np.abs(got + want).max(axis=-1))
+    if deadband == 0:
+        assert quat_err.max() < _FLOAT32_TOL
+    if which == "g1_slow":  # the bound is not vacuous: the lag shows (0.9 mm, 4 mrad at 1e-3), below it
+        assert pos_err.max() > 0.05 * pos_bound[drawn].max() and ang_err.max() > 0.1 * ang_bound[drawn].max()
     hinge_rows = [e for e, c in temporal.items() if c[2] is not None]
     assert len(hinge_rows) >= (4 if which == "tiny" else 29)  # the joints travel as one angle per row
     for e, (tr, _, aa) in temporal.items():  # per row only the angle varies: the fixed frame and axis repeat
@@ -689,8 +753,9 @@ def test_clip_series_keep_float32_precision(clip: tuple[Path, SimpleNamespace]) 
     path, robot = clip
     motion, _ = _replay(robot)
     rows = np.array(_column(_chunks(path)["/plots/joint_pos/q"], "Scalars:scalars"), dtype=np.float64)
-    np.testing.assert_array_equal(rows, motion.joint_pos.astype(np.float32).astype(np.float64))
-    np.testing.assert_allclose(rows, motion.joint_pos, rtol=1e-7, atol=1e-12)
+    knee = motion.joint_pos[:, [1]]  # the one joint near a limit
+    np.testing.assert_array_equal(rows, knee.astype(np.float32).astype(np.float64))
+    np.testing.assert_allclose(rows, knee, rtol=1e-7, atol=1e-12)
 
 
 def test_rerun_latest_at_fills_row_zero_and_sparse_colours(clip: tuple[Path, SimpleNamespace]) -> None:

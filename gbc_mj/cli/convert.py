@@ -36,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--flipped", action="store_true", help="also write TITLE_flipped.pkl (left/right mirror)")
     p.add_argument("--rerun", nargs="?", const="all", default="none", choices=("all", "rejected", "none"),
                    help="TITLE.rrd for all clips (the default when bare), only rejected and failed ones, "
-                        "or none; summary.rrd (every clip, linking the recordings) unless none")
+                        "or none; summary.rrd (every clip, linking the recordings) and blueprint.rbl (the "
+                        "clips' layout: rerun TITLE.rrd blueprint.rbl) unless none")
     p.add_argument("--export", action="append", default=[], choices=("mjlab", "isaaclab-amp", "csv"),
                    metavar="FORMAT", help="also write each accepted .pkl (and _flipped.pkl) as FORMAT beside "
                                           "it: mjlab, isaaclab-amp or csv (repeatable; see gbc-mj export)")
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
                                include=args.include, exclude=args.exclude, workers=args.workers,
                                robot_options=robot_options(args), progress=not args.no_progress)
     if cfg.rerun != "none":
-        _summary_recording(out, manifest)
+        _summary_recording(out, manifest, args.robot or DEFAULT_ROBOT, robot_options(args))
     if input_path.is_file() and manifest["clips"] and manifest["clips"][0]["verdict"] == "failed":
         raise GbcError(_single_file_reason(input_path, manifest["clips"][0]["reasons"]))
     t = manifest["totals"]
@@ -117,9 +118,13 @@ def builtin_samples_dir() -> Path:
     return folder
 
 
-def _summary_recording(out: Path, manifest: dict) -> None:
+def _summary_recording(out: Path, manifest: dict, robot_src: str, robot_opts: dict) -> None:
+    """``summary.rrd`` (every clip, with its own layout) and ``blueprint.rbl``: the layout of the clip
+    recordings, once per dataset (they carry none), in the robot's colours."""
+    from gbc_mj.robots import resolve_robot  # noqa: PLC0415
+    from gbc_mj.sim.compile import compile_robot  # noqa: PLC0415
     from gbc_mj.types import ClipReport
-    from gbc_mj.viz.rerun_log import record_dataset_summary
+    from gbc_mj.viz.rerun_log import BLUEPRINT_FILE, record_dataset_summary, save_clip_blueprint
 
     reports = [ClipReport.from_json(json.loads((out / e["report"]).read_text())) for e in manifest["clips"]]
     recordings = {}
@@ -128,3 +133,4 @@ def _summary_recording(out: Path, manifest: dict) -> None:
         if (out / rrd).is_file():
             recordings[e["clip"]] = rrd.as_posix()
     record_dataset_summary(out / "summary.rrd", reports, recordings=recordings)
+    save_clip_blueprint(out / BLUEPRINT_FILE, compile_robot(resolve_robot(robot_src, **robot_opts)).model)

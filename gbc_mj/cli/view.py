@@ -3,16 +3,24 @@
 A GBC ``.pkl`` is replayed in MuJoCo on its robot, checked, and recorded (robot, human skeleton, contacts,
 penetrations, timelines, verdict). An ``.rrd`` is opened as it is. A ``TITLE.report.json`` opens the clip's
 ``TITLE.rrd`` beside it, else records its ``TITLE.pkl``, else (a rejected clip, not recorded by ``convert
---rerun rejected|none``) converts its source again from ``--input`` (gbc_mj.viz.on_demand). With ``--save``
-nothing is opened (headless use): the recording is written to OUT (an ``.rrd`` input is copied there).
-Without ``--save`` the recording goes to a temporary file and the Rerun viewer (the ``rerun`` executable of
-rerun-sdk) is spawned on it; without a display (no DISPLAY / WAYLAND_DISPLAY on Linux), or when the viewer
-exits with an error at once, the command exits 2 and says to use ``--save``.
+--rerun rejected|none``) converts its source again from ``--input`` (gbc_mj.viz.on_demand).
+
+A clip recording holds no layout; the clips' blueprint is the dataset's ``blueprint.rbl`` (written by
+``convert --rerun`` beside ``summary.rrd``, found beside the recording or in the output folder it lies in),
+else one built for the clip's robot (``--robot``, the robot its ``.pkl`` or report names, else neutral
+colours). A recording with a blueprint of its own (``summary.rrd``) opens as it is. With ``--save`` nothing
+is opened (headless use): the recording is written to OUT (an ``.rrd`` input is copied there) and the
+blueprint, unless one is found for OUT, to ``blueprint.rbl`` beside it (open both: ``rerun OUT.rrd
+blueprint.rbl``). Without ``--save`` the recording goes to a temporary file and the Rerun viewer (the
+``rerun`` executable of rerun-sdk) is spawned on it and the blueprint; without a display (no DISPLAY /
+WAYLAND_DISPLAY on Linux), or when the viewer exits with an error at once, the command exits 2 and says to
+use ``--save``.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import shutil
 import subprocess
@@ -28,6 +36,7 @@ from gbc_mj.cli._robot_args import add_robot_options, robot_for_file, robot_opti
 from gbc_mj.errors import ConfigError, GbcError
 
 _RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)
+_LOG = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -57,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
         check_display(src)  # before the recording is built: fail fast, with the way out
     t0 = time.perf_counter()
     report = None
+    model = None  # the robot, when this command compiled it (for the blueprint's colours)
     if src.name.endswith(".report.json"):  # the clip's recording, else its .pkl, else its source again
         from gbc_mj.viz.on_demand import clip_files
 
@@ -80,12 +90,65 @@ def run(args: argparse.Namespace) -> int:
         result = {"input": str(src), "kind": "rrd", "output": str(out)}
     else:
         out = save if save is not None else Path(tempfile.mkdtemp(prefix="gbc_mj_view_")) / f"{src.stem}.rrd"
-        result = {"input": str(src), "kind": "gbc", "output": str(out), **record_gbc(src, out, args)}
+        info, model = record_gbc(src, out, args)
+        result = {"input": str(src), "kind": "gbc", "output": str(out), **info}
+    layout = clip_layout(out, src, save, args, model)
+    result["blueprint"] = None if layout is None else str(layout)
     result["seconds"] = round(time.perf_counter() - t0, 3)
     if save is None:
-        result["viewer_pid"] = spawn_viewer(out)
-    emit(args, result, f"recording: {out}" + ("" if save is not None else " (viewer started)"))
+        result["viewer_pid"] = spawn_viewer(out, layout)
+    emit(args, result, f"recording: {out}" + ("" if layout is None else f", layout: {layout}")
+         + ("" if save is not None else " (viewer started)"))
     return 0
+
+
+def clip_layout(out: Path, src: Path, save: Path | None, args: argparse.Namespace,
+                model: Any = None) -> Path | None:
+    """The blueprint to open the recording ``out`` (made from ``src``) with; None when ``out`` has its own.
+
+    The dataset's ``blueprint.rbl`` found for ``out`` or ``src`` (``gbc_mj.viz.on_demand.find_blueprint``),
+    else one built for ``model`` (else the robot of ``--robot`` or of the clip's report, else in neutral
+    colours). With ``--save`` it ends up beside OUT (copied or built there) unless one is found for OUT
+    already; without, a found one is used where it is and a built one goes to a temporary folder.
+    """
+    from gbc_mj.viz.on_demand import BLUEPRINT_FILE, find_blueprint, write_blueprint  # noqa: PLC0415
+    from gbc_mj.viz.rerun_log import has_blueprint  # noqa: PLC0415 (rerun: only when a recording is made)
+
+    if _is_rrd(out) and has_blueprint(out):
+        return None
+    found = find_blueprint(out)
+    if found is not None:
+        return found
+    found = find_blueprint(src)
+    dest = save.parent / BLUEPRINT_FILE if save is not None else None
+    if found is not None and dest is None:
+        return found
+    if dest is None:
+        dest = Path(tempfile.mkdtemp(prefix="gbc_mj_view_")) / BLUEPRINT_FILE
+    if found is not None:
+        shutil.copyfile(found, dest)
+        return dest
+    return write_blueprint(dest, model if model is not None else _robot_model(src, args))
+
+
+def _robot_model(src: Path, args: argparse.Namespace) -> Any:
+    """The MjModel of ``--robot``, else of the robot the clip's report names (``TITLE.report.json`` for
+    ``TITLE.rrd``); None (neutral blueprint colours) when there is neither or it cannot be compiled."""
+    from gbc_mj.viz.on_demand import REPORT_SUFFIX, read_report  # noqa: PLC0415
+
+    try:
+        from gbc_mj.robots import resolve_robot  # noqa: PLC0415
+        from gbc_mj.sim.compile import compile_robot  # noqa: PLC0415
+
+        if args.robot:
+            return compile_robot(resolve_robot(args.robot, **robot_options(args))).model
+        report = src if src.name.endswith(REPORT_SUFFIX) else src.with_name(src.stem + REPORT_SUFFIX)
+        if not report.is_file():
+            return None
+        return compile_robot(robot_for_file(args, read_report(report).robot, report)).model
+    except (GbcError, OSError, ValueError) as exc:
+        _LOG.warning("%s: blueprint in neutral colours (robot not available: %s)", src, exc)
+        return None
 
 
 def _is_rrd(path: Path) -> bool:
@@ -110,14 +173,15 @@ def check_display(src: Path) -> None:
                        "unset); write the recording with --save OUT.rrd and open it where there is a display")
 
 
-def spawn_viewer(path: Path) -> int:
-    """Start the Rerun viewer on ``path`` in the background; returns its pid.
+def spawn_viewer(path: Path, blueprint: Path | None = None) -> int:
+    """Start the Rerun viewer on ``path`` (and the ``blueprint`` file) in the background; returns its pid.
 
     Raises:
         GbcError: the viewer cannot start, or exits with an error within ``VIEWER_GRACE_S`` [s].
     """
     exe = shutil.which("rerun")
-    cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
+    files = [str(path)] + ([] if blueprint is None else [str(blueprint)])
+    cmd = [exe, *files] if exe else [sys.executable, "-m", "rerun", *files]
     try:
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)  # noqa: S603 (a fixed program + a path)
     except OSError as exc:
@@ -133,8 +197,11 @@ def spawn_viewer(path: Path) -> int:
     return proc.pid
 
 
-def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]:
-    """Load a GBC file, replay and check it on its robot exactly as ``gbc-mj validate`` does, record it."""
+def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
+    """Load a GBC file, replay and check it on its robot exactly as ``gbc-mj validate`` does, record it.
+
+    Returns:
+        (robot, frames, verdict and reasons; the robot's MjModel)."""
     from gbc_mj.io.gbc import load_gbc
     from gbc_mj.sim.compile import compile_robot
     from gbc_mj.validate.report import evaluate_gbc_file
@@ -147,4 +214,4 @@ def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> dict[str, Any]
     record_clip(out, robot, motion, rep, report, human_overlay(robot, motion, rep),
                 torques=replay_torques(robot, rep))
     return {"robot": robot.name, "frames": motion.num_frames, "verdict": report.verdict,
-            "reasons": list(report.reasons)}
+            "reasons": list(report.reasons)}, robot.model

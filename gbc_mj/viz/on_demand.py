@@ -5,6 +5,10 @@ The clip's own recording is used when it exists; else its ``.pkl`` is replayed a
 clip); else (a rejected clip: no ``.pkl``) the source motion is converted again, with the report's robot and the
 default pipeline configuration, and recorded. The source is ``provenance.source``, relative to the convert
 run's ``--input``, which the caller passes as ``input_root``.
+
+A clip recording carries no layout: ``convert --rerun`` writes the clips' blueprint once, as ``blueprint.rbl``
+in the output folder (beside ``summary.rrd``); :func:`find_blueprint` finds it for a clip, and
+:func:`write_blueprint` builds one where there is none.
 """
 
 from __future__ import annotations
@@ -21,6 +25,34 @@ from gbc_mj.errors import ConfigError, FormatError
 _LOG = logging.getLogger(__name__)
 
 REPORT_SUFFIX = ".report.json"
+BLUEPRINT_FILE = "blueprint.rbl"  # as gbc_mj.viz.rerun_log.BLUEPRINT_FILE (that module imports rerun)
+_DATASET_MARKERS = ("manifest.json", "summary.rrd")  # what a convert output folder holds
+
+
+def find_blueprint(recording: str | os.PathLike[str]) -> Path | None:
+    """The clips' ``blueprint.rbl`` for a recording (or a clip's ``.pkl`` / report): beside it, or in the
+    convert output folder it lies in (the nearest folder above it with ``manifest.json`` or ``summary.rrd``);
+    None when there is none (never one from an unrelated folder further up)."""
+    start = Path(recording).resolve().parent
+    for folder in (start, *start.parents):
+        candidate = folder / BLUEPRINT_FILE
+        if candidate.is_file() and (folder == start or _is_dataset_root(folder)):
+            return candidate
+        if _is_dataset_root(folder):
+            return None
+    return None
+
+
+def _is_dataset_root(folder: Path) -> bool:
+    return any((folder / name).is_file() for name in _DATASET_MARKERS)
+
+
+def write_blueprint(path: str | os.PathLike[str], model: Any | None) -> Path:
+    """Write the clips' blueprint for the robot ``model`` (an ``MjModel``; None: neutral colours) at
+    ``path`` (:func:`gbc_mj.viz.rerun_log.save_clip_blueprint`)."""
+    from gbc_mj.viz.rerun_log import save_clip_blueprint  # noqa: PLC0415 (rerun only when one is written)
+
+    return save_clip_blueprint(path, model)
 
 
 def clip_files(report_path: str | os.PathLike[str]) -> tuple[Path | None, Path | None]:

@@ -10,7 +10,9 @@ Entity layout of a clip recording (world is right-handed Z-up, metres; quaternio
   about the axis in the parent frame; other jointed bodies (the free root) get translation + quaternion. The
   geometry (one batch per primitive kind, each geom an instance with its pose; meshes merged with the poses
   baked in, :func:`body_geometry`) sits in the first row of the same chunk; the robot's colour and the solid
-  fill are the 3D view's blueprint defaults. Bodies without joints are static.
+  fill are the 3D view's blueprint defaults. Bodies without joints are static. Every joint moves the robot;
+  a transform row is written where the pose left its :data:`POSE_DEADBAND` cell (1e-3 rad: a G1 hand is
+  drawn within 8 mm of its exact place, ``rerun_robot.POSE_DEADBAND``).
 - ``world/human/joints``: the scaled, aligned human skeleton, 22 points per frame (its style in row 0); the
   bones are the keypoint connections of the static annotation context on ``world/human``.
 - ``world/contacts/feet``: per foot a simulator marker at the foot site (green = contact) and a kinematic
@@ -18,12 +20,18 @@ Entity layout of a clip recording (world is right-handed Z-up, metres; quaternio
   ``world/contacts/floor_points`` (floor contacts of non-foot geoms), ``world/penetration/floor`` and
   ``world/penetration/self`` (markers whose radius grows with the depth): rows only where something happens
   (:func:`sparse_rows`), and no entity at all in a clip where nothing does.
-- One multi-series plot entity per time-series tab: ``plots/joint_pos/q`` (+ the two-row constant
-  ``plots/joint_pos/limits``); ``plots/limits/series`` (max |qd| and |tau| ratios to their limits, then the
-  velocities and torque ratios of the joints that come within :data:`PER_JOINT_MIN_RATIO` of a limit; + the
-  constant ``plots/limits/one``); ``plots/ground`` (sim and kinematic contact state and floor distance per
-  foot, min floor distance, self-collision depth, root and CoM height, keypoint error).
+- One multi-series plot entity per time-series tab: ``plots/joint_pos/q``, the angles of the joints that come
+  within :data:`JOINT_NEAR_LIMIT_FRACTION` of their range of a limit (:func:`joints_near_limit`), + the
+  two-row constant ``plots/joint_pos/limits`` of those joints; ``plots/limits/series`` (max over all joints
+  of |q - mid| / half range, |qd| and |tau| ratios to their limits, then the velocities and torque ratios
+  of the joints that come within :data:`PER_JOINT_MIN_RATIO` of a limit; + the constant
+  ``plots/limits/one``); ``plots/ground`` (sim and kinematic contact state and floor distance per foot, min
+  floor distance, self-collision depth, root and CoM height, keypoint error).
 - ``report/summary`` (static markdown) and ``report/events`` (verdict and each check at its worst frame).
+- No blueprint: the layout (:func:`clip_blueprint`) is written once per dataset, ``blueprint.rbl`` beside
+  ``summary.rrd`` (:func:`save_clip_blueprint`, by ``convert --rerun``); the viewer applies it to every
+  recording of the same application id (:data:`APP_ID`): ``rerun CLIP.rrd blueprint.rbl``, which is what
+  ``gbc-mj view`` runs. The dataset summary keeps its own blueprint inside (another application id).
 
 Size is what decides the layout (issue 20: <= 4 MB per minute of motion); measured on rerun 0.41
 (``validation/bench_rerun.py`` reports the split per clip):
@@ -33,15 +41,17 @@ Size is what decides the layout (issue 20: <= 4 MB per minute of motion); measur
   schema: ~1 kB compressed, +~0.2 kB per component. So data that never changes rides in row 0 of the
   entity's per-frame chunk (:func:`first_row_only`: the null cells of the other rows cost nothing after
   compression) instead of a static chunk of its own, an entity's transform and geometry share one chunk,
-  related series share an entity, and the blueprint has only the views it needs (~60 kB even so: views and
-  containers are entities of their own, each with its fields and chunks).
+  related series share an entity, and the blueprint is not in the file at all (it cost ~64 kB: views and
+  containers are entities of their own, each with its fields and chunks). What stays fixed, ~230 kB on a
+  G1 (``validation/reports/bench_rerun.md`` tables it): the footer's ~135 kB, 154 of its ~190 fields the
+  30 robot bodies' transform and geometry components, and the chunks' own schemas and geometry.
 - Per row, after the file's LZ4 compression: ~4 bytes of row id, ~4 of frame index and ~4 of list offsets
   (shared by all components of the row), plus the values. Values that repeat exactly (a body's fixed frame
   and joint axis in every row) cost nearly nothing; float32 positions and angles and rerun's float64 scalars
   do not compress, except float64 scalars rounded to float32 precision (their zero low bytes: ~6 bytes
   instead of 8, :func:`_send_series`). So per frame a robot costs ~17 bytes per moving body (rows are
   written only where the pose moved by :data:`POSE_DEADBAND`, :func:`changed_rows`), the human 22 x 12
-  bytes, a scalar ~6.
+  bytes (its deadband :data:`HUMAN_DEADBAND_M`), a scalar ~6.
 
 A clip's chunks are collected by :class:`ChunkSink` and go to the stream in one ``send_chunks`` call; the
 robot geometry and the series styles are built once per model and reused, and the bulk columns are
@@ -123,6 +133,15 @@ _HUMAN_JOINT_RADIUS_M = 0.02
 # limit; the rest stay under half their limit all clip long, which the max-ratio timeline already shows.
 # (All 29 G1 joints at 50 fps cost ~0.7 MB per minute each for velocities and torques: over the budget.)
 PER_JOINT_MIN_RATIO = 0.5
+# Joint-angle plots are kept for the joints that come within this fraction of their range of a limit at some
+# frame (|q - mid| / half range >= 1 - 2 x 0.1 = 0.8); every joint is in the max position-ratio series of the
+# limits tab, and the robot in the 3D view moves every joint. (All 29 G1 angles: ~0.5 MB per minute.)
+JOINT_NEAR_LIMIT_FRACTION = 0.1
+# The human skeleton's deadband [m]: a joint is written again when it has left its 0.1 mm cell.
+HUMAN_DEADBAND_M = 1e-4
+
+APP_ID = "gbc_mj"  # application id of the clip recordings and of their blueprint (the viewer pairs them)
+BLUEPRINT_FILE = "blueprint.rbl"  # the clips' layout, once per dataset (beside summary.rrd)
 
 _GREEN = (40, 200, 80, 255)
 _GREY = (150, 150, 150, 160)
@@ -170,8 +189,10 @@ def _when_changed(column: Any, per_row: int, rows: int) -> ListColumn:
 def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: RobotMotion,
                 replay: ReplayResult, report: ClipReport | None = None,
                 human_pos_w: np.ndarray | None = None, *,
-                torques: np.ndarray | None = None, app_id: str = "gbc_mj") -> Path:
-    """Write one clip's review recording (no viewer).
+                torques: np.ndarray | None = None, app_id: str = APP_ID, embed_blueprint: bool = False,
+                all_joint_plots: bool = False, deadband: float = POSE_DEADBAND) -> Path:
+    """Write one clip's review recording (no viewer). It carries no blueprint: the layout is the dataset's
+    ``blueprint.rbl`` (:func:`save_clip_blueprint`; ``rerun CLIP.rrd blueprint.rbl`` opens both).
 
     Args:
         path_rrd: output ``.rrd`` file (parents created; written atomically).
@@ -182,7 +203,10 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
         human_pos_w: (T, 22, 3) human joints, world [m], already scaled and aligned (see
             :func:`align_human_to_robot`), or None.
         torques: (T, N) joint torques [N·m] (inverse dynamics) for the torque-ratio plots, or None.
-        app_id: Rerun application id.
+        app_id: Rerun application id (the blueprint's must be the same).
+        embed_blueprint, all_joint_plots, deadband: the layout before the size decisions of issue 20, for
+            measuring each one (``validation/bench_rerun.py``): the blueprint inside the file, a joint-angle
+            plot for every joint, the robot's transform deadband [rad] (:data:`POSE_DEADBAND`).
 
     Returns:
         The written path.
@@ -194,19 +218,18 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
     _check_inputs(robot, motion, replay, human_pos_w, torques)
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(app_id, recording_id=motion.title or None, send_properties=False)
-        rec.save(tmp, default_blueprint=clip_blueprint(robot_color=robot_rgba(robot.model),
-                                                        kinds=robot_geom_kinds(robot.model)))
+        rec.save(tmp, default_blueprint=clip_blueprint_for(robot.model) if embed_blueprint else None)
         try:
             geometry = robot_geometry_chunks(robot.model)
             sink = ChunkSink()  # everything per clip goes out in one send_chunks call
             sink.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             sink.chunks.extend(geometry.chunks)
             log_body_transforms(sink, robot.model, animated_bodies(robot.model, geometry.drawn), replay,
-                                geometry=geometry.per_frame)
+                                geometry=geometry.per_frame, deadband=deadband)
             if human_pos_w is not None:
                 _log_human(sink, np.asarray(human_pos_w))
             _log_contacts(sink, robot, motion, replay)
-            _log_series(sink, robot, motion, replay, torques)
+            _log_series(sink, robot, motion, replay, torques, all_joints=all_joint_plots)
             if report is not None:
                 _log_report(sink, report)
             sink.flush_to(rec)
@@ -237,7 +260,7 @@ def _check_inputs(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResul
 
 def _log_human(rec: Sink, human_pos_w: np.ndarray) -> None:
     """The skeleton as one ``Points3D`` entity: per row only the 22 joint positions (a row where any joint
-    moved by :data:`POSE_DEADBAND`); the bones are the keypoint connections of a static annotation context
+    moved by :data:`HUMAN_DEADBAND_M`); the bones are the keypoint connections of a static annotation context
     (drawn by the viewer between the points)."""
     t = human_pos_w.shape[0]
     bones = [(p, j) for j, p in enumerate(BODY_PARENTS) if p >= 0]
@@ -247,7 +270,7 @@ def _log_human(rec: Sink, human_pos_w: np.ndarray) -> None:
         keypoint_connections=bones)]), static=True)
     joints = rr.Points3D.from_fields(radii=_HUMAN_JOINT_RADIUS_M, colors=_HUMAN_COLOR, class_ids=0,
                                      keypoint_ids=np.arange(len(BODY_JOINT_NAMES)), show_labels=False)
-    keep = np.flatnonzero(changed_rows(human_pos_w.reshape(t, -1), POSE_DEADBAND))  # [m], as the robot's
+    keep = np.flatnonzero(changed_rows(human_pos_w.reshape(t, -1), HUMAN_DEADBAND_M))  # [m]
     rec.send_columns(f"{HUMAN}/joints", indexes=time_index(keep),
                      columns=[*rr.Points3D.columns(positions=f32(human_pos_w[keep].reshape(-1, 3))).partition(
                          np.full(keep.size, human_pos_w.shape[1])), *_first_row(joints, keep.size)])
@@ -427,15 +450,35 @@ class _Series:
             _send_series(rec, path, idx, np.column_stack(self.cols), self.names, self.colors)
 
 
+def joints_near_limit(q: np.ndarray, limits: np.ndarray,
+                      fraction: float = JOINT_NEAR_LIMIT_FRACTION) -> np.ndarray:
+    """Indices of the joints whose angle comes within ``fraction`` of their range of a limit (or beyond it)
+    at some frame; a joint without a finite, non-empty range is always among them.
+
+    Args:
+        q: (T, N) joint angles [rad]; limits: (N, 2) lower, upper [rad].
+    """
+    q = np.asarray(q, dtype=np.float64)
+    lo, hi = np.asarray(limits, dtype=np.float64).T
+    known = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+    if q.shape[0] == 0:
+        return np.flatnonzero(~known)
+    with np.errstate(invalid="ignore"):
+        margin = np.minimum(q - lo, hi - q).min(axis=0)  # [rad], < 0 beyond a limit
+        near = margin <= fraction * (hi - lo)
+    return np.flatnonzero(near | ~known)
+
+
 def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
-                torques: np.ndarray | None) -> None:
+                torques: np.ndarray | None, *, all_joints: bool = False) -> None:
     """The metric timelines, one multi-series ``Scalars`` entity per view of the blueprint (a row costs ~12
     bytes of row id, index and offsets after compression whatever its width, and each entity's component
     ~1 kB of file index and chunk schema, so the series of a view share one entity):
-    ``plots/joint_pos/q`` (+ the constant ``limits``), ``plots/limits/series`` (max velocity and torque
-    ratios, per-joint velocities and torque ratios of the joints near a limit; + the constant
-    ``plots/limits/one``), ``plots/ground`` (contact states, foot floor distances, min floor distance,
-    self-collision depth, root and CoM height, keypoint error)."""
+    ``plots/joint_pos/q`` (the angles of the joints near a limit, :func:`joints_near_limit`; every joint
+    with ``all_joints``) + the constant ``limits`` of those joints, ``plots/limits/series`` (max position,
+    velocity and torque ratios over all joints, per-joint velocities and torque ratios of the joints near a
+    limit; + the constant ``plots/limits/one``), ``plots/ground`` (contact states, foot floor distances,
+    min floor distance, self-collision depth, root and CoM height, keypoint error)."""
     t = replay.num_frames
     idx = time_index(np.arange(t))
     ends = time_index(np.array([0, t - 1]))  # constant lines: a 2-row series (first, last frame)
@@ -445,12 +488,15 @@ def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: Re
     vlim = np.asarray(robot.velocity_limits, dtype=np.float64)
     eff = np.asarray(robot.effort_limits, dtype=np.float64)
     names = list(robot.dof_names)
-    colors = [_PALETTE[k % len(_PALETTE)] for k in range(len(names))]
-    _send_series(rec, f"{PLOTS}/joint_pos/q", idx, q, [f"{n} [rad]" for n in names], colors)
-    lohi = lim.T.reshape(-1)  # lo of every joint, then hi of every joint, drawn faint in the joint's colour
-    _send_series(rec, f"{PLOTS}/joint_pos/limits", ends, np.stack((lohi, lohi)),
-                 [f"{n} lo" for n in names] + [f"{n} hi" for n in names], [(*c[:3], 110) for c in colors] * 2)
+    _joint_pos_series(rec, idx, ends, q, lim, names,
+                      np.arange(len(names)) if all_joints else joints_near_limit(q, lim))
     ratios, per_joint = _Series(), _Series()
+    lo, hi = lim.T
+    pknown = np.flatnonzero(np.isfinite(lo) & np.isfinite(hi) & (hi > lo))
+    if pknown.size:  # every joint's angle against its range: 1 at a limit, 0.8 within 10 % of the range
+        half = 0.5 * (hi[pknown] - lo[pknown])
+        pratio = np.abs(q[:, pknown] - (lo[pknown] + half)) / half
+        ratios.add(pratio.max(axis=1), ["max |q - mid| / half range"], [_PALETTE[4]])
     vknown = np.flatnonzero(np.isfinite(vlim) & (vlim > 0))
     if vknown.size:
         vratio = np.abs(qd[:, vknown]) / vlim[vknown]
@@ -483,6 +529,20 @@ def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: Re
     if motion.keypoint_error_m is not None:
         ground.add(100.0 * motion.keypoint_error_m.mean(axis=1), ["mean keypoint error [cm]"])
     ground.send(rec, f"{PLOTS}/ground", idx)
+
+
+def _joint_pos_series(rec: Sink, idx: list[rr.TimeColumn], ends: list[rr.TimeColumn], q: np.ndarray,
+                      lim: np.ndarray, names: Sequence[str], shown: np.ndarray) -> None:
+    """``plots/joint_pos/q``: the angles of the ``shown`` joints; ``plots/joint_pos/limits``: their lower and
+    upper limits as two-row constants, faint in the joint's colour (nothing when no joint is shown)."""
+    if not shown.size:
+        return
+    colors = [_PALETTE[k % len(_PALETTE)] for k in shown]  # a joint's colour is the same in every clip
+    _send_series(rec, f"{PLOTS}/joint_pos/q", idx, q[:, shown], [f"{names[j]} [rad]" for j in shown], colors)
+    lohi = lim[shown].T.reshape(-1)  # lo of every shown joint, then hi
+    _send_series(rec, f"{PLOTS}/joint_pos/limits", ends, np.stack((lohi, lohi)),
+                 [f"{names[j]} lo" for j in shown] + [f"{names[j]} hi" for j in shown],
+                 [(*c[:3], 110) for c in colors] * 2)
 
 
 def _contact_series(out: _Series, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult) -> None:
@@ -554,12 +614,13 @@ def _log_report(rec: Sink, report: ClipReport) -> None:
 
 def clip_blueprint(robot_color: Sequence[int] = (128, 128, 128, 255),
                    kinds: Sequence[str] | None = None) -> rrb.Blueprint:
-    """The default layout: the 3D scene over the events, the time series in tabs, the report on the right.
+    """The clips' layout: the 3D scene over the events, the time series in tabs, the report on the right.
 
-    Kept small on purpose (each view is two entities, each container one, with their fields in the file's
-    chunk index), so three tabs, one plot entity each, group the series: joint angles vs limits; velocities
-    and limit ratios (the max ratios, per-joint velocities and torque ratios of the joints near a limit);
-    contacts, floor distance, root/CoM height and keypoint error.
+    Written once per dataset (:func:`save_clip_blueprint`, ``blueprint.rbl``), not into each recording: it
+    cost ~64 kB a file (each view is two entities, each container one, with their fields in the chunk
+    index). Three tabs, one plot entity each, group the series: the angles of the joints near a limit vs
+    their limits; velocities and limit ratios (the max ratios over all joints, per-joint velocities and torque
+    ratios of the joints near a limit); contacts, floor distance, root/CoM height and keypoint error.
 
     Args:
         robot_color: RGBA 0-255 of the robot's geoms (:func:`robot_rgba`): the 3D view's default colour.
@@ -574,13 +635,45 @@ def clip_blueprint(robot_color: Sequence[int] = (128, 128, 128, 255),
                 rrb.TextLogView(origin=f"/{REPORT}/events", name="Verdict and checks"),
                 row_shares=[3, 1]),
             rrb.Tabs(
-                rrb.TimeSeriesView(origin=f"/{PLOTS}/joint_pos", name="Joint angles vs limits"),
+                rrb.TimeSeriesView(origin=f"/{PLOTS}/joint_pos", name="Joint angles near a limit"),
                 rrb.TimeSeriesView(origin=f"/{PLOTS}/limits", name="Velocities and limit ratios"),
                 rrb.TimeSeriesView(origin=f"/{PLOTS}/ground", name="Contacts, floor, root, keypoints")),
             rrb.TextDocumentView(origin=f"/{REPORT}/summary", name="Report"),
             column_shares=[3, 2, 1.3]),
         collapse_panels=False,
     )
+
+
+def clip_blueprint_for(model: mujoco.MjModel | None) -> rrb.Blueprint:
+    """:func:`clip_blueprint` for a robot: its colour and geometry kinds (None: neutral grey, every kind)."""
+    if model is None:
+        return clip_blueprint()
+    return clip_blueprint(robot_color=robot_rgba(model), kinds=robot_geom_kinds(model))
+
+
+def save_clip_blueprint(path_rbl: str | os.PathLike[str], model: mujoco.MjModel | None = None, *,
+                        app_id: str = APP_ID) -> Path:
+    """Write the clips' layout (:func:`clip_blueprint_for` ``model``) as a Rerun blueprint file, atomically.
+
+    The viewer applies it to every recording of the same application id: ``rerun CLIP.rrd blueprint.rbl``
+    (or open / drag the ``.rbl`` into a viewer showing clips).
+
+    Returns:
+        The written path.
+    """
+    path = Path(path_rbl)
+    with atomic_path(path) as tmp:
+        clip_blueprint_for(model).save(app_id, tmp)
+    return path
+
+
+def has_blueprint(path: str | os.PathLike[str]) -> bool:
+    """Whether a Rerun file holds a blueprint (a dataset summary, an ``.rbl``, a clip recorded before the
+    layout moved to ``blueprint.rbl``); False for a file rerun cannot read."""
+    try:
+        return bool(rr.chunk.RrdReader(Path(path)).blueprints())
+    except Exception:  # noqa: BLE001 (any unreadable file: no blueprint in it)
+        return False
 
 
 # -- dataset summary -----------------------------------------------------------------------------------------

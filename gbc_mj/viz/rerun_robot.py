@@ -25,11 +25,14 @@ TIMELINE_FRAME = "frame"  # sequence timeline: frame index k
 WORLD = "world"
 ROBOT = "world/robot"
 
-# Recording deadband: a joint angle [rad] (or root coordinate [m], quaternion component) is written again when
-# it has moved by this much; the viewer holds the last value, so every drawn frame is within it of the exact
-# pose (1e-4 rad = 0.1 mm at 1 m; a hand at the end of a 7-joint chain is within ~0.5 mm). It drops the rows
-# of still joints: 15 % of a walk's, 60-80 % of a stand's or a jump's. 0 = every frame.
-POSE_DEADBAND = 1e-4
+# Recording deadband of the robot's transforms: a joint angle [rad] (or root coordinate [m], quaternion
+# component) is written again when it has left its 1e-3-wide cell; the viewer holds the last value, so every
+# drawn frame is within it of the exact pose. The bound that follows (tests/test_rerun_log.py computes it per
+# body from the tree): a body's orientation is within the sum of its joints' deadbands (plus 4 asin(1e-3) for
+# the free root's quaternion), its position within sum(deadband x lever arm) (+ sqrt(3) mm for the root's
+# translation): 8 mm and 0.8 degrees at a G1 hand (root, 3 waist and 7 arm joints), 0.8 mm at 1e-4; a slow
+# sway shows 0.9 mm. It drops the rows of still joints. 0 = every frame.
+POSE_DEADBAND = 1e-3
 _JOINT_AT_ORIGIN_M = 1e-9  # a hinge anchored this close to its body's origin [m] turns about the origin
 _FLOOR_HALF_SIZE_M = 5.0  # MuJoCo plane size 0 means infinite; draw 10 m x 10 m
 _ENTITY_BAD = re.compile(r"[^A-Za-z0-9_\-.]")

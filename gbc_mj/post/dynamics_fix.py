@@ -13,7 +13,8 @@ replay. Z-up world, SI units, wxyz quaternions, time on axis 0 (:mod:`gbc_mj.con
    b = m_u·c_uz/F_z (a cart-table model with time-varying coefficients; the legs' share is the factor ``κ``,
    the mass fraction of each leg body that moves with the hip). δ solves one banded least-squares problem
    over the whole clip: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² plus a stiff squared-hinge penalty on every support
-   polygon edge (inset by the margin) that the predicted ZMP crosses, by active-set (semi-smooth Newton)
+   polygon edge (inset by the margin) that the predicted ZMP crosses, and in single support on the band the
+   stance ankle's effort limits allow (|τ| = F_z·|n·(z − a)|), by active-set (semi-smooth Newton)
    iterations, each one banded Cholesky; airborne frames get δ̈ = 0 only (the flight stays ballistic). The
    legs follow to first order (J·Δq = −δ per foot) while the rounds search and are then re-solved by the
    contact fix's leg IK with every foot's world pose held; the ZMP after a shift is the input's mj_rne one
@@ -95,6 +96,13 @@ class DynamicsFixConfig:
     # clips tried, 77 mm at the worst frame unguarded); 5 mm instead of 3 let H1's ZMP-outside fraction after
     # fall from 0.21 to 0.17 (G1 unchanged)
     hold_tol_m: float = 3e-3
+    # single support: the ZMP also stays where the stance ankle's effort can hold it, |τ| = F_z·|n·(z − a)| <=
+    # ankle_effort_frac·effort for leg hinges within ankle_height_m of the floor (G1: 35 N·m over ~400 N is
+    # 8.7 cm from the ankle where its toe edge is 13.5 cm ahead; without this the torque check judged 30 of
+    # the 69 bench clips' single-support frames over effort at the ankle pitch). 0.85 leaves the horizontal
+    # force's lever (anchor height x |F_xy|, ~10 % of the limit) and the foot's own dynamics
+    ankle_effort_frac: float = 0.85
+    ankle_height_m: float = 0.15
     reach_margin: float = 0.985  # a held foot beyond this fraction of the straight leg lowers the root
     reach_smooth_s: float = 0.25  # that lowering is max-filtered and smoothed over this time [s]
 
@@ -641,12 +649,14 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
     # the first and last two frames' accelerations are one-sided differences: a constraint there would buy a
     # large shift for a number that is mostly differencing error (g105_walk_straight: 14 cm for frame 0)
     sel = stance[frame] & (frame >= _EDGE_FRAMES) & (frame < t - _EDGE_FRAMES)
-    rows = (frame[sel], normal[sel], h[sel])
+    polygon = (frame[sel], normal[sel], h[sel])
     reg_band = _regulariser_band(t, dt, ~clip.planted.any(axis=1), cfg)  # airborne frames: δ̈ = 0
     judged = stance.copy()  # the frames convergence is judged on: the constrained ones
     judged[:_EDGE_FRAMES] = judged[t - _EDGE_FRAMES:] = False
     dw = _band_of(lambda e: _wide_acc(e, dt), t, 2)  # (T, 5): the checks' d²/dt² stencil
     legs = _Legs(clip)
+    inner = stance & (np.arange(t) >= _EDGE_FRAMES) & (np.arange(t) < t - _EDGE_FRAMES)
+    ankles = _ankle_rows(clip, legs, inner, cfg)
     delta = np.zeros((t, 3))
     q, zmp, fz = clip.q0, zmp0, clip.s_base[:, 0]
     sd = clip.distance(zmp0, stance)
@@ -659,6 +669,9 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
         stencil = -(bd.kappa * clip.m_u * clip.c_u[:, 2] / fz)[:, None] * dw
         stencil[:, 2] += bd.kappa * clip.m_u * (clip.cdd_u[:, 2] + bd.gravity) / fz
         offset = np.nan_to_num(zmp) - _apply_stencil(stencil, delta[:, :2])  # affine model around this shift
+        af, an, ac, at = ankles  # the ankle rows' bound τ_max/F_z moves with this round's F_z
+        rows = (np.concatenate((polygon[0], af)), np.concatenate((polygon[1], an)),
+                np.concatenate((polygon[2], ac + at / fz[af] - cfg.extra_margin_m)))
         d_xy, act = _solve_shift(reg_band, stencil, rows, offset=offset, cfg=cfg, active=act)
         needed = max(needed, float(rowops.norm(d_xy).max()))
         bounded = needed > cfg.max_shift_m  # too far: the same shape scaled to the bound, and no more rounds
@@ -688,6 +701,40 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
     figures = {"applied": True, "converged": bool(converged and not bounded), "iterations": int(it),
                "needed_shift_max_cm": float(needed * 100)}
     return clip.root0 + delta, q, sd, figures
+
+
+def _ankle_rows(clip: _Clip, legs: _Legs, frames: np.ndarray, cfg: DynamicsFixConfig
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """ZMP rows from the stance ankle's effort limits in single support: n·z <= c + τ/F_z.
+
+    With one foot down the whole contact wrench passes through its leg; about a hinge near the floor (anchor
+    below ``ankle_height_m``, horizontal axis u) the vertical force at the ZMP z gives τ = F_z·n·(z − a), n =
+    (−u_y, u_x); the horizontal force's lever is the anchor height (a few cm), which ``ankle_effort_frac``
+    keeps room for. Returns frames (R,), unit normals (R, 2), c (R,) [m] and τ·frac/|n| (R,) [N·m] (the
+    bound adds that / F_z per round). Robots without effort limits get none.
+    """
+    eff = np.asarray(clip.robot.effort_limits, dtype=np.float64)
+    single = clip.planted.sum(axis=1) == 1
+    out: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for i, hinges in enumerate(legs.hinges):
+        fr = np.flatnonzero(frames & single & clip.planted[:, i])
+        if not fr.size:
+            continue
+        for col, a_w, ax_w in hinges:
+            tau = float(eff[col]) if col < eff.size else float("nan")
+            if not (np.isfinite(tau) and tau > 0) or float(np.median(a_w[fr, 2])) > cfg.ankle_height_m:
+                continue
+            n = np.stack((-ax_w[fr, 1], ax_w[fr, 0]), axis=1)
+            ln = rowops.norm(n)
+            ok = ln > 0.5  # a (nearly) horizontal axis
+            if not ok.any():
+                continue
+            n, a, f, ln = n[ok] / ln[ok, None], a_w[fr[ok], :2], fr[ok], ln[ok]
+            for sgn in (1.0, -1.0):
+                out.append((f, sgn * n, sgn * (n * a).sum(axis=1), cfg.ankle_effort_frac * tau / ln))
+    if not out:
+        return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+    return tuple(np.concatenate([o[k] for o in out]) for k in range(4))  # type: ignore[return-value]
 
 
 def _bounded_shift(clip: _Clip, d_xy: np.ndarray, cfg: DynamicsFixConfig) -> np.ndarray:
@@ -725,9 +772,12 @@ class _Legs:
         # its leg's hinges), which gives their Newton-Euler change without FK (spin change neglected)
         bd = clip.bd
         pos, mov = [], []
+        self.hinges: list[list[tuple[int, np.ndarray, np.ndarray]]] = []  # per leg: (dof col, anchor, axis)
         for ch, ids, (_, gain) in zip(clip.chains, bd.legs, self.gains, strict=True):
             hinges: list = []
             lp, _ = _leg_frames(ch, bd, ids, clip.root0, clip.root_r, q=clip.q0, hinges=hinges)
+            self.hinges.append([(int(c), a_w, ax_w)
+                                for c, (a_w, ax_w, _) in zip(ch.cols, hinges, strict=True)])
             jac = np.zeros(lp.shape + (len(hinges),))  # (T, K, 3, J)
             for h, (a_w, ax_w, kb) in enumerate(hinges):
                 d = lp[:, kb:] - a_w[:, None]

@@ -4,12 +4,18 @@ Clips (``gbc_mj.samples``, 50 fps): the built-in samples (3-6 s), one walk of th
 (12.8 s) and one long walk (60 s). Each is converted (load + retarget + post-process + contact fix + replay +
 contacts + loop + checks, through ``gbc_mj.pipeline.ClipProcessor.process``), then recorded exactly as
 ``convert --rerun`` does: human overlay + inverse-dynamics torques + ``gbc_mj.viz.rerun_log.record_clip``.
-Every recording is checked with ``rerun rrd verify``. Reports, per clip and per length class: recording time /
-conversion time, as wall and as CPU time (issue 20 target <= 0.3 at 12.8 s, judged on CPU time, which other
-people's jobs on the shared cores stretch far less), and file size per minute of motion [MB/min] (target
-<= 4). Torch runs at one thread, as in the pipeline's workers. The load average is recorded before and after.
+Every recording, and the dataset's ``blueprint.rbl`` (the clips' layout, written once per dataset), is checked
+with ``rerun rrd verify``. Reports, per clip and per length class: recording time / conversion time, as wall
+and as CPU time (issue 20 target <= 0.3 at 12.8 s, judged on CPU time, which other people's jobs on the shared
+cores stretch far less), and file size per minute of motion [MB/min] (target <= 4). Each clip is also recorded
+(size only) in the layout before the three size decisions of issue 20 and with each decision alone, so each
+one's gain is measured on the same clips: (1) the blueprint once per dataset instead of in every file,
+(2) joint-angle plots only for the joints near a limit, (3) the robot's transform deadband 1e-3 rad (was
+1e-4). Where the bytes that remain go: the footer's fields per entity group and, per group, the chunk bytes
+as a fixed part + a per-frame part (least squares over all clips). Torch runs at one thread, as in the
+pipeline's workers. The load average is recorded before and after.
 
-Usage: ``python validation/bench_rerun.py [--robot g1] [--repeat 3]``; writes
+Usage: ``python validation/bench_rerun.py [--robot g1] [--repeat 5]``; writes
 ``validation/reports/bench_rerun.{md,json}``.
 """
 
@@ -39,6 +45,19 @@ REPORTS = Path(__file__).resolve().parent / "reports"
 TARGET_RATIO = 0.3  # issue 20: recording time <= 0.3 x conversion time at the AMASS mean clip length
 TARGET_MB_PER_MIN = 4.0  # issue 20: <= 4 MB of recording per minute of motion
 MEAN_CLIP_S = 12.8  # AMASS mean clip length [s]
+FPS = 50.0
+# The layouts measured for each clip (record_clip's keyword arguments; "after" is the recording itself).
+BEFORE = {"embed_blueprint": True, "all_joint_plots": True, "deadband": 1e-4}
+VARIANTS = {
+    "before": BEFORE,
+    "1 only": {**BEFORE, "embed_blueprint": False},
+    "2 only": {**BEFORE, "all_joint_plots": False},
+    "3 only": {**BEFORE, "deadband": None},  # None: the recorder's default (POSE_DEADBAND)
+    "1+2": {**BEFORE, "embed_blueprint": False, "all_joint_plots": False},
+}
+DECISIONS = {"1": "blueprint once per dataset (blueprint.rbl), not in every file",
+             "2": "joint-angle plots only for the joints near a limit",
+             "3": "transform deadband 1e-3 rad (was 1e-4)"}
 
 
 def _convert_full(robot_name: str, path: Path, out_dir: Path, method: str) -> tuple[Any, ...]:
@@ -73,6 +92,23 @@ def _method(robot_name: str) -> str:
         return "network" if ckpt.is_file() else "ik"
     except Exception:  # no checkpoint machinery yet: the IK reference retargeter
         return "ik"
+
+
+def _variant_bytes(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> dict[str, int]:
+    """Size [bytes] of the clip's recording in each layout of :data:`VARIANTS` (the timed one's inputs)."""
+    from gbc_mj.viz.overlay import human_overlay, replay_torques  # noqa: PLC0415 (after MUJOCO_GL)
+    from gbc_mj.viz.rerun_log import record_clip  # noqa: PLC0415
+    from gbc_mj.viz.rerun_robot import POSE_DEADBAND  # noqa: PLC0415
+
+    human_pos = human_overlay(robot, motion, rep)
+    torques = replay_torques(robot, rep)
+    sizes = {}
+    for name, kw in VARIANTS.items():
+        layout = {**kw, "deadband": POSE_DEADBAND if kw["deadband"] is None else kw["deadband"]}
+        record_clip(out, robot, motion, rep, report, human_pos, torques=torques, **layout)
+        sizes[name] = out.stat().st_size
+    out.unlink()
+    return sizes
 
 
 def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[float, float, float]:
@@ -174,11 +210,28 @@ def _bytes_split(path: Path) -> dict[str, Any]:
                 parts = dict(_proto_fields(store))
                 kind_of = dict(_proto_fields(parts[1])).get(1)  # StoreId.kind: 1 recording, 2 blueprint
                 schema_ipc = dict(_proto_fields(parts[2]))[1]
-                stores.append(("recording" if kind_of == 1 else "blueprint", len(store),
-                               len(pa.ipc.open_stream(io.BytesIO(schema_ipc)).schema)))
+                schema = pa.ipc.open_stream(io.BytesIO(schema_ipc)).schema
+                by_group: dict[str, list[int]] = {}
+                for fld in schema:  # each field's own serialized size: what it adds to the footer
+                    ent = (fld.metadata or {}).get(b"rerun:entity_path", b"").decode()
+                    if not ent:
+                        continue  # the index columns (row id, timelines)
+                    name = _group(ent)
+                    if name == "robot":  # its transforms vs its (static) geometry
+                        arch = (fld.metadata or {}).get(b"rerun:archetype", b"").decode()
+                        name = "robot transforms" if arch.endswith("Transform3D") else "robot geometry"
+                    g = by_group.setdefault(name, [0, 0, 0])
+                    g[0] += 1
+                    g[1] += pa.schema([fld]).serialize().size
+                    g[2] += len(ent)
+                stores.append(("recording" if kind_of == 1 else "blueprint", len(store), len(schema),
+                               by_group))
             break
     return {"total_bytes": len(data), "footer_bytes": footer,
-            "footer_stores": {k: {"bytes": b, "fields": f} for k, b, f in stores},
+            "footer_stores": {k: {"bytes": b, "fields": f,
+                                  "groups": {g: {"fields": v[0], "bytes": v[1], "path_chars": v[2]}
+                                             for g, v in sorted(gr.items())}}
+                              for k, b, f, gr in stores},
             "chunks": {k: {"chunks": v[0], "bytes": v[1]} for k, v in sorted(groups.items())}}
 
 
@@ -245,13 +298,16 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
         "Conversion = load + retarget + post-process + contact fix + replay + contacts + loop + checks (the "
         "stages listed below). Recording = what the pipeline times as `rerun`: `human_overlay` + "
         "`replay_torques` + `record_clip` (geometry, transforms, skeleton, contacts, penetrations, time "
-        f"series, report, blueprint) to an `.rrd`. Both are the best of {repeat} runs after one warm-up "
+        "series, report; no blueprint: the clips' layout is the dataset's `blueprint.rbl`, "
+        f"{summary['blueprint_rbl']['bytes'] / 1e3:.1f} kB once, opened with `rerun CLIP.rrd blueprint.rbl`) "
+        f"to an `.rrd`. Both are the best of {repeat} runs after one warm-up "
         "clip, as wall time and as CPU time of the process (rerun's encoding and file threads included): "
         "other people's jobs stretch wall times on this machine, CPU times much less, so the target is "
         f"judged on the CPU-time ratio. Targets (issue 20): recording <= {TARGET_RATIO} x conversion at "
         f"{MEAN_CLIP_S:g} s clips, "
         f"<= {TARGET_MB_PER_MIN:g} MB per minute of motion. `rerun rrd verify` passes on "
-        f"{sum(r['verified'] for r in rows)}/{len(rows)} recordings.", "",
+        f"{sum(r['verified'] for r in rows)}/{len(rows)} recordings and "
+        f"{'on' if summary['blueprint_rbl']['verified'] else 'NOT on'} `blueprint.rbl`.", "",
         "| clip length | clips | recording / conversion, CPU (median, max) | same, wall (median) | "
         "recording CPU [s] | conversion CPU [s] | MB/min (median, max) |",
         "|---|---|---|---|---|---|---|",
@@ -266,17 +322,16 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
         f"{fit['conversion_s'][1] * 1e6:.1f} µs/frame (ratio tends to {summary['asymptotic_ratio']:.3f}); "
         f"size = {sizes[0] * 1e3:.0f} kB + {sizes[1] * 1e6:.0f} bytes/frame "
         f"(tends to {summary['asymptotic_mb_per_min']:.2f} MB/min at 50 fps).",
-        "- where the bytes go (table below): per file, the footer `rerun rrd verify` needs, an uncompressed "
+        "- where the bytes go (tables below): per file, the footer `rerun rrd verify` needs, an uncompressed "
         "arrow schema with one field per (entity, component) at ~0.5 kB + 2 bytes per character of the "
-        "entity path, and each chunk's own schema (~1 kB compressed); the blueprint is ~60 kB of both. Per "
+        "entity path, and each chunk's own schema (~1 kB compressed). Per "
         "frame, after the file's LZ4 compression, each row of each entity costs ~12 bytes of row id, frame "
         "index and list offsets plus its values, which do not compress: the robot ~17 bytes per moving body "
         "(one float32 angle each; the fixed frame repeats and costs nothing), the human joints 22 x 12 "
-        "bytes, "
-        "the joint angles 29 x ~6 (rerun's scalars are float64; rounded to float32 precision their low "
-        "bytes are zero and compress), the other series ~6 bytes each, the foot markers ~50. "
-        "`gbc_mj/viz/rerun_log.py` documents the layout that keeps both down.",
-        "",
+        "bytes, the plotted joint angles ~6 each (rerun's scalars are float64; rounded to float32 "
+        "precision their low bytes are zero and compress), the other series ~6 bytes each, the foot "
+        "markers ~50. `gbc_mj/viz/rerun_log.py` documents the layout that keeps both down.",
+        "", *_decision_tables(summary), *_remaining_tables(summary),
         "| clip | class | frames | conversion [s] | recording [s] | record_clip [s] | overlay+torques [s] | "
         "ratio (wall) | ratio (CPU) | size [MB] | MB/min | verified | verdict |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -289,6 +344,129 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
                      f"{'yes' if r['verified'] else 'NO'} | {r['verdict']} |")
     return [*lines, "", f"Stages timed as conversion: {', '.join(rows[0]['stages'])}.", "",
             *_split_table(rows)]
+
+
+def _variant_medians(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per length class, the median MB/min of each layout (:data:`VARIANTS` and "after")."""
+    out: dict[str, dict[str, float]] = {}
+    for name in dict.fromkeys(r["class"] for r in rows):
+        group = [r for r in rows if r["class"] == name]
+        out[name] = {k: statistics.median(r["variant_mb_per_min"][k] for r in group)
+                     for k in group[0]["variant_mb_per_min"]}
+    return out
+
+
+def _remaining(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Where the bytes of the final layout go: per entity group, the footer's fields (the median 3-6 s clip)
+    and the chunk bytes as fixed + per frame (least squares over all clips); the file's fixed and per-frame
+    totals; and the shortest clip that meets the size target (fixed / (budget per frame - per frame))."""
+    split = [r for r in rows if r.get("bytes_split")]
+    if len(split) < 2:
+        return {}
+    frames = [r["frames"] for r in split]
+    groups = sorted({g for r in split for g in r["bytes_split"]["chunks"]})
+    chunks = {}
+    for g in groups:
+        a, b = _line_fit(frames, [r["bytes_split"]["chunks"].get(g, {"bytes": 0})["bytes"] for r in split])
+        chunks[g] = {"fixed_bytes": round(a), "bytes_per_frame": round(b, 1)}
+    short = sorted((r for r in split if r["class"] == "3-6 s"), key=lambda r: r["size_mb"])
+    pick = short[len(short) // 2] if short else split[0]
+    store = pick["bytes_split"]["footer_stores"].get("recording", {})
+    fixed, per_frame = _line_fit(frames, [r["bytes_split"]["total_bytes"] for r in split])
+    budget = TARGET_MB_PER_MIN * 1e6 / 60.0 / FPS  # bytes per frame at the target
+    return {"clip": pick["clip"], "frames": pick["frames"], "total_bytes": pick["bytes_split"]["total_bytes"],
+            "footer_bytes": pick["bytes_split"]["footer_bytes"], "footer_fields": store.get("fields"),
+            "footer_groups": store.get("groups", {}), "chunks": chunks,
+            "fixed_bytes": round(fixed), "bytes_per_frame": round(per_frame, 1),
+            "budget_bytes_per_frame": round(budget, 1),
+            "shortest_clip_meeting_target_s": (round(fixed / (budget - per_frame) / FPS, 2)
+                                               if per_frame < budget else None)}
+
+
+def _decision_tables(summary: dict[str, Any]) -> list[str]:
+    """Markdown: median MB/min per class in each layout, and each decision's gain alone and in turn."""
+    med = summary["variants_median_mb_per_min"]
+    classes = list(med)
+    names = {"before": "before (blueprint in every file, all 29 joint-angle plots, deadband 1e-4)",
+             "1 only": "1 alone", "2 only": "2 alone", "3 only": "3 alone", "1+2": "1 + 2",
+             "after": "**after: 1 + 2 + 3** (the recordings above)"}
+    lines = ["Each size decision measured on the same clips (median MB/min per class; each clip recorded in "
+             "every layout): " + "; ".join(f"({k}) {v}" for k, v in summary["decisions"].items()) + ".", "",
+             "| layout | " + " | ".join(classes) + " |", "|---|" + "---|" * len(classes)]
+    for k, label in names.items():
+        lines.append(f"| {label} | " + " | ".join(f"{med[c][k]:.2f}" for c in classes) + " |")
+    lines += ["", "| decision | gain alone [MB/min] | gain in turn (1, then 2, then 3) [MB/min] |",
+              "|---|---|---|"]
+    steps = {"1": ("before", "1 only", "before", "1 only"), "2": ("before", "2 only", "1 only", "1+2"),
+             "3": ("before", "3 only", "1+2", "after")}
+    for d, (a, b, c, e) in steps.items():
+        lines.append(f"| ({d}) {summary['decisions'][d]} | "
+                     + " / ".join(f"{med[k][a] - med[k][b]:.2f}" for k in classes) + " | "
+                     + " / ".join(f"{med[k][c] - med[k][e]:.2f}" for k in classes) + " |")
+    return [*lines, f"\n(per class: {' / '.join(classes)})", ""]
+
+
+def _remaining_tables(summary: dict[str, Any]) -> list[str]:
+    """Markdown: where the bytes of the final layout go, fixed per file and per frame, per entity group."""
+    rem = summary.get("remaining") or {}
+    if not rem:
+        return []
+    groups = sorted(set(rem["chunks"]) | set(rem["footer_groups"]),
+                    key=lambda g: -(rem["chunks"].get(g, {}).get("fixed_bytes", 0)
+                                    + rem["footer_groups"].get(g, {}).get("bytes", 0)))
+    lines = ["## What remains", "",
+             f"Per file (final layout): footer fields of {rem['clip']} ({rem['frames']} frames, "
+             f"{rem['total_bytes'] / 1e3:.0f} kB, footer {rem['footer_bytes'] / 1e3:.1f} kB with "
+             f"{rem['footer_fields']} fields); chunk bytes = fixed + per frame, least squares over all "
+             "clips:",
+             "", "| group | footer fields | footer bytes [kB] | entity-path characters (x ~2 bytes) | "
+             "chunks fixed [kB] | chunks per frame [bytes] |", "|---|---|---|---|---|---|"]
+    groups = [g for g in groups if not g.startswith("robot")]  # robot: one row, its footer split below
+    groups.insert(0, "robot")
+    robot_footer = [rem["footer_groups"].get(k) for k in ("robot transforms", "robot geometry")]
+    for g in groups:
+        f = rem["footer_groups"].get(g, {"fields": 0, "bytes": 0, "path_chars": 0})
+        if g == "robot":
+            f = {k: sum(r[k] for r in robot_footer if r) for k in ("fields", "bytes", "path_chars")}
+        c = rem["chunks"].get(g, {"fixed_bytes": 0, "bytes_per_frame": 0.0})
+        lines.append(f"| {g} | {f['fields']} | {f['bytes'] / 1e3:.1f} | {f['path_chars']} | "
+                     f"{c['fixed_bytes'] / 1e3:.1f} | {c['bytes_per_frame']:.0f} |")
+    shortest = rem["shortest_clip_meeting_target_s"]
+    detail = [f"{k}: {r['fields']} fields, {r['bytes'] / 1e3:.1f} kB" for k, r in
+              zip(("transforms", "geometry"), robot_footer, strict=True) if r]
+    lines += ["", f"- the robot's footer fields: {'; '.join(detail)}."]
+    lines += [f"- whole file: {rem['fixed_bytes'] / 1e3:.0f} kB fixed + {rem['bytes_per_frame']:.0f} "
+              f"bytes/frame; {TARGET_MB_PER_MIN:g} MB/min at {FPS:g} fps is "
+              f"{rem['budget_bytes_per_frame']:.0f} bytes/frame, so a clip meets it from "
+              + ("never" if shortest is None else f"**{shortest:g} s** on")
+              + " (fixed / (budget - per frame)).",
+              *_what_it_would_take(rem, robot_footer[1]), ""]
+    return lines
+
+
+def _what_it_would_take(rem: dict[str, Any], geometry: dict[str, Any] | None) -> list[str]:
+    """Markdown bullets: the size of a 4 s clip with the fixed part shared or moved out (same content)."""
+    fixed, per_frame, budget = rem["fixed_bytes"], rem["bytes_per_frame"], rem["budget_bytes_per_frame"]
+    frames = 4.0 * FPS
+
+    def mb_min(fixed_b: float, clips: int = 1) -> float:
+        return (fixed_b + clips * frames * per_frame) / 1e6 / (clips * frames / FPS / 60.0)
+
+    out = [f"- a 4 s clip ({frames:.0f} frames) is {mb_min(fixed):.2f} MB/min today; the footer cannot go "
+           "(`write_footer=False` makes `rerun rrd verify` fail: \"Missing RRD footer\")."]
+    if geometry:
+        geo = geometry["bytes"]
+        rest = fixed - geo
+        out.append(f"- without the robot geometry's {geometry['fields']} footer fields ({geo / 1e3:.0f} kB; "
+                   "e.g. the geometry once per dataset as a viewer asset, `rerun --asset robot.rrd CLIP.rrd "
+                   "blueprint.rbl`, not built here): "
+                   f"{mb_min(rest):.2f} MB/min at 4 s, the target met from "
+                   f"{rest / (budget - per_frame) / FPS:.1f} s (its chunk schemas, ~0.2 kB a component, "
+                   "would go too).")
+    out.append("- the fixed part shared by several clips in one file (same entities, clips one after another "
+               "on the timeline): "
+               + ", ".join(f"{n} x 4 s clips {mb_min(fixed, n):.2f} MB/min" for n in (2, 3, 4)) + ".")
+    return out
 
 
 def _classes(rows: list[dict[str, Any]], long_s: float) -> dict[str, dict[str, Any]]:
@@ -314,7 +492,7 @@ def _classes(rows: list[dict[str, Any]], long_s: float) -> dict[str, dict[str, A
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robot", default="g1")
-    ap.add_argument("--repeat", type=int, default=3, help="conversions and recordings per clip (best of N)")
+    ap.add_argument("--repeat", type=int, default=5, help="conversions and recordings per clip (best of N)")
     ap.add_argument("--long-s", type=float, default=60.0, help="length of the long walk [s]")
     args = ap.parse_args(argv)
     import torch
@@ -335,6 +513,10 @@ def main(argv: list[str] | None = None) -> int:
         # warm-up (network load, model compile, geometry cache): not counted against the first clip
         warm = _convert_full(args.robot, clips[0], tmp_path / "warm", method)
         _record(warm[0], warm[2], warm[3], warm[4], tmp_path / "warm.rrd")
+        from gbc_mj.viz.rerun_log import BLUEPRINT_FILE, save_clip_blueprint  # noqa: PLC0415
+
+        rbl = save_clip_blueprint(tmp_path / BLUEPRINT_FILE, warm[0].model)  # what convert --rerun writes
+        blueprint = {"bytes": rbl.stat().st_size, "verified": _verify(rbl)}
         for path in clips:
             convs = [_convert_full(args.robot, path, tmp_path / "out", method) for _ in range(args.repeat)]
             robot, human, motion, rep, report, _, stages, _ = convs[-1]
@@ -345,6 +527,7 @@ def main(argv: list[str] | None = None) -> int:
             rec_s, extra_s, _ = min(rec, key=lambda r: r[0])  # best of N, as the conversion
             rec_cpu = min(r[2] for r in rec)
             size = out.stat().st_size
+            variants = {**_variant_bytes(robot, motion, rep, report, tmp_path / "variant.rrd"), "after": size}
             duration = motion.num_frames * motion.dt
             minutes = duration / 60.0
             rows.append({"clip": path.stem, "frames": motion.num_frames, "duration_s": round(duration, 3),
@@ -355,6 +538,8 @@ def main(argv: list[str] | None = None) -> int:
                          "recording_cpu_s": round(rec_cpu, 4), "ratio_cpu": round(rec_cpu / conv_cpu, 4),
                          "size_mb": round(size / 1e6, 4),
                          "mb_per_min": round(size / 1e6 / minutes, 3), "verified": _verify(out),
+                         "variant_bytes": variants,
+                         "variant_mb_per_min": {k: round(v / 1e6 / minutes, 3) for k, v in variants.items()},
                          "bytes_split": _split_or_none(out),
                          "stages": [st for st in stages if st != "rerun"], "verdict": report.verdict})
     load_after = os.getloadavg()
@@ -368,7 +553,10 @@ def main(argv: list[str] | None = None) -> int:
         "target_ratio": TARGET_RATIO, "target_mb_per_min": TARGET_MB_PER_MIN,
         "ratio_target_met_at_mean_clip": bool(mean) and mean["median_ratio_cpu"] <= TARGET_RATIO,
         "size_target_met": {k: v["max_mb_per_min"] <= TARGET_MB_PER_MIN for k, v in classes.items()},
-        "all_verified": all(r["verified"] for r in rows),
+        "all_verified": all(r["verified"] for r in rows) and blueprint["verified"],
+        "blueprint_rbl": blueprint, "decisions": DECISIONS,
+        "variants_median_mb_per_min": _variant_medians(rows),
+        "remaining": _remaining(rows),
         "fit_fixed_s_per_frame_s": fit, "fit_size_fixed_mb_per_frame_mb": sizes,
         "asymptotic_ratio": fit["recording_s"][1] / fit["conversion_s"][1],
         "asymptotic_mb_per_min": sizes[1] * 50 * 60,

@@ -111,22 +111,24 @@ def _variant_bytes(robot: Any, motion: Any, rep: Any, report: Any, out: Path) ->
     return sizes
 
 
-def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[float, float, float]:
+def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[float, float, float, float]:
     """Exactly what ``gbc_mj.pipeline`` times as ``timings["rerun"]``: human overlay + torques + record_clip.
 
     Returns:
         (total recording time [s], the part spent in human_overlay + replay_torques [s], CPU time [s] of
-        the process, rerun's encoding and file-writing threads included).
+        the process, rerun's encoding and file-writing threads included, CPU time [s] of replay_torques:
+        the contact-wrench solve the torque check has already made once in the conversion).
     """
     from gbc_mj.viz.overlay import human_overlay, replay_torques
     from gbc_mj.viz.rerun_log import record_clip
 
     t0, c0 = time.perf_counter(), time.process_time()
     human_pos = human_overlay(robot, motion, rep)
+    c1 = time.process_time()
     torques = replay_torques(robot, rep)
-    t1 = time.perf_counter()
+    t1, c2 = time.perf_counter(), time.process_time()
     record_clip(out, robot, motion, rep, report, human_pos, torques=torques)
-    return time.perf_counter() - t0, t1 - t0, time.process_time() - c0
+    return time.perf_counter() - t0, t1 - t0, time.process_time() - c0, c2 - c1
 
 
 def _line_fit(frames: list[int], seconds: list[float]) -> tuple[float, float]:
@@ -317,6 +319,12 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
           f"**{v['median_mb_per_min']:.2f}**, {v['max_mb_per_min']:.2f} |" for k, v in classes.items()],
         "",
         f"- ratio target at {MEAN_CLIP_S:g} s: **{ratio_met}**; size target: {size_met}",
+        "- of the recording CPU, `replay_torques` (the torque check's contact-wrench solve, made a second "
+        "time for the plots: the check does not keep its torques) takes "
+        + " / ".join(f"{v['median_torques_cpu_s'] * 1e3:.0f} ms" for v in classes.values())
+        + "; without it the ratio would be "
+        + " / ".join(f"{v['median_ratio_cpu_without_torques']:.3f}" for v in classes.values())
+        + f" ({' / '.join(classes)}).",
         f"- least-squares lines over all {len(rows)} clips: recording = {fit['recording_s'][0] * 1e3:.1f} ms "
         f"+ {fit['recording_s'][1] * 1e6:.1f} µs/frame, conversion = {fit['conversion_s'][0] * 1e3:.1f} ms + "
         f"{fit['conversion_s'][1] * 1e6:.1f} µs/frame (ratio tends to {summary['asymptotic_ratio']:.3f}); "
@@ -479,6 +487,9 @@ def _classes(rows: list[dict[str, Any]], long_s: float) -> dict[str, dict[str, A
                 "clips": len(group), "median_ratio": statistics.median(r["ratio"] for r in group),
                 "max_ratio": max(r["ratio"] for r in group),
                 "median_ratio_cpu": statistics.median(r["ratio_cpu"] for r in group),
+                "median_torques_cpu_s": statistics.median(r["torques_cpu_s"] for r in group),
+                "median_ratio_cpu_without_torques": statistics.median(r["ratio_cpu_without_torques"]
+                                                                      for r in group),
                 "max_ratio_cpu": max(r["ratio_cpu"] for r in group),
                 "median_recording_cpu_s": statistics.median(r["recording_cpu_s"] for r in group),
                 "median_conversion_cpu_s": statistics.median(r["conversion_cpu_s"] for r in group),
@@ -524,8 +535,9 @@ def main(argv: list[str] | None = None) -> int:
             conv_cpu = min(c[7] for c in convs)
             out = tmp_path / "rrd" / f"{path.stem}.rrd"
             rec = [_record(robot, motion, rep, report, out) for _ in range(args.repeat)]
-            rec_s, extra_s, _ = min(rec, key=lambda r: r[0])  # best of N, as the conversion
+            rec_s, extra_s, _, _ = min(rec, key=lambda r: r[0])  # best of N, as the conversion
             rec_cpu = min(r[2] for r in rec)
+            torques_cpu = min(r[3] for r in rec)
             size = out.stat().st_size
             variants = {**_variant_bytes(robot, motion, rep, report, tmp_path / "variant.rrd"), "after": size}
             duration = motion.num_frames * motion.dt
@@ -536,6 +548,8 @@ def main(argv: list[str] | None = None) -> int:
                          "overlay_torques_s": round(extra_s, 4), "record_clip_s": round(rec_s - extra_s, 4),
                          "ratio": round(rec_s / conv_s, 4), "conversion_cpu_s": round(conv_cpu, 4),
                          "recording_cpu_s": round(rec_cpu, 4), "ratio_cpu": round(rec_cpu / conv_cpu, 4),
+                         "torques_cpu_s": round(torques_cpu, 4),
+                         "ratio_cpu_without_torques": round((rec_cpu - torques_cpu) / conv_cpu, 4),
                          "size_mb": round(size / 1e6, 4),
                          "mb_per_min": round(size / 1e6 / minutes, 3), "verified": _verify(out),
                          "variant_bytes": variants,

@@ -42,9 +42,9 @@ Size is what decides the layout (issue 20: <= 4 MB per minute of motion); measur
   entity's per-frame chunk (:func:`first_row_only`: the null cells of the other rows cost nothing after
   compression) instead of a static chunk of its own, an entity's transform and geometry share one chunk,
   related series share an entity, and the blueprint is not in the file at all (it cost ~64 kB: views and
-  containers are entities of their own, each with its fields and chunks). What stays fixed, ~230 kB on a
-  G1 (``validation/reports/bench_rerun.md`` tables it): the footer's ~135 kB, 154 of its ~190 fields the
-  30 robot bodies' transform and geometry components, and the chunks' own schemas and geometry.
+  containers are entities of their own, each with its fields and chunks). What stays fixed, ~214 kB on a
+  G1 (``validation/reports/bench_rerun.md`` tables it): the footer's ~138 kB, 154 of its 192 fields (126
+  kB) the 30 robot bodies' (68 transform and 86 geometry components), and the chunks' own schemas.
 - Per row, after the file's LZ4 compression: ~4 bytes of row id, ~4 of frame index and ~4 of list offsets
   (shared by all components of the row), plus the values. Values that repeat exactly (a body's fixed frame
   and joint axis in every row) cost nearly nothing; float32 positions and angles and rerun's float64 scalars

@@ -243,6 +243,24 @@ def test_solve_shift_satisfies_constraints(rng):
     assert np.abs(delta).max() < 0.1
 
 
+def test_ankle_rows_bound_the_single_support_zmp(g1, standing):
+    """Opt-in ankle rows: one foot down, the rows say F_z·|n·(z − a)| <= frac·effort about its ankle
+    hinges."""
+    cfg = DynamicsFixConfig(ankle_limits=True)
+    clip = dfx._clip(g1, standing, cfg)
+    planted = np.zeros_like(clip.planted)
+    planted[:, 0] = True  # pretend the right foot is up: single support on the left
+    clip = dataclasses.replace(clip, planted=planted)
+    legs = dfx._Legs(clip)
+    frames, normal, c, tau = dfx._ankle_rows(clip, legs, np.ones(standing.num_frames, dtype=bool), cfg)
+    assert frames.size and np.allclose(np.linalg.norm(normal, axis=1), 1.0)
+    eff = np.asarray(g1.effort_limits)
+    ankle_cols = [col for col, a, _ in legs.hinges[0] if np.median(a[:, 2]) < cfg.ankle_height_m]
+    assert ankle_cols and np.isclose(tau.max(), cfg.ankle_effort_frac * eff[ankle_cols].max())
+    assert dfx._ankle_rows(clip, legs, np.ones(standing.num_frames, dtype=bool),
+                           DynamicsFixConfig(ankle_height_m=-1.0))[0].size == 0
+
+
 def test_config_from_toml(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text("[dynamics_fix]\nzmp_margin_m = 0.02\nenabled = false\n")

@@ -13,8 +13,8 @@ replay. Z-up world, SI units, wxyz quaternions, time on axis 0 (:mod:`gbc_mj.con
    b = m_u·c_uz/F_z (a cart-table model with time-varying coefficients; the legs' share is the factor ``κ``,
    the mass fraction of each leg body that moves with the hip). δ solves one banded least-squares problem
    over the whole clip: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² plus a stiff squared-hinge penalty on every support
-   polygon edge (inset by the margin) that the predicted ZMP crosses, and in single support on the band the
-   stance ankle's effort limits allow (|τ| = F_z·|n·(z − a)|), by active-set (semi-smooth Newton)
+   polygon edge (inset by the margin) that the predicted ZMP crosses (opt-in: and in single support on the
+   band the stance ankle's effort limits allow, |τ| = F_z·|n·(z − a)|), by active-set (semi-smooth Newton)
    iterations, each one banded Cholesky; airborne frames get δ̈ = 0 only (the flight stays ballistic). The
    legs follow to first order (J·Δq = −δ per foot) while the rounds search and are then re-solved by the
    contact fix's leg IK with every foot's world pose held; the ZMP after a shift is the input's mj_rne one
@@ -96,11 +96,15 @@ class DynamicsFixConfig:
     # clips tried, 77 mm at the worst frame unguarded); 5 mm instead of 3 let H1's ZMP-outside fraction after
     # fall from 0.21 to 0.17 (G1 unchanged)
     hold_tol_m: float = 3e-3
-    # single support: the ZMP also stays where the stance ankle's effort can hold it, |τ| = F_z·|n·(z − a)| <=
-    # ankle_effort_frac·effort for leg hinges within ankle_height_m of the floor (G1: 35 N·m over ~400 N is
-    # 8.7 cm from the ankle where its toe edge is 13.5 cm ahead; without this the torque check judged 30 of
-    # the 69 bench clips' single-support frames over effort at the ankle pitch). 0.85 leaves the horizontal
-    # force's lever (anchor height x |F_xy|, ~10 % of the limit) and the foot's own dynamics
+    # opt-in: in single support the ZMP also stays where the stance ankle's effort can hold it, |τ| =
+    # F_z·|n·(z − a)| <= ankle_effort_frac·effort for leg hinges within ankle_height_m of the floor (G1:
+    # 35 N·m over ~400 N is 8.7 cm from the ankle, its toe edge 13.5 cm ahead). Measured: torque passes on
+    # 44 of the 69 bench clips instead of 23 and H1 samples accepted 4 instead of 3, acceptance on the bench
+    # unchanged (17, balance-limited), but on the real clips the shifts grow (G1 g105_walk_straight: 7 cm
+    # mean, exported keypoint error +1.7 cm) and the ZMP-outside fraction after rises 0.15 -> 0.19 (G1), so
+    # it is off by default. 0.85 leaves the horizontal force's lever (anchor height x |F_xy|) and the foot's
+    # own dynamics
+    ankle_limits: bool = False
     ankle_effort_frac: float = 0.85
     ankle_height_m: float = 0.15
     reach_margin: float = 0.985  # a held foot beyond this fraction of the straight leg lowers the root
@@ -621,6 +625,10 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
     try:
         root_p, q, sd, rounds = _rounds(clip, zmp0, stance, cfg)
+        if rounds["needed_shift_max_cm"] > cfg.max_shift_m * 100 and rounds["ankle_rows"]:
+            # the ankle-effort band can ask for more than the bound (real clips: 6 of 17 on G1) where the
+            # polygon alone does not: then the polygon alone, the torque check's verdict left to the check
+            root_p, q, sd, rounds = _rounds(clip, zmp0, stance, cfg, ankles=False)
     except np.linalg.LinAlgError as exc:  # pragma: no cover - a degenerate clip: leave it as it is, say why
         info.update(_stats("after", sd0, stance, cfg), converged=False, iterations=0, error=str(exc))
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
@@ -636,7 +644,7 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
     return motion.replace(joint_pos=q, root_pos_w=root_p, meta={**motion.meta, "dynamics_fix": info})
 
 
-def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig
+def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig, *, ankles: bool = True
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
     """The outer rounds (QP on the linear model -> legs -> multibody ZMP) until every stance ZMP is inside.
 
@@ -656,7 +664,7 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
     dw = _band_of(lambda e: _wide_acc(e, dt), t, 2)  # (T, 5): the checks' d²/dt² stencil
     legs = _Legs(clip)
     inner = stance & (np.arange(t) >= _EDGE_FRAMES) & (np.arange(t) < t - _EDGE_FRAMES)
-    ankles = _ankle_rows(clip, legs, inner, cfg)
+    ankle = _ankle_rows(clip, legs, inner if ankles and cfg.ankle_limits else np.zeros(t, dtype=bool), cfg)
     delta = np.zeros((t, 3))
     q, zmp, fz = clip.q0, zmp0, clip.s_base[:, 0]
     sd = clip.distance(zmp0, stance)
@@ -669,7 +677,7 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
         stencil = -(bd.kappa * clip.m_u * clip.c_u[:, 2] / fz)[:, None] * dw
         stencil[:, 2] += bd.kappa * clip.m_u * (clip.cdd_u[:, 2] + bd.gravity) / fz
         offset = np.nan_to_num(zmp) - _apply_stencil(stencil, delta[:, :2])  # affine model around this shift
-        af, an, ac, at = ankles  # the ankle rows' bound τ_max/F_z moves with this round's F_z
+        af, an, ac, at = ankle  # the ankle rows' bound τ_max/F_z moves with this round's F_z
         rows = (np.concatenate((polygon[0], af)), np.concatenate((polygon[1], an)),
                 np.concatenate((polygon[2], ac + at / fz[af] - cfg.extra_margin_m)))
         d_xy, act = _solve_shift(reg_band, stencil, rows, offset=offset, cfg=cfg, active=act)
@@ -699,7 +707,7 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
         if converged or bounded:
             break
     figures = {"applied": True, "converged": bool(converged and not bounded), "iterations": int(it),
-               "needed_shift_max_cm": float(needed * 100)}
+               "needed_shift_max_cm": float(needed * 100), "ankle_rows": int(ankle[0].size)}
     return clip.root0 + delta, q, sd, figures
 
 

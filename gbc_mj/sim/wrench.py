@@ -32,6 +32,8 @@ split in both, flagged by ``status``. Units SI; world frame Z-up; the floor is z
 from __future__ import annotations
 
 import math
+import threading
+import weakref
 from dataclasses import dataclass
 
 import mujoco
@@ -661,8 +663,34 @@ def contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynam
         robot: the compiled robot (feet, effort limits, mass). replay: its replay (body poses, joint axes,
             simulator foot contacts). dyn: the inverse dynamics of the same states (``replay_dynamics``).
         cfg: settings.
+
+    Returns:
+        :class:`ContactWrench`. The checks and the recording's torque plots ask for the same replay: a second
+        call with the same (frozen, read-only) replay, inverse dynamics and settings returns the first result.
     """
     cfg = cfg or WrenchConfig()
+    key = (id(replay), id(dyn))
+    with _MEMO_LOCK:
+        hit = _MEMO.get(key)
+    if hit is not None and hit[0]() is replay and hit[1]() is dyn and hit[2] == cfg and hit[3] is robot:
+        return hit[4]
+    out = _contact_wrench(robot, replay, dyn, cfg)
+    with _MEMO_LOCK:
+        _MEMO[key] = (weakref.ref(replay), weakref.ref(dyn), cfg, robot, out)
+        while len(_MEMO) > _MEMO_SIZE:
+            del _MEMO[next(iter(_MEMO))]
+    return out
+
+
+# The last results, keyed by the identity of their replay and inverse dynamics (both frozen, their arrays
+# read-only; held by weak reference): the torque check and the recording's torque plots share one solve.
+_MEMO: dict[tuple[int, int], tuple] = {}
+_MEMO_LOCK = threading.Lock()
+_MEMO_SIZE = 16
+
+
+def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics,
+                    cfg: WrenchConfig) -> ContactWrench:
     fr, in_contact, zmp = _prepare(robot, replay, dyn, cfg)
     t = fr.force.shape[0]
     nfeet = in_contact.sum(axis=1)
@@ -702,27 +730,28 @@ def contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynam
             z_a, z_b = _centre_split(fr, sel, rect)
             ok_ls = _split_violation(fr, sel, rect, (w_a, w_b), cfg.mu) <= _FEAS_TOL
             ok_z = _split_violation(fr, sel, rect, (z_a, z_b), cfg.mu) <= _FEAS_TOL
-            for shrink in _SHRINK:                                     # the triangle splits where that fails
-                if ok_z.all():
+            for shrink in _SHRINK:              # the triangle splits, only where neither split is in the cones
+                k = np.flatnonzero(~ok_z & ~ok_ls)
+                if not k.size:
                     break
-                t_a, t_b, t_ok = _zmp_split(fr, sel, rect, shrink)
-                ok_t = ~ok_z & t_ok & (_split_violation(fr, sel, rect, (t_a, t_b), cfg.mu) <= _FEAS_TOL)
-                z_a, z_b = np.where(ok_t[:, None], t_a, z_a), np.where(ok_t[:, None], t_b, z_b)
-                ok_z |= ok_t
-            r_ls = _ratio(_apply(fr, sel, [w_a, w_b]), fr.effort)[0]
+                t_a, t_b, t_ok = _zmp_split(fr, sel[k], rect, shrink)
+                ok_t = t_ok & (_split_violation(fr, sel[k], rect, (t_a, t_b), cfg.mu) <= _FEAS_TOL)
+                z_a[k[ok_t]], z_b[k[ok_t]] = t_a[ok_t], t_b[ok_t]
+                ok_z[k[ok_t]] = True
+            t_ls = _apply(fr, sel, [w_a, w_b])
             t_z = _apply(fr, sel, [z_a, z_b])
-            use_z = ok_z & (~ok_ls | (_ratio(t_z, fr.effort)[0] < r_ls))
-            tau[sel] = np.where(use_z[:, None], t_z, _apply(fr, sel, [w_a, w_b]))
+            use_z = ok_z & (~ok_ls | (_ratio(t_z, fr.effort)[0] < _ratio(t_ls, fr.effort)[0]))
+            tau[sel] = np.where(use_z[:, None], t_z, t_ls)
             need_lp[sel[~ok_ls & ~ok_z]] = True
     need_lp |= (nfeet > 2) & ~outside
     if outside.any():
         tau[outside] = _bilateral(fr, np.flatnonzero(outside), in_contact)
     ratio, _ = _ratio(tau, fr.effort)
-    # bounds above the limit need the exact minimum (the verdict), unless an exact frame is worse already: then
-    # neither the verdict nor the clip's maximum can change
-    known = (exact | (status == INFEASIBLE)) & ~need_lp & (status != INFEASIBLE)
-    floor = max(cfg.need_exact_above, float(ratio[known].max()) if known.any() else -np.inf)
-    need_lp |= (status == FEASIBLE) & ~exact & (ratio > floor)
+    # bounds above the limit need the exact minimum (the verdict), unless an exact frame is over it already: the
+    # verdict is then decided, and the bounds stay bounds (``max_exact`` says so) unless ``max_lp_frames`` asks
+    known = exact & ~need_lp & (status != INFEASIBLE)
+    if not (known.any() and float(ratio[known].max()) > cfg.need_exact_above):
+        need_lp |= (status == FEASIBLE) & ~exact & (ratio > cfg.need_exact_above)
     lp_count = 0
 
     def solve(ti: int) -> None:

@@ -329,8 +329,15 @@ class ClipProcessor:
             from gbc_mj.post.dynamics_fix import correct_dynamics
 
             t = time.perf_counter()
+            before = motion
             motion = correct_dynamics(self.robot, motion, cfg.dynamics_fix)
             timings["dynamics_fix"] = time.perf_counter() - t
+            fix = motion.meta.get("dynamics_fix")
+            if isinstance(fix, dict) and fix.get("applied"):  # the report's torque ratio before the correction
+                t = time.perf_counter()
+                motion = motion.replace(meta={**motion.meta, "dynamics_fix": {
+                    **fix, "torque_ratio_before": self.torque_ratio(before)}})
+                timings["dynamics_before"] = time.perf_counter() - t
 
         t = time.perf_counter()
         motion, replay_result = self.ground_and_label(motion)
@@ -346,6 +353,19 @@ class ClipProcessor:
         report = dataclasses.replace(report, clip=job.clip, provenance={**report.provenance, **provenance})
         timings["validate"] = time.perf_counter() - t
         return motion, report, replay_result
+
+    def torque_ratio(self, motion: RobotMotion) -> float | None:
+        """The torque check's value on ``motion`` (replayed as the pipeline replays it), or None where the check
+        cannot apply (no effort limits)."""
+        from gbc_mj.sim.dynamics import replay_dynamics
+        from gbc_mj.sim.replay import replay
+        from gbc_mj.sim.wrench import contact_wrench
+        from gbc_mj.validate.checks import torque, wrench_config
+
+        rep = replay(self.robot, motion, self.cfg.replay)
+        cw = contact_wrench(self.robot, rep, replay_dynamics(self.robot, rep), wrench_config(self.cfg.checks))
+        res = torque(cw, np.asarray(self.robot.effort_limits, dtype=np.float64), motion.dt, self.cfg.checks)
+        return None if res.passed is None else float(res.value)
 
     def ground_and_label(self, motion: RobotMotion) -> tuple[RobotMotion, Any]:
         """Replay in MuJoCo (grounding), then kinematic contacts and loop closure on the final trajectory."""

@@ -172,3 +172,25 @@ def test_sole_points_of_a_box_foot_are_its_bottom_corners(g1) -> None:
         pts = W.sole_points(g1.model, geoms)
         assert pts.shape == (4, 3)
         assert np.ptp(pts[:, 2]) < 1e-12
+
+
+def test_report_dynamics_block_on_a_corrected_walk(tmp_path) -> None:
+    """A pipeline report carries the correction's root shift and the torque ratio before and after it (the
+    before value is the torque check run on the uncorrected motion); it survives the JSON round trip."""
+    from gbc_mj.config import PipelineConfig
+    from gbc_mj.io.amass import motion_from_arrays
+    from gbc_mj.pipeline import ClipJob, ClipProcessor
+    from gbc_mj.samples import SampleSpec, sample_clips
+    from gbc_mj.types import ClipReport
+
+    spec = SampleSpec("w", "walk", 3.0, speed=1.0, step_length=0.5, arm_swing=0.2)
+    human = motion_from_arrays(sample_clips(50.0, specs=(spec,))["w"], source_path="w.npz", target_fps=50.0)
+    proc = ClipProcessor("g1", PipelineConfig(), out_dir=tmp_path)
+    motion, report, _ = proc.process(human, ClipJob(path=tmp_path / "w.npz", rel_dir="", title="w"), {}, {})
+    dyn = report.dynamics
+    assert dyn is not None and dyn["applied"]
+    assert dyn["root_displacement_cm"]["max"] >= dyn["root_displacement_cm"]["mean"] > 0.0
+    assert dyn["torque_ratio_after"] == pytest.approx(report.checks["torque"].value)
+    assert isinstance(dyn["torque_ratio_before"], float) and dyn["torque_ratio_before"] > 0.0
+    back = ClipReport.from_json(report.to_json())
+    assert back.dynamics == report.to_json()["dynamics"]

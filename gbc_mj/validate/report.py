@@ -143,10 +143,12 @@ def dynamics_block(motion: RobotMotion, checks: dict[str, CheckResult]) -> dict[
     fix = motion.meta.get("dynamics_fix") if isinstance(motion.meta, dict) else None
     if not isinstance(fix, dict):
         return None
-    out: dict[str, Any] = {"root_displacement_cm": {"mean": fix.get("shift_mean_cm"), "max": fix.get("shift_max_cm")},
-                           "torque_ratio_before": fix.get("torque_ratio_before")}
     tq = checks.get("torque")
-    out["torque_ratio_after"] = None if tq is None or not np.isfinite(tq.value) else float(tq.value)
+    after = None if tq is None or not np.isfinite(tq.value) else float(tq.value)
+    out: dict[str, Any] = {"root_displacement_cm": {"mean": fix.get("shift_mean_cm"), "max": fix.get("shift_max_cm")},
+                           # a correction that changed nothing leaves the torques as they were
+                           "torque_ratio_before": fix.get("torque_ratio_before") if fix.get("applied") else after,
+                           "torque_ratio_after": after}
     out.update({k: v for k, v in fix.items() if k not in out})
     return out
 

@@ -247,7 +247,7 @@ def test_ankle_rows_bound_the_single_support_zmp(g1, standing):
     """Opt-in ankle rows: one foot down, the rows say F_z·|n·(z − a)| <= frac·effort about its ankle
     hinges."""
     cfg = DynamicsFixConfig(ankle_limits=True)
-    clip = dfx._clip(g1, standing, cfg)
+    clip = dfx._with_legs(dfx._clip(g1, standing, cfg))
     planted = np.zeros_like(clip.planted)
     planted[:, 0] = True  # pretend the right foot is up: single support on the left
     clip = dataclasses.replace(clip, planted=planted)

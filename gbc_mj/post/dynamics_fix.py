@@ -534,7 +534,7 @@ class _Clip:
     m_u: float  # the upper body's (everything but the legs) mass [kg]
     c_u: np.ndarray  # (T, 3) its CoM [m]
     cdd_u: np.ndarray  # (T, 3) the CoM's acceleration [m/s²]
-    s_legs: np.ndarray  # (T, 3) the legs' own Newton-Euler sums of the input (chain FK)
+    s_legs: np.ndarray  # (T, 3) the legs' own Newton-Euler sums of the input (chain FK; see _with_legs)
 
     def sums(self, delta: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(T, 3) root-wrench sums after a root shift ``delta`` (T, 3) [m] with legs ``q``: the input's mj_rne
@@ -577,9 +577,13 @@ def _clip(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig) -> _Clip:
     u = bd.upper
     m_u = float(bd.mass[u].sum())
     c_u = (pos[:, u] * bd.mass[u, None]).sum(1) / m_u
-    clip = _Clip(robot, bd, chains, dt, q0, root0, root_r, feet, [h for _, _, _, h in fk0], planted, support,
+    return _Clip(robot, bd, chains, dt, q0, root0, root_r, feet, [h for _, _, _, h in fk0], planted, support,
                  s_base, m_u, c_u, _wide_acc(c_u, dt), np.zeros((q0.shape[0], 3)))
-    return dataclasses.replace(clip, s_legs=clip.legs_sums(root0, q0))
+
+
+def _with_legs(clip: _Clip) -> _Clip:
+    """``clip`` with the input legs' own Newton-Euler sums (only clips that get a shift need them)."""
+    return dataclasses.replace(clip, s_legs=clip.legs_sums(clip.root0, clip.q0))
 
 
 def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | None = None) -> RobotMotion:
@@ -624,6 +628,7 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
                     root_lowering_max_cm=0.0, max_leg_joint_change_rad=0.0, max_foot_residual_m=0.0)
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
     try:
+        clip = _with_legs(clip)
         root_p, q, sd, rounds = _rounds(clip, zmp0, stance, cfg)
         if rounds["needed_shift_max_cm"] > cfg.max_shift_m * 100 and rounds["ankle_rows"]:
             # the ankle-effort band can ask for more than the bound (real clips: 6 of 17 on G1) where the

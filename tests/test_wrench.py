@@ -174,19 +174,38 @@ def test_sole_points_of_a_box_foot_are_its_bottom_corners(g1) -> None:
         assert np.ptp(pts[:, 2]) < 1e-12
 
 
-def test_report_dynamics_block_on_a_corrected_walk(tmp_path) -> None:
-    """A pipeline report carries the correction's root shift and the torque ratio before and after it (the
-    before value is the torque check run on the uncorrected motion); it survives the JSON round trip."""
+@pytest.fixture(scope="module")
+def corrected_walk(tmp_path_factory):
+    """A sample walk through the whole pipeline (network, contact fix, dynamics correction): planted and tilted
+    feet, single and double support, feasible and infeasible frames."""
     from gbc_mj.config import PipelineConfig
     from gbc_mj.io.amass import motion_from_arrays
     from gbc_mj.pipeline import ClipJob, ClipProcessor
     from gbc_mj.samples import SampleSpec, sample_clips
-    from gbc_mj.types import ClipReport
 
+    tmp = tmp_path_factory.mktemp("walk")
     spec = SampleSpec("w", "walk", 3.0, speed=1.0, step_length=0.5, arm_swing=0.2)
     human = motion_from_arrays(sample_clips(50.0, specs=(spec,))["w"], source_path="w.npz", target_fps=50.0)
-    proc = ClipProcessor("g1", PipelineConfig(), out_dir=tmp_path)
-    motion, report, _ = proc.process(human, ClipJob(path=tmp_path / "w.npz", rel_dir="", title="w"), {}, {})
+    proc = ClipProcessor("g1", PipelineConfig(), out_dir=tmp)
+    motion, report, rep = proc.process(human, ClipJob(path=tmp / "w.npz", rel_dir="", title="w"), {}, {})
+    return proc.robot, motion, report, rep
+
+
+def test_fast_path_equals_the_lp_reference_on_a_pipeline_walk(corrected_walk) -> None:
+    robot, _, _, rep = corrected_walk
+    dyn = replay_dynamics(robot, rep)
+    fast = W._contact_wrench(robot, rep, dyn, W.WrenchConfig())
+    ref = W.contact_wrench_reference(robot, rep, dyn)
+    assert (ref.status == W.FEASIBLE).sum() > 50 and (ref.status == W.INFEASIBLE).sum() > 5
+    _agree(fast, ref)
+
+
+def test_report_dynamics_block_on_a_corrected_walk(corrected_walk) -> None:
+    """A pipeline report carries the correction's root shift and the torque ratio before and after it (the
+    before value is the torque check run on the uncorrected motion); it survives the JSON round trip."""
+    from gbc_mj.types import ClipReport
+
+    _, _, report, _ = corrected_walk
     dyn = report.dynamics
     assert dyn is not None and dyn["applied"]
     assert dyn["root_displacement_cm"]["max"] >= dyn["root_displacement_cm"]["mean"] > 0.0

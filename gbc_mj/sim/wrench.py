@@ -276,6 +276,23 @@ def _rectangles(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     return ok, centre, np.where(ok, 0.5 * (hi_u - lo_u), 0.0), np.where(ok, 0.5 * (hi_v - lo_v), 0.0), whole
 
 
+def _outer_rectangle(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centre (T, 3), X, Y) of the bounding rectangle of a foot's active vertices along its pyramid axes: its
+    cone contains the support's (forces at points inside a rectangle are sums of forces at its corners, in the
+    same pyramid), so a wrench outside it has no contact force, exactly."""
+    pts, act, ax, ay = foot["pts"], foot["act"], foot["ax"], foot["ay"]
+    u = np.einsum("tkc,tc->tk", pts, ax)
+    v = np.einsum("tkc,tc->tk", pts, ay)
+    big = 1e9
+    umin, umax = np.where(act, u, big).min(axis=1), np.where(act, u, -big).max(axis=1)
+    vmin, vmax = np.where(act, v, big).min(axis=1), np.where(act, v, -big).max(axis=1)
+    any_ = act.any(axis=1)
+    umin, umax = np.where(any_, umin, 0.0), np.where(any_, umax, 0.0)
+    vmin, vmax = np.where(any_, vmin, 0.0), np.where(any_, vmax, 0.0)
+    centre = 0.5 * (umin + umax)[:, None] * ax + 0.5 * (vmin + vmax)[:, None] * ay
+    return centre, 0.5 * (umax - umin), 0.5 * (vmax - vmin)
+
+
 def cwc_violation(f_local: np.ndarray, tau_local: np.ndarray, half_x: np.ndarray, half_y: np.ndarray,
                   mu: float) -> np.ndarray:
     """(T,) largest row of the closed-form contact wrench cone of a rectangle (≤ 0: the wrench is in the cone).
@@ -643,6 +660,31 @@ def _centre_split(fr: _Frames, sel: np.ndarray, rect: list[tuple]) -> tuple[np.n
     return out[0], out[1]
 
 
+def _with_couple(fr: _Frames, sel: np.ndarray, w_a: np.ndarray, w_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The same split with the feet's yaw moments (about their centres of pressure) carried by a horizontal force
+    couple between the two centres of pressure instead: +Δf on foot a, −Δf on foot b, with
+    (p_a − p_b) × Δf = τ_a + τ_b. Total force and moment are unchanged; the friction the couple uses is what
+    the split left over (two feet apart hold a yaw moment far better as a couple than each foot on its own)."""
+    cops, yaws = [], []
+    for w in (w_a, w_b):
+        fz = np.where(w[:, 2] > 1e-12, w[:, 2], 1.0)
+        p = np.stack((-w[:, 4] / fz, w[:, 3] / fz), axis=1)
+        cops.append(p)
+        yaws.append(w[:, 5] - (p[:, 0] * w[:, 1] - p[:, 1] * w[:, 0]))
+    r = cops[0] - cops[1]
+    r2 = np.einsum("ti,ti->t", r, r)
+    ok = r2 > 1e-6
+    k = np.where(ok, (yaws[0] + yaws[1]) / np.where(ok, r2, 1.0), 0.0)
+    df = np.stack((-r[:, 1] * k, r[:, 0] * k, np.zeros(sel.size)), axis=1)
+    out = []
+    for w, p, yaw, sign in ((w_a, cops[0], yaws[0], 1.0), (w_b, cops[1], yaws[1], -1.0)):
+        f = sign * df
+        m = cross3(np.concatenate((p, np.zeros((sel.size, 1))), axis=1), f)
+        m[:, 2] -= np.where(ok, yaw, 0.0)
+        out.append(w + np.concatenate((f, m), axis=1))
+    return out[0], out[1]
+
+
 def _split_violation(fr: _Frames, sel: np.ndarray, rect: list[tuple], ws: tuple[np.ndarray, np.ndarray],
                      mu: float) -> np.ndarray:
     """(S,) largest cone row (m·g units) of a two-foot split's wrenches."""
@@ -710,7 +752,14 @@ def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDyna
             viol = _cwc_scaled(f_l, m_l, hx[sel], hy[sel], cfg.mu, fr.weight)
             out = viol > _FEAS_TOL
             status[sel[out & whole[sel]]] = INFEASIBLE
-            need_lp[sel[out & ~whole[sel]]] = True          # outside an inner rectangle's cone: undecided
+            k = np.flatnonzero(out & ~whole[sel])            # outside an inner rectangle's cone: undecided ...
+            if k.size:                                       # ... unless outside the bounding rectangle's too
+                oc, ox, oy = (a[sel[k]] for a in _outer_rectangle(foot))
+                fo, mo = _foot_wrench_local(fr.force[sel[k]], fr.moment[sel[k]], oc, foot["ax"][sel[k]],
+                                            foot["ay"][sel[k]])
+                beyond = _cwc_scaled(fo, mo, ox, oy, cfg.mu, fr.weight) > _FEAS_TOL
+                status[sel[k[beyond]]] = INFEASIBLE
+                need_lp[sel[k[~beyond]]] = True
             tau[sel] = _apply(fr, sel, [w if i == fi else None for i in range(len(fr.feet))])
             exact[sel] = True                                # one foot: the torques are unique
         need_lp |= (nfeet == 1) & in_contact[:, fi] & ~ok
@@ -730,14 +779,23 @@ def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDyna
             z_a, z_b = _centre_split(fr, sel, rect)
             ok_ls = _split_violation(fr, sel, rect, (w_a, w_b), cfg.mu) <= _FEAS_TOL
             ok_z = _split_violation(fr, sel, rect, (z_a, z_b), cfg.mu) <= _FEAS_TOL
-            for shrink in _SHRINK:              # the triangle splits, only where neither split is in the cones
+            # then, only where neither split is in the cones: the centre split with its yaw as a force couple,
+            # and the triangle splits (each alone and with the couple)
+            k = np.flatnonzero(~ok_z & ~ok_ls)
+            if k.size:
+                c_a, c_b = _with_couple(fr, sel[k], z_a[k], z_b[k])
+                ok_c = _split_violation(fr, sel[k], rect, (c_a, c_b), cfg.mu) <= _FEAS_TOL
+                z_a[k[ok_c]], z_b[k[ok_c]] = c_a[ok_c], c_b[ok_c]
+                ok_z[k[ok_c]] = True
+            for shrink in _SHRINK:
                 k = np.flatnonzero(~ok_z & ~ok_ls)
                 if not k.size:
                     break
                 t_a, t_b, t_ok = _zmp_split(fr, sel[k], rect, shrink)
-                ok_t = t_ok & (_split_violation(fr, sel[k], rect, (t_a, t_b), cfg.mu) <= _FEAS_TOL)
-                z_a[k[ok_t]], z_b[k[ok_t]] = t_a[ok_t], t_b[ok_t]
-                ok_z[k[ok_t]] = True
+                for cand in ((t_a, t_b), _with_couple(fr, sel[k], t_a, t_b)):
+                    ok_t = t_ok & ~ok_z[k] & (_split_violation(fr, sel[k], rect, cand, cfg.mu) <= _FEAS_TOL)
+                    z_a[k[ok_t]], z_b[k[ok_t]] = cand[0][ok_t], cand[1][ok_t]
+                    ok_z[k[ok_t]] = True
             t_ls = _apply(fr, sel, [w_a, w_b])
             t_z = _apply(fr, sel, [z_a, z_b])
             use_z = ok_z & (~ok_ls | (_ratio(t_z, fr.effort)[0] < _ratio(t_ls, fr.effort)[0]))

@@ -1,4 +1,8 @@
-"""Benchmark: replay + all feasibility checks, µs per frame, vs the bare mj_kinematics + mj_collision loop.
+"""Benchmark: replay + all feasibility checks, µs per frame, vs bare MuJoCo loops on the same frames.
+
+The target (the brief, issue 18) is replay + all checks <= 2 x the "physics floor": mj_kinematics + mj_collision
++ the inverse dynamics the torque check needs (mj_comPos, mj_comVel, mj_rne); the kinematics + collision loop
+alone is reported too.
 
 Same frames for both (the replayed, grounded states), on the built-in robot (default g1), with 1 and 2 threads
 (threads across clips; one MjData per thread). Medians over repeats. Writes validation/reports/bench_replay.{md,json}.
@@ -139,7 +143,9 @@ def main(argv=None) -> int:
                          "replay_us_per_frame": us["replay"], "checks_us_per_frame": us["checks"],
                          "replay_and_checks_us_per_frame": us["total"], "ratio_physics": us["physics"] / us["bare"],
                          "ratio_replay": us["replay"] / us["bare"],
-                         "ratio_replay_and_checks": us["total"] / us["bare"]}
+                         "ratio_replay_and_checks_vs_bare": us["total"] / us["bare"],
+                         # the target's denominator (the brief, issue 18): the loop with the inverse dynamics
+                         "ratio_replay_and_checks": us["total"] / us["physics"]}
     verdicts = [full(robot, m, cfg).verdict for m in clips]
     doc = {"robot": args.robot, "clips": args.clips, "frames_per_clip": args.frames, "repeats": args.repeats,
            "frames_total": n, "threads": rows, "target_ratio": 2.0, "verdicts": verdicts,
@@ -153,23 +159,26 @@ def main(argv=None) -> int:
     ratios = ", ".join(f"{th} thread(s): {r['ratio_replay_and_checks']:.2f}" for th, r in rows.items())
     lines = [f"# bench_replay ({args.robot}, {args.clips} clips x {args.frames} frames, median of {args.repeats})", "",
              "| threads | bare kin+collision | physics floor (+comPos, comVel, RNE) | replay | checks | "
-             "replay + all checks | ratio physics | ratio replay | ratio replay+checks |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "replay + all checks | ratio physics / bare | ratio replay / bare | ratio replay+checks / bare | "
+             "**ratio replay+checks / physics floor** |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for th, r in rows.items():
         lines.append(f"| {th} | {r['bare_us_per_frame']:.2f} | {r['physics_us_per_frame']:.2f} | "
                      f"{r['replay_us_per_frame']:.2f} | {r['checks_us_per_frame']:.2f} | "
                      f"{r['replay_and_checks_us_per_frame']:.2f} | {r['ratio_physics']:.2f} | "
-                     f"{r['ratio_replay']:.2f} | {r['ratio_replay_and_checks']:.2f} |")
+                     f"{r['ratio_replay']:.2f} | {r['ratio_replay_and_checks_vs_bare']:.2f} | "
+                     f"**{r['ratio_replay_and_checks']:.2f}** |")
     lines += ["", "All figures µs per frame (wall time / frames; with 2 threads the clips run in parallel).",
-              f"Target ratio replay + all checks <= 2: {'met' if all(met.values()) else 'NOT met'} "
+              "Target (the brief, issue 18): replay + all checks <= 2 x the physics floor (a bare loop with the "
+              f"inverse dynamics the torque check needs): {'met' if all(met.values()) else 'NOT met'} "
               f"({ratios}).",
               f"Verdicts of the bench clips: {verdicts}.", f"Machine: {doc['machine']} (shared, busy: medians of "
               "interleaved repeats).", "",
               "bare = q[:] = qpos[t]; mj_kinematics; mj_collision (floor margin of the replay). physics floor = the "
               "same plus qvel/qacc writes, mj_comPos, mj_comVel, mj_rne (the inverse dynamics every frame needs; "
               "nothing copied out). replay = simulator grounding + that loop with byte copies of body poses and "
-              "contacts + bulk geometry. checks = evaluate_clip on a finished replay: contact distribution of the "
-              "inverse dynamics, all contract checks (+ body_speed, replay_consistency). replay + all checks = "
+              "contacts + bulk geometry. checks = evaluate_clip on a finished replay: the "
+              "exact contact-wrench computation (gbc_mj.sim.wrench) behind torque and balance, all contract checks (+ body_speed, replay_consistency). replay + all checks = "
               "replay then evaluate_clip."]
     (REPORTS / "bench_replay.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -45,6 +45,7 @@ REPORTS = Path(__file__).resolve().parent / "reports"
 TARGET_RATIO = 0.3  # issue 20: recording time <= 0.3 x conversion time at the AMASS mean clip length
 TARGET_MB_PER_MIN = 4.0  # issue 20: <= 4 MB of recording per minute of motion
 MEAN_CLIP_S = 12.8  # AMASS mean clip length [s]
+AMASS_CLIPS, AMASS_HOURS = 11265, 40.0  # AMASS: ~40 h in 11,265 clips (the mean clip length above)
 FPS = 50.0
 # The layouts measured for each clip (record_clip's keyword arguments; "after" is the recording itself).
 BEFORE = {"embed_blueprint": True, "all_joint_plots": True, "deadband": 1e-4}
@@ -319,8 +320,8 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
           f"**{v['median_mb_per_min']:.2f}**, {v['max_mb_per_min']:.2f} |" for k, v in classes.items()],
         "",
         f"- ratio target at {MEAN_CLIP_S:g} s: **{ratio_met}**; size target: {size_met}",
-        "- of the recording CPU, `replay_torques` (the torque check's contact-wrench solve, made a second "
-        "time for the plots: the check does not keep its torques) takes "
+        "- of the recording CPU, `replay_torques` (the torque check's contact-wrench solve: the plots get the "
+        "check's memoised result) takes "
         + " / ".join(f"{v['median_torques_cpu_s'] * 1e3:.0f} ms" for v in classes.values())
         + "; without it the ratio would be "
         + " / ".join(f"{v['median_ratio_cpu_without_torques']:.3f}" for v in classes.values())
@@ -329,7 +330,9 @@ def _markdown(summary: dict[str, Any], rows: list[dict[str, Any]], repeat: int, 
         f"+ {fit['recording_s'][1] * 1e6:.1f} µs/frame, conversion = {fit['conversion_s'][0] * 1e3:.1f} ms + "
         f"{fit['conversion_s'][1] * 1e6:.1f} µs/frame (ratio tends to {summary['asymptotic_ratio']:.3f}); "
         f"size = {sizes[0] * 1e3:.0f} kB + {sizes[1] * 1e6:.0f} bytes/frame "
-        f"(tends to {summary['asymptotic_mb_per_min']:.2f} MB/min at 50 fps).",
+        f"(tends to {summary['asymptotic_mb_per_min']:.2f} MB/min at 50 fps). A dataset with AMASS's clip count "
+        f"and length ({AMASS_CLIPS:,} clips, {AMASS_HOURS:g} h at 50 fps) at this line: "
+        f"**{summary['amass_mb_per_min']:.2f} MB/min** ({summary['amass_gb']:.1f} GB).",
         "- where the bytes go (tables below): per file, the footer `rerun rrd verify` needs, an uncompressed "
         "arrow schema with one field per (entity, component) at ~0.5 kB + 2 bytes per character of the "
         "entity path, and each chunk's own schema (~1 kB compressed). Per "
@@ -574,6 +577,9 @@ def main(argv: list[str] | None = None) -> int:
         "fit_fixed_s_per_frame_s": fit, "fit_size_fixed_mb_per_frame_mb": sizes,
         "asymptotic_ratio": fit["recording_s"][1] / fit["conversion_s"][1],
         "asymptotic_mb_per_min": sizes[1] * 50 * 60,
+        # the whole of AMASS at the fitted size line: what a dataset run writes per minute of motion
+        "amass_mb_per_min": (AMASS_CLIPS * sizes[0] + AMASS_HOURS * 3600 * 50 * sizes[1]) / (AMASS_HOURS * 60),
+        "amass_gb": (AMASS_CLIPS * sizes[0] + AMASS_HOURS * 3600 * 50 * sizes[1]) / 1e3,
         "load_average_before": [round(v, 2) for v in load_before],
         "load_average_after": [round(v, 2) for v in load_after],
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, python {platform.python_version()}",

@@ -13,16 +13,21 @@ e_z + μ(±e_x ± e_y)). Per frame:
 Fast path, vectorised over frames:
 
 - airborne (no foot in contact): no contact force; τ = qfrc exactly;
+- the ZMP outside the hull of the active vertices (or no upward force): no force exists, exactly;
 - one foot whose active vertices are a rectangle (a flat box sole: 4 corners; an edge: 2; a corner: 1): the
   foot's wrench is the whole root wrench (the torques depend on the net foot wrench only, so they are unique);
   feasibility is the closed-form contact wrench cone of a rectangle (Caron, Pham, Nakamura, RSS 2015: 16
-  inequalities in f and τ at the rectangle's centre);
-- two feet with rectangle supports: the effort-weighted least-squares split of the root wrench between them; if
-  both feet's wrenches lie in their cones the frame is feasible and that split's ratio is an upper bound of the
-  minimum. Only where needed a linear program (scipy's HiGHS) over the vertex forces decides: splits outside the
-  cones (feasibility), frames whose bound exceeds ``need_exact_above`` (the verdict), and the frames with the
-  largest bounds, in decreasing order, until the clip's maximum is attained by an exact frame (at most
-  ``max_lp_frames``; ``ContactWrench.max_exact`` says whether it was).
+  inequalities in f and τ at the rectangle's centre). A tilted or partial sole (vertices that are not a
+  rectangle) is feasible inside the cone of an inner rectangle and infeasible outside the cone of its bounding
+  rectangle (both exact); only between the two an LP decides;
+- two feet: candidate splits of the root wrench between them, each tested against both feet's cones: the
+  effort-weighted least-squares split, a split from the ZMP's position between the two sole centres, splits
+  from a triangle of (shrunken) sole corners containing the ZMP, and each with the feet's yaw moments carried by
+  a horizontal force couple between them. A split inside both cones proves the frame feasible and its ratio is
+  an upper bound of the minimum. Only where no candidate decides does a linear program (scipy's HiGHS, all such
+  frames of a clip in one block LP) decide: feasibility, frames whose bound exceeds ``need_exact_above`` while no
+  exact frame has decided the verdict yet, and, if ``max_lp_frames`` asks, the frames with the largest bounds
+  until the clip's maximum is exact (``ContactWrench.max_exact`` says whether it is).
 
 :func:`contact_wrench_reference` solves the same LP on every contact frame: the slow reference the fast path is
 tested against. Infeasible frames (no force exists) get the ratio of the unconstrained (bilateral) least-squares

@@ -213,3 +213,49 @@ def test_report_dynamics_block_on_a_corrected_walk(corrected_walk) -> None:
     assert isinstance(dyn["torque_ratio_before"], float) and dyn["torque_ratio_before"] > 0.0
     back = ClipReport.from_json(report.to_json())
     assert back.dynamics == report.to_json()["dynamics"]
+
+
+def test_a_third_foot_never_skips_the_exact_computation(g1, lean_replay) -> None:
+    """Two feet in contact of a robot with three: no two-foot split rule applies, so the LP decides (the same as
+    the reference), never the inverse dynamics' own joint rows reported as a bound."""
+    rep, dyn = lean_replay
+    r3 = dataclasses.replace(g1, foot_geom_ids=tuple(g1.foot_geom_ids) + (g1.foot_geom_ids[0],),
+                             foot_site_ids=tuple(g1.foot_site_ids) + (g1.foot_site_ids[0],))
+    fc = np.asarray(rep.foot_contact_sim)
+
+    def pad(a):
+        return np.concatenate((a, a[:, :1]), axis=1)
+
+    rep3 = dataclasses.replace(rep, foot_contact_sim=np.concatenate((fc, np.zeros((fc.shape[0], 1), bool)), axis=1),
+                               foot_pos_w=pad(rep.foot_pos_w), foot_floor_dist=pad(rep.foot_floor_dist))
+    for mu in (0.8, 0.05):
+        cfg = W.WrenchConfig(mu=mu)
+        _agree(W._contact_wrench(r3, rep3, dyn, cfg), W.contact_wrench_reference(r3, rep3, dyn, cfg))
+
+
+def test_balance_names_an_infeasible_frame_and_the_cause(g1, lean_replay) -> None:
+    rep, dyn = lean_replay
+    cw = W.contact_wrench(g1, rep, dyn)
+    res = balance(cw, rep.dt, CheckConfig())
+    assert cw.status[res.worst_frame] == W.INFEASIBLE
+    assert "with the ZMP outside the support" in res.reason and "beyond friction or yaw" in res.reason
+
+
+def test_a_broken_root_wrench_is_not_feasible(g1, clean) -> None:
+    rep = replay(g1, clean)
+    dyn = replay_dynamics(g1, rep)
+    force = np.array(dyn.root_force_w)
+    force[10] = np.nan
+    bad = dataclasses.replace(dyn, root_force_w=force)
+    cw = W._contact_wrench(g1, rep, bad, W.WrenchConfig())
+    assert cw.status[10] == W.INFEASIBLE and (cw.status[np.arange(len(force)) != 10] == W.FEASIBLE).all()
+
+
+def test_the_shared_results_are_read_only(g1, clean) -> None:
+    rep = replay(g1, clean)
+    dyn = replay_dynamics(g1, rep)
+    cw = W.contact_wrench(g1, rep, dyn)
+    assert W.contact_wrench(g1, rep, dyn) is cw
+    for arr in (dyn.root_torque_w, dyn.qvel, cw.joint_torque, cw.status):
+        with pytest.raises(ValueError):
+            arr[0] = 0

@@ -231,7 +231,15 @@ def _inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np
     torque = quat_rotate(root_quat, qfrc[:, da + 3:da + 6])
     weight = float(robot.mass_kg) * float(np.linalg.norm(model.opt.gravity))
     cop = centre_of_pressure(force, torque, root_pos, _MIN_FZ_FRAC * weight)
-    return InverseDynamics(qvel=qvel, qacc=qacc, qfrc=qfrc, root_force_w=force, root_torque_w=torque, cop_w=cop)
+    return InverseDynamics(qvel=_ro(qvel), qacc=_ro(qacc), qfrc=_ro(qfrc), root_force_w=_ro(force),
+                           root_torque_w=_ro(torque), cop_w=_ro(cop))
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    """A read-only view: the memoised result is shared by every caller (the checks, the recording)."""
+    v = a.view()
+    v.setflags(write=False)
+    return v
 
 
 def replay_dynamics(robot: Any, replay: Any) -> InverseDynamics:

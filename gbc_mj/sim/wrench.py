@@ -36,6 +36,7 @@ split in both, flagged by ``status``. Units SI; world frame Z-up; the floor is z
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import weakref
@@ -55,11 +56,15 @@ from gbc_mj.transforms import cross3
 from gbc_mj.types import ReplayResult
 
 _J = mujoco.mjtJoint
+_LOG = logging.getLogger(__name__)
 GRAVITY = 9.81
 AIRBORNE, FEASIBLE, INFEASIBLE = 0, 1, 2
 _RECT_TOL_M = 1e-6   # vertices this close to a bounding-box corner of the active set count as on it
-_ZMP_TOL_M = 1e-9  # a ZMP this close outside the hull counts as on it
-_FEAS_TOL = 1e-7     # cone rows may exceed 0 by this x m·g (x 1 m for moments): the LP solver's own tolerance
+_ZMP_TOL_M = 1e-7  # a ZMP this close outside the hull counts as on it: the cone rows' tolerance below at F_z = m·g
+# Cone rows may exceed 0 by this x m·g (x 1 m for moments), a block LP's phase-1 slack by this (in m·g): the
+# order of HiGHS's primal feasibility tolerance (1e-7). A frame closer than that to its cone's boundary may come
+# out either way, in the fast path and the LP reference alike.
+_FEAS_TOL = 1e-7
 
 
 @dataclass(frozen=True)
@@ -402,9 +407,18 @@ def _lp(fr: _Frames, t: int, mu: float) -> tuple[bool, float, np.ndarray]:
     b_eq = np.r_[fr.force[t], fr.moment[t]] * scale
     c = np.zeros(ng + 1)
     c[-1] = 1.0
-    res = linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq,
-                  bounds=[(0, None)] * ng + [(s_lo, None)], method="highs")
-    if res.status != 0:
+    bounds = [(0, None)] * ng + [(s_lo, None)]
+    for method in ("highs", "highs-ipm", "highs-ds"):   # numerical trouble in one algorithm: the next one
+        res = linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method=method)
+        if res.status in (0, 2):
+            break
+    else:
+        # every algorithm stalled (a frame on the edge of its cone, within the solvers' tolerances): counted as
+        # without a feasible force, which the balance check reports; logged so that it is never silent
+        _LOG.warning("contact wrench: the LP of frame %d ended with status %d (%s): taken as infeasible",
+                     t, res.status, res.message)
+        return False, math.inf, q.copy()
+    if res.status == 2:                             # HiGHS: infeasible
         return False, math.inf, q.copy()
     lam = res.x[:ng]
     tau = q - jac @ lam
@@ -460,6 +474,13 @@ def _block_lp(c: np.ndarray, a_eq: list, b_eq: np.ndarray, a_ub: list | None, b_
     return res.x if res.status == 0 else None
 
 
+def _lp_each(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_lp` on each frame of ``sel``: (feasible, ratio, torques), as :func:`_lp_batch` returns them."""
+    out = [_lp(fr, int(t), mu) for t in sel]
+    return (np.array([o[0] for o in out], dtype=bool), np.array([o[1] for o in out]),
+            np.stack([o[2] for o in out]) if out else fr.qfrc[sel].copy())
+
+
 def _lp_batch(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The LPs of frames ``sel`` in two HiGHS calls over all of them at once (the frames are independent, so
     minimising the sum of the per-frame objectives minimises each). Phase 1 finds which frames are feasible
@@ -484,8 +505,8 @@ def _lp_batch(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.n
     hi1.reshape(s, nv1)[:, :g] = np.where(on, np.inf, 0.0)
     x1 = _block_lp(c1, [np.r_[r_eq, r_sl], np.r_[c_eq, c_sl], np.r_[v_eq, v_sl]], b, None, None,
                    np.zeros(s * nv1), hi1, (6 * s, s * nv1), (0, 0))
-    if x1 is None:
-        raise RuntimeError("contact wrench: the feasibility LP failed")
+    if x1 is None:                                 # numerical trouble in the block: frame by frame instead
+        return _lp_each(fr, sel, mu)
     resid = x1.reshape(s, nv1)[:, g:].sum(axis=1)
     feas = resid <= _FEAS_TOL
     ratio = np.full(s, np.inf)
@@ -518,8 +539,8 @@ def _lp_batch(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.n
     hi2 = np.full(m * nv, np.inf)
     hi2.reshape(m, nv)[:, :g] = np.where(on, np.inf, 0.0)
     x2 = _block_lp(c2, a_eq, b, [ub_r, ub_c, ub_v], b_ub, lo2, hi2, (6 * m, m * nv), (2 * nr * m, m * nv))
-    if x2 is None:
-        raise RuntimeError("contact wrench: the torque LP failed on frames that are feasible")
+    if x2 is None:  # a frame phase 1 accepted within its tolerance that phase 2 cannot meet: frame by frame
+        return _lp_each(fr, sel, mu)
     lam = x2.reshape(m, nv)[:, :g]
     t_rows = q - np.einsum("trg,tg->tr", jac, lam)
     tau_f = fr.qfrc[sel[idx]].copy()
@@ -565,10 +586,14 @@ def _bilateral(fr: _Frames, t: np.ndarray, in_contact: np.ndarray) -> np.ndarray
         k = np.flatnonzero((n == 1) & inc[:, fi])
         if k.size:
             out[k] = _apply(fr, t[k], [w[k] if i == fi else None for i in range(len(fr.feet))])
-    k = np.flatnonzero(n == 2)
-    if k.size and len(fr.feet) == 2:
-        w_a, w_b = _lstsq_split(fr, t[k], (0, 1))
-        out[k] = _apply(fr, t[k], [w_a, w_b])
+    for a in range(len(fr.feet)):                 # each pair of feet in contact: their least-squares split
+        for b in range(a + 1, len(fr.feet)):
+            k = np.flatnonzero((n == 2) & inc[:, a] & inc[:, b])
+            if k.size:
+                w_a, w_b = _lstsq_split(fr, t[k], (a, b))
+                ws: list[np.ndarray | None] = [None] * len(fr.feet)
+                ws[a], ws[b] = w_a, w_b
+                out[k] = _apply(fr, t[k], ws)
     return out
 
 
@@ -755,7 +780,7 @@ def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDyna
             f_l, m_l = _foot_wrench_local(fr.force[sel], fr.moment[sel], centre[sel], foot["ax"][sel],
                                           foot["ay"][sel])
             viol = _cwc_scaled(f_l, m_l, hx[sel], hy[sel], cfg.mu, fr.weight)
-            out = viol > _FEAS_TOL
+            out = ~(viol <= _FEAS_TOL)                       # NaN (a broken wrench) is not feasible
             status[sel[out & whole[sel]]] = INFEASIBLE
             k = np.flatnonzero(out & ~whole[sel])            # outside an inner rectangle's cone: undecided ...
             if k.size:                                       # ... unless outside the bounding rectangle's too
@@ -806,7 +831,8 @@ def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDyna
             use_z = ok_z & (~ok_ls | (_ratio(t_z, fr.effort)[0] < _ratio(t_ls, fr.effort)[0]))
             tau[sel] = np.where(use_z[:, None], t_z, t_ls)
             need_lp[sel[~ok_ls & ~ok_z]] = True
-    need_lp |= (nfeet > 2) & ~outside
+    # three or more feet in contact, or two of a robot with more than two feet: no candidate split, the LP decides
+    need_lp |= ((nfeet > 2) | ((nfeet == 2) & (len(fr.feet) != 2))) & ~outside
     if outside.any():
         tau[outside] = _bilateral(fr, np.flatnonzero(outside), in_contact)
     ratio, _ = _ratio(tau, fr.effort)
@@ -854,10 +880,18 @@ def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDyna
         extra += 1
         judged[top] = status[top] != INFEASIBLE
         ratio[top] = _ratio(tau[top:top + 1], fr.effort)[0][0]
-    top_exact = bool(exact[int(np.argmax(np.where(judged, ratio, -np.inf)))]) if judged.any() else True
-    return ContactWrench(status=status, torque_ratio=ratio, exact=exact, joint_torque=tau, zmp_dist_m=zmp,
-                         residual_force_frac=rowops.norm(fr.force) / fr.weight, lp_frames=lp_count,
-                         max_exact=top_exact)
+    # no frame judged (every stance frame infeasible): the values are the bilateral split's, not a minimum
+    top_exact = bool(exact[int(np.argmax(np.where(judged, ratio, -np.inf)))]) if judged.any() else False
+    return _frozen(ContactWrench(status=status, torque_ratio=ratio, exact=exact, joint_torque=tau, zmp_dist_m=zmp,
+                                 residual_force_frac=rowops.norm(fr.force) / fr.weight, lp_frames=lp_count,
+                                 max_exact=top_exact))
+
+
+def _frozen(cw: ContactWrench) -> ContactWrench:
+    """``cw`` with read-only arrays: the memo hands the same result to every caller."""
+    for name in ("status", "torque_ratio", "exact", "joint_torque", "zmp_dist_m", "residual_force_frac"):
+        getattr(cw, name).setflags(write=False)
+    return cw
 
 
 def _cwc_scaled(f_l: np.ndarray, m_l: np.ndarray, hx: np.ndarray, hy: np.ndarray, mu: float,

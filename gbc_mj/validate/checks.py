@@ -358,16 +358,23 @@ def torque(cw: ContactWrench, effort_limits: np.ndarray, dt: float, cfg: CheckCo
     lim_ok = np.where(np.isfinite(lim) & (lim > 0), lim, np.inf)
     worst_joint = joint_name(dof_names, int(np.argmax(np.abs(cw.joint_torque[worst]) / lim_ok)))
     over = judged & (cw.torque_ratio > cfg.torque_fail_ratio)
+    over_exact = over & cw.exact                  # frames whose minimum itself is over (the others: their bound)
     value = float(per_frame[worst])
     passed = bool(value <= cfg.torque_fail_ratio)
     reason = None
     if not passed:
-        frames = np.flatnonzero(over)
-        reason = (f"torque: {value:.4g} ratio vs threshold {cfg.torque_fail_ratio:g} ({worst_joint}, worst frame "
-                  f"{worst}; {frames.size} frames over, {frames[0] * dt:.3g}-{frames[-1] * dt:.3g} s)")
+        frames = np.flatnonzero(over_exact)
+        span = f", {frames[0] * dt:.3g}-{frames[-1] * dt:.3g} s" if frames.size else ""
+        kind = "" if cw.exact[worst] else " (an upper bound of the minimum)"
+        reason = (f"torque: {value:.4g} ratio{kind} vs threshold {cfg.torque_fail_ratio:g} ({worst_joint}, worst "
+                  f"frame {worst}; {frames.size} frames over at their minimum{span}; "
+                  f"{int((over & ~cw.exact).sum())} more by an upper bound)")
+        if not (cw.status != INFEASIBLE).any():
+            reason += "; no stance frame has a feasible contact force: these are the bilateral split's torques"
     near = float(np.mean(judged & (cw.torque_ratio > 0.9 * cfg.torque_fail_ratio)))
     return CheckResult("torque", value, cfg.torque_fail_ratio, passed, worst, "ratio",
-                       {"worst_joint": worst_joint, "exact": float(cw.max_exact), "frames_over": float(over.sum()),
+                       {"worst_joint": worst_joint, "exact": float(cw.max_exact),
+                        "frames_over": float(over_exact.sum()), "frames_over_bound": float((over & ~cw.exact).sum()),
                         "near_limit_fraction": near, "near_limit_warn": float(near > cfg.torque_warn_fraction),
                         "lp_frames": float(cw.lp_frames),
                         "max_abs_torque_nm": float(np.abs(cw.joint_torque[judged]).max())}, reason=reason)
@@ -384,19 +391,29 @@ def balance(cw: ContactWrench, dt: float, cfg: CheckConfig) -> CheckResult:
     frac = float(bad.mean()) if bad.size else 0.0
     passed = frac <= cfg.balance_max_fraction
     zmp = np.where(np.isfinite(cw.zmp_dist_m), cw.zmp_dist_m, -np.inf)
-    worst = int(np.argmax(zmp)) if stance_bad.any() else (int(np.flatnonzero(bad)[0]) if bad.any() else None)
+    zmp_bad = np.where(stance_bad, zmp, -np.inf)      # the infeasible frames' ZMP distances only
+    zmp_out = stance_bad & (cw.zmp_dist_m > 0)
+    no_lift = stance_bad & ~np.isfinite(cw.zmp_dist_m)
+    if stance_bad.any():
+        worst = int(np.argmax(zmp_bad)) if zmp_out.any() else int(np.flatnonzero(stance_bad)[0])
+    else:
+        worst = int(np.flatnonzero(bad)[0]) if bad.any() else None
     n_run, start = _longest_run(bad)
     reason = None
     if not passed:
         reason = (f"balance: {frac:.4g} of frames unbalanced vs threshold {cfg.balance_max_fraction:g} "
-                  f"({int(stance_bad.sum())} stance frames without a feasible contact force, ZMP up to "
-                  f"{max(float(zmp.max()), 0.0) * 100:.3g} cm outside the support; {int(air_bad.sum())} airborne "
-                  f"frames not ballistic; longest run {n_run * dt:.3g} s from {start * dt:.3g} s)")
+                  f"({int(stance_bad.sum())} stance frames without a feasible contact force: {int(zmp_out.sum())} "
+                  f"with the ZMP outside the support (up to {max(float(zmp_bad.max()), 0.0) * 100:.3g} cm), "
+                  f"{int(no_lift.sum())} without an upward force, "
+                  f"{int((stance_bad & ~zmp_out & ~no_lift).sum())} beyond friction or yaw; {int(air_bad.sum())} "
+                  f"airborne frames not ballistic; longest run {n_run * dt:.3g} s from {start * dt:.3g} s)")
     stance = cw.status != AIRBORNE
     return CheckResult("balance", frac, cfg.balance_max_fraction, bool(passed), worst, "fraction",
                        {"infeasible_stance_fraction": float(stance_bad[stance].mean()) if stance.any() else 0.0,
                         "non_ballistic_frames": float(air_bad.sum()),
                         "max_zmp_outside_m": float(max(zmp.max(), 0.0)) if np.isfinite(zmp).any() else 0.0,
+                        "zmp_outside_frames": float(zmp_out.sum()),
+                        "friction_or_yaw_frames": float((stance_bad & ~zmp_out & ~no_lift).sum()),
                         "longest_unbalanced_run_s": n_run * dt, "friction_mu": cfg.friction_mu}, reason=reason)
 
 

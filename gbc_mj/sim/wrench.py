@@ -57,7 +57,6 @@ from gbc_mj.types import ReplayResult
 
 _J = mujoco.mjtJoint
 _LOG = logging.getLogger(__name__)
-GRAVITY = 9.81
 AIRBORNE, FEASIBLE, INFEASIBLE = 0, 1, 2
 _RECT_TOL_M = 1e-6   # vertices this close to a bounding-box corner of the active set count as on it
 _ZMP_TOL_M = 1e-7  # a ZMP this close outside the hull counts as on it: the cone rows' tolerance below at F_z = m·g
@@ -203,7 +202,7 @@ def _frames(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cf
         rows = np.concatenate((np.where(hinge, cross3(axis, -anchor), axis), np.where(hinge, axis, 0.0)), axis=2)
         feet.append({"body": body, "cols": np.array([col_of[int(d)] for d in dofs], dtype=np.int64), "rows": rows,
                      "pts": pts, "act": act, "ax": ax, "ay": ay})
-    weight = float(robot.mass_kg) * GRAVITY
+    weight = float(robot.mass_kg) * float(np.linalg.norm(model.opt.gravity))  # as sim.dynamics
     return _Frames(force, moment, np.asarray(dyn.qfrc, dtype=np.float64)[:, dof], effort, feet, weight)
 
 

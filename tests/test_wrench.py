@@ -1,5 +1,6 @@
-"""Exact contact-wrench feasibility (gbc_mj.sim.wrench): the closed-form cone against the generator LP, the fast
-path against the per-frame LP reference on the same frames, and the torque/balance checks built on them."""
+"""Exact contact-wrench feasibility (gbc_mj.sim.wrench): the closed-form cone against the generator LP, the
+fast path against the per-frame LP reference on the same frames, and the torque/balance checks built on
+them."""
 
 from __future__ import annotations
 
@@ -11,9 +12,14 @@ import pytest
 from _replay_fixtures import clean_motion
 from scipy.optimize import linprog
 
+from gbc_mj.config import PipelineConfig
+from gbc_mj.io.amass import motion_from_arrays
+from gbc_mj.pipeline import ClipJob, ClipProcessor
+from gbc_mj.samples import SampleSpec, sample_clips
 from gbc_mj.sim import wrench as W
 from gbc_mj.sim.dynamics import replay_dynamics
 from gbc_mj.sim.replay import ReplayConfig, replay
+from gbc_mj.types import ClipReport
 from gbc_mj.validate.checks import CheckConfig, balance, torque
 
 
@@ -25,8 +31,9 @@ def _generator_lp_feasible(w: np.ndarray, half_x: float, half_y: float, mu: floa
 
 
 def test_rectangle_cone_equals_the_corner_pyramids(rng: np.random.Generator) -> None:
-    """Caron et al.'s 16 inequalities accept exactly the wrenches the four corners' friction pyramids can make:
-    combinations of the generators (inside), perturbed ones and random ones (either side), against the LP."""
+    """Caron et al.'s 16 inequalities accept exactly the wrenches the four corners' friction pyramids can
+    make: combinations of the generators (inside), perturbed ones and random ones (either side), against the
+    LP."""
     hx, hy, mu = 0.1, 0.035, 0.8
     corners = np.array([[sx * hx, sy * hy, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
     gens = np.array([[sx * mu, sy * mu, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
@@ -80,7 +87,8 @@ def test_fast_path_equals_the_lp_reference_on_the_same_frames(g1, lean_replay) -
     counts = np.bincount(ref.status, minlength=3)
     assert counts[W.FEASIBLE] > 20 and counts[W.INFEASIBLE] > 5            # the clip exercises both
     single = rep.foot_contact_sim.sum(axis=1) == 1
-    assert single.sum() > 20 and fast.exact[single].all()                     # one foot: the torques are unique
+    # one foot: the torques are unique
+    assert single.sum() > 20 and fast.exact[single].all()
     _agree(fast, ref)
     # asking for the exact maximum: the LPs on the largest bounds make it the reference's
     exact = W.contact_wrench(g1, rep, dyn, W.WrenchConfig(max_lp_frames=200))
@@ -103,7 +111,8 @@ def test_batched_lp_equals_the_per_frame_lp(g1, lean_replay) -> None:
 
 
 def test_standing_needs_a_small_fraction_of_the_effort(g1, clean) -> None:
-    """Quiet standing on G1: the best force distribution needs ~0.14 x effort (the old heuristic split: 0.62)."""
+    """Quiet standing on G1: the best force distribution needs ~0.14 x effort (the old heuristic split:
+    0.62)."""
     rep = replay(g1, clean)
     cw = W.contact_wrench(g1, rep, replay_dynamics(g1, rep))
     assert (cw.status == W.FEASIBLE).all()
@@ -144,8 +153,9 @@ def test_torque_not_applicable_without_effort_limits(g1, clean) -> None:
 
 
 def test_foot_wrench_rows_match_mj_jac_on_both_paths(g1, lean_replay) -> None:
-    """The generalized force of a wrench [F; M about the origin] on a foot, from the replay's joint anchors and
-    from anchors rebuilt from body poses, equals mj_jac's transpose applied to it (the foot's chain columns)."""
+    """The generalized force of a wrench [F; M about the origin] on a foot, from the replay's joint anchors
+    and from anchors rebuilt from body poses, equals mj_jac's transpose applied to it (the foot's chain
+    columns)."""
     rep, dyn = lean_replay
     rng = np.random.default_rng(3)
     rebuilt = dataclasses.replace(rep, joint_anchor_w=None, joint_axis_w=None)
@@ -176,12 +186,8 @@ def test_sole_points_of_a_box_foot_are_its_bottom_corners(g1) -> None:
 
 @pytest.fixture(scope="module")
 def corrected_walk(tmp_path_factory):
-    """A sample walk through the whole pipeline (network, contact fix, dynamics correction): planted and tilted
-    feet, single and double support, feasible and infeasible frames."""
-    from gbc_mj.config import PipelineConfig
-    from gbc_mj.io.amass import motion_from_arrays
-    from gbc_mj.pipeline import ClipJob, ClipProcessor
-    from gbc_mj.samples import SampleSpec, sample_clips
+    """A sample walk through the whole pipeline (network, contact fix, dynamics correction): planted and
+    tilted feet, single and double support, feasible and infeasible frames."""
 
     tmp = tmp_path_factory.mktemp("walk")
     spec = SampleSpec("w", "walk", 3.0, speed=1.0, step_length=0.5, arm_swing=0.2)
@@ -203,7 +209,6 @@ def test_fast_path_equals_the_lp_reference_on_a_pipeline_walk(corrected_walk) ->
 def test_report_dynamics_block_on_a_corrected_walk(corrected_walk) -> None:
     """A pipeline report carries the correction's root shift and the torque ratio before and after it (the
     before value is the torque check run on the uncorrected motion); it survives the JSON round trip."""
-    from gbc_mj.types import ClipReport
 
     _, _, report, _ = corrected_walk
     dyn = report.dynamics
@@ -216,8 +221,8 @@ def test_report_dynamics_block_on_a_corrected_walk(corrected_walk) -> None:
 
 
 def test_a_third_foot_never_skips_the_exact_computation(g1, lean_replay) -> None:
-    """Two feet in contact of a robot with three: no two-foot split rule applies, so the LP decides (the same as
-    the reference), never the inverse dynamics' own joint rows reported as a bound."""
+    """Two feet in contact of a robot with three: no two-foot split rule applies, so the LP decides (the same
+    as the reference), never the inverse dynamics' own joint rows reported as a bound."""
     rep, dyn = lean_replay
     r3 = dataclasses.replace(g1, foot_geom_ids=tuple(g1.foot_geom_ids) + (g1.foot_geom_ids[0],),
                              foot_site_ids=tuple(g1.foot_site_ids) + (g1.foot_site_ids[0],))
@@ -226,7 +231,8 @@ def test_a_third_foot_never_skips_the_exact_computation(g1, lean_replay) -> None
     def pad(a):
         return np.concatenate((a, a[:, :1]), axis=1)
 
-    rep3 = dataclasses.replace(rep, foot_contact_sim=np.concatenate((fc, np.zeros((fc.shape[0], 1), bool)), axis=1),
+    contact3 = np.concatenate((fc, np.zeros((fc.shape[0], 1), bool)), axis=1)
+    rep3 = dataclasses.replace(rep, foot_contact_sim=contact3,
                                foot_pos_w=pad(rep.foot_pos_w), foot_floor_dist=pad(rep.foot_floor_dist))
     for mu in (0.8, 0.05):
         cfg = W.WrenchConfig(mu=mu)

@@ -1,9 +1,9 @@
 """Exact contact-wrench feasibility and the smallest joint torques of a kinematic trajectory.
 
-The root rows of the inverse dynamics (:mod:`gbc_mj.sim.dynamics`) are the wrench the floor must supply. Here it
-is supplied by forces at the sole vertices of the feet in simulator contact: the corners of each foot's collision
-geoms within ``contact_tol_m`` of the floor (:func:`sole_points`), projected onto the floor z = 0, each force in
-the friction pyramid |f_x| ≤ μ f_z, |f_y| ≤ μ f_z (axes along the foot's heading; its edges are
+The root rows of the inverse dynamics (:mod:`gbc_mj.sim.dynamics`) are the wrench the floor must supply. Here
+it is supplied by forces at the sole vertices of the feet in simulator contact: the corners of each foot's
+collision geoms within ``contact_tol_m`` of the floor (:func:`sole_points`), projected onto the floor z = 0,
+each force in the friction pyramid |f_x| ≤ μ f_z, |f_y| ≤ μ f_z (axes along the foot's heading; its edges are
 e_z + μ(±e_x ± e_y)). Per frame:
 
 - **feasible**: some such forces give the root wrench exactly (unilateral, friction, ZMP inside the support
@@ -22,16 +22,16 @@ Fast path, vectorised over frames:
   rectangle (both exact); only between the two an LP decides;
 - two feet: candidate splits of the root wrench between them, each tested against both feet's cones: the
   effort-weighted least-squares split, a split from the ZMP's position between the two sole centres, splits
-  from a triangle of (shrunken) sole corners containing the ZMP, and each with the feet's yaw moments carried by
-  a horizontal force couple between them. A split inside both cones proves the frame feasible and its ratio is
-  an upper bound of the minimum. Only where no candidate decides does a linear program (scipy's HiGHS, all such
-  frames of a clip in one block LP) decide: feasibility, frames whose bound exceeds ``need_exact_above`` while no
-  exact frame has decided the verdict yet, and, if ``max_lp_frames`` asks, the frames with the largest bounds
-  until the clip's maximum is exact (``ContactWrench.max_exact`` says whether it is).
+  from a triangle of (shrunken) sole corners containing the ZMP, and each with the feet's yaw moments carried
+  by a horizontal force couple between them. A split inside both cones proves the frame feasible and its ratio
+  is an upper bound of the minimum. Only where no candidate decides does a linear program (scipy's HiGHS, all
+  such frames of a clip in one block LP) decide: feasibility, frames whose bound exceeds ``need_exact_above``
+  while no exact frame has decided the verdict yet, and, if ``max_lp_frames`` asks, the frames with the
+  largest bounds until the clip's maximum is exact (``ContactWrench.max_exact`` says whether it is).
 
-:func:`contact_wrench_reference` solves the same LP on every contact frame: the slow reference the fast path is
-tested against. Infeasible frames (no force exists) get the ratio of the unconstrained (bilateral) least-squares
-split in both, flagged by ``status``. Units SI; world frame Z-up; the floor is z = 0.
+:func:`contact_wrench_reference` solves the same LP on every contact frame: the slow reference the fast path
+is tested against. Infeasible frames (no force exists) get the ratio of the unconstrained (bilateral)
+least-squares split in both, flagged by ``status``. Units SI; world frame Z-up; the floor is z = 0.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 from scipy.optimize import linprog
+from scipy.sparse import coo_array
 from scipy.spatial import ConvexHull, QhullError
 
 from gbc_mj import rowops
@@ -59,10 +60,11 @@ _J = mujoco.mjtJoint
 _LOG = logging.getLogger(__name__)
 AIRBORNE, FEASIBLE, INFEASIBLE = 0, 1, 2
 _RECT_TOL_M = 1e-6   # vertices this close to a bounding-box corner of the active set count as on it
-_ZMP_TOL_M = 1e-7  # a ZMP this close outside the hull counts as on it: the cone rows' tolerance below at F_z = m·g
+# a ZMP this close outside the hull counts as on it: the cone rows' tolerance below at F_z = m·g
+_ZMP_TOL_M = 1e-7
 # Cone rows may exceed 0 by this x m·g (x 1 m for moments), a block LP's phase-1 slack by this (in m·g): the
-# order of HiGHS's primal feasibility tolerance (1e-7). A frame closer than that to its cone's boundary may come
-# out either way, in the fast path and the LP reference alike.
+# order of HiGHS's primal feasibility tolerance (1e-7). A frame closer than that to its cone's boundary may
+# come out either way, in the fast path and the LP reference alike.
 _FEAS_TOL = 1e-7
 
 
@@ -72,10 +74,11 @@ class WrenchConfig:
 
     Attributes:
         mu: friction coefficient of the pyramid at each sole vertex.
-        contact_tol_m: a sole vertex of a foot in simulator contact supports when it is this close to the floor [m].
+        contact_tol_m: a sole vertex of a foot in simulator contact supports when it is this close to the
+        floor [m].
         need_exact_above: frames whose upper bound exceeds this torque ratio get the exact LP (the verdict's).
-        max_lp_frames: at most this many extra LPs make the clip's maximum exact (0: the bound is reported, with
-            ``ContactWrench.max_exact`` saying whether it is the minimum).
+        max_lp_frames: at most this many extra LPs make the clip's maximum exact (0: the bound is reported,
+            with ``ContactWrench.max_exact`` saying whether it is the minimum).
         batch_lp_from: this many LPs or more go to HiGHS as one block LP.
     """
 
@@ -87,7 +90,8 @@ class WrenchConfig:
 
     def __post_init__(self) -> None:
         if not (self.mu > 0 and self.contact_tol_m >= 0 and self.max_lp_frames >= 0):
-            raise ConfigError(f"WrenchConfig: mu > 0, contact_tol_m >= 0, max_lp_frames >= 0 required, got {self}")
+            raise ConfigError("WrenchConfig: mu > 0, contact_tol_m >= 0, max_lp_frames >= 0 required, "
+                              f"got {self}")
 
 
 @dataclass(frozen=True)
@@ -95,9 +99,11 @@ class ContactWrench:
     """Per-frame contact-wrench results of a trajectory.
 
     Attributes:
-        status: (T,) int8: ``AIRBORNE`` (0), ``FEASIBLE`` (1), ``INFEASIBLE`` (2: no contact force gives the wrench).
-        torque_ratio: (T,) max_j |τ_j| / effort_j of the chosen forces: the minimum where ``exact``, an upper bound
-            of it elsewhere on feasible frames; on infeasible frames that of the bilateral least-squares split.
+        status: (T,) int8: ``AIRBORNE`` (0), ``FEASIBLE`` (1), ``INFEASIBLE`` (2: no contact force gives the
+        wrench).
+        torque_ratio: (T,) max_j |τ_j| / effort_j of the chosen forces: the minimum where ``exact``, an upper
+            bound of it elsewhere on feasible frames; on infeasible frames that of the bilateral least-squares
+            split.
         exact: (T,) the ratio is the exact minimum (airborne, single rectangular support, or an LP).
         joint_torque: (T, N) the torques of the chosen forces [N·m] (robot dof order).
         zmp_dist_m: (T,) signed distance of the ZMP to the support polygon of the active vertices [m] (> 0
@@ -124,14 +130,16 @@ class _Frames:
     moment: np.ndarray       # (T, 3) root moment about the world origin [N·m]
     qfrc: np.ndarray         # (T, N) joint rows of the inverse dynamics
     effort: np.ndarray       # (N,) limits (inf where none)
-    feet: list[dict]         # per foot: body, cols (dofs on its chain), rows (T, C, 6), pts (T, K, 3), act (T, K),
+    # per foot: body, cols (dofs on its chain), rows (T, C, 6), pts (T, K, 3), act (T, K),
+    feet: list[dict]
                              # ax/ay (T, 3) pyramid axes
     weight: float            # m·g [N]
 
 
 def sole_points(model: mujoco.MjModel, geom_ids: tuple[int, ...]) -> np.ndarray:
     """(K, 3) vertices of a foot's sole in its body frame: the points bounding its collision geoms from below
-    (box corners, ...) within 2 mm of the lowest, reduced to their 2-D convex hull (a box: its 4 bottom corners)."""
+    (box corners, ...) within 2 mm of the lowest, reduced to their 2-D convex hull (a box: its 4 bottom
+    corners)."""
     pts = np.vstack([geom_local_points(model, int(g)) for g in geom_ids])
     low = pts[pts[:, 2] < pts[:, 2].min() + 2e-3]
     low = np.unique(np.round(low, 12), axis=0)
@@ -147,7 +155,8 @@ def sole_points(model: mujoco.MjModel, geom_ids: tuple[int, ...]) -> np.ndarray:
 
 
 def _chain_dofs(model: mujoco.MjModel, body: int, root_body: int) -> tuple[np.ndarray, np.ndarray]:
-    """(joint ids, dof columns in the robot's qvel) of the hinge/slide joints from ``body`` up to the root body."""
+    """(joint ids, dof columns in the robot's qvel) of the hinge/slide joints from ``body`` up to the root
+    body."""
     jid = []
     b = body
     while b > 0 and b != root_body:
@@ -165,7 +174,8 @@ def _frames(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cf
     root = int(robot.root_body_id)
     root_pos = replay.body_pos_w[:, root]
     force = np.asarray(dyn.root_force_w, dtype=np.float64)
-    moment = np.asarray(dyn.root_torque_w, dtype=np.float64) + cross3(root_pos, force)  # about the world origin
+    # about the world origin
+    moment = np.asarray(dyn.root_torque_w, dtype=np.float64) + cross3(root_pos, force)
     dof = np.asarray(robot.dof_adr, dtype=np.int64)
     col_of = {int(d): c for c, d in enumerate(dof)}
     lim = np.asarray(robot.effort_limits, dtype=np.float64)
@@ -199,8 +209,10 @@ def _frames(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cf
         hinge = (model.jnt_type[jid] == _J.mjJNT_HINGE)[None, :, None]
         # generalized force of joint j from a wrench [F; M about the world origin] on the foot: hinge
         # axis·(M − a × F) = F·(a × axis)... written as rows [axis × (0 − a)ᵀ ; axis]; slide: [axis; 0]
-        rows = np.concatenate((np.where(hinge, cross3(axis, -anchor), axis), np.where(hinge, axis, 0.0)), axis=2)
-        feet.append({"body": body, "cols": np.array([col_of[int(d)] for d in dofs], dtype=np.int64), "rows": rows,
+        rows = np.concatenate((np.where(hinge, cross3(axis, -anchor), axis), np.where(hinge, axis, 0.0)),
+                              axis=2)
+        cols = np.array([col_of[int(d)] for d in dofs], dtype=np.int64)
+        feet.append({"body": body, "cols": cols, "rows": rows,
                      "pts": pts, "act": act, "ax": ax, "ay": ay})
     weight = float(robot.mass_kg) * float(np.linalg.norm(model.opt.gravity))  # as sim.dynamics
     return _Frames(force, moment, np.asarray(dyn.qfrc, dtype=np.float64)[:, dof], effort, feet, weight)
@@ -211,10 +223,10 @@ def _rectangles(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     (ok (T,), centre (T, 3), half sizes X (T,), Y (T,), whole (T,)).
 
     ``whole``: the active vertices are exactly that rectangle's corners (4 corners, an edge, a point), so its
-    cone is the support's cone. Otherwise ``ok`` with ``~whole`` is an inner rectangle whose corners lie in the
-    vertices' hull, so forces inside its cone are forces of the real support (sufficient only): for 4 vertices
-    that are not a rectangle (a tilted sole's projection) the middle two u and v values; for 3 vertices, or 2 on
-    a diagonal, the longest edge between two of them (or one vertex)."""
+    cone is the support's cone. Otherwise ``ok`` with ``~whole`` is an inner rectangle whose corners lie in
+    the vertices' hull, so forces inside its cone are forces of the real support (sufficient only): for 4
+    vertices that are not a rectangle (a tilted sole's projection) the middle two u and v values; for 3
+    vertices, or 2 on a diagonal, the longest edge between two of them (or one vertex)."""
     pts, act, ax, ay = foot["pts"], foot["act"], foot["ax"], foot["ay"]
     n = act.sum(axis=1)
     u = np.einsum("tkc,tc->tk", pts, ax)
@@ -234,55 +246,63 @@ def _rectangles(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     four = (n == 4) & corner.all(axis=1) & hit.all(axis=1)
     two = (n == 2) & ((du <= _RECT_TOL_M) | (dv <= _RECT_TOL_M))
     whole = (n == 1) | two | four
-    lo_u, hi_u, lo_v, hi_v = umin, umax, vmin, vmax
+    box = np.stack((umin, umax, vmin, vmax), axis=1)               # lo_u, hi_u, lo_v, hi_v per frame
     inner = np.zeros_like(whole)
     quad = np.flatnonzero((n == 4) & ~whole)
     if quad.size:
-        k = np.argsort(~act[quad], axis=1, kind="stable")[:, :4]                # the 4 active vertices
-        qu, qv = np.take_along_axis(u[quad], k, axis=1), np.take_along_axis(v[quad], k, axis=1)
-        su, sv = np.sort(qu, axis=1), np.sort(qv, axis=1)
-        iu, iv = su[:, 1:3], sv[:, 1:3]
-        ang = np.arctan2(qv - qv.mean(axis=1, keepdims=True), qu - qu.mean(axis=1, keepdims=True))
-        o = np.argsort(ang, axis=1)
-        qu, qv = np.take_along_axis(qu, o, axis=1), np.take_along_axis(qv, o, axis=1)
-        eu, ev = np.roll(qu, -1, axis=1) - qu, np.roll(qv, -1, axis=1) - qv      # counter-clockwise edges
-        inside = np.ones(quad.size, dtype=bool)
-        for cu in (iu[:, 0], iu[:, 1]):
-            for cv in (iv[:, 0], iv[:, 1]):
-                cross = eu * (cv[:, None] - qv) - ev * (cu[:, None] - qu)
-                inside &= (cross >= -1e-12).all(axis=1)
-        inner[quad] = inside
-        lo_u, hi_u = lo_u.copy(), hi_u.copy()
-        lo_v, hi_v = lo_v.copy(), hi_v.copy()
-        lo_u[quad], hi_u[quad], lo_v[quad], hi_v[quad] = iu[:, 0], iu[:, 1], iv[:, 0], iv[:, 1]
-    # three vertices, or two on a diagonal: the longest pair of them that shares u or v (an edge), else one vertex
+        inner[quad], box[quad] = _inner_of_quads(u[quad], v[quad], act[quad])
+    # three vertices, or two on a diagonal: the longest pair of them that shares u or v (an edge), else one
+    # vertex
     odd = np.flatnonzero(((n == 3) | ((n == 2) & ~two)))
     if odd.size:
-        lo_u, hi_u = lo_u.copy(), hi_u.copy()
-        lo_v, hi_v = lo_v.copy(), hi_v.copy()
-        uu, vv, aa = u[odd], v[odd], act[odd]
-        k = uu.shape[1]
-        best_len = np.full(odd.size, -1.0)
-        for i in range(k):
-            for j in range(k):
-                pair = aa[:, i] & aa[:, j]
-                if i == j:
-                    length = np.where(pair, 0.0, -1.0)
-                else:
-                    same_v = np.abs(vv[:, i] - vv[:, j]) <= _RECT_TOL_M
-                    same_u = np.abs(uu[:, i] - uu[:, j]) <= _RECT_TOL_M
-                    length = np.where(pair & (same_u | same_v), np.abs(uu[:, i] - uu[:, j])
-                                      + np.abs(vv[:, i] - vv[:, j]), -1.0)
-                take = length > best_len
-                best_len = np.where(take, length, best_len)
-                for arr, val in ((lo_u, np.minimum(uu[:, i], uu[:, j])), (hi_u, np.maximum(uu[:, i], uu[:, j])),
-                                 (lo_v, np.minimum(vv[:, i], vv[:, j])), (hi_v, np.maximum(vv[:, i], vv[:, j]))):
-                    arr[odd[take]] = val[take]
-        inner[odd] = best_len >= 0
+        inner[odd], box[odd] = _inner_edges(u[odd], v[odd], act[odd])
+    lo_u, hi_u, lo_v, hi_v = box.T
     ok = whole | inner
     uc, vc = 0.5 * (lo_u + hi_u), 0.5 * (lo_v + hi_v)
     centre = uc[:, None] * ax + vc[:, None] * ay
     return ok, centre, np.where(ok, 0.5 * (hi_u - lo_u), 0.0), np.where(ok, 0.5 * (hi_v - lo_v), 0.0), whole
+
+
+def _inner_of_quads(u: np.ndarray, v: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Four active vertices that are not a rectangle: the rectangle of their middle two u and v values, and
+    whether its corners lie in their hull (against the counter-clockwise edges). Returns (inside (S,),
+    [lo_u, hi_u, lo_v, hi_v] (S, 4))."""
+    k = np.argsort(~act, axis=1, kind="stable")[:, :4]                   # the 4 active vertices
+    qu, qv = np.take_along_axis(u, k, axis=1), np.take_along_axis(v, k, axis=1)
+    iu, iv = np.sort(qu, axis=1)[:, 1:3], np.sort(qv, axis=1)[:, 1:3]
+    ang = np.arctan2(qv - qv.mean(axis=1, keepdims=True), qu - qu.mean(axis=1, keepdims=True))
+    o = np.argsort(ang, axis=1)
+    qu, qv = np.take_along_axis(qu, o, axis=1), np.take_along_axis(qv, o, axis=1)
+    eu, ev = np.roll(qu, -1, axis=1) - qu, np.roll(qv, -1, axis=1) - qv  # counter-clockwise edges
+    inside = np.ones(u.shape[0], dtype=bool)
+    for cu in (iu[:, 0], iu[:, 1]):
+        for cv in (iv[:, 0], iv[:, 1]):
+            cross = eu * (cv[:, None] - qv) - ev * (cu[:, None] - qu)
+            inside &= (cross >= -1e-12).all(axis=1)
+    return inside, np.stack((iu[:, 0], iu[:, 1], iv[:, 0], iv[:, 1]), axis=1)
+
+
+def _inner_edges(u: np.ndarray, v: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Three active vertices, or two on a diagonal: the longest pair of them along u or v (an edge of the
+    support), else one vertex. Returns (found (S,), [lo_u, hi_u, lo_v, hi_v] (S, 4))."""
+    s, k = u.shape
+    box = np.zeros((s, 4))
+    best = np.full(s, -1.0)
+    for i in range(k):
+        for j in range(k):
+            pair = act[:, i] & act[:, j]
+            if i == j:
+                length = np.where(pair, 0.0, -1.0)
+            else:
+                aligned = ((np.abs(v[:, i] - v[:, j]) <= _RECT_TOL_M)
+                           | (np.abs(u[:, i] - u[:, j]) <= _RECT_TOL_M))
+                length = np.where(pair & aligned, np.abs(u[:, i] - u[:, j]) + np.abs(v[:, i] - v[:, j]), -1.0)
+            take = length > best
+            best = np.where(take, length, best)
+            cand = np.stack((np.minimum(u[:, i], u[:, j]), np.maximum(u[:, i], u[:, j]),
+                             np.minimum(v[:, i], v[:, j]), np.maximum(v[:, i], v[:, j])), axis=1)
+            box[take] = cand[take]
+    return best >= 0, box
 
 
 def _outer_rectangle(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -304,26 +324,29 @@ def _outer_rectangle(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def cwc_violation(f_local: np.ndarray, tau_local: np.ndarray, half_x: np.ndarray, half_y: np.ndarray,
                   mu: float) -> np.ndarray:
-    """(T,) largest row of the closed-form contact wrench cone of a rectangle (≤ 0: the wrench is in the cone).
+    """(T,) largest row of the closed-form contact wrench cone of a rectangle (≤ 0: the wrench is in the
+    cone).
 
-    ``f_local``/``tau_local`` (T, 3): force and moment about the rectangle's centre in its frame (x, y along its
-    sides, z the floor normal); ``half_x``/``half_y`` (T,) half sizes [m]. Caron, Pham & Nakamura (RSS 2015),
-    the exact face form of the cone spanned by the four corners' friction pyramids. Force rows are in N, moment
-    rows in N·m.
+    ``f_local``/``tau_local`` (T, 3): force and moment about the rectangle's centre in its frame (x, y along
+    its sides, z the floor normal); ``half_x``/``half_y`` (T,) half sizes [m]. Caron, Pham & Nakamura (RSS
+    2015), the exact face form of the cone spanned by the four corners' friction pyramids. Force rows are in
+    N, moment rows in N·m.
     """
     fx, fy, fz = f_local[:, 0], f_local[:, 1], f_local[:, 2]
     tx, ty, tz = tau_local[:, 0], tau_local[:, 1], tau_local[:, 2]
     x, y = half_x, half_y
     tmin = -mu * (x + y) * fz + np.abs(y * fx - mu * tx) + np.abs(x * fy - mu * ty)
     tmax = mu * (x + y) * fz - np.abs(y * fx + mu * tx) - np.abs(x * fy + mu * ty)
-    rows = np.stack((-fz, np.abs(fx) - mu * fz, np.abs(fy) - mu * fz, np.abs(tx) - y * fz, np.abs(ty) - x * fz,
+    rows = np.stack((-fz, np.abs(fx) - mu * fz, np.abs(fy) - mu * fz, np.abs(tx) - y * fz,
+                     np.abs(ty) - x * fz,
                      tmin - tz, tz - tmax), axis=1)
     return rows.max(axis=1)
 
 
 def _foot_wrench_local(force: np.ndarray, moment_o: np.ndarray, centre: np.ndarray, ax: np.ndarray,
                        ay: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A wrench (force, moment about the world origin) as force/moment about ``centre`` in the (ax, ay, z) frame."""
+    """A wrench (force, moment about the world origin) as force/moment about ``centre`` in the (ax, ay, z)
+    frame."""
     m_c = moment_o - cross3(centre, force)
 
     def loc(v: np.ndarray) -> np.ndarray:
@@ -338,7 +361,8 @@ def _ratio(tau: np.ndarray, effort: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def _apply(fr: _Frames, sel: np.ndarray, wrenches: list[np.ndarray | None]) -> np.ndarray:
-    """(S, N) joint torques qfrc − Σ_f Jᵀ W_f on frames ``sel`` for foot wrenches W_f (S, 6) [F; M about O]."""
+    """(S, N) joint torques qfrc − Σ_f Jᵀ W_f on frames ``sel`` for foot wrenches W_f (S, 6) [F; M about
+    O]."""
     tau = fr.qfrc[sel].copy()
     for foot, w in zip(fr.feet, wrenches, strict=True):
         if w is not None:
@@ -368,8 +392,8 @@ def _lstsq_split(fr: _Frames, sel: np.ndarray, feet: tuple[int, int]) -> tuple[n
     return w_a, w_tot - w_a
 
 def _lp(fr: _Frames, t: int, mu: float) -> tuple[bool, float, np.ndarray]:
-    """The per-frame LP: min s s.t. Σ λ·[g; p × g] = root wrench, λ ≥ 0 (pyramid edges g at each active vertex),
-    |τ_j| ≤ s·effort_j. Returns (feasible, min ratio, joint torques)."""
+    """The per-frame LP: min s s.t. Σ λ·[g; p × g] = root wrench, λ ≥ 0 (pyramid edges g at each active
+    vertex), |τ_j| ≤ s·effort_j. Returns (feasible, min ratio, joint torques)."""
     w = fr.weight
     cols_g, rows_eq = [], []
     tau_rows = {}
@@ -412,8 +436,8 @@ def _lp(fr: _Frames, t: int, mu: float) -> tuple[bool, float, np.ndarray]:
         if res.status in (0, 2):
             break
     else:
-        # every algorithm stalled (a frame on the edge of its cone, within the solvers' tolerances): counted as
-        # without a feasible force, which the balance check reports; logged so that it is never silent
+        # every algorithm stalled (a frame on the edge of its cone, within the solvers' tolerances): counted
+        # as without a feasible force, which the balance check reports; logged so that it is never silent
         _LOG.warning("contact wrench: the LP of frame %d ended with status %d (%s): taken as infeasible",
                      t, res.status, res.message)
         return False, math.inf, q.copy()
@@ -424,12 +448,13 @@ def _lp(fr: _Frames, t: int, mu: float) -> tuple[bool, float, np.ndarray]:
     return True, float(rowops.amax(np.abs(tau)[None] / lim[None])[0]), tau
 
 
-def _lp_blocks(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+def _lp_blocks(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                np.ndarray,
                                                                 np.ndarray, np.ndarray]:
-    """The per-frame LP data of frames ``sel``, stacked: generator wrench columns ``gen`` (S, 6, G) scaled to m·g
-    units, bounds mask ``on`` (S, G) (inactive vertices' λ are fixed at 0), torque rows ``jac`` (S, R, G) of the
-    R limited chain joints ``rows`` (R,), their inverse-dynamics torques ``q`` (S, R) and the ratio floor
-    ``s_lo`` (S,) of the joints no contact force reaches."""
+    """The per-frame LP data of frames ``sel``, stacked: generator wrench columns ``gen`` (S, 6, G) scaled to
+    m·g units, bounds mask ``on`` (S, G) (inactive vertices' λ are fixed at 0), torque rows ``jac`` (S, R, G)
+    of the R limited chain joints ``rows`` (R,), their inverse-dynamics torques ``q`` (S, R) and the ratio
+    floor ``s_lo`` (S,) of the joints no contact force reaches."""
     w = fr.weight
     gens, ons, jacs = [], [], []
     n = fr.qfrc.shape[1]
@@ -461,15 +486,14 @@ def _lp_blocks(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.
     return gen, np.concatenate(ons, axis=1), jac[:, rows], rows, q[:, rows], s_lo
 
 
-def _block_lp(c: np.ndarray, a_eq: list, b_eq: np.ndarray, a_ub: list | None, b_ub: np.ndarray | None,
+def _block_lp(c: np.ndarray, a_eq: list, b_eq: np.ndarray, a_ub: list | None, b_ub: np.ndarray | None, *,
               lo: np.ndarray, hi: np.ndarray, shape_eq: tuple[int, int], shape_ub: tuple[int, int]
               ) -> np.ndarray | None:
     """One HiGHS solve of stacked independent frame LPs given as COO triplets; the solution or None."""
-    from scipy.sparse import coo_array
-
     eq = coo_array((a_eq[2], (a_eq[0], a_eq[1])), shape=shape_eq).tocsr()
     ub = None if a_ub is None else coo_array((a_ub[2], (a_ub[0], a_ub[1])), shape=shape_ub).tocsr()
-    res = linprog(c, A_ub=ub, b_ub=b_ub, A_eq=eq, b_eq=b_eq, bounds=np.stack((lo, hi), axis=1), method="highs")
+    res = linprog(c, A_ub=ub, b_ub=b_ub, A_eq=eq, b_eq=b_eq, bounds=np.stack((lo, hi), axis=1),
+                  method="highs")
     return res.x if res.status == 0 else None
 
 
@@ -485,68 +509,76 @@ def _lp_batch(fr: _Frames, sel: np.ndarray, mu: float) -> tuple[np.ndarray, np.n
     minimising the sum of the per-frame objectives minimises each). Phase 1 finds which frames are feasible
     (min Σ |e| with the root-wrench equality relaxed by e); phase 2 the min ratio s on the feasible ones.
     Returns (feasible (S,), ratio (S,), torques (S, N)) in the order of ``sel``."""
-    s = sel.size
-    gen, on, jac, rows, q, s_lo = _lp_blocks(fr, sel, mu)
-    g = gen.shape[2]
-    b = (np.concatenate((fr.force[sel], fr.moment[sel]), axis=1) / fr.weight).reshape(-1)
-    tt, ii, kk = np.meshgrid(np.arange(s), np.arange(6), np.arange(g), indexing="ij")
-    # phase 1: variables per frame [λ (G), e+ (6), e- (6)]
-    nv1 = g + 12
-    r_eq = (tt * 6 + ii).ravel()
-    c_eq = (tt * nv1 + kk).ravel()
-    v_eq = gen.ravel()
-    te, ie = np.meshgrid(np.arange(s), np.arange(6), indexing="ij")
-    r_sl = np.concatenate(((te * 6 + ie).ravel(),) * 2)
-    c_sl = np.concatenate(((te * nv1 + g + ie).ravel(), (te * nv1 + g + 6 + ie).ravel()))
-    v_sl = np.concatenate((np.ones(s * 6), -np.ones(s * 6)))
-    c1 = np.tile(np.r_[np.zeros(g), np.ones(12)], s)
-    hi1 = np.tile(np.r_[np.zeros(g), np.full(12, np.inf)], s)
-    hi1.reshape(s, nv1)[:, :g] = np.where(on, np.inf, 0.0)
-    x1 = _block_lp(c1, [np.r_[r_eq, r_sl], np.r_[c_eq, c_sl], np.r_[v_eq, v_sl]], b, None, None,
-                   np.zeros(s * nv1), hi1, (6 * s, s * nv1), (0, 0))
-    if x1 is None:                                 # numerical trouble in the block: frame by frame instead
+    blocks = _lp_blocks(fr, sel, mu)
+    feas = _batch_feasible(fr, sel, blocks)
+    if feas is None:                               # numerical trouble in the block: frame by frame instead
         return _lp_each(fr, sel, mu)
-    resid = x1.reshape(s, nv1)[:, g:].sum(axis=1)
-    feas = resid <= _FEAS_TOL
-    ratio = np.full(s, np.inf)
+    ratio = np.full(sel.size, np.inf)
     tau = fr.qfrc[sel].copy()
     idx = np.flatnonzero(feas)
     if not idx.size:
         return feas, ratio, tau
-    m = idx.size
-    gen, on, jac, q, s_lo = gen[idx], on[idx], jac[idx], q[idx], s_lo[idx]
-    b = (np.concatenate((fr.force[sel[idx]], fr.moment[sel[idx]]), axis=1) / fr.weight).reshape(-1)
+    t_rows = _batch_min_ratio(fr, sel[idx], tuple(b[idx] if k != 3 else b for k, b in enumerate(blocks)))
+    # a frame phase 1 accepted within its tolerance that phase 2 cannot meet: frame by frame
+    if t_rows is None:
+        return _lp_each(fr, sel, mu)
+    tau_f = fr.qfrc[sel[idx]].copy()
+    tau_f[:, blocks[3]] = t_rows
+    tau[idx] = tau_f
+    ratio[idx] = _ratio(tau_f, fr.effort)[0]
+    return feas, ratio, tau
+
+
+def _batch_feasible(fr: _Frames, sel: np.ndarray, blocks: tuple) -> np.ndarray | None:
+    """Phase 1 of :func:`_lp_batch`: variables per frame [λ (G), e+ (6), e- (6)], min Σ e subject to
+    Σ λ·gen + e+ − e- = root wrench; feasible where Σ e ≤ tolerance. None if HiGHS fails."""
+    gen, on = blocks[0], blocks[1]
+    s, g = sel.size, gen.shape[2]
+    b = (np.concatenate((fr.force[sel], fr.moment[sel]), axis=1) / fr.weight).reshape(-1)
+    tt, ii, kk = np.meshgrid(np.arange(s), np.arange(6), np.arange(g), indexing="ij")
+    nv1 = g + 12
+    te, ie = np.meshgrid(np.arange(s), np.arange(6), indexing="ij")
+    rows = np.r_[(tt * 6 + ii).ravel(), np.concatenate(((te * 6 + ie).ravel(),) * 2)]
+    cols = np.r_[(tt * nv1 + kk).ravel(), (te * nv1 + g + ie).ravel(), (te * nv1 + g + 6 + ie).ravel()]
+    vals = np.r_[gen.ravel(), np.ones(s * 6), -np.ones(s * 6)]
+    c1 = np.tile(np.r_[np.zeros(g), np.ones(12)], s)
+    hi1 = np.tile(np.r_[np.zeros(g), np.full(12, np.inf)], s)
+    hi1.reshape(s, nv1)[:, :g] = np.where(on, np.inf, 0.0)
+    x1 = _block_lp(c1, [rows, cols, vals], b, None, None, lo=np.zeros(s * nv1), hi=hi1,
+                   shape_eq=(6 * s, s * nv1), shape_ub=(0, 0))
+    return None if x1 is None else x1.reshape(s, nv1)[:, g:].sum(axis=1) <= _FEAS_TOL
+
+
+def _batch_min_ratio(fr: _Frames, sel: np.ndarray, blocks: tuple) -> np.ndarray | None:
+    """Phase 2 of :func:`_lp_batch` on feasible frames: variables per frame [λ (G), s], min Σ s subject to the
+    root-wrench equality and ±(q − J λ) ≤ s·effort on the limited chain joints. Returns their torques (S, R),
+    or None if HiGHS fails."""
+    gen, on, jac, rows, q, s_lo = blocks
+    m, g, nr = sel.size, gen.shape[2], rows.size
+    b = (np.concatenate((fr.force[sel], fr.moment[sel]), axis=1) / fr.weight).reshape(-1)
     nv = g + 1
     tt, ii, kk = np.meshgrid(np.arange(m), np.arange(6), np.arange(g), indexing="ij")
     a_eq = [(tt * 6 + ii).ravel(), (tt * nv + kk).ravel(), gen.ravel()]
-    nr = rows.size
     lim = fr.effort[rows]
     tr, rr, kr = np.meshgrid(np.arange(m), np.arange(nr), np.arange(g), indexing="ij")
     # −J λ − lim s ≤ −q  (rows 0..nr-1 of each frame) and J λ − lim s ≤ q (rows nr..2nr-1)
     jr = jac.ravel()
-    ub_r = np.concatenate(((tr * 2 * nr + rr).ravel(), (tr * 2 * nr + nr + rr).ravel()))
-    ub_c = np.concatenate(((tr * nv + kr).ravel(),) * 2)
-    ub_v = np.concatenate((-jr, jr))
     ts, rs = np.meshgrid(np.arange(m), np.arange(2 * nr), indexing="ij")
-    ub_r = np.concatenate((ub_r, (ts * 2 * nr + rs).ravel()))
-    ub_c = np.concatenate((ub_c, (ts * nv + g).ravel()))
-    ub_v = np.concatenate((ub_v, -np.tile(np.r_[lim, lim], m)))
+    ub_r = np.concatenate(((tr * 2 * nr + rr).ravel(), (tr * 2 * nr + nr + rr).ravel(),
+                           (ts * 2 * nr + rs).ravel()))
+    ub_c = np.concatenate(((tr * nv + kr).ravel(), (tr * nv + kr).ravel(), (ts * nv + g).ravel()))
+    ub_v = np.concatenate((-jr, jr, -np.tile(np.r_[lim, lim], m)))
     b_ub = np.concatenate((-q, q), axis=1).ravel()
     c2 = np.tile(np.r_[np.zeros(g), 1.0], m)
     lo2 = np.zeros(m * nv)
     lo2.reshape(m, nv)[:, g] = s_lo
     hi2 = np.full(m * nv, np.inf)
     hi2.reshape(m, nv)[:, :g] = np.where(on, np.inf, 0.0)
-    x2 = _block_lp(c2, a_eq, b, [ub_r, ub_c, ub_v], b_ub, lo2, hi2, (6 * m, m * nv), (2 * nr * m, m * nv))
-    if x2 is None:  # a frame phase 1 accepted within its tolerance that phase 2 cannot meet: frame by frame
-        return _lp_each(fr, sel, mu)
-    lam = x2.reshape(m, nv)[:, :g]
-    t_rows = q - np.einsum("trg,tg->tr", jac, lam)
-    tau_f = fr.qfrc[sel[idx]].copy()
-    tau_f[:, rows] = t_rows
-    tau[idx] = tau_f
-    ratio[idx] = _ratio(tau_f, fr.effort)[0]
-    return feas, ratio, tau
+    x2 = _block_lp(c2, a_eq, b, [ub_r, ub_c, ub_v], b_ub, lo=lo2, hi=hi2, shape_eq=(6 * m, m * nv),
+                   shape_ub=(2 * nr * m, m * nv))
+    if x2 is None:
+        return None
+    return q - np.einsum("trg,tg->tr", jac, x2.reshape(m, nv)[:, :g])
 
 
 def _prepare(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cfg: WrenchConfig
@@ -558,7 +590,8 @@ def _prepare(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, c
 
 
 def _zmp_distance(fr: _Frames, in_contact: np.ndarray) -> np.ndarray:
-    """(T,) signed distance of the ZMP (the root wrench's centre of pressure on z = 0) to the active vertices' hull."""
+    """(T,) signed distance of the ZMP (the root wrench's centre of pressure on z = 0) to the active vertices'
+    hull."""
     t = fr.force.shape[0]
     fz = fr.force[:, 2]
     ok = fz > _FEAS_TOL * fr.weight
@@ -598,13 +631,13 @@ def _bilateral(fr: _Frames, t: np.ndarray, in_contact: np.ndarray) -> np.ndarray
 
 def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple], shrink: float
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A candidate split of two feet's support from the ZMP z: z as a convex combination of three corners of the
-    two rectangles shrunk by ``shrink`` about their centres (the most interior such triangle, all 56 at once);
-    the weights of foot a's corners sum to α and place its centre of pressure at a. Foot a takes α·F at a, foot
-    b the rest at b (these forces have no moment about z), and the yaw moment about z is shared in proportion to
-    what each foot can hold at its centre of pressure (μ·f_z·(X − |u| + Y − |v|)). Shrinking keeps the centres
-    of pressure off the corners, where a foot can hold no yaw moment. Returns (W_a, W_b (S, 6) [F; M about O],
-    ok (S,): a containing triangle exists)."""
+    """A candidate split of two feet's support from the ZMP z: z as a convex combination of three corners of
+    the two rectangles shrunk by ``shrink`` about their centres (the most interior such triangle, all 56 at
+    once); the weights of foot a's corners sum to α and place its centre of pressure at a. Foot a takes α·F at
+    a, foot b the rest at b (these forces have no moment about z), and the yaw moment about z is shared in
+    proportion to what each foot can hold at its centre of pressure (μ·f_z·(X − |u| + Y − |v|)). Shrinking
+    keeps the centres of pressure off the corners, where a foot can hold no yaw moment. Returns (W_a, W_b (S,
+    6) [F; M about O], ok (S,): a containing triangle exists)."""
     n = sel.size
     signs = np.array([(sx, sy) for sx in (-1, 1) for sy in (-1, 1)], dtype=np.float64)
     corners = []
@@ -640,7 +673,8 @@ def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple], shrink: float
     pb = (wb[..., None] * p3 * ~in_a[..., None]).sum(axis=1)
     pa = np.where(alpha[:, None] > 1e-12, pa / np.maximum(alpha, 1e-12)[:, None], z)
     pb = np.where(alpha[:, None] < 1 - 1e-12, pb / np.maximum(1 - alpha, 1e-12)[:, None], z)
-    tau_n = moment[:, 2] - (z[:, 0] * force[:, 1] - z[:, 1] * force[:, 0])                 # yaw moment about z
+    # yaw moment about z
+    tau_n = moment[:, 2] - (z[:, 0] * force[:, 1] - z[:, 1] * force[:, 0])
     cap = []
     for f, share, pc in ((0, alpha, pa), (1, 1.0 - alpha, pb)):
         _, centre, hx, hy, _ = rect[f]
@@ -664,8 +698,8 @@ _SHRINK = (0.5, 0.25, 0.0)  # the rectangles' shrink levels tried by the triangl
 
 
 def _centre_split(fr: _Frames, sel: np.ndarray, rect: list[tuple]) -> tuple[np.ndarray, np.ndarray]:
-    """The first candidate split from the ZMP z: α from z's position along the segment between the two rectangle
-    centres (clipped to [0, 1]), both centres of pressure shifted by z's offset from that segment
+    """The first candidate split from the ZMP z: α from z's position along the segment between the two
+    rectangle centres (clipped to [0, 1]), both centres of pressure shifted by z's offset from that segment
     (α·a + (1 − α)·b = z); the force is shared by α, the yaw moment about z in proportion to what each foot's
     rectangle can hold (μ(X + Y) f_z). Returns (W_a, W_b) (S, 6) [F; M about O]; the cone test judges them."""
     force, moment = fr.force[sel], fr.moment[sel]
@@ -689,11 +723,13 @@ def _centre_split(fr: _Frames, sel: np.ndarray, rect: list[tuple]) -> tuple[np.n
     return out[0], out[1]
 
 
-def _with_couple(fr: _Frames, sel: np.ndarray, w_a: np.ndarray, w_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The same split with the feet's yaw moments (about their centres of pressure) carried by a horizontal force
-    couple between the two centres of pressure instead: +Δf on foot a, −Δf on foot b, with
+def _with_couple(fr: _Frames, sel: np.ndarray, w_a: np.ndarray, w_b: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The same split with the feet's yaw moments (about their centres of pressure) carried by a horizontal
+    force couple between the two centres of pressure instead: +Δf on foot a, −Δf on foot b, with
     (p_a − p_b) × Δf = τ_a + τ_b. Total force and moment are unchanged; the friction the couple uses is what
-    the split left over (two feet apart hold a yaw moment far better as a couple than each foot on its own)."""
+    the split left over (two feet apart hold a yaw moment far better as a couple than each foot on its
+    own)."""
     cops, yaws = [], []
     for w in (w_a, w_b):
         fz = np.where(w[:, 2] > 1e-12, w[:, 2], 1.0)
@@ -722,7 +758,7 @@ def _split_violation(fr: _Frames, sel: np.ndarray, rect: list[tuple], ws: tuple[
         _, centre, hx, hy, _ = rect[fi]
         f_l, m_l = _foot_wrench_local(w[:, :3], w[:, 3:], centre[sel], fr.feet[fi]["ax"][sel],
                                       fr.feet[fi]["ay"][sel])
-        viol = np.maximum(viol, _cwc_scaled(f_l, m_l, hx[sel], hy[sel], mu, fr.weight))
+        viol = np.maximum(viol, _cwc_scaled(f_l, m_l, hx[sel], hy[sel], mu=mu, weight=fr.weight))
     return viol
 
 
@@ -760,130 +796,142 @@ _MEMO_LOCK = threading.Lock()
 _MEMO_SIZE = 16
 
 
-def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics,
-                    cfg: WrenchConfig) -> ContactWrench:
-    fr, in_contact, zmp = _prepare(robot, replay, dyn, cfg)
-    t = fr.force.shape[0]
-    nfeet = in_contact.sum(axis=1)
-    status = np.full(t, FEASIBLE, dtype=np.int8)
-    status[nfeet == 0] = AIRBORNE
-    tau = fr.qfrc.copy()
-    exact = nfeet == 0
-    need_lp = np.zeros(t, dtype=bool)
-    rect = [_rectangles(f) for f in fr.feet]
-    for fi, foot in enumerate(fr.feet):                                          # single support
+@dataclass
+class _Decided:
+    """The fast path's per-frame state while it runs: status, torques, which are exact, which need the LP."""
+
+    status: np.ndarray
+    tau: np.ndarray
+    exact: np.ndarray
+    need_lp: np.ndarray
+
+
+def _single_support(fr: _Frames, rect: list[tuple], nfeet: np.ndarray, in_contact: np.ndarray, d: _Decided, *,
+                    mu: float) -> None:
+    """One foot in contact: its wrench is the root wrench (unique torques); its cone decides feasibility."""
+    for fi, foot in enumerate(fr.feet):
         ok, centre, hx, hy, whole = rect[fi]
         sel = np.flatnonzero((nfeet == 1) & in_contact[:, fi] & ok)
         if sel.size:
             w = np.concatenate((fr.force[sel], fr.moment[sel]), axis=1)
             f_l, m_l = _foot_wrench_local(fr.force[sel], fr.moment[sel], centre[sel], foot["ax"][sel],
                                           foot["ay"][sel])
-            viol = _cwc_scaled(f_l, m_l, hx[sel], hy[sel], cfg.mu, fr.weight)
+            viol = _cwc_scaled(f_l, m_l, hx[sel], hy[sel], mu=mu, weight=fr.weight)
             out = ~(viol <= _FEAS_TOL)                       # NaN (a broken wrench) is not feasible
-            status[sel[out & whole[sel]]] = INFEASIBLE
-            k = np.flatnonzero(out & ~whole[sel])            # outside an inner rectangle's cone: undecided ...
-            if k.size:                                       # ... unless outside the bounding rectangle's too
+            d.status[sel[out & whole[sel]]] = INFEASIBLE
+            # outside an inner rectangle's cone: undecided, unless outside the bounding rectangle's too
+            k = np.flatnonzero(out & ~whole[sel])
+            if k.size:
                 oc, ox, oy = (a[sel[k]] for a in _outer_rectangle(foot))
                 fo, mo = _foot_wrench_local(fr.force[sel[k]], fr.moment[sel[k]], oc, foot["ax"][sel[k]],
                                             foot["ay"][sel[k]])
-                beyond = _cwc_scaled(fo, mo, ox, oy, cfg.mu, fr.weight) > _FEAS_TOL
-                status[sel[k[beyond]]] = INFEASIBLE
-                need_lp[sel[k[~beyond]]] = True
-            tau[sel] = _apply(fr, sel, [w if i == fi else None for i in range(len(fr.feet))])
-            exact[sel] = True                                # one foot: the torques are unique
-        need_lp |= (nfeet == 1) & in_contact[:, fi] & ~ok
+                beyond = _cwc_scaled(fo, mo, ox, oy, mu=mu, weight=fr.weight) > _FEAS_TOL
+                d.status[sel[k[beyond]]] = INFEASIBLE
+                d.need_lp[sel[k[~beyond]]] = True
+            d.tau[sel] = _apply(fr, sel, [w if i == fi else None for i in range(len(fr.feet))])
+            d.exact[sel] = True                              # one foot: the torques are unique
+        d.need_lp |= (nfeet == 1) & in_contact[:, fi] & ~ok
+
+
+def _double_support(fr: _Frames, rect: list[tuple], sel: np.ndarray, d: _Decided, mu: float) -> None:
+    """Two rectangular supports (frames ``sel``): the candidate splits; a frame none of them proves feasible
+    goes to the LP."""
+    w_a, w_b = _lstsq_split(fr, sel, (0, 1))
+    z_a, z_b = _centre_split(fr, sel, rect)
+    ok_ls = _split_violation(fr, sel, rect, (w_a, w_b), mu) <= _FEAS_TOL
+    ok_z = _split_violation(fr, sel, rect, (z_a, z_b), mu) <= _FEAS_TOL
+    # then, only where neither split is in the cones: the centre split with its yaw as a force couple, and the
+    # triangle splits (each alone and with the couple)
+    k = np.flatnonzero(~ok_z & ~ok_ls)
+    if k.size:
+        c_a, c_b = _with_couple(fr, sel[k], z_a[k], z_b[k])
+        ok_c = _split_violation(fr, sel[k], rect, (c_a, c_b), mu) <= _FEAS_TOL
+        z_a[k[ok_c]], z_b[k[ok_c]] = c_a[ok_c], c_b[ok_c]
+        ok_z[k[ok_c]] = True
+    for shrink in _SHRINK:
+        k = np.flatnonzero(~ok_z & ~ok_ls)
+        if not k.size:
+            break
+        t_a, t_b, t_ok = _zmp_split(fr, sel[k], rect, shrink)
+        for cand in ((t_a, t_b), _with_couple(fr, sel[k], t_a, t_b)):
+            ok_t = t_ok & ~ok_z[k] & (_split_violation(fr, sel[k], rect, cand, mu) <= _FEAS_TOL)
+            z_a[k[ok_t]], z_b[k[ok_t]] = cand[0][ok_t], cand[1][ok_t]
+            ok_z[k[ok_t]] = True
+    t_ls = _apply(fr, sel, [w_a, w_b])
+    t_z = _apply(fr, sel, [z_a, z_b])
+    use_z = ok_z & (~ok_ls | (_ratio(t_z, fr.effort)[0] < _ratio(t_ls, fr.effort)[0]))
+    d.tau[sel] = np.where(use_z[:, None], t_z, t_ls)
+    d.need_lp[sel[~ok_ls & ~ok_z]] = True
+
+
+def _solve(fr: _Frames, frames: np.ndarray, d: _Decided, in_contact: np.ndarray, cfg: WrenchConfig) -> None:
+    """The LP on ``frames`` (one block LP from ``batch_lp_from`` frames on), exact from then on."""
+    if frames.size >= cfg.batch_lp_from:           # one HiGHS call for all: ~3x cheaper per frame
+        feas, _, tq = _lp_batch(fr, frames, cfg.mu)
+    else:
+        feas, _, tq = _lp_each(fr, frames, cfg.mu)
+    d.exact[frames] = True
+    d.status[frames] = np.where(feas, FEASIBLE, INFEASIBLE)
+    d.tau[frames] = tq
+    bad = frames[~feas]
+    if bad.size:
+        d.tau[bad] = _bilateral(fr, bad, in_contact)
+
+
+def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics,
+                    cfg: WrenchConfig) -> ContactWrench:
+    fr, in_contact, zmp = _prepare(robot, replay, dyn, cfg)
+    t = fr.force.shape[0]
+    nfeet = in_contact.sum(axis=1)
+    d = _Decided(status=np.full(t, FEASIBLE, dtype=np.int8), tau=fr.qfrc.copy(), exact=nfeet == 0,
+                 need_lp=np.zeros(t, dtype=bool))
+    d.status[nfeet == 0] = AIRBORNE
+    rect = [_rectangles(f) for f in fr.feet]
+    _single_support(fr, rect, nfeet, in_contact, d, mu=cfg.mu)
     # ZMP outside the active vertices' hull (or no upward force): no contact force exists, exactly (the single
     # rectangular supports above were decided by their cone, which contains this test)
-    outside = (nfeet >= 1) & ~(zmp <= _ZMP_TOL_M) & ~(exact & ~need_lp)
-    status[outside] = INFEASIBLE
-    exact[outside] = True
-    need_lp &= ~outside
+    outside = (nfeet >= 1) & ~(zmp <= _ZMP_TOL_M) & ~(d.exact & ~d.need_lp)
+    d.status[outside] = INFEASIBLE
+    d.exact[outside] = True
+    d.need_lp &= ~outside
     two = np.flatnonzero((nfeet == 2) & ~outside)
     if len(fr.feet) == 2 and two.size:
         ok2 = rect[0][0][two] & rect[1][0][two]
-        sel = two[ok2]
-        need_lp[two[~ok2]] = True
-        if sel.size:
-            w_a, w_b = _lstsq_split(fr, sel, (0, 1))
-            z_a, z_b = _centre_split(fr, sel, rect)
-            ok_ls = _split_violation(fr, sel, rect, (w_a, w_b), cfg.mu) <= _FEAS_TOL
-            ok_z = _split_violation(fr, sel, rect, (z_a, z_b), cfg.mu) <= _FEAS_TOL
-            # then, only where neither split is in the cones: the centre split with its yaw as a force couple,
-            # and the triangle splits (each alone and with the couple)
-            k = np.flatnonzero(~ok_z & ~ok_ls)
-            if k.size:
-                c_a, c_b = _with_couple(fr, sel[k], z_a[k], z_b[k])
-                ok_c = _split_violation(fr, sel[k], rect, (c_a, c_b), cfg.mu) <= _FEAS_TOL
-                z_a[k[ok_c]], z_b[k[ok_c]] = c_a[ok_c], c_b[ok_c]
-                ok_z[k[ok_c]] = True
-            for shrink in _SHRINK:
-                k = np.flatnonzero(~ok_z & ~ok_ls)
-                if not k.size:
-                    break
-                t_a, t_b, t_ok = _zmp_split(fr, sel[k], rect, shrink)
-                for cand in ((t_a, t_b), _with_couple(fr, sel[k], t_a, t_b)):
-                    ok_t = t_ok & ~ok_z[k] & (_split_violation(fr, sel[k], rect, cand, cfg.mu) <= _FEAS_TOL)
-                    z_a[k[ok_t]], z_b[k[ok_t]] = cand[0][ok_t], cand[1][ok_t]
-                    ok_z[k[ok_t]] = True
-            t_ls = _apply(fr, sel, [w_a, w_b])
-            t_z = _apply(fr, sel, [z_a, z_b])
-            use_z = ok_z & (~ok_ls | (_ratio(t_z, fr.effort)[0] < _ratio(t_ls, fr.effort)[0]))
-            tau[sel] = np.where(use_z[:, None], t_z, t_ls)
-            need_lp[sel[~ok_ls & ~ok_z]] = True
-    # three or more feet in contact, or two of a robot with more than two feet: no candidate split, the LP decides
-    need_lp |= ((nfeet > 2) | ((nfeet == 2) & (len(fr.feet) != 2))) & ~outside
+        d.need_lp[two[~ok2]] = True
+        if ok2.any():
+            _double_support(fr, rect, two[ok2], d, cfg.mu)
+    # three or more feet in contact, or two of a robot with more than two feet: no candidate split, the LP
+    # decides
+    d.need_lp |= ((nfeet > 2) | ((nfeet == 2) & (len(fr.feet) != 2))) & ~outside
     if outside.any():
-        tau[outside] = _bilateral(fr, np.flatnonzero(outside), in_contact)
-    ratio, _ = _ratio(tau, fr.effort)
-    # bounds above the limit need the exact minimum (the verdict), unless an exact frame is over it already: the
-    # verdict is then decided, and the bounds stay bounds (``max_exact`` says so) unless ``max_lp_frames`` asks
-    known = exact & ~need_lp & (status != INFEASIBLE)
+        d.tau[outside] = _bilateral(fr, np.flatnonzero(outside), in_contact)
+    ratio, _ = _ratio(d.tau, fr.effort)
+    # bounds above the limit need the exact minimum (the verdict), unless an exact frame is over it already:
+    # the verdict is then decided, and the bounds stay bounds (``max_exact`` says so) unless
+    # ``max_lp_frames`` asks
+    known = d.exact & ~d.need_lp & (d.status != INFEASIBLE)
     if not (known.any() and float(ratio[known].max()) > cfg.need_exact_above):
-        need_lp |= (status == FEASIBLE) & ~exact & (ratio > cfg.need_exact_above)
-    lp_count = 0
-
-    def solve(ti: int) -> None:
-        nonlocal lp_count
-        lp_count += 1
-        feas, r, tq = _lp(fr, ti, cfg.mu)
-        exact[ti] = True
-        if feas:
-            status[ti], ratio[ti], tau[ti] = FEASIBLE, r, tq
-        else:
-            status[ti] = INFEASIBLE
-            tau[ti] = _bilateral(fr, np.array([ti]), in_contact)[0]
-
-    todo = np.flatnonzero(need_lp)
-    if todo.size >= cfg.batch_lp_from:             # one HiGHS call for all: ~3x cheaper per frame
-        feas, r, tq = _lp_batch(fr, todo, cfg.mu)
-        lp_count += int(todo.size)
-        exact[todo] = True
-        status[todo] = np.where(feas, FEASIBLE, INFEASIBLE)
-        tau[todo] = tq
-        bad = todo[~feas]
-        if bad.size:
-            tau[bad] = _bilateral(fr, bad, in_contact)
-    else:
-        for ti in todo:
-            solve(int(ti))
-    ratio, _ = _ratio(tau, fr.effort)
+        d.need_lp |= (d.status == FEASIBLE) & ~d.exact & (ratio > cfg.need_exact_above)
+    todo = np.flatnonzero(d.need_lp)
+    if todo.size:
+        _solve(fr, todo, d, in_contact, cfg)
+    lp_count = int(todo.size)
+    ratio, _ = _ratio(d.tau, fr.effort)
     # the clip's maximum over feasible/airborne frames: LPs on the largest bounds until an exact frame leads
-    judged = status != INFEASIBLE
-    extra = 0
-    while judged.any():
-        cand = np.where(judged, ratio, -np.inf)
-        top = int(np.argmax(cand))
-        if exact[top] or extra >= cfg.max_lp_frames:
+    judged = d.status != INFEASIBLE
+    while judged.any() and lp_count - todo.size < cfg.max_lp_frames:
+        top = int(np.argmax(np.where(judged, ratio, -np.inf)))
+        if d.exact[top]:
             break
-        solve(top)
-        extra += 1
-        judged[top] = status[top] != INFEASIBLE
-        ratio[top] = _ratio(tau[top:top + 1], fr.effort)[0][0]
+        _solve(fr, np.array([top]), d, in_contact, cfg)
+        lp_count += 1
+        judged[top] = d.status[top] != INFEASIBLE
+        ratio[top] = _ratio(d.tau[top:top + 1], fr.effort)[0][0]
     # no frame judged (every stance frame infeasible): the values are the bilateral split's, not a minimum
-    top_exact = bool(exact[int(np.argmax(np.where(judged, ratio, -np.inf)))]) if judged.any() else False
-    return _frozen(ContactWrench(status=status, torque_ratio=ratio, exact=exact, joint_torque=tau, zmp_dist_m=zmp,
-                                 residual_force_frac=rowops.norm(fr.force) / fr.weight, lp_frames=lp_count,
-                                 max_exact=top_exact))
+    top_exact = bool(d.exact[int(np.argmax(np.where(judged, ratio, -np.inf)))]) if judged.any() else False
+    return _frozen(ContactWrench(status=d.status, torque_ratio=ratio, exact=d.exact, joint_torque=d.tau,
+                                 zmp_dist_m=zmp, residual_force_frac=rowops.norm(fr.force) / fr.weight,
+                                 lp_frames=lp_count, max_exact=top_exact))
 
 
 def _frozen(cw: ContactWrench) -> ContactWrench:
@@ -893,7 +941,7 @@ def _frozen(cw: ContactWrench) -> ContactWrench:
     return cw
 
 
-def _cwc_scaled(f_l: np.ndarray, m_l: np.ndarray, hx: np.ndarray, hy: np.ndarray, mu: float,
+def _cwc_scaled(f_l: np.ndarray, m_l: np.ndarray, hx: np.ndarray, hy: np.ndarray, *, mu: float,
                 weight: float) -> np.ndarray:
     """:func:`cwc_violation` in units of m·g (moments per metre), for one tolerance on every row."""
     return cwc_violation(f_l / weight, m_l / weight, hx, hy, mu)

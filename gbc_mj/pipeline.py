@@ -357,13 +357,10 @@ class ClipProcessor:
     def torque_ratio(self, motion: RobotMotion) -> float | None:
         """The torque check's value on ``motion`` (replayed as the pipeline replays it), or None where the check
         cannot apply (no effort limits)."""
-        from gbc_mj.sim.dynamics import replay_dynamics
         from gbc_mj.sim.replay import replay
-        from gbc_mj.sim.wrench import contact_wrench
-        from gbc_mj.validate.checks import torque, wrench_config
+        from gbc_mj.validate.checks import replay_contact_wrench, torque
 
-        rep = replay(self.robot, motion, self.cfg.replay)
-        cw = contact_wrench(self.robot, rep, replay_dynamics(self.robot, rep), wrench_config(self.cfg.checks))
+        cw = replay_contact_wrench(self.robot, replay(self.robot, motion, self.cfg.replay), self.cfg.checks)
         res = torque(cw, np.asarray(self.robot.effort_limits, dtype=np.float64), motion.dt, self.cfg.checks)
         return None if res.passed is None else float(res.value)
 

@@ -17,7 +17,6 @@ import numpy as np
 from gbc_mj import rowops
 from gbc_mj.errors import FormatError, GbcError
 from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
-from gbc_mj.sim.dynamics import replay_dynamics
 from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.validate.checks import CheckConfig, all_checks, keypoint_error
@@ -110,8 +109,7 @@ def evaluate_clip(robot: Any, motion: RobotMotion, replay_res: ReplayResult, cfg
     """
     cfg = cfg or CheckConfig()
     t0 = time.perf_counter()
-    dyn = replay_dynamics(robot, replay_res)
-    checks = all_checks(robot, motion, replay_res, dyn, cfg)
+    checks = all_checks(robot, motion, replay_res, cfg)
     if keypoint_error_cm is None and motion.keypoint_error_m is not None:
         keypoint_error_cm = keypoint_stats_cm(motion.keypoint_error_m)
     if keypoint_error_cm is not None:

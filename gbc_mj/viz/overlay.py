@@ -21,12 +21,10 @@ def replay_torques(robot: Any, replay: ReplayResult, checks: Any = None) -> np.n
     """Joint torques (T, N) [N·m] of the smallest-ratio contact forces (:func:`gbc_mj.sim.wrench.contact_wrench`
     with the settings of ``checks``, a :class:`gbc_mj.validate.checks.CheckConfig`, default when None): the
     torques the torque check judges, from the replay's own ``qfrc_inverse``; or None if they cannot be had."""
-    from gbc_mj.sim.dynamics import replay_dynamics
-    from gbc_mj.sim.wrench import contact_wrench
-    from gbc_mj.validate.checks import CheckConfig, wrench_config
+    from gbc_mj.validate.checks import CheckConfig, replay_contact_wrench
 
     try:
-        cw = contact_wrench(robot, replay, replay_dynamics(robot, replay), wrench_config(checks or CheckConfig()))
+        cw = replay_contact_wrench(robot, replay, checks or CheckConfig())
     except (GbcError, ValueError) as exc:  # a recording without torque plots is still worth having
         _LOG.warning("torques unavailable: %s", exc)
         return None

@@ -229,11 +229,7 @@ def _rectangles(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     vertices, or 2 on a diagonal, the longest edge between two of them (or one vertex)."""
     pts, act, ax, ay = foot["pts"], foot["act"], foot["ax"], foot["ay"]
     n = act.sum(axis=1)
-    u = np.einsum("tkc,tc->tk", pts, ax)
-    v = np.einsum("tkc,tc->tk", pts, ay)
-    big = 1e9
-    umin, umax = np.where(act, u, big).min(axis=1), np.where(act, u, -big).max(axis=1)
-    vmin, vmax = np.where(act, v, big).min(axis=1), np.where(act, v, -big).max(axis=1)
+    u, v, umin, umax, vmin, vmax = _uv_box(foot)
     on_u = (np.abs(u - umin[:, None]) <= _RECT_TOL_M) | (np.abs(u - umax[:, None]) <= _RECT_TOL_M)
     on_v = (np.abs(v - vmin[:, None]) <= _RECT_TOL_M) | (np.abs(v - vmax[:, None]) <= _RECT_TOL_M)
     corner = ~act | (on_u & on_v)
@@ -305,16 +301,23 @@ def _inner_edges(u: np.ndarray, v: np.ndarray, act: np.ndarray) -> tuple[np.ndar
     return best >= 0, box
 
 
+def _uv_box(foot: dict) -> tuple[np.ndarray, ...]:
+    """The active vertices' coordinates along the foot's pyramid axes, u (T, K) and v (T, K), and their
+    bounds per frame umin, umax, vmin, vmax (T,) (±1e9 in frames without an active vertex)."""
+    pts, act = foot["pts"], foot["act"]
+    u = np.einsum("tkc,tc->tk", pts, foot["ax"])
+    v = np.einsum("tkc,tc->tk", pts, foot["ay"])
+    big = 1e9
+    return (u, v, np.where(act, u, big).min(axis=1), np.where(act, u, -big).max(axis=1),
+            np.where(act, v, big).min(axis=1), np.where(act, v, -big).max(axis=1))
+
+
 def _outer_rectangle(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(centre (T, 3), X, Y) of the bounding rectangle of a foot's active vertices along its pyramid axes: its
     cone contains the support's (forces at points inside a rectangle are sums of forces at its corners, in the
     same pyramid), so a wrench outside it has no contact force, exactly."""
-    pts, act, ax, ay = foot["pts"], foot["act"], foot["ax"], foot["ay"]
-    u = np.einsum("tkc,tc->tk", pts, ax)
-    v = np.einsum("tkc,tc->tk", pts, ay)
-    big = 1e9
-    umin, umax = np.where(act, u, big).min(axis=1), np.where(act, u, -big).max(axis=1)
-    vmin, vmax = np.where(act, v, big).min(axis=1), np.where(act, v, -big).max(axis=1)
+    act, ax, ay = foot["act"], foot["ax"], foot["ay"]
+    _, _, umin, umax, vmin, vmax = _uv_box(foot)
     any_ = act.any(axis=1)
     umin, umax = np.where(any_, umin, 0.0), np.where(any_, umax, 0.0)
     vmin, vmax = np.where(any_, vmin, 0.0), np.where(any_, vmax, 0.0)
@@ -593,10 +596,8 @@ def _zmp_distance(fr: _Frames, in_contact: np.ndarray) -> np.ndarray:
     """(T,) signed distance of the ZMP (the root wrench's centre of pressure on z = 0) to the active vertices'
     hull."""
     t = fr.force.shape[0]
-    fz = fr.force[:, 2]
-    ok = fz > _FEAS_TOL * fr.weight
-    safe = np.where(ok, fz, 1.0)
-    zmp = np.stack((-fr.moment[:, 1] / safe, fr.moment[:, 0] / safe), axis=1)  # moment about O with p_z = 0
+    ok = fr.force[:, 2] > _FEAS_TOL * fr.weight
+    zmp, _ = _cop_and_yaw(fr.force, fr.moment, _FEAS_TOL * fr.weight)
     pts, frames = [], []
     for foot in fr.feet:
         ti, ki = np.nonzero(foot["act"])
@@ -629,6 +630,23 @@ def _bilateral(fr: _Frames, t: np.ndarray, in_contact: np.ndarray) -> np.ndarray
     return out
 
 
+def _cop_and_yaw(force: np.ndarray, moment: np.ndarray, min_fz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centre of pressure on z = 0 (S, 2) of wrenches [F; M about the world origin] (F_z <= ``min_fz``:
+    divided by 1 instead) and the yaw moment about it (S,)."""
+    fz = np.where(force[:, 2] > min_fz, force[:, 2], 1.0)
+    p = np.stack((-moment[:, 1] / fz, moment[:, 0] / fz), axis=1)
+    return p, moment[:, 2] - (p[:, 0] * force[:, 1] - p[:, 1] * force[:, 0])
+
+
+def _share_wrench(force: np.ndarray, share: np.ndarray | float, cop_xy: np.ndarray, yaw: np.ndarray
+                  ) -> np.ndarray:
+    """(S, 6) [F; M about O] of ``share`` x ``force`` applied at ``cop_xy`` (on z = 0) plus a yaw moment."""
+    f = np.asarray(share)[..., None] * force
+    m = cross3(np.concatenate((cop_xy, np.zeros((cop_xy.shape[0], 1))), axis=1), f)
+    m[:, 2] += yaw
+    return np.concatenate((f, m), axis=1)
+
+
 def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple], shrink: float
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A candidate split of two feet's support from the ZMP z: z as a convex combination of three corners of
@@ -650,8 +668,7 @@ def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple], shrink: float
     pts = np.concatenate(corners, axis=1)                                                     # (S, 8, 2)
     of_a = np.r_[np.ones(4, bool), np.zeros(4, bool)]
     force, moment = fr.force[sel], fr.moment[sel]
-    fz = np.where(force[:, 2] > 0, force[:, 2], 1.0)
-    z = np.stack((-moment[:, 1] / fz, moment[:, 0] / fz), axis=1)
+    z, tau_n = _cop_and_yaw(force, moment, 0.0)             # the ZMP and the yaw moment about it
     a, b, c = pts[:, _TRIANGLES[:, 0]], pts[:, _TRIANGLES[:, 1]], pts[:, _TRIANGLES[:, 2]]     # (S, M, 2)
     e1, e2, ez = b - a, c - a, z[:, None] - a
     det = e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0]
@@ -673,8 +690,6 @@ def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple], shrink: float
     pb = (wb[..., None] * p3 * ~in_a[..., None]).sum(axis=1)
     pa = np.where(alpha[:, None] > 1e-12, pa / np.maximum(alpha, 1e-12)[:, None], z)
     pb = np.where(alpha[:, None] < 1 - 1e-12, pb / np.maximum(1 - alpha, 1e-12)[:, None], z)
-    # yaw moment about z
-    tau_n = moment[:, 2] - (z[:, 0] * force[:, 1] - z[:, 1] * force[:, 0])
     cap = []
     for f, share, pc in ((0, alpha, pa), (1, 1.0 - alpha, pb)):
         _, centre, hx, hy, _ = rect[f]
@@ -684,13 +699,8 @@ def _zmp_split(fr: _Frames, sel: np.ndarray, rect: list[tuple], shrink: float
         cap.append(share * np.maximum(hx[sel] - u + hy[sel] - v, 0.0))
     tot = cap[0] + cap[1]
     yaw_a = np.where(tot > 0, cap[0] / np.where(tot > 0, tot, 1.0), alpha)
-    out = []
-    for share, pc, ys in ((alpha, pa, yaw_a), (1.0 - alpha, pb, 1.0 - yaw_a)):
-        f = share[:, None] * force
-        m = cross3(np.concatenate((pc, np.zeros((n, 1))), axis=1), f)
-        m[:, 2] += ys * tau_n
-        out.append(np.concatenate((f, m), axis=1))
-    return out[0], out[1], ok
+    return (_share_wrench(force, alpha, pa, yaw_a * tau_n),
+            _share_wrench(force, 1.0 - alpha, pb, (1.0 - yaw_a) * tau_n), ok)
 
 
 _TRIANGLES = np.array([(i, j, k) for i in range(8) for j in range(i + 1, 8) for k in range(j + 1, 8)])
@@ -703,24 +713,17 @@ def _centre_split(fr: _Frames, sel: np.ndarray, rect: list[tuple]) -> tuple[np.n
     (α·a + (1 − α)·b = z); the force is shared by α, the yaw moment about z in proportion to what each foot's
     rectangle can hold (μ(X + Y) f_z). Returns (W_a, W_b) (S, 6) [F; M about O]; the cone test judges them."""
     force, moment = fr.force[sel], fr.moment[sel]
-    fz = np.where(force[:, 2] > 0, force[:, 2], 1.0)
-    z = np.stack((-moment[:, 1] / fz, moment[:, 0] / fz), axis=1)
+    z, tau_n = _cop_and_yaw(force, moment, 0.0)
     ca, cb = rect[0][1][sel, :2], rect[1][1][sel, :2]
     seg = cb - ca
     u = np.einsum("ti,ti->t", z - ca, seg) / np.maximum(np.einsum("ti,ti->t", seg, seg), 1e-12)
     alpha = 1.0 - np.clip(u, 0.0, 1.0)
     d = z - (alpha[:, None] * ca + (1.0 - alpha)[:, None] * cb)
-    tau_n = moment[:, 2] - (z[:, 0] * force[:, 1] - z[:, 1] * force[:, 0])
     cap_a = alpha * (rect[0][2][sel] + rect[0][3][sel])
     cap_b = (1.0 - alpha) * (rect[1][2][sel] + rect[1][3][sel])
     yaw_a = np.where(cap_a + cap_b > 0, cap_a / np.maximum(cap_a + cap_b, 1e-12), alpha)
-    out = []
-    for share, pc, ys in ((alpha, ca + d, yaw_a), (1.0 - alpha, cb + d, 1.0 - yaw_a)):
-        f = share[:, None] * force
-        m = cross3(np.concatenate((pc, np.zeros((sel.size, 1))), axis=1), f)
-        m[:, 2] += ys * tau_n
-        out.append(np.concatenate((f, m), axis=1))
-    return out[0], out[1]
+    return (_share_wrench(force, alpha, ca + d, yaw_a * tau_n),
+            _share_wrench(force, 1.0 - alpha, cb + d, (1.0 - yaw_a) * tau_n))
 
 
 def _with_couple(fr: _Frames, sel: np.ndarray, w_a: np.ndarray, w_b: np.ndarray
@@ -730,24 +733,14 @@ def _with_couple(fr: _Frames, sel: np.ndarray, w_a: np.ndarray, w_b: np.ndarray
     (p_a − p_b) × Δf = τ_a + τ_b. Total force and moment are unchanged; the friction the couple uses is what
     the split left over (two feet apart hold a yaw moment far better as a couple than each foot on its
     own)."""
-    cops, yaws = [], []
-    for w in (w_a, w_b):
-        fz = np.where(w[:, 2] > 1e-12, w[:, 2], 1.0)
-        p = np.stack((-w[:, 4] / fz, w[:, 3] / fz), axis=1)
-        cops.append(p)
-        yaws.append(w[:, 5] - (p[:, 0] * w[:, 1] - p[:, 1] * w[:, 0]))
-    r = cops[0] - cops[1]
+    (p_a, yaw_a), (p_b, yaw_b) = (_cop_and_yaw(w[:, :3], w[:, 3:], 1e-12) for w in (w_a, w_b))
+    r = p_a - p_b
     r2 = np.einsum("ti,ti->t", r, r)
     ok = r2 > 1e-6
-    k = np.where(ok, (yaws[0] + yaws[1]) / np.where(ok, r2, 1.0), 0.0)
+    k = np.where(ok, (yaw_a + yaw_b) / np.where(ok, r2, 1.0), 0.0)
     df = np.stack((-r[:, 1] * k, r[:, 0] * k, np.zeros(sel.size)), axis=1)
-    out = []
-    for w, p, yaw, sign in ((w_a, cops[0], yaws[0], 1.0), (w_b, cops[1], yaws[1], -1.0)):
-        f = sign * df
-        m = cross3(np.concatenate((p, np.zeros((sel.size, 1))), axis=1), f)
-        m[:, 2] -= np.where(ok, yaw, 0.0)
-        out.append(w + np.concatenate((f, m), axis=1))
-    return out[0], out[1]
+    return (w_a + _share_wrench(df, 1.0, p_a, -np.where(ok, yaw_a, 0.0)),
+            w_b + _share_wrench(df, -1.0, p_b, -np.where(ok, yaw_b, 0.0)))
 
 
 def _split_violation(fr: _Frames, sel: np.ndarray, rect: list[tuple], ws: tuple[np.ndarray, np.ndarray],

@@ -361,7 +361,7 @@ class ClipProcessor:
         from gbc_mj.validate.checks import replay_contact_wrench, torque
 
         cw = replay_contact_wrench(self.robot, replay(self.robot, motion, self.cfg.replay), self.cfg.checks)
-        res = torque(cw, np.asarray(self.robot.effort_limits, dtype=np.float64), motion.dt, self.cfg.checks)
+        res = torque(cw, motion.dt, self.cfg.checks)
         return None if res.passed is None else float(res.value)
 
     def ground_and_label(self, motion: RobotMotion) -> tuple[RobotMotion, Any]:

@@ -117,7 +117,7 @@ def test_standing_needs_a_small_fraction_of_the_effort(g1, clean) -> None:
     cw = W.contact_wrench(g1, rep, replay_dynamics(g1, rep))
     assert (cw.status == W.FEASIBLE).all()
     assert cw.torque_ratio.max() < 0.2
-    res = torque(cw, np.asarray(g1.effort_limits), clean.dt, CheckConfig(), dof_names=g1.dof_names)
+    res = torque(cw, clean.dt, CheckConfig(), dof_names=g1.dof_names)
     assert res.passed and res.details["worst_joint"] in g1.dof_names
     assert balance(cw, clean.dt, CheckConfig()).passed
 
@@ -147,7 +147,7 @@ def test_unbalanced_lean_fails_balance_with_the_reason(g1, lean_replay) -> None:
 def test_torque_not_applicable_without_effort_limits(g1, clean) -> None:
     rep = replay(g1, clean)
     cw = W.contact_wrench(g1, rep, replay_dynamics(g1, rep))
-    res = torque(cw, np.full(len(g1.dof_names), np.inf), clean.dt, CheckConfig())
+    res = torque(dataclasses.replace(cw, effort=np.full(len(g1.dof_names), np.inf)), clean.dt, CheckConfig())
     assert res.passed is None and "not applicable" in res.reason
     assert res.to_json()["passed"] is None
 

@@ -109,6 +109,7 @@ class ContactWrench:
         zmp_dist_m: (T,) signed distance of the ZMP to the support polygon of the active vertices [m] (> 0
             outside; nan airborne or where the vertical force is ≤ 0).
         residual_force_frac: (T,) |root force| / (m·g): in airborne frames the ballistic residual.
+        effort: (N,) the effort limits of the ratios [N·m] (inf where a joint has none).
         lp_frames: LPs solved. max_exact: the clip's max ratio over feasible and airborne frames is exact.
     """
 
@@ -118,6 +119,7 @@ class ContactWrench:
     joint_torque: np.ndarray
     zmp_dist_m: np.ndarray
     residual_force_frac: np.ndarray
+    effort: np.ndarray
     lp_frames: int
     max_exact: bool
 
@@ -924,12 +926,12 @@ def _contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDyna
     top_exact = bool(d.exact[int(np.argmax(np.where(judged, ratio, -np.inf)))]) if judged.any() else False
     return _frozen(ContactWrench(status=d.status, torque_ratio=ratio, exact=d.exact, joint_torque=d.tau,
                                  zmp_dist_m=zmp, residual_force_frac=rowops.norm(fr.force) / fr.weight,
-                                 lp_frames=lp_count, max_exact=top_exact))
+                                 effort=fr.effort, lp_frames=lp_count, max_exact=top_exact))
 
 
 def _frozen(cw: ContactWrench) -> ContactWrench:
     """``cw`` with read-only arrays: the memo hands the same result to every caller."""
-    for name in ("status", "torque_ratio", "exact", "joint_torque", "zmp_dist_m", "residual_force_frac"):
+    for name in ("status", "torque_ratio", "exact", "joint_torque", "zmp_dist_m", "residual_force_frac", "effort"):
         getattr(cw, name).setflags(write=False)
     return cw
 
@@ -959,4 +961,4 @@ def contact_wrench_reference(robot: CompiledRobot, replay: ReplayResult, dyn: In
     ratio, _ = _ratio(tau, fr.effort)
     return ContactWrench(status=status, torque_ratio=ratio, exact=np.ones(t, dtype=bool), joint_torque=tau,
                          zmp_dist_m=zmp, residual_force_frac=rowops.norm(fr.force) / fr.weight,
-                         lp_frames=int(contact.size), max_exact=True)
+                         effort=fr.effort, lp_frames=int(contact.size), max_exact=True)

@@ -336,18 +336,19 @@ def _phuma_mean_jerk(root_pos_w: np.ndarray, dt: float) -> float:
     return float(rowops.norm(j).mean())
 
 
-def torque(cw: ContactWrench, effort_limits: np.ndarray, dt: float, cfg: CheckConfig, *,
-           dof_names: Sequence[str] | None = None) -> CheckResult:
+def torque(cw: ContactWrench, dt: float, cfg: CheckConfig, *, dof_names: Sequence[str] | None = None
+           ) -> CheckResult:
     """The smallest achievable joint-torque ratio max_j |τ_j| / effort_j per frame, over the contact forces that
     give the root wrench (:func:`gbc_mj.sim.wrench.contact_wrench`), against 1.0 × effort.
 
     Judged on the frames where such forces exist and airborne frames (frames without any are ``balance``'s); on
     a clip with none, on all frames with the bilateral split. The value is the minimum where the computation is
-    exact (details ``exact`` = 1) and an upper bound of it otherwise; a robot without effort limits gets
-    ``passed`` = None ("not applicable") with the reason.
+    exact (details ``exact`` = 1) and an upper bound of it otherwise; a robot without effort limits
+    (``cw.effort``, the limits the ratios were computed against) gets ``passed`` = None ("not applicable") with
+    the reason.
     """
-    lim = np.asarray(effort_limits, dtype=np.float64)
-    if not (np.isfinite(lim) & (lim > 0)).any():
+    lim = cw.effort
+    if not np.isfinite(lim).any():
         return CheckResult("torque", float("nan"), cfg.torque_fail_ratio, None, None, "ratio",
                            reason="torque: not applicable: the robot has no joint effort limits")
     judged = cw.status != INFEASIBLE
@@ -355,8 +356,7 @@ def torque(cw: ContactWrench, effort_limits: np.ndarray, dt: float, cfg: CheckCo
         judged = np.ones_like(judged)
     per_frame = np.where(judged, cw.torque_ratio, -np.inf)
     worst = int(np.argmax(per_frame))
-    lim_ok = np.where(np.isfinite(lim) & (lim > 0), lim, np.inf)
-    worst_joint = joint_name(dof_names, int(np.argmax(np.abs(cw.joint_torque[worst]) / lim_ok)))
+    worst_joint = joint_name(dof_names, int(np.argmax(np.abs(cw.joint_torque[worst]) / lim)))
     over = judged & (cw.torque_ratio > cfg.torque_fail_ratio)
     over_exact = over & cw.exact                  # frames whose minimum itself is over (the others: their bound)
     value = float(per_frame[worst])
@@ -475,7 +475,7 @@ def all_checks(robot: Any, motion: RobotMotion, replay: ReplayResult, cfg: Check
                        dof_names=robot.dof_names),
         root_velocity(root_pos, root_quat, motion.dt, cfg),
         jerk(root_pos, motion.dt, cfg),
-        torque(cw, np.asarray(robot.effort_limits, dtype=np.float64), motion.dt, cfg, dof_names=robot.dof_names),
+        torque(cw, motion.dt, cfg, dof_names=robot.dof_names),
         balance(cw, motion.dt, cfg),
         self_collision(replay, cfg),
         body_speed(replay.body_pos_w, motion.dt, cfg),

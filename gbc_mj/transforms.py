@@ -72,9 +72,11 @@ def quat_rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return quat_rotate(quat_conj(q), v)
 
 
-def quat_to_mat(q: np.ndarray) -> np.ndarray:
-    """(..., 4) wxyz -> (..., 3, 3)."""
-    q = quat_normalize(q)
+def quat_to_mat(q: np.ndarray, *, normalize: bool = True) -> np.ndarray:
+    """(..., 4) wxyz -> (..., 3, 3). ``normalize=False`` for quaternions known to be unit (MuJoCo's ``xquat``)
+    skips the normalisation."""
+    if normalize:
+        q = quat_normalize(q)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     m = np.stack(
         (

@@ -162,15 +162,6 @@ def centre_of_pressure(force_w: np.ndarray, torque_w: np.ndarray, point_w: np.nd
     return cop
 
 
-def unit_quat_to_mat(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit wxyz (MuJoCo's ``xquat``, already normalised) -> (..., 3, 3)."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-    m = np.stack((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy), 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-                  2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)), axis=-1)
-    return m.reshape(q.shape[:-1] + (3, 3))
-
-
 def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
                      body_quat_w: np.ndarray, qfrc: np.ndarray | None = None) -> InverseDynamics:
     """Generalized forces and the root residual of a trajectory.

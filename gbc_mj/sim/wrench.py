@@ -52,8 +52,8 @@ from gbc_mj import rowops
 from gbc_mj.errors import ConfigError
 from gbc_mj.sim.compile import CompiledRobot
 from gbc_mj.sim.contacts import geom_local_points, support_distance, support_polygons
-from gbc_mj.sim.dynamics import InverseDynamics, unit_quat_to_mat
-from gbc_mj.transforms import cross3
+from gbc_mj.sim.dynamics import InverseDynamics
+from gbc_mj.transforms import cross3, quat_to_mat
 from gbc_mj.types import ReplayResult
 
 _J = mujoco.mjtJoint
@@ -186,7 +186,7 @@ def _frames(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cf
     for f, geoms in enumerate(robot.foot_geom_ids):
         body = int(model.site_bodyid[robot.foot_site_ids[f]])
         local = sole_points(model, geoms)
-        pos, rot = replay.body_pos_w[:, body], unit_quat_to_mat(replay.body_quat_w[:, body])
+        pos, rot = replay.body_pos_w[:, body], quat_to_mat(replay.body_quat_w[:, body], normalize=False)
         pts = pos[:, None] + np.einsum("tab,kb->tka", rot, local)
         contact = np.asarray(replay.foot_contact_sim[:, f], dtype=bool)
         act = contact[:, None] & (pts[..., 2] <= cfg.contact_tol_m)
@@ -205,7 +205,7 @@ def _frames(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cf
             anchor, axis = replay.joint_anchor_w[:, jid], replay.joint_axis_w[:, jid]
         else:
             jb = model.jnt_bodyid[jid]
-            r = unit_quat_to_mat(replay.body_quat_w[:, jb])
+            r = quat_to_mat(replay.body_quat_w[:, jb], normalize=False)
             anchor = replay.body_pos_w[:, jb] + np.einsum("tjab,jb->tja", r, model.jnt_pos[jid])
             axis = np.einsum("tjab,jb->tja", r, model.jnt_axis[jid])
         hinge = (model.jnt_type[jid] == _J.mjJNT_HINGE)[None, :, None]

@@ -517,7 +517,7 @@ def _compose(robot: SimpleNamespace, static: dict, temporal: dict, t: int) -> tu
     from scipy.spatial.transform import Rotation
 
     m = robot.model
-    paths = rl.body_entity_paths(m)
+    paths = rl.body_frame_paths(m)
     pos = np.zeros((t, m.nbody, 3))
     rot = [Rotation.identity(t)] * m.nbody
     for b in range(1, m.nbody):
@@ -616,7 +616,7 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: flo
     drawn = geometry.drawn
     sink = rl.ChunkSink()
     rr_robot.log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay, deadband=deadband,
-                                 geometry=geometry.per_frame)
+                                 geometry=geometry)
     t = replay.num_frames
     static, temporal = _logged_transforms(list(geometry.chunks) + sink.chunks)
     frames = _row_frames(sink.chunks)
@@ -688,7 +688,7 @@ def test_geometry_chunks_cached_per_model() -> None:
     robot = _robot()
     a = rl.robot_geometry_chunks(robot.model)
     b = rl.robot_geometry_chunks(robot.model)
-    assert a is b and a.paths == rl.body_entity_paths(robot.model)
+    assert a is b and a.paths == rl.body_frame_paths(robot.model)
     other = mujoco.MjModel.from_xml_string(MJCF)
     assert rl.robot_geometry_chunks(other) is not a
 

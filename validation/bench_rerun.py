@@ -53,7 +53,7 @@ VARIANTS = {
     "before": BEFORE,
     "1 only": {**BEFORE, "embed_blueprint": False},
     "2 only": {**BEFORE, "all_joint_plots": False},
-    "3 only": {**BEFORE, "deadband": None},  # None: the recorder's default (POSE_DEADBAND)
+    "3 only": {k: v for k, v in BEFORE.items() if k != "deadband"},  # the recorder's default POSE_DEADBAND
     "1+2": {**BEFORE, "embed_blueprint": False, "all_joint_plots": False},
 }
 DECISIONS = {"1": "blueprint once per dataset (blueprint.rbl), not in every file",
@@ -99,13 +99,11 @@ def _variant_bytes(robot: Any, motion: Any, rep: Any, report: Any, out: Path) ->
     """Size [bytes] of the clip's recording in each layout of :data:`VARIANTS` (the timed one's inputs)."""
     from gbc_mj.viz.overlay import human_overlay, replay_torques  # noqa: PLC0415 (after MUJOCO_GL)
     from gbc_mj.viz.rerun_log import record_clip  # noqa: PLC0415
-    from gbc_mj.viz.rerun_robot import POSE_DEADBAND  # noqa: PLC0415
 
     human_pos = human_overlay(robot, motion, rep)
     torques = replay_torques(robot, rep)
     sizes = {}
-    for name, kw in VARIANTS.items():
-        layout = {**kw, "deadband": POSE_DEADBAND if kw["deadband"] is None else kw["deadband"]}
+    for name, layout in VARIANTS.items():
         record_clip(out, robot, motion, rep, report, human_pos, torques=torques, **layout)
         sizes[name] = out.stat().st_size
     out.unlink()

@@ -72,11 +72,12 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{input_path}: --input does not exist")
     out = Path(args.out)
     cfg = dataclasses.replace(cfg, bvh=bvh_config(args, cfg.bvh))
-    manifest = convert_dataset(input_path, out, robot=args.robot or DEFAULT_ROBOT, cfg=cfg, ckpt=args.ckpt,
+    robot, robot_opts = args.robot or DEFAULT_ROBOT, robot_options(args)
+    manifest = convert_dataset(input_path, out, robot=robot, cfg=cfg, ckpt=args.ckpt,
                                include=args.include, exclude=args.exclude, workers=args.workers,
-                               robot_options=robot_options(args), progress=not args.no_progress)
+                               robot_options=robot_opts, progress=not args.no_progress)
     if cfg.rerun != "none":
-        _summary_recording(out, manifest, args.robot or DEFAULT_ROBOT, robot_options(args))
+        _summary_recording(out, manifest, robot, robot_opts)
     if input_path.is_file() and manifest["clips"] and manifest["clips"][0]["verdict"] == "failed":
         raise GbcError(_single_file_reason(input_path, manifest["clips"][0]["reasons"]))
     t = manifest["totals"]

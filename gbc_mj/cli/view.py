@@ -30,7 +30,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-
 from gbc_mj.cli import emit
 from gbc_mj.cli._robot_args import add_robot_options, robot_for_file, robot_options
 from gbc_mj.errors import ConfigError, GbcError
@@ -111,24 +110,23 @@ def clip_layout(out: Path, src: Path, save: Path | None, args: argparse.Namespac
     colours). With ``--save`` it ends up beside OUT (copied or built there) unless one is found for OUT
     already; without, a found one is used where it is and a built one goes to a temporary folder.
     """
-    from gbc_mj.viz.on_demand import BLUEPRINT_FILE, find_blueprint, write_blueprint  # noqa: PLC0415
-    from gbc_mj.viz.rerun_log import has_blueprint  # noqa: PLC0415 (rerun: only when a recording is made)
+    from gbc_mj.viz.on_demand import BLUEPRINT_FILE, find_blueprint  # noqa: PLC0415
+    from gbc_mj.viz.rerun_log import has_blueprint, save_clip_blueprint  # noqa: PLC0415 (rerun: only here)
 
-    if _is_rrd(out) and has_blueprint(out):
+    if has_blueprint(out):  # out is always an .rrd: OUT, a temporary one, or the .rrd input
         return None
     found = find_blueprint(out)
     if found is not None:
         return found
     found = find_blueprint(src)
-    dest = save.parent / BLUEPRINT_FILE if save is not None else None
-    if found is not None and dest is None:
+    if found is not None and save is None:
         return found
-    if dest is None:
-        dest = Path(tempfile.mkdtemp(prefix="gbc_mj_view_")) / BLUEPRINT_FILE
+    folder = save.parent if save is not None else Path(tempfile.mkdtemp(prefix="gbc_mj_view_"))
+    dest = folder / BLUEPRINT_FILE
     if found is not None:
         shutil.copyfile(found, dest)
         return dest
-    return write_blueprint(dest, model if model is not None else _robot_model(src, args))
+    return save_clip_blueprint(dest, model if model is not None else _robot_model(src, args))
 
 
 def _robot_model(src: Path, args: argparse.Namespace) -> Any:
@@ -136,16 +134,15 @@ def _robot_model(src: Path, args: argparse.Namespace) -> Any:
     ``TITLE.rrd``); None (neutral blueprint colours) when there is neither or it cannot be compiled."""
     from gbc_mj.viz.on_demand import REPORT_SUFFIX, read_report  # noqa: PLC0415
 
+    report = src if src.name.endswith(REPORT_SUFFIX) else src.with_name(src.stem + REPORT_SUFFIX)
+    if not args.robot and not report.is_file():
+        return None
     try:
-        from gbc_mj.robots import resolve_robot  # noqa: PLC0415
         from gbc_mj.sim.compile import compile_robot  # noqa: PLC0415
 
-        if args.robot:
-            return compile_robot(resolve_robot(args.robot, **robot_options(args))).model
-        report = src if src.name.endswith(REPORT_SUFFIX) else src.with_name(src.stem + REPORT_SUFFIX)
-        if not report.is_file():
-            return None
-        return compile_robot(robot_for_file(args, read_report(report).robot, report)).model
+        # robot_for_file: --robot when given (the report is then not read), else the robot the report names
+        return compile_robot(robot_for_file(args, None if args.robot else read_report(report).robot,
+                                            report)).model
     except (GbcError, OSError, ValueError) as exc:
         _LOG.warning("%s: blueprint in neutral colours (robot not available: %s)", src, exc)
         return None

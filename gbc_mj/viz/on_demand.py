@@ -7,8 +7,8 @@ default pipeline configuration, and recorded. The source is ``provenance.source`
 run's ``--input``, which the caller passes as ``input_root``.
 
 A clip recording carries no layout: ``convert --rerun`` writes the clips' blueprint once, as ``blueprint.rbl``
-in the output folder (beside ``summary.rrd``); :func:`find_blueprint` finds it for a clip, and
-:func:`write_blueprint` builds one where there is none.
+in the output folder (beside ``summary.rrd``); :func:`find_blueprint` finds it for a clip
+(:func:`gbc_mj.viz.rerun_log.save_clip_blueprint` builds one where there is none).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from gbc_mj.errors import ConfigError, FormatError
 _LOG = logging.getLogger(__name__)
 
 REPORT_SUFFIX = ".report.json"
-BLUEPRINT_FILE = "blueprint.rbl"  # as gbc_mj.viz.rerun_log.BLUEPRINT_FILE (that module imports rerun)
+BLUEPRINT_FILE = "blueprint.rbl"  # the clips' layout, once per dataset (defined here: no rerun import)
 _DATASET_MARKERS = ("manifest.json", "summary.rrd")  # what a convert output folder holds
 
 
@@ -45,14 +45,6 @@ def find_blueprint(recording: str | os.PathLike[str]) -> Path | None:
 
 def _is_dataset_root(folder: Path) -> bool:
     return any((folder / name).is_file() for name in _DATASET_MARKERS)
-
-
-def write_blueprint(path: str | os.PathLike[str], model: Any | None) -> Path:
-    """Write the clips' blueprint for the robot ``model`` (an ``MjModel``; None: neutral colours) at
-    ``path`` (:func:`gbc_mj.viz.rerun_log.save_clip_blueprint`)."""
-    from gbc_mj.viz.rerun_log import save_clip_blueprint  # noqa: PLC0415 (rerun only when one is written)
-
-    return save_clip_blueprint(path, model)
 
 
 def clip_files(report_path: str | os.PathLike[str]) -> tuple[Path | None, Path | None]:

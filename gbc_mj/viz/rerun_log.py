@@ -74,23 +74,24 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
-from rerun import ComponentColumn
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.human.joints import BODY_JOINT_NAMES, BODY_PARENTS
 from gbc_mj.io.atomic import atomic_path
 from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.types import ClipReport, ReplayResult, RobotMotion
+from gbc_mj.viz.on_demand import BLUEPRINT_FILE as BLUEPRINT_FILE
 from gbc_mj.viz.overlay import align_human_to_robot as align_human_to_robot
 from gbc_mj.viz.overlay import heading_offset as heading_offset
 from gbc_mj.viz.rerun_robot import POSE_DEADBAND as POSE_DEADBAND
 from gbc_mj.viz.rerun_robot import ROBOT as ROBOT
 from gbc_mj.viz.rerun_robot import TIMELINE_FRAME as TIMELINE_FRAME
 from gbc_mj.viz.rerun_robot import WORLD as WORLD
+from gbc_mj.viz.rerun_robot import ChunkSink as ChunkSink
 from gbc_mj.viz.rerun_robot import (
-    ArrowBatch,
     ListColumn,
     Sink,
+    component_arrays,
     f32,
     first_row_only,
     log_body_transforms,
@@ -98,9 +99,7 @@ from gbc_mj.viz.rerun_robot import (
     robot_style_defaults,
     time_index,
 )
-from gbc_mj.viz.rerun_robot import ChunkSink as ChunkSink
 from gbc_mj.viz.rerun_robot import animated_bodies as animated_bodies
-from gbc_mj.viz.rerun_robot import body_entity_paths as body_entity_paths
 from gbc_mj.viz.rerun_robot import body_frame_paths as body_frame_paths
 from gbc_mj.viz.rerun_robot import body_geometry as body_geometry
 from gbc_mj.viz.rerun_robot import changed_rows as changed_rows
@@ -141,7 +140,6 @@ JOINT_NEAR_LIMIT_FRACTION = 0.1
 HUMAN_DEADBAND_M = 1e-4
 
 APP_ID = "gbc_mj"  # application id of the clip recordings and of their blueprint (the viewer pairs them)
-BLUEPRINT_FILE = "blueprint.rbl"  # the clips' layout, once per dataset (beside summary.rrd)
 
 _GREEN = (40, 200, 80, 255)
 _GREY = (150, 150, 150, 160)
@@ -166,8 +164,7 @@ def _colors(mask: np.ndarray, on: tuple[int, ...], off: tuple[int, ...]) -> np.n
 def _first_row(archetype: Any, rows: int) -> list[Any]:
     """The components of ``archetype`` (one batch each) as columns that hold them in row 0 only, so a style
     that never changes rides in the entity's per-frame chunk instead of a static chunk of its own."""
-    return [first_row_only(b.component_descriptor(), b.as_arrow_array(), rows)
-            for b in archetype.as_component_batches()]
+    return [first_row_only(desc, values, rows) for desc, values in component_arrays(archetype)]
 
 
 def _when_changed(column: Any, per_row: int, rows: int) -> ListColumn:
@@ -224,8 +221,8 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
             sink = ChunkSink()  # everything per clip goes out in one send_chunks call
             sink.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             sink.chunks.extend(geometry.chunks)
-            log_body_transforms(sink, robot.model, animated_bodies(robot.model, geometry.drawn), replay,
-                                geometry=geometry.per_frame, deadband=deadband)
+            log_body_transforms(sink, robot.model, geometry.animated, replay, geometry=geometry,
+                                deadband=deadband)
             if human_pos_w is not None:
                 _log_human(sink, np.asarray(human_pos_w))
             _log_contacts(sink, robot, motion, replay)
@@ -373,7 +370,7 @@ _STYLE_CACHE: dict[tuple[Any, ...], Any] = {}
 _STYLE_CACHE_SIZE = 512  # static series-style chunks kept (a few dozen per robot)
 
 
-def _send_series(rec: Sink, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
+def _send_series(rec: ChunkSink, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
                  names: Sequence[str], colors: Sequence[tuple[int, ...]] | None = None, *,
                  exact: bool = False) -> None:
     """A (T,) or (T, K) series at ``path``: its static ``SeriesLines`` style, then one ``Scalars`` column.
@@ -383,19 +380,15 @@ def _send_series(rec: Sink, path: str, idx: list[rr.TimeColumn], values: np.ndar
     readout shows): a float64 with float32's mantissa ends in zero bytes, which the file's compression takes
     ~27 % off (full float64 mantissas do not compress at all).
 
-    Into a :class:`ChunkSink`, the style chunk is cached by (path, names, colours) (the same for every clip of
-    a robot) and the scalars go straight from the float64 array into arrow (the data ``Scalars.columns``
-    would build, without its per-call archetype overhead).
+    The style chunk is cached by (path, names, colours) (the same for every clip of a robot) and the scalars
+    go straight from the float64 array into arrow (the data ``Scalars.columns`` would build, without its
+    per-call archetype overhead).
     """
     values = np.ascontiguousarray(values, dtype=np.float64)
     if not exact:
         with np.errstate(over="ignore"):  # beyond float32's range: inf, as rerun would draw it anyway
             values = values.astype(np.float32).astype(np.float64)
     colors_l = None if colors is None else [tuple(c) for c in colors]
-    if not isinstance(rec, ChunkSink):
-        rec.log(path, rr.SeriesLines(names=list(names), colors=colors_l), static=True)
-        rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
-        return
     key = (path, tuple(names), None if colors_l is None else tuple(colors_l))
     style = _STYLE_CACHE.get(key)
     if style is None:
@@ -405,11 +398,10 @@ def _send_series(rec: Sink, path: str, idx: list[rr.TimeColumn], values: np.ndar
         while len(_STYLE_CACHE) > _STYLE_CACHE_SIZE:
             del _STYLE_CACHE[next(iter(_STYLE_CACHE))]
     rec.chunks.append(style)
-    desc = _scalars_descriptor()
-    t = values.shape[0]
     width = 1 if values.ndim == 1 else values.shape[1]
-    col = ComponentColumn(desc, ArrowBatch(desc, pa.array(values.reshape(-1))), lengths=np.full(t, width))
-    rec.send_columns(path, indexes=idx, columns=[col])
+    offsets = pa.array(np.arange(values.shape[0] + 1, dtype=np.int32) * width)
+    rec.send_columns(path, indexes=idx, columns=[
+        ListColumn(_scalars_descriptor(), pa.ListArray.from_arrays(offsets, pa.array(values.reshape(-1))))])
 
 
 _SCALARS_DESCRIPTOR: list[Any] = []
@@ -445,7 +437,7 @@ class _Series:
         self.names.extend(names)
         self.colors.extend(tuple(c) for c in colors)
 
-    def send(self, rec: Sink, path: str, idx: list[rr.TimeColumn]) -> None:
+    def send(self, rec: ChunkSink, path: str, idx: list[rr.TimeColumn]) -> None:
         if self.cols:
             _send_series(rec, path, idx, np.column_stack(self.cols), self.names, self.colors)
 
@@ -469,7 +461,7 @@ def joints_near_limit(q: np.ndarray, limits: np.ndarray,
     return np.flatnonzero(near | ~known)
 
 
-def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+def _log_series(rec: ChunkSink, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
                 torques: np.ndarray | None, *, all_joints: bool = False) -> None:
     """The metric timelines, one multi-series ``Scalars`` entity per view of the blueprint (a row costs ~12
     bytes of row id, index and offsets after compression whatever its width, and each entity's component
@@ -517,8 +509,8 @@ def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: Re
             ratios.add(ratio.max(axis=1), ["max |tau| / effort limit"], [_RED])
     if ratios.cols:
         _send_series(rec, f"{PLOTS}/limits/one", ends, np.ones(2), ["1 = limit"], [_LIMIT_COLOR])
-    for col, name in zip(per_joint.cols, per_joint.names, strict=True):  # after the max ratios, the palette
-        ratios.add(col, [name])  # continuing from their colours
+    if per_joint.cols:  # after the max ratios, the palette continuing from their colours
+        ratios.add(np.column_stack(per_joint.cols), per_joint.names)
     ratios.send(rec, f"{PLOTS}/limits/series", idx)
     ground = _Series()
     _contact_series(ground, robot, motion, replay)
@@ -531,7 +523,7 @@ def _log_series(rec: Sink, robot: CompiledRobot, motion: RobotMotion, replay: Re
     ground.send(rec, f"{PLOTS}/ground", idx)
 
 
-def _joint_pos_series(rec: Sink, idx: list[rr.TimeColumn], ends: list[rr.TimeColumn], q: np.ndarray,
+def _joint_pos_series(rec: ChunkSink, idx: list[rr.TimeColumn], ends: list[rr.TimeColumn], q: np.ndarray,
                       lim: np.ndarray, names: Sequence[str], shown: np.ndarray) -> None:
     """``plots/joint_pos/q``: the angles of the ``shown`` joints; ``plots/joint_pos/limits``: their lower and
     upper limits as two-row constants, faint in the joint's colour (nothing when no joint is shown)."""
@@ -774,15 +766,16 @@ def record_dataset_summary(path_rrd: str | os.PathLike[str], reports: Sequence[C
         rec = rr.RecordingStream(app_id, send_properties=False)
         rec.save(tmp, default_blueprint=blueprint)
         try:
+            sink = ChunkSink()  # as a clip: the chunks go to the stream in one send_chunks call
             recordings = dict(recordings or {})
             table = rr.TextDocument(summary_markdown(reports, recordings), media_type=rr.MediaType.MARKDOWN)
-            rec.log("summary/table", table, static=True)
+            sink.log("summary/table", table, static=True)
             counts = [sum(r.verdict == v for r in reports) for v in ("accepted", "rejected", "failed")]
-            rec.log("summary/bars/verdicts", rr.BarChart(np.asarray(counts, np.float64)), static=True)
+            sink.log("summary/bars/verdicts", rr.BarChart(np.asarray(counts, np.float64)), static=True)
             if reports:
                 ranks = np.arange(len(order))
                 idx = [rr.TimeColumn(TIMELINE_CLIP, sequence=ranks)]
-                rec.send_columns("summary/clips", indexes=idx, columns=rr.TextLog.columns(
+                sink.send_columns("summary/clips", indexes=idx, columns=rr.TextLog.columns(
                     text=[f"#{k} {reports[i].clip}: {reports[i].verdict}"
                           + (f" ({'; '.join(reports[i].reasons)})" if reports[i].reasons else "")
                           + (f" -> {recordings[reports[i].clip]}" if reports[i].clip in recordings else "")
@@ -794,10 +787,11 @@ def record_dataset_summary(path_rrd: str | os.PathLike[str], reports: Sequence[C
                     thr = np.array([reports[i].checks[m].threshold if m in reports[i].checks else np.nan
                                     for i in order], np.float64)
                     name = entity_name(m)
-                    rec.log(f"summary/bars/{name}", rr.BarChart(np.nan_to_num(vals, nan=0.0, posinf=0.0,
-                                                                              neginf=0.0)), static=True)
-                    _send_series(rec, f"summary/metrics/{name}", idx, np.column_stack((vals, thr)),
+                    sink.log(f"summary/bars/{name}", rr.BarChart(np.nan_to_num(vals, nan=0.0, posinf=0.0,
+                                                                               neginf=0.0)), static=True)
+                    _send_series(sink, f"summary/metrics/{name}", idx, np.column_stack((vals, thr)),
                                  [m, f"{m} threshold"], exact=True)
+            sink.flush_to(rec)
         finally:
             rec.flush()
             rec.disconnect()

@@ -189,12 +189,6 @@ def body_frame_paths(model: mujoco.MjModel) -> list[str]:
     return paths
 
 
-def body_entity_paths(model: mujoco.MjModel) -> list[str]:
-    """Entity path under which each body's geometry and child bodies live (index = body id): the body's own
-    entity (:func:`body_frame_paths`; one entity per body holds its transform and its geometry)."""
-    return body_frame_paths(model)
-
-
 def animated_bodies(model: mujoco.MjModel, drawn: Sequence[int]) -> list[int]:
     """The drawn bodies and every ancestor of one (a nested transform needs its parents), in id order."""
     keep: set[int] = set()
@@ -253,6 +247,13 @@ class ListColumn:
         return self._array
 
 
+def component_arrays(*archetypes: Any) -> list[tuple[Any, Any]]:
+    """(component descriptor, arrow array) of every component of ``archetypes``: converted once, to be sent
+    as :func:`first_row_only` columns of any number of chunks."""
+    return [(b.component_descriptor(), b.as_arrow_array()) for arch in archetypes
+            for b in arch.as_component_batches()]
+
+
 def first_row_only(descriptor: Any, values: Any, rows: int) -> ListColumn:
     """A column that holds ``values`` (one batch) in row 0 and nothing (null) in the other ``rows - 1`` rows:
     how data that never changes rides in a per-frame chunk instead of a static chunk of its own (latest-at
@@ -271,6 +272,7 @@ class RobotGeometry(NamedTuple):
     chunks: list[Any]  # static chunks: the floor, and bodies without joints (fixed transform + geometry)
     paths: list[str]  # entity path of every body (index = body id)
     drawn: list[int]  # ids of the bodies that have geometry
+    animated: list[int]  # the drawn bodies and their ancestors (:func:`animated_bodies`)
     per_frame: dict[int, list[tuple[Any, Any]]]  # jointed body -> its geometry (descriptor, arrow values),
     # sent in row 0 of the body's per-frame transform chunk (:func:`log_body_transforms`)
 
@@ -312,21 +314,18 @@ def _build_robot_geometry(model: mujoco.MjModel) -> RobotGeometry:
             continue
         by_body.setdefault(body, []).append(g)
     drawn = sorted(by_body)
+    animated = animated_bodies(model, drawn)
     per_frame: dict[int, list[tuple[Any, Any]]] = {}
-    for b in animated_bodies(model, drawn):
+    for b in animated:
         archetypes = body_geometry(model, by_body[b], default) if b in by_body else []
         if int(model.body_jntnum[b]) > 0:
-            per_frame[b] = [(batch.component_descriptor(), batch.as_arrow_array())
-                            for arch in archetypes for batch in arch.as_component_batches()]
+            per_frame[b] = component_arrays(*archetypes)
             continue
         q = np.asarray(model.body_quat[b], dtype=np.float64)  # welded: its whole pose is constant
         tf = (rr.Transform3D(translation=model.body_pos[b]) if np.allclose(q, [1.0, 0.0, 0.0, 0.0])
               else rr.Transform3D(translation=model.body_pos[b], quaternion=wxyz_to_xyzw(q)))
         sink.log(paths[b], tf, *archetypes, static=True)
-    return RobotGeometry(sink.chunks, paths, drawn, per_frame)
-
-
-ArrowBatch = ListColumn  # a ready arrow array posing as a component batch (``ComponentBatchLike``)
+    return RobotGeometry(sink.chunks, paths, drawn, animated, per_frame)
 
 
 def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: np.ndarray,
@@ -365,14 +364,9 @@ def _transform_meta(field: str) -> tuple[Any, Any]:
     return _TRANSFORM_META[field]
 
 
-def _axis_angle_meta() -> tuple[Any, Any]:
-    """(arrow type, component descriptor) of ``Transform3D:rotation_axis_angle``."""
-    return _transform_meta("rotation_axis_angle")
-
-
 def _axis_angle_array(axes: np.ndarray, angles: np.ndarray) -> Any:
     """``Transform3D:rotation_axis_angle`` arrow array of (R, 3) axes and (R,) angles [rad]."""
-    typ, _ = _axis_angle_meta()
+    typ, _ = _transform_meta("rotation_axis_angle")
     axis = pa.FixedSizeListArray.from_arrays(pa.array(f32(axes).reshape(-1)), type=typ.field(0).type)
     return pa.StructArray.from_arrays([axis, pa.array(f32(angles))], fields=[typ.field(0), typ.field(1)])
 
@@ -408,10 +402,10 @@ def changed_rows(x: np.ndarray, step: float) -> np.ndarray:
 
 def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
                         replay: ReplayResult, *, deadband: float = POSE_DEADBAND,
-                        geometry: dict[int, list[tuple[Any, Any]]] | None = None) -> None:
+                        geometry: RobotGeometry | None = None) -> None:
     """The per-frame transforms of the animated bodies, each relative to its parent: ONE chunk per body, on
-    the body's own entity, that also carries the body's geometry in its first row (``geometry``, from
-    :func:`robot_geometry_chunks`).
+    the body's own entity, that also carries the body's geometry in its first row (``geometry``, the
+    model's :func:`robot_geometry_chunks`; None: transforms only).
 
     A split hinge (:func:`is_split_hinge`) gets, in every row, its fixed frame as ``translation`` (and
     ``quaternion`` where ``body_quat`` is not the identity) plus a ``rotation_axis_angle`` about the joint
@@ -430,11 +424,11 @@ def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
     bodies = [b for b in bodies if int(model.body_jntnum[b]) > 0]
     if not bodies or t == 0:
         return
-    geometry = geometry or {}
-    paths = body_frame_paths(model)
+    paths = body_frame_paths(model) if geometry is None else geometry.paths
+    drawing = {} if geometry is None else geometry.per_frame
 
     def send(b: int, keep: np.ndarray, columns: list[Any]) -> None:
-        columns += [first_row_only(desc, values, keep.size) for desc, values in geometry.get(b, [])]
+        columns += [first_row_only(desc, values, keep.size) for desc, values in drawing.get(b, [])]
         rec.send_columns(paths[b], indexes=time_index(keep), columns=columns)
 
     split = [b for b in bodies if is_split_hinge(model, b)]
@@ -449,13 +443,14 @@ def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
         rows = np.repeat(np.arange(len(split)), counts)  # one conversion per field for all hinges, sliced
         aa = _axis_angle_array(axes[rows], np.concatenate([angles[k, n] for n, k in enumerate(keeps)]))
         trans = _vec_array("translation", np.asarray(model.body_pos, dtype=np.float64)[split][rows])
-        quat = _vec_array("quaternion", wxyz_to_xyzw(body_quat)[rows])
+        xyzw = wxyz_to_xyzw(body_quat)
         starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
         for n, (b, keep, start) in enumerate(zip(split, keeps, starts, strict=True)):
             sl = slice(int(start), int(start) + keep.size)
             cols = [_unit_lists("translation", trans[sl]), _unit_lists("rotation_axis_angle", aa[sl])]
-            if not np.allclose(body_quat[n], [1.0, 0.0, 0.0, 0.0]):
-                cols.append(_unit_lists("quaternion", quat[sl]))
+            if not np.allclose(body_quat[n], [1.0, 0.0, 0.0, 0.0]):  # the fixed frame's rotation, per row
+                quat = _vec_array("quaternion", np.repeat(xyzw[n:n + 1], keep.size, axis=0))
+                cols.append(_unit_lists("quaternion", quat))
             send(b, keep, cols)
     rest = [b for b in bodies if b not in split]
     if not rest:
@@ -468,13 +463,14 @@ def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
                        _unit_lists("quaternion", _vec_array("quaternion", wxyz_to_xyzw(quat_l[keep, n])))])
 
 
+_ARCHETYPES = {"box": rr.Boxes3D, "ellipsoid": rr.Ellipsoids3D, "capsule": rr.Capsules3D,
+               "cylinder": rr.Cylinders3D, "mesh": rr.Mesh3D}  # what each primitive kind is drawn with
+
+
 def robot_geom_kinds(model: mujoco.MjModel) -> list[str]:
     """The geometry archetypes (``Boxes3D``, ...) the robot's visible geoms are drawn with."""
-    names = {"box": "Boxes3D", "ellipsoid": "Ellipsoids3D", "capsule": "Capsules3D",
-             "cylinder": "Cylinders3D", "mesh": "Mesh3D"}
-    found = {names[_PRIMITIVES[int(model.geom_type[g])]] for g in _visible_geoms(model)
-             if model.geom_bodyid[g] > 0}
-    return [k for k in names.values() if k in found]
+    found = {_PRIMITIVES[int(model.geom_type[g])] for g in _visible_geoms(model) if model.geom_bodyid[g] > 0}
+    return [arch.__name__ for kind, arch in _ARCHETYPES.items() if kind in found]
 
 
 def robot_style_defaults(rgba: Sequence[int], kinds: Sequence[str] | None = None) -> list[Any]:
@@ -482,9 +478,6 @@ def robot_style_defaults(rgba: Sequence[int], kinds: Sequence[str] | None = None
     once instead of per geom), for the archetypes in ``kinds`` (None = all; each default is a field of the
     file's chunk index)."""
     color = [tuple(int(v) for v in rgba)]
-    defaults = {"Boxes3D": rr.Boxes3D.from_fields(fill_mode="solid", colors=color),
-                "Ellipsoids3D": rr.Ellipsoids3D.from_fields(fill_mode="solid", colors=color),
-                "Capsules3D": rr.Capsules3D.from_fields(fill_mode="solid", colors=color),
-                "Cylinders3D": rr.Cylinders3D.from_fields(fill_mode="solid", colors=color),
-                "Mesh3D": rr.Mesh3D.from_fields(albedo_factor=color)}
-    return [v for k, v in defaults.items() if kinds is None or k in kinds]
+    return [arch.from_fields(albedo_factor=color) if arch is rr.Mesh3D
+            else arch.from_fields(fill_mode="solid", colors=color)
+            for arch in _ARCHETYPES.values() if kinds is None or arch.__name__ in kinds]

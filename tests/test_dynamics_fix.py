@@ -171,7 +171,7 @@ def test_upper_body_shift_is_exact(g1, leaning, rng):
     m_u = float(bd.mass[u].sum())
     c_u = (pos[:, u] * bd.mass[u, None]).sum(1) / m_u
     cdd = dfx._wide_acc(c_u, m.dt)
-    shifted = dfx._shift_upper(s0, m_u, c_u, cdd, d, dt=m.dt, g=bd.gravity)
+    shifted = s0 + dfx._shift_upper(m_u, c_u, cdd, d, dt=m.dt, g=bd.gravity)
     assert np.allclose(shifted, s1, rtol=1e-9, atol=1e-6)
 
 

@@ -45,6 +45,9 @@ from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.retarget.contact_fix import (
     ContactFixConfig,
     LegChain,
+    _cross,
+    _rm,
+    _rv,
     _smooth_max,
     _sole_world,
     _solve_leg_restart,
@@ -52,7 +55,7 @@ from gbc_mj.retarget.contact_fix import (
 )
 from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
 from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos, rne_to_inverse
-from gbc_mj.sim.kinematics import buffer_address, raw_bytes, scratch_data
+from gbc_mj.sim.kinematics import _span, buffer_address, raw_bytes, scratch_data
 from gbc_mj.transforms import quat_rotate, quat_to_mat
 from gbc_mj.types import RobotMotion
 
@@ -170,13 +173,12 @@ def _make_bodies(robot: Any) -> _Bodies:
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     moved = 0.0
-    for ids, ch in zip(legs, leg_chains(robot), strict=True):
+    for ids in legs:
         hip = np.asarray(data.xanchor[int(model.body_jntadr[ids[0] + 1])])
         foot = np.asarray(data.xpos[ids[-1] + 1])
         axis = hip - foot
         s = np.clip((data.xipos[ids + 1] - foot) @ axis / max(float(axis @ axis), 1e-9), 0.0, 1.0)
         moved += float(mass[ids] @ s)
-        del ch
     m_u = float(mass[upper].sum())
     return _Bodies(mass, np.asarray(model.body_inertia[1:], dtype=np.float64),
                    np.asarray(model.body_ipos[1:], dtype=np.float64),
@@ -220,11 +222,8 @@ def _body_frames(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndarray, n
     """``mj_kinematics`` of every row of ``qpos`` (T, Q): body CoMs (T, B, 3) [m] and inertial frames
     (T, B, 3, 3) (MuJoCo's ``xipos``/``ximat``, world body dropped), one byte copy out per frame."""
     data = scratch_data(model)
-    base = buffer_address(data.qpos)
-    lo = buffer_address(data.xipos) - base
-    off_mat = buffer_address(data.ximat) - base - lo
-    n = off_mat + data.ximat.nbytes
-    src = raw_bytes(base + lo, n)
+    lo, n, (_, off_mat) = _span(data, "xipos", "ximat")
+    src = raw_bytes(buffer_address(data.qpos) + lo, n)
     t, nb = qpos.shape[0], int(model.nbody)
     out = np.empty((t, n), dtype=np.uint8)
     dq, kin = data.qpos, mujoco.mj_kinematics
@@ -272,33 +271,25 @@ def _ne_sums(mass: np.ndarray, inertia: np.ndarray, pos: np.ndarray, mat: np.nda
 
 def _leg_frames(ch: LegChain, bd: _Bodies, ids: np.ndarray, root_p: np.ndarray, root_r: np.ndarray, *,
                 q: np.ndarray, hinges: list | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """CoMs (T, K, 3) and inertial frames (T, K, 3, 3) of one leg's bodies by the chain FK (same maths as
-    :meth:`LegChain.fk`, every body kept). ``hinges``: a list that gets (anchor (T, 3), axis (T, 3), body
-    index) of every hinge, chain order (= ``ch.cols``)."""
+    """CoMs (T, K, 3) and inertial frames (T, K, 3, 3) of one leg's bodies by the chain FK (the steps of
+    :meth:`LegChain.fk` on its prepared bodies and hinges, every body kept). ``hinges``: a list that gets
+    (anchor (T, 3), axis (T, 3), body index) of every hinge, chain order (= ``ch.cols``)."""
     p, r = root_p, root_r
-    t = p.shape[0]
     cp, cr = [], []
-
-    def rm(m: np.ndarray) -> np.ndarray:  # (T, 3, 3) @ constant (3, 3) as one (3T, 3) x (3, 3) product
-        return (r.reshape(-1, 3) @ m).reshape(t, 3, 3)
-
-    def rv(v: np.ndarray) -> np.ndarray:
-        return (r.reshape(-1, 3) @ v).reshape(t, 3)
-
-    for k, (bp, br, js) in enumerate(zip(ch.body_pos, ch.body_rot, ch.joints, strict=True)):
-        p = p + rv(bp)
-        r = rm(br)
-        for col, axis, anchor in js:
-            a_w = p + rv(anchor)
+    for k, ((bp, br, js), b) in enumerate(zip(ch._prepared, ids, strict=True)):
+        p = p + _rv(r, bp)
+        if br is not None:
+            r = _rm(r, br)
+        for col, axis, anchor, kx, kxx in js:
+            a_w = p + _rv(r, anchor) if anchor is not None else p
             if hinges is not None:
-                hinges.append((a_w, rv(axis), k))
+                hinges.append((a_w, _rv(r, axis), k))
             th = q[:, col]
-            kx = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-            r = r + np.sin(th)[:, None, None] * rm(kx) + (1.0 - np.cos(th))[:, None, None] * rm(kx @ kx)
-            p = a_w - rv(anchor)
-        b = ids[k]
-        cp.append(p + rv(bd.ipos[b]))
-        cr.append(rm(bd.imat[b]))
+            r = r + np.sin(th)[:, None, None] * _rm(r, kx) + (1.0 - np.cos(th))[:, None, None] * _rm(r, kxx)
+            if anchor is not None:
+                p = a_w - _rv(r, anchor)
+        cp.append(p + _rv(r, bd.ipos[b]))
+        cr.append(_rm(r, bd.imat[b]))
     return np.stack(cp, axis=1), np.stack(cr, axis=1)
 
 
@@ -330,7 +321,6 @@ def planted_feet(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.n
     rep = np.maximum.accumulate(np.where(start, np.arange(t), 0))  # each frame's run start
     dev = np.where(on, np.abs(sole_xy - sole_xy[rep]).max(axis=-1), 0.0).max(axis=1)
     own = (dev > 5e-4) | start  # frames that get their own hull (run starts and frames that moved)
-    rep = np.where(own, np.arange(t), rep)
     rep = np.maximum.accumulate(np.where(own, np.arange(t), 0))
     has = on.any(axis=1)
     keys = np.flatnonzero(own & has)
@@ -501,12 +491,12 @@ def _zmp(s: np.ndarray, weight: float) -> np.ndarray:
     return z
 
 
-def _shift_upper(s_u: np.ndarray, m_u: float, c_u: np.ndarray, cdd_u: np.ndarray, d: np.ndarray, *,
-                 dt: float, g: float) -> np.ndarray:
-    """Newton-Euler sums [F_z, N_x, N_y] (T, 3) of a rigid body set (sums ``s_u``, mass ``m_u`` [kg], CoM
+def _shift_upper(m_u: float, c_u: np.ndarray, cdd_u: np.ndarray, d: np.ndarray, *, dt: float, g: float
+                 ) -> np.ndarray:
+    """Change (T, 3) of the Newton-Euler sums [F_z, N_x, N_y] of a rigid body set (mass ``m_u`` [kg], CoM
     ``c_u`` (T, 3) and its acceleration ``cdd_u``) translated by d (T, 3) [m]: exact, closed form."""
     dd = _wide_acc(d, dt)
-    out = s_u.copy()
+    out = np.zeros((d.shape[0], 3))
     out[:, 0] += m_u * dd[:, 2]
     for k, i in ((1, 0), (2, 1)):
         out[:, k] += m_u * (dd[:, 2] * c_u[:, i] + d[:, i] * (cdd_u[:, 2] + g) + d[:, i] * dd[:, 2]
@@ -535,12 +525,14 @@ class _Clip:
     c_u: np.ndarray  # (T, 3) its CoM [m]
     cdd_u: np.ndarray  # (T, 3) the CoM's acceleration [m/s²]
     s_legs: np.ndarray  # (T, 3) the legs' own Newton-Euler sums of the input (chain FK; see _with_legs)
+    # per leg of the input (see _with_legs): body CoMs (T, K, 3), inertial frames (T, K, 3, 3) and hinges
+    # [(anchor (T, 3), axis (T, 3), body index)] by the chain FK
+    legs0: tuple[tuple[np.ndarray, np.ndarray, list], ...] = ()
 
     def sums(self, delta: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(T, 3) root-wrench sums after a root shift ``delta`` (T, 3) [m] with legs ``q``: the input's mj_rne
         sums + the upper body's exact change + the change of the legs' Newton-Euler sums."""
-        up = _shift_upper(np.zeros_like(self.s_base), self.m_u, self.c_u, self.cdd_u, delta, dt=self.dt,
-                          g=self.bd.gravity)
+        up = _shift_upper(self.m_u, self.c_u, self.cdd_u, delta, dt=self.dt, g=self.bd.gravity)
         return self.s_base + up + self.legs_sums(self.root0 + delta, q) - self.s_legs
 
     @property
@@ -549,9 +541,12 @@ class _Clip:
 
     def legs_sums(self, root_p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(T, 3) the legs' Newton-Euler sums for root positions (T, 3) and joints (T, N)."""
+        return self.legs_sums_of([_leg_frames(ch, self.bd, ids, root_p, self.root_r, q=q) for ch, ids in
+                                  zip(self.chains, self.bd.legs, strict=True)])
+
+    def legs_sums_of(self, frames: Any) -> np.ndarray:
+        """(T, 3) the legs' Newton-Euler sums of :func:`_leg_frames`' (CoMs, inertial frames, ...) per leg."""
         bd = self.bd
-        frames = [_leg_frames(ch, bd, ids, root_p, self.root_r, q=q) for ch, ids in
-                  zip(self.chains, bd.legs, strict=True)]
         legs = np.concatenate(bd.legs)
         return _ne_sums(bd.mass[legs], bd.inertia[legs], np.concatenate([f[0] for f in frames], axis=1),
                         np.concatenate([f[1] for f in frames], axis=1), dt=self.dt, g=bd.gravity)
@@ -582,8 +577,14 @@ def _clip(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig) -> _Clip:
 
 
 def _with_legs(clip: _Clip) -> _Clip:
-    """``clip`` with the input legs' own Newton-Euler sums (only clips that get a shift need them)."""
-    return dataclasses.replace(clip, s_legs=clip.legs_sums(clip.root0, clip.q0))
+    """``clip`` with the input legs' body frames and hinges (one chain FK pass) and their own Newton-Euler
+    sums (only clips that get a shift need them)."""
+    frames = []
+    for ch, ids in zip(clip.chains, clip.bd.legs, strict=True):
+        hinges: list = []
+        lp, lm = _leg_frames(ch, clip.bd, ids, clip.root0, clip.root_r, q=clip.q0, hinges=hinges)
+        frames.append((lp, lm, hinges))
+    return dataclasses.replace(clip, s_legs=clip.legs_sums_of(frames), legs0=tuple(frames))
 
 
 def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | None = None) -> RobotMotion:
@@ -629,50 +630,47 @@ def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | N
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
     try:
         clip = _with_legs(clip)
-        root_p, q, sd, rounds = _rounds(clip, zmp0, stance, cfg)
+        legs = _Legs(clip)
+        root_p, q, sd, resid, rounds = _rounds(clip, legs, zmp0, stance, cfg)
         if rounds["needed_shift_max_cm"] > cfg.max_shift_m * 100 and rounds["ankle_rows"]:
             # the ankle-effort band can ask for more than the bound (real clips: 6 of 17 on G1) where the
             # polygon alone does not: then the polygon alone, the torque check's verdict left to the check
-            root_p, q, sd, rounds = _rounds(clip, zmp0, stance, cfg, ankles=False)
+            root_p, q, sd, resid, rounds = _rounds(clip, legs, zmp0, stance, cfg, ankles=False)
     except np.linalg.LinAlgError as exc:  # pragma: no cover - a degenerate clip: leave it as it is, say why
         info.update(_stats("after", sd0, stance, cfg), converged=False, iterations=0, error=str(exc))
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
     shift = rowops.norm(root_p - clip.root0)
-    legs = np.concatenate([c.cols for c in clip.chains])
-    resid = max(float(rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - p0).max())
-                for ch, (p0, _) in zip(clip.chains, clip.feet, strict=True))
+    cols = np.concatenate([c.cols for c in clip.chains])
     info.update(_stats("after", sd, stance, cfg), **rounds,
                 shift_mean_cm=float(shift.mean() * 100), shift_max_cm=float(shift.max() * 100),
                 root_lowering_max_cm=float(max(0.0, (clip.root0[:, 2] - root_p[:, 2]).max()) * 100),
-                max_leg_joint_change_rad=float(np.abs(q[:, legs] - clip.q0[:, legs]).max()),
+                max_leg_joint_change_rad=float(np.abs(q[:, cols] - clip.q0[:, cols]).max()),
                 max_foot_residual_m=resid)
     return motion.replace(joint_pos=q, root_pos_w=root_p, meta={**motion.meta, "dynamics_fix": info})
 
 
-def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig, *, ankles: bool = True
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+def _rounds(clip: _Clip, legs: _Legs, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig, *,
+            ankles: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, dict[str, Any]]:
     """The outer rounds (QP on the linear model -> legs -> multibody ZMP) until every stance ZMP is inside.
 
     The legs follow the shift to first order (feet held: J·Δq = −δ) while the rounds search; the exact leg IK
     runs once the ZMP of that is inside (or in the last round), and its ZMP decides. Returns root positions
-    (T, 3), joints (T, N), the final ZMP distances (T,) and the round figures.
+    (T, 3), joints (T, N), the final ZMP distances (T,), the largest foot position error [m] of those joints
+    and the round figures.
     """
     t, dt, bd = clip.q0.shape[0], clip.dt, clip.bd
     frame, normal, h = _half_planes(clip.support, cfg.zmp_margin_m + cfg.extra_margin_m)
     # the first and last two frames' accelerations are one-sided differences: a constraint there would buy a
     # large shift for a number that is mostly differencing error (g105_walk_straight: 14 cm for frame 0)
-    sel = stance[frame] & (frame >= _EDGE_FRAMES) & (frame < t - _EDGE_FRAMES)
+    judged = stance.copy()  # the constrained frames, which convergence is judged on
+    judged[:_EDGE_FRAMES] = judged[t - _EDGE_FRAMES:] = False
+    sel = judged[frame]
     polygon = (frame[sel], normal[sel], h[sel])
     reg_band = _regulariser_band(t, dt, ~clip.planted.any(axis=1), cfg)  # airborne frames: δ̈ = 0
-    judged = stance.copy()  # the frames convergence is judged on: the constrained ones
-    judged[:_EDGE_FRAMES] = judged[t - _EDGE_FRAMES:] = False
     dw = _band_of(lambda e: _wide_acc(e, dt), t, 2)  # (T, 5): the checks' d²/dt² stencil
-    legs = _Legs(clip)
-    inner = stance & (np.arange(t) >= _EDGE_FRAMES) & (np.arange(t) < t - _EDGE_FRAMES)
-    ankle = _ankle_rows(clip, legs, inner if ankles and cfg.ankle_limits else np.zeros(t, dtype=bool), cfg)
+    ankle = _ankle_rows(clip, legs, judged if ankles and cfg.ankle_limits else np.zeros(t, dtype=bool), cfg)
     delta = np.zeros((t, 3))
     q, zmp, fz = clip.q0, zmp0, clip.s_base[:, 0]
-    sd = clip.distance(zmp0, stance)
     corr = np.zeros((t, 2))  # exact − linearised-legs ZMP at the last exact evaluation
     needed, converged, act, it = 0.0, False, None, 0
     for it in range(1, int(cfg.iterations) + 1):
@@ -689,20 +687,20 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
         needed = max(needed, float(rowops.norm(d_xy).max()))
         bounded = needed > cfg.max_shift_m  # too far: the same shape scaled to the bound, and no more rounds
         delta = _bounded_shift(clip, d_xy, cfg)
-        s_lin = clip.s_base + legs.delta_sums(delta) + _shift_upper(
-            np.zeros_like(clip.s_base), clip.m_u, clip.c_u, clip.cdd_u, delta, dt=dt, g=bd.gravity)
+        s_lin = clip.s_base + legs.delta_sums(delta) + _shift_upper(clip.m_u, clip.c_u, clip.cdd_u, delta,
+                                                                    dt=dt, g=bd.gravity)
         zmp, fz = _zmp(s_lin, clip.weight) + corr, s_lin[:, 0]
         sd = clip.distance(zmp, stance)
         if (judged & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any() and not bounded and it < int(cfg.iterations):
             continue
-        q = legs.exact(delta)
-        lost = legs.residual(delta, q) > cfg.hold_tol_m
+        q, resid = legs.exact(delta)
+        lost = resid > cfg.hold_tol_m
         if lost.any():  # feet the legs cannot hold there (5-dof legs, straight knees): no shift around them
             near = _smooth_max(lost.astype(np.float64), int(round(cfg.reach_smooth_s / dt)))
             keep = 1.0 - np.clip(2.0 * near, 0.0, 1.0)
             keep[lost] = 0.0
             delta = delta * keep[:, None]
-            q = legs.exact(delta)
+            q, resid = legs.exact(delta)
         s_tot = clip.sums(delta, q)
         zmp_exact = _zmp(s_tot, clip.weight)
         corr = np.nan_to_num(zmp_exact - (zmp - corr))
@@ -713,7 +711,7 @@ def _rounds(clip: _Clip, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixC
             break
     figures = {"applied": True, "converged": bool(converged and not bounded), "iterations": int(it),
                "needed_shift_max_cm": float(needed * 100), "ankle_rows": int(ankle[0].size)}
-    return clip.root0 + delta, q, sd, figures
+    return clip.root0 + delta, q, sd, float(resid.max()), figures
 
 
 def _ankle_rows(clip: _Clip, legs: _Legs, frames: np.ndarray, cfg: DynamicsFixConfig
@@ -765,7 +763,8 @@ def _bounded_shift(clip: _Clip, d_xy: np.ndarray, cfg: DynamicsFixConfig) -> np.
 
 
 class _Legs:
-    """The legs of a shifted root with every foot's world pose held: first order, or by the leg IK."""
+    """The legs of a shifted root with every foot's world pose held: first order, or by the leg IK (of a clip
+    from :func:`_with_legs`)."""
 
     def __init__(self, clip: _Clip) -> None:
         self.clip = clip
@@ -773,22 +772,22 @@ class _Legs:
         self.q_bent = np.clip(np.asarray(clip.robot.default_joint_pos, dtype=np.float64), self.lims[:, 0],
                               self.lims[:, 1])
         # per leg (dof columns, gain (T, J, 3)): Δq = −gain·δ holds the foot's pose to first order when the
-        # root moves by δ (damped least squares on the foot Jacobian of the input)
+        # root moves by δ (damped least squares on the foot Jacobian of the input: [axis × (foot − anchor);
+        # axis] per hinge, LegChain.fk's, from the input's hinges and foot positions)
         self.gains = []
-        for ch in clip.chains:
-            _, _, jac, _ = ch.fk(clip.root0, clip.root_r, clip.q0, jac=True)
-            jt = np.swapaxes(jac, 1, 2)  # (T, J, 6)
-            lhs = jt @ jac + np.eye(jac.shape[2]) * _IK.damping
-            self.gains.append((ch.cols, np.linalg.solve(lhs, jt[:, :, :3])))
-        self.q_lin = clip.q0
         # the legs' CoMs move by e_i = S_i·δ to first order, S_i = I − J_i·gain (J_i: the CoM's Jacobian wrt
         # its leg's hinges), which gives their Newton-Euler change without FK (spin change neglected)
         bd = clip.bd
         pos, mov = [], []
         self.hinges: list[list[tuple[int, np.ndarray, np.ndarray]]] = []  # per leg: (dof col, anchor, axis)
-        for ch, ids, (_, gain) in zip(clip.chains, bd.legs, self.gains, strict=True):
-            hinges: list = []
-            lp, _ = _leg_frames(ch, bd, ids, clip.root0, clip.root_r, q=clip.q0, hinges=hinges)
+        for ch, (foot, _), (lp, _, hinges) in zip(clip.chains, clip.feet, clip.legs0, strict=True):
+            axes = np.stack([ax_w for _, ax_w, _ in hinges], axis=2)  # (T, 3, J)
+            anchors = np.stack([a_w for a_w, _, _ in hinges], axis=2)
+            jac = np.concatenate((_cross(axes, foot[:, :, None] - anchors), axes), axis=1)  # (T, 6, J)
+            jt = np.swapaxes(jac, 1, 2)  # (T, J, 6)
+            lhs = jt @ jac + np.eye(jac.shape[2]) * _IK.damping
+            gain = np.linalg.solve(lhs, jt[:, :, :3])
+            self.gains.append((ch.cols, gain))
             self.hinges.append([(int(c), a_w, ax_w)
                                 for c, (a_w, ax_w, _) in zip(ch.cols, hinges, strict=True)])
             jac = np.zeros(lp.shape + (len(hinges),))  # (T, K, 3, J)
@@ -826,37 +825,33 @@ class _Legs:
         for cols, gain in self.gains:
             dq = (gain * delta[:, None, :]).sum(axis=2)
             q[:, cols] = np.clip(self.clip.q0[:, cols] - dq, lo[cols], hi[cols])
-        self.q_lin = q
         return q
 
-    def exact(self, delta: np.ndarray) -> np.ndarray:
+    def exact(self, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(T, N) joints for root shift ``delta`` (T, 3) by the leg IK from the first-order guess (only the
-        frames that move; the others keep the input joints exactly)."""
+        frames that move; the others keep the input joints exactly), and (T,) the largest foot position error
+        [m] of those joints."""
         clip = self.clip
         q = self.linear(delta)
         moved = np.flatnonzero(np.abs(delta).max(axis=1) > 0)
         root_p = clip.root0 + delta
+        errors = []
         for ch, (pt, rt) in zip(clip.chains, clip.feet, strict=True):
             q[moved] = _solve_leg_restart(ch, root_p[moved], clip.root_r[moved], q[moved], pt[moved],
                                           rt[moved], self.lims, _IK, self.q_bent)
             # a nearly straight leg can stall far from its foot (H1 jog: 19 cm): those frames again from the
             # input's own legs, with the contact fix's full step budget, keeping whichever is nearer
-            p, _, _, _ = ch.fk(root_p, clip.root_r, q)
-            off = np.flatnonzero(rowops.norm(p - pt) > 2.0 * _IK.exact_tol_m)
+            err = rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - pt)
+            off = np.flatnonzero(err > 2.0 * _IK.exact_tol_m)
             if off.size:
                 q2 = _solve_leg_restart(ch, root_p[off], clip.root_r[off], clip.q0[off], pt[off], rt[off],
                                         self.lims, _IK_FULL, self.q_bent)
-                p2, _, _, _ = ch.fk(root_p[off], clip.root_r[off], q2)
-                better = rowops.norm(p2 - pt[off]) < rowops.norm(p[off] - pt[off])
+                err2 = rowops.norm(ch.fk(root_p[off], clip.root_r[off], q2)[0] - pt[off])
+                better = err2 < err[off]
                 q[np.ix_(off[better], ch.cols)] = q2[better][:, ch.cols]
-        return q
-
-    def residual(self, delta: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """(T,) the largest foot position error [m] of joints ``q`` (T, N) at root shift ``delta`` (T, 3)."""
-        clip = self.clip
-        root_p = clip.root0 + delta
-        return np.max([rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - pt)
-                       for ch, (pt, _) in zip(clip.chains, clip.feet, strict=True)], axis=0)
+                err[off[better]] = err2[better]
+            errors.append(err)  # this chain's columns only: the later chains leave its error as it is
+        return q, np.max(errors, axis=0)
 
 
 # the contact fix's leg IK (damped Gauss-Newton) from the first-order legs: one step where a foot is more than

@@ -1,5 +1,6 @@
 """What a recording shows beside the robot, computed without rerun: the human skeleton over the robot's root
-path, and the joint torques of the checked contact forces. Shared by ``gbc-mj convert --rerun`` and ``gbc-mj view``."""
+path, and the joint torques of the checked contact forces. Shared by ``gbc-mj convert --rerun`` and
+``gbc-mj view``."""
 
 from __future__ import annotations
 
@@ -18,9 +19,10 @@ _LOG = logging.getLogger(__name__)
 
 
 def replay_torques(robot: Any, replay: ReplayResult, checks: Any = None) -> np.ndarray | None:
-    """Joint torques (T, N) [N·m] of the smallest-ratio contact forces (:func:`gbc_mj.sim.wrench.contact_wrench`
-    with the settings of ``checks``, a :class:`gbc_mj.validate.checks.CheckConfig`, default when None): the
-    torques the torque check judges, from the replay's own ``qfrc_inverse``; or None if they cannot be had."""
+    """Joint torques (T, N) [N·m] of the smallest-ratio contact forces
+    (:func:`gbc_mj.validate.checks.replay_contact_wrench` with the settings of ``checks``, a
+    :class:`gbc_mj.validate.checks.CheckConfig`, default when None): the torques the torque check judges, from
+    the replay's own ``qfrc_inverse``; or None if they cannot be had."""
     from gbc_mj.validate.checks import CheckConfig, replay_contact_wrench
 
     try:
@@ -32,7 +34,8 @@ def replay_torques(robot: Any, replay: ReplayResult, checks: Any = None) -> np.n
 
 
 def human_overlay(robot: Any, motion: RobotMotion, replay: ReplayResult) -> np.ndarray:
-    """The motion's human pose (``poses``) as (T, 22, 3) joints over the robot: scaled to it, on its root path."""
+    """The motion's human pose (``poses``) as (T, 22, 3) joints over the robot: scaled to it, on its root
+    path."""
     from gbc_mj.human.fk import human_fk
     from gbc_mj.human.skeleton import builtin_skeleton
     

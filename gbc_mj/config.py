@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import Any
 
 from gbc_mj.errors import ConfigError
-from gbc_mj.io.amass import AmassConfig
-from gbc_mj.io.bvh import BvhConfig
-from gbc_mj.post.dynamics_fix import DynamicsFixConfig
+from gbc_mj.load.amass import AmassConfig
+from gbc_mj.load.bvh import BvhConfig
+from gbc_mj.post.contact_fix import ContactFixConfig
 from gbc_mj.post.process import PostConfig
 from gbc_mj.retarget.collision import CollisionConfig
-from gbc_mj.retarget.contact_fix import ContactFixConfig
 from gbc_mj.retarget.polish import PolishConfig
+from gbc_mj.sim.dynamics_fix import DynamicsFixConfig
 from gbc_mj.sim.replay import ReplayConfig
 from gbc_mj.validate.checks import CheckConfig
 
@@ -42,7 +42,7 @@ class PipelineConfig:
     collision: CollisionConfig = field(default_factory=CollisionConfig)  # self-collision, after contact_fix
     flipped: bool = False  # also write the left/right mirrored copy TITLE_flipped.pkl
     rerun: str = "none"  # TITLE.rrd per clip: "all", "rejected" (rejected and failed clips only) or "none"
-    export: tuple[str, ...] = ()  # formats written beside each accepted .pkl (gbc_mj.io.export.FORMATS)
+    export: tuple[str, ...] = ()  # formats written beside each accepted .pkl (gbc_mj.export.formats.FORMATS)
     min_duration_s: float = 1.0  # shorter clips fail with a reason (spec E7: check after resampling)
     fix_contacts: bool = True  # plant stance feet flat on the floor, keep swing soles above it (retarget/contact_fix)
     amass: AmassConfig = field(default_factory=AmassConfig)
@@ -63,7 +63,7 @@ class PipelineConfig:
             object.__setattr__(self, "rerun", "all" if self.rerun else "none")
         if self.rerun not in RERUN_MODES:
             raise ConfigError(f"rerun must be one of {list(RERUN_MODES)}, got {self.rerun!r}")
-        from gbc_mj.io.export import FORMATS
+        from gbc_mj.export.formats import FORMATS
 
         object.__setattr__(self, "export", tuple(dict.fromkeys(self.export)))
         bad = [f for f in self.export if f not in FORMATS]

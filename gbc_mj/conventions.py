@@ -8,7 +8,7 @@
   The fixed frame change between them is R_c = quaternion (0.5, 0.5, 0.5, 0.5), x->y, y->z, z->x.
 - Units: SI. Metres, seconds, radians, kilograms, newtons, newton-metres.
 - Time is axis 0 of every per-frame array. Code takes ``dt`` [s]; ``fps`` appears only in file metadata.
-- Every velocity comes from :func:`gbc_mj.post.derivatives.finite_difference` (central differences,
+- Every velocity comes from :func:`gbc_mj.derivatives.finite_difference` (central differences,
   one-sided at the ends), so no key can be off by a factor of fps.
 - Dimension letters in shapes: ``T`` frames, ``J`` human joints, ``B`` robot bodies, ``N`` robot DOFs (actions,
   qpos order without the free joint), ``Q`` = nq, ``V`` = nv, ``F`` feet, ``C`` contact points, ``K`` mapped

@@ -86,7 +86,7 @@ class AMASSActionConverter:
                 foot_ground_offset: float = 0.0, nan_check: bool = False) -> dict[str, Any]:
         """Convert the dataset; arguments as in the spec (differences in the module docstring)."""
         from gbc_mj.pipeline import convert_dataset
-        from gbc_mj.robots import resolve_robot
+        from gbc_mj.robot.registry import resolve_robot
 
         if data_correction_path is not None or data_correction_keys:
             raise ConfigError("data_correction_path/data_correction_keys (upstream's ACCAD BVH correction) are not "

@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 
 import gbc_mj
+from gbc_mj.atomic import atomic_write_text, remove_partials
 from gbc_mj.config import PipelineConfig
 from gbc_mj.errors import CompileError, GbcError
-from gbc_mj.io.atomic import atomic_write_text, remove_partials
-from gbc_mj.io.lock import FolderLock
+from gbc_mj.lock import FolderLock
 from gbc_mj.retarget.collision import CollisionConfig
 from gbc_mj.types import ClipReport, HumanMotion, RobotMotion
 
@@ -105,8 +105,8 @@ class ClipProcessor:
 
     def __init__(self, robot_src: str, cfg: PipelineConfig, *, ckpt: str | None = None,
                  out_dir: str | Path, robot_options: dict[str, Any] | None = None) -> None:
-        from gbc_mj.robots import resolve_robot
-        from gbc_mj.sim.compile import compile_robot
+        from gbc_mj.robot.compile import compile_robot
+        from gbc_mj.robot.registry import resolve_robot
 
         self.cfg = cfg
         self.out_dir = Path(out_dir)
@@ -166,7 +166,7 @@ class ClipProcessor:
         """``convert --export``: the export files beside each ``.pkl``."""
         if not self.cfg.export:
             return []
-        from gbc_mj.io.export import export_path
+        from gbc_mj.export.formats import export_path
 
         return [export_path(p, fmt) for p in pkls for fmt in self.cfg.export]
 
@@ -254,7 +254,7 @@ class ClipProcessor:
 
     def _convert(self, job: ClipJob, base: Path, timings: dict[str, float],
                  provenance: dict[str, Any]) -> ClipReport:
-        from gbc_mj.io.motion import MotionConfig, load_motion
+        from gbc_mj.load.motion import MotionConfig, load_motion
 
         cfg = self.cfg
         t0 = time.perf_counter()
@@ -312,7 +312,7 @@ class ClipProcessor:
         timings["post"] = time.perf_counter() - t
 
         if cfg.fix_contacts:
-            from gbc_mj.retarget.contact_fix import fix_contacts
+            from gbc_mj.post.contact_fix import fix_contacts
 
             t = time.perf_counter()
             motion = fix_contacts(self.robot, motion, human, cfg.contact_fix)
@@ -326,7 +326,7 @@ class ClipProcessor:
             timings["self_collision"] = time.perf_counter() - t
 
         if cfg.dynamics_fix.enabled:  # the root path, once the joints are final: ZMP inside the support polygon
-            from gbc_mj.post.dynamics_fix import correct_dynamics
+            from gbc_mj.sim.dynamics_fix import correct_dynamics
 
             t = time.perf_counter()
             before = motion
@@ -377,7 +377,7 @@ class ClipProcessor:
         return motion.replace(cyclic_subseq=self._loop(motion)), result
 
     def _loop(self, motion: RobotMotion) -> tuple[int, int] | None:
-        from gbc_mj.post.derivatives import finite_difference
+        from gbc_mj.derivatives import finite_difference
         from gbc_mj.post.loops import find_cyclic_subseq
 
         return find_cyclic_subseq(motion.joint_pos, motion.dt, self.cfg.post.loops,
@@ -385,7 +385,7 @@ class ClipProcessor:
 
     def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float], *,
                 source: str = "") -> None:
-        from gbc_mj.io.gbc import save_gbc
+        from gbc_mj.export.gbc import save_gbc
         from gbc_mj.post.mirror import mirror_motion
 
         t = time.perf_counter()
@@ -404,8 +404,8 @@ class ClipProcessor:
         timings["export"] = time.perf_counter() - t
 
     def _write_exports(self, pkl: Path, motion: RobotMotion, source: str) -> None:
-        """``convert --export F``: each format beside ``pkl``, from the same motion (gbc_mj.io.export)."""
-        from gbc_mj.io.export import export_motion, export_path
+        """``convert --export F``: each format beside ``pkl``, from the same motion (gbc_mj.export.formats)."""
+        from gbc_mj.export.formats import export_motion, export_path
 
         for fmt in self.cfg.export:
             export_motion(self.robot, motion, export_path(pkl, fmt), fmt, source=source)
@@ -426,7 +426,7 @@ def _without_timings(meta: dict[str, Any]) -> dict[str, Any]:
 def discover_jobs(input_path: Path, include: Sequence[str] = (), exclude: Sequence[str] = ()) -> tuple[
         list[ClipJob], list[tuple[str, str]]]:
     """Clips under ``input_path`` (a file or a dataset root), in deterministic order, plus skipped files."""
-    from gbc_mj.io.motion import discover_motions
+    from gbc_mj.load.motion import discover_motions
 
     entries, skipped = discover_motions(input_path, include=include, exclude=exclude)
     jobs = [ClipJob(path=Path(e.path), rel_dir=e.rel_dir, title=e.title) for e in entries]

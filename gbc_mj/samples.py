@@ -31,13 +31,20 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from gbc_mj.errors import ConfigError
 from gbc_mj._sample_planner import GRAVITY as _GRAVITY
 from gbc_mj._sample_planner import hermite, plan_com_xy, second_difference, segment_com
+from gbc_mj.atomic import atomic_write_bytes
+from gbc_mj.errors import ConfigError
 from gbc_mj.human.fk import _chain
 from gbc_mj.human.skeleton import REFERENCE_HEIGHT_M, Skeleton, builtin_skeleton
-from gbc_mj.io.atomic import atomic_write_bytes
-from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_mul, quat_rotate, quat_to_rotvec, rotvec_to_quat
+from gbc_mj.transforms import (
+    QUAT_SMPL_TO_ROBOT,
+    quat_conj,
+    quat_mul,
+    quat_rotate,
+    quat_to_rotvec,
+    rotvec_to_quat,
+)
 
 _LOG = logging.getLogger(__name__)
 

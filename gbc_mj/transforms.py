@@ -7,8 +7,9 @@ scipy's ``Rotation`` with ``scalar_first=True``; everything else is plain vector
 from __future__ import annotations
 
 import numpy as np
-from gbc_mj import rowops
 from scipy.spatial.transform import Rotation
+
+from gbc_mj import rowops
 
 # R_c: SMPL body axes -> robot base axes (x->y, y->z, z->x); the same rotation in wxyz and xyzw readings.
 QUAT_SMPL_TO_ROBOT = np.array([0.5, 0.5, 0.5, 0.5])

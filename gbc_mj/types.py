@@ -2,7 +2,7 @@
 
 Shapes use the letters of :mod:`gbc_mj.conventions`. Every container checks shapes, finiteness, ``dt > 0`` and
 unit quaternions in ``__post_init__``; new versions are made with ``dataclasses.replace``. Arrays are float64
-numpy unless noted. The string-keyed GBC dict exists only in :mod:`gbc_mj.io.gbc`.
+numpy unless noted. The string-keyed GBC dict exists only in :mod:`gbc_mj.export.gbc`.
 """
 
 from __future__ import annotations
@@ -189,7 +189,7 @@ class RobotMotion:
     """A robot trajectory in the compiled model's qpos order, world frame, plus what post-processing adds.
 
     Derived quantities (velocities, gravity) are not stored: they are recomputed from these primaries by
-    :mod:`gbc_mj.post.derivatives` wherever needed, so a mirrored or re-grounded motion can never carry stale
+    :mod:`gbc_mj.derivatives` wherever needed, so a mirrored or re-grounded motion can never carry stale
     derived keys.
 
     Attributes:

@@ -10,8 +10,8 @@ DT = 0.02
 
 
 def g1_robot(cache_dir):
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot("g1"), cache_dir=cache_dir)
 

@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
 
 from gbc_mj.retarget.api import keypoint_errors, robot_keypoints_rel
-from gbc_mj.retarget.baselines import gmr_ik_per_frame, gmr_targets, gmr_task_costs, mink_ik_per_frame
 from gbc_mj.transforms import mat_to_quat, quat_angle_between
+
+# The baselines are benchmark code (validation/baselines.py), not part of the package.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
+from baselines import gmr_ik_per_frame, gmr_targets, gmr_task_costs, mink_ik_per_frame  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def g1():
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot("g1"))
 
@@ -63,7 +69,7 @@ def test_gmr_configuration_tracks_consistent_pose_targets(g1) -> None:
 
 
 def test_gmr_task_costs_follow_the_g1_tables(g1) -> None:
-    from gbc_mj.human.joints import BODY_JOINT_NAMES
+    from gbc_mj.smpl_joints import BODY_JOINT_NAMES
 
     c = gmr_task_costs(g1)
     names = [BODY_JOINT_NAMES[int(i)] for i in g1.mapping_human_idx]

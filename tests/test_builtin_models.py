@@ -15,8 +15,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from gbc_mj.robots import DEFAULT_ROBOT, get_robot, list_robots
-from gbc_mj.sim.compile import compile_robot
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import DEFAULT_ROBOT, get_robot, list_robots
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOTS = ("g1", "h1")

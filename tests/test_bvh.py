@@ -8,8 +8,8 @@ import pytest
 from gbc_mj.errors import InvalidMotion
 from gbc_mj.human.fk import human_fk, motion_fk
 from gbc_mj.human.skeleton import builtin_skeleton
-from gbc_mj.io.bvh import _R_YUP_TO_ZUP, _parse, bvh_fk, load_bvh
-from gbc_mj.io.motion import motion_info
+from gbc_mj.load.bvh import _R_YUP_TO_ZUP, _parse, bvh_fk, load_bvh
+from gbc_mj.load.motion import motion_info
 from gbc_mj.transforms import quat_rotate, quat_rotate_inverse, rotvec_to_mat
 
 ROT_ZXY = "CHANNELS 3 Zrotation Xrotation Yrotation"

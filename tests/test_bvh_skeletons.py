@@ -15,10 +15,10 @@ import pytest
 
 from gbc_mj.errors import InvalidMotion
 from gbc_mj.human.fk import motion_fk
-from gbc_mj.human.joints import BODY_JOINT_NAMES
-from gbc_mj.io.bvh import BvhConfig, _parse, _translating_joints, bvh_fk, load_bvh, read_joint_map
-from gbc_mj.io.bvh_frame import UNITS_M, UP_ROTATIONS
-from gbc_mj.io.bvh_roles import read_name
+from gbc_mj.load.bvh import BvhConfig, _parse, _translating_joints, bvh_fk, load_bvh, read_joint_map
+from gbc_mj.load.bvh_frame import UNITS_M, UP_ROTATIONS
+from gbc_mj.load.bvh_roles import read_name
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES
 
 # role, parent role, offset [m] in a Y-up, +z-forward frame; "L"/"R" roles get mirrored x.
 _BODY = [

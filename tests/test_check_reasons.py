@@ -13,7 +13,7 @@ from _replay_fixtures import clean_motion
 
 import gbc_mj.cli
 from gbc_mj.cli import main
-from gbc_mj.io.gbc import save_gbc
+from gbc_mj.export.gbc import save_gbc
 from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.types import ClipReport
 from gbc_mj.validate.checks import CheckConfig, joint_limits

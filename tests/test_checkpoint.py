@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import torch
@@ -16,8 +15,8 @@ SMALL = NetConfig(num_tokens=4, d_model=16, num_heads=2, dim_ff=16, head_hidden=
 
 @pytest.fixture(scope="module")
 def robots():
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot("g1")), compile_robot(get_robot("h1"))
 

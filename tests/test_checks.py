@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _replay_fixtures import clean_motion
 
 from gbc_mj.sim.replay import ReplayConfig, replay, replay_qpos
 from gbc_mj.validate.checks import CheckConfig, _longest_run
 from gbc_mj.validate.report import evaluate_clip
-
-from _replay_fixtures import clean_motion
 
 CONTRACT = ("penetration", "flight", "foot_skating", "joint_limits", "joint_velocity", "root_velocity", "jerk",
             "torque", "balance", "self_collision")

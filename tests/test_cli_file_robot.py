@@ -12,9 +12,9 @@ import pytest
 import torch
 
 from gbc_mj import cli
-from gbc_mj.io.gbc import save_gbc
-from gbc_mj.robots import get_robot
-from gbc_mj.sim.compile import compile_robot
+from gbc_mj.export.gbc import save_gbc
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import get_robot
 from gbc_mj.types import RobotMotion
 
 FRAMES = 60

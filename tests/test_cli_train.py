@@ -10,10 +10,10 @@ import pytest
 
 from gbc_mj.cli import main
 from gbc_mj.errors import ConfigError
-from gbc_mj.io.motion import load_motion
+from gbc_mj.load.motion import load_motion
 from gbc_mj.retarget.train import TrainConfig, train_network
-from gbc_mj.robots import get_robot
-from gbc_mj.sim.compile import compile_robot
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import get_robot
 
 
 @pytest.fixture(scope="module")

@@ -7,11 +7,10 @@ import json
 import numpy as np
 import pytest
 import torch
+from _replay_fixtures import clean_motion
 
 from gbc_mj.cli import main
-from gbc_mj.io.gbc import save_gbc
-
-from _replay_fixtures import clean_motion
+from gbc_mj.export.gbc import save_gbc
 
 
 def _with_contacts(m):

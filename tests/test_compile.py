@@ -10,14 +10,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from _contract import CONTRACT_INFO_KEYS
 
 from gbc_mj.errors import CompileError
-from gbc_mj.robots import FootSpec, MappingEntry, RobotSpec, get_robot, list_robots, resolve_robot
-from gbc_mj.sim import compile as compile_mod
-from gbc_mj.sim.compile import compile_robot, write_mjcf
-from gbc_mj.sim.robot_model import mirror_name
-
-from _contract import CONTRACT_INFO_KEYS
+from gbc_mj.robot import compile as compile_mod
+from gbc_mj.robot.compile import compile_robot, write_mjcf
+from gbc_mj.robot.model import mirror_name
+from gbc_mj.robot.registry import get_robot, list_robots, resolve_robot
+from gbc_mj.robot.spec import FootSpec, MappingEntry, RobotSpec
 
 THIGH, SHIN, SOLE_H, ANKLE_DROP = 0.30, 0.28, 0.04, 0.03  # [m] of the fixture biped
 

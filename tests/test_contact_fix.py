@@ -1,4 +1,4 @@
-"""Tests of gbc_mj.retarget.contact_fix: planted stance feet, soles above the floor, limits, fidelity."""
+"""Tests of gbc_mj.post.contact_fix: planted stance feet, soles above the floor, limits, fidelity."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from gbc_mj.post.derivatives import finite_difference
-from gbc_mj.retarget.contact_fix import ContactFixConfig, fix_contacts, leg_chains
+from gbc_mj.derivatives import finite_difference
+from gbc_mj.post.contact_fix import ContactFixConfig, fix_contacts, leg_chains
 from gbc_mj.transforms import quat_to_mat
 from gbc_mj.types import RobotMotion
 
@@ -16,8 +16,8 @@ DT = 0.02
 
 @pytest.fixture(scope="module")
 def robot():
-    from gbc_mj.robots import resolve_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import resolve_robot
 
     return compile_robot(resolve_robot("g1"))
 
@@ -140,7 +140,7 @@ def test_swing_keeps_keypoints_and_clears_floor(robot) -> None:
 
 @pytest.fixture(scope="module")
 def sample_walk(robot):
-    from gbc_mj.io.amass import motion_from_arrays
+    from gbc_mj.load.amass import motion_from_arrays
     from gbc_mj.post.process import postprocess
     from gbc_mj.retarget.api import retarget
     from gbc_mj.samples import SampleSpec, sample_clips
@@ -157,7 +157,7 @@ def test_human_stance_source_on_sample_walk(robot, sample_walk) -> None:
     assert info["stance_source"] == "human" and 0.3 < min(info["stance_fraction"]) < 1.0
     low, pos = _mj_soles(robot, out)
     assert low.min() > -2e-3
-    from gbc_mj.retarget.contact_fix import human_stance
+    from gbc_mj.post.contact_fix import human_stance
 
     heel, toe, _ = human_stance(h, m.dt, float(m.meta["scale"]), ContactFixConfig())
     st = heel | toe
@@ -188,7 +188,7 @@ def test_torque_relevant_smoothness_on_sample_walk(robot, sample_walk) -> None:
 def test_swing_clearance_everywhere_out_of_stance(robot) -> None:
     """Out of stance a sole keeps the clearance (flights too: the simulator must see the human's flights, no
     fewer contacts and no more); it ramps to the floor over clearance_ramp_s at touch-down, and stance is 0."""
-    from gbc_mj.retarget.contact_fix import foot_targets, swing_clearance
+    from gbc_mj.post.contact_fix import foot_targets, swing_clearance
 
     ch = leg_chains(robot)[0]
     t = 60
@@ -212,7 +212,7 @@ def test_swing_clearance_everywhere_out_of_stance(robot) -> None:
 def test_gap_between_stance_phases_is_filled_unless_free_fall() -> None:
     """A walk's double support mislabelled as 'no foot down' is support (the pelvis accelerates up), a jump's
     flight (free fall) stays a flight; only the take-off and landing frames that are pushed are filled."""
-    from gbc_mj.retarget.contact_fix import _fill_nonballistic_gaps
+    from gbc_mj.post.contact_fix import _fill_nonballistic_gaps
 
     t = 40
     heel = np.zeros((t, 2), dtype=bool)
@@ -238,8 +238,8 @@ def test_gap_between_stance_phases_is_filled_unless_free_fall() -> None:
 
 def test_human_stance_labels_walk_and_jump_samples() -> None:
     """Source-side labels: walks never leave the ground and have double support; jumps keep their flights."""
-    from gbc_mj.io.amass import motion_from_arrays
-    from gbc_mj.retarget.contact_fix import human_stance
+    from gbc_mj.load.amass import motion_from_arrays
+    from gbc_mj.post.contact_fix import human_stance
     from gbc_mj.samples import sample_clips
 
     clips = sample_clips(50.0)
@@ -255,7 +255,7 @@ def test_human_stance_labels_walk_and_jump_samples() -> None:
 
 def test_straight_knee_trap_restarts_bent(robot) -> None:
     """A foot target that needs a bent knee, from a knee held straight at its limit: the restart reaches it."""
-    from gbc_mj.retarget.contact_fix import _solve_leg_restart
+    from gbc_mj.post.contact_fix import _solve_leg_restart
 
     ch = leg_chains(robot)[0]
     lim = np.asarray(robot.joint_limits)

@@ -68,7 +68,7 @@ def test_rejected_mode_records_only_rejected_clips(converted: tuple[Path, Path, 
 
 
 def test_exports_beside_every_accepted_pkl(converted: tuple[Path, Path, dict]) -> None:
-    from gbc_mj.io.export import load_csv
+    from gbc_mj.export.formats import load_csv
 
     _, out, manifest = converted
     accepted = [e for e in manifest["clips"] if e["verdict"] == "accepted"]

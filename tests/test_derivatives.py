@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gbc_mj.post.derivatives import (
+from gbc_mj.derivatives import (
     angular_velocity_world,
     derive_kinematics,
     finite_difference,

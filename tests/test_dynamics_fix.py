@@ -1,4 +1,4 @@
-"""Dynamics correction (gbc_mj.post.dynamics_fix): ZMP into the support polygon by a root shift, feet held."""
+"""Dynamics correction (gbc_mj.sim.dynamics_fix): ZMP into the support polygon by a root shift, feet held."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ from _replay_fixtures import clean_motion
 
 from gbc_mj.config import PipelineConfig, load_pipeline_config
 from gbc_mj.errors import ConfigError
-from gbc_mj.post import dynamics_fix as dfx
-from gbc_mj.post.dynamics_fix import DynamicsFixConfig, correct_dynamics, multibody_zmp
-from gbc_mj.retarget.contact_fix import ContactFixConfig, _sole_world, _solve_leg_restart, leg_chains
+from gbc_mj.post.contact_fix import ContactFixConfig, _sole_world, _solve_leg_restart, leg_chains
+from gbc_mj.sim import dynamics_fix as dfx
 from gbc_mj.sim.dynamics import centre_of_pressure, inverse_qfrc, qacc_from_qvel, qvel_from_qpos
+from gbc_mj.sim.dynamics_fix import DynamicsFixConfig, correct_dynamics, multibody_zmp
 from gbc_mj.transforms import quat_rotate, quat_to_mat
 from gbc_mj.types import RobotMotion
 

@@ -12,8 +12,8 @@ from scipy.spatial.transform import Rotation
 
 from gbc_mj.cli import main
 from gbc_mj.errors import ConfigError
-from gbc_mj.io import export as ex
-from gbc_mj.io.gbc import save_gbc
+from gbc_mj.export import formats as ex
+from gbc_mj.export.gbc import save_gbc
 from gbc_mj.types import RobotMotion
 
 DT = 0.02
@@ -22,8 +22,8 @@ T = 80
 
 @pytest.fixture(scope="module")
 def robot() -> object:
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot("g1"))
 
@@ -82,7 +82,7 @@ def _check_velocities(pos: np.ndarray, quat: np.ndarray, lin: np.ndarray, ang: n
 
 def _save(tmp_path: Path, robot: object) -> tuple[Path, RobotMotion]:
     """The clip as a GBC file, and the states that file holds (float32 on disk) as the reference."""
-    from gbc_mj.io.gbc import gbc_to_motion, load_gbc
+    from gbc_mj.export.gbc import gbc_to_motion, load_gbc
 
     pkl = save_gbc(tmp_path / "in" / "turn_walk.pkl", _motion(robot), robot)
     return pkl, gbc_to_motion(load_gbc(pkl), robot)

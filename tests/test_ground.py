@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _post_fixtures import walking_motion
 
 from gbc_mj.errors import InvalidMotion
 from gbc_mj.post.ground import normalize_initial_pose, robust_ground_offset
 from gbc_mj.transforms import quat_from_yaw, quat_mul, quat_rotate, quat_to_mat, rotvec_to_quat, yaw_of_quat
-
-from _post_fixtures import walking_motion
 
 
 def test_frame0_at_origin_zero_heading_height_kept() -> None:

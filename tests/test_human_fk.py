@@ -11,8 +11,8 @@ import scipy.sparse
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.human.body_model import load_body_model
 from gbc_mj.human.fk import human_fk, human_fk_hands, motion_fk
-from gbc_mj.human.joints import BODY_PARENTS
 from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+from gbc_mj.smpl_joints import BODY_PARENTS
 from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_to_rotvec, rotvec_to_mat
 from gbc_mj.types import HumanMotion
 

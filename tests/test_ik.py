@@ -12,8 +12,8 @@ from gbc_mj.retarget.torch_fk import TorchFK
 
 @pytest.fixture(scope="module")
 def g1():
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot("g1"))
 
@@ -90,7 +90,7 @@ def test_shape_fit_scale_and_proportions(g1) -> None:
 
 
 def test_retarget_ik_api(g1) -> None:
-    from gbc_mj.io.amass import motion_from_arrays
+    from gbc_mj.load.amass import motion_from_arrays
     from gbc_mj.retarget.api import keypoint_error_stats, retarget
     from gbc_mj.samples import DEFAULT_SPECS, sample_clips
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from gbc_mj.errors import InvalidMotion
-from gbc_mj.io.amass import AmassConfig, load_amass
-from gbc_mj.io.motion import discover_motions, load_motion, motion_info
+from gbc_mj.load.amass import AmassConfig, load_amass
+from gbc_mj.load.motion import discover_motions, load_motion, motion_info
 from gbc_mj.transforms import quat_angle_between, rotvec_to_quat
 
 

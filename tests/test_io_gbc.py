@@ -9,9 +9,9 @@ import pytest
 import torch
 from _post_fixtures import walking_motion
 
+from gbc_mj.derivatives import derive_kinematics
 from gbc_mj.errors import FormatError, InvalidMotion
-from gbc_mj.io.gbc import REQUIRED_KEYS, gbc_to_motion, load_gbc, save_gbc, to_gbc_dict
-from gbc_mj.post.derivatives import derive_kinematics
+from gbc_mj.export.gbc import REQUIRED_KEYS, gbc_to_motion, load_gbc, save_gbc, to_gbc_dict
 from gbc_mj.transforms import quat_angle_between
 
 SHAPES = {"poses": (66,), "trans": (3,), "root_orient": (3,), "root_quat": (4,), "lin_vel": (3,),

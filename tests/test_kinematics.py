@@ -6,13 +6,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from gbc_mj.sim.kinematics import kinematics, root_at_origin_qpos
+from gbc_mj.robot.kinematics import kinematics, root_at_origin_qpos
 
 
 @pytest.fixture(scope="module")
 def g1():
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot("g1"))
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from _post_fixtures import walking_motion
 
-from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
+from gbc_mj.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.post.loops import LoopConfig, extend_cycle, find_cyclic_subseq
 from gbc_mj.transforms import quat_angle_between, yaw_of_quat
 

@@ -22,7 +22,7 @@ from test_bvh import tiny_bvh
 
 from gbc_mj.cli import main
 from gbc_mj.errors import InvalidMotion
-from gbc_mj.io.amass import AmassConfig, load_amass
+from gbc_mj.load.amass import AmassConfig, load_amass
 from gbc_mj.samples import sample_clips
 
 REPO = Path(__file__).resolve().parents[1]

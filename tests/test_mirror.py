@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from _post_fixtures import walking_motion
 
+from gbc_mj.derivatives import derive_kinematics
 from gbc_mj.errors import ConfigError
-from gbc_mj.post.derivatives import derive_kinematics
 from gbc_mj.post.mirror import mirror_human_pose, mirror_motion
 from gbc_mj.transforms import quat_angle_between, quat_to_mat, rotvec_to_mat, yaw_of_quat
 
@@ -84,8 +84,8 @@ def test_bad_rules() -> None:
 
 def test_builtin_robot_mirror_is_involution() -> None:
     try:
-        from gbc_mj.robots import DEFAULT_ROBOT, get_robot
-        from gbc_mj.sim.compile import compile_robot
+        from gbc_mj.robot.compile import compile_robot
+        from gbc_mj.robot.registry import DEFAULT_ROBOT, get_robot
         robot = compile_robot(get_robot(DEFAULT_ROBOT))
     except Exception as exc:  # noqa: BLE001 - engineer A's module may not be ready
         pytest.skip(f"built-in robot not available: {exc}")

@@ -12,10 +12,10 @@ from test_bvh_skeletons import write_skeleton_bvh
 
 from gbc_mj.config import load_pipeline_config
 from gbc_mj.errors import ConfigError
-from gbc_mj.human.joints import BODY_JOINT_NAMES
-from gbc_mj.io.amass import load_amass
-from gbc_mj.io.bvh import BvhConfig
-from gbc_mj.io.motion import motion_info
+from gbc_mj.load.amass import load_amass
+from gbc_mj.load.bvh import BvhConfig
+from gbc_mj.load.motion import motion_info
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES
 
 KEYS = ("skeleton", "mapping", "up_axis", "unit_scale_m", "height_m", "floor_offset_m", "warnings")
 
@@ -151,7 +151,7 @@ def test_discovery_duration_reads_headers_only(tmp_path):
     import io
     import zipfile
 
-    from gbc_mj.io.motion import discover_motions
+    from gbc_mj.load.motion import discover_motions
 
     def npy(shape, payload=b""):
         buf = io.BytesIO()

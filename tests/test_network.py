@@ -12,8 +12,8 @@ from gbc_mj.transforms import rotvec_to_mat
 
 @pytest.fixture(scope="module")
 def g1():
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot("g1"))
 
@@ -50,7 +50,7 @@ def test_finite_limits_replaces_unbounded() -> None:
 
 
 def _generated_clips(n: int, seed: int):
-    from gbc_mj.io.amass import motion_from_arrays
+    from gbc_mj.load.amass import motion_from_arrays
     from gbc_mj.samples import sample_clips, varied_specs
 
     arrays = sample_clips(fps=25.0, seed=seed, specs=varied_specs(n, seed=seed))
@@ -58,10 +58,10 @@ def _generated_clips(n: int, seed: int):
 
 
 def test_tiny_network_learns_and_beats_zero_pose(g1) -> None:
+    from gbc_mj.human.skeleton import builtin_skeleton
     from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors
     from gbc_mj.retarget.fit import fit_skeleton, human_keypoints_robot_frame
     from gbc_mj.retarget.train import TrainConfig, train_network
-    from gbc_mj.human.skeleton import builtin_skeleton
 
     clips = _generated_clips(4, seed=3)
     cfg = TrainConfig(epochs=40, batch_size=256, lr=5e-3, augment_factor=0.3, progress=False, seed=0,
@@ -152,8 +152,8 @@ def test_fast_predict_matches_the_module_forward() -> None:
 
     from gbc_mj.retarget.api import load_network
     from gbc_mj.retarget.network import predict
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     robot = compile_robot(get_robot("g1"))
     net, _ = load_network(robot, None)

@@ -11,14 +11,16 @@ import pytest
 import torch
 
 from gbc_mj.errors import ConfigError
-from gbc_mj.retarget.api import keypoint_errors, robot_fk, robot_keypoints_rel
+from gbc_mj.retarget.api import keypoint_errors, robot_keypoints_rel
 from gbc_mj.retarget.polish import PolishConfig, cholesky_solve, polish
+from gbc_mj.retarget.torch_fk import robot_fk
+from gbc_mj.robot.model import Derived
 
 
 @pytest.fixture(scope="module")
 def g1():
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot("g1"))
 
@@ -123,13 +125,15 @@ def _chain_robot():
     names = ["j0", "s1", "j2", "j3"]
     jids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
     body = {n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("a", "b", "c")}
-    return SimpleNamespace(
+    ns = SimpleNamespace(
         name="chain", model=model, model_hash="test-polish-chain", dof_names=tuple(names),
         qpos_adr=np.array([model.jnt_qposadr[j] for j in jids]), root_qpos_adr=0,
         joint_limits=np.array([model.jnt_range[j] for j in jids]),
         mapping_body_ids=np.array([body["a"], body["b"], body["c"], body["c"]]),
         mapping_offsets=np.array([[0.1, 0, 0], [0.0, 0, 0], [0.0, 0, 0], [0.2, 0.1, 0]]),
         mapping_weights=np.array([1.0, 1.0, 1.0, 2.0]))
+    ns.derived = Derived(ns)  # the per-robot data holder of a CompiledRobot
+    return ns
 
 
 def test_slide_joint_and_moving_root_keypoint(rng) -> None:

@@ -9,8 +9,8 @@ import pytest
 import torch
 from _post_fixtures import walking_motion
 
+from gbc_mj.derivatives import derive_kinematics
 from gbc_mj.errors import ConfigError, InvalidMotion
-from gbc_mj.post.derivatives import derive_kinematics
 from gbc_mj.post.filters import FilterConfig, filt
 from gbc_mj.post.process import PostConfig, TrackingDataPostProcess, min_frames, postprocess, repair_nans
 from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_mul, quat_to_rotvec, rotvec_to_quat, yaw_of_quat

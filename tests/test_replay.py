@@ -5,10 +5,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from _replay_fixtures import clean_motion, g1_robot
 
 from gbc_mj.sim.replay import ReplayConfig, motion_qpos, replay, replay_many, replay_model
-
-from _replay_fixtures import clean_motion, g1_robot
 
 
 def _walkish(robot, frames=120):
@@ -28,7 +27,7 @@ def _walkish(robot, frames=120):
 
 def _reference(robot, qpos, margin):
     """Slow oracle: mj_forward per frame on the same margin model, contacts read one by one."""
-    model = replay_model(robot.model, robot.floor_geom_id, margin)
+    model = replay_model(robot, margin)
     d = mujoco.MjData(model)
     floor, self_c, com, foot = [], [], [], []
     for t in range(qpos.shape[0]):

@@ -16,7 +16,7 @@ from _datasets import write_sample_dataset
 from test_rerun_log import _chunks, _column, _replay, _report, _robot
 
 from gbc_mj.cli import main, view
-from gbc_mj.viz import on_demand
+from gbc_mj.viz import files as viz_files
 from gbc_mj.viz import rerun_log as rl
 
 RERUN = shutil.which("rerun")
@@ -61,14 +61,14 @@ def test_find_blueprint_beside_or_in_the_dataset_root(tmp_path: Path) -> None:
     clip = root / "ACCAD" / "s1" / "walk.rrd"
     clip.parent.mkdir(parents=True)
     clip.write_bytes(b"")
-    (tmp_path / on_demand.BLUEPRINT_FILE).write_bytes(b"")  # above the dataset: never used
-    assert on_demand.find_blueprint(clip) is None  # no dataset root: only beside the file counts
+    (tmp_path / viz_files.BLUEPRINT_FILE).write_bytes(b"")  # above the dataset: never used
+    assert viz_files.find_blueprint(clip) is None  # no dataset root: only beside the file counts
     (root / "manifest.json").write_text("{}")
-    assert on_demand.find_blueprint(clip) is None  # the root has none: stop there
-    (root / on_demand.BLUEPRINT_FILE).write_bytes(b"")
-    assert on_demand.find_blueprint(clip) == (root / on_demand.BLUEPRINT_FILE).resolve()
-    (clip.parent / on_demand.BLUEPRINT_FILE).write_bytes(b"")
-    assert on_demand.find_blueprint(clip) == (clip.parent / on_demand.BLUEPRINT_FILE).resolve()
+    assert viz_files.find_blueprint(clip) is None  # the root has none: stop there
+    (root / viz_files.BLUEPRINT_FILE).write_bytes(b"")
+    assert viz_files.find_blueprint(clip) == (root / viz_files.BLUEPRINT_FILE).resolve()
+    (clip.parent / viz_files.BLUEPRINT_FILE).write_bytes(b"")
+    assert viz_files.find_blueprint(clip) == (clip.parent / viz_files.BLUEPRINT_FILE).resolve()
 
 
 def test_view_opens_a_recording_with_its_dataset_blueprint(tmp_path: Path,
@@ -129,7 +129,7 @@ def test_convert_writes_one_blueprint_per_dataset(tmp_path: Path, capsys: pytest
             assert blueprints == apps  # its own layout, under its own application id
         else:
             assert apps == [rl.APP_ID] and blueprints == []
-            assert on_demand.find_blueprint(clip) == rbl.resolve()
+            assert viz_files.find_blueprint(clip) == rbl.resolve()
     capsys.readouterr()
     clip = next(p for p in clips if p.name != "summary.rrd")
     assert main(["view", str(clip), "--save", str(tmp_path / "v" / clip.name), "--json"]) == 0

@@ -15,6 +15,7 @@ import pytest
 import rerun as rr
 
 from gbc_mj.errors import ConfigError
+from gbc_mj.robot.model import Derived
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.viz import rerun_log as rl
 from gbc_mj.viz import rerun_robot as rr_robot
@@ -66,7 +67,7 @@ DT = 0.02
 def _robot() -> SimpleNamespace:
     """The CompiledRobot attributes the recorder reads, on the inline model."""
     model = mujoco.MjModel.from_xml_string(MJCF)
-    return SimpleNamespace(
+    ns = SimpleNamespace(
         name="tiny", model=model, dof_names=DOFS,
         # the left knee (0.8 +- 0.3 rad) comes within 0.1 rad, under 10 % of its range, of its upper limit:
         # the one joint-angle plot; the other joints stay > 0.3 of their range away
@@ -75,6 +76,8 @@ def _robot() -> SimpleNamespace:
         effort_limits=np.array([50.0, 50.0, 50.0, 0.0]),
         foot_names=FEET, root_body_id=1, standing_root_height_m=0.6,
     )
+    ns.derived = Derived(ns)  # the per-robot data holder of a CompiledRobot
+    return ns
 
 
 def _replay(robot: SimpleNamespace) -> tuple[RobotMotion, ReplayResult]:
@@ -407,8 +410,8 @@ def test_only_viz_imports_rerun(repo_root: Path) -> None:
 
 def _g1_clip(frames: int = 60, amplitude: float = 0.15) -> tuple[object, RobotMotion, ReplayResult]:
     pytest.importorskip("gbc_mj.sim.replay")
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
     from gbc_mj.sim.replay import ReplayConfig, replay
 
     robot = compile_robot(get_robot("g1"))
@@ -446,9 +449,9 @@ def test_record_clip_real_replay(tmp_path: Path) -> None:
 def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import argparse
 
-    pytest.importorskip("gbc_mj.io.gbc")
+    pytest.importorskip("gbc_mj.export.gbc")
     from gbc_mj.cli import view
-    from gbc_mj.io.gbc import save_gbc
+    from gbc_mj.export.gbc import save_gbc
 
     robot, motion, _ = _g1_clip()
     pkl = save_gbc(tmp_path / "g1_sway.pkl", motion, robot)
@@ -612,7 +615,7 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: flo
     else:  # g1_slow: every joint moves < 1e-3 rad a frame, so rows skip and held values lag
         robot, _, replay = _g1_clip(30) if which == "g1" else _g1_clip(50, amplitude=0.005)
     m = robot.model
-    geometry = rl.robot_geometry_chunks(m)
+    geometry = rl.robot_geometry(robot)
     drawn = geometry.drawn
     sink = rl.ChunkSink()
     rr_robot.log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay, deadband=deadband,
@@ -684,13 +687,15 @@ def test_body_geometry_places_each_geom_in_the_body_frame() -> None:
     assert rl.body_geometry(m, [leg], (128, 128, 128, 255))[0].colors is not None
 
 
-def test_geometry_chunks_cached_per_model() -> None:
+def test_geometry_built_once_per_robot() -> None:
+    """The drawing is built once per robot, held by the robot (not a module cache); another robot, even one of
+    the same description, builds its own, and equals what the uncached builder makes."""
     robot = _robot()
-    a = rl.robot_geometry_chunks(robot.model)
-    b = rl.robot_geometry_chunks(robot.model)
-    assert a is b and a.paths == rl.body_frame_paths(robot.model)
-    other = mujoco.MjModel.from_xml_string(MJCF)
-    assert rl.robot_geometry_chunks(other) is not a
+    a = rl.robot_geometry(robot)
+    assert rl.robot_geometry(robot) is a and a.paths == rl.body_frame_paths(robot.model)
+    other = _robot()
+    b = rl.robot_geometry(other)
+    assert b is not a and b.paths == a.paths == rl.build_robot_geometry(other.model).paths
 
 
 def test_replay_torques_are_the_checked_ones() -> None:

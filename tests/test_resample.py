@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gbc_mj.io.resample import resample_linear, resample_motion, resample_quat, resample_rotvec, time_grid
+from gbc_mj.load.resample import resample_linear, resample_motion, resample_quat, resample_rotvec, time_grid
 from gbc_mj.transforms import quat_angle_between, quat_normalize, rotvec_to_quat
 from gbc_mj.types import HumanMotion
 

@@ -15,12 +15,12 @@ from pathlib import Path
 import pytest
 from _datasets import write_sample_dataset
 
-import gbc_mj.io.gbc
+import gbc_mj.export.gbc
 import gbc_mj.pipeline
+from gbc_mj.atomic import remove_partials
 from gbc_mj.cli import main
 from gbc_mj.errors import OutputInUse
-from gbc_mj.io.atomic import remove_partials
-from gbc_mj.io.lock import LOCK_NAME, FolderLock
+from gbc_mj.lock import LOCK_NAME, FolderLock
 
 
 def _dataset(root: Path, names: tuple[str, ...] = ("stand", "squat"), seconds: float = 2.0) -> Path:
@@ -58,7 +58,7 @@ def test_disk_full_failures_are_retried_when_space_returns(dataset: Path, tmp_pa
                                                            monkeypatch: pytest.MonkeyPatch) -> None:
     out = tmp_path / "out"
     with monkeypatch.context() as m:
-        m.setattr(gbc_mj.io.gbc, "atomic_write_bytes", _enospc)  # every .pkl write meets a full disk
+        m.setattr(gbc_mj.export.gbc, "atomic_write_bytes", _enospc)  # every .pkl write meets a full disk
         full = _convert(capsys, dataset, out)
     failed = {c: e for c, e in _by_clip(full).items() if e["verdict"] == "failed"}
     assert failed, "the planted disk-full must hit an accepted clip"
@@ -159,7 +159,7 @@ def test_damaged_output_is_converted_again(dataset: Path, tmp_path: Path,
 # -- item 3: one live run per output folder; cleanup spares live runs' files ---------------------------------
 
 def _holder(out: Path) -> subprocess.Popen[str]:
-    code = ("import sys, time; from gbc_mj.io.lock import FolderLock; FolderLock(sys.argv[1]).acquire(); "
+    code = ("import sys, time; from gbc_mj.lock import FolderLock; FolderLock(sys.argv[1]).acquire(); "
             "print('held', flush=True); time.sleep(120)")
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None and proc.stdout.readline().strip() == "held"

@@ -14,7 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gbc_mj import cli
-from gbc_mj.sim.check import geom_points
+from gbc_mj.robot.check import geom_points
 
 
 @pytest.fixture()

@@ -12,9 +12,10 @@ import _humanoid as hb
 import pytest
 
 from gbc_mj import cli
-from gbc_mj.robots import LIMB_JOINTS, get_robot, resolve_robot, unmapped_limbs
-from gbc_mj.sim.compile import compile_robot, description_text, write_mjcf
-from gbc_mj.sim.derive import TOE_BACK_FRACTION, matches
+from gbc_mj.robot.compile import compile_robot, description_text, write_mjcf
+from gbc_mj.robot.derive import TOE_BACK_FRACTION, matches
+from gbc_mj.robot.registry import get_robot, resolve_robot
+from gbc_mj.robot.spec import LIMB_JOINTS, unmapped_limbs
 
 
 @pytest.fixture(autouse=True)
@@ -125,7 +126,7 @@ def test_builtin_names_and_missing_rows_warned(caplog: pytest.LogCaptureFixture)
     a point on the elbow link), so the guess leaves the wrists out and says so."""
     for name in ("g1", "h1"):
         cfg = get_robot(name)
-        with caplog.at_level(logging.WARNING, logger="gbc_mj.robots"):
+        with caplog.at_level(logging.WARNING, logger="gbc_mj.robot.registry"):
             caplog.clear()
             guess = resolve_robot(cfg.source)
         want = {m.human: m.robot for m in cfg.mapping if m.human in LIMB_JOINTS}

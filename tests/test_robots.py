@@ -9,26 +9,21 @@ from pathlib import Path
 
 import mujoco
 import pytest
+from _contract import CONTRACT_INFO_KEYS
 
 from gbc_mj import cli
 from gbc_mj.errors import ConfigError, UnknownRobot
-from gbc_mj.robots import (
+from gbc_mj.robot.model import mirror_name
+from gbc_mj.robot.registry import (
     DEFAULT_ROBOT,
-    FootSpec,
-    MappingEntry,
     get_robot,
     list_robots,
     load_robot_config,
     models_dir,
     models_dirs,
-    name_tokens,
     resolve_robot,
-    side_of,
-    spec_to_toml,
 )
-from gbc_mj.sim.robot_model import mirror_name
-
-from _contract import CONTRACT_INFO_KEYS
+from gbc_mj.robot.spec import FootSpec, MappingEntry, name_tokens, side_of, spec_to_toml
 
 LEG_URDF = """<robot name="leg">
   <link name="base_link"><inertial><mass value="2"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0"

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gbc_mj._sample_planner import GRAVITY, plan_com_xy, second_difference, segment_com, zmp_xy
 from gbc_mj.human.fk import human_fk
 from gbc_mj.human.skeleton import builtin_skeleton
-from gbc_mj.io.amass import load_amass
-from gbc_mj._sample_planner import GRAVITY, plan_com_xy, second_difference, segment_com, zmp_xy
-from gbc_mj.samples import DEFAULT_SPECS, SampleSpec, _HEEL_BACK, sample_clips, varied_specs, write_samples
+from gbc_mj.load.amass import load_amass
+from gbc_mj.samples import _HEEL_BACK, DEFAULT_SPECS, SampleSpec, sample_clips, varied_specs, write_samples
 from gbc_mj.transforms import quat_rotate
 
 FPS = 60.0  # lower than the default 120 Hz to keep the test fast; the planner is rate-independent

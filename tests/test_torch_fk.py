@@ -42,8 +42,8 @@ INLINE_MJCF = """
 
 
 def _compile(name: str):
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     return compile_robot(get_robot(name))
 
@@ -85,8 +85,8 @@ def test_builtin_robot_matches_mj_kinematics(name: str) -> None:
 
 @pytest.mark.parametrize("rel", ["unitree_h1/urdf/h1.urdf", "unitree_g1/g1_29dof_rev_1_0.urdf"])
 def test_shared_urdf_matches_mj_kinematics(shared_dir, rel: str) -> None:
-    from gbc_mj.robots import resolve_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import resolve_robot
 
     robot = compile_robot(resolve_robot(str(shared_dir / "models" / rel)))
     fk = TorchFK(robot, torch.float64)

@@ -13,7 +13,7 @@ from _replay_fixtures import clean_motion
 from scipy.optimize import linprog
 
 from gbc_mj.config import PipelineConfig
-from gbc_mj.io.amass import motion_from_arrays
+from gbc_mj.load.amass import motion_from_arrays
 from gbc_mj.pipeline import ClipJob, ClipProcessor
 from gbc_mj.samples import SampleSpec, sample_clips
 from gbc_mj.sim import wrench as W

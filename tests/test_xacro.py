@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from gbc_mj.errors import CompileError
-from gbc_mj.robots import FootSpec, MappingEntry, RobotSpec
-from gbc_mj.sim.compile import compile_robot
-from gbc_mj.sim.xacro import own_package, xacro_to_urdf
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.spec import FootSpec, MappingEntry, RobotSpec
+from gbc_mj.robot.xacro import own_package, xacro_to_urdf
 
 _NS = 'xmlns:xacro="http://ros.org/wiki/xacro"'
 
@@ -201,7 +201,7 @@ def test_disk_cache_follows_included_files(
 ) -> None:
     import os
 
-    from gbc_mj.sim import xacro as xmod
+    from gbc_mj.robot import xacro as xmod
 
     pk = {"leg_pkg": packages["leg_pkg"]}
     cache = tmp_path / "xc"

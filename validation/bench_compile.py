@@ -25,8 +25,8 @@ REPORTS = REPO / "validation" / "reports"
 
 _CHILD = r"""
 import json, sys, time
-from gbc_mj.robots import resolve_robot
-from gbc_mj.sim.compile import compile_robot
+from gbc_mj.robot.registry import resolve_robot
+from gbc_mj.robot.compile import compile_robot
 spec = resolve_robot(sys.argv[1])
 t0 = time.perf_counter(); r = compile_robot(spec, cache_dir=sys.argv[2]); t1 = time.perf_counter()
 compile_robot(spec, cache_dir=sys.argv[2]); t2 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""Benchmark of the contact-fix stage (gbc_mj.retarget.contact_fix) end to end on the built-in samples.
+"""Benchmark of the contact-fix stage (gbc_mj.post.contact_fix) end to end on the built-in samples.
 
 Each sample (generated at 120 Hz, loaded at the pipeline rate) goes through ``ClipProcessor.process`` replicated
 twice: as the pipeline does today (retarget with the PoseTransformer network -> postprocess -> ground_and_label
@@ -58,13 +58,13 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from gbc_mj.config import PipelineConfig
+    from gbc_mj.derivatives import finite_difference
     from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
-    from gbc_mj.io.amass import motion_from_arrays
+    from gbc_mj.load.amass import motion_from_arrays
     from gbc_mj.pipeline import ClipProcessor
-    from gbc_mj.post.derivatives import finite_difference
+    from gbc_mj.post.contact_fix import ContactFixConfig, fix_contacts, leg_chains
     from gbc_mj.post.process import postprocess
     from gbc_mj.retarget.api import human_targets, keypoint_error_stats, keypoint_errors, retarget, shape_fit
-    from gbc_mj.retarget.contact_fix import ContactFixConfig, fix_contacts, leg_chains
     from gbc_mj.samples import SampleSpec, sample_clips
     from gbc_mj.validate.report import evaluate_clip
 

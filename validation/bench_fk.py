@@ -19,8 +19,8 @@ import numpy as np
 import torch
 
 from gbc_mj.retarget.torch_fk import TorchFK
-from gbc_mj.robots import get_robot
-from gbc_mj.sim.compile import compile_robot
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import get_robot
 
 REPORTS = Path(__file__).resolve().parent / "reports"
 BATCH = 4096

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gbc_mj.io.gbc import gbc_bytes, to_gbc_dict
+from gbc_mj.derivatives import finite_difference
+from gbc_mj.export.gbc import gbc_bytes, to_gbc_dict
 from gbc_mj.post.contacts import kinematic_contacts
-from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.post.loops import LoopConfig, find_cyclic_subseq
 from gbc_mj.post.mirror import mirror_motion
 from gbc_mj.post.process import PostConfig, postprocess

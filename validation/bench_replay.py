@@ -27,8 +27,8 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gbc_mj.robots import get_robot  # noqa: E402
-from gbc_mj.sim.compile import compile_robot  # noqa: E402
+from gbc_mj.robot.compile import compile_robot  # noqa: E402
+from gbc_mj.robot.registry import get_robot  # noqa: E402
 from gbc_mj.sim.replay import ReplayConfig, replay  # noqa: E402
 from gbc_mj.types import RobotMotion  # noqa: E402
 from gbc_mj.validate.checks import CheckConfig  # noqa: E402
@@ -122,7 +122,7 @@ def main(argv=None) -> int:
     from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos
     from gbc_mj.sim.replay import replay_model
 
-    margin_model = replay_model(robot.model, robot.floor_geom_id, ReplayConfig().geom_margin_m
+    margin_model = replay_model(robot, ReplayConfig().geom_margin_m
                                 + ReplayConfig().ground_search_m)
     derivs = [(q, qvel_from_qpos(robot.model, q, clips[0].dt)) for q in finals]
     derivs = [(q, v, qacc_from_qvel(v, clips[0].dt)) for q, v in derivs]

@@ -63,7 +63,7 @@ DECISIONS = {"1": "blueprint once per dataset (blueprint.rbl), not in every file
 
 def _convert_full(robot_name: str, path: Path, out_dir: Path, method: str) -> tuple[Any, ...]:
     from gbc_mj.config import PipelineConfig
-    from gbc_mj.io.motion import load_motion
+    from gbc_mj.load.motion import load_motion
     from gbc_mj.pipeline import ClipJob, ClipProcessor
 
     cfg = PipelineConfig(method=method)
@@ -86,8 +86,8 @@ _convert_full.cache = {}  # type: ignore[attr-defined]
 def _method(robot_name: str) -> str:
     try:
         from gbc_mj.retarget.api import default_checkpoint
-        from gbc_mj.robots import resolve_robot
-        from gbc_mj.sim.compile import compile_robot
+        from gbc_mj.robot.compile import compile_robot
+        from gbc_mj.robot.registry import resolve_robot
 
         ckpt = Path(default_checkpoint(compile_robot(resolve_robot(robot_name))))
         return "network" if ckpt.is_file() else "ik"

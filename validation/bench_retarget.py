@@ -9,7 +9,7 @@ CMU BVH clips in ``<shared>/motions/cmu_bvh`` when present. Speed: the shipped m
 Gauss-Newton step, ``gbc_mj.retarget.polish``) on ONE core (``torch.set_num_threads(1)``, ``predict``'s own batches
 (2048 frames) under ``inference_mode``, median of 5 runs), the network alone (and ``torch.jit.trace`` in batches of
 8192 for comparison), our batched IK, and two per-frame mink IKs on the
-same frames (``gbc_mj.retarget.baselines``): GMR's own configuration (the issue's "in the style of GMR" baseline)
+same frames (``baselines``): GMR's own configuration (the issue's "in the style of GMR" baseline)
 and our lean position-only setup.
 Accuracy: keypoint error (cm, root-relative, column 0 excluded) per clip and pooled. Writes ``validation/reports/bench_retarget.{md,json}``.
 """
@@ -33,8 +33,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def held_out_clips(shared: Path | None) -> list:
-    from gbc_mj.io.amass import motion_from_arrays
-    from gbc_mj.io.motion import load_motion
+    from gbc_mj.load.amass import motion_from_arrays
+    from gbc_mj.load.motion import load_motion
     from gbc_mj.samples import sample_clips, varied_specs
 
     clips = [motion_from_arrays(a, source_path=f"procedural/{n}_poses.npz", target_fps=50.0)
@@ -84,14 +84,22 @@ def main() -> None:
     ap.add_argument("--out", default=str(REPO / "validation" / "reports" / "bench_retarget"))
     args = ap.parse_args()
 
-    from gbc_mj.retarget.api import (default_checkpoint, human_targets, keypoint_error_stats, keypoint_errors,
-                                     load_network, retarget, shape_fit)
+    from baselines import gmr_ik_per_frame, gmr_targets, mink_ik_per_frame
+
     from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
-    from gbc_mj.retarget.baselines import gmr_ik_per_frame, gmr_targets, mink_ik_per_frame
+    from gbc_mj.retarget.api import (
+        default_checkpoint,
+        human_targets,
+        keypoint_error_stats,
+        keypoint_errors,
+        load_network,
+        retarget,
+        shape_fit,
+    )
     from gbc_mj.retarget.network import flops_per_frame, predict
     from gbc_mj.retarget.polish import PolishConfig, polish
-    from gbc_mj.robots import get_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import get_robot
 
     robot = compile_robot(get_robot(args.robot))
     ckpt = Path(args.ckpt) if args.ckpt else default_checkpoint(robot)

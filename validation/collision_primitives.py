@@ -35,9 +35,9 @@ import mujoco
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from gbc_mj.robots import get_robot
-from gbc_mj.sim.compile import compile_robot
-from gbc_mj.sim.robot_model import is_collision_geom
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.model import is_collision_geom
+from gbc_mj.robot.registry import get_robot
 
 REPO = Path(__file__).resolve().parents[1]
 UNITREE_URDF = {"g1": "models/unitree_g1/g1_29dof_rev_1_0.urdf", "h1": "models/unitree_h1/urdf/h1.urdf"}

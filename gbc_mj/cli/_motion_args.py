@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 
 from gbc_mj.errors import ConfigError
-from gbc_mj.io.bvh import UP_CHOICES, BvhConfig, read_joint_map
+from gbc_mj.load.bvh import UP_CHOICES, BvhConfig, read_joint_map
 
 
 def add_bvh_options(p: argparse.ArgumentParser) -> None:

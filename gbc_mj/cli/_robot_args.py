@@ -24,7 +24,7 @@ def add_robot_options(p: argparse.ArgumentParser) -> None:
 
 
 def robot_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The keyword arguments of :func:`gbc_mj.robots.resolve_robot` from the parsed options."""
+    """The keyword arguments of :func:`gbc_mj.robot.registry.resolve_robot` from the parsed options."""
     opts: dict[str, Any] = {}
     if args.package:
         opts["packages"] = dict(args.package)
@@ -45,7 +45,8 @@ def robot_for_file(args: argparse.Namespace, named: Any, where: Any) -> Any:
         FormatError: the file names no robot. UnknownRobot: it names one that is not registered.
     """
     from gbc_mj.errors import FormatError, UnknownRobot  # noqa: PLC0415 (fast --help)
-    from gbc_mj.robots import DESCRIPTION_SUFFIXES, list_robots, resolve_robot  # noqa: PLC0415
+    from gbc_mj.robot.registry import list_robots, resolve_robot
+    from gbc_mj.robot.spec import DESCRIPTION_SUFFIXES  # noqa: PLC0415
 
     if args.robot:
         return resolve_robot(args.robot, **robot_options(args))

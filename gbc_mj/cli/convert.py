@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from gbc_mj.config import PipelineConfig, load_pipeline_config
     from gbc_mj.errors import ConfigError
     from gbc_mj.pipeline import convert_dataset
-    from gbc_mj.robots import DEFAULT_ROBOT
+    from gbc_mj.robot.registry import DEFAULT_ROBOT
 
     overrides = dict(fps=args.fps, method=args.method or "network", flipped=args.flipped, rerun=args.rerun,
                      refine=args.refine, export=tuple(args.export))
@@ -122,8 +122,8 @@ def builtin_samples_dir() -> Path:
 def _summary_recording(out: Path, manifest: dict, robot_src: str, robot_opts: dict) -> None:
     """``summary.rrd`` (every clip, with its own layout) and ``blueprint.rbl``: the layout of the clip
     recordings, once per dataset (they carry none), in the robot's colours."""
-    from gbc_mj.robots import resolve_robot  # noqa: PLC0415
-    from gbc_mj.sim.compile import compile_robot  # noqa: PLC0415
+    from gbc_mj.robot.compile import compile_robot  # noqa: PLC0415
+    from gbc_mj.robot.registry import resolve_robot  # noqa: PLC0415
     from gbc_mj.types import ClipReport
     from gbc_mj.viz.rerun_log import BLUEPRINT_FILE, record_dataset_summary, save_clip_blueprint
 

@@ -3,7 +3,7 @@
 Converts GBC ``.pkl`` files (or folders of them, searched recursively) into the motion files that trackers
 load directly: the mjlab / BeyondMimic npz, IsaacLab's humanoid-AMP npz, or the retargeted-LAFAN1 CSV
 layout. Body poses come from ``mj_kinematics`` on the robot's compiled MuJoCo model (see
-``gbc_mj.io.export``). A folder's files keep their relative sub-folders under DIR. Without ``--robot`` each
+``gbc_mj.export.formats``). A folder's files keep their relative sub-folders under DIR. Without ``--robot`` each
 file's own robot is used.
 """
 
@@ -19,7 +19,7 @@ from gbc_mj.errors import ConfigError, FormatError, GbcError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from gbc_mj.io.export import FORMATS
+    from gbc_mj.export.formats import FORMATS
 
     p = sub.add_parser("export", help="export GBC .pkl files for mjlab, IsaacLab AMP or as CSV",
                        description=__doc__)
@@ -57,10 +57,10 @@ def gbc_inputs(paths: list[str]) -> list[tuple[Path, Path]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gbc_mj.io.export import SUFFIXES, export_motion, joint_permutation, read_joint_order
-    from gbc_mj.io.gbc import gbc_to_motion, load_gbc
-    from gbc_mj.robots import resolve_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.export.formats import SUFFIXES, export_motion, joint_permutation, read_joint_order
+    from gbc_mj.export.gbc import gbc_to_motion, load_gbc
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import resolve_robot
 
     order = read_joint_order(args.joint_order) if args.joint_order else None
     inputs = gbc_inputs(args.paths)

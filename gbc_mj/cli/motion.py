@@ -11,7 +11,7 @@ from gbc_mj.cli._motion_args import add_bvh_options
 
 def _info(args: argparse.Namespace) -> int:
     from gbc_mj.cli._motion_args import bvh_config
-    from gbc_mj.io.motion import motion_info
+    from gbc_mj.load.motion import motion_info
 
     info = motion_info(args.src, cfg=bvh_config(args))
     human = (f"{args.src}: {info['format']}, {info['frames']} frames at {info['fps']:g} Hz "

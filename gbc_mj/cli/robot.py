@@ -12,6 +12,7 @@ from typing import Any
 
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
 from gbc_mj.errors import GbcError
+from gbc_mj.robot.model import CompiledRobot
 
 
 def _add_source_args(p: argparse.ArgumentParser) -> None:
@@ -58,8 +59,8 @@ def register(subparsers: Any) -> None:
 
 
 def _compiled(args: argparse.Namespace) -> Any:
-    from gbc_mj.robots import resolve_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import resolve_robot
 
     spec = resolve_robot(args.src, **robot_options(args))
     return compile_robot(spec, keep_visual=args.keep_visual)
@@ -67,8 +68,8 @@ def _compiled(args: argparse.Namespace) -> Any:
 
 def _list(args: argparse.Namespace) -> int:
     from gbc_mj.cli import emit
-    from gbc_mj.robots import DEFAULT_ROBOT, get_robot, list_robots, models_dir
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import DEFAULT_ROBOT, get_robot, list_robots, models_dir
 
     rows = []
     for name in list_robots():
@@ -98,8 +99,8 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _mapping_lines(robot: Any) -> list[str]:
-    from gbc_mj.robots import unmapped_limbs, unmapped_message  # noqa: PLC0415 (fast --help)
+def _mapping_lines(robot: CompiledRobot) -> list[str]:
+    from gbc_mj.robot.spec import unmapped_limbs, unmapped_message  # noqa: PLC0415 (fast --help)
 
     spec = robot.spec
     lines = [f"feet: {', '.join(f'{f.name} = {f.body}' for f in spec.feet) or 'none'}", "mapping:"]
@@ -112,7 +113,7 @@ def _mapping_lines(robot: Any) -> list[str]:
 
 def _info(args: argparse.Namespace) -> int:
     from gbc_mj.cli import emit
-    from gbc_mj.robots import unmapped_limbs  # noqa: PLC0415 (fast --help)
+    from gbc_mj.robot.spec import unmapped_limbs  # noqa: PLC0415 (fast --help)
 
     robot = _compiled(args)
     info = robot.info_json()
@@ -138,8 +139,9 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _write_config(spec: Any, path: Path) -> Path:
-    from gbc_mj.io.atomic import atomic_write_text  # noqa: PLC0415 (fast --help)
-    from gbc_mj.robots import load_robot_config, spec_to_toml  # noqa: PLC0415
+    from gbc_mj.atomic import atomic_write_text  # noqa: PLC0415 (fast --help)
+    from gbc_mj.robot.registry import load_robot_config
+    from gbc_mj.robot.spec import spec_to_toml  # noqa: PLC0415
 
     if path.suffix != ".toml":
         raise _OutError(f"{path}: --write-config must name a .toml file")
@@ -155,7 +157,7 @@ def _write_config(spec: Any, path: Path) -> Path:
 
 def _check(args: argparse.Namespace) -> int:
     from gbc_mj.cli import emit  # noqa: PLC0415 (fast --help)
-    from gbc_mj.sim.check import check_robot  # noqa: PLC0415
+    from gbc_mj.robot.check import check_robot  # noqa: PLC0415
 
     robot = _compiled(args)
     res = check_robot(robot)
@@ -176,7 +178,7 @@ def _check(args: argparse.Namespace) -> int:
 
 def _compile(args: argparse.Namespace) -> int:
     from gbc_mj.cli import emit
-    from gbc_mj.sim.compile import write_mjcf
+    from gbc_mj.robot.compile import write_mjcf
 
     robot = _compiled(args)
     try:

@@ -66,8 +66,8 @@ def register(sub: Any) -> None:
 
 def _robot(args: argparse.Namespace) -> Any:
     from gbc_mj.cli._robot_args import robot_options
-    from gbc_mj.robots import DEFAULT_ROBOT, resolve_robot
-    from gbc_mj.sim.compile import compile_robot
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import DEFAULT_ROBOT, resolve_robot
 
     return compile_robot(resolve_robot(args.robot or DEFAULT_ROBOT, **robot_options(args)))
 
@@ -82,7 +82,7 @@ def _body_model(args: argparse.Namespace) -> Any:
 
 def _motion_files(paths: list[str]) -> list[Path]:
     from gbc_mj.errors import InvalidMotion
-    from gbc_mj.io.motion import discover_motions
+    from gbc_mj.load.motion import discover_motions
 
     files: list[Path] = []
     for p in paths:
@@ -97,7 +97,7 @@ def _motion_files(paths: list[str]) -> list[Path]:
 def run_train(args: argparse.Namespace) -> Any:
     from gbc_mj.cli import emit
     from gbc_mj.errors import ConfigError, GbcError, InvalidMotion
-    from gbc_mj.io.motion import load_motion
+    from gbc_mj.load.motion import load_motion
     from gbc_mj.retarget.checkpoint import save_checkpoint
     from gbc_mj.retarget.train import TrainConfig, train_network
 
@@ -136,10 +136,10 @@ def run_train(args: argparse.Namespace) -> Any:
 def run_retarget(args: argparse.Namespace) -> Any:
     import numpy as np
 
+    from gbc_mj.atomic import atomic_write_with
     from gbc_mj.cli import emit
     from gbc_mj.errors import ConfigError
-    from gbc_mj.io.atomic import atomic_write_with
-    from gbc_mj.io.motion import load_motion
+    from gbc_mj.load.motion import load_motion
     from gbc_mj.retarget.api import keypoint_error_stats, retarget
     from gbc_mj.retarget.polish import PolishConfig
 

@@ -24,9 +24,9 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gbc_mj.robots import DEFAULT_ROBOT, resolve_robot
-    from gbc_mj.sim.compile import compile_robot
-    from gbc_mj.validate.report import validate_gbc_path
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.robot.registry import DEFAULT_ROBOT, resolve_robot
+    from gbc_mj.review import validate_gbc_path
 
     if args.robot:
         robot = compile_robot(resolve_robot(args.robot, **robot_options(args)))
@@ -49,10 +49,10 @@ def _by_file_robot(args: argparse.Namespace, fallback: str) -> list[Any]:
 
     A folder with no readable file is judged on ``fallback`` (every report is ``failed`` then).
     """
-    from gbc_mj.io.gbc import load_gbc  # noqa: PLC0415 (torch: not for --help)
-    from gbc_mj.robots import resolve_robot  # noqa: PLC0415
-    from gbc_mj.sim.compile import compile_robot  # noqa: PLC0415
-    from gbc_mj.validate.report import failed_report, validate_gbc_path  # noqa: PLC0415
+    from gbc_mj.export.gbc import load_gbc  # noqa: PLC0415 (torch: not for --help)
+    from gbc_mj.robot.compile import compile_robot  # noqa: PLC0415
+    from gbc_mj.robot.registry import resolve_robot  # noqa: PLC0415
+    from gbc_mj.review import failed_report, validate_gbc_path  # noqa: PLC0415
 
     path = Path(args.path)
     if path.is_file():

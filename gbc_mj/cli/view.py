@@ -3,7 +3,7 @@
 A GBC ``.pkl`` is replayed in MuJoCo on its robot, checked, and recorded (robot, human skeleton, contacts,
 penetrations, timelines, verdict). An ``.rrd`` is opened as it is. A ``TITLE.report.json`` opens the clip's
 ``TITLE.rrd`` beside it, else records its ``TITLE.pkl``, else (a rejected clip, not recorded by ``convert
---rerun rejected|none``) converts its source again from ``--input`` (gbc_mj.viz.on_demand).
+--rerun rejected|none``) converts its source again from ``--input`` (gbc_mj.viz.files).
 
 A clip recording holds no layout; the clips' blueprint is the dataset's ``blueprint.rbl`` (written by
 ``convert --rerun`` beside ``summary.rrd``, found beside the recording or in the output folder it lies in),
@@ -67,13 +67,13 @@ def run(args: argparse.Namespace) -> int:
     report = None
     model = None  # the robot, when this command compiled it (for the blueprint's colours)
     if src.name.endswith(".report.json"):  # the clip's recording, else its .pkl, else its source again
-        from gbc_mj.viz.on_demand import clip_files
+        from gbc_mj.viz.files import clip_files
 
         report = src
         rrd, pkl = clip_files(src)
         src = rrd or pkl or src
     if report is not None and src == report:
-        from gbc_mj.viz.on_demand import record_from_source
+        from gbc_mj.review import record_from_source
 
         out = save if save is not None else Path(tempfile.mkdtemp(prefix="gbc_mj_view_")) / f"{src.stem}.rrd"
         built = record_from_source(src, out, input_root=args.input, robot_src=args.robot,
@@ -105,12 +105,12 @@ def clip_layout(out: Path, src: Path, save: Path | None, args: argparse.Namespac
                 model: Any = None) -> Path | None:
     """The blueprint to open the recording ``out`` (made from ``src``) with; None when ``out`` has its own.
 
-    The dataset's ``blueprint.rbl`` found for ``out`` or ``src`` (``gbc_mj.viz.on_demand.find_blueprint``),
+    The dataset's ``blueprint.rbl`` found for ``out`` or ``src`` (``gbc_mj.viz.files.find_blueprint``),
     else one built for ``model`` (else the robot of ``--robot`` or of the clip's report, else in neutral
     colours). With ``--save`` it ends up beside OUT (copied or built there) unless one is found for OUT
     already; without, a found one is used where it is and a built one goes to a temporary folder.
     """
-    from gbc_mj.viz.on_demand import BLUEPRINT_FILE, find_blueprint  # noqa: PLC0415
+    from gbc_mj.viz.files import BLUEPRINT_FILE, find_blueprint  # noqa: PLC0415
     from gbc_mj.viz.rerun_log import has_blueprint, save_clip_blueprint  # noqa: PLC0415 (rerun: only here)
 
     if has_blueprint(out):  # out is always an .rrd: OUT, a temporary one, or the .rrd input
@@ -132,13 +132,13 @@ def clip_layout(out: Path, src: Path, save: Path | None, args: argparse.Namespac
 def _robot_model(src: Path, args: argparse.Namespace) -> Any:
     """The MjModel of ``--robot``, else of the robot the clip's report names (``TITLE.report.json`` for
     ``TITLE.rrd``); None (neutral blueprint colours) when there is neither or it cannot be compiled."""
-    from gbc_mj.viz.on_demand import REPORT_SUFFIX, read_report  # noqa: PLC0415
+    from gbc_mj.viz.files import REPORT_SUFFIX, read_report  # noqa: PLC0415
 
     report = src if src.name.endswith(REPORT_SUFFIX) else src.with_name(src.stem + REPORT_SUFFIX)
     if not args.robot and not report.is_file():
         return None
     try:
-        from gbc_mj.sim.compile import compile_robot  # noqa: PLC0415
+        from gbc_mj.robot.compile import compile_robot  # noqa: PLC0415
 
         # robot_for_file: --robot when given (the report is then not read), else the robot the report names
         return compile_robot(robot_for_file(args, None if args.robot else read_report(report).robot,
@@ -199,9 +199,9 @@ def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> tuple[dict[str
 
     Returns:
         (robot, frames, verdict and reasons; the robot's MjModel)."""
-    from gbc_mj.io.gbc import load_gbc
-    from gbc_mj.sim.compile import compile_robot
-    from gbc_mj.validate.report import evaluate_gbc_file
+    from gbc_mj.export.gbc import load_gbc
+    from gbc_mj.robot.compile import compile_robot
+    from gbc_mj.review import evaluate_gbc_file
     from gbc_mj.viz.overlay import human_overlay, replay_torques
     from gbc_mj.viz.rerun_log import record_clip
 

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from gbc_mj.errors import ConfigError
-from gbc_mj.human.joints import BODY_PARENTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
 from gbc_mj.human.skeleton import Skeleton
+from gbc_mj.smpl_joints import BODY_PARENTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
 
 _REQUIRED = ("v_template", "shapedirs", "J_regressor", "kintree_table")
 # (module, name) pairs the unpickler may construct: numpy arrays/dtypes and scipy sparse containers.

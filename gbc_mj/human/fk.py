@@ -12,8 +12,8 @@ import functools
 import numpy as np
 
 from gbc_mj.errors import InvalidMotion
-from gbc_mj.human.joints import HAND_PARENTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
 from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+from gbc_mj.smpl_joints import HAND_PARENTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
 from gbc_mj.transforms import quat_mul, quat_rotate, rotvec_to_quat
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gbc_mj.errors import ConfigError
-from gbc_mj.human.joints import BODY_PARENTS, HAND_PARENTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
+from gbc_mj.smpl_joints import BODY_PARENTS, HAND_PARENTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
 
 # Reference body height of the built-in skeleton [m] (Winter's ratios are per unit height).
 REFERENCE_HEIGHT_M = 1.70

@@ -3,7 +3,7 @@
 Contact switches ON when the foot's speed < ``speed_on_mps`` AND its height < ``height_on_m``, and OFF when the
 speed > ``speed_off_mps`` OR the height > ``height_off_m``; in between it keeps its previous state (hysteresis, so
 noise near a threshold does not chatter). Speed is the full 3-D speed ‖ṗ‖ of the foot point [m/s] (a foot that
-rises or lands fast is not in stance), from :func:`gbc_mj.post.derivatives.finite_difference` along time, with T
+rises or lands fast is not in stance), from :func:`gbc_mj.derivatives.finite_difference` along time, with T
 rows. Every threshold is in m/s or m, independent of fps. Any number of feet.
 """
 
@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gbc_mj import rowops
+from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import ConfigError, InvalidMotion
-from gbc_mj.post.derivatives import finite_difference
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from gbc_mj.errors import ConfigError
-from gbc_mj.human.joints import BODY_MIRROR_PAIRS
+from gbc_mj.smpl_joints import BODY_MIRROR_PAIRS
 from gbc_mj.transforms import quat_to_rotvec, rotvec_to_quat
 from gbc_mj.types import RobotMotion
 

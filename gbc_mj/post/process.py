@@ -20,12 +20,13 @@ from typing import Any
 
 import numpy as np
 
+from gbc_mj.derivatives import angular_velocity_world, finite_difference, projected_gravity
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.post.contacts import ContactConfig
-from gbc_mj.post.derivatives import angular_velocity_world, finite_difference, projected_gravity
 from gbc_mj.post.filters import FilterConfig, filt, hampel, lowpass, savgol_window_frames, smooth_quat
 from gbc_mj.post.ground import apply_planar_transform, heading_transform, normalize_initial_pose
 from gbc_mj.post.loops import LoopConfig
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.transforms import (
     QUAT_SMPL_TO_ROBOT,
     quat_conj,
@@ -107,7 +108,7 @@ def repair_nans(x: np.ndarray, max_gap_frames: int = 5, *, name: str = "signal")
     return flat.reshape(a.shape), int(idx.size)
 
 
-def postprocess(motion: RobotMotion, robot: Any = None, cfg: PostConfig | None = None) -> RobotMotion:
+def postprocess(motion: RobotMotion, robot: CompiledRobot = None, cfg: PostConfig | None = None) -> RobotMotion:
     """Filter, clamp, smooth and normalise a retargeted motion (pipeline stage 3).
 
     Args:

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from gbc_mj import rowops
 from gbc_mj.errors import CheckpointError, ConfigError, InvalidMotion
@@ -29,42 +29,47 @@ from gbc_mj.retarget.fit import ShapeFit, fit_skeleton, human_keypoints_robot_fr
 from gbc_mj.retarget.ik import IKConfig, solve_ik
 from gbc_mj.retarget.network import PoseTransformer, predict
 from gbc_mj.retarget.polish import PolishConfig, polish
-from gbc_mj.retarget.torch_fk import TorchFK
-from gbc_mj.sim.kinematics import kinematics, root_at_origin_qpos
-from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_conj, quat_continuity, quat_mul, quat_rotate, rotvec_to_quat
+from gbc_mj.retarget.torch_fk import robot_fk
+from gbc_mj.robot.kinematics import kinematics, root_at_origin_qpos
+from gbc_mj.robot.model import CompiledRobot
+from gbc_mj.transforms import (
+    QUAT_SMPL_TO_ROBOT,
+    quat_conj,
+    quat_continuity,
+    quat_mul,
+    quat_rotate,
+    rotvec_to_quat,
+)
 from gbc_mj.types import HumanMotion, RobotMotion
 
 _LOG = logging.getLogger(__name__)
 METHODS = ("network", "ik")
 
 
-# ----------------------------------------------------------------------------------------- caches per robot
-_FK_CACHE: dict[tuple[str, str], TorchFK] = {}
-_NET_CACHE: dict[tuple[str, str, float], tuple[PoseTransformer, dict[str, Any]]] = {}
+# ------------------------------------------------------------------------------- per-robot data (robot.derived)
+@dataclass(frozen=True)
+class _RestKey:
+    """A skeleton as a key of ``robot.derived``: equal when the rest joints are (the fit depends on nothing else)."""
+
+    rest: bytes
+    skeleton: Skeleton = field(compare=False, hash=False)
 
 
-def robot_fk(robot: Any, dtype: torch.dtype = torch.float64) -> TorchFK:
-    """A cached TorchFK of ``robot`` (per model hash and dtype)."""
-    key = (str(robot.model_hash), str(dtype))
-    fk = _FK_CACHE.get(key)
-    if fk is None:
-        fk = _FK_CACHE[key] = TorchFK(robot, dtype)
-    return fk
+def _fit(robot: CompiledRobot, key: _RestKey) -> ShapeFit:
+    return fit_skeleton(robot, key.skeleton, fk=robot_fk(robot))
 
 
-_FIT_CACHE: dict[tuple[str, bytes], ShapeFit] = {}
+def shape_fit(robot: CompiledRobot, skeleton: Skeleton) -> ShapeFit:
+    """:func:`fit_skeleton` of ``skeleton`` to ``robot``, once per robot and rest pose."""
+    rest = np.ascontiguousarray(skeleton.rest_joints_smpl).tobytes()
+    return robot.derived.get(_fit, _RestKey(rest, skeleton))
 
 
-def shape_fit(robot: Any, skeleton: Skeleton) -> ShapeFit:
-    """Cached :func:`fit_skeleton` of ``skeleton`` to ``robot`` (per model hash and rest joints)."""
-    key = (str(robot.model_hash), np.ascontiguousarray(skeleton.rest_joints_smpl).tobytes())
-    fit = _FIT_CACHE.get(key)
-    if fit is None:
-        fit = _FIT_CACHE[key] = fit_skeleton(robot, skeleton, fk=robot_fk(robot))
-    return fit
+def _network(robot: CompiledRobot, path: str, mtime: float) -> tuple[PoseTransformer, dict[str, Any]]:
+    return load_checkpoint(Path(path), robot)
 
 
-def default_checkpoint(robot: Any) -> Path:
+def default_checkpoint(robot: CompiledRobot) -> Path:
     """The checkpoint shipped with a built-in robot (``RobotSpec.checkpoint``), or CheckpointError."""
     ck = getattr(robot.spec, "checkpoint", None)
     if ck is None:
@@ -79,7 +84,7 @@ def default_checkpoint(robot: Any) -> Path:
     return path
 
 
-def load_network(robot: Any, ckpt: Any = None) -> tuple[PoseTransformer, dict[str, Any]]:
+def load_network(robot: CompiledRobot, ckpt: Any = None) -> tuple[PoseTransformer, dict[str, Any]]:
     """The network for ``robot``: ``ckpt`` is a file (loaded, cached by path + mtime), None (the shipped one),
     an already loaded ``(net, meta)`` pair from :func:`load_checkpoint`, or a bare PoseTransformer."""
     if isinstance(ckpt, PoseTransformer):
@@ -91,27 +96,23 @@ def load_network(robot: Any, ckpt: Any = None) -> tuple[PoseTransformer, dict[st
         mtime = path.stat().st_mtime
     except OSError:
         raise CheckpointError(f"{path}: checkpoint file not found") from None
-    key = (str(path.resolve()), str(robot.model_hash), mtime)
-    hit = _NET_CACHE.get(key)
-    if hit is None:
-        hit = _NET_CACHE[key] = load_checkpoint(path, robot)
-    return hit
+    return robot.derived.get(_network, str(path.resolve()), mtime)  # a rewritten file is read again
 
 
 # ------------------------------------------------------------------------------------------------- helpers
-def human_targets(robot: Any, motion: HumanMotion, fit: ShapeFit) -> np.ndarray:
+def human_targets(robot: CompiledRobot, motion: HumanMotion, fit: ShapeFit) -> np.ndarray:
     """(T, K, 3) scaled root-relative human keypoints in the robot base frame [m]."""
     return human_keypoints_robot_frame(motion.pose_body_aa, fit.skeleton, np.asarray(robot.mapping_human_idx),
                                        fit.scale)
 
 
-def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192,
+def robot_keypoints_rel(robot: CompiledRobot, joint_pos: np.ndarray, *, batch: int = 8192,
                         frames: Any = None) -> np.ndarray:
     """(T, K, 3) robot mapping keypoints relative to keypoint 0, root at identity [m].
 
     Evaluated with MuJoCo's own ``mj_kinematics`` (float64; a few µs a frame, several times cheaper than the
     torch FK for plain evaluation), so the reported error is measured on the compiled model itself.
-    ``frames``: that kinematics (``gbc_mj.sim.kinematics.KinematicFrames`` of ``joint_pos``, root at the
+    ``frames``: that kinematics (``gbc_mj.robot.kinematics.KinematicFrames`` of ``joint_pos``, root at the
     origin) when the caller has it already.
     """
     del batch  # kept for callers; MuJoCo needs no batching
@@ -122,12 +123,12 @@ def robot_keypoints_rel(robot: Any, joint_pos: np.ndarray, *, batch: int = 8192,
     return kp - kp[:, :1]
 
 
-def keypoint_errors(robot: Any, joint_pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
+def keypoint_errors(robot: CompiledRobot, joint_pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """(T, K) distances [m] between robot keypoints and targets, both root-relative."""
     return rowops.norm(robot_keypoints_rel(robot, joint_pos) - targets)
 
 
-def keypoint_errors_of(robot: Any, human: HumanMotion, joint_pos: np.ndarray, *,
+def keypoint_errors_of(robot: CompiledRobot, human: HumanMotion, joint_pos: np.ndarray, *,
                        skeleton: Skeleton | None = None, replay: Any = None) -> np.ndarray:
     """(T, K) keypoint errors [m] of any joint trajectory of ``human``'s frames (e.g. after post-processing and
     the contact fix), against the same scaled human targets :func:`retarget` used (the shape fit of the clip's
@@ -166,7 +167,7 @@ def keypoint_error_stats(err: np.ndarray, *, skip_root: bool = True) -> dict[str
             "max": float(e.max())}
 
 
-def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarray, np.ndarray]:
+def root_pose(robot: CompiledRobot, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarray, np.ndarray]:
     """Robot root position (T, 3) [m] and orientation (T, 4) wxyz from the human pelvis."""
     q_h = rotvec_to_quat(motion.root_orient_aa)
     q_r = quat_continuity(quat_mul(q_h, quat_conj(QUAT_SMPL_TO_ROBOT)[None]))
@@ -182,7 +183,7 @@ def root_pose(robot: Any, motion: HumanMotion, fit: ShapeFit) -> tuple[np.ndarra
 
 
 # --------------------------------------------------------------------------------------------------- main
-def retarget(robot: Any, motion: HumanMotion, method: str = "network", ckpt: Any = None,
+def retarget(robot: CompiledRobot, motion: HumanMotion, method: str = "network", ckpt: Any = None,
              refine: bool = False, *, skeleton: Skeleton | None = None, ik_cfg: IKConfig = IKConfig(),
              body_model: Any = None, polish_cfg: PolishConfig = PolishConfig(),
              collision_cfg: CollisionConfig = CollisionConfig()) -> RobotMotion:

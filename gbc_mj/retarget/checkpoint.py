@@ -20,16 +20,17 @@ from typing import Any
 import numpy as np
 import torch
 
+from gbc_mj.atomic import atomic_write_bytes
 from gbc_mj.errors import CheckpointError
-from gbc_mj.io.atomic import atomic_write_bytes
 from gbc_mj.retarget.network import NetConfig, PoseTransformer, finite_limits
+from gbc_mj.robot.model import CompiledRobot
 
 _LOG = logging.getLogger(__name__)
 FORMAT = "gbc_mj.pose_transformer"
 VERSION = 1
 
 
-def kinematic_fingerprint(robot: Any) -> str:
+def kinematic_fingerprint(robot: CompiledRobot) -> str:
     """sha256 over what the network's meaning depends on: dof names, limits, body offsets, joint axes, mapping."""
     m = robot.model
     h = hashlib.sha256()
@@ -49,7 +50,7 @@ def _versions() -> dict[str, str]:
     return {"gbc_mj": str(gv), "torch": str(torch.__version__), "mujoco": str(mujoco.__version__)}
 
 
-def make_meta(robot: Any, net_cfg: NetConfig, *, scale: float, trans_scale: float, skeleton_rest: np.ndarray,
+def make_meta(robot: CompiledRobot, net_cfg: NetConfig, *, scale: float, trans_scale: float, skeleton_rest: np.ndarray,
               extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Plain-data metadata for :func:`save_checkpoint`."""
     mapping = [{"human": str(e.human), "robot": str(e.robot), "offset": [float(v) for v in e.offset],
@@ -123,7 +124,7 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     return obj
 
 
-def load_checkpoint(path: str | os.PathLike[str], robot: Any) -> tuple[PoseTransformer, dict[str, Any]]:
+def load_checkpoint(path: str | os.PathLike[str], robot: CompiledRobot) -> tuple[PoseTransformer, dict[str, Any]]:
     """Load a network for ``robot``.
 
     Raises:

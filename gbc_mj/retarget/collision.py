@@ -48,8 +48,8 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.retarget.torch_fk import TorchFK
-from gbc_mj.sim.kinematics import KinematicFrames, kinematics, root_at_origin_qpos, scratch_data
-from gbc_mj.sim.robot_model import is_collision_geom
+from gbc_mj.robot.kinematics import KinematicFrames, kinematics, root_at_origin_qpos, scratch_data
+from gbc_mj.robot.model import CompiledRobot, is_collision_geom
 from gbc_mj.transforms import cross3
 
 _LOG = logging.getLogger(__name__)
@@ -201,7 +201,6 @@ class _Plan:
     pair_dofs: np.ndarray  # (P,) number of dofs that move one of the pair's bodies and not the other
 
 
-_PLANS: dict[str, _Plan] = {}
 _TOL_M = 1e-4  # a pair this close to its target counts as there: the linearised steps approach it from below
 
 
@@ -246,11 +245,12 @@ def _bounding_capsule(gtype: int, size: np.ndarray, rbound: float) -> tuple[np.n
     return np.zeros(3), float(rbound)  # anything else: its bounding sphere
 
 
-def _plan(robot: Any) -> _Plan:
-    key = str(robot.model_hash)
-    hit = _PLANS.get(key)
-    if hit is not None:
-        return hit
+def _plan(robot: CompiledRobot) -> _Plan:
+    """The robot's :class:`_Plan`, built once (``robot.derived``)."""
+    return robot.derived.get(_build_plan)
+
+
+def _build_plan(robot: CompiledRobot) -> _Plan:
     m = robot.model
     geoms = np.array([g for g in range(m.ngeom) if g != robot.floor_geom_id and is_collision_geom(m, g)
                       and m.geom_bodyid[g] != 0], dtype=np.int64)
@@ -291,11 +291,10 @@ def _plan(robot: Any) -> _Plan:
         foot_dofs=_foot_dofs(robot, ancestry),
         pair_dofs=np.array([int(np.sum(ancestry[m.geom_bodyid[a]] != ancestry[m.geom_bodyid[b]]))
                             for a, b in pairs], dtype=np.int64))
-    _PLANS[key] = plan
     return plan
 
 
-def _foot_dofs(robot: Any, ancestry: np.ndarray) -> np.ndarray:
+def _foot_dofs(robot: CompiledRobot, ancestry: np.ndarray) -> np.ndarray:
     """(F, N): per foot (robot order), the dofs that move its body (its site's body, else its geoms')."""
     m = robot.model
     sites = np.asarray(getattr(robot, "foot_site_ids", ()), dtype=np.int64)
@@ -511,7 +510,7 @@ def candidates(plan: _Plan, fr: KinematicFrames, rows: np.ndarray, threshold: fl
     return rows[fi[keep]], pair_id[ia[keep], ib[keep]]
 
 
-def narrow_phase(robot: Any, plan: _Plan, fr: KinematicFrames, frames: np.ndarray, pairs: np.ndarray, *,
+def narrow_phase(robot: CompiledRobot, plan: _Plan, fr: KinematicFrames, frames: np.ndarray, pairs: np.ndarray, *,
                  threshold: float | np.ndarray) -> Contacts:
     """MuJoCo's ``mj_geomDistance`` on each (frame, pair); the pairs closer than ``threshold`` (a number, or
     one per pair) are returned.
@@ -557,7 +556,7 @@ def narrow_phase(robot: Any, plan: _Plan, fr: KinematicFrames, frames: np.ndarra
     return Contacts(fr_k, pr_k, dist_k, p1, p2, normal)
 
 
-def find_contacts(robot: Any, fr: KinematicFrames, threshold: float | np.ndarray,
+def find_contacts(robot: CompiledRobot, fr: KinematicFrames, threshold: float | np.ndarray,
                   rows: np.ndarray | None = None, joint_pos: np.ndarray | None = None) -> Contacts:
     """Every collidable geom pair closer than ``threshold`` [m] in the frames ``rows`` of ``fr`` (all: None).
     ``joint_pos`` (the joint angles of all of ``fr``'s frames) enables the joint-space window bound."""
@@ -649,7 +648,7 @@ def _spread(inc: np.ndarray, sigma_frames: float) -> np.ndarray:
     return gaussian_filter1d(dil, sigma_frames, axis=0, mode="nearest", truncate=3.0)
 
 
-def avoid_self_collision(robot: Any, joint_pos: np.ndarray, dt: float,
+def avoid_self_collision(robot: CompiledRobot, joint_pos: np.ndarray, dt: float,
                          cfg: CollisionConfig = CollisionConfig(), *,
                          frames: KinematicFrames | None = None,
                          stance: np.ndarray | None = None) -> CollisionResult:
@@ -743,7 +742,7 @@ def _heavy_dofs(plan: _Plan, stance: np.ndarray | None, shape: tuple[int, ...]) 
     return (st[:, :nf, None] & plan.foot_dofs[None, :nf]).any(1)
 
 
-def _iterate(robot: Any, plan: _Plan, q: np.ndarray, fr: KinematicFrames, con: Contacts, *, lo: np.ndarray,
+def _iterate(robot: CompiledRobot, plan: _Plan, q: np.ndarray, fr: KinematicFrames, con: Contacts, *, lo: np.ndarray,
              hi: np.ndarray, heavy: np.ndarray, target: np.ndarray, accept: np.ndarray,
              cfg: CollisionConfig) -> np.ndarray:
     """Up to ``cfg.iterations`` steps on the frames ``q`` (F, N) (kinematics ``fr``, updated in place;
@@ -767,7 +766,7 @@ def _iterate(robot: Any, plan: _Plan, q: np.ndarray, fr: KinematicFrames, con: C
     return q
 
 
-def avoid_self_collision_motion(robot: Any, motion: Any, cfg: CollisionConfig = CollisionConfig()) -> Any:
+def avoid_self_collision_motion(robot: CompiledRobot, motion: Any, cfg: CollisionConfig = CollisionConfig()) -> Any:
     """:func:`avoid_self_collision` on a ``RobotMotion``: ``joint_pos`` corrected, the same correction added
     to ``joint_pos_raw`` (the pre-clamp output the joint-limit check judges); ``meta["self_collision"]`` holds
     the statistics."""

@@ -26,9 +26,10 @@ import torch
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.human.fk import human_fk
-from gbc_mj.human.joints import BODY_JOINT_NAMES, NUM_BODY_JOINTS
 from gbc_mj.human.skeleton import Skeleton
 from gbc_mj.retarget.torch_fk import TorchFK
+from gbc_mj.robot.model import CompiledRobot
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES, NUM_BODY_JOINTS
 from gbc_mj.transforms import QUAT_SMPL_TO_ROBOT, quat_to_mat, quat_to_rotvec, rotvec_to_quat
 
 _LOG = logging.getLogger(__name__)
@@ -112,7 +113,7 @@ def human_keypoints_robot_frame(pose_body_aa: np.ndarray, skeleton: Skeleton, hu
     return scale * (kp - kp[:, :1])
 
 
-def robot_rest_keypoints(robot: Any, fk: TorchFK | None = None, *, use_default_pose: bool = False) -> np.ndarray:
+def robot_rest_keypoints(robot: CompiledRobot, fk: TorchFK | None = None, *, use_default_pose: bool = False) -> np.ndarray:
     """(K, 3) root-relative robot mapping keypoints [m] at the zero (or default) joint pose, root at identity."""
     fk = fk or TorchFK(robot, torch.float64)
     q = np.asarray(robot.default_joint_pos, np.float64) if use_default_pose else np.zeros(len(robot.dof_names))
@@ -199,7 +200,7 @@ def fit_proportions(skeleton: Skeleton, robot_rest_kp: np.ndarray, human_idx: np
     return Skeleton(rest, skeleton.parents, f"{skeleton.name}+fit", None, skeleton.floor_y)
 
 
-def fit_skeleton(robot: Any, skeleton: Skeleton, *, body_model: Any = None, fk: TorchFK | None = None,
+def fit_skeleton(robot: CompiledRobot, skeleton: Skeleton, *, body_model: Any = None, fk: TorchFK | None = None,
                  use_default_pose: bool = False, beta_ridge: float = 1e-3, proportions: bool = True) -> ShapeFit:
     """Fit the global scale (and betas with a body model) of the human to the robot's rest keypoints.
 

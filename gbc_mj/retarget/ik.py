@@ -13,7 +13,7 @@ within a segment frame t starts from frame t−1's solution (few iterations) and
 projection pass enforces the velocity limits across segment boundaries too, so the result always satisfies both
 the joint limits and the velocity limits.
 
-The per-frame mink baselines the benchmark compares with live in :mod:`gbc_mj.retarget.baselines`.
+The per-frame mink baselines the benchmark compares with live in :mod:`baselines`.
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from gbc_mj.human.joints import BODY_PARENTS
+from gbc_mj.smpl_joints import BODY_PARENTS
 
 NUM_BODY_POSE_JOINTS = 21  # SMPL body joints 1..21 (the root is not an input)
 

@@ -8,7 +8,7 @@ itself (one core: 65.8 k frames/s alone, 35.1 k with the step; validation/report
 
 Per step, for every frame at once:
 
-- the robot's body frames and joint axes from MuJoCo's own ``mj_kinematics`` (:mod:`gbc_mj.sim.kinematics`), so
+- the robot's body frames and joint axes from MuJoCo's own ``mj_kinematics`` (:mod:`gbc_mj.robot.kinematics`), so
   the step is taken on the compiled model the error is measured on;
 - the root-relative residual r = (p_k − p_0) − target_k of every mapping keypoint k [m];
 - the analytic Jacobian, only for the (keypoint, dof) pairs where the dof moves the keypoint: a hinge's column is
@@ -25,14 +25,15 @@ checks see the result). Weights W are the mapping table's, as in the IK referenc
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import mujoco
 import numpy as np
 import torch
 
 from gbc_mj.errors import ConfigError
-from gbc_mj.sim.kinematics import kinematics, root_at_origin_qpos
+from gbc_mj.retarget.torch_fk import robot_fk
+from gbc_mj.robot.kinematics import kinematics, root_at_origin_qpos
+from gbc_mj.robot.model import CompiledRobot
 
 
 @dataclass(frozen=True)
@@ -94,9 +95,6 @@ class _Plan:
     aug_res_index: torch.Tensor  # (R,) their destinations
 
 
-_PLANS: dict[str, _Plan] = {}
-
-
 def _dof_blocks(moves: np.ndarray) -> np.ndarray:
     """(N,) block index of each dof (-1: it moves no keypoint) from ``moves`` (K, N): dofs are in one block when
     a chain of shared keypoints links them, so the normal equations are block-diagonal over these blocks."""
@@ -110,13 +108,12 @@ def _dof_blocks(moves: np.ndarray) -> np.ndarray:
     return out
 
 
-def _plan(robot: Any) -> _Plan:
-    key = str(robot.model_hash)
-    hit = _PLANS.get(key)
-    if hit is not None:
-        return hit
-    from gbc_mj.retarget.api import robot_fk  # the ancestry table of the torch FK (same model)
+def _plan(robot: CompiledRobot) -> _Plan:
+    """The robot's :class:`_Plan`, built once (``robot.derived``)."""
+    return robot.derived.get(_build_plan)
 
+
+def _build_plan(robot: CompiledRobot) -> _Plan:
     model = robot.model
     fk = robot_fk(robot)
     kb = np.array(robot.mapping_body_ids, dtype=np.int64)  # a writable copy (torch views it)
@@ -160,7 +157,6 @@ def _plan(robot: Any) -> _Plan:
         pair_hinge=torch.as_tensor(hinge), root_moves=bool(anc[0].any()), all_hinge=bool(hinge.all()),
         blocks=tuple(blocks), aug_size=start, aug_jac_index=torch.as_tensor(jac_index.ravel()),
         aug_res_src=torch.as_tensor(res_src), aug_res_index=torch.as_tensor(res_dst))
-    _PLANS[key] = plan
     return plan
 
 
@@ -197,7 +193,7 @@ def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 _DT = torch.float32  # the step's arithmetic: the correction is ~1 cm, float32 round-off is ~1e-7 of it
 
 
-def _step(robot: Any, plan: _Plan, q: np.ndarray, target: torch.Tensor, lo: np.ndarray, hi: np.ndarray,
+def _step(robot: CompiledRobot, plan: _Plan, q: np.ndarray, target: torch.Tensor, lo: np.ndarray, hi: np.ndarray,
           damping: float) -> np.ndarray:
     t = q.shape[0]
     fr = kinematics(robot.model, root_at_origin_qpos(robot, q))
@@ -234,7 +230,7 @@ def _step(robot: Any, plan: _Plan, q: np.ndarray, target: torch.Tensor, lo: np.n
     return np.clip(q + dq, lo, hi)
 
 
-def polish(robot: Any, joint_pos: np.ndarray, targets: np.ndarray, cfg: PolishConfig = PolishConfig()
+def polish(robot: CompiledRobot, joint_pos: np.ndarray, targets: np.ndarray, cfg: PolishConfig = PolishConfig()
            ) -> np.ndarray:
     """Damped Gauss–Newton steps from ``joint_pos`` towards the keypoint targets, inside the joint limits.
 

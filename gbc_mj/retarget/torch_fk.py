@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from gbc_mj.errors import ConfigError
+from gbc_mj.robot.model import CompiledRobot
 
 
 @dataclass(frozen=True)
@@ -103,7 +104,7 @@ class TorchFK:
             self.keypoint_offsets = None
 
     # ------------------------------------------------------------------ construction
-    def _build(self, model: mujoco.MjModel, robot: Any) -> None:
+    def _build(self, model: mujoco.MjModel, robot: CompiledRobot) -> None:
         dt = self.dtype
         hinge, slide, free = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE), \
             int(mujoco.mjtJoint.mjJNT_FREE)
@@ -279,3 +280,8 @@ class TorchFK:
             mask = torch.as_tensor(self.ancestry[self.keypoint_bodies.numpy()], dtype=self.dtype)  # (K, N)
             jac = (col * mask[None, :, :, None]).permute(0, 1, 3, 2)
         return kp, jac
+
+
+def robot_fk(robot: CompiledRobot, dtype: torch.dtype = torch.float64) -> TorchFK:
+    """The robot's TorchFK in ``dtype``, built once per robot (``robot.derived``)."""
+    return robot.derived.get(TorchFK, dtype)

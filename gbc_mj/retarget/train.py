@@ -30,13 +30,14 @@ import numpy as np
 import torch
 
 from gbc_mj.errors import ConfigError, InvalidMotion
-from gbc_mj.human.joints import BODY_MIRROR_PAIRS
 from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
 from gbc_mj.retarget import DEFAULT_EPOCHS
 from gbc_mj.retarget.checkpoint import make_meta
 from gbc_mj.retarget.fit import ShapeFit, fit_skeleton, human_keypoints_robot_frame
 from gbc_mj.retarget.network import NetConfig, PoseTransformer, finite_limits, predict
 from gbc_mj.retarget.torch_fk import TorchFK
+from gbc_mj.robot.model import CompiledRobot
+from gbc_mj.smpl_joints import BODY_MIRROR_PAIRS
 from gbc_mj.types import HumanMotion
 
 _LOG = logging.getLogger(__name__)
@@ -177,7 +178,7 @@ def _poses_of(clips: Sequence[HumanMotion]) -> np.ndarray:
     return np.concatenate([np.asarray(c.pose_body_aa) for c in clips]).reshape(-1, 21, 3)
 
 
-def evaluate(net: PoseTransformer, robot: Any, poses: np.ndarray, targets: np.ndarray) -> dict[str, float]:
+def evaluate(net: PoseTransformer, robot: CompiledRobot, poses: np.ndarray, targets: np.ndarray) -> dict[str, float]:
     """Keypoint error stats [cm] of ``net`` on poses (T, 21, 3) with targets (T, K, 3)."""
     from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors
 
@@ -185,7 +186,7 @@ def evaluate(net: PoseTransformer, robot: Any, poses: np.ndarray, targets: np.nd
     return keypoint_error_stats(keypoint_errors(robot, q, targets))
 
 
-def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = TrainConfig(), *,
+def train_network(robot: CompiledRobot, clips: Sequence[HumanMotion], cfg: TrainConfig = TrainConfig(), *,
                   skeleton: Skeleton | None = None, clip_names: Sequence[str] | None = None,
                   body_model: Any = None) -> TrainResult:
     """Train a PoseTransformer for ``robot`` on ``clips``.
@@ -357,6 +358,6 @@ def train_network(robot: Any, clips: Sequence[HumanMotion], cfg: TrainConfig = T
     return TrainResult(net, meta, len(tr_idx), len(va_idx), stats, seconds, losses, initial_loss)
 
 
-def shape_fit_of(robot: Any, skeleton: Skeleton | None = None) -> ShapeFit:
+def shape_fit_of(robot: CompiledRobot, skeleton: Skeleton | None = None) -> ShapeFit:
     """The shape fit the trainer uses for ``skeleton`` (built-in when None)."""
     return fit_skeleton(robot, skeleton or builtin_skeleton(), fk=TorchFK(robot, torch.float64))

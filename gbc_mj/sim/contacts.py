@@ -11,14 +11,12 @@ meshes (meshes: their vertices).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from gbc_mj import rowops
-from gbc_mj.errors import ConfigError
 from gbc_mj.transforms import quat_to_mat
 
 _G = mujoco.mjtGeom
@@ -118,31 +116,6 @@ def floor_colliding_geoms(model: mujoco.MjModel, floor_geom_id: int) -> np.ndarr
     ok = ((model.geom_contype & model.geom_conaffinity[floor_geom_id]) != 0) | (
         (model.geom_conaffinity & model.geom_contype[floor_geom_id]) != 0)
     return g[ok & (model.geom_bodyid != 0)]
-
-
-def geom_local_points(model: mujoco.MjModel, g: int) -> np.ndarray:
-    """Points bounding geom ``g`` from below, in its body frame: box corners, sphere/capsule/cylinder extremes,
-    mesh vertices."""
-    gt, size = int(model.geom_type[g]), np.asarray(model.geom_size[g], dtype=np.float64)
-    T = mujoco.mjtGeom
-    if gt == T.mjGEOM_BOX:
-        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size
-    elif gt == T.mjGEOM_SPHERE:
-        local = np.vstack((np.eye(3), -np.eye(3))) * size[0]
-    elif gt in (T.mjGEOM_CAPSULE, T.mjGEOM_CYLINDER):
-        ring = np.array([[math.cos(a), math.sin(a), 0.0] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
-        ends = [e * size[1] for e in (-1.0, 1.0)]
-        local = np.vstack([ring * size[0] + [0, 0, e] for e in ends])
-        if gt == T.mjGEOM_CAPSULE:
-            local = np.vstack((local, [[0, 0, e + math.copysign(size[0], e)] for e in ends]))
-    elif gt == T.mjGEOM_MESH:
-        m = int(model.geom_dataid[g])
-        a, n = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
-        local = np.asarray(model.mesh_vert[a:a + n], dtype=np.float64)
-    else:
-        raise ConfigError(f"foot geom {g} has unsupported type {gt}; valid: box, sphere, capsule, "
-                          "cylinder, mesh")
-    return np.asarray(model.geom_pos[g]) + local @ quat_to_mat(np.asarray(model.geom_quat[g], dtype=np.float64)).T
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Inverse dynamics of a kinematic trajectory: joint torques, the root residual wrench, CoP/ZMP.
 
-qvel and qacc come from finite differences of qpos (:func:`gbc_mj.post.derivatives.finite_difference`), in
+qvel and qacc come from finite differences of qpos (:func:`gbc_mj.derivatives.finite_difference`), in
 MuJoCo's velocity conventions: hinge/slide rates; free joint = world-frame linear velocity of the body origin and
 **body-frame** angular velocity; ball joint = angular velocity in the child frame (the same as
 ``mj_differentiatePos``). ``mj_inverse`` (contacts disabled) then gives the generalized forces; its first six
@@ -21,7 +21,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
+from gbc_mj.derivatives import angular_velocity_world, finite_difference
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.transforms import quat_rotate, quat_rotate_inverse
 
 _J = mujoco.mjtJoint
@@ -162,12 +163,12 @@ def centre_of_pressure(force_w: np.ndarray, torque_w: np.ndarray, point_w: np.nd
     return cop
 
 
-def inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
+def inverse_dynamics(robot: CompiledRobot, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
                      body_quat_w: np.ndarray, qfrc: np.ndarray | None = None) -> InverseDynamics:
     """Generalized forces and the root residual of a trajectory.
 
     Args:
-        robot: a :class:`gbc_mj.sim.compile.CompiledRobot`.
+        robot: a :class:`gbc_mj.robot.compile.CompiledRobot`.
         qpos: (T, Q) states. dt: frame period [s].
         body_pos_w: (T, B, 3), body_quat_w: (T, B, 4) body poses of those states (from the replay).
         qfrc: (T, V) precomputed ``mj_inverse`` forces (e.g. ``ReplayResult.qfrc_inverse``), or None to run
@@ -209,7 +210,7 @@ def _digest(*arrays: np.ndarray) -> tuple[int, ...]:
                  for a in arrays)
 
 
-def _inverse_dynamics(robot: Any, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
+def _inverse_dynamics(robot: CompiledRobot, qpos: np.ndarray, dt: float, *, body_pos_w: np.ndarray,
                       body_quat_w: np.ndarray, qfrc: np.ndarray | None) -> InverseDynamics:
     model = robot.model
     qvel, qacc = derivatives(model, qpos, dt)
@@ -233,7 +234,7 @@ def _ro(a: np.ndarray) -> np.ndarray:
     return v
 
 
-def replay_dynamics(robot: Any, replay: Any) -> InverseDynamics:
+def replay_dynamics(robot: CompiledRobot, replay: Any) -> InverseDynamics:
     """:func:`inverse_dynamics` of a :class:`gbc_mj.types.ReplayResult`: its states, body poses and
     inverse-dynamics forces. The checks and the recording's torque plots both call this, so they share one
     (memoised) computation."""

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import threading
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -24,10 +23,11 @@ import mujoco
 import numpy as np
 
 from gbc_mj import rowops
+from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import ConfigError, InvalidMotion
-from gbc_mj.post.derivatives import finite_difference
+from gbc_mj.robot.kinematics import buffer_address, raw_bytes, scratch_data
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.sim import contacts as _c
-from gbc_mj.sim.kinematics import buffer_address, raw_bytes, scratch_data
 from gbc_mj.types import ReplayResult, RobotMotion
 
 log = logging.getLogger(__name__)
@@ -68,24 +68,19 @@ class ReplayConfig:
             raise ConfigError(f"ReplayConfig.threads must be >= 1, got {self.threads}")
 
 
-_MODEL_LOCK = threading.Lock()
-_MODEL_CACHE: dict[tuple[int, float], tuple[mujoco.MjModel, mujoco.MjModel]] = {}
+def replay_model(robot: CompiledRobot, margin_m: float) -> mujoco.MjModel:
+    """A private copy of the robot's model with the floor's collision margin set (the shared model stays
+    untouched), made once per robot and margin (``robot.derived``)."""
+    return robot.derived.get(_margin_model, float(margin_m))
 
 
-def replay_model(model: mujoco.MjModel, floor_geom_id: int, margin_m: float) -> mujoco.MjModel:
-    """A private copy of ``model`` with the floor's collision margin set (the shared model stays untouched)."""
-    key = (id(model), float(margin_m))
-    with _MODEL_LOCK:
-        hit = _MODEL_CACHE.get(key)
-        if hit is not None and hit[0] is model:
-            return hit[1]
-        m = copy.copy(model)
-        m.geom_margin[floor_geom_id] = margin_m
-        _MODEL_CACHE[key] = (model, m)
-        return m
+def _margin_model(robot: CompiledRobot, margin_m: float) -> mujoco.MjModel:
+    m = copy.copy(robot.model)
+    m.geom_margin[robot.floor_geom_id] = margin_m
+    return m
 
 
-def motion_joint_order(robot: Any, motion: RobotMotion) -> np.ndarray:
+def motion_joint_order(robot: CompiledRobot, motion: RobotMotion) -> np.ndarray:
     """(N,) column of each robot dof (robot qpos order) in ``motion.joint_pos``, matched by name.
 
     Raises:
@@ -99,7 +94,7 @@ def motion_joint_order(robot: Any, motion: RobotMotion) -> np.ndarray:
     return np.array([index[n] for n in robot.dof_names], dtype=np.int64)
 
 
-def motion_qpos(robot: Any, motion: RobotMotion) -> np.ndarray:
+def motion_qpos(robot: CompiledRobot, motion: RobotMotion) -> np.ndarray:
     """(T, Q) qpos of a motion: root from ``root_pos_w``/``root_quat_w``, joints mapped by dof name.
 
     Raises:
@@ -155,19 +150,16 @@ def _layout(model: mujoco.MjModel, data: mujoco.MjData, dyn: bool) -> _Layout:
     return _Layout(0, in_hi, offs["xpos"], ends["xaxis"], tuple(sorted(offs.items())))
 
 
-_PLAN_CACHE: dict[tuple[int, bool], tuple[mujoco.MjModel, _Layout, np.ndarray]] = {}
+def _plan(robot: CompiledRobot, margin_m: float, dyn: bool) -> tuple[mujoco.MjModel, _Layout, np.ndarray]:
+    """(replay model, its layout, input-span bytes of a reset MjData), made once per robot, margin and mode."""
+    return robot.derived.get(_build_plan, float(margin_m), dyn)
 
 
-def _plan(model: mujoco.MjModel, dyn: bool) -> tuple[_Layout, np.ndarray]:
-    """(layout, input-span bytes of a reset MjData) of ``model``, made once per model."""
-    key = (id(model), dyn)
-    with _MODEL_LOCK:
-        hit = _PLAN_CACHE.get(key)
-        if hit is None or hit[0] is not model:
-            data = mujoco.MjData(model)
-            lay = _layout(model, data, dyn)
-            hit = _PLAN_CACHE[key] = (model, lay, raw_bytes(buffer_address(data.qpos), lay.in_hi).copy())
-        return hit[1], hit[2]
+def _build_plan(robot: CompiledRobot, margin_m: float, dyn: bool) -> tuple[mujoco.MjModel, _Layout, np.ndarray]:
+    model = replay_model(robot, margin_m)
+    data = mujoco.MjData(model)
+    lay = _layout(model, data, dyn)
+    return model, lay, raw_bytes(buffer_address(data.qpos), lay.in_hi).copy()
 
 
 def _input_rows(model: mujoco.MjModel, lay: _Layout, template: np.ndarray, qpos: np.ndarray,
@@ -338,7 +330,7 @@ def _subtree_bodies(model: mujoco.MjModel, root_body_id: int) -> np.ndarray:
     return np.flatnonzero(in_tree)
 
 
-def _foot_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame, out: _Pass) -> np.ndarray:
+def _foot_floor_distance(robot: CompiledRobot, model: mujoco.MjModel, floor: _c.FloorFrame, out: _Pass) -> np.ndarray:
     """(T, F) lowest signed floor distance of each foot's geoms [m] (exact, from the body poses)."""
     geoms = [g for gs in robot.foot_geom_ids for g in gs]
     d = _c.geom_floor_distance(model, np.asarray(geoms, dtype=np.int64), out.body_pos, out.body_quat, floor,
@@ -367,11 +359,11 @@ def grounding_offset(foot_dist: np.ndarray, foot_pos_w: np.ndarray, dt: float, c
     return -float(robust_ground_offset(foot_dist, stance))
 
 
-def replay(robot: Any, motion: RobotMotion, cfg: ReplayConfig | None = None) -> ReplayResult:
+def replay(robot: CompiledRobot, motion: RobotMotion, cfg: ReplayConfig | None = None) -> ReplayResult:
     """Replay a motion kinematically in MuJoCo and measure contacts, foot distances, CoM and self-collision.
 
     Args:
-        robot: a :class:`gbc_mj.sim.compile.CompiledRobot`.
+        robot: a :class:`gbc_mj.robot.compile.CompiledRobot`.
         motion: the trajectory (joints mapped to the robot by dof name).
         cfg: replay settings (defaults: :class:`ReplayConfig`).
 
@@ -385,7 +377,7 @@ def replay(robot: Any, motion: RobotMotion, cfg: ReplayConfig | None = None) -> 
     return replay_qpos(robot, motion_qpos(robot, motion), motion.dt, cfg)
 
 
-def replay_qpos(robot: Any, qpos: np.ndarray, dt: float, cfg: ReplayConfig | None = None) -> ReplayResult:
+def replay_qpos(robot: CompiledRobot, qpos: np.ndarray, dt: float, cfg: ReplayConfig | None = None) -> ReplayResult:
     """:func:`replay` on a (T, Q) qpos array directly.
 
     One pass of kinematics + collision runs with the floor margin widened by ``cfg.ground_search_m``; grounding
@@ -465,11 +457,10 @@ def _rne_is_inverse(model: mujoco.MjModel) -> bool:
             and model.opt.viscosity == 0 and model.nflex == 0)
 
 
-def _replay_pass(robot: Any, qpos: np.ndarray, qvel: np.ndarray | None, qacc: np.ndarray | None,
+def _replay_pass(robot: CompiledRobot, qpos: np.ndarray, qvel: np.ndarray | None, qacc: np.ndarray | None,
                  margin_m: float, threads: int) -> tuple[_Pass, tuple[np.ndarray, np.ndarray]]:
-    model = replay_model(robot.model, robot.floor_geom_id, margin_m)
     dyn = qvel is not None and qacc is not None
-    lay, template = _plan(model, dyn)
+    model, lay, template = _plan(robot, margin_m, dyn)
     t = qpos.shape[0]
     rows = _input_rows(model, lay, template, qpos, qvel, qacc)
     out = _new_pass(model, lay, t, dyn)
@@ -494,7 +485,7 @@ def _site_positions(model: mujoco.MjModel, site_ids: np.ndarray, out: _Pass) -> 
     return out.body_pos[:, bid] + np.einsum("tsij,sj->tsi", out.body_mat[:, bid], model.site_pos[site_ids])
 
 
-def _min_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame, out: _Pass,
+def _min_floor_distance(robot: CompiledRobot, model: mujoco.MjModel, floor: _c.FloorFrame, out: _Pass,
                         foot_dist: np.ndarray, split: _c.ContactSplit, cfg: ReplayConfig) -> np.ndarray:
     """(T,) lowest robot geom vs floor: exact from the contacts within the margin, else bounded.
 
@@ -516,7 +507,7 @@ def _min_floor_distance(robot: Any, model: mujoco.MjModel, floor: _c.FloorFrame,
     return res
 
 
-def replay_many(robot: Any, motions: Sequence[RobotMotion], threads: int = 2,
+def replay_many(robot: CompiledRobot, motions: Sequence[RobotMotion], threads: int = 2,
                 cfg: ReplayConfig | None = None) -> list[ReplayResult]:
     """Replay several clips in parallel threads (one ``MjData`` per clip); order of the results = input order."""
     cfg = cfg or ReplayConfig()

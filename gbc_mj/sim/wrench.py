@@ -50,8 +50,9 @@ from scipy.spatial import ConvexHull, QhullError
 
 from gbc_mj import rowops
 from gbc_mj.errors import ConfigError
-from gbc_mj.sim.compile import CompiledRobot
-from gbc_mj.sim.contacts import geom_local_points, support_distance, support_polygons
+from gbc_mj.robot.compile import CompiledRobot
+from gbc_mj.robot.model import geom_local_points
+from gbc_mj.sim.contacts import support_distance, support_polygons
 from gbc_mj.sim.dynamics import InverseDynamics
 from gbc_mj.transforms import cross3, quat_to_mat
 from gbc_mj.types import ReplayResult

@@ -9,12 +9,12 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from gbc_mj import rowops
-from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
+from gbc_mj.derivatives import angular_velocity_world, finite_difference
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.sim.dynamics import replay_dynamics
 from gbc_mj.sim.wrench import AIRBORNE, INFEASIBLE, ContactWrench, WrenchConfig, contact_wrench
 from gbc_mj.types import CheckResult, ReplayResult, RobotMotion
@@ -451,14 +451,14 @@ def wrench_config(cfg: CheckConfig) -> WrenchConfig:
     return WrenchConfig(mu=cfg.friction_mu, contact_tol_m=cfg.contact_tol_m, need_exact_above=cfg.torque_fail_ratio)
 
 
-def replay_contact_wrench(robot: Any, replay: ReplayResult, cfg: CheckConfig) -> ContactWrench:
+def replay_contact_wrench(robot: CompiledRobot, replay: ReplayResult, cfg: CheckConfig) -> ContactWrench:
     """The contact-wrench computation behind ``torque`` and ``balance`` on a replay (its inverse dynamics and
     both results memoised: the checks, the recording's torque plots and the pipeline's before-correction ratio
     all call this)."""
     return contact_wrench(robot, replay, replay_dynamics(robot, replay), wrench_config(cfg))
 
 
-def all_checks(robot: Any, motion: RobotMotion, replay: ReplayResult, cfg: CheckConfig) -> dict[str, CheckResult]:
+def all_checks(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult, cfg: CheckConfig) -> dict[str, CheckResult]:
     """Every check of the contract (plus ``body_speed``), in the contract's order."""
     from gbc_mj.sim.replay import motion_joint_order
 

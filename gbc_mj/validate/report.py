@@ -6,18 +6,15 @@ import functools
 import hashlib
 import json
 import logging
-import os
 import time
 from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gbc_mj import rowops
-from gbc_mj.errors import FormatError, GbcError
-from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
-from gbc_mj.sim.replay import ReplayConfig, replay
+from gbc_mj.derivatives import angular_velocity_world, finite_difference
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.validate.checks import CheckConfig, all_checks, keypoint_error
 
@@ -49,10 +46,10 @@ def human_contact_agreement(motion: RobotMotion, replay_res: ReplayResult) -> fl
     return float(np.mean(h == replay_res.foot_contact_sim))
 
 
-def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: Any = None) -> CheckResult:
+def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: CompiledRobot = None) -> CheckResult:
     """Root velocities recomputed from the replayed root body states vs those derived from the motion.
 
-    Both use :mod:`gbc_mj.post.derivatives` (central differences): linear velocity (world) from positions,
+    Both use :mod:`gbc_mj.derivatives` (central differences): linear velocity (world) from positions,
     angular velocity (world) from orientations. The grounding shift is a constant, so they must agree to
     rounding; a mismatch means the replay did not play the motion's root (wrong joint, frame or order).
     """
@@ -90,13 +87,13 @@ def config_hash(cfg: CheckConfig) -> str:
     return hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True).encode()).hexdigest()[:12]
 
 
-def evaluate_clip(robot: Any, motion: RobotMotion, replay_res: ReplayResult, cfg: CheckConfig | None = None, *,
+def evaluate_clip(robot: CompiledRobot, motion: RobotMotion, replay_res: ReplayResult, cfg: CheckConfig | None = None, *,
                   retarget_method: str | None = None, keypoint_error_cm: dict[str, float] | None = None,
                   timings: dict[str, float] | None = None) -> ClipReport:
     """Run every check on a replayed clip and decide accepted / rejected.
 
     Args:
-        robot: the :class:`gbc_mj.sim.compile.CompiledRobot` replayed.
+        robot: the :class:`gbc_mj.robot.compile.CompiledRobot` replayed.
         motion: the motion (its ``joint_pos_raw`` feeds ``joint_limits``; ``foot_contact`` the agreement).
         replay_res: :func:`gbc_mj.sim.replay.replay` of that motion.
         cfg: thresholds (defaults: :class:`CheckConfig`).
@@ -148,89 +145,4 @@ def dynamics_block(motion: RobotMotion, checks: dict[str, CheckResult]) -> dict[
                            "torque_ratio_before": fix.get("torque_ratio_before") if fix.get("applied") else after,
                            "torque_ratio_after": after}
     out.update({k: v for k, v in fix.items() if k not in out})
-    return out
-
-
-def validate_gbc_file(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig | None = None,
-                      replay_cfg: ReplayConfig | None = None) -> ClipReport:
-    """Validate one existing GBC ``.pkl`` against a robot (the file is judged as it is: grounding off).
-
-    Raises:
-        FormatError: the file is not valid GBC data for this robot (missing keys, NaN, wrong shapes, dof names
-            that do not match the robot), naming the file and the reason.
-    """
-    return evaluate_gbc_file(path, robot, cfg, replay_cfg)[2]
-
-
-def evaluate_gbc_file(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig | None = None,
-                      replay_cfg: ReplayConfig | None = None, *, data: dict[str, Any] | None = None,
-                      ) -> tuple[Any, Any, ClipReport]:
-    """Replay and judge an existing GBC file: (motion, replay, report). ``data`` = the already loaded dict.
-
-    The one judgement of existing files, shared by ``gbc-mj validate`` and ``gbc-mj view`` so both always agree.
-    """
-    from gbc_mj.io.gbc import gbc_to_motion, load_gbc
-
-    path = Path(path)
-    t0 = time.perf_counter()
-    d = load_gbc(path) if data is None else data
-    try:
-        motion = gbc_to_motion(d, robot)
-    except FormatError as exc:
-        raise FormatError(f"{path}: {exc}") from None
-    except GbcError as exc:  # InvalidMotion from the container checks
-        raise FormatError(f"{path}: {exc}") from None
-    if motion.foot_contact is not None and motion.foot_contact.shape[1] != len(robot.foot_site_ids):
-        raise FormatError(f"{path}: foot_contact has {motion.foot_contact.shape[1]} feet, robot {robot.name!r} has "
-                          f"{len(robot.foot_site_ids)} ({list(robot.foot_names)})")
-    t1 = time.perf_counter()
-    rcfg = replay_cfg or ReplayConfig(grounding=False)
-    rep = replay(robot, motion, rcfg)
-    t2 = time.perf_counter()
-    report = evaluate_clip(robot, motion, rep, cfg, retarget_method=None,
-                           timings={"load": t1 - t0, "replay": t2 - t1})
-    prov = dict(report.provenance)
-    prov["file"] = str(path)
-    if not motion.title:
-        motion = motion.replace(title=path.stem)
-    motion = motion.replace(foot_names=robot.foot_names, foot_contact_sim=rep.foot_contact_sim)
-    return motion, rep, _replace_report(report, clip=report.clip or motion.title, provenance=prov)
-
-
-def _replace_report(report: ClipReport, **changes: Any) -> ClipReport:
-    from dataclasses import replace
-
-    return replace(report, **changes)
-
-
-def failed_report(path: Path, robot: Any, reason: str) -> ClipReport:
-    """The ``failed`` record of a file that could not be processed."""
-    return ClipReport(clip=path.stem, verdict="failed", reasons=(reason,), frames=0, fps=0.0, robot=str(robot.name),
-                      provenance={"file": str(path)})
-
-
-def validate_gbc_path(path: str | os.PathLike[str], robot: Any, cfg: CheckConfig | None = None) -> list[ClipReport]:
-    """Validate a GBC ``.pkl`` or every ``.pkl`` under a folder (sorted).
-
-    A single file that cannot be read raises :class:`FormatError`; in a folder each such file becomes a report
-    with verdict ``failed`` and the reason.
-
-    Raises:
-        FormatError: ``path`` does not exist, a single file is invalid, or a folder has no ``.pkl`` files.
-    """
-    path = Path(path)
-    if path.is_file():
-        return [validate_gbc_file(path, robot, cfg)]
-    if not path.is_dir():
-        raise FormatError(f"{path}: no such file or folder (expected a GBC .pkl or a folder of them)")
-    files = sorted(p for p in path.rglob("*.pkl") if p.is_file())
-    if not files:
-        raise FormatError(f"{path}: no .pkl files in this folder")
-    out = []
-    for f in files:
-        try:
-            out.append(validate_gbc_file(f, robot, cfg))
-        except GbcError as exc:
-            log.warning("%s: %s", f, exc)
-            out.append(failed_report(f, robot, " ".join(str(exc).split())))
     return out

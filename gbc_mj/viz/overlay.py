@@ -12,13 +12,14 @@ from typing import Any
 import numpy as np
 
 from gbc_mj.errors import ConfigError, GbcError
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.transforms import quat_rotate
 from gbc_mj.types import ReplayResult, RobotMotion
 
 _LOG = logging.getLogger(__name__)
 
 
-def replay_torques(robot: Any, replay: ReplayResult, checks: Any = None) -> np.ndarray | None:
+def replay_torques(robot: CompiledRobot, replay: ReplayResult, checks: Any = None) -> np.ndarray | None:
     """Joint torques (T, N) [N·m] of the smallest-ratio contact forces
     (:func:`gbc_mj.validate.checks.replay_contact_wrench` with the settings of ``checks``, a
     :class:`gbc_mj.validate.checks.CheckConfig`, default when None): the torques the torque check judges, from
@@ -33,7 +34,7 @@ def replay_torques(robot: Any, replay: ReplayResult, checks: Any = None) -> np.n
     return cw.joint_torque
 
 
-def human_overlay(robot: Any, motion: RobotMotion, replay: ReplayResult) -> np.ndarray:
+def human_overlay(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult) -> np.ndarray:
     """The motion's human pose (``poses``) as (T, 22, 3) joints over the robot: scaled to it, on its root
     path."""
     from gbc_mj.human.fk import human_fk

@@ -75,12 +75,12 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from gbc_mj.atomic import atomic_path
+from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import ConfigError
-from gbc_mj.human.joints import BODY_JOINT_NAMES, BODY_PARENTS
-from gbc_mj.io.atomic import atomic_path
-from gbc_mj.post.derivatives import finite_difference
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES, BODY_PARENTS
 from gbc_mj.types import ClipReport, ReplayResult, RobotMotion
-from gbc_mj.viz.on_demand import BLUEPRINT_FILE as BLUEPRINT_FILE
+from gbc_mj.viz.files import BLUEPRINT_FILE as BLUEPRINT_FILE
 from gbc_mj.viz.overlay import align_human_to_robot as align_human_to_robot
 from gbc_mj.viz.overlay import heading_offset as heading_offset
 from gbc_mj.viz.rerun_robot import POSE_DEADBAND as POSE_DEADBAND
@@ -102,15 +102,16 @@ from gbc_mj.viz.rerun_robot import (
 from gbc_mj.viz.rerun_robot import animated_bodies as animated_bodies
 from gbc_mj.viz.rerun_robot import body_frame_paths as body_frame_paths
 from gbc_mj.viz.rerun_robot import body_geometry as body_geometry
+from gbc_mj.viz.rerun_robot import build_robot_geometry as build_robot_geometry
 from gbc_mj.viz.rerun_robot import changed_rows as changed_rows
 from gbc_mj.viz.rerun_robot import entity_name as entity_name
 from gbc_mj.viz.rerun_robot import is_split_hinge as is_split_hinge
-from gbc_mj.viz.rerun_robot import robot_geometry_chunks as robot_geometry_chunks
+from gbc_mj.viz.rerun_robot import robot_geometry as robot_geometry
 from gbc_mj.viz.rerun_robot import robot_rgba as robot_rgba
 from gbc_mj.viz.rerun_robot import wxyz_to_xyzw as wxyz_to_xyzw
 
 if TYPE_CHECKING:
-    from gbc_mj.sim.compile import CompiledRobot
+    from gbc_mj.robot.compile import CompiledRobot
 
 _LOG = logging.getLogger(__name__)
 
@@ -217,7 +218,7 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
         rec = rr.RecordingStream(app_id, recording_id=motion.title or None, send_properties=False)
         rec.save(tmp, default_blueprint=clip_blueprint_for(robot.model) if embed_blueprint else None)
         try:
-            geometry = robot_geometry_chunks(robot.model)
+            geometry = robot_geometry(robot)
             sink = ChunkSink()  # everything per clip goes out in one send_chunks call
             sink.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             sink.chunks.extend(geometry.chunks)

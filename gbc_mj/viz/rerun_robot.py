@@ -19,6 +19,7 @@ import pyarrow as pa
 import rerun as rr
 from rerun import ComponentColumn
 
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.types import ReplayResult
 
 TIMELINE_FRAME = "frame"  # sequence timeline: frame index k
@@ -267,7 +268,7 @@ def first_row_only(descriptor: Any, values: Any, rows: int) -> ListColumn:
 
 
 class RobotGeometry(NamedTuple):
-    """The robot's drawing, built once per model (:func:`robot_geometry_chunks`)."""
+    """The robot's drawing, built once per robot (:func:`robot_geometry`)."""
 
     chunks: list[Any]  # static chunks: the floor, and bodies without joints (fixed transform + geometry)
     paths: list[str]  # entity path of every body (index = body id)
@@ -277,26 +278,16 @@ class RobotGeometry(NamedTuple):
     # sent in row 0 of the body's per-frame transform chunk (:func:`log_body_transforms`)
 
 
-_GEOMETRY_CACHE: dict[int, tuple[mujoco.MjModel, RobotGeometry]] = {}
+def robot_geometry(robot: CompiledRobot) -> RobotGeometry:
+    """The floor + robot geometry, built once per robot (``robot.derived``) and reused by every clip."""
+    return robot.derived.get(_geometry_of)
 
 
-_GEOMETRY_CACHE_SIZE = 8  # models whose static geometry chunks are kept (one per robot in a batch run)
+def _geometry_of(robot: CompiledRobot) -> RobotGeometry:
+    return build_robot_geometry(robot.model)
 
 
-def robot_geometry_chunks(model: mujoco.MjModel) -> RobotGeometry:
-    """The floor + robot geometry, built once per model and reused by every clip: static chunks for what has
-    no joint, and each jointed body's geometry as arrow arrays for the first row of its transform chunk."""
-    hit = _GEOMETRY_CACHE.get(id(model))
-    if hit is not None and hit[0] is model:
-        return hit[1]
-    geometry = _build_robot_geometry(model)
-    _GEOMETRY_CACHE[id(model)] = (model, geometry)  # holds the model: its id stays unique
-    while len(_GEOMETRY_CACHE) > _GEOMETRY_CACHE_SIZE:
-        del _GEOMETRY_CACHE[next(iter(_GEOMETRY_CACHE))]
-    return geometry
-
-
-def _build_robot_geometry(model: mujoco.MjModel) -> RobotGeometry:
+def build_robot_geometry(model: mujoco.MjModel) -> RobotGeometry:
     """The floor and each drawn body's geometry (one batch per primitive kind); bodies without joints get a
     static chunk with their fixed frame (a quaternion only where it is not the identity) and geometry."""
     paths = body_frame_paths(model)
@@ -405,7 +396,7 @@ def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
                         geometry: RobotGeometry | None = None) -> None:
     """The per-frame transforms of the animated bodies, each relative to its parent: ONE chunk per body, on
     the body's own entity, that also carries the body's geometry in its first row (``geometry``, the
-    model's :func:`robot_geometry_chunks`; None: transforms only).
+    robot's :func:`robot_geometry`; None: transforms only).
 
     A split hinge (:func:`is_split_hinge`) gets, in every row, its fixed frame as ``translation`` (and
     ``quaternion`` where ``body_quat`` is not the identity) plus a ``rotation_axis_angle`` about the joint

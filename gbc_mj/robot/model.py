@@ -3,19 +3,24 @@
 from __future__ import annotations
 
 import logging
+import math
 import re
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+import threading
+from collections.abc import Callable, Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, TypeVarTuple
 
 import mujoco
 import numpy as np
 
-from gbc_mj.errors import CompileError
-from gbc_mj.robots import RobotSpec
+from gbc_mj.errors import CompileError, ConfigError
+from gbc_mj.robot.spec import RobotSpec
+from gbc_mj.transforms import quat_to_mat
 
 _LOG = logging.getLogger(__name__)
+_T = TypeVar("_T")
+_Ts = TypeVarTuple("_Ts")
 
 _MIRROR = np.diag([1.0, -1.0, 1.0])  # reflection through the sagittal (x-z) plane of the robot base frame
 _DIST_MAX = 10.0  # [m] search radius of mj_geomDistance; any robot is smaller
@@ -146,6 +151,63 @@ def is_collision_geom(model: mujoco.MjModel, g: int) -> bool:
     return bool(model.geom_contype[g] or model.geom_conaffinity[g])
 
 
+def geom_local_points(model: mujoco.MjModel, g: int) -> np.ndarray:
+    """Points bounding geom ``g`` from below, in its body frame: box corners, sphere/capsule/cylinder extremes,
+    mesh vertices."""
+    gt, size = int(model.geom_type[g]), np.asarray(model.geom_size[g], dtype=np.float64)
+    T = mujoco.mjtGeom
+    if gt == T.mjGEOM_BOX:
+        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size
+    elif gt == T.mjGEOM_SPHERE:
+        local = np.vstack((np.eye(3), -np.eye(3))) * size[0]
+    elif gt in (T.mjGEOM_CAPSULE, T.mjGEOM_CYLINDER):
+        ring = np.array([[math.cos(a), math.sin(a), 0.0] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
+        ends = [e * size[1] for e in (-1.0, 1.0)]
+        local = np.vstack([ring * size[0] + [0, 0, e] for e in ends])
+        if gt == T.mjGEOM_CAPSULE:
+            local = np.vstack((local, [[0, 0, e + math.copysign(size[0], e)] for e in ends]))
+    elif gt == T.mjGEOM_MESH:
+        m = int(model.geom_dataid[g])
+        a, n = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
+        local = np.asarray(model.mesh_vert[a:a + n], dtype=np.float64)
+    else:
+        raise ConfigError(f"foot geom {g} has unsupported type {gt}; valid: box, sphere, capsule, "
+                          "cylinder, mesh")
+    return np.asarray(model.geom_pos[g]) + local @ quat_to_mat(np.asarray(model.geom_quat[g], dtype=np.float64)).T
+
+
+class Derived:
+    """Everything computed once from one :class:`CompiledRobot` and kept for its lifetime.
+
+    The stages' per-robot data (the torch FK, the network and shape fits, leg chains, polish and collision plans,
+    replay models and layouts, recording geometry) is built on first use by the stage's own builder and held
+    here, on the robot it belongs to: ``robot.derived.get(build, *key)`` returns ``build(robot, *key)``, made
+    once per ``(build, *key)``. Two robots, or a robot and its recompiled twin, never share an entry, and
+    nothing outlives its robot. This module imports no stage: the builders are passed in. Thread-safe (replay
+    threads share the robot); a builder may ask for other entries.
+    """
+
+    def __init__(self, robot: CompiledRobot) -> None:
+        self._robot = robot
+        self._items: dict[tuple[Hashable, ...], Any] = {}
+        self._lock = threading.RLock()
+
+    def get(self, build: Callable[[CompiledRobot, *_Ts], _T], *key: *_Ts) -> _T:
+        """``build(robot, *key)``, built on the first call for this ``(build, *key)`` (``key`` hashable)."""
+        k = (build, *key)
+        try:
+            return self._items[k]
+        except KeyError:
+            pass
+        with self._lock:
+            if k not in self._items:
+                self._items[k] = build(self._robot, *key)
+            return self._items[k]
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
 @dataclass(frozen=True)
 class CompiledRobot:
     """A robot compiled for replay (docs/interfaces.md); ``model`` is shared read-only (own MjData each)."""
@@ -177,6 +239,10 @@ class CompiledRobot:
     mapping_weights: np.ndarray  # (K,)
     mapping_human_idx: np.ndarray  # (K,)
     joint_ids: np.ndarray  # (N,) model joint ids of the dofs
+    derived: Derived = field(init=False, repr=False, compare=False)  # per-robot data of the stages
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "derived", Derived(self))
 
     @property
     def num_dofs(self) -> int:

@@ -14,8 +14,8 @@ import os
 from pathlib import Path
 from types import TracebackType
 
+from gbc_mj.atomic import pid_alive
 from gbc_mj.errors import OutputInUse
-from gbc_mj.io.atomic import pid_alive
 
 try:
     import fcntl

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gbc_mj.human.joints import BODY_JOINT_NAMES
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES
 
 # Roles used on the source skeleton (more than SMPL's because conventions differ in where they put joints).
 _EXTRA_WORDS = (

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gbc_mj.human.joints import BODY_PARENTS
 from gbc_mj.human.skeleton import REFERENCE_HEIGHT_M, builtin_skeleton
+from gbc_mj.smpl_joints import BODY_PARENTS
 
 # Rotations taking each possible up axis of a file onto +Z (world: Z up), the horizontal axes kept
 # right-handed.
@@ -49,7 +49,7 @@ def detect_up(pos: np.ndarray, rest: np.ndarray, joints: dict[int, int]) -> tupl
     Args:
         pos: (T, J, 3) joint positions over the clip, file frame and units.
         rest: (J, 3) rest positions, file frame and units.
-        joints: SMPL index -> BVH joint index (see :func:`gbc_mj.io.bvh_roles.map_skeleton`).
+        joints: SMPL index -> BVH joint index (see :func:`gbc_mj.load.bvh_roles.map_skeleton`).
 
     Returns:
         (axis label, notes).

@@ -29,10 +29,10 @@ import numpy as np
 import torch
 
 from gbc_mj.human.fk import human_fk
-from gbc_mj.human.joints import BODY_JOINT_NAMES
 from gbc_mj.retarget.fit import ROOT_ORIENT_ROBOT_AA, ShapeFit, human_keypoints_robot_frame
 from gbc_mj.retarget.ik import solve_ik
 from gbc_mj.retarget.torch_fk import TorchFK
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES
 from gbc_mj.transforms import mat_to_quat, quat_conj, quat_mul
 
 

@@ -15,7 +15,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 TEMP_SUFFIX = ".gbcmj-partial"  # temp files end so; a killed run's leftovers are removed by remove_partials

@@ -22,7 +22,7 @@ from typing import IO, Any
 import numpy as np
 
 from gbc_mj.errors import InvalidMotion
-from gbc_mj.io.resample import resample_motion
+from gbc_mj.load.resample import resample_motion
 from gbc_mj.transforms import quat_slerp, quat_to_rotvec, rotvec_to_quat
 from gbc_mj.types import HumanMotion
 

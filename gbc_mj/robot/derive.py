@@ -1,6 +1,6 @@
 """Guess the feet and the SMPL+H mapping table of a robot from its kinematic tree, geometry and names.
 
-Used by :func:`gbc_mj.robots.derive_spec` for a bare description file (no ``--config``). The robot is
+Used by :func:`gbc_mj.robot.registry.derive_spec` for a bare description file (no ``--config``). The robot is
 compiled once with only its root configured; then, in the zero pose with the root at the origin (REP-103
 axes: x forward, y left, z up):
 
@@ -17,7 +17,7 @@ axes: x forward, y left, z up):
    (|Δy| within :data:`IN_LINE_FRACTION` of the limb's length; a 3-dof hip's first link is usually offset
    sideways), the middle row the body half-way along the chain between them (path length). Rows keep the
    chain order top < middle < end; a row that cannot be placed is left out (and
-   :func:`gbc_mj.robots.unmapped_limbs` reports it).
+   :func:`gbc_mj.robot.registry.unmapped_limbs` reports it).
 3. **Toe rows**: a point on each ankle row's body, at the ball of the foot on the sole (:func:`_toe_row`).
 4. **Centre rows**: ``Spine`` = a centre-line body named torso/waist/chest, else the arms' common body when
    it is not the root; ``Head`` = a centre-line body named head, else the highest leaf outside the limbs
@@ -34,8 +34,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from gbc_mj.robots import FootSpec, MappingEntry, name_tokens, side_of
-from gbc_mj.sim.robot_model import CompiledRobot, geom_floor_dist, is_collision_geom
+from gbc_mj.robot.check import FLAT_TOL_M, geom_points
+from gbc_mj.robot.model import CompiledRobot, geom_floor_dist, is_collision_geom
+from gbc_mj.robot.spec import FootSpec, MappingEntry, name_tokens, side_of
 
 IN_LINE_FRACTION = 0.05  # top-row body within 5 % of the limb length of the end body's y (G1: 0.3 vs 5.5 cm)
 SIDE_FRACTION = 0.02  # a leaf off the centre line by more than 2 % of the robot's height has a side
@@ -339,8 +340,6 @@ def _toe_row(robot: CompiledRobot, d: mujoco.MjData, foot: int, side: str) -> Ma
     """``L_Toe``/``R_Toe`` as a point on the foot body: on the sole's bottom, :data:`TOE_BACK_FRACTION` of
     the sole's length behind its front edge (the ball of the foot), at the sole's centre line; None for a
     foot without a sole of some length. Without it the foot's pitch and yaw follow nothing."""
-    from gbc_mj.sim.check import FLAT_TOL_M, geom_points  # noqa: PLC0415 (check imports robots too)
-
     m = robot.model
     gids = [g for g in range(m.ngeom) if m.geom_bodyid[g] == foot and is_collision_geom(m, g)]
     if not gids:

@@ -50,19 +50,18 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import mujoco
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from gbc_mj import rowops
+from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import ConfigError
 from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
-from gbc_mj.post.derivatives import finite_difference
 from gbc_mj.post.filters import lowpass
 from gbc_mj.post.ground import robust_ground_offset
-from gbc_mj.sim.contacts import geom_local_points
+from gbc_mj.robot.model import CompiledRobot, geom_local_points
 from gbc_mj.transforms import quat_to_mat, rotvec_to_quat
 from gbc_mj.types import HumanMotion, RobotMotion
 
@@ -226,12 +225,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
 
 
-def leg_chains(robot: Any) -> tuple[LegChain, ...]:
-    """One :class:`LegChain` per foot of ``robot`` (cached on the model hash)."""
-    key = str(robot.model_hash)
-    hit = _CHAIN_CACHE.get(key)
-    if hit is not None:
-        return hit
+def leg_chains(robot: CompiledRobot) -> tuple[LegChain, ...]:
+    """One :class:`LegChain` per foot of ``robot``, built once per robot (``robot.derived``)."""
+    return robot.derived.get(_build_leg_chains)
+
+
+def _build_leg_chains(robot: CompiledRobot) -> tuple[LegChain, ...]:
     model = robot.model
     col_of = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n): c for c, n in enumerate(robot.dof_names)}
     chains = []
@@ -265,11 +264,7 @@ def leg_chains(robot: Any) -> tuple[LegChain, ...]:
                       np.array([c for js in joints for c, _, _ in js], dtype=np.int64), pts, heel, toe, 0.0)
         p, _, _, hip = ch.fk(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, len(robot.dof_names))))
         chains.append(dataclasses.replace(ch, reach_m=float(np.linalg.norm(p - hip))))
-    out = _CHAIN_CACHE[key] = tuple(chains)
-    return out
-
-
-_CHAIN_CACHE: dict[str, tuple[LegChain, ...]] = {}
+    return tuple(chains)
 
 
 # ------------------------------------------------------------------------------------------------ stance
@@ -302,7 +297,7 @@ _LEG_JOINTS = ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_Ank
 def _leg_fk(human: HumanMotion, rest: np.ndarray) -> np.ndarray:
     """World positions (T, 9, 3) of the SMPL leg joints ``_LEG_JOINTS`` (same semantics as
     :func:`gbc_mj.human.fk.human_fk`, restricted to pelvis -> hips -> knees -> ankles -> toes)."""
-    from gbc_mj.human.joints import BODY_PARENTS, body_joint_index
+    from gbc_mj.smpl_joints import BODY_PARENTS, body_joint_index
 
     idx = [body_joint_index(n) for n in _LEG_JOINTS]
     aa = np.concatenate((np.asarray(human.root_orient_aa, dtype=np.float64)[:, None, :],
@@ -333,7 +328,7 @@ def human_stance(human: HumanMotion, dt: float, scale: float, cfg: ContactFixCon
     sk = Skeleton.from_motion(human, builtin_skeleton())
     rest = sk.rest_joints_smpl
     pos = _leg_fk(human, rest)
-    from gbc_mj.human.joints import body_joint_index
+    from gbc_mj.smpl_joints import body_joint_index
 
     pts, rest_h, pitch = [], [], []
     for a, t in _HUMAN_FEET:
@@ -572,7 +567,7 @@ def _solve_leg_restart(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: 
     return q
 
 
-def _robot_stance(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.ndarray]], robot: Any,
+def _robot_stance(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.ndarray]], robot: CompiledRobot,
                   motion: RobotMotion, cfg: ContactFixConfig) -> np.ndarray:
     """Stance (T, F) from the robot motion itself: foot-site speed + sole height above the clip's floor."""
     sites = np.array([f.site_pos for f in robot.spec.feet], dtype=np.float64)
@@ -597,7 +592,7 @@ def _smooth_delta(x: np.ndarray, dt: float, cfg: ContactFixConfig) -> np.ndarray
     return lowpass(x, cfg.smooth_cutoff_hz, dt, cfg.smooth_order)
 
 
-def fix_contacts(robot: Any, motion: RobotMotion, human: HumanMotion | None = None,
+def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanMotion | None = None,
                  cfg: ContactFixConfig | None = None) -> RobotMotion:
     """Plant stance feet flat on z = 0, keep every sole point above the floor, by leg IK + root height.
 

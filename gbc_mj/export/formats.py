@@ -2,8 +2,8 @@
 
 Body poses come from the robot's own compiled MuJoCo model: each frame's qpos (root pose + joint angles) goes
 through ``mj_kinematics`` and the body frames are read back (``xpos``, ``xquat``), so they are exact for that
-model. Velocities are :func:`gbc_mj.post.derivatives.finite_difference` of the positions and
-:func:`~gbc_mj.post.derivatives.angular_velocity_world` of the orientations (central differences, world
+model. Velocities are :func:`gbc_mj.derivatives.finite_difference` of the positions and
+:func:`~gbc_mj.derivatives.angular_velocity_world` of the orientations (central differences, world
 frame).
 
 Formats (``FORMATS``; T frames, N joints, B bodies = the model's bodies except the world, in model order):
@@ -35,14 +35,14 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
+from gbc_mj.atomic import atomic_write_bytes
+from gbc_mj.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.errors import ConfigError
-from gbc_mj.io.atomic import atomic_write_bytes
-from gbc_mj.post.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.transforms import quat_continuity
 from gbc_mj.types import RobotMotion
 
 if TYPE_CHECKING:
-    from gbc_mj.sim.compile import CompiledRobot
+    from gbc_mj.robot.compile import CompiledRobot
 
 FORMATS = ("mjlab", "isaaclab-amp", "csv")
 SUFFIXES = {"mjlab": ".mjlab.npz", "isaaclab-amp": ".amp.npz", "csv": ".csv"}

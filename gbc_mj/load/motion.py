@@ -13,10 +13,10 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from gbc_mj.errors import InvalidMotion
-from gbc_mj.human.joints import BODY_JOINT_NAMES
 from gbc_mj.human.skeleton import Skeleton
-from gbc_mj.io.amass import POSE_LAYOUTS, AmassConfig, load_amass, npy_header
-from gbc_mj.io.bvh import BvhConfig, bvh_header_info, load_bvh
+from gbc_mj.load.amass import POSE_LAYOUTS, AmassConfig, load_amass, npy_header
+from gbc_mj.load.bvh import BvhConfig, bvh_header_info, load_bvh
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES
 from gbc_mj.types import HumanMotion
 
 _LOG = logging.getLogger(__name__)

@@ -26,8 +26,8 @@ import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
 
+from gbc_mj.atomic import atomic_write_text
 from gbc_mj.errors import CompileError
-from gbc_mj.io.atomic import atomic_write_text
 
 _LOG = logging.getLogger(__name__)
 

@@ -1,8 +1,8 @@
 """BVH motions -> :class:`gbc_mj.types.HumanMotion` in SMPL layout (Z up, metres).
 
 Steps: parse the hierarchy and frames (any channel order per joint, 3 or 6 channels), map the BVH joints onto
-the 22 SMPL joints by name, hierarchy and rest geometry (:mod:`gbc_mj.io.bvh_roles`), run the BVH's own FK,
-detect the up axis and the length unit (:mod:`gbc_mj.io.bvh_frame`), turn the file's up axis onto +Z, and
+the 22 SMPL joints by name, hierarchy and rest geometry (:mod:`gbc_mj.load.bvh_roles`), run the BVH's own FK,
+detect the up axis and the length unit (:mod:`gbc_mj.load.bvh_frame`), turn the file's up axis onto +Z, and
 re-express the rotations relative to SMPL's T-pose rest: for every SMPL joint k with a BVH driver joint D,
 Q_k(t) = G_D(t) · G_D,restᵀ · A_k · W, where W is the upright body frame of the BVH rest pose (SMPL body axes
 in the world) and A_k the rotation turning SMPL's rest bone direction onto the BVH rest bone direction. The
@@ -26,11 +26,11 @@ import numpy as np
 
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.human.fk import motion_fk
-from gbc_mj.human.joints import BODY_JOINT_NAMES, BODY_PARENTS
 from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
-from gbc_mj.io.bvh_frame import UNITS_M, UP_ROTATIONS, axis_label, detect_unit, detect_up, stature_per_unit
-from gbc_mj.io.bvh_roles import REQUIRED_ROLES, SkeletonMap, map_skeleton
-from gbc_mj.io.resample import resample_motion
+from gbc_mj.load.bvh_frame import UNITS_M, UP_ROTATIONS, axis_label, detect_unit, detect_up, stature_per_unit
+from gbc_mj.load.bvh_roles import REQUIRED_ROLES, SkeletonMap, map_skeleton
+from gbc_mj.load.resample import resample_motion
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES, BODY_PARENTS
 from gbc_mj.transforms import mat_to_rotvec
 from gbc_mj.types import HumanMotion, SourceSkeleton
 

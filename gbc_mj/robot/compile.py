@@ -1,6 +1,6 @@
 """Compile a robot description (URDF / xacro / MJCF) into a replay-ready MuJoCo model, cached by content hash.
 
-Flow (style.md convention 10): xacro -> URDF text -> :func:`gbc_mj.sim.urdf.prepare_urdf` (tree checks,
+Flow (style.md convention 10): xacro -> URDF text -> :func:`gbc_mj.robot.urdf.prepare_urdf` (tree checks,
 absolute mesh paths, visuals dropped unless asked, inertia repair, explicit ``<mujoco><compiler>`` block) ->
 ``MjSpec`` -> typed edits (free joint ``root`` on the root body, ``floor`` plane, ``<foot>_site`` per foot,
 foot geom names, contact exclusions, joint ``actuatorfrcrange`` from URDF efforts, keyframe ``stand``) ->
@@ -31,11 +31,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from gbc_mj.atomic import atomic_path, atomic_write_text
 from gbc_mj.errors import CompileError, ConfigError
-from gbc_mj.human.joints import body_joint_index
-from gbc_mj.io.atomic import atomic_path, atomic_write_text
-from gbc_mj.robots import RobotSpec
-from gbc_mj.sim.robot_model import (
+from gbc_mj.robot.model import (
     CompiledRobot,
     MirrorRules,
     _ro,
@@ -43,8 +41,10 @@ from gbc_mj.sim.robot_model import (
     geom_floor_dist,
     is_collision_geom,
 )
-from gbc_mj.sim.urdf import parse_urdf, parse_xml, prepare_urdf
-from gbc_mj.sim.xacro import xacro_to_urdf
+from gbc_mj.robot.spec import RobotSpec
+from gbc_mj.robot.urdf import parse_urdf, parse_xml, prepare_urdf
+from gbc_mj.robot.xacro import xacro_to_urdf
+from gbc_mj.smpl_joints import body_joint_index
 
 _LOG = logging.getLogger(__name__)
 
@@ -132,7 +132,7 @@ def compile_robot(
     """Compile ``spec`` (cached by content hash).
 
     Args:
-        spec: the robot (see :mod:`gbc_mj.robots`).
+        spec: the robot (see :mod:`gbc_mj.robot.registry`).
         keep_visual: keep visual geoms (their meshes must exist).
         cache_dir: cache folder (default ``$GBC_MJ_CACHE`` or ``~/.cache/gbc_mj/robots``).
 

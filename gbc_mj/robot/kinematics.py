@@ -10,10 +10,11 @@ from __future__ import annotations
 import ctypes
 import threading
 from dataclasses import dataclass
-from typing import Any
 
 import mujoco
 import numpy as np
+
+from gbc_mj.robot.model import CompiledRobot
 
 
 def buffer_address(a: np.ndarray) -> int:
@@ -62,7 +63,7 @@ class KinematicFrames:
     joint_axis_w: np.ndarray
 
 
-def root_at_origin_qpos(robot: Any, joint_pos: np.ndarray) -> np.ndarray:
+def root_at_origin_qpos(robot: CompiledRobot, joint_pos: np.ndarray) -> np.ndarray:
     """(T, nq) qpos of a ``CompiledRobot``: its joints from ``joint_pos`` (T, N) in robot dof order, the free root
     (if any) at the origin with identity orientation, every other coordinate at ``qpos0``."""
     q = np.asarray(joint_pos, dtype=np.float64)

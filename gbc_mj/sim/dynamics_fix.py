@@ -40,9 +40,9 @@ import numpy as np
 from scipy.linalg import solveh_banded
 
 from gbc_mj import rowops
+from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import ConfigError
-from gbc_mj.post.derivatives import finite_difference
-from gbc_mj.retarget.contact_fix import (
+from gbc_mj.post.contact_fix import (
     ContactFixConfig,
     LegChain,
     _cross,
@@ -53,9 +53,10 @@ from gbc_mj.retarget.contact_fix import (
     _solve_leg_restart,
     leg_chains,
 )
+from gbc_mj.robot.kinematics import _span, buffer_address, raw_bytes, scratch_data
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
 from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos, rne_to_inverse
-from gbc_mj.sim.kinematics import _span, buffer_address, raw_bytes, scratch_data
 from gbc_mj.transforms import quat_rotate, quat_to_mat
 from gbc_mj.types import RobotMotion
 
@@ -140,19 +141,12 @@ class _Bodies:
     gravity: float  # [m/s²]
 
 
-def _bodies(robot: Any) -> _Bodies:
-    """The :class:`_Bodies` of ``robot`` (cached on its model hash)."""
-    key = str(robot.model_hash)
-    hit = _BODY_CACHE.get(key)
-    if hit is None:
-        hit = _BODY_CACHE[key] = _make_bodies(robot)
-    return hit
+def _bodies(robot: CompiledRobot) -> _Bodies:
+    """The :class:`_Bodies` of ``robot``, built once per robot (``robot.derived``)."""
+    return robot.derived.get(_make_bodies)
 
 
-_BODY_CACHE: dict[str, _Bodies] = {}
-
-
-def _make_bodies(robot: Any) -> _Bodies:
+def _make_bodies(robot: CompiledRobot) -> _Bodies:
     model = robot.model
     nb = int(model.nbody)
     mass = np.asarray(model.body_mass[1:], dtype=np.float64)
@@ -186,7 +180,7 @@ def _make_bodies(robot: Any) -> _Bodies:
                    (m_u + moved) / max(m_u, 1e-9), float(np.linalg.norm(model.opt.gravity)))
 
 
-def _rne_pass(robot: Any, qpos: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _rne_pass(robot: CompiledRobot, qpos: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Inverse dynamics of (T, Q) states as the replay and the checks compute it (finite-difference qvel/qacc,
     ``mj_kinematics`` + ``mj_comPos`` + ``mj_comVel`` + ``mj_rne``, contacts off): the Newton-Euler sums
     [F_z, N_x, N_y] (T, 3) of the root wrench (:func:`_ne_sums`' convention: ZMP = (N_x, N_y) / F_z) and the
@@ -464,7 +458,7 @@ def _solve_shift(reg_band: np.ndarray, stencil: np.ndarray, rows: tuple[np.ndarr
 
 
 # ------------------------------------------------------------------------------------------- the stage
-def multibody_zmp(robot: Any, motion: RobotMotion) -> np.ndarray:
+def multibody_zmp(robot: CompiledRobot, motion: RobotMotion) -> np.ndarray:
     """(T, 2) whole-body ZMP on z = 0 [m] of a motion: the centre of pressure of its ``mj_rne`` root wrench
     (finite-difference qvel/qacc, as the replay and the checks), nan where F_z < 5 % of m·g."""
     bd = _bodies(robot)
@@ -473,7 +467,7 @@ def multibody_zmp(robot: Any, motion: RobotMotion) -> np.ndarray:
     return _zmp(_rne_pass(robot, qpos, motion.dt)[0], float(bd.mass.sum()) * bd.gravity)
 
 
-def newton_euler_zmp(robot: Any, motion: RobotMotion) -> np.ndarray:
+def newton_euler_zmp(robot: CompiledRobot, motion: RobotMotion) -> np.ndarray:
     """(T, 2) the same ZMP by Newton-Euler on the body trajectories (CoMs and inertial frames differenced):
     the model this stage moves the legs' share with; equal to :func:`multibody_zmp` up to O(dt²) terms."""
     bd = _bodies(robot)
@@ -509,7 +503,7 @@ class _Clip:
     """What the rounds of one clip share: the input, its feet and supports, the upper body's Newton-Euler
     sums."""
 
-    robot: Any
+    robot: CompiledRobot
     bd: _Bodies
     chains: tuple[LegChain, ...]
     dt: float
@@ -556,7 +550,7 @@ class _Clip:
         return np.where(stance, support_distance(self.support, np.nan_to_num(zmp)), np.nan)
 
 
-def _clip(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig) -> _Clip:
+def _clip(robot: CompiledRobot, motion: RobotMotion, cfg: DynamicsFixConfig) -> _Clip:
     chains = leg_chains(robot)
     bd = _bodies(robot)
     dt = motion.dt
@@ -587,7 +581,7 @@ def _with_legs(clip: _Clip) -> _Clip:
     return dataclasses.replace(clip, s_legs=clip.legs_sums_of(frames), legs0=tuple(frames))
 
 
-def correct_dynamics(robot: Any, motion: RobotMotion, cfg: DynamicsFixConfig | None = None) -> RobotMotion:
+def correct_dynamics(robot: CompiledRobot, motion: RobotMotion, cfg: DynamicsFixConfig | None = None) -> RobotMotion:
     """Shift the root so the whole-body ZMP lies inside the support polygon by a margin in every stance frame.
 
     Args:

@@ -1,39 +1,26 @@
-"""Robot registry and robot configs (``models/<name>/robot.toml``, the schema of docs/interfaces.md).
+"""Robot specs and configs: :class:`RobotSpec` and the ``robot.toml`` schema (docs/interfaces.md).
 
 A :class:`RobotSpec` says *what* to compile (the description file, xacro args, packages) and how the robot is
 used (root body, feet, SMPL+H mapping table, mirror overrides, default pose).
-:func:`gbc_mj.sim.compile.compile_robot` turns it into a :class:`~gbc_mj.sim.compile.CompiledRobot`.
-
-Registered robots live in ``models/`` next to the package (the repository's) and in the folders of
-``$GBC_MJ_MODELS``, which add to the built-in ones (:func:`models_dirs`).
-
-Configs for a bare description file (no ``--config``) are derived by :func:`derive_spec`:
-- root body: the root link of the URDF tree (a leading ``world`` link is skipped) / the first MJCF body;
-- feet and mapping: from the kinematic tree, the zero-pose geometry and the link names
-  (:mod:`gbc_mj.sim.derive`); feet get ``geoms = []`` (at compile time: that body's collision geoms whose
-  lowest point is within 1 cm of the body's lowest collision point at the default pose) and the site at their
-  lowest point. Limbs left without a mapping row are logged as a warning (:func:`unmapped_limbs`).
+:func:`gbc_mj.robot.compile.compile_robot` turns it into a :class:`~gbc_mj.robot.model.CompiledRobot`; the
+registry (:mod:`gbc_mj.robot.registry`) finds specs by name or derives them for a bare description file.
 """
 
 from __future__ import annotations
 
 import json
-import logging
 import math
 import os
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gbc_mj.errors import ConfigError, UnknownRobot
-from gbc_mj.human.joints import body_joint_index
+from gbc_mj.errors import ConfigError
+from gbc_mj.smpl_joints import body_joint_index
 
-_LOG = logging.getLogger(__name__)
-
-DEFAULT_ROBOT = "g1"
 DESCRIPTION_SUFFIXES = (".urdf", ".xacro", ".xml")  # .urdf.xacro ends in .xacro
 _TOP_KEYS = frozenset(
     {
@@ -111,6 +98,15 @@ class RobotSpec:
 
 
 # ----------------------------------------------------------------------------------------------- schema
+def description_stem(path: Path) -> str:
+    """``h1.urdf`` -> ``h1``; ``op3.urdf.xacro`` -> ``op3``."""
+    n = path.name
+    for suf in (".urdf.xacro", ".xacro", ".urdf", ".xml"):
+        if n.endswith(suf):
+            return n[: -len(suf)]
+    return path.stem
+
+
 def _err(path: Path | str, key: str, msg: str) -> ConfigError:
     return ConfigError(f"{path}: key '{key}': {msg}")
 
@@ -284,7 +280,7 @@ def parse_robot_config(
     return spec
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def read_toml(path: Path) -> dict[str, Any]:
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
@@ -292,143 +288,6 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: robot config not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-
-
-def load_robot_config(
-    path: str | os.PathLike[str], *, source: Path | None = None, override_source: bool = False
-) -> RobotSpec:
-    """Read a robot.toml (the schema of docs/interfaces.md).
-
-    Args:
-        path: the TOML file.
-        source: the description file to use when the config has no ``description`` key.
-        override_source: use ``source`` even when the config names a description.
-
-    Raises:
-        ConfigError: unreadable TOML or any invalid key (the message names the file and the key).
-    """
-
-    p = Path(path).resolve()
-    data = _read_toml(p)
-    if "root_body" in data or ("description" not in data and source is None):
-        return parse_robot_config(data, p, source=source, override_source=override_source)
-    spec = parse_robot_config(data, p, source=source, root_body="", override_source=override_source)
-    # No root_body: the root of the description's tree (derived with the config's own packages/args).
-    root, _ = _bodies_of(spec.source, spec.packages, spec.xacro_args)
-    return replace(spec, root_body=root)
-
-
-# ----------------------------------------------------------------------------------------------- registry
-def models_dir() -> Path:
-    """The built-in models folder: ``models/`` next to the package."""
-    return Path(__file__).resolve().parent.parent / "models"
-
-
-def models_dirs() -> tuple[Path, ...]:
-    """The robot folders searched, in order: each folder of ``$GBC_MJ_MODELS`` (``os.pathsep``-separated),
-    then the built-in :func:`models_dir`. They add to each other; on a name in several, the first wins."""
-    env = [Path(p).expanduser().resolve() for p in os.environ.get("GBC_MJ_MODELS", "").split(os.pathsep) if p]
-    out: list[Path] = []
-    for d in (*env, models_dir()):
-        if d not in out:
-            out.append(d)
-    return tuple(out)
-
-
-def _robot_toml(name: str) -> Path | None:
-    for d in models_dirs():
-        p = d / name / "robot.toml"
-        if p.is_file():
-            return p
-    return None
-
-
-def list_robots() -> tuple[str, ...]:
-    """Names of the registered robots (folders of the models dirs holding a robot.toml), sorted."""
-    names = {p.parent.name for d in models_dirs() if d.is_dir() for p in d.glob("*/robot.toml")}
-    return tuple(sorted(names))
-
-
-def get_robot(name: str) -> RobotSpec:
-    """The registered robot ``name`` (built-in, or in a ``$GBC_MJ_MODELS`` folder).
-
-    Raises:
-        UnknownRobot: no such robot (the message lists the available ones).
-    """
-    path = _robot_toml(name) if name and os.sep not in name and name not in (".", "..") else None
-    if path is None:
-        avail = ", ".join(list_robots()) or "none"
-        where = ", ".join(str(d) for d in models_dirs())
-        raise UnknownRobot(f"unknown robot {name!r}; available: {avail} (in {where})")
-    return load_robot_config(path)
-
-
-def description_stem(path: Path) -> str:
-    """``h1.urdf`` -> ``h1``; ``op3.urdf.xacro`` -> ``op3``."""
-    n = path.name
-    for suf in (".urdf.xacro", ".xacro", ".urdf", ".xml"):
-        if n.endswith(suf):
-            return n[: -len(suf)]
-    return path.stem
-
-
-def resolve_robot(
-    src: str | os.PathLike[str] | None = None,
-    *,
-    packages: Mapping[str, Any] | None = None,
-    xacro_args: Mapping[str, str] | None = None,
-    config: str | os.PathLike[str] | None = None,
-) -> RobotSpec:
-    """A RobotSpec from a built-in name or a description path, plus optional config/packages/args.
-
-    Args:
-        src: registered robot name, a path to ``.urdf`` / ``.urdf.xacro`` / ``.xacro`` / ``.xml``, or a robot
-            config ``.toml`` (its ``description`` names the file); None = the config's description, or the
-            default robot.
-        packages: extra package -> folder entries (override the config's).
-        xacro_args: extra xacro args (override the config's).
-        config: a robot.toml; without it, a built-in's own config, or one derived from the file
-            (see module docstring).
-
-    Raises:
-        UnknownRobot: ``src`` is neither a file nor a built-in name. ConfigError: a bad config.
-    """
-
-    pk = {str(k): Path(v).resolve() for k, v in (packages or {}).items()}
-    xa = {str(k): str(v) for k, v in (xacro_args or {}).items()}
-    spec: RobotSpec
-    s = None if src is None else str(src)
-    is_path = s is not None and (s.endswith(DESCRIPTION_SUFFIXES) or os.sep in s or Path(s).is_file())
-    if s is not None and s.endswith(".toml"):
-        # A robot TOML: its description names the file (relative to the TOML's folder).
-        if config is not None:
-            raise ConfigError(f"{s}: --robot is a robot config already; drop --config {config}")
-        p = Path(s).expanduser().resolve()
-        if not p.is_file():
-            raise UnknownRobot(f"{p}: robot config not found")
-        spec = load_robot_config(p)
-    elif s is not None and is_path:
-        p = Path(s).expanduser().resolve()
-        if not p.is_file():
-            raise UnknownRobot(
-                f"{p}: robot description not found (a .urdf/.urdf.xacro/.xacro/.xml/.toml path or one "
-                f"of: {', '.join(list_robots()) or 'none'})"
-            )
-        if not p.name.endswith(DESCRIPTION_SUFFIXES):
-            raise UnknownRobot(
-                f"{p}: not a robot description (.urdf, .urdf.xacro, .xacro or .xml) or robot config (.toml)"
-            )
-        if config is not None:
-            spec = load_robot_config(config, source=p, override_source=True)
-        else:
-            spec = derive_spec(p, packages=pk, xacro_args=xa)
-    elif config is not None:
-        spec = load_robot_config(config, source=get_robot(s).source if s else None)
-    else:
-        spec = get_robot(s or DEFAULT_ROBOT)
-    if pk or xa:
-        spec = replace(spec, packages={**spec.packages, **pk}, xacro_args={**spec.xacro_args, **xa})
-    return spec
 
 
 # ----------------------------------------------------------------------------------------------- derivation
@@ -452,84 +311,6 @@ def side_of(name: str) -> str | None:
     return None
 
 
-def _bodies_of(
-    path: Path, packages: Mapping[str, Path], xacro_args: Mapping[str, str]
-) -> tuple[str, list[tuple[str, bool]]]:
-    """(root body, [(body, attached by a moving joint)] depth-first) of a description file."""
-    if path.name.endswith(".xml"):
-        import mujoco  # noqa: PLC0415  (only for MJCF sources; keeps the registry import light)
-
-        from gbc_mj.errors import CompileError  # noqa: PLC0415
-
-        try:
-            spec = mujoco.MjSpec.from_file(str(path))
-        except Exception as exc:
-            raise CompileError(f"{path}: MJCF does not load: {' '.join(str(exc).split())}") from None
-        first = spec.worldbody.first_body()
-        if first is None:
-            raise CompileError(f"{path}: MJCF has no body under <worldbody>")
-        out: list[tuple[str, bool]] = []
-        stack = [first]
-        while stack:
-            b = stack.pop()
-            out.append((b.name, len(list(b.joints)) > 0))
-            kids = []
-            c = b.first_body()
-            while c is not None:
-                kids.append(c)
-                c = b.next_body(c)
-            stack.extend(reversed(kids))
-        return first.name, out
-    from gbc_mj.sim.compile import description_text  # noqa: PLC0415  (sim.compile imports this module)
-    from gbc_mj.sim.urdf import parse_urdf, strip_world_link  # noqa: PLC0415
-
-    text = description_text(path, packages, xacro_args)
-    root_el, tree = parse_urdf(text, path)
-    tree = strip_world_link(root_el, tree, path)
-    pj = tree.parent_joint()
-    return tree.root, [(lk, lk in pj and pj[lk].type != "fixed") for lk in tree.depth_first()]
-
-
-def derive_spec(
-    path: Path, *, packages: Mapping[str, Path] | None = None, xacro_args: Mapping[str, str] | None = None
-) -> RobotSpec:
-    """A RobotSpec for a bare description file: root, feet and mapping guessed (:mod:`gbc_mj.sim.derive`).
-
-    A description that does not compile (yet) gets a guess from its link names alone. Logs a warning naming
-    every limb joint that got no mapping row (see :func:`unmapped_limbs`).
-    """
-    from gbc_mj.errors import CompileError  # noqa: PLC0415
-    from gbc_mj.sim.compile import compile_robot  # noqa: PLC0415  (sim.compile imports this module)
-    from gbc_mj.sim.derive import guess_by_names, guess_config  # noqa: PLC0415
-
-    root, bodies = _bodies_of(path, packages or {}, xacro_args or {})
-    probe = RobotSpec(
-        name=description_stem(path),
-        source=path,
-        root_body=root,
-        packages=dict(packages or {}),
-        xacro_args=dict(xacro_args or {}),
-    )
-    try:
-        feet, mapping = guess_config(compile_robot(probe))
-    except CompileError as exc:  # e.g. a mesh not found yet: names only; compiling the spec says why
-        _LOG.debug("%s: guessing the config from names only (%s)", path, exc)
-        feet, mapping = guess_by_names(root, bodies)
-    spec = replace(probe, feet=feet, mapping=mapping)
-    _LOG.info(
-        "%s: derived config: root %s, feet %s, %d mapping rows",
-        path,
-        root,
-        [f.body for f in feet],
-        len(mapping),
-    )
-    missing = unmapped_limbs(spec)
-    if missing:
-        _LOG.warning("%s: %s", path, unmapped_message(missing))
-    return spec
-
-
-# The limb joints every robot should map (a humanoid's hips, knees, ankles, shoulders, elbows, wrists).
 LIMB_JOINTS = tuple(
     f"{s}_{j}" for s in ("L", "R") for j in ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist")
 )

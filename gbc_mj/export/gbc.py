@@ -7,11 +7,11 @@ Keys (in this order): the spec's ``poses`` [T,66], ``trans``, ``root_orient`` (c
 ``name``, ``actions_orig``, ``cyclic_subseq``; and ``foot_contact_sim`` [T,F], ``dof_names``, ``schema_version``,
 ``robot``, ``source_fps``, ``meta``, plus ``root_quat`` [T,4] (wxyz, Known error C6), ``foot_names`` and, when known,
 ``keypoint_error_m`` [T,K]. Every derived key is computed here from the motion's primaries
-(:func:`gbc_mj.post.derivatives.derive_kinematics`), so a mirrored or re-grounded motion cannot carry stale keys.
+(:func:`gbc_mj.derivatives.derive_kinematics`), so a mirrored or re-grounded motion cannot carry stale keys.
 
 Writes are atomic and byte-deterministic: the dict is serialised into memory (``torch.save`` on a file *path* names
 the zip's inner folder after the file stem, which would leak the temporary file name into the bytes), then written
-with :func:`gbc_mj.io.atomic.atomic_write_bytes`.
+with :func:`gbc_mj.atomic.atomic_write_bytes`.
 """
 
 from __future__ import annotations
@@ -28,9 +28,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from gbc_mj.atomic import atomic_write_bytes
+from gbc_mj.derivatives import derive_kinematics
 from gbc_mj.errors import FormatError, InvalidMotion
-from gbc_mj.io.atomic import atomic_write_bytes
-from gbc_mj.post.derivatives import derive_kinematics
+from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.transforms import quat_normalize, quat_to_rotvec, rotvec_to_quat
 from gbc_mj.types import RobotMotion
 
@@ -80,7 +81,7 @@ def _plain(x: Any) -> Any:
     return x
 
 
-def _robot_name(robot: Any, robot_name: str | None, motion: RobotMotion) -> str:
+def _robot_name(robot: CompiledRobot, robot_name: str | None, motion: RobotMotion) -> str:
     if robot_name is not None:
         return str(robot_name)
     if isinstance(robot, str):
@@ -90,7 +91,7 @@ def _robot_name(robot: Any, robot_name: str | None, motion: RobotMotion) -> str:
     return motion.robot
 
 
-def to_gbc_dict(motion: RobotMotion, robot: Any = None, *, robot_name: str | None = None,
+def to_gbc_dict(motion: RobotMotion, robot: CompiledRobot = None, *, robot_name: str | None = None,
                 extra_meta: dict[str, Any] | None = None) -> dict[str, Any]:
     """The GBC dict of a motion (see the module docstring for the keys).
 
@@ -159,7 +160,7 @@ def gbc_bytes(d: dict[str, Any]) -> bytes:
     return buf.getvalue()
 
 
-def save_gbc(path: str | os.PathLike[str], motion: RobotMotion, robot: Any = None, *, robot_name: str | None = None,
+def save_gbc(path: str | os.PathLike[str], motion: RobotMotion, robot: CompiledRobot = None, *, robot_name: str | None = None,
              extra_meta: dict[str, Any] | None = None) -> Path:
     """Write ``motion`` as a GBC file at ``path`` atomically (temp file + rename); returns the path."""
     path = Path(path)

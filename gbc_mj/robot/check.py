@@ -11,7 +11,7 @@
   a corner).
 - **Limits**: every hinge/slide joint limited; missing velocity or effort limits are warnings (the
   ``joint_velocity``/``torque`` checks cannot apply to those joints).
-- **Mapping**: limbs without a mapping row (:func:`gbc_mj.robots.unmapped_limbs`).
+- **Mapping**: limbs without a mapping row (:func:`gbc_mj.robot.registry.unmapped_limbs`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ import mujoco
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from gbc_mj.robots import unmapped_limbs, unmapped_message
-from gbc_mj.sim.robot_model import CompiledRobot
+from gbc_mj.robot.model import CompiledRobot
+from gbc_mj.robot.spec import unmapped_limbs, unmapped_message
 
 CONTACT_TOL_M = 1e-4  # [m] deeper robot-robot contacts count (MuJoCo reports touching pairs at dist ~ 0)
 FLOOR_TOL_M = 1e-3  # [m] the compiler's standing tolerance (sim.compile.STAND_TOL_M)

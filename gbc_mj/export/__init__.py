@@ -1,0 +1,1 @@
+"""Export stage: the GBC standard data file (write and read) and the trackers' formats (mjlab, isaaclab-amp, csv)."""

@@ -91,7 +91,7 @@ def _robot_name(robot: CompiledRobot, robot_name: str | None, motion: RobotMotio
     return motion.robot
 
 
-def to_gbc_dict(motion: RobotMotion, robot: CompiledRobot = None, *, robot_name: str | None = None,
+def to_gbc_dict(motion: RobotMotion, robot: CompiledRobot | None = None, *, robot_name: str | None = None,
                 extra_meta: dict[str, Any] | None = None) -> dict[str, Any]:
     """The GBC dict of a motion (see the module docstring for the keys).
 
@@ -160,7 +160,7 @@ def gbc_bytes(d: dict[str, Any]) -> bytes:
     return buf.getvalue()
 
 
-def save_gbc(path: str | os.PathLike[str], motion: RobotMotion, robot: CompiledRobot = None, *, robot_name: str | None = None,
+def save_gbc(path: str | os.PathLike[str], motion: RobotMotion, robot: CompiledRobot | None = None, *, robot_name: str | None = None,
              extra_meta: dict[str, Any] | None = None) -> Path:
     """Write ``motion`` as a GBC file at ``path`` atomically (temp file + rename); returns the path."""
     path = Path(path)

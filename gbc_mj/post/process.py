@@ -108,7 +108,7 @@ def repair_nans(x: np.ndarray, max_gap_frames: int = 5, *, name: str = "signal")
     return flat.reshape(a.shape), int(idx.size)
 
 
-def postprocess(motion: RobotMotion, robot: CompiledRobot = None, cfg: PostConfig | None = None) -> RobotMotion:
+def postprocess(motion: RobotMotion, robot: CompiledRobot | None = None, cfg: PostConfig | None = None) -> RobotMotion:
     """Filter, clamp, smooth and normalise a retargeted motion (pipeline stage 3).
 
     Args:

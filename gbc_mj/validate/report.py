@@ -46,7 +46,7 @@ def human_contact_agreement(motion: RobotMotion, replay_res: ReplayResult) -> fl
     return float(np.mean(h == replay_res.foot_contact_sim))
 
 
-def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: CompiledRobot = None) -> CheckResult:
+def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: CompiledRobot | None = None) -> CheckResult:
     """Root velocities recomputed from the replayed root body states vs those derived from the motion.
 
     Both use :mod:`gbc_mj.derivatives` (central differences): linear velocity (world) from positions,

@@ -30,10 +30,28 @@ import numpy as np
 import gbc_mj
 from gbc_mj.atomic import atomic_write_text, remove_partials
 from gbc_mj.config import PipelineConfig
+from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import CompileError, GbcError
+from gbc_mj.export.formats import export_motion, export_path
+from gbc_mj.export.gbc import save_gbc
+from gbc_mj.load.motion import MotionConfig, discover_motions, load_motion
 from gbc_mj.lock import FolderLock
-from gbc_mj.retarget.collision import CollisionConfig
-from gbc_mj.types import ClipReport, HumanMotion, RobotMotion
+from gbc_mj.post.contact_fix import fix_contacts
+from gbc_mj.post.contacts import kinematic_contacts
+from gbc_mj.post.human_contacts import human_contacts
+from gbc_mj.post.loops import extend_cycle, find_cyclic_subseq
+from gbc_mj.post.mirror import mirror_motion
+from gbc_mj.post.process import postprocess
+from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors_of, retarget
+from gbc_mj.retarget.checkpoint import load_checkpoint
+from gbc_mj.retarget.collision import CollisionConfig, avoid_self_collision_motion
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import resolve_robot
+from gbc_mj.sim.dynamics_fix import correct_dynamics
+from gbc_mj.sim.replay import replay
+from gbc_mj.types import ClipReport, HumanMotion, ReplayResult, RobotMotion
+from gbc_mj.validate.checks import replay_contact_wrench, torque
+from gbc_mj.validate.report import evaluate_clip
 
 _LOG = logging.getLogger(__name__)
 _NO_COLLISION_STEP = CollisionConfig(enabled=False)  # retarget() without it: it runs after contact_fix
@@ -105,9 +123,6 @@ class ClipProcessor:
 
     def __init__(self, robot_src: str, cfg: PipelineConfig, *, ckpt: str | None = None,
                  out_dir: str | Path, robot_options: dict[str, Any] | None = None) -> None:
-        from gbc_mj.robot.compile import compile_robot
-        from gbc_mj.robot.registry import resolve_robot
-
         self.cfg = cfg
         self.out_dir = Path(out_dir)
         opts = dict(robot_options or {})
@@ -126,8 +141,6 @@ class ClipProcessor:
         self.ckpt_path: Path | None = None
         self.network = None
         if cfg.method == "network":
-            from gbc_mj.retarget.checkpoint import load_checkpoint
-
             path = Path(ckpt) if ckpt else self.robot.spec.checkpoint
             if path is None:
                 raise GbcError(f"robot {self.robot.name!r} has no shipped checkpoint; pass --ckpt or --method ik")
@@ -166,8 +179,6 @@ class ClipProcessor:
         """``convert --export``: the export files beside each ``.pkl``."""
         if not self.cfg.export:
             return []
-        from gbc_mj.export.formats import export_path
-
         return [export_path(p, fmt) for p in pkls for fmt in self.cfg.export]
 
     def up_to_date(self, job: ClipJob, fingerprint: dict[str, Any] | None = None) -> ClipOutcome | None:
@@ -252,123 +263,114 @@ class ClipProcessor:
                           fps=self.cfg.fps, robot=self.robot.name, timings_s=timings,
                           provenance={**provenance, "failure": failure, "outputs": {}})
 
+    # -- the stages of one clip, in run order ---------------------------------------------------------------------
     def _convert(self, job: ClipJob, base: Path, timings: dict[str, float],
                  provenance: dict[str, Any]) -> ClipReport:
-        from gbc_mj.load.motion import MotionConfig, load_motion
-
-        cfg = self.cfg
-        t0 = time.perf_counter()
-        human = load_motion(job.path, target_fps=cfg.fps, cfg=MotionConfig(amass=cfg.amass, bvh=cfg.bvh))
-        if human.source_skeleton is not None:
-            provenance["source_skeleton"] = human.source_skeleton.as_dict()
-        if human.duration_s < cfg.min_duration_s:
-            raise GbcError(f"clip lasts {human.duration_s:.2f} s after resampling, below the minimum "
-                           f"{cfg.min_duration_s:.2f} s")
-        timings["load"] = time.perf_counter() - t0
+        """load -> :meth:`process` (retarget ... checks) -> export (accepted clips) -> recording; then the report's
+        record of every output."""
+        stage = _StageTimer(timings)
+        with stage("load"):
+            human = self.load(job, provenance)
         motion, report, replay_result = self.process(human, job, timings, provenance)
         if report.verdict == "accepted":
             self._export(motion, base, timings, source=job.source)
         else:
             for p in self.expected_outputs(job, "accepted"):
                 p.unlink(missing_ok=True)
-        if not cfg.records(report.verdict):  # --rerun rejected / none: no stale recording of an earlier run
+        if not self.cfg.records(report.verdict):  # --rerun rejected / none: no stale recording of an earlier run
             base.with_name(base.name + ".rrd").unlink(missing_ok=True)
         else:
-            from gbc_mj.viz.overlay import human_overlay, replay_torques
-            from gbc_mj.viz.rerun_log import record_clip
-
-            t = time.perf_counter()
-            record_clip(base.with_name(base.name + ".rrd"), self.robot, motion, replay_result, report,
-                        human_pos_w=human_overlay(self.robot, motion, replay_result),
-                        torques=replay_torques(self.robot, replay_result, self.cfg.checks))
-            timings["rerun"] = time.perf_counter() - t
+            with stage("rerun"):
+                self._record(base.with_name(base.name + ".rrd"), motion, replay_result, report)
         outputs = {p.name: output_record(p) for p in self.expected_outputs(job, report.verdict)}
         return dataclasses.replace(report, timings_s=dict(timings),
                                    provenance={**report.provenance, "outputs": outputs})
 
-    def process(self, human: HumanMotion, job: ClipJob, timings: dict[str, float],
-                provenance: dict[str, Any]) -> tuple[RobotMotion, ClipReport, Any]:
-        """Retarget, post-process, plant the feet, avoid self-collision, correct the dynamics (root shift so the
-        ZMP stays in the support polygon), replay, label contacts, find the loop, check. No files written."""
-        from gbc_mj.post.process import postprocess
-        from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors_of, retarget
-        from gbc_mj.validate.report import evaluate_clip
-
+    def load(self, job: ClipJob, provenance: dict[str, Any]) -> HumanMotion:
+        """Stage 1: the clip as a :class:`HumanMotion` at the pipeline's rate (the skeleton read goes to
+        ``provenance``); too short a clip is an input error."""
         cfg = self.cfg
-        t = time.perf_counter()
-        # self-collision avoidance runs once, on the final joints after the contact fix (below)
-        motion = retarget(self.robot, human, method=cfg.method, ckpt=self.network, refine=cfg.refine,
-                          polish_cfg=cfg.polish, collision_cfg=_NO_COLLISION_STEP)
-        motion = motion.replace(title=job.title, fpath=job.rel_dir, source_fps=human.source_fps)
-        timings["retarget"] = time.perf_counter() - t
-        kp_stats = keypoint_error_stats(motion.keypoint_error_m) if motion.keypoint_error_m is not None else None
+        human = load_motion(job.path, target_fps=cfg.fps, cfg=MotionConfig(amass=cfg.amass, bvh=cfg.bvh))
+        if human.source_skeleton is not None:
+            provenance["source_skeleton"] = human.source_skeleton.as_dict()
+        if human.duration_s < cfg.min_duration_s:
+            raise GbcError(f"clip lasts {human.duration_s:.2f} s after resampling, below the minimum "
+                           f"{cfg.min_duration_s:.2f} s")
+        return human
 
-        t = time.perf_counter()
-        motion = postprocess(motion, self.robot, cfg.post)
-        if cfg.post.loops.extend_min_frames > 0 and (span := self._loop(motion)) is not None:
-            from gbc_mj.post.loops import extend_cycle
+    def process(self, human: HumanMotion, job: ClipJob, timings: dict[str, float],
+                provenance: dict[str, Any]) -> tuple[RobotMotion, ClipReport, ReplayResult]:
+        """The stages after loading, in run order; no files written:
 
-            motion = extend_cycle(motion, span, cfg.post.loops.extend_min_frames, cfg.post.loops.extend_blend_frames)
-        timings["post"] = time.perf_counter() - t
-
+        retarget -> post-process -> contact fix (planted feet) -> self-collision avoidance (the last joint edit)
+        -> dynamics correction (root shift: ZMP inside the support polygon) -> replay (grounding, contacts, loop)
+        -> checks. ``timings`` gets each stage's wall time.
+        """
+        cfg = self.cfg
+        stage = _StageTimer(timings)
+        with stage("retarget"):
+            motion = self.retarget(human, job)
+            kp = motion.keypoint_error_m  # the network's (+ step's) error against the human targets
+            retarget_error = keypoint_error_stats(kp) if kp is not None else None
+        with stage("post"):
+            motion = self.postprocess(motion)
         if cfg.fix_contacts:
-            from gbc_mj.post.contact_fix import fix_contacts
-
-            t = time.perf_counter()
-            motion = fix_contacts(self.robot, motion, human, cfg.contact_fix)
-            timings["contact_fix"] = time.perf_counter() - t
-
-        if cfg.collision.enabled:  # the last joint edit: the low-pass and the leg IK move limbs too
-            from gbc_mj.retarget.collision import avoid_self_collision_motion
-
-            t = time.perf_counter()
-            motion = avoid_self_collision_motion(self.robot, motion, cfg.collision)
-            timings["self_collision"] = time.perf_counter() - t
-
-        if cfg.dynamics_fix.enabled:  # the root path, once the joints are final: ZMP inside the support polygon
-            from gbc_mj.sim.dynamics_fix import correct_dynamics
-
-            t = time.perf_counter()
-            before = motion
-            motion = correct_dynamics(self.robot, motion, cfg.dynamics_fix)
-            timings["dynamics_fix"] = time.perf_counter() - t
+            with stage("contact_fix"):
+                motion = self.fix_contacts(motion, human)
+        if cfg.collision.enabled:
+            with stage("self_collision"):
+                motion = avoid_self_collision_motion(self.robot, motion, cfg.collision)
+        if cfg.dynamics_fix.enabled:
+            with stage("dynamics_fix"):
+                before, motion = motion, correct_dynamics(self.robot, motion, cfg.dynamics_fix)
             fix = motion.meta.get("dynamics_fix")
             if isinstance(fix, dict) and fix.get("applied"):  # the report's torque ratio before the correction
-                t = time.perf_counter()
-                motion = motion.replace(meta={**motion.meta, "dynamics_fix": {
-                    **fix, "torque_ratio_before": self.torque_ratio(before)}})
-                timings["dynamics_before"] = time.perf_counter() - t
-
-        t = time.perf_counter()
-        motion, replay_result = self.ground_and_label(motion)
-        timings["replay"] = time.perf_counter() - t
-
-        t = time.perf_counter()
-        report = evaluate_clip(self.robot, motion, replay_result, cfg.checks,
-                               retarget_method=cfg.method + ("+ik" if cfg.refine else ""),
-                               keypoint_error_cm=kp_stats, timings=timings)
-        if motion.num_frames == human.num_frames:  # the exported joints against the same human targets
-            report = dataclasses.replace(report, final_keypoint_error_cm=keypoint_error_stats(
-                keypoint_errors_of(self.robot, human, motion.joint_pos, replay=replay_result)))
-        report = dataclasses.replace(report, clip=job.clip, provenance={**report.provenance, **provenance})
-        timings["validate"] = time.perf_counter() - t
+                with stage("dynamics_before"):
+                    motion = motion.replace(meta={**motion.meta, "dynamics_fix": {
+                        **fix, "torque_ratio_before": self.torque_ratio(before)}})
+        with stage("replay"):
+            motion, replay_result = self.replay_and_label(motion)
+        with stage("validate"):
+            report = self.check(human, motion, replay_result, retarget_error, timings)
+            report = dataclasses.replace(report, clip=job.clip, provenance={**report.provenance, **provenance})
         return motion, report, replay_result
+
+    def retarget(self, human: HumanMotion, job: ClipJob) -> RobotMotion:
+        """Stage 2: joint angles from the network (or IK) and the Gauss-Newton step. Self-collision avoidance
+        runs later, once, on the final joints (after the contact fix)."""
+        cfg = self.cfg
+        motion = retarget(self.robot, human, method=cfg.method, ckpt=self.network, refine=cfg.refine,
+                          polish_cfg=cfg.polish, collision_cfg=_NO_COLLISION_STEP)
+        return motion.replace(title=job.title, fpath=job.rel_dir, source_fps=human.source_fps)
+
+    def postprocess(self, motion: RobotMotion) -> RobotMotion:
+        """Stage 3: the GBC post-processing (filters, root frame, heading, velocities, gravity), then a loop
+        extended to the configured length where the clip has one."""
+        loops = self.cfg.post.loops
+        motion = postprocess(motion, self.robot, self.cfg.post)
+        if loops.extend_min_frames > 0 and (span := self._loop(motion)) is not None:
+            motion = extend_cycle(motion, span, loops.extend_min_frames, loops.extend_blend_frames)
+        return motion
+
+    def fix_contacts(self, motion: RobotMotion, human: HumanMotion) -> RobotMotion:
+        """Stage 4: stance feet planted flat on the floor, from the human clip's stance labels (computed once
+        here, at the robot's size: the retarget's shape-fit scale)."""
+        cfg = self.cfg.contact_fix
+        labels = None
+        if cfg.use_human:
+            labels = human_contacts(human, _fit_scale(motion), cfg.contacts, flight_tol_mps2=cfg.flight_tol_mps2)
+        return fix_contacts(self.robot, motion, labels, cfg)
 
     def torque_ratio(self, motion: RobotMotion) -> float | None:
         """The torque check's value on ``motion`` (replayed as the pipeline replays it), or None where the check
         cannot apply (no effort limits)."""
-        from gbc_mj.sim.replay import replay
-        from gbc_mj.validate.checks import replay_contact_wrench, torque
-
         cw = replay_contact_wrench(self.robot, replay(self.robot, motion, self.cfg.replay), self.cfg.checks)
         res = torque(cw, motion.dt, self.cfg.checks)
         return None if res.passed is None else float(res.value)
 
-    def ground_and_label(self, motion: RobotMotion) -> tuple[RobotMotion, Any]:
-        """Replay in MuJoCo (grounding), then kinematic contacts and loop closure on the final trajectory."""
-        from gbc_mj.post.contacts import kinematic_contacts
-        from gbc_mj.sim.replay import replay
-
+    def replay_and_label(self, motion: RobotMotion) -> tuple[RobotMotion, ReplayResult]:
+        """Stage 7: replay in MuJoCo (grounding: the root shifted onto the floor), then the kinematic contacts and
+        the loop on the final trajectory."""
         result = replay(self.robot, motion, self.cfg.replay)
         root = motion.root_pos_w + np.array([0.0, 0.0, result.root_z_offset_m])
         contacts = kinematic_contacts(result.foot_pos_w, result.foot_floor_dist, motion.dt, self.cfg.post.contacts)
@@ -376,18 +378,35 @@ class ClipProcessor:
                                 foot_contact_sim=result.foot_contact_sim)
         return motion.replace(cyclic_subseq=self._loop(motion)), result
 
-    def _loop(self, motion: RobotMotion) -> tuple[int, int] | None:
-        from gbc_mj.derivatives import finite_difference
-        from gbc_mj.post.loops import find_cyclic_subseq
+    def check(self, human: HumanMotion, motion: RobotMotion, replay_result: ReplayResult,
+              retarget_error: dict[str, float] | None, timings: dict[str, float]) -> ClipReport:
+        """Stage 8: every feasibility check -> the clip's report (verdict, reasons, the keypoint errors of the
+        retarget stage (``retarget_error``, cm) and of the exported joints)."""
+        cfg = self.cfg
+        report = evaluate_clip(self.robot, motion, replay_result, cfg.checks,
+                               retarget_method=cfg.method + ("+ik" if cfg.refine else ""),
+                               keypoint_error_cm=retarget_error, timings=timings)
+        if motion.num_frames == human.num_frames:  # the exported joints against the same human targets
+            report = dataclasses.replace(report, final_keypoint_error_cm=keypoint_error_stats(
+                keypoint_errors_of(self.robot, human, motion.joint_pos, replay=replay_result)))
+        return report
 
+    def _loop(self, motion: RobotMotion) -> tuple[int, int] | None:
         return find_cyclic_subseq(motion.joint_pos, motion.dt, self.cfg.post.loops,
                                   root_lin_vel_w=finite_difference(motion.root_pos_w, motion.dt))
 
+    def _record(self, path: Path, motion: RobotMotion, replay_result: ReplayResult, report: ClipReport) -> None:
+        """The clip's Rerun recording (rerun is imported only when a run records)."""
+        from gbc_mj.viz.overlay import human_overlay, replay_torques  # noqa: PLC0415 (pulls in rerun)
+        from gbc_mj.viz.rerun_log import record_clip  # noqa: PLC0415 (rerun + pyarrow: only when recording)
+
+        record_clip(path, self.robot, motion, replay_result, report,
+                    human_pos_w=human_overlay(self.robot, motion, replay_result),
+                    torques=replay_torques(self.robot, replay_result, self.cfg.checks))
+
     def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float], *,
                 source: str = "") -> None:
-        from gbc_mj.export.gbc import save_gbc
-        from gbc_mj.post.mirror import mirror_motion
-
+        """Stage 9 (accepted clips): the GBC file, its mirror with ``--flipped``, and the ``--export`` formats."""
         t = time.perf_counter()
         motion = motion.replace(meta=_without_timings(motion.meta))
         meta = {"config_hash": self.config_hash, "tool_version": gbc_mj.__version__,
@@ -397,7 +416,7 @@ class ClipProcessor:
         self._write_exports(pkl, motion, source)
         if self.cfg.flipped:
             mirrored = mirror_motion(motion, self.robot.mirror)
-            mirrored, _ = self.ground_and_label(mirrored)
+            mirrored, _ = self.replay_and_label(mirrored)
             flipped = save_gbc(base.with_name(base.name + "_flipped.pkl"), mirrored,
                                robot_name=self.robot.name, extra_meta={**meta, "mirrored": True})
             self._write_exports(flipped, mirrored, source + " (mirrored)")
@@ -405,10 +424,30 @@ class ClipProcessor:
 
     def _write_exports(self, pkl: Path, motion: RobotMotion, source: str) -> None:
         """``convert --export F``: each format beside ``pkl``, from the same motion (gbc_mj.export.formats)."""
-        from gbc_mj.export.formats import export_motion, export_path
-
         for fmt in self.cfg.export:
             export_motion(self.robot, motion, export_path(pkl, fmt), fmt, source=source)
+
+
+class _StageTimer:
+    """``with stage("name"):`` adds the block's wall time [s] to ``timings["name"]`` (the report's timings_s)."""
+
+    def __init__(self, timings: dict[str, float]) -> None:
+        self.timings = timings
+
+    @contextlib.contextmanager
+    def __call__(self, name: str) -> Iterator[None]:
+        t = time.perf_counter()
+        yield
+        self.timings[name] = time.perf_counter() - t
+
+
+def _fit_scale(motion: RobotMotion) -> float:
+    """The retarget's human -> robot scale (its shape fit), which the human stance labels are measured at."""
+    scale = motion.meta.get("scale")
+    if not isinstance(scale, int | float) or not scale > 0:
+        raise GbcError(f"{motion.title or 'motion'}: the retarget stage recorded no human -> robot scale "
+                       f"(meta['scale'] = {scale!r}); the contact fix needs it")
+    return float(scale)
 
 
 def _without_timings(meta: dict[str, Any]) -> dict[str, Any]:
@@ -426,8 +465,6 @@ def _without_timings(meta: dict[str, Any]) -> dict[str, Any]:
 def discover_jobs(input_path: Path, include: Sequence[str] = (), exclude: Sequence[str] = ()) -> tuple[
         list[ClipJob], list[tuple[str, str]]]:
     """Clips under ``input_path`` (a file or a dataset root), in deterministic order, plus skipped files."""
-    from gbc_mj.load.motion import discover_motions
-
     entries, skipped = discover_motions(input_path, include=include, exclude=exclude)
     jobs = [ClipJob(path=Path(e.path), rel_dir=e.rel_dir, title=e.title) for e in entries]
     return jobs, [(str(p), why) for p, why in skipped]

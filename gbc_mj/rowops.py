@@ -48,3 +48,27 @@ def amin(x: np.ndarray) -> np.ndarray:
     """Minimum over the last axis (NaN-propagating, == ``x.min(axis=-1)``)."""
     x = np.asarray(x)
     return np.min(_columns(x), axis=0) if x.ndim > 1 and x.shape[-1] else x.min(axis=-1)
+
+
+# -- stacks of 3x3 frames against constants, and boolean runs ----------------------------------------------------
+def matmul_const(r: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) @ constant (3, 3) as one (3T, 3) x (3, 3) product (numpy's batched matmul is slower here)."""
+    return (r.reshape(-1, 3) @ m).reshape(r.shape)
+
+
+def matvec_const(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) @ constant (3,) -> (T, 3)."""
+    return (r.reshape(-1, 3) @ v).reshape(r.shape[:-1])
+
+
+def cross_axis1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product along axis 1 of (T, 3, J) arrays (np.cross's axis shuffling costs more than the maths)."""
+    return np.stack((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
+
+
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The runs of True in a (T,) mask as half-open ``(start, end)`` frame ranges, in order."""
+    m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
+    d = np.diff(m.astype(np.int8))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))

@@ -185,6 +185,45 @@ class HumanMotion:
 
 
 @dataclass(frozen=True)
+class HumanContacts:
+    """Stance labels of the human source clip, per robot foot (left, right), at the robot's size.
+
+    Made once per clip from the :class:`HumanMotion` (:func:`gbc_mj.post.human_contacts.human_contacts`) and
+    consumed by the contact fix, which needs nothing else of the human clip.
+
+    Attributes:
+        heel: (T, F) bool, the SMPL ankle (heel side) point of the foot is in stance.
+        toe: (T, F) bool, the toe point is in stance.
+        foot_pitch_rad: (T, F) the foot's pitch change from the rest pose [rad], > 0 toes up.
+        scale: the human -> robot scale the speeds and heights were measured at [-].
+    """
+
+    heel: np.ndarray
+    toe: np.ndarray
+    foot_pitch_rad: np.ndarray
+    scale: float
+
+    def __post_init__(self) -> None:
+        own = "HumanContacts"
+        heel = _arr("heel", self.heel, (None, None), owner=own, dtype=bool)
+        object.__setattr__(self, "heel", heel)
+        object.__setattr__(self, "toe", _arr("toe", self.toe, heel.shape, owner=own, dtype=bool))
+        object.__setattr__(self, "foot_pitch_rad", _arr("foot_pitch_rad", self.foot_pitch_rad, heel.shape,
+                                                        owner=own))
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise InvalidMotion(f"{own}: scale must be a positive number, got {self.scale!r}")
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.heel.shape[0])
+
+    @property
+    def stance(self) -> np.ndarray:
+        """(T, F) bool: heel or toe in stance."""
+        return self.heel | self.toe
+
+
+@dataclass(frozen=True)
 class RobotMotion:
     """A robot trajectory in the compiled model's qpos order, world frame, plus what post-processing adds.
 

@@ -141,6 +141,7 @@ def test_swing_keeps_keypoints_and_clears_floor(robot) -> None:
 @pytest.fixture(scope="module")
 def sample_walk(robot):
     from gbc_mj.load.amass import motion_from_arrays
+    from gbc_mj.post.human_contacts import human_contacts
     from gbc_mj.post.process import postprocess
     from gbc_mj.retarget.api import retarget
     from gbc_mj.samples import SampleSpec, sample_clips
@@ -148,7 +149,8 @@ def sample_walk(robot):
     spec = SampleSpec("w", "walk", 2.0, speed=1.0, step_length=0.5, arm_swing=0.2)
     h = motion_from_arrays(sample_clips(50.0, specs=(spec,))["w"], source_path="w.npz", target_fps=50.0)
     m = postprocess(retarget(robot, h, method="ik"), robot)
-    return h, m, fix_contacts(robot, m, h)
+    labels = human_contacts(h, float(m.meta["scale"]), ContactFixConfig().contacts)
+    return h, m, fix_contacts(robot, m, labels)
 
 
 def test_human_stance_source_on_sample_walk(robot, sample_walk) -> None:
@@ -157,10 +159,9 @@ def test_human_stance_source_on_sample_walk(robot, sample_walk) -> None:
     assert info["stance_source"] == "human" and 0.3 < min(info["stance_fraction"]) < 1.0
     low, pos = _mj_soles(robot, out)
     assert low.min() > -2e-3
-    from gbc_mj.post.contact_fix import human_stance
+    from gbc_mj.post.human_contacts import human_contacts
 
-    heel, toe, _ = human_stance(h, m.dt, float(m.meta["scale"]), ContactFixConfig())
-    st = heel | toe
+    st = human_contacts(h, float(m.meta["scale"]), ContactFixConfig().contacts).stance
     speed = np.linalg.norm(finite_difference(pos[..., :2], m.dt), axis=-1)
     interior = st & np.roll(st, 1, axis=0) & np.roll(st, -1, axis=0)
     interior[:2] = interior[-2:] = False  # np.roll wraps around the clip ends
@@ -209,53 +210,9 @@ def test_swing_clearance_everywhere_out_of_stance(robot) -> None:
     np.testing.assert_allclose(need[45:45 + ramp], need[29:29 - ramp:-1])  # up again after lift-off, symmetric
 
 
-def test_gap_between_stance_phases_is_filled_unless_free_fall() -> None:
-    """A walk's double support mislabelled as 'no foot down' is support (the pelvis accelerates up), a jump's
-    flight (free fall) stays a flight; only the take-off and landing frames that are pushed are filled."""
-    from gbc_mj.post.contact_fix import _fill_nonballistic_gaps
-
-    t = 40
-    heel = np.zeros((t, 2), dtype=bool)
-    heel[:15, 0] = True
-    heel[25:, 1] = True
-    toe = np.zeros_like(heel)
-    heights = np.full((2, 2, t), 0.02)
-    heights[0, :, 15:25] = 0.03  # the left foot is the lower one in the gap
-    tt = np.arange(t) * DT
-    walk_z = 0.9 + 0.02 * np.cos(2 * np.pi * tt / (40 * DT))  # CoM low in the gap: upward acceleration
-    h1, t1 = heel.copy(), toe.copy()
-    _fill_nonballistic_gaps(h1, t1, heights, walk_z, DT, 3.0)
-    assert (h1 | t1).any(axis=1).all()  # the gap is support now
-    assert (h1[15:25, 1] | t1[15:25, 1]).all() and not (h1[15:25, 0] | t1[15:25, 0]).any()  # by the lower foot
-    jump_z = 0.9 + np.where((tt >= 15 * DT) & (tt < 25 * DT),
-                            0.5 * 9.81 * (tt - 15 * DT) * (25 * DT - tt), 0.0)  # a parabola: free fall
-    h2, t2 = heel.copy(), toe.copy()
-    _fill_nonballistic_gaps(h2, t2, heights, jump_z, DT, 3.0)
-    air = ~(h2 | t2).any(axis=1)
-    assert air[17:23].all()  # the flight's interior stays a flight
-    assert not air[:15].any() and not air[25:].any()
-
-
-def test_human_stance_labels_walk_and_jump_samples() -> None:
-    """Source-side labels: walks never leave the ground and have double support; jumps keep their flights."""
-    from gbc_mj.load.amass import motion_from_arrays
-    from gbc_mj.post.contact_fix import human_stance
-    from gbc_mj.samples import sample_clips
-
-    clips = sample_clips(50.0)
-    for name in ("walk", "walk_slow", "turn_left", "jump"):
-        h = motion_from_arrays(clips[name], source_path=f"{name}.npz", target_fps=50.0)
-        heel, toe, _ = human_stance(h, h.dt, 0.84, ContactFixConfig())
-        st = heel | toe
-        if name.startswith("jump"):
-            assert (~st.any(axis=1)).sum() >= 5  # at least one judged flight (0.1 s)
-        else:
-            assert st.any(axis=1).all() and st.all(axis=1).mean() > 0.05
-
-
 def test_straight_knee_trap_restarts_bent(robot) -> None:
     """A foot target that needs a bent knee, from a knee held straight at its limit: the restart reaches it."""
-    from gbc_mj.post.contact_fix import _solve_leg_restart
+    from gbc_mj.post.contact_fix import solve_leg_restart
 
     ch = leg_chains(robot)[0]
     lim = np.asarray(robot.joint_limits)
@@ -269,7 +226,7 @@ def test_straight_knee_trap_restarts_bent(robot) -> None:
     q0[:, ch.cols] = 0.0
     q0[:, ch.cols[3]] = lim[ch.cols[3], 0]  # straight, at the knee's limit
     cfg = ContactFixConfig()
-    q = _solve_leg_restart(ch, root_p, root_r, q0, pt, rt, lim, cfg, np.asarray(robot.default_joint_pos))
+    q = solve_leg_restart(ch, root_p, root_r, q0, pt, rt, lim, cfg, np.asarray(robot.default_joint_pos))
     p, _, _, _ = ch.fk(root_p, root_r, q)
     assert np.linalg.norm(p - pt, axis=1).max() < 1e-3
     assert (q[:, ch.cols] >= lim[ch.cols, 0] - 1e-12).all() and (q[:, ch.cols] <= lim[ch.cols, 1] + 1e-12).all()

@@ -12,7 +12,7 @@ from _replay_fixtures import clean_motion
 
 from gbc_mj.config import PipelineConfig, load_pipeline_config
 from gbc_mj.errors import ConfigError
-from gbc_mj.post.contact_fix import ContactFixConfig, _sole_world, _solve_leg_restart, leg_chains
+from gbc_mj.post.contact_fix import ContactFixConfig, leg_chains, sole_world, solve_leg_restart
 from gbc_mj.sim import dynamics_fix as dfx
 from gbc_mj.sim.dynamics import centre_of_pressure, inverse_qfrc, qacc_from_qvel, qvel_from_qpos
 from gbc_mj.sim.dynamics_fix import DynamicsFixConfig, correct_dynamics, multibody_zmp
@@ -27,7 +27,7 @@ def _feet(robot, motion: RobotMotion) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def _grounded(robot, motion: RobotMotion) -> RobotMotion:
     """The clip with its lowest sole point on z = 0 (the contact fix's output has its stance soles there)."""
-    low = min(float(_sole_world(p, r, ch.sole_pts)[..., 2].min())
+    low = min(float(sole_world(p, r, ch.sole_pts)[..., 2].min())
               for ch, (p, r) in zip(leg_chains(robot), _feet(robot, motion), strict=True))
     return motion.replace(root_pos_w=motion.root_pos_w - [0.0, 0.0, low])
 
@@ -39,7 +39,7 @@ def _shifted(robot, motion: RobotMotion, d: np.ndarray) -> RobotMotion:
     q = np.array(motion.joint_pos)
     lims = np.asarray(robot.joint_limits)
     for ch, (p, r) in zip(leg_chains(robot), _feet(robot, motion), strict=True):
-        q = _solve_leg_restart(ch, root, rr, q, p, r, lims, ContactFixConfig(),
+        q = solve_leg_restart(ch, root, rr, q, p, r, lims, ContactFixConfig(),
                                np.asarray(robot.default_joint_pos))
     return motion.replace(root_pos_w=root, joint_pos=q)
 
@@ -130,7 +130,7 @@ def test_leaning_clip_corrected(g1, leaning):
         assert np.abs(p1 - p0).max() < 5e-4
         assert np.abs(r1 - r0).max() < 5e-3
     for ch, (p, r) in zip(leg_chains(g1), _feet(g1, out), strict=True):
-        assert _sole_world(p, r, ch.sole_pts)[..., 2].min() > -1e-3
+        assert sole_world(p, r, ch.sole_pts)[..., 2].min() > -1e-3
     # upper body, orientation and timing untouched; legs inside their limits; mostly horizontal
     legs = np.concatenate([c.cols for c in leg_chains(g1)])
     other = np.setdiff1d(np.arange(len(g1.dof_names)), legs)

@@ -24,3 +24,15 @@ def test_nan_propagates_like_numpy():
     np.testing.assert_array_equal(rowops.amax(x), x.max(axis=-1))
     np.testing.assert_array_equal(rowops.amin(x), x.min(axis=-1))
     assert np.isnan(rowops.norm(x)[1]) and np.isfinite(rowops.norm(x)[[0, 2, 3]]).all()
+
+
+def test_frame_stack_helpers_equal_numpy() -> None:
+    """The batched 3x3 helpers the leg FK uses equal NumPy's matmul / cross; runs of a mask as half-open ranges."""
+    rng = np.random.default_rng(3)
+    r, m, v = rng.normal(size=(7, 3, 3)), rng.normal(size=(3, 3)), rng.normal(size=3)
+    np.testing.assert_allclose(rowops.matmul_const(r, m), r @ m, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(rowops.matvec_const(r, v), r @ v, rtol=1e-14, atol=1e-14)
+    a, b = rng.normal(size=(5, 3, 4)), rng.normal(size=(5, 3, 4))
+    np.testing.assert_allclose(rowops.cross_axis1(a, b), np.cross(a, b, axis=1), rtol=1e-14, atol=1e-14)
+    assert rowops.true_runs(np.array([1, 1, 0, 1, 0, 0, 1], bool)) == [(0, 2), (3, 4), (6, 7)]
+    assert rowops.true_runs(np.zeros(4, bool)) == []

@@ -1,8 +1,8 @@
 """Benchmark of the contact-fix stage (gbc_mj.post.contact_fix) end to end on the built-in samples.
 
 Each sample (generated at 120 Hz, loaded at the pipeline rate) goes through ``ClipProcessor.process`` replicated
-twice: as the pipeline does today (retarget with the PoseTransformer network -> postprocess -> ground_and_label
--> evaluate_clip), and with ``fix_contacts`` between ``postprocess`` and ``ground_and_label``
+twice: as the pipeline does today (retarget with the PoseTransformer network -> postprocess -> replay_and_label
+-> evaluate_clip), and with ``fix_contacts`` between ``postprocess`` and ``replay_and_label``
 (gbc_mj/pipeline.py is not touched). The network checkpoint: models/g1/g1.pt if present, else
 /tmp/dwork/g1d.pt (or ``--ckpt``). Reports per clip: verdict, penetration, foot skating, torque (value, worst
 joint, worst frame), balance, flight, keypoint-error change, the stage's µs/frame (median of 3 runs, one
@@ -95,7 +95,7 @@ def main() -> None:
                 m = fix_contacts(robot, motion, human, vcfg)
             kp_after = keypoint_error_stats(keypoint_errors(robot, m.joint_pos, targets))
             acc = finite_difference(finite_difference(m.joint_pos[:, legs], m.dt), m.dt)
-            mo, rr = cp.ground_and_label(m)
+            mo, rr = cp.replay_and_label(m)
             rep = evaluate_clip(robot, mo, rr, cfg.checks, retarget_method=cfg.method, keypoint_error_cm=kp,
                                 timings={})
             c = rep.checks
@@ -144,7 +144,7 @@ def main() -> None:
     (REPORTS / "bench_contact_fix.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
     md = ["# bench_contact_fix", "", f"Network `{ckpt}`, {cfg.fps:g} Hz output, built-in samples (120 Hz sources), "
           "`ClipProcessor.process` replicated with/without `fix_contacts` between `postprocess` and "
-          "`ground_and_label`. Measured on a busy shared 2-core machine, one torch thread.", "",
+          "`replay_and_label`. Measured on a busy shared 2-core machine, one torch thread.", "",
           "| variant | accepted | penetration pass | skating pass | torque pass | flight pass | mean torque | "
           "median µs/frame |", "|---|---|---|---|---|---|---|---|"]
     for lab, s in summary.items():

@@ -2,13 +2,10 @@
 
 Runs after post-processing (heading-normalised motion), before simulator replay. Steps:
 
-1. **Stance** per foot. From the human source when given (source-side contacts are cleaner: ProtoMotions'
-   practice): the SMPL ankle (heel side) and toe points (:func:`gbc_mj.human.fk.motion_fk`) get the speed + height
-   rule of :func:`gbc_mj.post.contacts.kinematic_contacts` each; only speeds and heights are used, which are
-   invariant to the heading normalisation the robot motion went through. Speeds are scaled by the shape fit
-   (``meta["scale"]``), heights are above each point's rest height over the clip's robust floor. A foot is in
-   stance where heel or toe is; "rolling" frames (only one of them) can keep a heel/toe pitch (``allow_roll``).
-   Without a human clip the robot's own foot sites and soles give the stance.
+1. **Stance** per foot. From the human source's labels when given (:class:`gbc_mj.types.HumanContacts`,
+   computed once per clip by :func:`gbc_mj.post.human_contacts.human_contacts`): a foot is in stance where its
+   heel or toe is; "rolling" frames (only one of them) can keep a heel/toe pitch (``allow_roll``). Without them
+   the robot's own foot sites and soles give the stance.
 2. **Global ground**: the root z is shifted so that stance soles sit on z = 0
    (:func:`gbc_mj.post.ground.robust_ground_offset`, what simulator grounding would do later anyway).
 3. **Foot targets** (world pose of each foot body): a stance segment holds the foot at the segment's median xy and
@@ -56,17 +53,15 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from gbc_mj import rowops
-from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import ConfigError
 from gbc_mj.post.contacts import ContactConfig, kinematic_contacts
 from gbc_mj.post.filters import lowpass
 from gbc_mj.post.ground import robust_ground_offset
 from gbc_mj.robot.model import CompiledRobot, geom_local_points
-from gbc_mj.transforms import quat_to_mat, rotvec_to_quat
-from gbc_mj.types import HumanMotion, RobotMotion
+from gbc_mj.transforms import quat_to_mat
+from gbc_mj.types import HumanContacts, RobotMotion
 
 _LOG = logging.getLogger(__name__)
-_HUMAN_FEET = (("L_Ankle", "L_Toe"), ("R_Ankle", "R_Toe"))  # robot foot order: left, right (robot.foot_names)
 
 
 @dataclass(frozen=True)
@@ -136,16 +131,6 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def _rm(r: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) @ constant (3, 3) as one (3T, 3) x (3, 3) product (numpy's batched matmul is slower here)."""
-    return (r.reshape(-1, 3) @ m).reshape(r.shape)
-
-
-def _rv(r: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) @ constant (3,) -> (T, 3)."""
-    return (r.reshape(-1, 3) @ v).reshape(r.shape[:-1])
-
-
 @dataclass(frozen=True)
 class LegChain:
     """The kinematic chain root body -> foot body of one foot, read from the compiled model.
@@ -183,24 +168,24 @@ class LegChain:
         vers_all = (1.0 - np.cos(th_all))[:, :, None, None]
         h = 0
         for bp, br, js in self._prepared:
-            p = p + _rv(r, bp)
+            p = p + rowops.matvec_const(r, bp)
             if br is not None:
-                r = _rm(r, br)
+                r = rowops.matmul_const(r, br)
             for _col, axis, anchor, k, kk in js:
-                a_w = p + _rv(r, anchor) if anchor is not None else p
+                a_w = p + rowops.matvec_const(r, anchor) if anchor is not None else p
                 anchors.append(a_w)
                 if jac:
-                    axes.append(_rv(r, axis))
-                r = r + sin_all[:, h] * _rm(r, k) + vers_all[:, h] * _rm(r, kk)
+                    axes.append(rowops.matvec_const(r, axis))
+                r = r + sin_all[:, h] * rowops.matmul_const(r, k) + vers_all[:, h] * rowops.matmul_const(r, kk)
                 h += 1
                 if anchor is not None:
-                    p = a_w - _rv(r, anchor)
+                    p = a_w - rowops.matvec_const(r, anchor)
         hip = anchors[0] if anchors else p
         if not jac:
             return p, r, None, hip
         ax = np.stack(axes, axis=2)  # (T, 3, J)
         an = np.stack(anchors, axis=2)
-        jp = _cross(ax, p[:, :, None] - an)
+        jp = rowops.cross_axis1(ax, p[:, :, None] - an)
         return p, r, np.concatenate((jp, ax), axis=1), hip
 
     @functools.cached_property
@@ -217,12 +202,6 @@ class LegChain:
                            for col, axis, anchor in js)
             out.append((bp, None if np.array_equal(br, np.eye(3)) else br, hinges))
         return tuple(out)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product along axis 1 of (T, 3, J) arrays (np.cross's axis shuffling costs more than the maths)."""
-    return np.stack((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
 
 
 def leg_chains(robot: CompiledRobot) -> tuple[LegChain, ...]:
@@ -268,132 +247,7 @@ def _build_leg_chains(robot: CompiledRobot) -> tuple[LegChain, ...]:
 
 
 # ------------------------------------------------------------------------------------------------ stance
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
-    d = np.diff(m.astype(np.int8))
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (T, 4) wxyz quaternions (explicit components: no np.cross axis shuffling)."""
-    aw, ax, ay, az = a.T
-    bw, bx, by, bz = b.T
-    return np.stack((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw), axis=1)
-
-
-def _qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate the constant vector v (3,) by (T, 4) unit wxyz quaternions -> (T, 3)."""
-    w, x, y, z = q.T
-    vx, vy, vz = v
-    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-    return np.stack((vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx),
-                    axis=1)
-
-
-_LEG_JOINTS = ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_Ankle", "L_Toe", "R_Toe")
-
-
-def _leg_fk(human: HumanMotion, rest: np.ndarray) -> np.ndarray:
-    """World positions (T, 9, 3) of the SMPL leg joints ``_LEG_JOINTS`` (same semantics as
-    :func:`gbc_mj.human.fk.human_fk`, restricted to pelvis -> hips -> knees -> ankles -> toes)."""
-    from gbc_mj.smpl_joints import BODY_PARENTS, body_joint_index
-
-    idx = [body_joint_index(n) for n in _LEG_JOINTS]
-    aa = np.concatenate((np.asarray(human.root_orient_aa, dtype=np.float64)[:, None, :],
-                         np.asarray(human.pose_body_aa, dtype=np.float64).reshape(human.num_frames, 21, 3)
-                         [:, [i - 1 for i in idx[1:]]]), axis=1)
-    local = rotvec_to_quat(aa)  # (T, 9, 4)
-    qmul, qrot = _qmul, _qrot
-    t = local.shape[0]
-    pos = np.empty((t, len(idx), 3))
-    quat = np.empty((t, len(idx), 4))
-    pos[:, 0] = rest[0] + np.asarray(human.trans_w, dtype=np.float64)
-    quat[:, 0] = local[:, 0]
-    for k in range(1, len(idx)):
-        pk = idx.index(BODY_PARENTS[idx[k]])
-        quat[:, k] = qmul(quat[:, pk], local[:, k])
-        pos[:, k] = pos[:, pk] + qrot(quat[:, pk], rest[idx[k]] - rest[idx[pk]])
-    return pos
-
-
-def human_stance(human: HumanMotion, dt: float, scale: float, cfg: ContactFixConfig
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stance from the human clip: (heel (T, 2), toe (T, 2)) contact flags and the foot pitch change (T, 2) [rad]
-    (> 0 toes up) relative to the rest pose. Only speeds and heights are used (rotation invariant); only the leg
-    joints are evaluated (pelvis -> toe chains).
-    """
-    from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
-
-    sk = Skeleton.from_motion(human, builtin_skeleton())
-    rest = sk.rest_joints_smpl
-    pos = _leg_fk(human, rest)
-    from gbc_mj.smpl_joints import body_joint_index
-
-    pts, rest_h, pitch = [], [], []
-    for a, t in _HUMAN_FEET:
-        ia, it = _LEG_JOINTS.index(a), _LEG_JOINTS.index(t)
-        ra, rt = rest[body_joint_index(a)], rest[body_joint_index(t)]
-        pts.append((pos[:, ia], pos[:, it]))
-        rest_h.append((ra[1] - sk.floor_y, rt[1] - sk.floor_y))
-        d = pos[:, it] - pos[:, ia]
-        d_rest = rt - ra
-        el = np.arctan2(d[:, 2], rowops.norm(d[:, :2]))
-        el0 = math.atan2(d_rest[1], math.hypot(d_rest[0], d_rest[2]))
-        pitch.append(el - el0)
-    z = np.array([[p[0][:, 2], p[1][:, 2]] for p in pts])  # (2 feet, 2 points, T) [m]
-    rh = np.array(rest_h)  # (2, 2) each point's height above the sole when standing in the rest pose
-    # The floor: the robust low level of all points less their standing heights (as the loader's floor).
-    floor = float(np.percentile((z - rh[..., None]).min(axis=(0, 1)), 5.0))
-    # Each point's own stance level: where it rests when slow. Real mocap puts the ankle marker 1-3 cm higher
-    # in stance than the rest pose says (heel-strike pitch, soft tissue, marker placement), which made the
-    # rest-height rule label heel strikes late and leave walks without double support. The level is capped at
-    # the rest-pose expectation + the off threshold, so a foot held up all clip never becomes "stance".
-    level = np.empty((2, 2))
-    for f in range(2):
-        for k in range(2):
-            v = rowops.norm(finite_difference(pts[f][k], dt))
-            slow = v < cfg.contacts.speed_on_mps
-            zz = z[f, k][slow] if slow.sum() >= 3 else z[f, k]
-            expect = floor + rh[f, k]
-            level[f, k] = min(float(np.percentile(zz, 10.0)), expect + cfg.contacts.height_off_m / scale)
-    heights = (z - level[..., None]) * scale
-    heel = kinematic_contacts(np.stack([p[0] for p in pts], 1) * scale, heights[:, 0].T, dt, cfg.contacts)
-    toe = kinematic_contacts(np.stack([p[1] for p in pts], 1) * scale, heights[:, 1].T, dt, cfg.contacts)
-    _fill_nonballistic_gaps(heel, toe, heights, pos[:, 0, 2], dt, cfg.flight_tol_mps2)
-    return heel, toe, np.stack(pitch, axis=1)
-
-
-def _fill_nonballistic_gaps(heel: np.ndarray, toe: np.ndarray, heights: np.ndarray, pelvis_z: np.ndarray,
-                            dt: float, tol_mps2: float) -> None:
-    """Frames with no foot in stance are a flight only if the body falls freely there.
-
-    Between two stance phases, a run of frames without any stance label whose human pelvis vertical
-    acceleration (the median over the run: take-off and landing frames at its ends push upwards even in a real
-    flight) departs from -g by more than ``tol_mps2`` cannot be a flight (a walk's
-    double support, where the centre of mass is lowest and accelerates upwards, mislabelled by noisy speed or
-    height gates). In those frames the lower foot (by its lower point) is put in stance, heel or toe, whichever
-    is lower. In a free-falling run only its frames whose own acceleration is off free fall are (take-off and
-    landing frames that the speed gate dropped: the body is pushed, so a foot supports it). In place on
-    ``heel``/``toe`` (T, 2); ``heights`` (2 feet, heel/toe, T) [m].
-    """
-    air = ~(heel | toe).any(axis=1)
-    if not air.any():
-        return
-    acc = finite_difference(finite_difference(pelvis_z, dt), dt)
-    for s, e in _runs(air):
-        if s == 0 or e == air.size:
-            continue  # a clip that starts or ends in the air: nothing to bridge
-        free_fall = abs(float(np.median(acc[s:e])) + 9.81) <= tol_mps2
-        for t in range(s, e):
-            if free_fall and acc[t] <= -9.81 + tol_mps2:
-                continue  # a real flight frame: the body falls freely
-            low = heights[:, :, t]  # (2 feet, heel/toe)
-            f = int(np.argmin(low.min(axis=1)))
-            (heel if low[f, 0] <= low[f, 1] else toe)[t, f] = True
-
-
-def _sole_world(p: np.ndarray, r: np.ndarray, pts: np.ndarray) -> np.ndarray:
+def sole_world(p: np.ndarray, r: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """(T, 3), (T, 3, 3), (P, 3) -> (T, P, 3) sole points in the world."""
     return p[:, None, :] + pts @ np.swapaxes(r, 1, 2)
 
@@ -449,7 +303,7 @@ def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.nd
     seg_r = np.tile(np.eye(3), (t, 1, 1))
     yaw_in = np.arctan2(r0[:, 1, 0], r0[:, 0, 0])
     lo = ch.sole_pts[:, 2].min()
-    runs = _runs(stance)
+    runs = rowops.true_runs(stance)
     nearest = np.full(t, -1)
     dist = np.full(t, np.inf)
     for k, (s, e) in enumerate(runs):
@@ -477,7 +331,7 @@ def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.nd
     pt = p0 + w[:, None] * (seg_p - p0)
     dw = _log_rot(seg_r @ np.swapaxes(r0, 1, 2)) * w[:, None]
     rt = _exp_rot(dw) @ r0
-    low = rowops.amin(_sole_world(pt, rt, ch.sole_pts)[..., 2])
+    low = rowops.amin(sole_world(pt, rt, ch.sole_pts)[..., 2])
     pt[:, 2] += np.maximum(0.0, -low)  # swing (and blend) frames: never below the floor
     cfg = cfg or ContactFixConfig()
     if cfg.swing_clearance_m > 0:  # a foot out of stance stays clear of the simulator's contact band
@@ -502,7 +356,7 @@ def swing_clearance(stance: np.ndarray, dt: float, cfg: ContactFixConfig) -> np.
     return np.where(stance, 0.0, cfg.swing_clearance_m * np.minimum(1.0, d / ramp))
 
 
-def _solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
+def solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
                rt: np.ndarray, lim: np.ndarray, cfg: ContactFixConfig) -> np.ndarray:
     """Damped Gauss-Newton on the chain joints for the foot pose targets; returns the updated q (T, N).
 
@@ -542,15 +396,15 @@ def _solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarr
     return q
 
 
-def _solve_leg_restart(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
+def solve_leg_restart(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
                        rt: np.ndarray, lim: np.ndarray, cfg: ContactFixConfig, q_bent: np.ndarray) -> np.ndarray:
-    """:func:`_solve_leg`, then frames still off target start again from a bent-knee pose ``q_bent`` (N,).
+    """:func:`solve_leg`, then frames still off target start again from a bent-knee pose ``q_bent`` (N,).
 
     A damped Gauss-Newton step cannot leave a straight knee held at its limit when the target needs it bent (the
     knee column vanishes there): those frames are solved again from the robot's default (bent) leg pose and keep
     whichever solution is nearer its target.
     """
-    q = _solve_leg(ch, root_p, root_r, q, pt, rt, lim, cfg)
+    q = solve_leg(ch, root_p, root_r, q, pt, rt, lim, cfg)
 
     def resid(qq: np.ndarray, s: np.ndarray) -> np.ndarray:
         p, r, _, _ = ch.fk(root_p[s], root_r[s], qq)
@@ -561,7 +415,7 @@ def _solve_leg_restart(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: 
     if bad.size:
         q2 = q[bad].copy()
         q2[:, ch.cols] = q_bent[ch.cols]
-        q2 = _solve_leg(ch, root_p[bad], root_r[bad], q2, pt[bad], rt[bad], lim, cfg)
+        q2 = solve_leg(ch, root_p[bad], root_r[bad], q2, pt[bad], rt[bad], lim, cfg)
         better = resid(q2, bad) < resid(q[bad], bad)
         q[bad[better]] = q2[better]
     return q
@@ -572,13 +426,13 @@ def _robot_stance(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.
     """Stance (T, F) from the robot motion itself: foot-site speed + sole height above the clip's floor."""
     sites = np.array([f.site_pos for f in robot.spec.feet], dtype=np.float64)
     site_w = np.stack([p + r @ s for (p, r), s in zip(feet, sites, strict=True)], axis=1)
-    sole = np.stack([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
+    sole = np.stack([rowops.amin(sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
                      zip(feet, chains, strict=True)], axis=1)
     floor = robust_ground_offset(sole, None, 5.0)
     return kinematic_contacts(site_w, sole - floor, motion.dt, cfg.contacts)
 
 
-def _smooth_max(x: np.ndarray, frames: int) -> np.ndarray:
+def smooth_max(x: np.ndarray, frames: int) -> np.ndarray:
     """A smooth upper envelope of x >= 0: max-filter over 2·frames+1, then Gaussian σ = frames/2."""
     if frames < 1 or not x.any():
         return x
@@ -592,14 +446,15 @@ def _smooth_delta(x: np.ndarray, dt: float, cfg: ContactFixConfig) -> np.ndarray
     return lowpass(x, cfg.smooth_cutoff_hz, dt, cfg.smooth_order)
 
 
-def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanMotion | None = None,
+def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanContacts | None = None,
                  cfg: ContactFixConfig | None = None) -> RobotMotion:
     """Plant stance feet flat on z = 0, keep every sole point above the floor, by leg IK + root height.
 
     Args:
         robot: the ``CompiledRobot`` (its legs must be hinge chains from the root body to each foot body).
         motion: a post-processed motion (joints in the robot's dof order, heading-normalised is fine).
-        human: the human clip it came from (same frame count) for source-side stance, or None.
+        human: the stance labels of the human clip it came from (same frame count,
+            :func:`gbc_mj.post.human_contacts.human_contacts`), or None: the stance then comes from the robot.
         cfg: settings.
 
     Returns:
@@ -630,7 +485,7 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanMotion |
     roll = None
     source = "robot"
     if human is not None and cfg.use_human and len(chains) == 2 and human.num_frames == t:
-        heel, toe, pitch = human_stance(human, dt, float(motion.meta.get("scale", 1.0)), cfg)
+        heel, toe, pitch = human.heel, human.toe, human.foot_pitch_rad
         stance = heel | toe
         source = "human"
         if cfg.allow_roll:
@@ -638,12 +493,12 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanMotion |
             roll = gaussian_filter1d(th, 1.0, axis=0, mode="nearest")
     else:
         if human is not None and cfg.use_human:
-            _LOG.info("fix_contacts: human clip has %d frames, motion %d (or not 2 feet); robot-side stance",
+            _LOG.info("fix_contacts: human labels have %d frames, motion %d (or not 2 feet); robot-side stance",
                       human.num_frames, t)
         stance = _robot_stance(chains, feet, robot, motion, cfg)
     ground = 0.0
     if cfg.ground_align:
-        sole = np.stack([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
+        sole = np.stack([rowops.amin(sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
                          zip(feet, chains, strict=True)], axis=1)
         ground = robust_ground_offset(sole, stance, cfg.ground_percentile)
         root_p[:, 2] -= ground
@@ -661,11 +516,11 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanMotion |
         rad = lim_len ** 2 - (d[:, :2] ** 2).sum(axis=1)
         s = np.where(rad > 0, -d[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
         need = np.maximum(need, np.clip(s, 0.0, cfg.max_root_lowering_m))
-    lower = _smooth_max(need, int(round(cfg.reach_smooth_s / dt)))
+    lower = smooth_max(need, int(round(cfg.reach_smooth_s / dt)))
     root_p[:, 2] -= lower
     q_bent = np.clip(np.asarray(robot.default_joint_pos, dtype=np.float64), lim[:, 0], lim[:, 1])
     for ch, (pt, rt) in zip(chains, targets, strict=True):
-        q = _solve_leg_restart(ch, root_p, root_r, q, pt, rt, lim, cfg, q_bent)
+        q = solve_leg_restart(ch, root_p, root_r, q, pt, rt, lim, cfg, q_bent)
     q_exact = q.copy()
     # temporal smoothness: the joint and root corrections are low-passed (zero phase) before they are applied
     cols = np.concatenate([c.cols for c in chains])
@@ -682,7 +537,7 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanMotion |
         p, r, _, _ = ch.fk(root_p, root_r, q)
         off = st & ((rowops.norm(p - pt) > cfg.exact_tol_m)
                     | (rowops.norm(_log_rot(rt @ np.swapaxes(r, 1, 2))) > cfg.exact_tol_m / cfg.rot_weight_m))
-        low = rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2])
+        low = rowops.amin(sole_world(p, r, ch.sole_pts)[..., 2])
         deficit = np.where(st, 0.0, swing_clearance(st, dt, cfg) - low)
         up = deficit > cfg.exact_tol_m
         # a swing foot the smoothing left far from its target (clip ends) goes back to the target itself
@@ -695,7 +550,7 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanMotion |
         if sel.size:  # warm start from the unsmoothed solution (the smoothed one can be far off at clip ends)
             qs = q[sel].copy()
             qs[:, ch.cols] = q_exact[sel][:, ch.cols]
-            q[sel] = _solve_leg_restart(ch, root_p[sel], root_r[sel], qs, goal_p[sel], goal_r[sel], lim, cfg,
+            q[sel] = solve_leg_restart(ch, root_p[sel], root_r[sel], qs, goal_p[sel], goal_r[sel], lim, cfg,
                                         q_bent)
         # a stance foot the ankle limits keep from lying flat rests on its lowest edge at z = 0, tilted as
         # little as the limits allow (rather than dipping a corner into the floor, which made the safety lift
@@ -705,24 +560,24 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanMotion |
             if not edge.size:
                 break
             p, r, _, _ = ch.fk(root_p[edge], root_r[edge], q[edge])
-            low = rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2])
+            low = rowops.amin(sole_world(p, r, ch.sole_pts)[..., 2])
             bad = np.abs(low) > cfg.floor_tol_m
             edge, p, r, low = edge[bad], p[bad], r[bad], low[bad]
             if not edge.size:
                 break
             goal = p - low[:, None] * [0.0, 0.0, 1.0]
-            q_try = _solve_leg(ch, root_p[edge], root_r[edge], q[edge], goal, r, lim, cfg)
+            q_try = solve_leg(ch, root_p[edge], root_r[edge], q[edge], goal, r, lim, cfg)
             p2, r2, _, _ = ch.fk(root_p[edge], root_r[edge], q_try)
-            low2 = rowops.amin(_sole_world(p2, r2, ch.sole_pts)[..., 2])
+            low2 = rowops.amin(sole_world(p2, r2, ch.sole_pts)[..., 2])
             ok = (np.abs(low2) < np.abs(low)) & (rowops.norm(p2[:, :2] - p[:, :2]) < cfg.swing_far_m)
             q[edge[ok]] = q_try[ok]  # only where it helped (a straight knee can send the step astray)
             edge = edge[ok]  # frames that did not improve are as good as the limits allow
     # safety: no sole point below the floor (a clamped or unreachable foot lifts the root, smoothly)
     final = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
-    low = np.min([rowops.amin(_sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
+    low = np.min([rowops.amin(sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
                   zip(final, chains, strict=True)], axis=0)
     lift = np.where(low < -cfg.floor_tol_m, -low, 0.0)
-    lift = np.maximum(_smooth_max(lift, int(round(cfg.lift_smooth_s / dt))), lift)
+    lift = np.maximum(smooth_max(lift, int(round(cfg.lift_smooth_s / dt))), lift)
     root_p[:, 2] += lift
     resid = [rowops.norm(p - pt) for (p, _), (pt, _) in zip(final, targets, strict=True)]
     dq = np.abs(q - motion.joint_pos)

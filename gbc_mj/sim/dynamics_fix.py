@@ -45,13 +45,10 @@ from gbc_mj.errors import ConfigError
 from gbc_mj.post.contact_fix import (
     ContactFixConfig,
     LegChain,
-    _cross,
-    _rm,
-    _rv,
-    _smooth_max,
-    _sole_world,
-    _solve_leg_restart,
     leg_chains,
+    smooth_max,
+    sole_world,
+    solve_leg_restart,
 )
 from gbc_mj.robot.kinematics import _span, buffer_address, raw_bytes, scratch_data
 from gbc_mj.robot.model import CompiledRobot
@@ -271,19 +268,19 @@ def _leg_frames(ch: LegChain, bd: _Bodies, ids: np.ndarray, root_p: np.ndarray, 
     p, r = root_p, root_r
     cp, cr = [], []
     for k, ((bp, br, js), b) in enumerate(zip(ch._prepared, ids, strict=True)):
-        p = p + _rv(r, bp)
+        p = p + rowops.matvec_const(r, bp)
         if br is not None:
-            r = _rm(r, br)
+            r = rowops.matmul_const(r, br)
         for col, axis, anchor, kx, kxx in js:
-            a_w = p + _rv(r, anchor) if anchor is not None else p
+            a_w = p + rowops.matvec_const(r, anchor) if anchor is not None else p
             if hinges is not None:
-                hinges.append((a_w, _rv(r, axis), k))
+                hinges.append((a_w, rowops.matvec_const(r, axis), k))
             th = q[:, col]
-            r = r + np.sin(th)[:, None, None] * _rm(r, kx) + (1.0 - np.cos(th))[:, None, None] * _rm(r, kxx)
+            r = r + np.sin(th)[:, None, None] * rowops.matmul_const(r, kx) + (1.0 - np.cos(th))[:, None, None] * rowops.matmul_const(r, kxx)
             if anchor is not None:
-                p = a_w - _rv(r, anchor)
-        cp.append(p + _rv(r, bd.ipos[b]))
-        cr.append(_rm(r, bd.imat[b]))
+                p = a_w - rowops.matvec_const(r, anchor)
+        cp.append(p + rowops.matvec_const(r, bd.ipos[b]))
+        cr.append(rowops.matmul_const(r, bd.imat[b]))
     return np.stack(cp, axis=1), np.stack(cr, axis=1)
 
 
@@ -302,7 +299,7 @@ def planted_feet(chains: tuple[LegChain, ...], feet: list[tuple[np.ndarray, np.n
     planted = np.zeros((t, len(chains)), dtype=bool)
     soles, ons = [], []
     for i, (ch, (p, r)) in enumerate(zip(chains, feet, strict=True)):
-        sole = _sole_world(p, r, ch.sole_pts)  # (T, P, 3)
+        sole = sole_world(p, r, ch.sole_pts)  # (T, P, 3)
         low = rowops.amin(sole[..., 2])
         step = rowops.norm(np.diff(p, axis=0)) / dt  # a planted run's first/last frame is still on one side
         speed = np.minimum(np.r_[step[:1], step], np.r_[step, step[-1:]])
@@ -690,7 +687,7 @@ def _rounds(clip: _Clip, legs: _Legs, zmp0: np.ndarray, stance: np.ndarray, cfg:
         q, resid = legs.exact(delta)
         lost = resid > cfg.hold_tol_m
         if lost.any():  # feet the legs cannot hold there (5-dof legs, straight knees): no shift around them
-            near = _smooth_max(lost.astype(np.float64), int(round(cfg.reach_smooth_s / dt)))
+            near = smooth_max(lost.astype(np.float64), int(round(cfg.reach_smooth_s / dt)))
             keep = 1.0 - np.clip(2.0 * near, 0.0, 1.0)
             keep[lost] = 0.0
             delta = delta * keep[:, None]
@@ -777,7 +774,7 @@ class _Legs:
         for ch, (foot, _), (lp, _, hinges) in zip(clip.chains, clip.feet, clip.legs0, strict=True):
             axes = np.stack([ax_w for _, ax_w, _ in hinges], axis=2)  # (T, 3, J)
             anchors = np.stack([a_w for a_w, _, _ in hinges], axis=2)
-            jac = np.concatenate((_cross(axes, foot[:, :, None] - anchors), axes), axis=1)  # (T, 6, J)
+            jac = np.concatenate((rowops.cross_axis1(axes, foot[:, :, None] - anchors), axes), axis=1)  # (T, 6, J)
             jt = np.swapaxes(jac, 1, 2)  # (T, J, 6)
             lhs = jt @ jac + np.eye(jac.shape[2]) * _IK.damping
             gain = np.linalg.solve(lhs, jt[:, :, :3])
@@ -831,14 +828,14 @@ class _Legs:
         root_p = clip.root0 + delta
         errors = []
         for ch, (pt, rt) in zip(clip.chains, clip.feet, strict=True):
-            q[moved] = _solve_leg_restart(ch, root_p[moved], clip.root_r[moved], q[moved], pt[moved],
+            q[moved] = solve_leg_restart(ch, root_p[moved], clip.root_r[moved], q[moved], pt[moved],
                                           rt[moved], self.lims, _IK, self.q_bent)
             # a nearly straight leg can stall far from its foot (H1 jog: 19 cm): those frames again from the
             # input's own legs, with the contact fix's full step budget, keeping whichever is nearer
             err = rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - pt)
             off = np.flatnonzero(err > 2.0 * _IK.exact_tol_m)
             if off.size:
-                q2 = _solve_leg_restart(ch, root_p[off], clip.root_r[off], clip.q0[off], pt[off], rt[off],
+                q2 = solve_leg_restart(ch, root_p[off], clip.root_r[off], clip.q0[off], pt[off], rt[off],
                                         self.lims, _IK_FULL, self.q_bent)
                 err2 = rowops.norm(ch.fk(root_p[off], clip.root_r[off], q2)[0] - pt[off])
                 better = err2 < err[off]
@@ -880,7 +877,7 @@ def _lowering(clip: _Clip, d_xy: np.ndarray, cfg: DynamicsFixConfig) -> np.ndarr
         need = np.maximum(need, np.clip(s, 0.0, 0.1))
     if not need.any():
         return need
-    return _smooth_max(need, int(round(cfg.reach_smooth_s / clip.dt)))
+    return smooth_max(need, int(round(cfg.reach_smooth_s / clip.dt)))
 
 
 def _stats(tag: str, sd: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig) -> dict[str, float]:

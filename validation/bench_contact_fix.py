@@ -63,6 +63,7 @@ def main() -> None:
     from gbc_mj.load.amass import motion_from_arrays
     from gbc_mj.pipeline import ClipProcessor
     from gbc_mj.post.contact_fix import ContactFixConfig, fix_contacts, leg_chains
+    from gbc_mj.post.human_contacts import human_contacts
     from gbc_mj.post.process import postprocess
     from gbc_mj.retarget.api import human_targets, keypoint_error_stats, keypoint_errors, retarget, shape_fit
     from gbc_mj.samples import SampleSpec, sample_clips
@@ -91,8 +92,13 @@ def main() -> None:
             m, us = motion, 0.0
             if label != "baseline":
                 vcfg = ContactFixConfig(**VARIANTS[label])
-                us = _time_fix(lambda r, mo, h: fix_contacts(r, mo, h, vcfg), robot, motion, human)
-                m = fix_contacts(robot, motion, human, vcfg)
+                def fix(r, mo, h, vcfg=vcfg):  # the stage as the pipeline runs it: labels, then the fix
+                    labels = human_contacts(h, float(mo.meta["scale"]), vcfg.contacts,
+                                            flight_tol_mps2=vcfg.flight_tol_mps2) if vcfg.use_human else None
+                    return fix_contacts(r, mo, labels, vcfg)
+
+                us = _time_fix(fix, robot, motion, human)
+                m = fix(robot, motion, human)
             kp_after = keypoint_error_stats(keypoint_errors(robot, m.joint_pos, targets))
             acc = finite_difference(finite_difference(m.joint_pos[:, legs], m.dt), m.dt)
             mo, rr = cp.replay_and_label(m)

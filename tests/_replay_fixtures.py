@@ -9,13 +9,6 @@ from gbc_mj.types import RobotMotion
 DT = 0.02
 
 
-def g1_robot(cache_dir):
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot("g1"), cache_dir=cache_dir)
-
-
 def clean_motion(robot, frames: int = 200, dt: float = DT, title: str = "clean") -> RobotMotion:
     """Standing at the default pose, feet planted, with a gentle upper-body sway (waist yaw, arms, wrists)."""
     t = np.arange(frames) * dt

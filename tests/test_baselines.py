@@ -17,14 +17,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
 from baselines import gmr_ik_per_frame, gmr_targets, gmr_task_costs, mink_ik_per_frame  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def g1():
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot("g1"))
-
-
 def _trajectory(robot, frames: int = 25) -> np.ndarray:
     """A smooth trajectory inside the limits (reachable by construction), 50 fps."""
     lim = np.asarray(robot.joint_limits)

@@ -15,8 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from gbc_mj.robot.compile import compile_robot
-from gbc_mj.robot.registry import DEFAULT_ROBOT, get_robot, list_robots
+from gbc_mj.robot.registry import DEFAULT_ROBOT, list_robots
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOTS = ("g1", "h1")
@@ -57,9 +56,9 @@ TOUCH_TOL_M = 1e-3  # issue 2: lowest foot geometry on the floor within 1 mm
 
 
 @pytest.fixture(scope="module")
-def compiled(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
-    cache = tmp_path_factory.mktemp("robot_cache")
-    return {name: compile_robot(get_robot(name), cache_dir=cache) for name in ROBOTS}
+def compiled(request: pytest.FixtureRequest) -> dict[str, object]:
+    """The session's built-in robots (conftest ``g1``, ``h1``), by name."""
+    return {name: request.getfixturevalue(name) for name in ROBOTS}
 
 
 def _collision_geoms(m: mujoco.MjModel, floor: int) -> list[int]:

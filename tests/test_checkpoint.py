@@ -13,14 +13,6 @@ from gbc_mj.retarget.network import NetConfig, PoseTransformer, finite_limits, p
 SMALL = NetConfig(num_tokens=4, d_model=16, num_heads=2, dim_ff=16, head_hidden=16)
 
 
-@pytest.fixture(scope="module")
-def robots():
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot("g1")), compile_robot(get_robot("h1"))
-
-
 def _net_and_meta(robot):
     from gbc_mj.human.skeleton import builtin_skeleton
 
@@ -31,8 +23,7 @@ def _net_and_meta(robot):
     return net, meta
 
 
-def test_round_trip_same_outputs(robots, tmp_path) -> None:
-    g1, _ = robots
+def test_round_trip_same_outputs(g1, tmp_path) -> None:
     net, meta = _net_and_meta(g1)
     path = save_checkpoint(tmp_path / "g1.pt", net, meta)
     obj = torch.load(path, map_location="cpu", weights_only=True)  # no pickled code needed
@@ -44,16 +35,14 @@ def test_round_trip_same_outputs(robots, tmp_path) -> None:
     assert not list(tmp_path.glob(".*tmp"))  # atomic write left no temporary file
 
 
-def test_refused_for_another_robot(robots, tmp_path) -> None:
-    g1, h1 = robots
+def test_refused_for_another_robot(g1, h1, tmp_path) -> None:
     net, meta = _net_and_meta(g1)
     path = save_checkpoint(tmp_path / "g1.pt", net, meta)
     with pytest.raises(CheckpointError, match="g1.pt"):
         load_checkpoint(path, h1)
 
 
-def test_refused_for_changed_kinematics(robots, tmp_path) -> None:
-    g1, _ = robots
+def test_refused_for_changed_kinematics(g1, tmp_path) -> None:
     net, meta = _net_and_meta(g1)
     meta["kinematic_fingerprint"] = "0" * 16
     path = save_checkpoint(tmp_path / "other.pt", net, meta)
@@ -62,16 +51,14 @@ def test_refused_for_changed_kinematics(robots, tmp_path) -> None:
 
 
 @pytest.mark.parametrize("content", [b"", b"not a zip file at all", b"PK\x03\x04garbage"])
-def test_corrupt_files(robots, tmp_path, content: bytes) -> None:
-    g1, _ = robots
+def test_corrupt_files(g1, tmp_path, content: bytes) -> None:
     path = tmp_path / "bad.pt"
     path.write_bytes(content)
     with pytest.raises(CheckpointError, match="bad.pt"):
         load_checkpoint(path, g1)
 
 
-def test_truncated_checkpoint(robots, tmp_path) -> None:
-    g1, _ = robots
+def test_truncated_checkpoint(g1, tmp_path) -> None:
     net, meta = _net_and_meta(g1)
     path = save_checkpoint(tmp_path / "t.pt", net, meta)
     data = path.read_bytes()
@@ -85,16 +72,14 @@ class _Evil:
         return (print, ("pwned",))
 
 
-def test_pickled_code_is_not_executed(robots, tmp_path) -> None:
-    g1, _ = robots
+def test_pickled_code_is_not_executed(g1, tmp_path) -> None:
     path = tmp_path / "evil.pt"
     torch.save({"format": "gbc_mj.pose_transformer", "state_dict": {}, "meta": {"x": _Evil()}}, path)
     with pytest.raises(CheckpointError, match="evil.pt"):
         read_checkpoint(path)
 
 
-def test_wrong_layout_and_missing_file(robots, tmp_path) -> None:
-    g1, _ = robots
+def test_wrong_layout_and_missing_file(g1, tmp_path) -> None:
     path = tmp_path / "plain.pt"
     torch.save({"weights": torch.zeros(3)}, path)
     with pytest.raises(CheckpointError, match="not a gbc_mj PoseTransformer checkpoint"):
@@ -103,8 +88,7 @@ def test_wrong_layout_and_missing_file(robots, tmp_path) -> None:
         load_checkpoint(tmp_path / "missing.pt", g1)
 
 
-def test_mismatched_weights(robots, tmp_path) -> None:
-    g1, _ = robots
+def test_mismatched_weights(g1, tmp_path) -> None:
     net, meta = _net_and_meta(g1)
     meta["net_config"] = dict(meta["net_config"], d_model=32)
     path = save_checkpoint(tmp_path / "mm.pt", net, meta)

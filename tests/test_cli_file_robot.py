@@ -46,11 +46,10 @@ def run(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp
 
 
 @pytest.fixture()
-def files(tmp_path: Path) -> Path:
+def files(tmp_path: Path, g1, h1) -> Path:
     d = tmp_path / "gbc"
-    for name in ("g1", "h1"):
-        robot = compile_robot(get_robot(name), cache_dir=tmp_path / "cache")
-        save_gbc(d / f"{name}_stand.pkl", standing(robot, f"{name}_stand"), robot)
+    for robot in (g1, h1):
+        save_gbc(d / f"{robot.name}_stand.pkl", standing(robot, f"{robot.name}_stand"), robot)
     return d
 
 

@@ -12,8 +12,6 @@ from gbc_mj.cli import main
 from gbc_mj.errors import ConfigError
 from gbc_mj.load.motion import load_motion
 from gbc_mj.retarget.train import TrainConfig, train_network
-from gbc_mj.robot.compile import compile_robot
-from gbc_mj.robot.registry import get_robot
 
 
 @pytest.fixture(scope="module")
@@ -123,10 +121,10 @@ def test_help_states_default_epochs(capsys) -> None:
     assert "without --epochs, training runs until it is spent" in text
 
 
-def test_time_budget_alone_decides(clips_dir) -> None:
+def test_time_budget_alone_decides(clips_dir, g1) -> None:
     """Issue 19 item 13: epochs=None + max_seconds trains until the budget is spent (not the default epochs)
     and the learning-rate cosine spans the budget, ending near min_lr."""
-    robot = compile_robot(get_robot("g1"))
+    robot = g1
     clips = [load_motion(clips_dir / f"{n}_poses.npz", target_fps=30.0) for n in ("walk", "squat")]
     budget = 3.0
     cfg = TrainConfig(epochs=None, max_seconds=budget, progress=False, augment_factor=0.0)

@@ -14,10 +14,8 @@ import pytest
 from gbc_mj.errors import ConfigError
 from gbc_mj.retarget import collision as col
 from gbc_mj.retarget.collision import CollisionConfig, avoid_self_collision, collision_pairs, find_contacts
-from gbc_mj.robot.compile import compile_robot
 from gbc_mj.robot.kinematics import kinematics, root_at_origin_qpos
 from gbc_mj.robot.model import Derived
-from gbc_mj.robot.registry import get_robot
 
 # A torso box with an arm (shoulder roll -> pitch -> a forearm capsule, wrist -> a hand box) that swings into
 # it, and two capsule legs on hip roll joints that cross each other. The arm's first link has no geom (a motor
@@ -77,11 +75,6 @@ def _toy_robot():
 @pytest.fixture(scope="module")
 def toy():
     return _toy_robot()
-
-
-@pytest.fixture(scope="module")
-def g1():
-    return compile_robot(get_robot("g1"))
 
 
 def _min_dist(robot, q: np.ndarray, threshold: float = 0.05) -> np.ndarray:

@@ -568,6 +568,7 @@ def test_builtin_robot_compiles_and_stands(
 ) -> None:
     if name not in list_robots():
         pytest.skip(f"models/{name} not written yet")
+    # a robot of its own, not the session's g1 / h1: this test compiles cold into ``cache``, then warm
     r = compile_robot(get_robot(name), cache_dir=cache)
     assert len(r.dof_names) == ndof
     assert r.mapping_body_ids.size and r.mapping_human_idx[0] == 0

@@ -20,12 +20,10 @@ DT = 0.02
 T = 80
 
 
-@pytest.fixture(scope="module")
-def robot() -> object:
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot("g1"))
+@pytest.fixture()
+def robot(g1) -> object:
+    """The session's G1 (conftest), under the name these tests use."""
+    return g1
 
 
 def _motion(robot: object) -> RobotMotion:

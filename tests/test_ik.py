@@ -10,14 +10,6 @@ from gbc_mj.retarget.ik import IKConfig, solve_ik, velocity_project
 from gbc_mj.retarget.torch_fk import TorchFK
 
 
-@pytest.fixture(scope="module")
-def g1():
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot("g1"))
-
-
 def _rel_keypoints(fk: TorchFK, q: np.ndarray) -> np.ndarray:
     kp = fk.keypoints(torch.as_tensor(q)).numpy()
     return kp - kp[:, :1]

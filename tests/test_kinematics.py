@@ -9,14 +9,6 @@ import pytest
 from gbc_mj.robot.kinematics import kinematics, root_at_origin_qpos
 
 
-@pytest.fixture(scope="module")
-def g1():
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot("g1"))
-
-
 def test_fast_path_equals_plain_loop(g1, rng) -> None:
     lim = np.asarray(g1.joint_limits)
     q = lim[:, 0] + (lim[:, 1] - lim[:, 0]) * rng.uniform(size=(9, lim.shape[0]))

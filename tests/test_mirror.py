@@ -11,6 +11,7 @@ from _post_fixtures import walking_motion
 from gbc_mj.derivatives import derive_kinematics
 from gbc_mj.errors import ConfigError
 from gbc_mj.post.mirror import mirror_human_pose, mirror_motion
+from gbc_mj.robot.registry import DEFAULT_ROBOT
 from gbc_mj.transforms import quat_angle_between, quat_to_mat, rotvec_to_mat, yaw_of_quat
 
 M = np.diag([1.0, -1.0, 1.0])
@@ -82,13 +83,8 @@ def test_bad_rules() -> None:
         mirror_motion(m, Rules(RULES.perm, RULES.sign, np.array([0, 0])))
 
 
-def test_builtin_robot_mirror_is_involution() -> None:
-    try:
-        from gbc_mj.robot.compile import compile_robot
-        from gbc_mj.robot.registry import DEFAULT_ROBOT, get_robot
-        robot = compile_robot(get_robot(DEFAULT_ROBOT))
-    except Exception as exc:  # noqa: BLE001 - engineer A's module may not be ready
-        pytest.skip(f"built-in robot not available: {exc}")
+def test_builtin_robot_mirror_is_involution(request: pytest.FixtureRequest) -> None:
+    robot = request.getfixturevalue(DEFAULT_ROBOT)  # the default built-in, compiled once per session (conftest)
     rng = np.random.default_rng(1)
     n, f = len(robot.dof_names), len(robot.foot_names)
     lim = np.asarray(robot.joint_limits)

@@ -6,16 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from gbc_mj.retarget.api import load_network
 from gbc_mj.retarget.network import NetConfig, PoseTransformer, axis_angle_to_mat, finite_limits, predict
 from gbc_mj.transforms import rotvec_to_mat
-
-
-@pytest.fixture(scope="module")
-def g1():
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot("g1"))
 
 
 def test_outputs_inside_limits_by_construction() -> None:
@@ -145,18 +138,9 @@ def test_mirror_human_pose_is_an_involution() -> None:
     assert np.allclose(mirror_human_pose(xt).numpy(), mirror_human_pose(x))
 
 
-def test_fast_predict_matches_the_module_forward() -> None:
+def test_fast_predict_matches_the_module_forward(g1) -> None:
     """predict() runs a hand-written eval path of the encoder; it must agree with the module's own forward."""
-    import numpy as np
-    import torch
-
-    from gbc_mj.retarget.api import load_network
-    from gbc_mj.retarget.network import predict
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    robot = compile_robot(get_robot("g1"))
-    net, _ = load_network(robot, None)
+    net, _ = load_network(g1, None)
     x = np.random.default_rng(0).normal(scale=0.4, size=(257, 63))
     with torch.inference_mode():
         ref = net(torch.as_tensor(x, dtype=torch.float32)).double().numpy()

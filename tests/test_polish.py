@@ -17,14 +17,6 @@ from gbc_mj.retarget.torch_fk import robot_fk
 from gbc_mj.robot.model import Derived
 
 
-@pytest.fixture(scope="module")
-def g1():
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot("g1"))
-
-
 def _inside(robot, rng: np.random.Generator, frames: int, share: float = 0.6) -> np.ndarray:
     lim = np.asarray(robot.joint_limits)
     mid, half = lim.mean(1), share * (lim[:, 1] - lim[:, 0]) / 2

@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from _replay_fixtures import clean_motion, g1_robot
+from _replay_fixtures import clean_motion
 
 from gbc_mj.sim.replay import ReplayConfig, motion_qpos, replay, replay_many, replay_model
 
@@ -142,11 +142,10 @@ def test_joints_mapped_by_name(g1):
         replay(g1, bad)
 
 
-def test_containers_recheck_arrays_made_writable_again(tmp_path):
+def test_containers_recheck_arrays_made_writable_again(g1):
     """A container skips re-scanning arrays it already froze; one made writable and changed is checked again."""
     from gbc_mj.errors import InvalidMotion
 
-    g1 = g1_robot(tmp_path)
     m = clean_motion(g1, 20, 0.02)
     jp = m.joint_pos
     assert not jp.flags.writeable

@@ -98,7 +98,7 @@ def _renamed_g1(tmp_path: Path) -> tuple[Path, dict[str, str]]:
     return p, links
 
 
-def test_g1_without_names_matches_its_config(tmp_path: Path) -> None:
+def test_g1_without_names_matches_its_config(tmp_path: Path, g1) -> None:
     """With every name gone, the tree and the geometry alone find the shipped G1 config's limb bodies and
     feet (hips on the roll link in line with the knee, shoulders on the roll link, wrists on the last wrist
     link)."""
@@ -111,8 +111,7 @@ def test_g1_without_names_matches_its_config(tmp_path: Path) -> None:
     assert [f.body for f in guess.feet] == [links[f.body] for f in cfg.feet]
     assert {m.human: m.robot for m in guess.mapping}["Spine"] == links["torso_link"]
     # the toe point: the config's along the sole, on the sole's bottom face (the config's sits 1 cm above it)
-    robot = compile_robot(cfg)
-    sole = robot.model.geom("left_foot_sole")
+    sole = g1.model.geom("left_foot_sole")  # the session's G1 (conftest): compiled from this same config
     bottom = float(sole.pos[2] - sole.size[2])
     want_toe = {m.human: m.offset for m in cfg.mapping if m.human.endswith("_Toe")}
     got_toe = {m.human: m.offset for m in guess.mapping if m.human.endswith("_Toe")}

@@ -41,13 +41,6 @@ INLINE_MJCF = """
 """
 
 
-def _compile(name: str):
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    return compile_robot(get_robot(name))
-
-
 def _check_against_mujoco(model: mujoco.MjModel, fk: TorchFK, qpos_adr: np.ndarray, lim: np.ndarray,
                           n: int, rng: np.random.Generator) -> float:
     lo = np.where(np.isfinite(lim[:, 0]), lim[:, 0], -np.pi)
@@ -75,8 +68,8 @@ def _check_against_mujoco(model: mujoco.MjModel, fk: TorchFK, qpos_adr: np.ndarr
 
 
 @pytest.mark.parametrize("name", BUILTIN)
-def test_builtin_robot_matches_mj_kinematics(name: str) -> None:
-    robot = _compile(name)
+def test_builtin_robot_matches_mj_kinematics(name: str, request: pytest.FixtureRequest) -> None:
+    robot = request.getfixturevalue(name)  # the session's g1 / h1 (conftest)
     fk = TorchFK(robot, torch.float64)
     err = _check_against_mujoco(robot.model, fk, np.asarray(robot.qpos_adr), np.asarray(robot.joint_limits), 1000,
                                 np.random.default_rng(1))
@@ -129,8 +122,8 @@ def test_keypoint_jacobian_matches_finite_differences() -> None:
         assert torch.allclose(jac[..., j], num, atol=1e-7), j
 
 
-def test_gradients_flow_through_forward() -> None:
-    robot = _compile("g1")
+def test_gradients_flow_through_forward(g1) -> None:
+    robot = g1
     fk = TorchFK(robot, torch.float32)
     q = torch.zeros(4, robot.num_dofs, requires_grad=True)
     kp = fk.keypoints(q)

@@ -5,7 +5,6 @@ one it builds); joint-angle plots only for the joints near a limit."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -13,18 +12,16 @@ import numpy as np
 import pytest
 import rerun as rr
 from _datasets import write_sample_dataset
+from _rerun_cli import RERUN_CLI, needs_rerun_cli
 from test_rerun_log import _chunks, _column, _replay, _report, _robot
 
 from gbc_mj.cli import main, view
 from gbc_mj.viz import files as viz_files
 from gbc_mj.viz import rerun_log as rl
 
-RERUN = shutil.which("rerun")
-pytestmark = pytest.mark.skipif(RERUN is None, reason="the rerun CLI (rerun-sdk) is not on PATH")
-
 
 def _verify(path: Path) -> None:
-    out = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120,
+    out = subprocess.run([RERUN_CLI, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120,
                          check=False)
     text = out.stdout + out.stderr
     assert out.returncode == 0 and "verified without error" in text, text
@@ -42,6 +39,7 @@ def _clip(path: Path, **kwargs: object) -> Path:
     return rl.record_clip(path, robot, motion, replay, _report(), **kwargs)
 
 
+@needs_rerun_cli
 def test_clip_has_no_blueprint_and_the_rbl_pairs_with_it(tmp_path: Path) -> None:
     clip = _clip(tmp_path / "clip.rrd")
     assert _stores(clip) == ([rl.APP_ID], [])
@@ -71,6 +69,7 @@ def test_find_blueprint_beside_or_in_the_dataset_root(tmp_path: Path) -> None:
     assert viz_files.find_blueprint(clip) == (clip.parent / viz_files.BLUEPRINT_FILE).resolve()
 
 
+@needs_rerun_cli
 def test_view_opens_a_recording_with_its_dataset_blueprint(tmp_path: Path,
                                                            monkeypatch: pytest.MonkeyPatch,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
@@ -95,6 +94,7 @@ def test_view_opens_a_recording_with_its_dataset_blueprint(tmp_path: Path,
     _verify(built)
 
 
+@needs_rerun_cli
 def test_view_save_leaves_the_blueprint_beside_the_copy(tmp_path: Path,
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(view, "spawn_viewer", lambda *a: pytest.fail("--save must never open a viewer"))
@@ -112,6 +112,7 @@ def test_view_save_leaves_the_blueprint_beside_the_copy(tmp_path: Path,
     _verify(tmp_path / "lone2" / rl.BLUEPRINT_FILE)  # none anywhere: built beside the copy
 
 
+@needs_rerun_cli
 def test_convert_writes_one_blueprint_per_dataset(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = write_sample_dataset(tmp_path / "in", ("stand", "squat"), lambda k: f"s{k}")
     out = tmp_path / "out"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 from pathlib import Path
 from types import SimpleNamespace
@@ -13,15 +12,15 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun as rr
+from _rerun_cli import RERUN_CLI, needs_rerun_cli
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.robot.model import Derived
+from gbc_mj.sim.replay import ReplayConfig
+from gbc_mj.sim.replay import replay as replay_motion
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.viz import rerun_log as rl
 from gbc_mj.viz import rerun_robot as rr_robot
-
-RERUN = shutil.which("rerun")
-pytestmark = pytest.mark.skipif(RERUN is None, reason="the rerun CLI (rerun-sdk) is not on PATH")
 
 # A tiny robot with one geom of every drawable primitive type plus an inline mesh, two feet and a floor.
 MJCF = """
@@ -136,14 +135,16 @@ def _report(passed: bool = False) -> ClipReport:
 
 
 def _verify(path: Path) -> None:
-    out = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([RERUN_CLI, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120,
+                         check=False)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "verified without error" in out.stdout + out.stderr
 
 
 def _entities(path: Path) -> dict[str, str]:
     """Entity path -> the data columns printed by ``rerun rrd print`` (one line per chunk)."""
-    out = subprocess.run([RERUN, "rrd", "print", str(path)], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([RERUN_CLI, "rrd", "print", str(path)], capture_output=True, text=True, timeout=120,
+                         check=False)
     assert out.returncode == 0, out.stderr
     found: dict[str, str] = {}
     for m in re.finditer(r"^Chunk\(.*?\) with (\d+) rows .*? - (/\S*) - data columns: \[(.*)\]$",
@@ -165,6 +166,7 @@ def clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SimpleNamespac
     return path, robot
 
 
+@needs_rerun_cli
 def test_clip_recording_verifies(clip: tuple[Path, SimpleNamespace]) -> None:
     path, _ = clip
     assert path.stat().st_size > 0
@@ -172,6 +174,7 @@ def test_clip_recording_verifies(clip: tuple[Path, SimpleNamespace]) -> None:
     _verify(path)
 
 
+@needs_rerun_cli
 def test_clip_recording_entities(clip: tuple[Path, SimpleNamespace]) -> None:
     path, robot = clip
     ents = _entities(path)
@@ -279,6 +282,7 @@ def test_foot_markers_colours_only_where_a_state_flips(clip: tuple[Path, SimpleN
     assert radii[0] is not None and len(radii[0]) == 4 and all(r is None for r in radii[1:])
 
 
+@needs_rerun_cli
 def test_record_clip_without_optional_parts(tmp_path: Path) -> None:
     robot = _robot()
     motion, replay = _replay(robot)
@@ -299,6 +303,7 @@ def test_record_clip_without_optional_parts(tmp_path: Path) -> None:
     assert "mean keypoint error [cm]" not in _column(chunks["/plots/ground"], "SeriesLines:names")[0]
 
 
+@needs_rerun_cli
 def test_still_human_is_one_row(tmp_path: Path) -> None:
     robot = _robot()
     motion, replay = _replay(robot)
@@ -375,6 +380,7 @@ def test_report_markdown_lists_failed_first() -> None:
     assert md.index("| penetration |") < md.index("| flight |")
 
 
+@needs_rerun_cli
 def test_dataset_summary(tmp_path: Path) -> None:
     good = _report(passed=True)
     bad = _report(passed=False)
@@ -408,13 +414,8 @@ def test_only_viz_imports_rerun(repo_root: Path) -> None:
 
 # -- integration: the real robot, replay, GBC io and the view command ----------------------------------------
 
-def _g1_clip(frames: int = 60, amplitude: float = 0.15) -> tuple[object, RobotMotion, ReplayResult]:
-    pytest.importorskip("gbc_mj.sim.replay")
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-    from gbc_mj.sim.replay import ReplayConfig, replay
-
-    robot = compile_robot(get_robot("g1"))
+def _g1_clip(robot, frames: int = 60, amplitude: float = 0.15) -> tuple[object, RobotMotion, ReplayResult]:
+    """A sway of ``robot`` (the session's G1), replayed."""
     t = np.arange(frames) * DT
     q = robot.default_joint_pos + amplitude * np.sin(2 * np.pi * t)[:, None]
     q = np.clip(q, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
@@ -425,14 +426,15 @@ def _g1_clip(frames: int = 60, amplitude: float = 0.15) -> tuple[object, RobotMo
     motion = RobotMotion(robot=robot.name, dof_names=robot.dof_names, dt=DT, joint_pos=q, joint_pos_raw=q,
                          root_pos_w=root, root_quat_w=quat, human_pose_aa=pose, foot_names=robot.foot_names,
                          title="g1_sway")
-    rep = replay(robot, motion, ReplayConfig())
+    rep = replay_motion(robot, motion, ReplayConfig())
     motion = motion.replace(root_pos_w=root + [0.0, 0.0, rep.root_z_offset_m],
                             foot_contact=rep.foot_contact_sim, foot_contact_sim=rep.foot_contact_sim)
     return robot, motion, rep
 
 
-def test_record_clip_real_replay(tmp_path: Path) -> None:
-    robot, motion, rep = _g1_clip()
+@needs_rerun_cli
+def test_record_clip_real_replay(tmp_path: Path, g1) -> None:
+    robot, motion, rep = _g1_clip(g1)
     path = rl.record_clip(tmp_path / "g1.rrd", robot, motion, rep, _report())
     _verify(path)
     ents = _entities(path)
@@ -446,14 +448,15 @@ def test_record_clip_real_replay(tmp_path: Path) -> None:
     assert len(geoms) == len(bodies)  # every body with a visible geom draws it on its own entity
 
 
-def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+@needs_rerun_cli
+def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, g1) -> None:
     import argparse
 
     pytest.importorskip("gbc_mj.export.gbc")
     from gbc_mj.cli import view
     from gbc_mj.export.gbc import save_gbc
 
-    robot, motion, _ = _g1_clip()
+    robot, motion, _ = _g1_clip(g1)
     pkl = save_gbc(tmp_path / "g1_sway.pkl", motion, robot)
     monkeypatch.setattr(view, "spawn_viewer", lambda *a: pytest.fail("--save must never open a viewer"))
     parser = argparse.ArgumentParser()
@@ -588,9 +591,9 @@ def deadband_bound(model: mujoco.MjModel, deadband: float) -> tuple[np.ndarray, 
     return pos_bound, ang_bound
 
 
-def test_deadband_bound_of_the_g1() -> None:
+def test_deadband_bound_of_the_g1(g1) -> None:
     """The bound at the recording's deadband, as the rerun_robot.POSE_DEADBAND comment quotes it."""
-    robot, _, _ = _g1_clip(2)
+    robot, _, _ = _g1_clip(g1, 2)
     m = robot.model
     pos, ang = deadband_bound(m, rr_robot.POSE_DEADBAND)
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
@@ -605,7 +608,7 @@ _COMPOSE_CASES = [("tiny", 0.0), ("g1", 0.0), ("tiny", _DB), ("g1", _DB), ("g1_s
 
 
 @pytest.mark.parametrize("which, deadband", _COMPOSE_CASES)
-def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: float) -> None:
+def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: float, g1) -> None:
     """The nested, parent-relative transforms of the recording give back every drawn body's world pose:
     to float32 round-off with every frame written; with still joints skipping rows, within the deadband's
     bound (:func:`deadband_bound`, per body) plus that round-off."""
@@ -613,7 +616,7 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: flo
         robot = _robot()
         _, replay = _replay(robot)
     else:  # g1_slow: every joint moves < 1e-3 rad a frame, so rows skip and held values lag
-        robot, _, replay = _g1_clip(30) if which == "g1" else _g1_clip(50, amplitude=0.005)
+        robot, _, replay = _g1_clip(g1, 30) if which == "g1" else _g1_clip(g1, 50, amplitude=0.005)
     m = robot.model
     geometry = rl.robot_geometry(robot)
     drawn = geometry.drawn
@@ -698,7 +701,7 @@ def test_geometry_built_once_per_robot() -> None:
     assert b is not a and b.paths == a.paths == rl.build_robot_geometry(other.model).paths
 
 
-def test_replay_torques_are_the_checked_ones() -> None:
+def test_replay_torques_are_the_checked_ones(g1) -> None:
     """The plotted torques are the torque check's (the contact-wrench computation on the replay's own
     qfrc_inverse), equal to a fresh mj_inverse pass on copies of the same states."""
     from dataclasses import replace
@@ -707,7 +710,7 @@ def test_replay_torques_are_the_checked_ones() -> None:
     from gbc_mj.sim.wrench import contact_wrench
     from gbc_mj.viz.overlay import replay_torques
 
-    robot, _, rep = _g1_clip(40)
+    robot, _, rep = _g1_clip(g1, 40)
     assert rep.qfrc_inverse is not None
     tau = replay_torques(robot, rep)
     fresh_rep = replace(rep, qpos=rep.qpos.copy(), qfrc_inverse=None)
@@ -738,11 +741,11 @@ def test_first_row_only_holds_values_in_row_zero() -> None:
     assert len(rr_robot.first_row_only("Capsules3D:radii", values, 0).as_arrow_array()) == 0
 
 
-def test_g1_recording_size_budget(tmp_path: Path) -> None:
+def test_g1_recording_size_budget(tmp_path: Path, g1) -> None:
     """The file-index and chunk costs that set a recording's fixed size stay down: one chunk per robot body,
     no static chunk for a jointed body, and at most ~200 (entity, component) fields (each ~0.7 kB of
     footer on the G1 tree)."""
-    robot, motion, rep = _g1_clip()
+    robot, motion, rep = _g1_clip(g1)
     path = rl.record_clip(tmp_path / "g1.rrd", robot, motion, rep, _report())
     chunks = _chunks(path)
     robot_ents = [e for e in chunks if e.startswith("/world/robot")]

@@ -15,11 +15,9 @@ DT = 0.02
 
 
 @pytest.fixture(scope="module")
-def robot():
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import resolve_robot
-
-    return compile_robot(resolve_robot("g1"))
+def robot(g1):
+    """The session's G1 (conftest), under the name these tests use."""
+    return g1
 
 
 def _standing(robot, t: int = 100) -> RobotMotion:

@@ -20,7 +20,7 @@ DT = 0.02
 T = 80
 
 
-@pytest.fixture()
+@pytest.fixture(scope="module")
 def robot(g1) -> object:
     """The session's G1 (conftest), under the name these tests use."""
     return g1

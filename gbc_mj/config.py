@@ -1,8 +1,9 @@
 """PipelineConfig: the per-stage configs composed into one frozen object, with a stable hash.
 
-Each stage owns its config dataclass next to its code (``AmassConfig`` in io/amass.py, ``BvhConfig`` in
-io/bvh.py, ``PostConfig`` in post/process.py, ``DynamicsFixConfig`` in post/dynamics_fix.py, ``ReplayConfig``
-in sim/replay.py, ``CheckConfig`` in validate/checks.py). Defaults live in code.
+Each stage owns its config dataclass next to its code (``AmassConfig`` in load/amass.py, ``BvhConfig`` in
+load/bvh.py, ``PolishConfig`` in retarget/polish.py, ``CollisionConfig`` in retarget/collision.py, ``PostConfig``
+in post/process.py, ``ContactFixConfig`` in post/contact_fix.py, ``DynamicsFixConfig`` in sim/dynamics_fix.py,
+``ReplayConfig`` in sim/replay.py, ``CheckConfig`` in validate/checks.py). Defaults live in code.
 A TOML file can override any field, nested tables included: ``[post.filter] cutoff_hz = 4.0`` (the dataclasses
 are the schema).
 """
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from gbc_mj.errors import ConfigError
+from gbc_mj.export.formats import FORMATS
 from gbc_mj.load.amass import AmassConfig
 from gbc_mj.load.bvh import BvhConfig
 from gbc_mj.post.contact_fix import ContactFixConfig
@@ -63,8 +65,6 @@ class PipelineConfig:
             object.__setattr__(self, "rerun", "all" if self.rerun else "none")
         if self.rerun not in RERUN_MODES:
             raise ConfigError(f"rerun must be one of {list(RERUN_MODES)}, got {self.rerun!r}")
-        from gbc_mj.export.formats import FORMATS
-
         object.__setattr__(self, "export", tuple(dict.fromkeys(self.export)))
         bad = [f for f in self.export if f not in FORMATS]
         if bad:
@@ -119,12 +119,14 @@ def load_pipeline_config(path: str | Path, **overrides: Any) -> PipelineConfig:
         raise ConfigError(f"{path}: cannot read pipeline config: {exc}") from None
     base = PipelineConfig()
     kwargs: dict[str, Any] = {}
-    for key, value in data.items():
+    for key, raw in data.items():
         if not hasattr(base, key):
-            raise ConfigError(f"{path}: unknown key {key!r}; valid: {', '.join(f.name for f in dataclasses.fields(base))}")
+            valid = ", ".join(f.name for f in dataclasses.fields(base))
+            raise ConfigError(f"{path}: unknown key {key!r}; valid: {valid}")
         current = getattr(base, key)
-        if key == "bvh" and isinstance(value, dict) and isinstance(value.get("map"), str):
-            value = {**value, "map": str(path.parent / value["map"])}  # a map file is relative to this TOML
+        value = raw
+        if key == "bvh" and isinstance(raw, dict) and isinstance(raw.get("map"), str):
+            value = {**raw, "map": str(path.parent / raw["map"])}  # a map file is relative to this TOML
         kwargs[key] = _merge(current, value, f"{path}: [{key}]") if dataclasses.is_dataclass(current) else value
     kwargs.update(overrides)
     return dataclasses.replace(base, **kwargs)

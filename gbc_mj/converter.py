@@ -29,6 +29,8 @@ import numpy as np
 
 from gbc_mj.config import PipelineConfig
 from gbc_mj.errors import ConfigError
+from gbc_mj.pipeline import convert_dataset
+from gbc_mj.robot.registry import resolve_robot
 
 
 @dataclass(frozen=True)
@@ -79,15 +81,12 @@ class AMASSActionConverter:
             opts["packages"] = dict(self.cfg.packages)
         return opts
 
-    def convert(self, foot_names: Sequence[str], min_subseq_ratio: float = 0.2,
+    def convert(self, foot_names: Sequence[str], min_subseq_ratio: float = 0.2,  # noqa: PLR0917 (the spec's API)
                 data_correction_path: str | None = None, data_correction_keys: Mapping[str, str] | None = None,
                 add_flipped_data: bool = False,
                 floor_contact_offset_map: Mapping[str, Any] | None = None,
                 foot_ground_offset: float = 0.0, nan_check: bool = False) -> dict[str, Any]:
         """Convert the dataset; arguments as in the spec (differences in the module docstring)."""
-        from gbc_mj.pipeline import convert_dataset
-        from gbc_mj.robot.registry import resolve_robot
-
         if data_correction_path is not None or data_correction_keys:
             raise ConfigError("data_correction_path/data_correction_keys (upstream's ACCAD BVH correction) are not "
                               "supported by gbc_mj; convert the BVH itself with gbc-mj convert --input FILE.bvh")

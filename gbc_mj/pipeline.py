@@ -18,14 +18,21 @@ import dataclasses
 import hashlib
 import json
 import logging
+import multiprocessing as mp
 import os
+import sys
 import time
 from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
 import gbc_mj
 from gbc_mj.atomic import atomic_write_text, remove_partials
@@ -470,25 +477,29 @@ def discover_jobs(input_path: Path, include: Sequence[str] = (), exclude: Sequen
     return jobs, [(str(p), why) for p, why in skipped]
 
 
-def _worker_init(args: tuple[Any, ...]) -> None:
-    import torch
-    from threadpoolctl import threadpool_limits
+@dataclass
+class _WorkerState:
+    """What a worker process holds for its life: the processor, the arguments it was built from, and the thread
+    limits (kept so they stay applied). One per process; a forked worker inherits the parent's."""
 
+    processor: ClipProcessor | None = None
+    args: tuple[Any, ...] | None = None
+    thread_limits: Any = None
+
+
+_WORKER = _WorkerState()
+
+
+def _worker_init(args: tuple[Any, ...]) -> None:
     torch.set_num_threads(1)  # one core per worker; also makes float results independent of the worker count
-    global _PROCESSOR, _PROCESSOR_ARGS, _THREAD_LIMITS
     # BLAS (numpy's and scipy's OpenBLAS) and OpenMP pools at one thread too: a forked worker inherits the
     # parent's pools sized to the machine, and two workers x two threads on two cores ran 50 % slower.
-    _THREAD_LIMITS = threadpool_limits(limits=1)
-    if _PROCESSOR is not None and _PROCESSOR_ARGS == args:
+    _WORKER.thread_limits = threadpool_limits(limits=1)
+    if _WORKER.processor is not None and _WORKER.args == args:
         return  # a forked worker inherits the parent's processor (compiled robot, loaded network)
     robot_src, cfg, ckpt, out_dir, robot_options = args
-    _PROCESSOR = ClipProcessor(robot_src, cfg, ckpt=ckpt, out_dir=out_dir, robot_options=robot_options)
-    _PROCESSOR_ARGS = args
-
-
-_PROCESSOR: ClipProcessor | None = None
-_PROCESSOR_ARGS: tuple[Any, ...] | None = None
-_THREAD_LIMITS: Any = None  # held so the limits stay applied for the life of the worker
+    _WORKER.processor = ClipProcessor(robot_src, cfg, ckpt=ckpt, out_dir=out_dir, robot_options=robot_options)
+    _WORKER.args = args
 
 
 def _pool_context() -> Any:
@@ -500,20 +511,18 @@ def _pool_context() -> Any:
     starts thread pools (torch is set to one thread first) and the children never touch the parent's tqdm
     thread. macOS and Windows keep spawn (fork is unsafe with their system frameworks).
     """
-    import multiprocessing as mp
-    import sys
-
     if sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods():
         return mp.get_context("fork")
     return mp.get_context("spawn")
 
 
 def _worker_run(job: ClipJob) -> ClipOutcome:
-    assert _PROCESSOR is not None
-    fingerprint = _PROCESSOR.fingerprint(job)  # hashed once: the resume check and the report share it
-    if fingerprint["input_sha256"] is not None and (done := _PROCESSOR.up_to_date(job, fingerprint)) is not None:
+    proc = _WORKER.processor
+    assert proc is not None
+    fingerprint = proc.fingerprint(job)  # hashed once: the resume check and the report share it
+    if fingerprint["input_sha256"] is not None and (done := proc.up_to_date(job, fingerprint)) is not None:
         return done
-    return _PROCESSOR.run(job, fingerprint)
+    return proc.run(job, fingerprint)
 
 
 def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: int) -> Iterator[ClipOutcome]:
@@ -527,27 +536,44 @@ def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: 
         for job in jobs:
             yield _worker_run(job)
         return
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
-
     ctx = _pool_context()
     parent_torch_threads = None
     if ctx.get_start_method() == "fork":
-        import torch
-
         parent_torch_threads = torch.get_num_threads()
         _worker_init(init_args)  # built once here; every forked worker (and any replacement) inherits it
-    # One core per worker: BLAS/OpenMP pools sized to the machine in every worker would oversubscribe the cores.
-    # Workers start lazily on submit, so the variables stay set while the pool lives.
-    saved = {k: os.environ.get(k) for k in _THREAD_ENV}
-    os.environ.update({k: "1" for k in _THREAD_ENV})
 
     def new_pool(n: int) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(init_args,))
 
     # Largest files first (longest-processing-time order): the run's tail is then a short clip on one worker
     # while the other finishes, not a 60 s clip started last. Outputs do not depend on the order.
-    queue = sorted(jobs, key=_job_bytes)
+    try:
+        with _one_thread_env():
+            yield from _pool_outcomes(sorted(jobs, key=_job_bytes), new_pool, workers, init_args)
+    finally:
+        if parent_torch_threads is not None:
+            _release_parent_limits(parent_torch_threads)
+
+
+@contextlib.contextmanager
+def _one_thread_env() -> Iterator[None]:
+    """One core per worker: BLAS/OpenMP pools sized to the machine in every worker would oversubscribe the
+    cores. Workers start lazily on submit, so the variables stay set while the pool lives."""
+    saved = {k: os.environ.get(k) for k in _THREAD_ENV}
+    os.environ.update({k: "1" for k in _THREAD_ENV})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _pool_outcomes(queue: list[ClipJob], new_pool: Any, workers: int,
+                   init_args: tuple[Any, ...]) -> Iterator[ClipOutcome]:
+    """Outcomes of the jobs on a pool of ``workers`` (taken from the end of ``queue``), 2 per worker in flight."""
     pool = new_pool(workers)
     try:
         inflight: dict[Any, ClipJob] = {}
@@ -575,13 +601,6 @@ def iter_outcomes(jobs: Sequence[ClipJob], init_args: tuple[Any, ...], workers: 
                 pool = new_pool(workers)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-        if parent_torch_threads is not None:
-            _release_parent_limits(parent_torch_threads)
 
 
 def _job_bytes(job: ClipJob) -> int:
@@ -594,18 +613,13 @@ def _job_bytes(job: ClipJob) -> int:
 
 def _release_parent_limits(torch_threads: int) -> None:
     """Give a calling program its thread pools back once the forked workers are gone."""
-    import torch
-
-    global _THREAD_LIMITS
-    if _THREAD_LIMITS is not None:
-        _THREAD_LIMITS.restore_original_limits()
-        _THREAD_LIMITS = None
+    if _WORKER.thread_limits is not None:
+        _WORKER.thread_limits.restore_original_limits()
+        _WORKER.thread_limits = None
     torch.set_num_threads(torch_threads)
 
 
 def _run_isolated(new_pool: Any, job: ClipJob, init_args: tuple[Any, ...]) -> ClipOutcome:
-    from concurrent.futures.process import BrokenProcessPool
-
     solo = new_pool(1)
     try:
         return solo.submit(_worker_run, job).result()
@@ -653,8 +667,6 @@ def convert_dataset(input_path: str | Path, out_dir: str | Path, *, robot: str, 
 def _convert_locked(input_path: Path, out_dir: Path, *, robot: str, cfg: PipelineConfig, ckpt: str | None,
                     include: Sequence[str], exclude: Sequence[str], workers: int | None,
                     robot_options: dict[str, Any] | None, progress: bool) -> dict[str, Any]:
-    from tqdm import tqdm
-
     if (n := remove_partials(out_dir)):  # under the lock; files of live writers elsewhere are kept
         _LOG.info("removed %d partial file(s) left by an interrupted run", n)
     jobs, skipped = discover_jobs(input_path, include, exclude)

@@ -82,7 +82,8 @@ def failed_report(path: Path, robot: CompiledRobot, reason: str) -> ClipReport:
                       provenance={"file": str(path)})
 
 
-def validate_gbc_path(path: str | os.PathLike[str], robot: CompiledRobot, cfg: CheckConfig | None = None) -> list[ClipReport]:
+def validate_gbc_path(path: str | os.PathLike[str], robot: CompiledRobot,
+                      cfg: CheckConfig | None = None) -> list[ClipReport]:
     """Validate a GBC ``.pkl`` or every ``.pkl`` under a folder (sorted).
 
     A single file that cannot be read raises :class:`FormatError`; in a folder each such file becomes a report

@@ -196,7 +196,7 @@ def test_swing_clearance_everywhere_out_of_stance(robot) -> None:
     p0[:, 2] = -ch.sole_pts[:, 2].min() + 0.002
     r0 = np.tile(np.eye(3), (t, 1, 1))
     cfg = ContactFixConfig()
-    lifted, _ = foot_targets(p0, r0, np.zeros(t, dtype=bool), None, ch, 10, DT, cfg)
+    lifted, _ = foot_targets(p0, r0, np.zeros(t, dtype=bool), None, ch, blend_frames=10, dt=DT, cfg=cfg)
     np.testing.assert_allclose(lifted[:, 2] - p0[:, 2], cfg.swing_clearance_m - 0.002, atol=1e-12)
     stance = np.zeros(t, dtype=bool)
     stance[30:45] = True
@@ -224,7 +224,8 @@ def test_straight_knee_trap_restarts_bent(robot) -> None:
     q0[:, ch.cols] = 0.0
     q0[:, ch.cols[3]] = lim[ch.cols[3], 0]  # straight, at the knee's limit
     cfg = ContactFixConfig()
-    q = solve_leg_restart(ch, root_p, root_r, q0, pt, rt, lim, cfg, np.asarray(robot.default_joint_pos))
+    q = solve_leg_restart(ch, (root_p, root_r), q0, (pt, rt), lim=lim, cfg=cfg,
+                          q_bent=np.asarray(robot.default_joint_pos))
     p, _, _, _ = ch.fk(root_p, root_r, q)
     assert np.linalg.norm(p - pt, axis=1).max() < 1e-3
     assert (q[:, ch.cols] >= lim[ch.cols, 0] - 1e-12).all() and (q[:, ch.cols] <= lim[ch.cols, 1] + 1e-12).all()

@@ -39,8 +39,8 @@ def _shifted(robot, motion: RobotMotion, d: np.ndarray) -> RobotMotion:
     q = np.array(motion.joint_pos)
     lims = np.asarray(robot.joint_limits)
     for ch, (p, r) in zip(leg_chains(robot), _feet(robot, motion), strict=True):
-        q = solve_leg_restart(ch, root, rr, q, p, r, lims, ContactFixConfig(),
-                               np.asarray(robot.default_joint_pos))
+        q = solve_leg_restart(ch, (root, rr), q, (p, r), lim=lims, cfg=ContactFixConfig(),
+                              q_bent=np.asarray(robot.default_joint_pos))
     return motion.replace(root_pos_w=root, joint_pos=q)
 
 

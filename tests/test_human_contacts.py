@@ -27,13 +27,13 @@ def test_gap_between_stance_phases_is_filled_unless_free_fall() -> None:
     tt = np.arange(t) * DT
     walk_z = 0.9 + 0.02 * np.cos(2 * np.pi * tt / (40 * DT))  # CoM low in the gap: upward acceleration
     h1, t1 = heel.copy(), toe.copy()
-    _fill_nonballistic_gaps(h1, t1, heights, walk_z, DT, 3.0)
+    _fill_nonballistic_gaps(h1, t1, heights, walk_z, DT, tol_mps2=3.0)
     assert (h1 | t1).any(axis=1).all()  # the gap is support now
     assert (h1[15:25, 1] | t1[15:25, 1]).all() and not (h1[15:25, 0] | t1[15:25, 0]).any()  # by the lower foot
     jump_z = 0.9 + np.where((tt >= 15 * DT) & (tt < 25 * DT),
                             0.5 * 9.81 * (tt - 15 * DT) * (25 * DT - tt), 0.0)  # a parabola: free fall
     h2, t2 = heel.copy(), toe.copy()
-    _fill_nonballistic_gaps(h2, t2, heights, jump_z, DT, 3.0)
+    _fill_nonballistic_gaps(h2, t2, heights, jump_z, DT, tol_mps2=3.0)
     air = ~(h2 | t2).any(axis=1)
     assert air[17:23].all()  # the flight's interior stays a flight
     assert not air[:15].any() and not air[25:].any()

@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import logging
 import os
 from pathlib import Path
 
+import gbc_mj
 from gbc_mj.cli import emit
 from gbc_mj.cli._motion_args import add_bvh_options, bvh_config
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
-from gbc_mj.errors import GbcError
+from gbc_mj.errors import ConfigError, GbcError
+from gbc_mj.types import ClipReport
 
 _LOG = logging.getLogger(__name__)
 
@@ -52,15 +55,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gbc_mj.config import PipelineConfig, load_pipeline_config
-    from gbc_mj.errors import ConfigError
-    from gbc_mj.pipeline import convert_dataset
-    from gbc_mj.robot.registry import DEFAULT_ROBOT
+    # The command's own imports here: the pipeline pulls in torch and MuJoCo, which `gbc-mj --help` and the
+    # other commands must not pay for.
+    from gbc_mj.config import PipelineConfig, load_pipeline_config  # noqa: PLC0415
+    from gbc_mj.pipeline import convert_dataset  # noqa: PLC0415
+    from gbc_mj.robot.registry import DEFAULT_ROBOT  # noqa: PLC0415
 
     overrides = dict(fps=args.fps, method=args.method or "network", flipped=args.flipped, rerun=args.rerun,
                      refine=args.refine, export=tuple(args.export))
     if args.polish_steps is not None:
-        from gbc_mj.retarget.polish import PolishConfig
+        from gbc_mj.retarget.polish import PolishConfig  # noqa: PLC0415
 
         overrides["polish"] = PolishConfig(steps=args.polish_steps)
     cfg = (load_pipeline_config(args.pipeline_config, **overrides) if args.pipeline_config
@@ -101,11 +105,8 @@ def builtin_samples_dir() -> Path:
 
     The cache folder is keyed by a hash of the generator's source, so a changed generator never serves stale clips.
     """
-    import hashlib
+    from gbc_mj import _sample_planner, samples  # noqa: PLC0415 (SciPy: only when the samples are used)
 
-    import gbc_mj
-    from gbc_mj import _sample_planner, samples
-    from gbc_mj.samples import write_samples
 
     h = hashlib.sha256(gbc_mj.__version__.encode())
     for mod in (samples, _sample_planner):
@@ -114,7 +115,7 @@ def builtin_samples_dir() -> Path:
     folder = cache / f"samples-{h.hexdigest()[:12]}"
     marker = folder / ".complete"
     if not marker.exists():
-        write_samples(folder)
+        samples.write_samples(folder)
         marker.write_text("ok\n")
     return folder
 
@@ -122,10 +123,13 @@ def builtin_samples_dir() -> Path:
 def _summary_recording(out: Path, manifest: dict, robot_src: str, robot_opts: dict) -> None:
     """``summary.rrd`` (every clip, with its own layout) and ``blueprint.rbl``: the layout of the clip
     recordings, once per dataset (they carry none), in the robot's colours."""
-    from gbc_mj.robot.compile import compile_robot  # noqa: PLC0415
+    from gbc_mj.robot.compile import compile_robot  # noqa: PLC0415 (MuJoCo: only for the summary)
     from gbc_mj.robot.registry import resolve_robot  # noqa: PLC0415
-    from gbc_mj.types import ClipReport
-    from gbc_mj.viz.rerun_log import BLUEPRINT_FILE, record_dataset_summary, save_clip_blueprint
+    from gbc_mj.viz.rerun_log import (  # noqa: PLC0415 (rerun: only when recording)
+        BLUEPRINT_FILE,
+        record_dataset_summary,
+        save_clip_blueprint,
+    )
 
     reports = [ClipReport.from_json(json.loads((out / e["report"]).read_text())) for e in manifest["clips"]]
     recordings = {}

@@ -35,8 +35,9 @@ torque check's wrench distribution, which is why the input often scores lower th
 Why not TorchFK + autograd over the whole body: one :class:`gbc_mj.retarget.torch_fk.TorchFK` forward pass of
 the 29-dof G1 costs ≈ 44 µs/frame on one core (measured, 250 frames), already above this stage's 30 µs/frame
 budget before any iteration. The leg chains have 6 bodies each, so this module builds its own vectorised numpy FK
-of just those chains (each hinge as two constant (3T, 3) x (3, 3) products) from the same ``MjModel`` (``body_pos``/``body_quat``/``jnt_axis``/``jnt_pos``, the same
-semantics as ``mj_kinematics``; the tests check it against MuJoCo), and gets exact Jacobians analytically.
+of just those chains (each hinge as two constant (3T, 3) x (3, 3) products) from the same ``MjModel``
+(``body_pos``/``body_quat``/``jnt_axis``/``jnt_pos``, the same semantics as ``mj_kinematics``; the tests check it
+against MuJoCo), and gets exact Jacobians analytically.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ from gbc_mj.transforms import quat_to_mat
 from gbc_mj.types import HumanContacts, RobotMotion
 
 _LOG = logging.getLogger(__name__)
+Pose = tuple[np.ndarray, np.ndarray]  # (T, 3) positions [m] and (T, 3, 3) rotations of a body in the world
 
 
 @dataclass(frozen=True)
@@ -228,8 +230,9 @@ def _build_leg_chains(robot: CompiledRobot) -> tuple[LegChain, ...]:
             js = []
             for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
                 if int(model.jnt_type[j]) != mujoco.mjtJoint.mjJNT_HINGE:
-                    raise ConfigError(f"contact_fix: leg joint {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)!r}"
-                                      " is not a hinge; only hinge legs are supported")
+                    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+                    raise ConfigError(f"contact_fix: leg joint {name!r} is not a hinge; only hinge legs are "
+                                      "supported")
                 ax = np.asarray(model.jnt_axis[j], dtype=np.float64)
                 js.append((col_of[j], ax / np.linalg.norm(ax), np.asarray(model.jnt_pos[j], dtype=np.float64)))
             joints.append(tuple(js))
@@ -288,7 +291,7 @@ def _cos_blend(x: np.ndarray) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
 
 
-def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.ndarray | None, ch: LegChain,
+def foot_targets(p0: np.ndarray, r0: np.ndarray, stance: np.ndarray, roll: np.ndarray | None, ch: LegChain, *,
                  blend_frames: int, dt: float = 0.02, cfg: ContactFixConfig | None = None,
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Target foot body poses (T, 3), (T, 3, 3) of one foot from its input poses and stance flags (T,).
@@ -356,14 +359,19 @@ def swing_clearance(stance: np.ndarray, dt: float, cfg: ContactFixConfig) -> np.
     return np.where(stance, 0.0, cfg.swing_clearance_m * np.minimum(1.0, d / ramp))
 
 
-def solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
-               rt: np.ndarray, lim: np.ndarray, cfg: ContactFixConfig) -> np.ndarray:
+def solve_leg(ch: LegChain, root: Pose, q: np.ndarray, goal: Pose, *, lim: np.ndarray,
+              cfg: ContactFixConfig) -> np.ndarray:
     """Damped Gauss-Newton on the chain joints for the foot pose targets; returns the updated q (T, N).
+
+    ``root`` = the root body's (T, 3) positions and (T, 3, 3) rotations, ``goal`` = the foot body's, ``lim`` =
+    the robot's (N, 2) joint limits.
 
     ``iterations`` steps for every frame; frames still farther than ``exact_tol_m`` from their target then get
     up to ``max_iterations`` in all (a target far from the warm start, e.g. a swing foot the input had 10 cm
     below the floor, needs more than the trust-region-capped few steps).
     """
+    root_p, root_r = root
+    pt, rt = goal
     cols = ch.cols
     lo, hi = lim[cols, 0], lim[cols, 1]
     wr = cfg.rot_weight_m
@@ -396,15 +404,17 @@ def solve_leg(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarra
     return q
 
 
-def solve_leg_restart(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: np.ndarray, pt: np.ndarray,
-                       rt: np.ndarray, lim: np.ndarray, cfg: ContactFixConfig, q_bent: np.ndarray) -> np.ndarray:
+def solve_leg_restart(ch: LegChain, root: Pose, q: np.ndarray, goal: Pose, *, lim: np.ndarray,
+                      cfg: ContactFixConfig, q_bent: np.ndarray) -> np.ndarray:
     """:func:`solve_leg`, then frames still off target start again from a bent-knee pose ``q_bent`` (N,).
 
     A damped Gauss-Newton step cannot leave a straight knee held at its limit when the target needs it bent (the
     knee column vanishes there): those frames are solved again from the robot's default (bent) leg pose and keep
     whichever solution is nearer its target.
     """
-    q = solve_leg(ch, root_p, root_r, q, pt, rt, lim, cfg)
+    root_p, root_r = root
+    pt, rt = goal
+    q = solve_leg(ch, (root_p, root_r), q, (pt, rt), lim=lim, cfg=cfg)
 
     def resid(qq: np.ndarray, s: np.ndarray) -> np.ndarray:
         p, r, _, _ = ch.fk(root_p[s], root_r[s], qq)
@@ -415,7 +425,7 @@ def solve_leg_restart(ch: LegChain, root_p: np.ndarray, root_r: np.ndarray, q: n
     if bad.size:
         q2 = q[bad].copy()
         q2[:, ch.cols] = q_bent[ch.cols]
-        q2 = solve_leg(ch, root_p[bad], root_r[bad], q2, pt[bad], rt[bad], lim, cfg)
+        q2 = solve_leg(ch, (root_p[bad], root_r[bad]), q2, (pt[bad], rt[bad]), lim=lim, cfg=cfg)
         better = resid(q2, bad) < resid(q[bad], bad)
         q[bad[better]] = q2[better]
     return q
@@ -482,20 +492,8 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanContacts
     fk0 = [ch.fk(root_p, root_r, q) for ch in chains]
     feet = [(p, r) for p, r, _, _ in fk0]
     hips = [h for _, _, _, h in fk0]
-    roll = None
-    source = "robot"
-    if human is not None and cfg.use_human and len(chains) == 2 and human.num_frames == t:
-        heel, toe, pitch = human.heel, human.toe, human.foot_pitch_rad
-        stance = heel | toe
-        source = "human"
-        if cfg.allow_roll:
-            th = np.where(heel & ~toe, np.maximum(pitch, 0.0), np.where(toe & ~heel, np.minimum(pitch, 0.0), 0.0))
-            roll = gaussian_filter1d(th, 1.0, axis=0, mode="nearest")
-    else:
-        if human is not None and cfg.use_human:
-            _LOG.info("fix_contacts: human labels have %d frames, motion %d (or not 2 feet); robot-side stance",
-                      human.num_frames, t)
-        stance = _robot_stance(chains, feet, robot, motion, cfg)
+    # 1. stance; 2. the ground under the stance soles
+    stance, roll, source = _stance(robot, motion, chains, feet, human=human, cfg=cfg)
     ground = 0.0
     if cfg.ground_align:
         sole = np.stack([rowops.amin(sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
@@ -504,11 +502,75 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanContacts
         root_p[:, 2] -= ground
         feet = [(p - [0.0, 0.0, ground], r) for p, r in feet]
         hips = [h - [0.0, 0.0, ground] for h in hips]
+    # 3. foot targets; 4. the root lowered where a target is out of the leg's reach
     blend = int(round(cfg.blend_s / dt))
-    targets = [foot_targets(p, r, stance[:, i], None if roll is None else roll[:, i], ch, blend, dt, cfg)
-               for i, ((p, r), ch) in enumerate(zip(feet, chains, strict=True))]
-    # root lowering where a target is out of the leg's reach (the hip moves with the root: no FK needed)
-    need = np.zeros(t)
+    targets = [foot_targets(p, r, stance[:, i], None if roll is None else roll[:, i], ch, blend_frames=blend,
+                            dt=dt, cfg=cfg) for i, ((p, r), ch) in enumerate(zip(feet, chains, strict=True))]
+    lower = _reach_lowering(chains, hips, feet, targets, dt=dt, cfg=cfg)
+    root_p[:, 2] -= lower
+    # 5. leg IK, exact
+    q_bent = np.clip(np.asarray(robot.default_joint_pos, dtype=np.float64), lim[:, 0], lim[:, 1])
+    for ch, goal in zip(chains, targets, strict=True):
+        q = solve_leg_restart(ch, (root_p, root_r), q, goal, lim=lim, cfg=cfg, q_bent=q_bent)
+    q_exact = q.copy()
+    # 6. temporal smoothness: the joint and root corrections are low-passed (zero phase) before they are applied
+    cols = np.concatenate([c.cols for c in chains])
+    delta = _smooth_delta(np.column_stack((q[:, cols] - q_in[:, cols], root_p[:, 2] - root_in[:, 2])), dt, cfg)
+    q[:, cols] = np.clip(q_in[:, cols] + delta[:, :-1], lim[cols, 0], lim[cols, 1])
+    root_p[:, 2] = root_in[:, 2] + delta[:, -1]
+    # ... then exact again where it matters (planted feet, swing soles in the contact band)
+    root = (root_p, root_r)
+    for i, (ch, goal) in enumerate(zip(chains, targets, strict=True)):
+        ik = _LegIK(ch, lim, cfg, q_bent)
+        q = ik.replant(stance[:, i], root, q, q_exact, goal=goal, dt=dt)
+        q = ik.rest_on_edge(np.flatnonzero(stance[:, i]), root, q)
+    # 7. safety: no sole point below the floor (a clamped or unreachable foot lifts the root, smoothly)
+    final = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
+    low = np.min([rowops.amin(sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
+                  zip(final, chains, strict=True)], axis=0)
+    lift = np.where(low < -cfg.floor_tol_m, -low, 0.0)
+    lift = np.maximum(smooth_max(lift, int(round(cfg.lift_smooth_s / dt))), lift)
+    root_p[:, 2] += lift
+    resid = [rowops.norm(p - pt) for (p, _), (pt, _) in zip(final, targets, strict=True)]
+    dq = np.abs(q - motion.joint_pos)
+    droot = rowops.norm(root_p - motion.root_pos_w)
+    seconds = time.perf_counter() - t0
+    info = {
+        "stance_source": source, "stance_fraction": [float(v) for v in stance.mean(axis=0)],
+        "ground_shift_m": float(ground), "max_root_lowering_m": float(lower.max()),
+        "max_safety_lift_m": float(lift.max()), "max_joint_change_rad": float(dq.max()),
+        "mean_joint_change_rad": float(dq[:, cols].mean()),
+        "max_root_change_m": float(droot.max()), "mean_root_change_m": float(droot.mean()),
+        "max_stance_residual_m": float(max((r[stance[:, i]].max() if stance[:, i].any() else 0.0)
+                                           for i, r in enumerate(resid))),
+        "seconds": seconds, "us_per_frame": seconds * 1e6 / t,
+    }
+    return motion.replace(joint_pos=q, root_pos_w=root_p, meta={**motion.meta, "contact_fix": info},
+                          foot_contact_human=stance if source == "human" else motion.foot_contact_human)
+
+
+def _stance(robot: CompiledRobot, motion: RobotMotion, chains: tuple[LegChain, ...], feet: list[Pose], *,
+            human: HumanContacts | None, cfg: ContactFixConfig) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """(stance (T, F), the heel/toe roll to keep (T, F) or None, its source "human" / "robot")."""
+    t = motion.num_frames
+    if human is not None and cfg.use_human and len(chains) == 2 and human.num_frames == t:
+        heel, toe, pitch = human.heel, human.toe, human.foot_pitch_rad
+        roll = None
+        if cfg.allow_roll:
+            th = np.where(heel & ~toe, np.maximum(pitch, 0.0), np.where(toe & ~heel, np.minimum(pitch, 0.0), 0.0))
+            roll = gaussian_filter1d(th, 1.0, axis=0, mode="nearest")
+        return heel | toe, roll, "human"
+    if human is not None and cfg.use_human:
+        _LOG.info("fix_contacts: human labels have %d frames, motion %d (or not 2 feet); robot-side stance",
+                  human.num_frames, t)
+    return _robot_stance(chains, feet, robot, motion, cfg), None, "robot"
+
+
+def _reach_lowering(chains: tuple[LegChain, ...], hips: list[np.ndarray], feet: list[Pose], targets: list[Pose],
+                    *, dt: float, cfg: ContactFixConfig) -> np.ndarray:
+    """(T,) how far the root goes down so every foot target is within its leg's reach [m] (the hip moves with
+    the root: no FK needed); max-filtered and smoothed."""
+    need = np.zeros(hips[0].shape[0])
     for ch, hip, (p0, _), (pt, _) in zip(chains, hips, feet, targets, strict=True):
         d = pt - hip
         lim_len = np.maximum(ch.reach_m * cfg.reach_margin,
@@ -516,23 +578,26 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanContacts
         rad = lim_len ** 2 - (d[:, :2] ** 2).sum(axis=1)
         s = np.where(rad > 0, -d[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
         need = np.maximum(need, np.clip(s, 0.0, cfg.max_root_lowering_m))
-    lower = smooth_max(need, int(round(cfg.reach_smooth_s / dt)))
-    root_p[:, 2] -= lower
-    q_bent = np.clip(np.asarray(robot.default_joint_pos, dtype=np.float64), lim[:, 0], lim[:, 1])
-    for ch, (pt, rt) in zip(chains, targets, strict=True):
-        q = solve_leg_restart(ch, root_p, root_r, q, pt, rt, lim, cfg, q_bent)
-    q_exact = q.copy()
-    # temporal smoothness: the joint and root corrections are low-passed (zero phase) before they are applied
-    cols = np.concatenate([c.cols for c in chains])
-    delta = _smooth_delta(np.column_stack((q[:, cols] - q_in[:, cols], root_p[:, 2] - root_in[:, 2])), dt, cfg)
-    q[:, cols] = np.clip(q_in[:, cols] + delta[:, :-1], lim[cols, 0], lim[cols, 1])
-    root_p[:, 2] = root_in[:, 2] + delta[:, -1]
-    # exact where it matters: the smoothing moves planted feet (they slide, sink or float by millimetres at the
-    # stance edges) and lowers swing soles into the contact band. Those frames only are solved again from the
-    # smoothed joints: stance feet to their planted pose (flat at z = 0, held), swing feet up to their
-    # clearance; elsewhere the smooth correction stands.
-    for i, (ch, (pt, rt)) in enumerate(zip(chains, targets, strict=True)):
-        st = stance[:, i]
+    return smooth_max(need, int(round(cfg.reach_smooth_s / dt)))
+
+
+@dataclass(frozen=True)
+class _LegIK:
+    """The exact passes on one leg after the smoothing."""
+
+    ch: LegChain
+    lim: np.ndarray
+    cfg: ContactFixConfig
+    q_bent: np.ndarray
+
+    def replant(self, st: np.ndarray, root: Pose, q: np.ndarray, q_exact: np.ndarray, *, goal: Pose,
+                dt: float) -> np.ndarray:
+        """The smoothing moves planted feet (they slide, sink or float by millimetres at the stance edges) and
+        lowers swing soles into the contact band. Those frames only are solved again from the smoothed joints:
+        stance feet to their planted pose (flat at z = 0, held), swing feet up to their clearance; elsewhere the
+        smooth correction stands."""
+        ch, cfg = self.ch, self.cfg
+        (root_p, root_r), (pt, rt) = root, goal
         q[np.ix_(st, ch.cols)] = q_exact[np.ix_(st, ch.cols)]  # stance: the exact solution (the root barely moved)
         p, r, _, _ = ch.fk(root_p, root_r, q)
         off = st & ((rowops.norm(p - pt) > cfg.exact_tol_m)
@@ -550,12 +615,16 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanContacts
         if sel.size:  # warm start from the unsmoothed solution (the smoothed one can be far off at clip ends)
             qs = q[sel].copy()
             qs[:, ch.cols] = q_exact[sel][:, ch.cols]
-            q[sel] = solve_leg_restart(ch, root_p[sel], root_r[sel], qs, goal_p[sel], goal_r[sel], lim, cfg,
-                                        q_bent)
-        # a stance foot the ankle limits keep from lying flat rests on its lowest edge at z = 0, tilted as
-        # little as the limits allow (rather than dipping a corner into the floor, which made the safety lift
-        # raise the whole body and float the other foot)
-        edge = np.flatnonzero(st)
+            q[sel] = solve_leg_restart(ch, (root_p[sel], root_r[sel]), qs, (goal_p[sel], goal_r[sel]),
+                                       lim=self.lim, cfg=cfg, q_bent=self.q_bent)
+        return q
+
+    def rest_on_edge(self, edge: np.ndarray, root: Pose, q: np.ndarray) -> np.ndarray:
+        """A stance foot (frames ``edge``) the ankle limits keep from lying flat rests on its lowest edge at
+        z = 0, tilted as little as the limits allow (rather than dipping a corner into the floor, which made the
+        safety lift raise the whole body and float the other foot)."""
+        ch, cfg = self.ch, self.cfg
+        root_p, root_r = root
         for _ in range(cfg.edge_rounds):
             if not edge.size:
                 break
@@ -566,33 +635,10 @@ def fix_contacts(robot: CompiledRobot, motion: RobotMotion, human: HumanContacts
             if not edge.size:
                 break
             goal = p - low[:, None] * [0.0, 0.0, 1.0]
-            q_try = solve_leg(ch, root_p[edge], root_r[edge], q[edge], goal, r, lim, cfg)
+            q_try = solve_leg(ch, (root_p[edge], root_r[edge]), q[edge], (goal, r), lim=self.lim, cfg=cfg)
             p2, r2, _, _ = ch.fk(root_p[edge], root_r[edge], q_try)
             low2 = rowops.amin(sole_world(p2, r2, ch.sole_pts)[..., 2])
             ok = (np.abs(low2) < np.abs(low)) & (rowops.norm(p2[:, :2] - p[:, :2]) < cfg.swing_far_m)
             q[edge[ok]] = q_try[ok]  # only where it helped (a straight knee can send the step astray)
             edge = edge[ok]  # frames that did not improve are as good as the limits allow
-    # safety: no sole point below the floor (a clamped or unreachable foot lifts the root, smoothly)
-    final = [ch.fk(root_p, root_r, q)[:2] for ch in chains]
-    low = np.min([rowops.amin(sole_world(p, r, ch.sole_pts)[..., 2]) for (p, r), ch in
-                  zip(final, chains, strict=True)], axis=0)
-    lift = np.where(low < -cfg.floor_tol_m, -low, 0.0)
-    lift = np.maximum(smooth_max(lift, int(round(cfg.lift_smooth_s / dt))), lift)
-    root_p[:, 2] += lift
-    resid = [rowops.norm(p - pt) for (p, _), (pt, _) in zip(final, targets, strict=True)]
-    dq = np.abs(q - motion.joint_pos)
-    droot = rowops.norm(root_p - motion.root_pos_w)
-    seconds = time.perf_counter() - t0
-    meta = dict(motion.meta)
-    meta["contact_fix"] = {
-        "stance_source": source, "stance_fraction": [float(v) for v in stance.mean(axis=0)],
-        "ground_shift_m": float(ground), "max_root_lowering_m": float(lower.max()),
-        "max_safety_lift_m": float(lift.max()), "max_joint_change_rad": float(dq.max()),
-        "mean_joint_change_rad": float(dq[:, cols].mean()),
-        "max_root_change_m": float(droot.max()), "mean_root_change_m": float(droot.mean()),
-        "max_stance_residual_m": float(max((r[stance[:, i]].max() if stance[:, i].any() else 0.0)
-                                           for i, r in enumerate(resid))),
-        "seconds": seconds, "us_per_frame": seconds * 1e6 / t,
-    }
-    return motion.replace(joint_pos=q, root_pos_w=root_p, meta=meta,
-                          foot_contact_human=stance if source == "human" else motion.foot_contact_human)
+        return q

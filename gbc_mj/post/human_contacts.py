@@ -120,12 +120,12 @@ def human_contacts(human: HumanMotion, scale: float, contacts: ContactConfig | N
     heights = (z - level[..., None]) * scale
     heel = kinematic_contacts(np.stack([p[0] for p in pts], 1) * scale, heights[:, 0].T, dt, cfg)
     toe = kinematic_contacts(np.stack([p[1] for p in pts], 1) * scale, heights[:, 1].T, dt, cfg)
-    _fill_nonballistic_gaps(heel, toe, heights, pos[:, 0, 2], dt, flight_tol_mps2)
+    _fill_nonballistic_gaps(heel, toe, heights, pos[:, 0, 2], dt, tol_mps2=flight_tol_mps2)
     return HumanContacts(heel=heel, toe=toe, foot_pitch_rad=np.stack(pitch, axis=1), scale=float(scale))
 
 
 def _fill_nonballistic_gaps(heel: np.ndarray, toe: np.ndarray, heights: np.ndarray, pelvis_z: np.ndarray,
-                            dt: float, tol_mps2: float) -> None:
+                            dt: float, *, tol_mps2: float) -> None:
     """Frames with no foot in stance are a flight only if the body falls freely there.
 
     Between two stance phases, a run of frames without any stance label whose human pelvis vertical

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -165,10 +166,7 @@ def postprocess(motion: RobotMotion, robot: CompiledRobot | None = None, cfg: Po
 
 def _as_np(x: Any) -> tuple[np.ndarray, Any]:
     """(float64 numpy copy, a function that converts a result back to the input's kind, dtype and device)."""
-    try:
-        import torch
-    except ImportError:  # pragma: no cover - torch is a hard dependency
-        torch = None
+    torch = sys.modules.get("torch")  # a tensor can only come from a caller that imported torch
     if torch is not None and isinstance(x, torch.Tensor):
         dtype, device = x.dtype, x.device
         arr = x.detach().to("cpu", torch.float64).numpy().copy()
@@ -301,7 +299,8 @@ class TrackingDataPostProcess:
         w = angular_velocity_world(q, dt)
         out.update(
             trans=back_p(p), root_orient=back_r(quat_to_rotvec(q)), actions=back_a(a),
-            lin_vel=back_p(quat_rotate_inverse(q, v)), lin_vel_orig=back_p(v), ang_vel=back_p(quat_rotate_inverse(q, w)),
+            lin_vel=back_p(quat_rotate_inverse(q, v)), lin_vel_orig=back_p(v),
+            ang_vel=back_p(quat_rotate_inverse(q, w)),
             ang_vel_world=back_p(w), actions_vel=back_a(finite_difference(a, dt)),
             project_gravity=back_p(projected_gravity(q)), fps=fps,
         )

@@ -276,7 +276,8 @@ def _leg_frames(ch: LegChain, bd: _Bodies, ids: np.ndarray, root_p: np.ndarray, 
             if hinges is not None:
                 hinges.append((a_w, rowops.matvec_const(r, axis), k))
             th = q[:, col]
-            r = r + np.sin(th)[:, None, None] * rowops.matmul_const(r, kx) + (1.0 - np.cos(th))[:, None, None] * rowops.matmul_const(r, kxx)
+            r = (r + np.sin(th)[:, None, None] * rowops.matmul_const(r, kx)
+                 + (1.0 - np.cos(th))[:, None, None] * rowops.matmul_const(r, kxx))
             if anchor is not None:
                 p = a_w - rowops.matvec_const(r, anchor)
         cp.append(p + rowops.matvec_const(r, bd.ipos[b]))
@@ -828,15 +829,15 @@ class _Legs:
         root_p = clip.root0 + delta
         errors = []
         for ch, (pt, rt) in zip(clip.chains, clip.feet, strict=True):
-            q[moved] = solve_leg_restart(ch, root_p[moved], clip.root_r[moved], q[moved], pt[moved],
-                                          rt[moved], self.lims, _IK, self.q_bent)
+            q[moved] = solve_leg_restart(ch, (root_p[moved], clip.root_r[moved]), q[moved], (pt[moved], rt[moved]),
+                                         lim=self.lims, cfg=_IK, q_bent=self.q_bent)
             # a nearly straight leg can stall far from its foot (H1 jog: 19 cm): those frames again from the
             # input's own legs, with the contact fix's full step budget, keeping whichever is nearer
             err = rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - pt)
             off = np.flatnonzero(err > 2.0 * _IK.exact_tol_m)
             if off.size:
-                q2 = solve_leg_restart(ch, root_p[off], clip.root_r[off], clip.q0[off], pt[off], rt[off],
-                                        self.lims, _IK_FULL, self.q_bent)
+                q2 = solve_leg_restart(ch, (root_p[off], clip.root_r[off]), clip.q0[off], (pt[off], rt[off]),
+                                       lim=self.lims, cfg=_IK_FULL, q_bent=self.q_bent)
                 err2 = rowops.norm(ch.fk(root_p[off], clip.root_r[off], q2)[0] - pt[off])
                 better = err2 < err[off]
                 q[np.ix_(off[better], ch.cols)] = q2[better][:, ch.cols]

@@ -8,8 +8,10 @@ the former.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import re
+import signal
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -64,15 +66,12 @@ def remove_partials(folder: str | os.PathLike[str]) -> int:
 # Fault injection for the crash-resume tests: with GBC_MJ_KILL_AT_WRITE=N the process SIGKILLs itself during its
 # N-th atomic write, after the temporary file is complete and before the rename: the worst moment to die.
 _KILL_AT = int(os.environ.get("GBC_MJ_KILL_AT_WRITE", "0") or 0)
-_writes = 0
+_WRITES = itertools.count(1)  # numbers this process's atomic writes (only counted while _KILL_AT is set)
 
 
 def _maybe_die() -> None:
-    global _writes
-    _writes += 1
-    if _KILL_AT and _writes >= _KILL_AT:
-        import signal
-
+    n = next(_WRITES)
+    if _KILL_AT and n >= _KILL_AT:
         os.kill(os.getpid(), signal.SIGKILL)
 
 

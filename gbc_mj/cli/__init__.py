@@ -19,6 +19,8 @@ import os
 import sys
 from typing import Any
 
+import numpy as np
+
 from gbc_mj.errors import GbcError
 
 _LOG = logging.getLogger("gbc_mj")
@@ -51,8 +53,6 @@ def emit(args: argparse.Namespace, result: Any, human: str | None = None) -> Non
 
 
 def _json_default(o: Any) -> Any:
-    import numpy as np
-
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from gbc_mj.errors import FormatError, UnknownRobot
+from gbc_mj.robot.registry import list_robots, resolve_robot
+from gbc_mj.robot.spec import DESCRIPTION_SUFFIXES
+
 
 def _kv(text: str) -> tuple[str, str]:
     key, sep, value = text.partition("=")
@@ -44,10 +48,6 @@ def robot_for_file(args: argparse.Namespace, named: Any, where: Any) -> Any:
     Raises:
         FormatError: the file names no robot. UnknownRobot: it names one that is not registered.
     """
-    from gbc_mj.errors import FormatError, UnknownRobot  # noqa: PLC0415 (fast --help)
-    from gbc_mj.robot.registry import list_robots, resolve_robot
-    from gbc_mj.robot.spec import DESCRIPTION_SUFFIXES  # noqa: PLC0415
-
     if args.robot:
         return resolve_robot(args.robot, **robot_options(args))
     name = str(named) if isinstance(named, str) else ""

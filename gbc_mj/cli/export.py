@@ -16,11 +16,12 @@ from typing import Any
 from gbc_mj.cli import emit
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
 from gbc_mj.errors import ConfigError, FormatError, GbcError
+from gbc_mj.export.formats import FORMATS, SUFFIXES, export_motion, joint_permutation, read_joint_order
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import resolve_robot
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from gbc_mj.export.formats import FORMATS
-
     p = sub.add_parser("export", help="export GBC .pkl files for mjlab, IsaacLab AMP or as CSV",
                        description=__doc__)
     p.add_argument("paths", nargs="+", metavar="PATH", help="GBC .pkl files or folders of them")
@@ -57,10 +58,7 @@ def gbc_inputs(paths: list[str]) -> list[tuple[Path, Path]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gbc_mj.export.formats import SUFFIXES, export_motion, joint_permutation, read_joint_order
-    from gbc_mj.export.gbc import gbc_to_motion, load_gbc
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import resolve_robot
+    from gbc_mj.export.gbc import gbc_to_motion, load_gbc  # noqa: PLC0415 (torch: not at CLI start-up)
 
     order = read_joint_order(args.joint_order) if args.joint_order else None
     inputs = gbc_inputs(args.paths)

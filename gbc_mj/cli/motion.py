@@ -6,13 +6,11 @@ import argparse
 from typing import Any
 
 from gbc_mj.cli import emit
-from gbc_mj.cli._motion_args import add_bvh_options
+from gbc_mj.cli._motion_args import add_bvh_options, bvh_config
+from gbc_mj.load.motion import motion_info
 
 
 def _info(args: argparse.Namespace) -> int:
-    from gbc_mj.cli._motion_args import bvh_config
-    from gbc_mj.load.motion import motion_info
-
     info = motion_info(args.src, cfg=bvh_config(args))
     human = (f"{args.src}: {info['format']}, {info['frames']} frames at {info['fps']:g} Hz "
              f"({info['duration_s']:.2f} s), pose dims {info['pose_dims']}, gender {info['gender']}\n"
@@ -30,7 +28,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _sample(args: argparse.Namespace) -> int:
-    from gbc_mj.samples import write_samples
+    from gbc_mj.samples import write_samples  # noqa: PLC0415 (scipy.ndimage: ~80 ms at CLI start-up)
 
     paths = write_samples(args.out)
     result: dict[str, Any] = {"out": str(args.out), "files": [str(p) for p in paths], "count": len(paths)}

@@ -10,9 +10,15 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from gbc_mj.atomic import atomic_write_text
+from gbc_mj.cli import emit
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
 from gbc_mj.errors import GbcError
+from gbc_mj.robot.check import check_robot
+from gbc_mj.robot.compile import compile_robot, write_mjcf
 from gbc_mj.robot.model import CompiledRobot
+from gbc_mj.robot.registry import DEFAULT_ROBOT, get_robot, list_robots, load_robot_config, models_dir, resolve_robot
+from gbc_mj.robot.spec import spec_to_toml, unmapped_limbs, unmapped_message
 
 
 def _add_source_args(p: argparse.ArgumentParser) -> None:
@@ -59,18 +65,11 @@ def register(subparsers: Any) -> None:
 
 
 def _compiled(args: argparse.Namespace) -> Any:
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import resolve_robot
-
     spec = resolve_robot(args.src, **robot_options(args))
     return compile_robot(spec, keep_visual=args.keep_visual)
 
 
 def _list(args: argparse.Namespace) -> int:
-    from gbc_mj.cli import emit
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import DEFAULT_ROBOT, get_robot, list_robots, models_dir
-
     rows = []
     for name in list_robots():
         row: dict[str, Any] = {
@@ -100,8 +99,6 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _mapping_lines(robot: CompiledRobot) -> list[str]:
-    from gbc_mj.robot.spec import unmapped_limbs, unmapped_message  # noqa: PLC0415 (fast --help)
-
     spec = robot.spec
     lines = [f"feet: {', '.join(f'{f.name} = {f.body}' for f in spec.feet) or 'none'}", "mapping:"]
     lines += [f"  {m.human:<12} -> {m.robot}" for m in spec.mapping]
@@ -112,9 +109,6 @@ def _mapping_lines(robot: CompiledRobot) -> list[str]:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from gbc_mj.cli import emit
-    from gbc_mj.robot.spec import unmapped_limbs  # noqa: PLC0415 (fast --help)
-
     robot = _compiled(args)
     info = robot.info_json()
     info["mapping"] = [{"human": m.human, "robot": m.robot} for m in robot.spec.mapping]
@@ -139,10 +133,6 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _write_config(spec: Any, path: Path) -> Path:
-    from gbc_mj.atomic import atomic_write_text  # noqa: PLC0415 (fast --help)
-    from gbc_mj.robot.registry import load_robot_config
-    from gbc_mj.robot.spec import spec_to_toml  # noqa: PLC0415
-
     if path.suffix != ".toml":
         raise _OutError(f"{path}: --write-config must name a .toml file")
     if path.exists():
@@ -156,9 +146,6 @@ def _write_config(spec: Any, path: Path) -> Path:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from gbc_mj.cli import emit  # noqa: PLC0415 (fast --help)
-    from gbc_mj.robot.check import check_robot  # noqa: PLC0415
-
     robot = _compiled(args)
     res = check_robot(robot)
     problems = res.problems
@@ -177,9 +164,6 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _compile(args: argparse.Namespace) -> int:
-    from gbc_mj.cli import emit
-    from gbc_mj.robot.compile import write_mjcf
-
     robot = _compiled(args)
     try:
         out = write_mjcf(robot, args.out)

@@ -8,14 +8,23 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from gbc_mj.atomic import atomic_write_with
+from gbc_mj.cli import emit
 from gbc_mj.cli._motion_args import add_bvh_options, bvh_config
+from gbc_mj.cli._robot_args import add_robot_options, robot_options
+from gbc_mj.errors import ConfigError, GbcError, InvalidMotion
+from gbc_mj.human.body_model import load_body_model
+from gbc_mj.load.motion import discover_motions, load_motion
+from gbc_mj.retarget import DEFAULT_EPOCHS
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import DEFAULT_ROBOT, resolve_robot
 
 _LOG = logging.getLogger("gbc_mj.cli.train")
 
 
 def _robot_args(p: argparse.ArgumentParser) -> None:
-    from gbc_mj.cli._robot_args import add_robot_options
-
     p.add_argument("--robot", default=None,
                    help="robot name, description file (.urdf/.xacro/.xml) or robot .toml (default: g1)")
     add_robot_options(p)
@@ -27,8 +36,6 @@ def register(sub: Any) -> None:
     p.add_argument("--motions", nargs="+", required=True, metavar="PATH",
                    help="motion files (.npz AMASS layout, .bvh) or folders searched recursively")
     p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint file to write")
-    from gbc_mj.retarget import DEFAULT_EPOCHS  # noqa: PLC0415 (TrainConfig's, without importing torch)
-
     p.add_argument("--epochs", type=int, default=None,
                    help=f"training epochs (default {DEFAULT_EPOCHS}; with --max-seconds and no --epochs, "
                         "the time budget alone decides)")
@@ -65,25 +72,16 @@ def register(sub: Any) -> None:
 
 
 def _robot(args: argparse.Namespace) -> Any:
-    from gbc_mj.cli._robot_args import robot_options
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import DEFAULT_ROBOT, resolve_robot
-
     return compile_robot(resolve_robot(args.robot or DEFAULT_ROBOT, **robot_options(args)))
 
 
 def _body_model(args: argparse.Namespace) -> Any:
     if not getattr(args, "body_model", None):
         return None
-    from gbc_mj.human.body_model import load_body_model
-
     return load_body_model(args.body_model)
 
 
 def _motion_files(paths: list[str]) -> list[Path]:
-    from gbc_mj.errors import InvalidMotion
-    from gbc_mj.load.motion import discover_motions
-
     files: list[Path] = []
     for p in paths:
         disc = discover_motions(p)
@@ -95,11 +93,8 @@ def _motion_files(paths: list[str]) -> list[Path]:
 
 
 def run_train(args: argparse.Namespace) -> Any:
-    from gbc_mj.cli import emit
-    from gbc_mj.errors import ConfigError, GbcError, InvalidMotion
-    from gbc_mj.load.motion import load_motion
-    from gbc_mj.retarget.checkpoint import save_checkpoint
-    from gbc_mj.retarget.train import TrainConfig, train_network
+    from gbc_mj.retarget.checkpoint import save_checkpoint  # noqa: PLC0415 (torch: not at CLI start-up)
+    from gbc_mj.retarget.train import TrainConfig, train_network  # noqa: PLC0415 (torch)
 
     t0 = time.perf_counter()
     robot = _robot(args)
@@ -134,14 +129,8 @@ def run_train(args: argparse.Namespace) -> Any:
 
 
 def run_retarget(args: argparse.Namespace) -> Any:
-    import numpy as np
-
-    from gbc_mj.atomic import atomic_write_with
-    from gbc_mj.cli import emit
-    from gbc_mj.errors import ConfigError
-    from gbc_mj.load.motion import load_motion
-    from gbc_mj.retarget.api import keypoint_error_stats, retarget
-    from gbc_mj.retarget.polish import PolishConfig
+    from gbc_mj.retarget.api import keypoint_error_stats, retarget  # noqa: PLC0415 (torch: not at CLI start-up)
+    from gbc_mj.retarget.polish import PolishConfig  # noqa: PLC0415 (torch)
 
     if not str(args.out).endswith(".npz"):
         raise ConfigError(f"{args.out}: --out must be a .npz file")

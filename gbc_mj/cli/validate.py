@@ -9,6 +9,8 @@ from typing import Any
 from gbc_mj.cli import emit
 from gbc_mj.cli._robot_args import add_robot_options, robot_for_file, robot_options
 from gbc_mj.errors import GbcError
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import DEFAULT_ROBOT, resolve_robot
 
 
 def register(subparsers: Any) -> None:
@@ -24,9 +26,7 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import DEFAULT_ROBOT, resolve_robot
-    from gbc_mj.review import validate_gbc_path
+    from gbc_mj.review import validate_gbc_path  # noqa: PLC0415 (torch: not at CLI start-up)
 
     if args.robot:
         robot = compile_robot(resolve_robot(args.robot, **robot_options(args)))
@@ -49,10 +49,8 @@ def _by_file_robot(args: argparse.Namespace, fallback: str) -> list[Any]:
 
     A folder with no readable file is judged on ``fallback`` (every report is ``failed`` then).
     """
-    from gbc_mj.export.gbc import load_gbc  # noqa: PLC0415 (torch: not for --help)
-    from gbc_mj.robot.compile import compile_robot  # noqa: PLC0415
-    from gbc_mj.robot.registry import resolve_robot  # noqa: PLC0415
-    from gbc_mj.review import failed_report, validate_gbc_path  # noqa: PLC0415
+    from gbc_mj.export.gbc import load_gbc  # noqa: PLC0415 (torch: not at CLI start-up)
+    from gbc_mj.review import failed_report, validate_gbc_path  # noqa: PLC0415 (torch)
 
     path = Path(args.path)
     if path.is_file():

@@ -33,6 +33,8 @@ from typing import Any
 from gbc_mj.cli import emit
 from gbc_mj.cli._robot_args import add_robot_options, robot_for_file, robot_options
 from gbc_mj.errors import ConfigError, GbcError
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.viz.files import BLUEPRINT_FILE, REPORT_SUFFIX, clip_files, find_blueprint, read_report
 
 _RRD_MAGIC = b"RRF"  # every .rrd starts with "RRF2" (rerun 0.x file header)
 _LOG = logging.getLogger(__name__)
@@ -67,13 +69,11 @@ def run(args: argparse.Namespace) -> int:
     report = None
     model = None  # the robot, when this command compiled it (for the blueprint's colours)
     if src.name.endswith(".report.json"):  # the clip's recording, else its .pkl, else its source again
-        from gbc_mj.viz.files import clip_files
-
         report = src
         rrd, pkl = clip_files(src)
         src = rrd or pkl or src
     if report is not None and src == report:
-        from gbc_mj.review import record_from_source
+        from gbc_mj.review import record_from_source  # noqa: PLC0415 (torch: not at CLI start-up)
 
         out = save if save is not None else Path(tempfile.mkdtemp(prefix="gbc_mj_view_")) / f"{src.stem}.rrd"
         built = record_from_source(src, out, input_root=args.input, robot_src=args.robot,
@@ -110,7 +110,6 @@ def clip_layout(out: Path, src: Path, save: Path | None, args: argparse.Namespac
     colours). With ``--save`` it ends up beside OUT (copied or built there) unless one is found for OUT
     already; without, a found one is used where it is and a built one goes to a temporary folder.
     """
-    from gbc_mj.viz.files import BLUEPRINT_FILE, find_blueprint  # noqa: PLC0415
     from gbc_mj.viz.rerun_log import has_blueprint, save_clip_blueprint  # noqa: PLC0415 (rerun: only here)
 
     if has_blueprint(out):  # out is always an .rrd: OUT, a temporary one, or the .rrd input
@@ -132,14 +131,10 @@ def clip_layout(out: Path, src: Path, save: Path | None, args: argparse.Namespac
 def _robot_model(src: Path, args: argparse.Namespace) -> Any:
     """The MjModel of ``--robot``, else of the robot the clip's report names (``TITLE.report.json`` for
     ``TITLE.rrd``); None (neutral blueprint colours) when there is neither or it cannot be compiled."""
-    from gbc_mj.viz.files import REPORT_SUFFIX, read_report  # noqa: PLC0415
-
     report = src if src.name.endswith(REPORT_SUFFIX) else src.with_name(src.stem + REPORT_SUFFIX)
     if not args.robot and not report.is_file():
         return None
     try:
-        from gbc_mj.robot.compile import compile_robot  # noqa: PLC0415
-
         # robot_for_file: --robot when given (the report is then not read), else the robot the report names
         return compile_robot(robot_for_file(args, None if args.robot else read_report(report).robot,
                                             report)).model
@@ -199,11 +194,10 @@ def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> tuple[dict[str
 
     Returns:
         (robot, frames, verdict and reasons; the robot's MjModel)."""
-    from gbc_mj.export.gbc import load_gbc
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.review import evaluate_gbc_file
-    from gbc_mj.viz.overlay import human_overlay, replay_torques
-    from gbc_mj.viz.rerun_log import record_clip
+    from gbc_mj.export.gbc import load_gbc  # noqa: PLC0415 (torch: not at CLI start-up)
+    from gbc_mj.review import evaluate_gbc_file  # noqa: PLC0415 (torch)
+    from gbc_mj.viz.overlay import human_overlay, replay_torques  # noqa: PLC0415 (scipy.optimize: ~0.1 s)
+    from gbc_mj.viz.rerun_log import record_clip  # noqa: PLC0415 (rerun: only here)
 
     data = load_gbc(src)
     robot = compile_robot(robot_for_file(args, data.get("robot"), src))

@@ -5,6 +5,8 @@ Parents are the standard SMPL kinematic tree (upstream-gbc-facts section 4). Ind
 
 from __future__ import annotations
 
+from gbc_mj.errors import ConfigError
+
 BODY_JOINT_NAMES: tuple[str, ...] = (
     "Pelvis", "L_Hip", "R_Hip", "Torso", "L_Knee", "R_Knee", "Spine", "L_Ankle", "R_Ankle", "Chest",
     "L_Toe", "R_Toe", "Neck", "L_Thorax", "R_Thorax", "Head", "L_Shoulder", "R_Shoulder", "L_Elbow",
@@ -35,8 +37,6 @@ BODY_MIRROR_PAIRS: tuple[tuple[int, int], ...] = (
 
 def body_joint_index(name: str) -> int:
     """Index of a body joint by GBC name (or the standard SMPL name), raising with the valid names."""
-    from gbc_mj.errors import ConfigError
-
     alias = SMPL_NAME_ALIASES.get(name, name)
     try:
         return BODY_JOINT_NAMES.index(alias)

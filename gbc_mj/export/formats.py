@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
+import gbc_mj
 from gbc_mj.atomic import atomic_write_bytes
 from gbc_mj.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.errors import ConfigError
@@ -165,8 +166,6 @@ def body_states(robot: CompiledRobot, motion: RobotMotion, *, joint_order: Seque
 def export_metadata(robot: CompiledRobot, motion: RobotMotion, joint_names: Sequence[str],
                     source: str) -> dict[str, Any]:
     """What every export says about itself."""
-    import gbc_mj
-
     return {"tool": "gbc_mj", "tool_version": gbc_mj.__version__, "robot": robot.name,
             "robot_model_hash": robot.model_hash, "source": str(source), "title": motion.title,
             "frames": motion.num_frames, "fps": float(motion.fps), "joint_names": list(joint_names),

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+import gbc_mj
 from gbc_mj.atomic import atomic_write_bytes
 from gbc_mj.derivatives import derive_kinematics
 from gbc_mj.errors import FormatError, InvalidMotion
@@ -59,11 +60,7 @@ def _t(x: np.ndarray) -> torch.Tensor:
 
 
 def _tool_version() -> str:
-    try:
-        from gbc_mj import __version__
-    except ImportError:  # pragma: no cover
-        return "unknown"
-    return str(__version__)
+    return str(gbc_mj.__version__)
 
 
 def _plain(x: Any) -> Any:

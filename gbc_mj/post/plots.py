@@ -19,10 +19,10 @@ log = logging.getLogger(__name__)
 
 def _plt() -> Any:
     try:
-        import matplotlib
+        import matplotlib  # noqa: PLC0415 (optional: only for debug plots)
 
         matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # noqa: PLC0415 (optional, after the backend is set)
     except ImportError:
         raise ConfigError("debug plots need matplotlib (pip install 'gbc-mj[dev]')") from None
     return plt

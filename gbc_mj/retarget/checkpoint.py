@@ -17,9 +17,11 @@ import os
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 import torch
 
+import gbc_mj
 from gbc_mj.atomic import atomic_write_bytes
 from gbc_mj.errors import CheckpointError
 from gbc_mj.retarget.network import NetConfig, PoseTransformer, finite_limits
@@ -43,11 +45,7 @@ def kinematic_fingerprint(robot: CompiledRobot) -> str:
 
 
 def _versions() -> dict[str, str]:
-    import mujoco
-
-    from gbc_mj import __version__ as gv
-
-    return {"gbc_mj": str(gv), "torch": str(torch.__version__), "mujoco": str(mujoco.__version__)}
+    return {"gbc_mj": str(gbc_mj.__version__), "torch": str(torch.__version__), "mujoco": str(mujoco.__version__)}
 
 
 def make_meta(robot: CompiledRobot, net_cfg: NetConfig, *, scale: float, trans_scale: float, skeleton_rest: np.ndarray,

@@ -16,6 +16,7 @@ from gbc_mj import rowops
 from gbc_mj.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.sim.dynamics import replay_dynamics
+from gbc_mj.sim.replay import motion_joint_order
 from gbc_mj.sim.wrench import AIRBORNE, INFEASIBLE, ContactWrench, WrenchConfig, contact_wrench
 from gbc_mj.types import CheckResult, ReplayResult, RobotMotion
 
@@ -320,7 +321,7 @@ def jerk(root_pos_w: np.ndarray, dt: float, cfg: CheckConfig) -> CheckResult:
 @functools.lru_cache(maxsize=16)
 def _phuma_lowpass(fs: float) -> np.ndarray:
     """PHUMA's 4th-order 3 Hz Butterworth at ``fs`` [Hz], designed once per rate (a design costs ~1 ms)."""
-    from scipy.signal import butter
+    from scipy.signal import butter  # noqa: PLC0415 (scipy.signal: ~0.5 s to import, for this check only)
 
     return butter(4, 3.0, fs=fs, output="sos")
 
@@ -329,7 +330,7 @@ def _phuma_mean_jerk(root_pos_w: np.ndarray, dt: float) -> float:
     x = root_pos_w
     fs = 1.0 / dt
     if fs > 7.0 and x.shape[0] > 30:
-        from scipy.signal import sosfiltfilt
+        from scipy.signal import sosfiltfilt  # noqa: PLC0415 (scipy.signal: ~0.5 s to import)
 
         x = sosfiltfilt(_phuma_lowpass(float(fs)), x, axis=0)
     j = finite_difference(finite_difference(finite_difference(x, dt), dt), dt)
@@ -460,8 +461,6 @@ def replay_contact_wrench(robot: CompiledRobot, replay: ReplayResult, cfg: Check
 
 def all_checks(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult, cfg: CheckConfig) -> dict[str, CheckResult]:
     """Every check of the contract (plus ``body_speed``), in the contract's order."""
-    from gbc_mj.sim.replay import motion_joint_order
-
     idx = motion_joint_order(robot, motion)
     raw, pos = motion.joint_pos_raw[:, idx], motion.joint_pos[:, idx]
     root_pos, root_quat = motion.root_pos_w, motion.root_quat_w  # grounding shifts z by a constant only

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from gbc_mj.errors import ConfigError, FormatError
+from gbc_mj.types import ClipReport
 
 _LOG = logging.getLogger(__name__)
 
@@ -62,8 +63,6 @@ def read_report(report_path: str | os.PathLike[str]) -> Any:
     Raises:
         FormatError: the file is not a report.
     """
-    from gbc_mj.types import ClipReport
-
     report_path = Path(report_path)
     try:
         return ClipReport.from_json(json.loads(report_path.read_text(encoding="utf-8")))

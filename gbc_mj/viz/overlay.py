@@ -12,9 +12,12 @@ from typing import Any
 import numpy as np
 
 from gbc_mj.errors import ConfigError, GbcError
+from gbc_mj.human.fk import human_fk
+from gbc_mj.human.skeleton import builtin_skeleton
 from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.transforms import quat_rotate
 from gbc_mj.types import ReplayResult, RobotMotion
+from gbc_mj.validate.checks import CheckConfig, replay_contact_wrench
 
 _LOG = logging.getLogger(__name__)
 
@@ -24,8 +27,6 @@ def replay_torques(robot: CompiledRobot, replay: ReplayResult, checks: Any = Non
     (:func:`gbc_mj.validate.checks.replay_contact_wrench` with the settings of ``checks``, a
     :class:`gbc_mj.validate.checks.CheckConfig`, default when None): the torques the torque check judges, from
     the replay's own ``qfrc_inverse``; or None if they cannot be had."""
-    from gbc_mj.validate.checks import CheckConfig, replay_contact_wrench
-
     try:
         cw = replay_contact_wrench(robot, replay, checks or CheckConfig())
     except (GbcError, ValueError) as exc:  # a recording without torque plots is still worth having
@@ -37,9 +38,6 @@ def replay_torques(robot: CompiledRobot, replay: ReplayResult, checks: Any = Non
 def human_overlay(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult) -> np.ndarray:
     """The motion's human pose (``poses``) as (T, 22, 3) joints over the robot: scaled to it, on its root
     path."""
-    from gbc_mj.human.fk import human_fk
-    from gbc_mj.human.skeleton import builtin_skeleton
-    
     poses = motion.human_pose_aa
     t = poses.shape[0]
     pos, quat = human_fk(poses[:, :3], poses[:, 3:].reshape(t, 21, 3), np.zeros((t, 3)), builtin_skeleton())

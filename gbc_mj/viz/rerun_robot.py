@@ -20,6 +20,7 @@ import rerun as rr
 from rerun import ComponentColumn
 
 from gbc_mj.robot.model import CompiledRobot
+from gbc_mj.transforms import quat_conj, quat_continuity, quat_mul, quat_rotate, quat_rotate_inverse
 from gbc_mj.types import ReplayResult
 
 TIMELINE_FRAME = "frame"  # sequence timeline: frame index k
@@ -101,8 +102,6 @@ def body_geometry(model: mujoco.MjModel, geoms: Sequence[int], default_rgba: Seq
 
 def _primitives(model: mujoco.MjModel, kind: str, geoms: Sequence[int], default_rgba: Sequence[int]) -> Any:
     """One batch of boxes / ellipsoids / capsules / cylinders, an instance per geom."""
-    from gbc_mj.transforms import quat_rotate
-
     g = np.asarray(geoms)
     size = np.asarray(model.geom_size[g], dtype=np.float64)
     pos = np.asarray(model.geom_pos[g], dtype=np.float64)
@@ -130,8 +129,6 @@ def _primitives(model: mujoco.MjModel, kind: str, geoms: Sequence[int], default_
 
 def _merged_mesh(model: mujoco.MjModel, geoms: Sequence[int], default_rgba: Sequence[int]) -> Any:
     """The mesh geoms of one body as one ``Mesh3D`` in the body frame (vertex colours only if needed)."""
-    from gbc_mj.transforms import quat_rotate
-
     verts, faces, colors = [], [], []
     n = 0
     for g in geoms:
@@ -330,8 +327,6 @@ def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: n
     Returns:
         (T, len(bodies), 3) translations [m] and (T, len(bodies), 4) wxyz quaternions.
     """
-    from gbc_mj.transforms import quat_conj, quat_mul, quat_rotate_inverse
-
     b = np.asarray(bodies, dtype=np.int64)
     par = np.asarray(model.body_parentid, dtype=np.int64)[b]
     pos_p, quat_p = body_pos_w[:, par].copy(), body_quat_w[:, par].copy()
@@ -409,8 +404,6 @@ def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
     and geometry are static). Rows are written where the pose changed by ``deadband``
     (:func:`changed_rows`: [rad] for angles, [m] and quaternion components for the others); 0 = every frame.
     """
-    from gbc_mj.transforms import quat_continuity, quat_rotate
-
     t = replay.num_frames
     bodies = [b for b in bodies if int(model.body_jntnum[b]) > 0]
     if not bodies or t == 0:

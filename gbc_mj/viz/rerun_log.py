@@ -80,38 +80,79 @@ from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import ConfigError
 from gbc_mj.smpl_joints import BODY_JOINT_NAMES, BODY_PARENTS
 from gbc_mj.types import ClipReport, ReplayResult, RobotMotion
-from gbc_mj.viz.files import BLUEPRINT_FILE as BLUEPRINT_FILE
-from gbc_mj.viz.overlay import align_human_to_robot as align_human_to_robot
-from gbc_mj.viz.overlay import heading_offset as heading_offset
-from gbc_mj.viz.rerun_robot import POSE_DEADBAND as POSE_DEADBAND
-from gbc_mj.viz.rerun_robot import ROBOT as ROBOT
-from gbc_mj.viz.rerun_robot import TIMELINE_FRAME as TIMELINE_FRAME
-from gbc_mj.viz.rerun_robot import WORLD as WORLD
-from gbc_mj.viz.rerun_robot import ChunkSink as ChunkSink
+from gbc_mj.viz.files import BLUEPRINT_FILE
+from gbc_mj.viz.overlay import align_human_to_robot, heading_offset
 from gbc_mj.viz.rerun_robot import (
+    POSE_DEADBAND,
+    ROBOT,
+    TIMELINE_FRAME,
+    WORLD,
+    ChunkSink,
     ListColumn,
     Sink,
+    animated_bodies,
+    body_frame_paths,
+    body_geometry,
+    build_robot_geometry,
+    changed_rows,
     component_arrays,
+    entity_name,
     f32,
     first_row_only,
+    is_split_hinge,
     log_body_transforms,
     robot_geom_kinds,
+    robot_geometry,
+    robot_rgba,
     robot_style_defaults,
     time_index,
+    wxyz_to_xyzw,
 )
-from gbc_mj.viz.rerun_robot import animated_bodies as animated_bodies
-from gbc_mj.viz.rerun_robot import body_frame_paths as body_frame_paths
-from gbc_mj.viz.rerun_robot import body_geometry as body_geometry
-from gbc_mj.viz.rerun_robot import build_robot_geometry as build_robot_geometry
-from gbc_mj.viz.rerun_robot import changed_rows as changed_rows
-from gbc_mj.viz.rerun_robot import entity_name as entity_name
-from gbc_mj.viz.rerun_robot import is_split_hinge as is_split_hinge
-from gbc_mj.viz.rerun_robot import robot_geometry as robot_geometry
-from gbc_mj.viz.rerun_robot import robot_rgba as robot_rgba
-from gbc_mj.viz.rerun_robot import wxyz_to_xyzw as wxyz_to_xyzw
 
 if TYPE_CHECKING:
     from gbc_mj.robot.compile import CompiledRobot
+
+__all__ = [
+    # re-exported from gbc_mj.viz.files, .overlay and .rerun_robot (the recording's building blocks)
+    "BLUEPRINT_FILE",
+    "POSE_DEADBAND",
+    "ROBOT",
+    "TIMELINE_FRAME",
+    "WORLD",
+    "ChunkSink",
+    "align_human_to_robot",
+    "animated_bodies",
+    "body_frame_paths",
+    "body_geometry",
+    "build_robot_geometry",
+    "changed_rows",
+    "entity_name",
+    "heading_offset",
+    "is_split_hinge",
+    "robot_geometry",
+    "robot_rgba",
+    "wxyz_to_xyzw",
+    # this module's
+    "APP_ID",
+    "HUMAN",
+    "HUMAN_DEADBAND_M",
+    "JOINT_NEAR_LIMIT_FRACTION",
+    "PER_JOINT_MIN_RATIO",
+    "PLOTS",
+    "REPORT",
+    "TIMELINE_CLIP",
+    "clip_blueprint",
+    "clip_blueprint_for",
+    "has_blueprint",
+    "joints_near_limit",
+    "record_clip",
+    "record_dataset_summary",
+    "report_markdown",
+    "save_clip_blueprint",
+    "severity_order",
+    "sparse_rows",
+    "summary_markdown",
+]
 
 _LOG = logging.getLogger(__name__)
 

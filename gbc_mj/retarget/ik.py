@@ -43,7 +43,7 @@ class IKConfig:
     velocity_margin: float = 1.0  # multiplies the velocity limits [-]
 
 
-def _lm_iterations(fk: TorchFK, q: torch.Tensor, target: torch.Tensor, w: torch.Tensor, lo: torch.Tensor,
+def _lm_iterations(fk: TorchFK, q: torch.Tensor, target: torch.Tensor, w: torch.Tensor, *, lo: torch.Tensor,
                    hi: torch.Tensor, q_ref: torch.Tensor, iters: int, cfg: IKConfig) -> torch.Tensor:
     """Projected LM: q (B, N), target (B, K, 3) root-relative, w (K,), lo/hi (B, N) boxes."""
     n = q.shape[1]
@@ -131,14 +131,15 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
             if prev is None:
                 q0 = start_q
                 lo, hi = lo_t.expand_as(q0), hi_t.expand_as(q0)
-                q = _lm_iterations(fk, q0, tgt_t[frames], w, lo, hi, q0,
-                                   cfg.iters_cold if cold else cfg.iters_warm, cfg)
+                q = _lm_iterations(fk, q0, tgt_t[frames], w, lo=lo, hi=hi, q_ref=q0,
+                                   iters=cfg.iters_cold if cold else cfg.iters_warm, cfg=cfg)
             else:
                 if vstep is not None:
                     lo, hi = torch.maximum(lo_t, prev - vstep), torch.minimum(hi_t, prev + vstep)
                 else:
                     lo, hi = lo_t.expand_as(prev), hi_t.expand_as(prev)
-                q = _lm_iterations(fk, prev.clone(), tgt_t[frames], w, lo, hi, prev, cfg.iters_warm, cfg)
+                q = _lm_iterations(fk, prev.clone(), tgt_t[frames], w, lo=lo, hi=hi, q_ref=prev,
+                                   iters=cfg.iters_warm, cfg=cfg)
             out[frames] = q
             prev = q
 
@@ -150,8 +151,8 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
         np.zeros(n) if default_pose is None else np.asarray(default_pose, np.float64), (s_num, n)),
         lim[:, 0], lim[:, 1]), dtype=dtype), torch.clamp(torch.zeros(s_num, n, dtype=dtype), lo_t, hi_t)]
     c0 = torch.cat(cands)
-    cq = _lm_iterations(fk, c0, tgt_t[first].repeat(len(cands), 1, 1), w, lo_t.expand_as(c0), hi_t.expand_as(c0),
-                        c0, cfg.iters_cold, cfg)
+    cq = _lm_iterations(fk, c0, tgt_t[first].repeat(len(cands), 1, 1), w, lo=lo_t.expand_as(c0),
+                        hi=hi_t.expand_as(c0), q_ref=c0, iters=cfg.iters_cold, cfg=cfg)
     cerr = _weighted_error(fk, cq, tgt_t[first].repeat(len(cands), 1, 1), w).reshape(len(cands), s_num)
     best = cerr.argmin(0)
     start_q = cq.reshape(len(cands), s_num, n)[best, torch.arange(s_num)]
@@ -161,8 +162,8 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
         # previous segment's last frame fits a segment's first frame better, that segment is solved again from it.
         starts = torch.as_tensor(idx[1:, 0])
         cand_init = out[torch.as_tensor(idx[:-1, -1])]
-        cand = _lm_iterations(fk, cand_init.clone(), tgt_t[starts], w, lo_t.expand_as(cand_init),
-                              hi_t.expand_as(cand_init), cand_init, cfg.iters_warm, cfg)
+        cand = _lm_iterations(fk, cand_init.clone(), tgt_t[starts], w, lo=lo_t.expand_as(cand_init),
+                              hi=hi_t.expand_as(cand_init), q_ref=cand_init, iters=cfg.iters_warm, cfg=cfg)
         redo = (_weighted_error(fk, cand, tgt_t[starts], w) < 0.8 * _weighted_error(fk, out[starts], tgt_t[starts], w)
                 ).numpy()
         if redo.any():

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 import torch
+from scipy.sparse.csgraph import connected_components
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.retarget.torch_fk import robot_fk
@@ -98,8 +99,6 @@ class _Plan:
 def _dof_blocks(moves: np.ndarray) -> np.ndarray:
     """(N,) block index of each dof (-1: it moves no keypoint) from ``moves`` (K, N): dofs are in one block when
     a chain of shared keypoints links them, so the normal equations are block-diagonal over these blocks."""
-    from scipy.sparse.csgraph import connected_components
-
     m = moves.astype(np.int64)
     _, labels = connected_components((m.T @ m) > 0, directed=False)
     used = moves.any(axis=0)
@@ -193,8 +192,8 @@ def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 _DT = torch.float32  # the step's arithmetic: the correction is ~1 cm, float32 round-off is ~1e-7 of it
 
 
-def _step(robot: CompiledRobot, plan: _Plan, q: np.ndarray, target: torch.Tensor, lo: np.ndarray, hi: np.ndarray,
-          damping: float) -> np.ndarray:
+def _step(robot: CompiledRobot, plan: _Plan, q: np.ndarray, target: torch.Tensor, *, lo: np.ndarray,
+          hi: np.ndarray, damping: float) -> np.ndarray:
     t = q.shape[0]
     fr = kinematics(robot.model, root_at_origin_qpos(robot, q))
     kp = torch.from_numpy(fr.body_pos_w).index_select(1, plan.bodies).to(_DT)  # (T, K, 3)
@@ -265,5 +264,6 @@ def polish(robot: CompiledRobot, joint_pos: np.ndarray, targets: np.ndarray, cfg
     with torch.inference_mode():
         for s in range(0, q.shape[0], bf):
             for _ in range(int(cfg.steps)):
-                q[s:s + bf] = _step(robot, plan, q[s:s + bf], target[s:s + bf], lo, hi, float(cfg.damping))
+                q[s:s + bf] = _step(robot, plan, q[s:s + bf], target[s:s + bf], lo=lo, hi=hi,
+                                    damping=float(cfg.damping))
     return q

@@ -28,12 +28,15 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from gbc_mj.errors import ConfigError, InvalidMotion
 from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
 from gbc_mj.retarget import DEFAULT_EPOCHS
+from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors
 from gbc_mj.retarget.checkpoint import make_meta
 from gbc_mj.retarget.fit import ShapeFit, fit_skeleton, human_keypoints_robot_frame
+from gbc_mj.retarget.ik import solve_ik
 from gbc_mj.retarget.network import NetConfig, PoseTransformer, finite_limits, predict
 from gbc_mj.retarget.torch_fk import TorchFK
 from gbc_mj.robot.model import CompiledRobot
@@ -122,7 +125,7 @@ def mirror_human_pose(pose: np.ndarray | torch.Tensor) -> Any:
 _LIMB_GROUPS = ((1, 4, 7, 10), (2, 5, 8, 11), (3, 6, 9, 12, 15), (13, 16, 18, 20), (14, 17, 19, 21))  # SMPL ids
 
 
-def augment_poses(base: np.ndarray, count: int, rng: np.random.Generator, sigma: float,
+def augment_poses(base: np.ndarray, count: int, rng: np.random.Generator, sigma: float, *,
                   uniform_frac: float = 0.0, shuffle_frac: float = 0.0) -> np.ndarray:
     """``count`` poses (count, 21, 3): random rows of ``base`` + N(0, σ²), clipped to :data:`HUMAN_POSE_RANGES`;
     a ``uniform_frac`` share instead mixes, per joint, a real pose's rotation or a uniform draw within the ranges
@@ -137,7 +140,8 @@ def augment_poses(base: np.ndarray, count: int, rng: np.random.Generator, sigma:
         for g in _LIMB_GROUPS:
             cols = [j - 1 for j in g]
             shuf[:, cols] = base[rng.integers(0, len(base), size=n_shuf)][:, cols]
-        rest = augment_poses(base, count - n_shuf, rng, sigma, uniform_frac * count / max(count - n_shuf, 1))
+        rest = augment_poses(base, count - n_shuf, rng, sigma,
+                             uniform_frac=uniform_frac * count / max(count - n_shuf, 1))
         return np.concatenate((rest, augment_poses(shuf, n_shuf, rng, sigma)))
     n_uni = int(round(min(uniform_frac, 1.0) * count))
     if n_uni:
@@ -180,8 +184,6 @@ def _poses_of(clips: Sequence[HumanMotion]) -> np.ndarray:
 
 def evaluate(net: PoseTransformer, robot: CompiledRobot, poses: np.ndarray, targets: np.ndarray) -> dict[str, float]:
     """Keypoint error stats [cm] of ``net`` on poses (T, 21, 3) with targets (T, K, 3)."""
-    from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors
-
     q = predict(net, poses.reshape(-1, 63))
     return keypoint_error_stats(keypoint_errors(robot, q, targets))
 
@@ -242,7 +244,8 @@ def train_network(robot: CompiledRobot, clips: Sequence[HumanMotion], cfg: Train
         tgt = np.concatenate((tgt, human_keypoints_robot_frame(mp, fit.skeleton, hidx, fit.scale)))
     n_aug = int(cfg.augment_factor * len(poses))
     if n_aug:
-        ap = augment_poses(poses, n_aug, rng, cfg.augment_sigma, cfg.augment_uniform_frac, cfg.augment_shuffle_frac)
+        ap = augment_poses(poses, n_aug, rng, cfg.augment_sigma, uniform_frac=cfg.augment_uniform_frac,
+                           shuffle_frac=cfg.augment_shuffle_frac)
         poses = np.concatenate((poses, ap))
         tgt = np.concatenate((tgt, human_keypoints_robot_frame(ap, fit.skeleton, hidx, fit.scale)))
     if len(poses) == 0:
@@ -251,8 +254,6 @@ def train_network(robot: CompiledRobot, clips: Sequence[HumanMotion], cfg: Train
     y_all = torch.as_tensor(tgt, dtype=torch.float32)
     labels = None
     if cfg.distill_weight > 0:
-        from gbc_mj.retarget.ik import solve_ik
-
         _LOG.info("train: computing IK labels for %d poses", len(poses))
         lab = solve_ik(TorchFK(robot, torch.float64), tgt, weights=np.asarray(robot.mapping_weights),
                        joint_limits=np.asarray(robot.joint_limits), default_pose=robot.default_joint_pos)
@@ -274,8 +275,6 @@ def train_network(robot: CompiledRobot, clips: Sequence[HumanMotion], cfg: Train
     losses: list[float] = []
     bar = None
     if cfg.progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=total, desc=f"train {robot.name}", unit="step", file=sys.stderr, leave=False)
     step = 0
     initial_loss = float("nan")

@@ -176,7 +176,7 @@ def compile_robot(
             mjs = mujoco.MjSpec.from_string(text)
         except Exception as exc:
             raise CompileError(f"{src}: MuJoCo rejected the URDF: {_mj_msg(exc)}") from None
-    meta = _build(spec, mjs, src, urdf_info, cdir, digest)
+    meta = _build(spec, mjs, src, urdf_info, cdir=cdir, digest=digest)
     try:
         robot = _assemble(spec, _load_model(cdir, spec.name), meta, cdir / f"{spec.name}.xml", digest)
         atomic_write_text(
@@ -334,7 +334,7 @@ def _foot_geoms(
 
 
 def _build(
-    spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any, cdir: Path, digest: str
+    spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any, *, cdir: Path, digest: str
 ) -> dict[str, Any]:
     """Edit, compile, derive standing pose / foot geoms / sites, write XML + mjb; return the metadata.
 
@@ -495,9 +495,9 @@ def _assemble(
         list(jids),
         dof_names,
         [f.name for f in spec.feet],
-        spec.mirror_pairs,
-        spec.mirror_signs,
-        str(src),
+        pair_overrides=spec.mirror_pairs,
+        sign_overrides=spec.mirror_signs,
+        where=str(src),
     )
     try:
         human_idx = [body_joint_index(m.human) for m in spec.mapping]

@@ -76,6 +76,7 @@ def derive_mirror(
     joint_ids: Sequence[int],
     dof_names: Sequence[str],
     foot_names: Sequence[str],
+    *,
     pair_overrides: Sequence[tuple[str, str]],
     sign_overrides: Mapping[str, int],
     where: str,

@@ -161,7 +161,7 @@ def _expand(p: Path, pk: dict[str, Path], args: dict[str, str]) -> tuple[str, li
         _FIND.search(p.read_text(errors="replace"))
     )
     if not uses_find:
-        return _run_xacro(xacro, p, p, args, {}, pk)
+        return _run_xacro(xacro, p, p, args, back={}, pk=pk)
     with tempfile.TemporaryDirectory(prefix="gbc_mj_xacro_") as tmp:
         mirror = {r: Path(tmp) / f"r{i}" for i, r in enumerate(roots)}
         sub = {name: mirror[d] for name, d in pk.items()}
@@ -184,7 +184,7 @@ def _expand(p: Path, pk: dict[str, Path], args: dict[str, str]) -> tuple[str, li
             shutil.copyfile(p, entry)
             entry.write_text(_FIND.sub(repl, p.read_text(errors="replace")))
         back = {str(m): str(r) for r, m in mirror.items()}
-        return _run_xacro(xacro, p, entry, args, back, pk)
+        return _run_xacro(xacro, p, entry, args, back=back, pk=pk)
 
 
 def _run_xacro(
@@ -192,6 +192,7 @@ def _run_xacro(
     real: Path,
     entry: Path,
     args: dict[str, str],
+    *,
     back: dict[str, str],
     pk: dict[str, Path],
 ) -> tuple[str, list[str]]:

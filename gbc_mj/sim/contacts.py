@@ -63,7 +63,7 @@ def geom_poses(model: mujoco.MjModel, geom_ids: np.ndarray, body_pos_w: np.ndarr
 
 
 def geom_floor_distance(model: mujoco.MjModel, geom_ids: np.ndarray, body_pos_w: np.ndarray,
-                        body_quat_w: np.ndarray, floor: FloorFrame,
+                        body_quat_w: np.ndarray, floor: FloorFrame, *,
                         body_mat_w: np.ndarray | None = None) -> np.ndarray:
     """Signed distance [m] of each geom's lowest point to the floor plane, (T, G); negative = penetration.
 
@@ -99,7 +99,7 @@ def geom_floor_distance(model: mujoco.MjModel, geom_ids: np.ndarray, body_pos_w:
 
 
 def geom_floor_lower_bound(model: mujoco.MjModel, geom_ids: np.ndarray, body_pos_w: np.ndarray,
-                           body_quat_w: np.ndarray, floor: FloorFrame,
+                           body_quat_w: np.ndarray, floor: FloorFrame, *,
                            body_mat_w: np.ndarray | None = None) -> np.ndarray:
     """A cheap lower bound (T, G) [m] on each geom's floor distance, from its axis-aligned box (``geom_aabb``)."""
     geom_ids = np.asarray(geom_ids, dtype=np.int64)
@@ -135,7 +135,7 @@ class ContactSplit:
     self_pair: np.ndarray
 
 
-def split_contacts(model: mujoco.MjModel, floor_geom_id: int, num_frames: int, frame: np.ndarray,
+def split_contacts(model: mujoco.MjModel, floor_geom_id: int, num_frames: int, *, frame: np.ndarray,
                    geom: np.ndarray, dist: np.ndarray, pos_w: np.ndarray,
                    is_floor: np.ndarray | None = None) -> ContactSplit:
     """Split a flattened contact list (from ``mj_collision`` per frame) into floor and self contacts.

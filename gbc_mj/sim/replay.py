@@ -25,9 +25,11 @@ import numpy as np
 from gbc_mj import rowops
 from gbc_mj.derivatives import finite_difference
 from gbc_mj.errors import ConfigError, InvalidMotion
+from gbc_mj.post.ground import robust_ground_offset
 from gbc_mj.robot.kinematics import buffer_address, raw_bytes, scratch_data
 from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.sim import contacts as _c
+from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos, remember_derivatives, rne_to_inverse
 from gbc_mj.types import ReplayResult, RobotMotion
 
 log = logging.getLogger(__name__)
@@ -162,7 +164,7 @@ def _build_plan(robot: CompiledRobot, margin_m: float, dyn: bool) -> tuple[mujoc
     return model, lay, raw_bytes(buffer_address(data.qpos), lay.in_hi).copy()
 
 
-def _input_rows(model: mujoco.MjModel, lay: _Layout, template: np.ndarray, qpos: np.ndarray,
+def _input_rows(model: mujoco.MjModel, lay: _Layout, template: np.ndarray, qpos: np.ndarray, *,
                 qvel: np.ndarray | None, qacc: np.ndarray | None) -> np.ndarray:
     """(T, in_hi) bytes: per frame the input span of a reset MjData with qpos (and qvel, qacc) filled in."""
     rows = np.repeat(template[None], qpos.shape[0], axis=0)
@@ -247,7 +249,7 @@ def _new_pass(model: mujoco.MjModel, lay: _Layout, t: int, dyn: bool) -> _Pass:
                  field("xanchor", 3, model.njnt), field("xaxis", 3, model.njnt))
 
 
-def _collision_pass(model: mujoco.MjModel, lay: _Layout, rows: np.ndarray, qacc: np.ndarray | None, out: _Pass,
+def _collision_pass(model: mujoco.MjModel, lay: _Layout, rows: np.ndarray, qacc: np.ndarray | None, out: _Pass, *,
                     lo: int, hi: int) -> list[tuple[int, np.ndarray]]:
     """Frames [lo, hi): kinematics + collision (+ RNE when ``out.rne`` is set).
 
@@ -315,9 +317,9 @@ def _gather_contacts(out: _Pass, extra: list[tuple[int, np.ndarray]]) -> tuple[n
 
 def _run_chunks(fn: Any, spans: list[tuple[int, int]], threads: int, *args: Any) -> list[Any]:
     if threads <= 1 or len(spans) <= 1:
-        return [fn(*args, lo, hi) for lo, hi in spans]
+        return [fn(*args, lo=lo, hi=hi) for lo, hi in spans]
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        return list(pool.map(lambda s: fn(*args, *s), spans))
+        return list(pool.map(lambda s: fn(*args, lo=s[0], hi=s[1]), spans))
 
 
 def _subtree_bodies(model: mujoco.MjModel, root_body_id: int) -> np.ndarray:
@@ -352,8 +354,6 @@ def grounding_offset(foot_dist: np.ndarray, foot_pos_w: np.ndarray, dt: float, c
     Args:
         foot_dist: (T, F) sole-floor distances [m] before grounding. foot_pos_w: (T, F, 3) foot sites [m].
     """
-    from gbc_mj.post.ground import robust_ground_offset
-
     speed = rowops.norm(finite_difference(foot_pos_w[..., :2], dt))
     stance = (speed < cfg.stance_speed_mps) & (foot_dist <= np.percentile(foot_dist, 5.0) + cfg.stance_band_m)
     return -float(robust_ground_offset(foot_dist, stance))
@@ -396,11 +396,9 @@ def replay_qpos(robot: CompiledRobot, qpos: np.ndarray, dt: float, cfg: ReplayCo
         raise ConfigError("replay: simulator grounding needs a horizontal floor (normal +z)")
     qvel = qacc = None
     if cfg.dynamics and _rne_is_inverse(model):
-        from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos
-
         qvel = qvel_from_qpos(model, qpos, dt)
         qacc = qacc_from_qvel(qvel, dt)
-    out, (raw, frame) = _replay_pass(robot, qpos, qvel, qacc, cfg.geom_margin_m + search, cfg.threads)
+    out, (raw, frame) = _replay_pass(robot, qpos, qvel, qacc, margin_m=cfg.geom_margin_m + search, threads=cfg.threads)
     foot_dist = _foot_floor_distance(robot, model, floor, out)
     site_ids = np.asarray(robot.foot_site_ids, dtype=np.int64)
     foot_pos = _site_positions(model, site_ids, out)
@@ -409,7 +407,7 @@ def replay_qpos(robot: CompiledRobot, qpos: np.ndarray, dt: float, cfg: ReplayCo
         offset = grounding_offset(foot_dist, foot_pos, dt, cfg)
         qpos[:, 2] += offset
         if offset < -search:
-            out, (raw, frame) = _replay_pass(robot, qpos, qvel, qacc, cfg.geom_margin_m, cfg.threads)
+            out, (raw, frame) = _replay_pass(robot, qpos, qvel, qacc, margin_m=cfg.geom_margin_m, threads=cfg.threads)
             foot_dist = _foot_floor_distance(robot, model, floor, out)
             foot_pos = _site_positions(model, site_ids, out)
         elif offset != 0.0:
@@ -425,19 +423,18 @@ def replay_qpos(robot: CompiledRobot, qpos: np.ndarray, dt: float, cfg: ReplayCo
     keep = ~is_floor | (dist <= cfg.geom_margin_m)
     if not keep.all():
         raw, frame, is_floor, dist, geom = raw[keep], frame[keep], is_floor[keep], dist[keep], geom[keep]
-    split = _c.split_contacts(model, robot.floor_geom_id, t, frame, geom.astype(np.int64),
-                              np.ascontiguousarray(dist), np.ascontiguousarray(raw["pos"]), is_floor=is_floor)
+    split = _c.split_contacts(model, robot.floor_geom_id, t, frame=frame, geom=geom.astype(np.int64),
+                              dist=np.ascontiguousarray(dist), pos_w=np.ascontiguousarray(raw["pos"]),
+                              is_floor=is_floor)
     geom_foot = np.full(model.ngeom, -1, dtype=np.int64)
     for f, geoms in enumerate(robot.foot_geom_ids):
         geom_foot[list(geoms)] = f
-    min_floor = _min_floor_distance(robot, model, floor, out, foot_dist, split, cfg)
+    min_floor = _min_floor_distance(robot, model, floor, out, foot_dist=foot_dist, split=split, cfg=cfg)
     sel = _subtree_bodies(model, robot.root_body_id)
     mass = model.body_mass[sel]
     com = np.tensordot(mass / mass.sum(), out.body_ipos[:, sel], axes=([0], [1]))
     qfrc = None
     if out.rne is not None and qvel is not None and qacc is not None:
-        from gbc_mj.sim.dynamics import remember_derivatives, rne_to_inverse
-
         qfrc = rne_to_inverse(model, qpos, qvel, qacc, out.rne)
         remember_derivatives(qpos, dt, qvel, qacc)
     return ReplayResult(
@@ -457,12 +454,12 @@ def _rne_is_inverse(model: mujoco.MjModel) -> bool:
             and model.opt.viscosity == 0 and model.nflex == 0)
 
 
-def _replay_pass(robot: CompiledRobot, qpos: np.ndarray, qvel: np.ndarray | None, qacc: np.ndarray | None,
+def _replay_pass(robot: CompiledRobot, qpos: np.ndarray, qvel: np.ndarray | None, qacc: np.ndarray | None, *,
                  margin_m: float, threads: int) -> tuple[_Pass, tuple[np.ndarray, np.ndarray]]:
     dyn = qvel is not None and qacc is not None
     model, lay, template = _plan(robot, margin_m, dyn)
     t = qpos.shape[0]
-    rows = _input_rows(model, lay, template, qpos, qvel, qacc)
+    rows = _input_rows(model, lay, template, qpos, qvel=qvel, qacc=qacc)
     out = _new_pass(model, lay, t, dyn)
     spans = _chunks(t, int(threads) if t >= 64 * int(threads) else 1)
     parts = _run_chunks(_collision_pass, spans, threads, model, lay, rows, qacc, out)
@@ -485,7 +482,7 @@ def _site_positions(model: mujoco.MjModel, site_ids: np.ndarray, out: _Pass) -> 
     return out.body_pos[:, bid] + np.einsum("tsij,sj->tsi", out.body_mat[:, bid], model.site_pos[site_ids])
 
 
-def _min_floor_distance(robot: CompiledRobot, model: mujoco.MjModel, floor: _c.FloorFrame, out: _Pass,
+def _min_floor_distance(robot: CompiledRobot, model: mujoco.MjModel, floor: _c.FloorFrame, out: _Pass, *,
                         foot_dist: np.ndarray, split: _c.ContactSplit, cfg: ReplayConfig) -> np.ndarray:
     """(T,) lowest robot geom vs floor: exact from the contacts within the margin, else bounded.
 

@@ -86,13 +86,13 @@ def _accumulate(m: np.ndarray, start: np.ndarray, coef: np.ndarray) -> None:
             np.add.at(m, (start + i, start + j), coef[:, i] * coef[:, j])
 
 
-def plan_com_xy(dt: float, zmp_ref: np.ndarray, weight: np.ndarray, k: np.ndarray, flight: np.ndarray,
+def plan_com_xy(dt: float, zmp_ref: np.ndarray, weight: np.ndarray, k: np.ndarray, flight: np.ndarray, *,
                 jerk_weight: float = 2e-4) -> np.ndarray:
     """Horizontal CoM trajectory whose ZMP ``c − k·c̈`` tracks ``zmp_ref`` (weighted least squares).
 
     Minimises Σ weight²·|c − k·c̈ − p_ref|² + jerk_weight²·Σ|c⃛|² + 10⁴·Σ_flight |k·c̈|² with the clip starting
-    and ending at rest (zero velocity over three frames, stiff). The cost is banded, so this is one small banded solve per
-    axis (O(T)).
+    and ending at rest (zero velocity over three frames, stiff). The cost is banded, so this is one small banded solve
+    per axis (O(T)).
 
     Args:
         dt: frame interval [s].

@@ -157,7 +157,7 @@ def _smooth01(s: np.ndarray) -> np.ndarray:
     return s * s * s * (10 - 15 * s + 6 * s * s)
 
 
-def _stance_intervals(t: np.ndarray, t_a: float, t_b: float, period: float, duty: float,
+def _stance_intervals(t: np.ndarray, t_a: float, t_b: float, period: float, *, duty: float,
                       offset: float) -> list[tuple[float, float]]:
     """Stance intervals of one foot: swing during phase [offset, offset + 1 - duty) of each cycle in [t_a, t_b]."""
     swing = (1.0 - duty) * period
@@ -176,7 +176,7 @@ def _stance_intervals(t: np.ndarray, t_a: float, t_b: float, period: float, duty
 
 
 def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarray,
-               intervals: Sequence[Sequence[tuple[float, float]]], clearance: float,
+               intervals: Sequence[Sequence[tuple[float, float]]], *, clearance: float,
                heel_rad: float, toe_rad: float, width: float,
                zmp_x: tuple[float, ...] = _ROLL_X, early_lift: bool = False) -> tuple[np.ndarray, ...]:
     """Ankle targets, foot yaw/pitch, toe-flat and stance flags, and the ZMP point under each stance foot.
@@ -242,7 +242,6 @@ def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarr
             fyaw[m, f] = ya
             pitch[m, f] = p
             toe_flat[m, f] = tm_
-            tt_ = t[m]
             # Heel (heel rock) -> mid-foot -> ball at heel rise -> between ball and toe tip at toe-off.
             x_heel = np.interp(uh, _ROLL_U[:2], zx[:2])
             x_toe = np.interp(ut, _ROLL_U[2:], zx[2:])
@@ -339,11 +338,12 @@ def _walk_like(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Gen
     xy = np.concatenate((np.zeros((1, 2)), np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt, axis=0)))
     period = 2.0 * spec.step_length / max(abs(spec.speed), 1e-6)
     width = float(sk.rest_joints_smpl[1, 0])
-    ivs = [_stance_intervals(t, t_a, t_b, period, duty, 0.5), _stance_intervals(t, t_a, t_b, period, duty, 0.0)]
+    ivs = [_stance_intervals(t, t_a, t_b, period, duty=duty, offset=0.5),
+           _stance_intervals(t, t_a, t_b, period, duty=duty, offset=0.0)]
     backward = spec.speed < 0
     ankle, fyaw, pitch, toe_flat, stance, zmp_pt = _feet_plan(
-        t, sk, xy, yaw, ivs, clearance, 0.0 if backward else heel, 0.0 if backward else toe, width,
-        (_MID_FOOT,) if backward else _ROLL_X, early_lift=run)
+        t, sk, xy, yaw, ivs, clearance=clearance, heel_rad=0.0 if backward else heel,
+        toe_rad=0.0 if backward else toe, width=width, zmp_x=(_MID_FOOT,) if backward else _ROLL_X, early_lift=run)
     w = gaussian_filter1d(stance.astype(float), 0.08 / dt, axis=0)
     fwd = np.stack((np.cos(yaw), np.sin(yaw)), axis=1)
     lead = np.sum((ankle[:, 0, :2] - ankle[:, 1, :2]) * fwd, axis=1) / max(spec.step_length, 0.1)
@@ -368,22 +368,24 @@ def _turn(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Generato
     xy = np.zeros((t.shape[0], 2))
     n_steps = max(2, int(round(abs(spec.turn_rad) / 0.45)))
     period = (t_b - t_a) / (n_steps / 2 + 0.5)
-    ivs = [_stance_intervals(t, t_a, t_b, period, 0.6, 0.0), _stance_intervals(t, t_a, t_b, period, 0.6, 0.5)]
+    ivs = [_stance_intervals(t, t_a, t_b, period, duty=0.6, offset=0.0),
+           _stance_intervals(t, t_a, t_b, period, duty=0.6, offset=0.5)]
     if spec.turn_rad < 0:
         ivs.reverse()  # lead with the foot on the turning side
     width = float(sk.rest_joints_smpl[1, 0])
-    ankle, fyaw, pitch, toe_flat, stance, zmp_pt = _feet_plan(t, sk, xy, yaw, ivs, 0.06, 0.0, 0.0, width,
-                                                              (_MID_FOOT,))
+    ankle, fyaw, pitch, toe_flat, stance, zmp_pt = _feet_plan(t, sk, xy, yaw, ivs, clearance=0.06, heel_rad=0.0,
+                                                              toe_rad=0.0, width=width, zmp_x=(_MID_FOOT,))
     z = np.full(t.shape, sk.rest_pelvis_height_m * 0.98)
     return _Plan(np.column_stack((xy, z)), yaw, np.full(t.shape, 0.03), np.zeros_like(t), ankle, fyaw, pitch,
                  toe_flat, stance, zmp_pt=zmp_pt)
 
 
 def _standing_feet(t: np.ndarray, sk: Skeleton, heading: float,
-                   ivs: Sequence[Sequence[tuple[float, float]]], xy: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+                   ivs: Sequence[Sequence[tuple[float, float]]],
+                   xy: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     n = t.shape[0]
-    return _feet_plan(t, sk, np.zeros((n, 2)) if xy is None else xy, np.full(n, heading), ivs, 0.0, 0.0, 0.0,
-                      float(sk.rest_joints_smpl[1, 0]) + 0.02, (_MID_FOOT,))
+    return _feet_plan(t, sk, np.zeros((n, 2)) if xy is None else xy, np.full(n, heading), ivs, clearance=0.0,
+                      heel_rad=0.0, toe_rad=0.0, width=float(sk.rest_joints_smpl[1, 0]) + 0.02, zmp_x=(_MID_FOOT,))
 
 
 def _stand(spec: SampleSpec, t: np.ndarray, sk: Skeleton, rng: np.random.Generator, *,
@@ -486,7 +488,6 @@ def _leg_ik(plan: _Plan, sk: Skeleton, g0: np.ndarray, local: np.ndarray) -> Non
 def _clamp_pelvis_height(plan: _Plan, sk: Skeleton, g0: np.ndarray, dt: float) -> None:
     """Lower the pelvis where a grounded foot would be out of the leg's reach, smoothly."""
     rest = sk.rest_joints_smpl
-    ankle_h = float(rest[7, 1] - sk.floor_y)
     leg = sk.leg_length_m
 
     def zmax(frac: float) -> np.ndarray:
@@ -589,7 +590,7 @@ def _zmp_reference(plan: _Plan, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return ref, weight, flight
 
 
-def _pose(spec: SampleSpec, plan: _Plan, sk: Skeleton, t: np.ndarray, g0: np.ndarray,
+def _pose(spec: SampleSpec, plan: _Plan, sk: Skeleton, t: np.ndarray, *, g0: np.ndarray,
           flight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Local joint rotations (T, 22, 4) for the plan's current pelvis, and the FK joint positions (T, 22, 3)."""
     n = t.shape[0]
@@ -642,7 +643,7 @@ def _clip(spec: SampleSpec, fps: float, sk: Skeleton, rng: np.random.Generator) 
     for it in range(_ITERATIONS + 1):
         if plan.clamp_z:
             _clamp_pelvis_height(plan, sk, g0, dt)
-        local, pos = _pose(spec, plan, sk, t, g0, flight)
+        local, pos = _pose(spec, plan, sk, t, g0=g0, flight=flight)
         if it == _ITERATIONS:
             break
         com = segment_com(pos)

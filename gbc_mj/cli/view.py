@@ -202,7 +202,7 @@ def record_gbc(src: Path, out: Path, args: argparse.Namespace) -> tuple[dict[str
     data = load_gbc(src)
     robot = compile_robot(robot_for_file(args, data.get("robot"), src))
     motion, rep, report = evaluate_gbc_file(src, robot, data=data)
-    record_clip(out, robot, motion, rep, report, human_overlay(robot, motion, rep),
+    record_clip(out, robot, motion, rep, report, human_pos_w=human_overlay(robot, motion, rep),
                 torques=replay_torques(robot, rep))
     return {"robot": robot.name, "frames": motion.num_frames, "verdict": report.verdict,
             "reasons": list(report.reasons)}, robot.model

@@ -225,7 +225,8 @@ def _when_changed(column: Any, per_row: int, rows: int) -> ListColumn:
 
 # -- per-clip recording --------------------------------------------------------------------------------------
 
-def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: RobotMotion,
+# human_pos_w (6th) stays positional: gbc_mj.review, tests/test_rerun_log.py, validation/bench_rerun.py pass it so
+def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: RobotMotion,  # noqa: PLR0917
                 replay: ReplayResult, report: ClipReport | None = None,
                 human_pos_w: np.ndarray | None = None, *,
                 torques: np.ndarray | None = None, app_id: str = APP_ID, embed_blueprint: bool = False,
@@ -413,7 +414,7 @@ _STYLE_CACHE_SIZE = 512  # static series-style chunks kept (a few dozen per robo
 
 
 def _send_series(rec: ChunkSink, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
-                 names: Sequence[str], colors: Sequence[tuple[int, ...]] | None = None, *,
+                 names: Sequence[str], *, colors: Sequence[tuple[int, ...]] | None = None,
                  exact: bool = False) -> None:
     """A (T,) or (T, K) series at ``path``: its static ``SeriesLines`` style, then one ``Scalars`` column.
 
@@ -481,7 +482,7 @@ class _Series:
 
     def send(self, rec: ChunkSink, path: str, idx: list[rr.TimeColumn]) -> None:
         if self.cols:
-            _send_series(rec, path, idx, np.column_stack(self.cols), self.names, self.colors)
+            _send_series(rec, path, idx, np.column_stack(self.cols), self.names, colors=self.colors)
 
 
 def joints_near_limit(q: np.ndarray, limits: np.ndarray,
@@ -522,8 +523,8 @@ def _log_series(rec: ChunkSink, robot: CompiledRobot, motion: RobotMotion, repla
     vlim = np.asarray(robot.velocity_limits, dtype=np.float64)
     eff = np.asarray(robot.effort_limits, dtype=np.float64)
     names = list(robot.dof_names)
-    _joint_pos_series(rec, idx, ends, q, lim, names,
-                      np.arange(len(names)) if all_joints else joints_near_limit(q, lim))
+    _joint_pos_series(rec, idx, ends, q, lim=lim, names=names,
+                      shown=np.arange(len(names)) if all_joints else joints_near_limit(q, lim))
     ratios, per_joint = _Series(), _Series()
     lo, hi = lim.T
     pknown = np.flatnonzero(np.isfinite(lo) & np.isfinite(hi) & (hi > lo))
@@ -550,7 +551,7 @@ def _log_series(rec: ChunkSink, robot: CompiledRobot, motion: RobotMotion, repla
                 per_joint.add(ratio[:, near], [f"{names[known[j]]} |tau| / limit" for j in near])
             ratios.add(ratio.max(axis=1), ["max |tau| / effort limit"], [_RED])
     if ratios.cols:
-        _send_series(rec, f"{PLOTS}/limits/one", ends, np.ones(2), ["1 = limit"], [_LIMIT_COLOR])
+        _send_series(rec, f"{PLOTS}/limits/one", ends, np.ones(2), ["1 = limit"], colors=[_LIMIT_COLOR])
     if per_joint.cols:  # after the max ratios, the palette continuing from their colours
         ratios.add(np.column_stack(per_joint.cols), per_joint.names)
     ratios.send(rec, f"{PLOTS}/limits/series", idx)
@@ -565,18 +566,19 @@ def _log_series(rec: ChunkSink, robot: CompiledRobot, motion: RobotMotion, repla
     ground.send(rec, f"{PLOTS}/ground", idx)
 
 
-def _joint_pos_series(rec: ChunkSink, idx: list[rr.TimeColumn], ends: list[rr.TimeColumn], q: np.ndarray,
+def _joint_pos_series(rec: ChunkSink, idx: list[rr.TimeColumn], ends: list[rr.TimeColumn], q: np.ndarray, *,
                       lim: np.ndarray, names: Sequence[str], shown: np.ndarray) -> None:
     """``plots/joint_pos/q``: the angles of the ``shown`` joints; ``plots/joint_pos/limits``: their lower and
     upper limits as two-row constants, faint in the joint's colour (nothing when no joint is shown)."""
     if not shown.size:
         return
     colors = [_PALETTE[k % len(_PALETTE)] for k in shown]  # a joint's colour is the same in every clip
-    _send_series(rec, f"{PLOTS}/joint_pos/q", idx, q[:, shown], [f"{names[j]} [rad]" for j in shown], colors)
+    _send_series(rec, f"{PLOTS}/joint_pos/q", idx, q[:, shown], [f"{names[j]} [rad]" for j in shown],
+                 colors=colors)
     lohi = lim[shown].T.reshape(-1)  # lo of every shown joint, then hi
     _send_series(rec, f"{PLOTS}/joint_pos/limits", ends, np.stack((lohi, lohi)),
                  [f"{names[j]} lo" for j in shown] + [f"{names[j]} hi" for j in shown],
-                 [(*c[:3], 110) for c in colors] * 2)
+                 colors=[(*c[:3], 110) for c in colors] * 2)
 
 
 def _contact_series(out: _Series, robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult) -> None:

@@ -95,7 +95,8 @@ def human_keypoints_robot_frame(pose_body_aa: np.ndarray, skeleton: Skeleton, hu
     # Same FK as human_fk (pelvis at its rest position, orientation R_c), with rotation matrices, and only the
     # mapped joints and their ancestors (one (T, 3, 3) product per joint; no per-level gathers).
     need: set[int] = set()
-    for j in hidx:
+    for h in hidx:
+        j = h
         while j >= 0 and j not in need:
             need.add(j)
             j = parents[j]
@@ -113,7 +114,8 @@ def human_keypoints_robot_frame(pose_body_aa: np.ndarray, skeleton: Skeleton, hu
     return scale * (kp - kp[:, :1])
 
 
-def robot_rest_keypoints(robot: CompiledRobot, fk: TorchFK | None = None, *, use_default_pose: bool = False) -> np.ndarray:
+def robot_rest_keypoints(robot: CompiledRobot, fk: TorchFK | None = None, *,
+                         use_default_pose: bool = False) -> np.ndarray:
     """(K, 3) root-relative robot mapping keypoints [m] at the zero (or default) joint pose, root at identity."""
     fk = fk or TorchFK(robot, torch.float64)
     q = np.asarray(robot.default_joint_pos, np.float64) if use_default_pose else np.zeros(len(robot.dof_names))

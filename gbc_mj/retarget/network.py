@@ -38,7 +38,8 @@ class NetConfig:
 
     num_tokens: int = 8  # virtual-joint tokens (upstream 256); 8 keeps attention cheap on one core
     d_model: int = 32  # token width (upstream 64)
-    num_heads: int = 1  # one head: 2.6x cheaper attention on one core than 4 at 8 tokens (validation/reports/train_g1.md)
+    # one head: 2.6x cheaper attention on one core than 4 at 8 tokens (validation/reports/train_g1.md)
+    num_heads: int = 1
     num_layers: int = 2  # upstream 4
     dim_ff: int = 64  # upstream 2048 (PyTorch default), which dominates upstream's FLOPs
     dropout: float = 0.0  # no dropout: the model is small and trained on dense augmented data

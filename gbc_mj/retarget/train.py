@@ -349,7 +349,8 @@ def train_network(robot: CompiledRobot, clips: Sequence[HumanMotion], cfg: Train
     meta = make_meta(robot, cfg.net, scale=fit.scale, trans_scale=fit.trans_scale,
                      skeleton_rest=fit.skeleton.rest_joints_smpl, extra={
                          "train": {"epochs": epochs_run, "max_epochs": cfg.epochs,
-                                   "max_seconds": cfg.max_seconds, "stopped_by": "max_seconds" if stopped else "epochs", "final_lr": lr,
+                                   "max_seconds": cfg.max_seconds,
+                                   "stopped_by": "max_seconds" if stopped else "epochs", "final_lr": lr,
                                    "seed": cfg.seed, "steps": step, "distill_weight": cfg.distill_weight,
                                    "train_clips": [names[i] for i in tr_idx], "val_clips": [names[i] for i in va_idx],
                                    "train_poses": int(n), "val_keypoint_error_cm": stats,

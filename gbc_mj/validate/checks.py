@@ -459,7 +459,8 @@ def replay_contact_wrench(robot: CompiledRobot, replay: ReplayResult, cfg: Check
     return contact_wrench(robot, replay, replay_dynamics(robot, replay), wrench_config(cfg))
 
 
-def all_checks(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult, cfg: CheckConfig) -> dict[str, CheckResult]:
+def all_checks(robot: CompiledRobot, motion: RobotMotion, replay: ReplayResult,
+               cfg: CheckConfig) -> dict[str, CheckResult]:
     """Every check of the contract (plus ``body_speed``), in the contract's order."""
     idx = motion_joint_order(robot, motion)
     raw, pos = motion.joint_pos_raw[:, idx], motion.joint_pos[:, idx]

@@ -46,7 +46,8 @@ def human_contact_agreement(motion: RobotMotion, replay_res: ReplayResult) -> fl
     return float(np.mean(h == replay_res.foot_contact_sim))
 
 
-def replay_consistency(motion: RobotMotion, replay_res: ReplayResult, robot: CompiledRobot | None = None) -> CheckResult:
+def replay_consistency(motion: RobotMotion, replay_res: ReplayResult,
+                       robot: CompiledRobot | None = None) -> CheckResult:
     """Root velocities recomputed from the replayed root body states vs those derived from the motion.
 
     Both use :mod:`gbc_mj.derivatives` (central differences): linear velocity (world) from positions,
@@ -87,7 +88,8 @@ def config_hash(cfg: CheckConfig) -> str:
     return hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True).encode()).hexdigest()[:12]
 
 
-def evaluate_clip(robot: CompiledRobot, motion: RobotMotion, replay_res: ReplayResult, cfg: CheckConfig | None = None, *,
+def evaluate_clip(robot: CompiledRobot, motion: RobotMotion, replay_res: ReplayResult,
+                  cfg: CheckConfig | None = None, *,
                   retarget_method: str | None = None, keypoint_error_cm: dict[str, float] | None = None,
                   timings: dict[str, float] | None = None) -> ClipReport:
     """Run every check on a replayed clip and decide accepted / rejected.

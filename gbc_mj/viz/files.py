@@ -1,6 +1,7 @@
 """Where a convert run's outputs sit: a clip's report, recording and ``.pkl``, and the dataset's blueprint.
 
-Used by ``gbc-mj view CLIP.report.json`` (a recording on demand, :mod:`gbc_mj.review`). A report names its clip's outputs by position: ``TITLE.rrd`` and ``TITLE.pkl`` beside ``TITLE.report.json``.
+Used by ``gbc-mj view CLIP.report.json`` (a recording on demand, :mod:`gbc_mj.review`). A report names its
+clip's outputs by position: ``TITLE.rrd`` and ``TITLE.pkl`` beside ``TITLE.report.json``.
 The clip's own recording is used when it exists; else its ``.pkl`` is replayed and recorded (an accepted
 clip); else (a rejected clip: no ``.pkl``) the source motion is converted again, with the report's robot and the
 default pipeline configuration, and recorded. The source is ``provenance.source``, relative to the convert

@@ -157,8 +157,8 @@ def gbc_bytes(d: dict[str, Any]) -> bytes:
     return buf.getvalue()
 
 
-def save_gbc(path: str | os.PathLike[str], motion: RobotMotion, robot: CompiledRobot | None = None, *, robot_name: str | None = None,
-             extra_meta: dict[str, Any] | None = None) -> Path:
+def save_gbc(path: str | os.PathLike[str], motion: RobotMotion, robot: CompiledRobot | None = None, *,
+             robot_name: str | None = None, extra_meta: dict[str, Any] | None = None) -> Path:
     """Write ``motion`` as a GBC file at ``path`` atomically (temp file + rename); returns the path."""
     path = Path(path)
     atomic_write_bytes(path, gbc_bytes(to_gbc_dict(motion, robot, robot_name=robot_name, extra_meta=extra_meta)))
@@ -226,14 +226,31 @@ def load_gbc(path: str | os.PathLike[str]) -> dict[str, Any]:
     if missing:
         kind = f"schema {d.get('schema_version')}" if ours else "upstream GBC"
         raise FormatError(f"{path}: missing keys {missing} ({kind} file)")
-    fps = d["fps"]
+    d["fps"] = _checked_fps(path, d["fps"])
+    dims = _check_shapes(path, d)
+    if dims.get("T", 0) < 2:
+        raise FormatError(f"{path}: needs at least 2 frames, got {dims.get('T', 0)}")
+    _check_names_and_cycle(path, d, dims)
+    stem = path.stem
+    d.setdefault("title", str(d.get("name", stem)))
+    d.setdefault("name", d["title"])
+    d.setdefault("fpath", "")
+    return d
+
+
+def _checked_fps(path: Path, fps: Any) -> float:
+    """The ``fps`` value as a float (a one-element tensor or numpy scalar unwrapped); it must be positive."""
     if isinstance(fps, torch.Tensor) and fps.numel() == 1:
         fps = fps.item()
     if isinstance(fps, np.generic):
         fps = fps.item()
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
         raise FormatError(f"{path}: key 'fps' must be a positive number, got {fps!r}")
-    d["fps"] = float(fps)
+    return float(fps)
+
+
+def _check_shapes(path: Path, d: dict[str, Any]) -> dict[str, int]:
+    """Each array key of ``_SHAPES`` in ``d`` replaced by its checked tensor; returns the sizes (T, N, F, ...)."""
     dims: dict[str, int] = {}
     for key, spec in _SHAPES.items():
         if key not in d or (key == "foot_contact_sim" and d[key] is None):
@@ -248,8 +265,11 @@ def load_gbc(path: str | os.PathLike[str]) -> dict[str, Any]:
             elif dims.setdefault(s, n) != n:
                 raise FormatError(f"{path}: key {key!r} has {s} = {n}, but other keys have {s} = {dims[s]}")
         d[key] = v
-    if dims.get("T", 0) < 2:
-        raise FormatError(f"{path}: needs at least 2 frames, got {dims.get('T', 0)}")
+    return dims
+
+
+def _check_names_and_cycle(path: Path, d: dict[str, Any], dims: dict[str, int]) -> None:
+    """``dof_names`` (when present) names the N actions columns; ``cyclic_subseq`` becomes (start, end)."""
     if "dof_names" in d:
         names = d["dof_names"]
         if not isinstance(names, (list, tuple)) or len(names) != dims["N"] or not all(isinstance(n, str)
@@ -262,11 +282,6 @@ def load_gbc(path: str | os.PathLike[str]) -> dict[str, Any]:
         except (TypeError, ValueError):
             raise FormatError(f"{path}: key 'cyclic_subseq' must be (start, end) or None, got {cs!r}") from None
         d["cyclic_subseq"] = (s, e)
-    stem = path.stem
-    d.setdefault("title", str(d.get("name", stem)))
-    d.setdefault("name", d["title"])
-    d.setdefault("fpath", "")
-    return d
 
 
 def gbc_to_motion(d: dict[str, Any], dof_names_expected: Sequence[str] | Any = None) -> RobotMotion:

@@ -79,6 +79,11 @@ def plain(x: Any) -> Any:
         return [plain(v) for v in x]
     if isinstance(x, np.ndarray):
         return plain(x.tolist())
+    return _plain_scalar(x)
+
+
+def _plain_scalar(x: Any) -> Any:
+    """A scalar (numpy or Python) as a plain Python value; anything else as its ``str``."""
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, bool) or x is None:

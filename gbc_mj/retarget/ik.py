@@ -79,6 +79,44 @@ def velocity_project(q: np.ndarray, vel_limits: np.ndarray, dt: float, limits: n
     return out
 
 
+@dataclass(frozen=True)
+class _Problem:
+    """One solve's fixed parts: FK, targets (T, K, 3), weights, joint limits, per-frame steps (None: no
+    velocity limits) and settings."""
+
+    fk: TorchFK
+    tgt: torch.Tensor
+    w: torch.Tensor
+    lo: torch.Tensor
+    hi: torch.Tensor
+    vstep: torch.Tensor | None
+    cfg: IKConfig
+
+
+def _chain(p: _Problem, idx: np.ndarray, seg_ids: np.ndarray, start_q: torch.Tensor, out: torch.Tensor, *,
+           cold: bool) -> None:
+    """Solve the segments ``seg_ids`` (rows of the frame table ``idx``) frame by frame into ``out``, the first
+    frame from ``start_q``, each next one from the previous (within the velocity steps)."""
+    fk, w, lo_t, hi_t, vstep, cfg = p.fk, p.w, p.lo, p.hi, p.vstep, p.cfg
+    prev: torch.Tensor | None = None
+    for i in range(idx.shape[1]):
+        frames = torch.as_tensor(idx[seg_ids, i])
+        if prev is None:
+            q0 = start_q
+            lo, hi = lo_t.expand_as(q0), hi_t.expand_as(q0)
+            q = _lm_iterations(fk, q0, p.tgt[frames], w, lo=lo, hi=hi, q_ref=q0,
+                               iters=cfg.iters_cold if cold else cfg.iters_warm, cfg=cfg)
+        else:
+            if vstep is not None:
+                lo, hi = torch.maximum(lo_t, prev - vstep), torch.minimum(hi_t, prev + vstep)
+            else:
+                lo, hi = lo_t.expand_as(prev), hi_t.expand_as(prev)
+            q = _lm_iterations(fk, prev.clone(), p.tgt[frames], w, lo=lo, hi=hi, q_ref=prev,
+                               iters=cfg.iters_warm, cfg=cfg)
+        out[frames] = q
+        prev = q
+
+
 def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_limits: np.ndarray,
              velocity_limits: np.ndarray | None = None, dt: float = 0.02, q_init: np.ndarray | None = None,
              default_pose: np.ndarray | None = None, cfg: IKConfig = IKConfig()) -> np.ndarray:
@@ -122,26 +160,10 @@ def solve_ik(fk: TorchFK, targets: np.ndarray, *, weights: np.ndarray, joint_lim
     tgt_t = torch.as_tensor(tgt, dtype=dtype)
     init_t = torch.as_tensor(q_init, dtype=dtype)
     out = torch.empty(t_len, n, dtype=dtype)
+    prob = _Problem(fk=fk, tgt=tgt_t, w=w, lo=lo_t, hi=hi_t, vstep=vstep, cfg=cfg)
 
     def chain(seg_ids: np.ndarray, start_q: torch.Tensor, cold: bool) -> None:
-        """Solve the segments ``seg_ids`` frame by frame, the first frame from ``start_q``."""
-        prev: torch.Tensor | None = None
-        for i in range(seg_len):
-            frames = torch.as_tensor(idx[seg_ids, i])
-            if prev is None:
-                q0 = start_q
-                lo, hi = lo_t.expand_as(q0), hi_t.expand_as(q0)
-                q = _lm_iterations(fk, q0, tgt_t[frames], w, lo=lo, hi=hi, q_ref=q0,
-                                   iters=cfg.iters_cold if cold else cfg.iters_warm, cfg=cfg)
-            else:
-                if vstep is not None:
-                    lo, hi = torch.maximum(lo_t, prev - vstep), torch.minimum(hi_t, prev + vstep)
-                else:
-                    lo, hi = lo_t.expand_as(prev), hi_t.expand_as(prev)
-                q = _lm_iterations(fk, prev.clone(), tgt_t[frames], w, lo=lo, hi=hi, q_ref=prev,
-                                   iters=cfg.iters_warm, cfg=cfg)
-            out[frames] = q
-            prev = q
+        _chain(prob, idx, seg_ids, start_q, out, cold=cold)
 
     all_segs = np.arange(s_num)
     # Cold starts: LM from several initial poses at once (the given init, the default pose, all zeros), the best

@@ -66,6 +66,33 @@ def _axis_angle_mat(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
     return eye + s * k + c * kk
 
 
+def _dof_columns(model: mujoco.MjModel, robot: CompiledRobot | None) -> dict[int, int]:
+    """Joint id -> dof column: robot.dof_names order when given, else hinge/slide joints in qpos order."""
+    hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+    joint_cols: dict[int, int] = {}
+    if robot is not None:
+        for col, name in enumerate(robot.dof_names):
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if jid < 0:
+                raise ConfigError(f"TorchFK: dof {name!r} is not a joint of the compiled model")
+            joint_cols[jid] = col
+        return joint_cols
+    order = sorted((int(model.jnt_qposadr[j]), j) for j in range(model.njnt)
+                   if int(model.jnt_type[j]) in (hinge, slide))
+    return {j: c for c, (_, j) in enumerate(order)}
+
+
+def _joint_ancestry(model: mujoco.MjModel, joint_cols: dict[int, int], num_dofs: int) -> np.ndarray:
+    """Joint ancestry, for the analytic keypoint Jacobian: anc[b, col] = joint col moves body b."""
+    anc = np.zeros((model.nbody, num_dofs), dtype=bool)
+    for b in range(1, model.nbody):
+        anc[b] = anc[model.body_parentid[b]]
+        for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
+            if j in joint_cols:
+                anc[b, joint_cols[j]] = True
+    return anc
+
+
 class TorchFK:
     """Batched FK of one robot.
 
@@ -106,20 +133,8 @@ class TorchFK:
     # ------------------------------------------------------------------ construction
     def _build(self, model: mujoco.MjModel, robot: CompiledRobot) -> None:
         dt = self.dtype
-        hinge, slide, free = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE), \
-            int(mujoco.mjtJoint.mjJNT_FREE)
-        # dof columns: robot.dof_names order when given, else hinge/slide joints in qpos order
-        joint_cols: dict[int, int] = {}
-        if robot is not None:
-            for col, name in enumerate(robot.dof_names):
-                jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
-                if jid < 0:
-                    raise ConfigError(f"TorchFK: dof {name!r} is not a joint of the compiled model")
-                joint_cols[jid] = col
-        else:
-            order = sorted((int(model.jnt_qposadr[j]), j) for j in range(model.njnt)
-                           if int(model.jnt_type[j]) in (hinge, slide))
-            joint_cols = {j: c for c, (_, j) in enumerate(order)}
+        hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+        joint_cols = _dof_columns(model, robot)
         self.num_dofs = len(joint_cols)
         self.dof_joint_ids = np.array(sorted(joint_cols, key=joint_cols.get), dtype=np.int64)
         self.free_body: int | None = None
@@ -131,58 +146,56 @@ class TorchFK:
         body_rot = torch.as_tensor(np.stack([_quat_to_mat_np(q) for q in model.body_quat]), dtype=dt)
         self._body_pos = body_pos
         self._body_rot = body_rot
-        levels: list[_Level] = []
         self.joint_body = np.zeros(self.num_dofs, dtype=np.int64)
-        for d in range(1, int(depth.max()) + 1 if model.nbody > 1 else 1):
-            bodies = np.nonzero(depth == d)[0]
-            slot_lists: list[list[tuple[int, int, np.ndarray, np.ndarray, bool]]] = []
-            for row, b in enumerate(bodies):
-                adr, num = int(model.body_jntadr[b]), int(model.body_jntnum[b])
-                k = 0
-                for j in range(adr, adr + num) if num > 0 else ():
-                    jt = int(model.jnt_type[j])
-                    if jt == free:
-                        if model.body_parentid[b] != 0 or num != 1:
-                            raise ConfigError(f"TorchFK: free joint on body {b} is not alone on a child of world")
-                        self.free_body = int(b)
-                        continue
-                    if jt not in (hinge, slide):
-                        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-                        raise ConfigError(f"TorchFK: joint {name!r} is a ball joint; only hinge, slide and a free "
-                                          "root are supported")
-                    if j not in joint_cols:
-                        raise ConfigError(f"TorchFK: joint {j} has no dof column")
-                    while len(slot_lists) <= k:
-                        slot_lists.append([])
-                    slot_lists[k].append((row, joint_cols[j], np.asarray(model.jnt_axis[j], np.float64),
-                                          np.asarray(model.jnt_pos[j], np.float64), jt == hinge))
-                    self.joint_body[joint_cols[j]] = b
-                    k += 1
-            slots = []
-            for sl in slot_lists:
-                rows = torch.as_tensor([s[0] for s in sl], dtype=torch.long)
-                cols = torch.as_tensor([s[1] for s in sl], dtype=torch.long)
-                axis = torch.as_tensor(np.stack([s[2] / np.linalg.norm(s[2]) for s in sl]), dtype=dt)
-                anchor = torch.as_tensor(np.stack([s[3] for s in sl]), dtype=dt)
-                is_h = torch.as_tensor([s[4] for s in sl], dtype=torch.bool)
-                slots.append((rows, cols, axis, anchor, is_h))
-            levels.append(_Level(torch.as_tensor(bodies, dtype=torch.long),
-                                 torch.as_tensor(model.body_parentid[bodies], dtype=torch.long), tuple(slots)))
-        self._levels = levels
-        # joint ancestry, for the analytic keypoint Jacobian: anc[b, col] = joint col moves body b
-        anc = np.zeros((model.nbody, self.num_dofs), dtype=bool)
-        for b in range(1, model.nbody):
-            anc[b] = anc[model.body_parentid[b]]
-            for j in range(int(model.body_jntadr[b]), int(model.body_jntadr[b]) + int(model.body_jntnum[b])):
-                if j in joint_cols:
-                    anc[b, joint_cols[j]] = True
-        self.ancestry = anc
+        self._levels = [self._level(model, np.nonzero(depth == d)[0], joint_cols)
+                        for d in range(1, int(depth.max()) + 1 if model.nbody > 1 else 1)]
+        self.ancestry = _joint_ancestry(model, joint_cols, self.num_dofs)
         self.joint_axis_local = torch.as_tensor(np.array(model.jnt_axis, np.float64)[self.dof_joint_ids], dtype=dt)
         self.joint_axis_local = self.joint_axis_local / self.joint_axis_local.norm(dim=-1, keepdim=True)
         self.joint_anchor_local = torch.as_tensor(np.array(model.jnt_pos, np.float64)[self.dof_joint_ids],
                                                   dtype=dt)
         self.joint_is_hinge = torch.as_tensor(
             np.asarray(model.jnt_type)[self.dof_joint_ids] == hinge, dtype=torch.bool)
+
+    def _level(self, model: mujoco.MjModel, bodies: np.ndarray, joint_cols: dict[int, int]) -> _Level:
+        """The bodies of one tree depth, their parents and joint slots (slot k: the k-th joint of each body);
+        records the free root body and each dof's body on the way."""
+        dt = self.dtype
+        hinge, slide, free = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE), \
+            int(mujoco.mjtJoint.mjJNT_FREE)
+        slot_lists: list[list[tuple[int, int, np.ndarray, np.ndarray, bool]]] = []
+        for row, b in enumerate(bodies):
+            adr, num = int(model.body_jntadr[b]), int(model.body_jntnum[b])
+            k = 0
+            for j in range(adr, adr + num) if num > 0 else ():
+                jt = int(model.jnt_type[j])
+                if jt == free:
+                    if model.body_parentid[b] != 0 or num != 1:
+                        raise ConfigError(f"TorchFK: free joint on body {b} is not alone on a child of world")
+                    self.free_body = int(b)
+                    continue
+                if jt not in (hinge, slide):
+                    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+                    raise ConfigError(f"TorchFK: joint {name!r} is a ball joint; only hinge, slide and a free "
+                                      "root are supported")
+                if j not in joint_cols:
+                    raise ConfigError(f"TorchFK: joint {j} has no dof column")
+                while len(slot_lists) <= k:
+                    slot_lists.append([])
+                slot_lists[k].append((row, joint_cols[j], np.asarray(model.jnt_axis[j], np.float64),
+                                      np.asarray(model.jnt_pos[j], np.float64), jt == hinge))
+                self.joint_body[joint_cols[j]] = b
+                k += 1
+        slots = []
+        for sl in slot_lists:
+            rows = torch.as_tensor([s[0] for s in sl], dtype=torch.long)
+            cols = torch.as_tensor([s[1] for s in sl], dtype=torch.long)
+            axis = torch.as_tensor(np.stack([s[2] / np.linalg.norm(s[2]) for s in sl]), dtype=dt)
+            anchor = torch.as_tensor(np.stack([s[3] for s in sl]), dtype=dt)
+            is_h = torch.as_tensor([s[4] for s in sl], dtype=torch.bool)
+            slots.append((rows, cols, axis, anchor, is_h))
+        return _Level(torch.as_tensor(bodies, dtype=torch.long),
+                      torch.as_tensor(model.body_parentid[bodies], dtype=torch.long), tuple(slots))
 
     # ------------------------------------------------------------------ forward
     def forward(self, joint_pos: torch.Tensor, root_pos: torch.Tensor | None = None,

@@ -41,7 +41,7 @@ from gbc_mj.robot.model import (
     geom_floor_dist,
     is_collision_geom,
 )
-from gbc_mj.robot.spec import RobotSpec
+from gbc_mj.robot.spec import FootSpec, RobotSpec
 from gbc_mj.robot.urdf import parse_urdf, parse_xml, prepare_urdf
 from gbc_mj.robot.xacro import xacro_to_urdf
 from gbc_mj.smpl_joints import body_joint_index
@@ -198,6 +198,30 @@ def _children(body: mujoco.MjsBody) -> list[mujoco.MjsBody]:
 
 def _edit_spec(spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any) -> None:
     """Free joint, floor, foot sites and geom names, exclusions and joint force ranges, in place."""
+    _add_free_joint(spec, mjs, src)
+    if mjs.geom(FLOOR) is None:
+        mjs.worldbody.add_geom(name=FLOOR, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
+    for foot in spec.feet:
+        _edit_foot(mjs, foot, src)
+    for m in spec.mapping:
+        if mjs.body(m.robot) is None:
+            raise CompileError(f"{src}: mapping '{m.human}' names body '{m.robot}' that does not exist")
+    for a, b in spec.contact_exclusions:
+        for n in (a, b):
+            if mjs.body(n) is None:
+                raise CompileError(f"{src}: contact_exclusions names body '{n}' that does not exist")
+        mjs.add_exclude(bodyname1=a, bodyname2=b)
+    if urdf_info is not None:
+        for j in urdf_info.tree.joints:
+            sj = mjs.joint(j.name)
+            if sj is not None and np.isfinite(j.effort) and j.effort > 0:
+                sj.actfrcrange = [-j.effort, j.effort]
+                sj.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
+
+
+def _add_free_joint(spec: RobotSpec, mjs: mujoco.MjSpec, src: Path) -> None:
+    """The root body's free joint (named ROOT_JOINT): its own one renamed, else one added (the fixed-base
+    model's keyframes dropped); the root must be a top-level body without other joints."""
     tops = _children(mjs.worldbody)
     names = [b.name for b in tops]
     root = mjs.body(spec.root_body) if spec.root_body else None
@@ -220,46 +244,33 @@ def _edit_spec(spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any) -
         for key in list(mjs.keys):  # keyframes of the fixed-base model no longer match nq
             _LOG.warning("%s: keyframe '%s' dropped (the model gained a free joint)", src, key.name)
             mjs.delete(key)
-    if mjs.geom(FLOOR) is None:
-        mjs.worldbody.add_geom(name=FLOOR, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
-    for foot in spec.feet:
-        body = mjs.body(foot.body)
-        if body is None:
-            raise CompileError(f"{src}: foot '{foot.name}' body '{foot.body}' does not exist")
-        for k, g in enumerate(body.geoms):
-            if not g.name and (g.contype or g.conaffinity):
-                g.name = f"{foot.name}_geom{k}"
-        for gname in foot.geoms:
-            if mjs.geom(gname) is None:
-                have = ", ".join(g.name for g in body.geoms if g.name) or "none named"
-                raise CompileError(
-                    f"{src}: foot '{foot.name}' geom '{gname}' does not exist "
-                    f"(geoms of body '{foot.body}': {have})"
-                )
-        site = mjs.site(f"{foot.name}_site")
-        if site is None:
-            site = body.add_site(name=f"{foot.name}_site", size=[0.01, 0.01, 0.01], group=3)
-        elif site.parent.name != foot.body:
+
+
+def _edit_foot(mjs: mujoco.MjSpec, foot: FootSpec, src: Path) -> None:
+    """A foot's unnamed colliding geoms named, its configured geoms checked, its site added or placed."""
+    body = mjs.body(foot.body)
+    if body is None:
+        raise CompileError(f"{src}: foot '{foot.name}' body '{foot.body}' does not exist")
+    for k, g in enumerate(body.geoms):
+        if not g.name and (g.contype or g.conaffinity):
+            g.name = f"{foot.name}_geom{k}"
+    for gname in foot.geoms:
+        if mjs.geom(gname) is None:
+            have = ", ".join(g.name for g in body.geoms if g.name) or "none named"
             raise CompileError(
-                f"{src}: site '{site.name}' exists on body '{site.parent.name}', not on foot "
-                f"body '{foot.body}'"
+                f"{src}: foot '{foot.name}' geom '{gname}' does not exist "
+                f"(geoms of body '{foot.body}': {have})"
             )
-        if foot.site_pos is not None or not np.any(site.pos):
-            site.pos = list(foot.site_pos or (0.0, 0.0, 0.0))
-    for m in spec.mapping:
-        if mjs.body(m.robot) is None:
-            raise CompileError(f"{src}: mapping '{m.human}' names body '{m.robot}' that does not exist")
-    for a, b in spec.contact_exclusions:
-        for n in (a, b):
-            if mjs.body(n) is None:
-                raise CompileError(f"{src}: contact_exclusions names body '{n}' that does not exist")
-        mjs.add_exclude(bodyname1=a, bodyname2=b)
-    if urdf_info is not None:
-        for j in urdf_info.tree.joints:
-            sj = mjs.joint(j.name)
-            if sj is not None and np.isfinite(j.effort) and j.effort > 0:
-                sj.actfrcrange = [-j.effort, j.effort]
-                sj.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    site = mjs.site(f"{foot.name}_site")
+    if site is None:
+        site = body.add_site(name=f"{foot.name}_site", size=[0.01, 0.01, 0.01], group=3)
+    elif site.parent.name != foot.body:
+        raise CompileError(
+            f"{src}: site '{site.name}' exists on body '{site.parent.name}', not on foot "
+            f"body '{foot.body}'"
+        )
+    if foot.site_pos is not None or not np.any(site.pos):
+        site.pos = list(foot.site_pos or (0.0, 0.0, 0.0))
 
 
 def _dofs(model: mujoco.MjModel, src: Path) -> list[int]:
@@ -333,6 +344,36 @@ def _foot_geoms(
     return out
 
 
+def _place_foot_sites(spec: RobotSpec, mjs: mujoco.MjSpec, model: mujoco.MjModel, d: mujoco.MjData, *, floor: int,
+                      foot_geoms: list[list[str]]) -> None:
+    """Sites without a configured position: centroid of the foot geoms in x-y, at their lowest point."""
+    for foot, gnames in zip(spec.feet, foot_geoms, strict=True):
+        if foot.site_pos is not None or np.any(mjs.site(f"{foot.name}_site").pos):
+            continue
+        gids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in gnames]
+        dist = geom_floor_dist(model, d, floor, gids)
+        p_w = np.append(d.geom_xpos[gids, :2].mean(axis=0), dist.min())
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, foot.body)
+        p_b = d.xmat[bid].reshape(3, 3).T @ (p_w - d.xpos[bid])
+        mjs.site(f"{foot.name}_site").pos = p_b.tolist()
+
+
+def _dof_limits(model: mujoco.MjModel, jids: list[int], urdf_info: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(velocity, effort) limit per dof, NaN where none is known: the URDF's (positive, finite), else the
+    MJCF's actuator force range (effort only)."""
+    effort = np.full(len(jids), np.nan)
+    velocity = np.full(len(jids), np.nan)
+    by_name = {j.name: j for j in urdf_info.tree.joints} if urdf_info is not None else {}
+    for i, j in enumerate(jids):
+        uj = by_name.get(model.joint(j).name)
+        if uj is not None:
+            velocity[i] = uj.velocity if np.isfinite(uj.velocity) and uj.velocity > 0 else np.nan
+            effort[i] = uj.effort if np.isfinite(uj.effort) and uj.effort > 0 else np.nan
+        elif model.jnt_actfrclimited[j]:
+            effort[i] = float(np.abs(model.jnt_actfrcrange[j]).max())
+    return velocity, effort
+
+
 def _build(
     spec: RobotSpec, mjs: mujoco.MjSpec, src: Path, urdf_info: Any, *, cdir: Path, digest: str
 ) -> dict[str, Any]:
@@ -358,16 +399,7 @@ def _build(
     jpos = _default_pose(spec, model, jids, src)
     d = _pose_data(model, root_jnt, jids, jpos, 0.0)
     foot_geoms = _foot_geoms(spec, model, d, floor, src)
-    # Sites without a configured position: centroid of the foot geoms in x-y, at their lowest point.
-    for foot, gnames in zip(spec.feet, foot_geoms, strict=True):
-        if foot.site_pos is not None or np.any(mjs.site(f"{foot.name}_site").pos):
-            continue
-        gids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in gnames]
-        dist = geom_floor_dist(model, d, floor, gids)
-        p_w = np.append(d.geom_xpos[gids, :2].mean(axis=0), dist.min())
-        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, foot.body)
-        p_b = d.xmat[bid].reshape(3, 3).T @ (p_w - d.xpos[bid])
-        mjs.site(f"{foot.name}_site").pos = p_b.tolist()
+    _place_foot_sites(spec, mjs, model, d, floor=floor, foot_geoms=foot_geoms)
     all_feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for gs in foot_geoms for g in gs]
     height = (
         -float(geom_floor_dist(model, d, floor, all_feet).min())
@@ -385,16 +417,7 @@ def _build(
         xml = mjs.to_xml()
     except Exception as exc:
         raise CompileError(f"{src}: MJCF export failed: {_mj_msg(exc)}") from None
-    effort = np.full(len(jids), np.nan)
-    velocity = np.full(len(jids), np.nan)
-    by_name = {j.name: j for j in urdf_info.tree.joints} if urdf_info is not None else {}
-    for i, j in enumerate(jids):
-        uj = by_name.get(model.joint(j).name)
-        if uj is not None:
-            velocity[i] = uj.velocity if np.isfinite(uj.velocity) and uj.velocity > 0 else np.nan
-            effort[i] = uj.effort if np.isfinite(uj.effort) and uj.effort > 0 else np.nan
-        elif model.jnt_actfrclimited[j]:
-            effort[i] = float(np.abs(model.jnt_actfrcrange[j]).max())
+    velocity, effort = _dof_limits(model, jids, urdf_info)
     meta = {
         "version": COMPILER_VERSION,
         "hash": digest,

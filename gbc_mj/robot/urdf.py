@@ -121,58 +121,10 @@ def parse_urdf(text: str, path: str | os.PathLike[str]) -> tuple[ET.Element, Urd
     root = parse_xml(text, path)
     if root.tag != "robot":
         raise CompileError(f"{path}: root element is <{root.tag}>, a URDF needs <robot>")
-    links: list[str] = []
-    for el in root.findall("link"):
-        name = el.get("name")
-        if not name:
-            raise CompileError(f"{path}: a <link> has no name attribute")
-        if name in links:
-            raise CompileError(f"{path}: link '{name}' is defined twice")
-        links.append(name)
-    if not links:
-        raise CompileError(f"{path}: the URDF has no <link>")
+    links = _link_names(root, path)
     known = set(links)
-    joints: list[UrdfJoint] = []
     parent_of: dict[str, str] = {}
-    for el in root.findall("joint"):
-        name = el.get("name") or ""
-        where = f"{path}: joint '{name}'"
-        if not name:
-            raise CompileError(f"{path}: a <joint> has no name attribute")
-        jtype = el.get("type", "")
-        if jtype not in JOINT_TYPES:
-            raise CompileError(f"{where}: unknown type '{jtype}' (valid: {', '.join(JOINT_TYPES)})")
-        pe, ce = el.find("parent"), el.find("child")
-        parent = pe.get("link", "") if pe is not None else ""
-        child = ce.get("link", "") if ce is not None else ""
-        for role, link in (("parent", parent), ("child", child)):
-            if link not in known:
-                raise CompileError(f"{where}: <{role} link='{link}'> names no <link>")
-        if child in parent_of:
-            raise CompileError(
-                f"{where}: link '{child}' already has parent '{parent_of[child]}' "
-                "(a link can have one parent joint; loops are not supported)"
-            )
-        parent_of[child] = parent
-        ax = el.find("axis")
-        axis = _floats(ax.get("xyz") if ax is not None else None, 3, (1.0, 0.0, 0.0), f"{where} <axis xyz>")
-        lim = el.find("limit")
-        if lim is None and jtype in ("revolute", "prismatic"):
-            _LOG.warning("%s: %s joint without <limit>; treated as unlimited", where, jtype)
-        joints.append(
-            UrdfJoint(
-                name=name,
-                type=jtype,
-                parent=parent,
-                child=child,
-                axis=axis,  # type: ignore[arg-type]
-                lower=_opt_float(lim, "lower", where, 0.0),
-                upper=_opt_float(lim, "upper", where, 0.0),
-                effort=_opt_float(lim, "effort", where),
-                velocity=_opt_float(lim, "velocity", where),
-                has_limit=lim is not None and jtype in ("revolute", "prismatic"),
-            )
-        )
+    joints = [_parse_joint(el, path, known, parent_of) for el in root.findall("joint")]
     roots = [lk for lk in links if lk not in parent_of]
     if len(roots) > 1:
         raise CompileError(f"{path}: several root links ({', '.join(roots)}); a robot needs one tree")
@@ -186,6 +138,62 @@ def parse_urdf(text: str, path: str | os.PathLike[str]) -> tuple[ET.Element, Urd
         lost = sorted(known - reached)
         raise CompileError(f"{path}: links {', '.join(lost)} form a loop not connected to root '{roots[0]}'")
     return root, tree
+
+
+def _link_names(root: ET.Element, path: str | os.PathLike[str]) -> list[str]:
+    """The names of the <link> elements, in document order (each present and unique; at least one)."""
+    links: list[str] = []
+    for el in root.findall("link"):
+        name = el.get("name")
+        if not name:
+            raise CompileError(f"{path}: a <link> has no name attribute")
+        if name in links:
+            raise CompileError(f"{path}: link '{name}' is defined twice")
+        links.append(name)
+    if not links:
+        raise CompileError(f"{path}: the URDF has no <link>")
+    return links
+
+
+def _parse_joint(el: ET.Element, path: str | os.PathLike[str], known: set[str],
+                 parent_of: dict[str, str]) -> UrdfJoint:
+    """One <joint> element, checked against the ``known`` links; records its child in ``parent_of``."""
+    name = el.get("name") or ""
+    where = f"{path}: joint '{name}'"
+    if not name:
+        raise CompileError(f"{path}: a <joint> has no name attribute")
+    jtype = el.get("type", "")
+    if jtype not in JOINT_TYPES:
+        raise CompileError(f"{where}: unknown type '{jtype}' (valid: {', '.join(JOINT_TYPES)})")
+    pe, ce = el.find("parent"), el.find("child")
+    parent = pe.get("link", "") if pe is not None else ""
+    child = ce.get("link", "") if ce is not None else ""
+    for role, link in (("parent", parent), ("child", child)):
+        if link not in known:
+            raise CompileError(f"{where}: <{role} link='{link}'> names no <link>")
+    if child in parent_of:
+        raise CompileError(
+            f"{where}: link '{child}' already has parent '{parent_of[child]}' "
+            "(a link can have one parent joint; loops are not supported)"
+        )
+    parent_of[child] = parent
+    ax = el.find("axis")
+    axis = _floats(ax.get("xyz") if ax is not None else None, 3, (1.0, 0.0, 0.0), f"{where} <axis xyz>")
+    lim = el.find("limit")
+    if lim is None and jtype in ("revolute", "prismatic"):
+        _LOG.warning("%s: %s joint without <limit>; treated as unlimited", where, jtype)
+    return UrdfJoint(
+        name=name,
+        type=jtype,
+        parent=parent,
+        child=child,
+        axis=axis,  # type: ignore[arg-type]
+        lower=_opt_float(lim, "lower", where, 0.0),
+        upper=_opt_float(lim, "upper", where, 0.0),
+        effort=_opt_float(lim, "effort", where),
+        velocity=_opt_float(lim, "velocity", where),
+        has_limit=lim is not None and jtype in ("revolute", "prismatic"),
+    )
 
 
 def strip_world_link(root: ET.Element, tree: UrdfTree, path: str | os.PathLike[str]) -> UrdfTree:

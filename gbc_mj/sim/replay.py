@@ -417,15 +417,7 @@ def replay_qpos(robot: CompiledRobot, qpos: np.ndarray, dt: float, cfg: ReplayCo
             foot_pos[..., 2] += offset
             foot_dist = foot_dist + offset
             raw = _shift_contacts(raw, robot.floor_geom_id, offset)
-    geom = raw["geom"]
-    is_floor = (geom[:, 0] == robot.floor_geom_id) | (geom[:, 1] == robot.floor_geom_id)
-    dist = raw["dist"]
-    keep = ~is_floor | (dist <= cfg.geom_margin_m)
-    if not keep.all():
-        raw, frame, is_floor, dist, geom = raw[keep], frame[keep], is_floor[keep], dist[keep], geom[keep]
-    split = _c.split_contacts(model, robot.floor_geom_id, t, frame=frame, geom=geom.astype(np.int64),
-                              dist=np.ascontiguousarray(dist), pos_w=np.ascontiguousarray(raw["pos"]),
-                              is_floor=is_floor)
+    split = _split_within_margin(robot, raw, frame, t, cfg.geom_margin_m)
     geom_foot = np.full(model.ngeom, -1, dtype=np.int64)
     for f, geoms in enumerate(robot.foot_geom_ids):
         geom_foot[list(geoms)] = f
@@ -445,6 +437,21 @@ def replay_qpos(robot: CompiledRobot, qpos: np.ndarray, dt: float, cfg: ReplayCo
         contact_foot=geom_foot[split.floor_geom], root_z_offset_m=offset, dt=dt,
         self_collision_pair=split.self_pair, qfrc_inverse=qfrc, joint_anchor_w=out.joint_anchor,
         joint_axis_w=out.joint_axis)
+
+
+def _split_within_margin(robot: CompiledRobot, raw: np.ndarray, frame: np.ndarray, num_frames: int,
+                         margin_m: float) -> _c.ContactSplit:
+    """A pass's contacts (``raw``, at frames ``frame``) split into floor and self contacts, the floor contacts
+    farther than ``margin_m`` dropped (the pass may have run with a wider margin, to search for the ground)."""
+    geom = raw["geom"]
+    is_floor = (geom[:, 0] == robot.floor_geom_id) | (geom[:, 1] == robot.floor_geom_id)
+    dist = raw["dist"]
+    keep = ~is_floor | (dist <= margin_m)
+    if not keep.all():
+        raw, frame, is_floor, dist, geom = raw[keep], frame[keep], is_floor[keep], dist[keep], geom[keep]
+    return _c.split_contacts(robot.model, robot.floor_geom_id, num_frames, frame=frame, geom=geom.astype(np.int64),
+                             dist=np.ascontiguousarray(dist), pos_w=np.ascontiguousarray(raw["pos"]),
+                             is_floor=is_floor)
 
 
 def _rne_is_inverse(model: mujoco.MjModel) -> bool:

@@ -26,10 +26,12 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="session", autouse=True)
 def _cache_in_tmp(tmp_path_factory: pytest.TempPathFactory):
-    """``$GBC_MJ_CACHE`` (compile cache and built-in samples) in a temp folder for the whole session; a test
-    that sets its own with ``monkeypatch`` overrides it for that test."""
+    """``$GBC_MJ_CACHE`` (compile cache and built-in samples) in a temp folder for the whole session, and
+    ``$XDG_CACHE_HOME`` too (matplotlib's font cache and any other XDG cache); a test that sets its own with
+    ``monkeypatch`` overrides it for that test. Subprocesses the tests start inherit both."""
     mp = pytest.MonkeyPatch()
     mp.setenv("GBC_MJ_CACHE", str(tmp_path_factory.mktemp("gbc_mj_cache")))
+    mp.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg_cache")))
     yield
     mp.undo()
 

@@ -7,9 +7,11 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-import pytest
 
-from gbc_mj.retarget.api import keypoint_errors, robot_keypoints_rel
+from gbc_mj.human.skeleton import builtin_skeleton
+from gbc_mj.retarget.api import keypoint_errors, robot_keypoints_rel, shape_fit
+from gbc_mj.retarget.fit import human_keypoints_robot_frame
+from gbc_mj.smpl_joints import BODY_JOINT_NAMES
 from gbc_mj.transforms import mat_to_quat, quat_angle_between
 
 # The baselines are benchmark code (validation/baselines.py), not part of the package.
@@ -61,8 +63,6 @@ def test_gmr_configuration_tracks_consistent_pose_targets(g1) -> None:
 
 
 def test_gmr_task_costs_follow_the_g1_tables(g1) -> None:
-    from gbc_mj.smpl_joints import BODY_JOINT_NAMES
-
     c = gmr_task_costs(g1)
     names = [BODY_JOINT_NAMES[int(i)] for i in g1.mapping_human_idx]
     assert c.shape == (2, len(names), 2)
@@ -78,10 +78,6 @@ def test_gmr_task_costs_follow_the_g1_tables(g1) -> None:
 
 
 def test_gmr_targets_agree_with_the_ik_reference_at_the_rest_pose(g1) -> None:
-    from gbc_mj.human.skeleton import builtin_skeleton
-    from gbc_mj.retarget.api import shape_fit
-    from gbc_mj.retarget.fit import human_keypoints_robot_frame
-
     fit = shape_fit(g1, builtin_skeleton())
     rest = np.repeat(np.asarray(fit.rest_pose_aa)[None], 4, axis=0)
     pos, quat = gmr_targets(g1, rest, fit)

@@ -14,6 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+import xacro
 
 from gbc_mj.robot.registry import DEFAULT_ROBOT, list_robots
 
@@ -93,8 +94,6 @@ def test_registry_lists_builtins() -> None:
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_xacro_expands_to_primitive_urdf(name: str) -> None:
-    import xacro
-
     src = REPO / "models" / name / f"{name}.urdf.xacro"
     text = src.read_text()
     assert "$(find" not in text and "package://" not in text
@@ -198,7 +197,6 @@ def test_left_right_symmetric(name: str, compiled: dict) -> None:
 def test_matches_unitree_urdf(name: str, compiled: dict, shared_dir: Path) -> None:
     """Every joint's origin, axis, limits, velocity and effort, and the total mass, equal Unitree's URDF."""
     root = ET.parse(shared_dir / UNITREE_URDF[name]).getroot()
-    import xacro
 
     ours = ET.fromstring(xacro.process_file(str(REPO / "models" / name / f"{name}.urdf.xacro")).toprettyxml())
     ref = {j.get("name"): j for j in root.findall("joint") if j.get("type") == "revolute"}

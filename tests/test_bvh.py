@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -99,8 +101,6 @@ ROOT Hips
     for f in frames:
         f[:3] = [v * scale for v in f[:3]]
     if scale != 1.0:
-        import re
-
         body = re.sub(r"OFFSET ([-\d. ]+)", lambda m: "OFFSET " + " ".join(
             f"{float(v) * scale:g}" for v in m.group(1).split()), body)
     rows = "\n".join(" ".join(f"{v:g}" for v in f) for f in frames)

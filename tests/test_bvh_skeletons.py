@@ -19,6 +19,7 @@ from gbc_mj.load.bvh import BvhConfig, _parse, _translating_joints, bvh_fk, load
 from gbc_mj.load.bvh_frame import UNITS_M, UP_ROTATIONS
 from gbc_mj.load.bvh_roles import read_name
 from gbc_mj.smpl_joints import BODY_JOINT_NAMES
+from gbc_mj.transforms import quat_rotate_inverse
 
 # role, parent role, offset [m] in a Y-up, +z-forward frame; "L"/"R" roles get mirrored x.
 _BODY = [
@@ -260,6 +261,53 @@ _SMPL_ROLE = {
 }
 
 
+def _frame_rows(channels, pars, to_file, *, unit: float, lift_m: float, frames: int, seed: int) -> np.ndarray:
+    """The MOTION rows of :func:`write_skeleton_bvh`: the root moving along x and z at the floor's height, random
+    joint rotations from the second frame on, world-position channels of non-root joints NaN (filled later)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for t in range(frames):
+        root_w = np.array([0.1 * t, PELVIS_Y + lift_m, 0.02 * t])  # Y-up test frame
+        root_f = to_file @ root_w / unit
+        row = []
+        for r, ch in channels:
+            for c in ch:
+                if c.endswith("position"):
+                    if pars[r] is None:
+                        row.append(root_f["XYZ".index(c[0])])
+                    else:  # world position of that joint: filled after FK (_fill_world_position)
+                        row.append(float("nan"))
+                elif "hipdummy" in r:  # as in real files: the pelvis -> hip bone does not rotate on its own
+                    row.append(0.0)
+                else:
+                    row.append(float(rng.normal(scale=8.0)) if t else 0.0)
+        rows.append(row)
+    return np.array(rows)
+
+
+def _fill_world_position(path, text: list[str], data: np.ndarray, joint: str) -> None:
+    """Fill ``joint``'s three position channels in ``data`` (in place) with its world position from the file's
+    own FK (an exporter quirk); ``path`` is scratch space for the hierarchy ``text``."""
+    text_h = (
+        "\n".join(text)
+        + "\nMOTION\nFrames: 1\nFrame Time: 0.01\n"
+        + " ".join("0" for _ in range(data.shape[1]))
+        + "\n"
+    )
+    path.write_text(text_h)
+    d = _parse(path)
+    col = 0
+    for j in d.joints:
+        if j.name == joint:
+            break
+        col += len(j.channels)
+    tmp = data.copy()
+    tmp[:, col : col + 3] = 0.0
+    d.frames = tmp
+    pos, _ = bvh_fk(d, frozenset())
+    data[:, col : col + 3] = pos[:, [x.name for x in d.joints].index(joint)]
+
+
 def write_skeleton_bvh(
     path,
     conv: str,
@@ -346,44 +394,9 @@ def write_skeleton_bvh(
         return lines
 
     text = ["HIERARCHY", *emit("pelvis", 0)]
-    rng = np.random.default_rng(seed)
-    rows = []
-    for t in range(frames):
-        root_w = np.array([0.1 * t, PELVIS_Y + lift_m, 0.02 * t])  # Y-up test frame
-        root_f = to_file @ root_w / unit
-        row = []
-        for r, ch in channels:
-            for c in ch:
-                if c.endswith("position"):
-                    if pars[r] is None:
-                        row.append(root_f["XYZ".index(c[0])])
-                    else:  # world position of that joint: filled after FK below
-                        row.append(float("nan"))
-                elif "hipdummy" in r:  # as in real files: the pelvis -> hip bone does not rotate on its own
-                    row.append(0.0)
-                else:
-                    row.append(float(rng.normal(scale=8.0)) if t else 0.0)
-        rows.append(row)
-    data = np.array(rows)
+    data = _frame_rows(channels, pars, to_file, unit=unit, lift_m=lift_m, frames=frames, seed=seed)
     if world_pos_joint is not None:
-        text_h = (
-            "\n".join(text)
-            + "\nMOTION\nFrames: 1\nFrame Time: 0.01\n"
-            + " ".join("0" for _ in range(data.shape[1]))
-            + "\n"
-        )
-        path.write_text(text_h)
-        d = _parse(path)
-        col = 0
-        for j in d.joints:
-            if j.name == names[world_pos_joint]:
-                break
-            col += len(j.channels)
-        tmp = data.copy()
-        tmp[:, col : col + 3] = 0.0
-        d.frames = tmp
-        pos, _ = bvh_fk(d, frozenset())
-        data[:, col : col + 3] = pos[:, [x.name for x in d.joints].index(names[world_pos_joint])]
+        _fill_world_position(path, text, data, names[world_pos_joint])
     body = "\n".join(text) + f"\nMOTION\nFrames: {frames}\nFrame Time: 0.0083333\n"
     body += "\n".join(" ".join(f"{v:.6f}" for v in row) for row in data) + "\n"
     path.write_text(body)
@@ -444,7 +457,6 @@ def test_convention_roles_axes_unit_floor(tmp_path, conv, up, unit, label):
     assert (j[:, 15, 2] > j[:, 0, 2]).all()  # upright
     assert abs(j[:, [7, 8, 10, 11], 2].min()) < 0.03  # feet at floor level
     # left is left: the left hip lies on the body's +x (SMPL left) side
-    from gbc_mj.transforms import quat_rotate_inverse
 
     _, q = motion_fk(m)
     rel = quat_rotate_inverse(q[:, 0], j[:, 1] - j[:, 2])

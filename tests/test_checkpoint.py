@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from gbc_mj.errors import CheckpointError
+from gbc_mj.human.skeleton import builtin_skeleton
 from gbc_mj.retarget.checkpoint import load_checkpoint, make_meta, read_checkpoint, save_checkpoint
 from gbc_mj.retarget.network import NetConfig, PoseTransformer, finite_limits, predict
 
@@ -14,8 +15,6 @@ SMALL = NetConfig(num_tokens=4, d_model=16, num_heads=2, dim_ff=16, head_hidden=
 
 
 def _net_and_meta(robot):
-    from gbc_mj.human.skeleton import builtin_skeleton
-
     sk = builtin_skeleton()
     net = PoseTransformer(finite_limits(robot.joint_limits), SMALL, skeleton_rest=sk.rest_joints_smpl * 0.8)
     meta = make_meta(robot, SMALL, scale=0.8, trans_scale=0.79, skeleton_rest=sk.rest_joints_smpl,

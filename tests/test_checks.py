@@ -7,7 +7,7 @@ import pytest
 from _replay_fixtures import clean_motion
 
 from gbc_mj.sim.replay import ReplayConfig, replay, replay_qpos
-from gbc_mj.validate.checks import CheckConfig, _longest_run
+from gbc_mj.validate.checks import CheckConfig, _longest_run, _longest_runs, flight, joint_velocity
 from gbc_mj.validate.report import evaluate_clip
 
 CONTRACT = ("penetration", "flight", "foot_skating", "joint_limits", "joint_velocity", "root_velocity", "jerk",
@@ -96,7 +96,6 @@ def test_ballistic_hop_is_not_rejected_by_flight(g1):
     tt = t[air] - 1.0
     z[air] = 0.5 * 9.81 * tt * (0.4 - tt)  # a 0.4 s parabolic hop under gravity
     res = replay(g1, m.replace(root_pos_w=m.root_pos_w + np.c_[0 * z, 0 * z, z]), ReplayConfig())
-    from gbc_mj.validate.checks import flight
 
     c = flight(res, CheckConfig(ballistic_min_s=0.1))
     assert c.passed and 0.2 < c.value < 0.45
@@ -138,8 +137,6 @@ def test_sped_up_5x_is_joint_velocity(g1, clean):
 
 
 def test_joint_velocity_needs_three_consecutive_frames():
-    from gbc_mj.validate.checks import joint_velocity
-
     q = np.zeros((50, 1))
     q[20:, 0] = 1.0  # one jump: |q̇| = 1/(2 dt) on two frames only
     c = joint_velocity(q, 0.02, np.array([10.0]), CheckConfig())
@@ -154,8 +151,6 @@ def test_longest_run():
 
 
 def test_longest_runs_per_column_match_the_single_column_scan():
-    from gbc_mj.validate.checks import _longest_run, _longest_runs
-
     rng = np.random.default_rng(5)
     for _ in range(100):
         m = rng.random((int(rng.integers(1, 40)), int(rng.integers(1, 5)))) < rng.random()

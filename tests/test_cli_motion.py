@@ -78,7 +78,7 @@ def test_console_script_module(tmp_path):
     p = tmp_path / "x.npz"
     np.savez(p, poses=np.zeros((3, 66)), trans=np.zeros((3, 3)), mocap_framerate=np.array(30.0))
     r = subprocess.run([sys.executable, "-m", "gbc_mj", "motion", "info", str(p), "--json"],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120, check=False)
     if r.returncode == 1 and "No module named" in r.stderr:
         pytest.skip("other CLI command modules are not in place yet")
     assert r.returncode == 0, r.stderr

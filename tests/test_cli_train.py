@@ -11,13 +11,13 @@ import pytest
 from gbc_mj.cli import main
 from gbc_mj.errors import ConfigError
 from gbc_mj.load.motion import load_motion
+from gbc_mj.retarget.checkpoint import read_checkpoint
 from gbc_mj.retarget.train import TrainConfig, train_network
+from gbc_mj.samples import DEFAULT_SPECS, write_samples
 
 
 @pytest.fixture(scope="module")
 def clips_dir(tmp_path_factory):
-    from gbc_mj.samples import DEFAULT_SPECS, write_samples
-
     out = tmp_path_factory.mktemp("clips")
     specs = [dataclasses.replace(s, duration_s=1.5) for s in DEFAULT_SPECS if s.name in ("walk", "squat")]
     write_samples(out, fps=30.0, specs=specs)
@@ -100,8 +100,6 @@ def test_bad_inputs_exit_2(trained, clips_dir, tmp_path, capsys) -> None:
 
 
 def test_train_distillation_option(clips_dir, tmp_path, capsys) -> None:
-    from gbc_mj.retarget.checkpoint import read_checkpoint
-
     walk = str(clips_dir / "walk_poses.npz")
     bad, _, err = _run(capsys, ["train", "--robot", "g1", "--motions", walk, "--out", str(tmp_path / "x.pt"),
                                 "--distill-weight", "-1", "--no-progress"])

@@ -9,6 +9,7 @@ import pytest
 import torch
 from _replay_fixtures import clean_motion
 
+from gbc_mj import cli
 from gbc_mj.cli import main
 from gbc_mj.export.gbc import save_gbc
 
@@ -20,8 +21,6 @@ def _with_contacts(m):
 @pytest.fixture(autouse=True)
 def _only_validate(monkeypatch):
     """Build the parser with just this command (the other command modules belong to other stages)."""
-    import gbc_mj.cli as cli
-
     monkeypatch.setattr(cli, "_COMMAND_MODULES", ("validate",))
 
 

@@ -367,10 +367,11 @@ def test_mesh_paths_resolved(tmp_path: Path, cache: Path, uri: str) -> None:
 
 
 # ----------------------------------------------------------------------------------------------- bad input
-_LOOP = """<robot name="x"><link name="a"/><link name="b"/><link name="c"/>
-<joint name="j1" type="revolute"><parent link="a"/><child link="b"/><limit lower="0" upper="1" effort="1" velocity="1"/></joint>
-<joint name="j2" type="revolute"><parent link="b"/><child link="c"/><limit lower="0" upper="1" effort="1" velocity="1"/></joint>
-<joint name="j3" type="revolute"><parent link="c"/><child link="b"/><limit lower="0" upper="1" effort="1" velocity="1"/></joint>
+_LIMIT = '<limit lower="0" upper="1" effort="1" velocity="1"/>'
+_LOOP = f"""<robot name="x"><link name="a"/><link name="b"/><link name="c"/>
+<joint name="j1" type="revolute"><parent link="a"/><child link="b"/>{_LIMIT}</joint>
+<joint name="j2" type="revolute"><parent link="b"/><child link="c"/>{_LIMIT}</joint>
+<joint name="j3" type="revolute"><parent link="c"/><child link="b"/>{_LIMIT}</joint>
 </robot>"""
 _BAD_URDF = [
     ("malformed", "<robot name='x'><link name='a'></robot>", r"bad\.urdf: malformed XML"),

@@ -7,7 +7,20 @@ import numpy as np
 import pytest
 
 from gbc_mj.derivatives import finite_difference
-from gbc_mj.post.contact_fix import ContactFixConfig, fix_contacts, leg_chains
+from gbc_mj.load.amass import motion_from_arrays
+from gbc_mj.post.contact_fix import (
+    ContactFixConfig,
+    fix_contacts,
+    foot_targets,
+    leg_chains,
+    solve_leg_restart,
+    swing_clearance,
+)
+from gbc_mj.post.human_contacts import human_contacts
+from gbc_mj.post.process import postprocess
+from gbc_mj.retarget.api import keypoint_errors_of, retarget, robot_keypoints_rel
+from gbc_mj.samples import SampleSpec, sample_clips
+from gbc_mj.sim.replay import ReplayConfig, replay
 from gbc_mj.transforms import quat_to_mat
 from gbc_mj.types import RobotMotion
 
@@ -127,7 +140,6 @@ def test_swing_keeps_keypoints_and_clears_floor(robot) -> None:
     q[:, 3] += 0.8  # left knee bent: left foot well above the floor
     m = m.replace(joint_pos=q, joint_pos_raw=q)
     out = fix_contacts(robot, m, None, ContactFixConfig(ground_align=False))
-    from gbc_mj.retarget.api import robot_keypoints_rel
 
     kp0, kp1 = robot_keypoints_rel(robot, m.joint_pos), robot_keypoints_rel(robot, out.joint_pos)
     left = [i for i, b in enumerate(robot.mapping_body_ids) if "left_ankle" in robot.model.body(int(b)).name]
@@ -138,12 +150,6 @@ def test_swing_keeps_keypoints_and_clears_floor(robot) -> None:
 
 @pytest.fixture(scope="module")
 def sample_walk(robot):
-    from gbc_mj.load.amass import motion_from_arrays
-    from gbc_mj.post.human_contacts import human_contacts
-    from gbc_mj.post.process import postprocess
-    from gbc_mj.retarget.api import retarget
-    from gbc_mj.samples import SampleSpec, sample_clips
-
     spec = SampleSpec("w", "walk", 2.0, speed=1.0, step_length=0.5, arm_swing=0.2)
     h = motion_from_arrays(sample_clips(50.0, specs=(spec,))["w"], source_path="w.npz", target_fps=50.0)
     m = postprocess(retarget(robot, h, method="ik"), robot)
@@ -157,7 +163,6 @@ def test_human_stance_source_on_sample_walk(robot, sample_walk) -> None:
     assert info["stance_source"] == "human" and 0.3 < min(info["stance_fraction"]) < 1.0
     low, pos = _mj_soles(robot, out)
     assert low.min() > -2e-3
-    from gbc_mj.post.human_contacts import human_contacts
 
     st = human_contacts(h, float(m.meta["scale"]), ContactFixConfig().contacts).stance
     speed = np.linalg.norm(finite_difference(pos[..., :2], m.dt), axis=-1)
@@ -187,8 +192,6 @@ def test_torque_relevant_smoothness_on_sample_walk(robot, sample_walk) -> None:
 def test_swing_clearance_everywhere_out_of_stance(robot) -> None:
     """Out of stance a sole keeps the clearance (flights too: the simulator must see the human's flights, no
     fewer contacts and no more); it ramps to the floor over clearance_ramp_s at touch-down, and stance is 0."""
-    from gbc_mj.post.contact_fix import foot_targets, swing_clearance
-
     ch = leg_chains(robot)[0]
     t = 60
     p0 = np.zeros((t, 3))
@@ -210,8 +213,6 @@ def test_swing_clearance_everywhere_out_of_stance(robot) -> None:
 
 def test_straight_knee_trap_restarts_bent(robot) -> None:
     """A foot target that needs a bent knee, from a knee held straight at its limit: the restart reaches it."""
-    from gbc_mj.post.contact_fix import solve_leg_restart
-
     ch = leg_chains(robot)[0]
     lim = np.asarray(robot.joint_limits)
     t = 6
@@ -234,9 +235,6 @@ def test_straight_knee_trap_restarts_bent(robot) -> None:
 def test_exported_keypoint_error_from_the_replay_equals_mj_kinematics(robot, sample_walk) -> None:
     """The report's exported keypoint error reuses the replay's body poses: the same numbers as a fresh
     mj_kinematics pass (root-relative, root frame), and it sees the contact fix's leg changes."""
-    from gbc_mj.retarget.api import keypoint_errors_of
-    from gbc_mj.sim.replay import ReplayConfig, replay
-
     h, m, out = sample_walk
     res = replay(robot, out, ReplayConfig())
     a = keypoint_errors_of(robot, h, out.joint_pos)

@@ -12,6 +12,7 @@ import pytest
 from _datasets import write_sample_dataset
 
 from gbc_mj.cli import build_parser, main
+from gbc_mj.export.formats import load_csv
 
 RERUN = shutil.which("rerun")
 
@@ -68,8 +69,6 @@ def test_rejected_mode_records_only_rejected_clips(converted: tuple[Path, Path, 
 
 
 def test_exports_beside_every_accepted_pkl(converted: tuple[Path, Path, dict]) -> None:
-    from gbc_mj.export.formats import load_csv
-
     _, out, manifest = converted
     accepted = [e for e in manifest["clips"] if e["verdict"] == "accepted"]
     for e in accepted:

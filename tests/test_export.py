@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from gbc_mj.cli import main
 from gbc_mj.errors import ConfigError
 from gbc_mj.export import formats as ex
-from gbc_mj.export.gbc import save_gbc
+from gbc_mj.export.gbc import gbc_to_motion, load_gbc, save_gbc
 from gbc_mj.types import RobotMotion
 
 DT = 0.02
@@ -80,8 +80,6 @@ def _check_velocities(pos: np.ndarray, quat: np.ndarray, lin: np.ndarray, ang: n
 
 def _save(tmp_path: Path, robot: object) -> tuple[Path, RobotMotion]:
     """The clip as a GBC file, and the states that file holds (float32 on disk) as the reference."""
-    from gbc_mj.export.gbc import gbc_to_motion, load_gbc
-
     pkl = save_gbc(tmp_path / "in" / "turn_walk.pkl", _motion(robot), robot)
     return pkl, gbc_to_motion(load_gbc(pkl), robot)
 

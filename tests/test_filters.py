@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.signal import butter, filtfilt, sosfiltfilt
+from scipy.signal import butter, filtfilt, savgol_filter, sosfiltfilt
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.post.filters import (
@@ -14,6 +14,7 @@ from gbc_mj.post.filters import (
     filter_support,
     hampel,
     lowpass,
+    savgol_interp,
     smooth_quat,
 )
 from gbc_mj.transforms import quat_angle_between, quat_from_yaw, quat_normalize
@@ -150,7 +151,7 @@ def test_smooth_quat_unit_continuous_and_sign_invariant(rng: np.random.Generator
 
 def test_debug_plots_write_png(tmp_path) -> None:  # noqa: ANN001
     pytest.importorskip("matplotlib")
-    from gbc_mj.post.plots import plot_filter_response, plot_trajectory
+    from gbc_mj.post.plots import plot_filter_response, plot_trajectory  # noqa: PLC0415 - matplotlib: optional
 
     q = quat_from_yaw(np.linspace(0, 1, 40))
     a = plot_trajectory(np.random.default_rng(0).random((40, 3)), q, tmp_path / "t.png", title="x")
@@ -160,10 +161,6 @@ def test_debug_plots_write_png(tmp_path) -> None:  # noqa: ANN001
 
 @pytest.mark.parametrize("t, window, polyorder", [(601, 11, 3), (11, 11, 3), (12, 11, 3), (40, 7, 2), (9, 5, 4)])
 def test_savgol_interp_equals_scipy(rng: np.random.Generator, t: int, window: int, polyorder: int) -> None:
-    from scipy.signal import savgol_filter
-
-    from gbc_mj.post.filters import savgol_interp
-
     x = rng.normal(size=(t, 4)).cumsum(axis=0)
     want = savgol_filter(x, window, polyorder, axis=0, mode="interp")
     np.testing.assert_allclose(savgol_interp(x, window, polyorder), want, rtol=0, atol=1e-12 * np.abs(want).max())

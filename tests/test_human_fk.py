@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import pickle
 
 import numpy as np
@@ -129,8 +130,6 @@ def test_body_model_npz_and_pkl(tmp_path, rng):
 
 class _Evil:
     def __reduce__(self):
-        import os
-
         return (os.system, ("echo pwned",))
 
 

@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import torch
 
+from gbc_mj.human.body_model import BodyModel
+from gbc_mj.human.skeleton import builtin_skeleton
+from gbc_mj.load.amass import motion_from_arrays
+from gbc_mj.retarget.api import keypoint_error_stats, retarget
+from gbc_mj.retarget.fit import arms_down_pose, fit_skeleton
 from gbc_mj.retarget.ik import IKConfig, solve_ik, velocity_project
 from gbc_mj.retarget.torch_fk import TorchFK
+from gbc_mj.samples import DEFAULT_SPECS, sample_clips
+from gbc_mj.transforms import quat_to_mat
 
 
 def _rel_keypoints(fk: TorchFK, q: np.ndarray) -> np.ndarray:
@@ -64,9 +70,6 @@ def test_velocity_project_is_a_projection() -> None:
 
 
 def test_shape_fit_scale_and_proportions(g1) -> None:
-    from gbc_mj.human.skeleton import builtin_skeleton
-    from gbc_mj.retarget.fit import arms_down_pose, fit_skeleton
-
     sk = builtin_skeleton()
     pose = arms_down_pose(sk)
     assert np.allclose(pose[15], [0, 0, -np.pi / 2]) and np.allclose(pose[16], [0, 0, np.pi / 2])  # T-pose
@@ -82,10 +85,6 @@ def test_shape_fit_scale_and_proportions(g1) -> None:
 
 
 def test_retarget_ik_api(g1) -> None:
-    from gbc_mj.load.amass import motion_from_arrays
-    from gbc_mj.retarget.api import keypoint_error_stats, retarget
-    from gbc_mj.samples import DEFAULT_SPECS, sample_clips
-
     arrays = sample_clips(fps=30.0, specs=[s for s in DEFAULT_SPECS if s.name == "walk"])["walk"]
     m = motion_from_arrays(arrays, source_path="walk_poses.npz", target_fps=30.0)
     rm = retarget(g1, m, method="ik")
@@ -98,17 +97,12 @@ def test_retarget_ik_api(g1) -> None:
     # root: height scaled from the human pelvis, orientation R_pelvis · R_cᵀ is upright for a walking human
     assert 0.5 < rm.root_pos_w[:, 2].mean() < 0.9
     assert np.all(np.abs(np.linalg.norm(rm.root_quat_w, axis=1) - 1) < 1e-9)
-    from gbc_mj.transforms import quat_to_mat
 
     up = quat_to_mat(rm.root_quat_w)[:, :, 2]
     assert np.all(up[:, 2] > 0.9)
 
 
 def test_shape_fit_recovers_betas(g1) -> None:
-    from gbc_mj.human.body_model import BodyModel
-    from gbc_mj.human.skeleton import builtin_skeleton
-    from gbc_mj.retarget.fit import fit_skeleton
-
     sk = builtin_skeleton()
     target = fit_skeleton(g1, sk)  # proportion-fitted skeleton: matches the robot's structure exactly
     exact = target.skeleton.rest_joints_smpl - sk.rest_joints_smpl

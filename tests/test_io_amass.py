@@ -11,7 +11,7 @@ from gbc_mj.load.motion import discover_motions, load_motion, motion_info
 from gbc_mj.transforms import quat_angle_between, rotvec_to_quat
 
 
-def _write(path, t=40, width=156, fps=120.0, fps_key="mocap_framerate", gender="female", seed=0, **over):
+def _write(path, *, t=40, width=156, fps=120.0, fps_key="mocap_framerate", gender="female", seed=0, **over):
     rng = np.random.default_rng(seed)
     d = {"poses": rng.normal(scale=0.3, size=(t, width)), "trans": np.cumsum(rng.normal(scale=0.01, size=(t, 3)), 0),
          "betas": rng.normal(size=16), fps_key: np.array(fps), "gender": gender, "dmpls": np.zeros((t, 8))}

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import io
 import json
 import subprocess
 import sys
+import zipfile
 
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ from gbc_mj.config import load_pipeline_config
 from gbc_mj.errors import ConfigError
 from gbc_mj.load.amass import load_amass
 from gbc_mj.load.bvh import BvhConfig
-from gbc_mj.load.motion import motion_info
+from gbc_mj.load.motion import discover_motions, motion_info
 from gbc_mj.smpl_joints import BODY_JOINT_NAMES
 
 KEYS = ("skeleton", "mapping", "up_axis", "unit_scale_m", "height_m", "floor_offset_m", "warnings")
@@ -72,7 +74,7 @@ def test_bvh_info_keys_and_overrides(tmp_path):
 
 def _cli(*args):
     return subprocess.run(
-        [sys.executable, "-m", "gbc_mj", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "gbc_mj", *args], capture_output=True, text=True, timeout=120, check=False
     )
 
 
@@ -148,11 +150,6 @@ def test_unmappable_bvh_cli_and_batch(tmp_path):
 
 def test_discovery_duration_reads_headers_only(tmp_path):
     """--min-duration reads clip lengths from .npy headers: a header declaring 1e9 frames is not unpacked."""
-    import io
-    import zipfile
-
-    from gbc_mj.load.motion import discover_motions
-
     def npy(shape, payload=b""):
         buf = io.BytesIO()
         np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": shape})

@@ -6,8 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from gbc_mj.retarget.api import load_network
+from gbc_mj.human.skeleton import builtin_skeleton
+from gbc_mj.load.amass import motion_from_arrays
+from gbc_mj.retarget.api import default_checkpoint, keypoint_error_stats, keypoint_errors, load_network
+from gbc_mj.retarget.fit import fit_skeleton, human_keypoints_robot_frame
+from gbc_mj.retarget.ik import solve_ik
 from gbc_mj.retarget.network import NetConfig, PoseTransformer, axis_angle_to_mat, finite_limits, predict
+from gbc_mj.retarget.torch_fk import TorchFK
+from gbc_mj.retarget.train import TrainConfig, mirror_human_pose, train_network
+from gbc_mj.samples import sample_clips, varied_specs
 from gbc_mj.transforms import rotvec_to_mat
 
 
@@ -43,19 +50,11 @@ def test_finite_limits_replaces_unbounded() -> None:
 
 
 def _generated_clips(n: int, seed: int):
-    from gbc_mj.load.amass import motion_from_arrays
-    from gbc_mj.samples import sample_clips, varied_specs
-
     arrays = sample_clips(fps=25.0, seed=seed, specs=varied_specs(n, seed=seed))
     return [motion_from_arrays(a, source_path=f"{k}.npz", target_fps=25.0) for k, a in arrays.items()]
 
 
 def test_tiny_network_learns_and_beats_zero_pose(g1) -> None:
-    from gbc_mj.human.skeleton import builtin_skeleton
-    from gbc_mj.retarget.api import keypoint_error_stats, keypoint_errors
-    from gbc_mj.retarget.fit import fit_skeleton, human_keypoints_robot_frame
-    from gbc_mj.retarget.train import TrainConfig, train_network
-
     clips = _generated_clips(4, seed=3)
     cfg = TrainConfig(epochs=40, batch_size=256, lr=5e-3, augment_factor=0.3, progress=False, seed=0,
                       net=NetConfig(num_tokens=8, d_model=24, num_heads=2, dim_ff=48, head_hidden=32))
@@ -74,12 +73,6 @@ def test_tiny_network_learns_and_beats_zero_pose(g1) -> None:
 
 
 def test_distillation_pulls_the_network_towards_ik_labels(g1) -> None:
-    from gbc_mj.human.skeleton import builtin_skeleton
-    from gbc_mj.retarget.fit import fit_skeleton, human_keypoints_robot_frame
-    from gbc_mj.retarget.ik import solve_ik
-    from gbc_mj.retarget.torch_fk import TorchFK
-    from gbc_mj.retarget.train import TrainConfig, train_network
-
     clips = _generated_clips(2, seed=11)
     net_cfg = NetConfig(num_tokens=4, d_model=16, num_heads=2, dim_ff=32, head_hidden=32)
     base = dict(epochs=30, batch_size=128, lr=5e-3, augment_factor=0.0, mirror_data=False, progress=False, seed=0,
@@ -100,8 +93,6 @@ def test_distillation_pulls_the_network_towards_ik_labels(g1) -> None:
 
 
 def test_training_is_deterministic(g1) -> None:
-    from gbc_mj.retarget.train import TrainConfig, train_network
-
     clips = _generated_clips(2, seed=5)
     cfg = TrainConfig(epochs=1, batch_size=256, augment_factor=0.2, progress=False, seed=7,
                       net=NetConfig(num_tokens=4, d_model=16, num_heads=2, dim_ff=16, head_hidden=16))
@@ -112,9 +103,6 @@ def test_training_is_deterministic(g1) -> None:
 
 
 def test_shipped_network_is_mirror_consistent(g1) -> None:
-    from gbc_mj.retarget.api import default_checkpoint, load_network
-    from gbc_mj.retarget.train import mirror_human_pose
-
     try:
         net, _ = load_network(g1, default_checkpoint(g1))
     except Exception:
@@ -130,8 +118,6 @@ def test_shipped_network_is_mirror_consistent(g1) -> None:
 
 
 def test_mirror_human_pose_is_an_involution() -> None:
-    from gbc_mj.retarget.train import mirror_human_pose
-
     x = np.random.default_rng(0).normal(size=(5, 21, 3))
     assert np.allclose(mirror_human_pose(mirror_human_pose(x)), x)
     xt = torch.as_tensor(x)

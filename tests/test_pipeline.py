@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _datasets import write_sample_dataset
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from gbc_mj.cli import main
 
@@ -81,8 +82,7 @@ def test_outputs_follow_the_contract(reference_run: Path) -> None:
 
 
 def test_one_and_two_workers_give_identical_files(dataset: Path, reference_run: Path, tmp_path: Path) -> None:
-    import torch
-    from threadpoolctl import threadpool_info, threadpool_limits
+    import torch  # noqa: PLC0415 - torch is heavy: imported only by the test that needs it
 
     out = tmp_path / "two"
     saved = torch.get_num_threads()
@@ -123,10 +123,11 @@ def test_sigkill_then_resume_equals_uninterrupted(dataset: Path, reference_run: 
     cmd = [sys.executable, "-m", "gbc_mj", "convert", "--input", str(dataset), "--out", str(out),
            "--workers", "1", "--flipped", "--no-progress"]
     env = {**os.environ, "MUJOCO_GL": "disable"}
-    killed = subprocess.run(cmd, env={**env, "GBC_MJ_KILL_AT_WRITE": str(kill_at_write)}, capture_output=True)
+    killed = subprocess.run(cmd, env={**env, "GBC_MJ_KILL_AT_WRITE": str(kill_at_write)}, capture_output=True,
+                            check=False)
     assert killed.returncode == -signal.SIGKILL
     assert not (out / "manifest.json").exists()
-    resumed = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    resumed = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     assert resumed.returncode == 0, resumed.stderr
     assert not list(out.rglob(".*.gbcmj-partial"))  # the killed write's temp file was cleaned up
     assert _digest_tree(out) == _digest_tree(reference_run)

@@ -7,6 +7,9 @@ import numpy as np
 import pytest
 from _replay_fixtures import clean_motion
 
+import gbc_mj.sim.replay as rp
+from gbc_mj.errors import InvalidMotion
+from gbc_mj.sim.dynamics import derivatives, qacc_from_qvel, qvel_from_qpos
 from gbc_mj.sim.replay import ReplayConfig, motion_qpos, replay, replay_many, replay_model
 
 
@@ -88,8 +91,6 @@ def test_threads_and_replay_many_identical(g1):
 
 def test_contact_overflow_path_equals_slots(g1, monkeypatch):
     """Frames with more contacts than the loop's fixed slots take the slow path; the result is the same."""
-    import gbc_mj.sim.replay as rp
-
     m = _walkish(g1, 150)
     ref = replay(g1, m, ReplayConfig(grounding=False))
     monkeypatch.setattr(rp, "_CONTACT_SLOTS", 1)
@@ -100,8 +101,6 @@ def test_contact_overflow_path_equals_slots(g1, monkeypatch):
 
 
 def test_derivatives_are_reused_only_for_the_same_states(g1):
-    from gbc_mj.sim.dynamics import derivatives, qacc_from_qvel, qvel_from_qpos
-
     res = replay(g1, _walkish(g1, 60), ReplayConfig(grounding=False))
     v, a = derivatives(g1.model, res.qpos, res.dt)
     np.testing.assert_allclose(v, qvel_from_qpos(g1.model, res.qpos, res.dt), atol=1e-12)
@@ -135,7 +134,6 @@ def test_joints_mapped_by_name(g1):
     rev = m.replace(dof_names=tuple(np.array(g1.dof_names)[perm]), joint_pos=m.joint_pos[:, perm],
                     joint_pos_raw=m.joint_pos_raw[:, perm])
     np.testing.assert_array_equal(motion_qpos(g1, rev), motion_qpos(g1, m))
-    from gbc_mj.errors import InvalidMotion
 
     bad = m.replace(dof_names=("x",) + m.dof_names[1:])
     with pytest.raises(InvalidMotion, match="lacks joints"):
@@ -144,8 +142,6 @@ def test_joints_mapped_by_name(g1):
 
 def test_containers_recheck_arrays_made_writable_again(g1):
     """A container skips re-scanning arrays it already froze; one made writable and changed is checked again."""
-    from gbc_mj.errors import InvalidMotion
-
     m = clean_motion(g1, 20, 0.02)
     jp = m.joint_pos
     assert not jp.flags.writeable

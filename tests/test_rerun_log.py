@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import argparse
 import re
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -13,14 +15,21 @@ import pyarrow as pa
 import pytest
 import rerun as rr
 from _rerun_cli import RERUN_CLI, needs_rerun_cli
+from scipy.spatial.transform import Rotation
 
+from gbc_mj.cli import view
 from gbc_mj.errors import ConfigError
+from gbc_mj.export.gbc import save_gbc
 from gbc_mj.robot.model import Derived
+from gbc_mj.sim.dynamics import inverse_dynamics
 from gbc_mj.sim.replay import ReplayConfig
 from gbc_mj.sim.replay import replay as replay_motion
+from gbc_mj.sim.wrench import contact_wrench
+from gbc_mj.transforms import quat_mul
 from gbc_mj.types import CheckResult, ClipReport, ReplayResult, RobotMotion
 from gbc_mj.viz import rerun_log as rl
 from gbc_mj.viz import rerun_robot as rr_robot
+from gbc_mj.viz.overlay import replay_torques
 
 # A tiny robot with one geom of every drawable primitive type plus an inline mesh, two feet and a floor.
 MJCF = """
@@ -450,11 +459,7 @@ def test_record_clip_real_replay(tmp_path: Path, g1) -> None:
 
 @needs_rerun_cli
 def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, g1) -> None:
-    import argparse
-
     pytest.importorskip("gbc_mj.export.gbc")
-    from gbc_mj.cli import view
-    from gbc_mj.export.gbc import save_gbc
 
     robot, motion, _ = _g1_clip(g1)
     pkl = save_gbc(tmp_path / "g1_sway.pkl", motion, robot)
@@ -479,8 +484,6 @@ def test_view_command_saves_headless(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 
 def test_heading_offset() -> None:
-    from gbc_mj.transforms import quat_mul
-
     # SMPL standing in the Z-up world (Rx(+90 deg)) faces -Y; a robot facing +X is 90 deg to its left
     stand = np.tile([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0], (5, 1))
     ident = np.tile([1.0, 0.0, 0.0, 0.0], (5, 1))
@@ -520,8 +523,6 @@ def _logged_transforms(chunks: list[object]) -> tuple[dict[str, tuple], dict[str
 def _compose(robot: SimpleNamespace, static: dict, temporal: dict, t: int) -> tuple[np.ndarray, np.ndarray]:
     """World pose of every body from what the recording holds: walk each body's entity path from the world,
     composing the static and per-frame transforms met on the way (with scipy, independent of rerun_log)."""
-    from scipy.spatial.transform import Rotation
-
     m = robot.model
     paths = rl.body_frame_paths(m)
     pos = np.zeros((t, m.nbody, 3))
@@ -661,8 +662,6 @@ def test_changed_rows_bound_the_held_value() -> None:
 
 def test_body_geometry_places_each_geom_in_the_body_frame() -> None:
     """Instances carry their geom's pose (capsules from their end cap); a mesh has the pose baked in."""
-    from scipy.spatial.transform import Rotation
-
     robot = _robot()
     m = robot.model
     geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 1 and m.geom_rgba[g][3] > 0]
@@ -704,12 +703,6 @@ def test_geometry_built_once_per_robot() -> None:
 def test_replay_torques_are_the_checked_ones(g1) -> None:
     """The plotted torques are the torque check's (the contact-wrench computation on the replay's own
     qfrc_inverse), equal to a fresh mj_inverse pass on copies of the same states."""
-    from dataclasses import replace
-
-    from gbc_mj.sim.dynamics import inverse_dynamics
-    from gbc_mj.sim.wrench import contact_wrench
-    from gbc_mj.viz.overlay import replay_torques
-
     robot, _, rep = _g1_clip(g1, 40)
     assert rep.qfrc_inverse is not None
     tau = replay_torques(robot, rep)
@@ -721,8 +714,6 @@ def test_replay_torques_are_the_checked_ones(g1) -> None:
 
 
 def test_fast_scalars_match_rerun_conversion() -> None:
-    import rerun as rr
-
     idx = rr_robot.time_index(np.arange(5))
     for values in (np.arange(5.0), np.arange(15.0).reshape(5, 3)):
         sink = rl.ChunkSink()

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import replace
 from pathlib import Path
 
+import _humanoid as hb
 import mujoco
 import pytest
 from _contract import CONTRACT_INFO_KEYS
@@ -360,8 +362,6 @@ def test_cli_info_and_compile(models: Path, tmp_path: Path, run_cli) -> None:  #
     ],
 )
 def test_cli_errors(models: Path, run_cli, argv: tuple[str, ...], match: str) -> None:  # type: ignore[no-untyped-def]
-    import re
-
     code, out, err = run_cli(*argv)
     last = err.strip().splitlines()[-1]
     assert code == 2 and out == "" and last.startswith("gbc-mj: error:") and re.search(match, last)
@@ -369,8 +369,6 @@ def test_cli_errors(models: Path, run_cli, argv: tuple[str, ...], match: str) ->
 
 def _own_robot(tmp_path: Path) -> Path:
     """A robot TOML in cfg/ naming a GR1T1-style description in desc/ (relative to the TOML's folder)."""
-    import _humanoid as hb  # noqa: PLC0415
-
     (tmp_path / "desc").mkdir()
     (tmp_path / "desc" / "gr1.urdf").write_text(hb.humanoid_urdf(hb.GR1T1, robot_name="gr1"))
     (tmp_path / "cfg").mkdir()
@@ -415,8 +413,6 @@ def test_write_config_round_trip(  # type: ignore[no-untyped-def]
 ) -> None:
     """``robot info SRC --write-config FILE`` writes the guessed config as a TOML that reads back to the same
     robot (the README's own-robot path); it never overwrites."""
-    import _humanoid as hb  # noqa: PLC0415
-
     monkeypatch.setenv("GBC_MJ_CACHE", str(tmp_path / "cache"))
     urdf = tmp_path / "desc" / "bot.urdf"
     urdf.parent.mkdir()

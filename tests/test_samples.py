@@ -180,8 +180,8 @@ def test_zmp_inside_support_and_ballistic_flight(clips):
     judged contact frames, and the CoM falls with g in flight (interior flight frames, within 1 m/s²).
 
     Judged contact frames: both neighbours are contact frames too (the central second difference of a frame next
-    to a flight mixes two phases) and the feet carry > 0.3 m·g (g + z" > 0.3 g; lighter contacts count as near-ballistic, as in the robot
-    torque check, and their ZMP is ill-conditioned).
+    to a flight mixes two phases) and the feet carry > 0.3 m·g (g + z" > 0.3 g; lighter contacts count as
+    near-ballistic, as in the robot torque check, and their ZMP is ill-conditioned).
     """
     dt = 1.0 / FPS
     for name, v in clips.items():

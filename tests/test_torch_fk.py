@@ -8,6 +8,8 @@ import pytest
 import torch
 
 from gbc_mj.retarget.torch_fk import TorchFK
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import resolve_robot
 
 BUILTIN = ("g1", "h1")
 
@@ -41,7 +43,7 @@ INLINE_MJCF = """
 """
 
 
-def _check_against_mujoco(model: mujoco.MjModel, fk: TorchFK, qpos_adr: np.ndarray, lim: np.ndarray,
+def _check_against_mujoco(model: mujoco.MjModel, fk: TorchFK, qpos_adr: np.ndarray, lim: np.ndarray, *,
                           n: int, rng: np.random.Generator) -> float:
     lo = np.where(np.isfinite(lim[:, 0]), lim[:, 0], -np.pi)
     hi = np.where(np.isfinite(lim[:, 1]), lim[:, 1], np.pi)
@@ -71,20 +73,17 @@ def _check_against_mujoco(model: mujoco.MjModel, fk: TorchFK, qpos_adr: np.ndarr
 def test_builtin_robot_matches_mj_kinematics(name: str, request: pytest.FixtureRequest) -> None:
     robot = request.getfixturevalue(name)  # the session's g1 / h1 (conftest)
     fk = TorchFK(robot, torch.float64)
-    err = _check_against_mujoco(robot.model, fk, np.asarray(robot.qpos_adr), np.asarray(robot.joint_limits), 1000,
-                                np.random.default_rng(1))
+    err = _check_against_mujoco(robot.model, fk, np.asarray(robot.qpos_adr), np.asarray(robot.joint_limits),
+                                n=1000, rng=np.random.default_rng(1))
     assert err <= 1e-5
 
 
 @pytest.mark.parametrize("rel", ["unitree_h1/urdf/h1.urdf", "unitree_g1/g1_29dof_rev_1_0.urdf"])
 def test_shared_urdf_matches_mj_kinematics(shared_dir, rel: str) -> None:
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import resolve_robot
-
     robot = compile_robot(resolve_robot(str(shared_dir / "models" / rel)))
     fk = TorchFK(robot, torch.float64)
-    err = _check_against_mujoco(robot.model, fk, np.asarray(robot.qpos_adr), np.asarray(robot.joint_limits), 1000,
-                                np.random.default_rng(2))
+    err = _check_against_mujoco(robot.model, fk, np.asarray(robot.qpos_adr), np.asarray(robot.joint_limits),
+                                n=1000, rng=np.random.default_rng(2))
     assert err <= 1e-5
 
 
@@ -94,7 +93,7 @@ def test_inline_mjcf_with_slide_and_multi_joint_body() -> None:
     assert fk.num_dofs == 5 and fk.free_body == 1
     adr = np.array([model.jnt_qposadr[j] for j in fk.dof_joint_ids])
     lim = np.tile([-2.0, 2.0], (5, 1))
-    err = _check_against_mujoco(model, fk, adr, lim, 300, np.random.default_rng(3))
+    err = _check_against_mujoco(model, fk, adr, lim, n=300, rng=np.random.default_rng(3))
     assert err <= 1e-12
 
 

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
 
 from gbc_mj.errors import CompileError
+from gbc_mj.robot import xacro as xmod
 from gbc_mj.robot.compile import compile_robot
 from gbc_mj.robot.spec import FootSpec, MappingEntry, RobotSpec
 from gbc_mj.robot.xacro import own_package, xacro_to_urdf
@@ -199,10 +201,6 @@ def test_op3_xacro_to_urdf(shared_dir: Path) -> None:
 def test_disk_cache_follows_included_files(
     packages: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import os
-
-    from gbc_mj.robot import xacro as xmod
-
     pk = {"leg_pkg": packages["leg_pkg"]}
     cache = tmp_path / "xc"
     first = xacro_to_urdf(_entry(packages), packages=pk, cache_dir=cache)

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import mujoco
 import numpy as np
 import torch
 
@@ -38,8 +39,6 @@ from gbc_mj.transforms import mat_to_quat, quat_conj, quat_mul
 
 def _keypoint_model(robot: Any) -> tuple[Any, list[str], list[int]]:
     """The robot's MJCF with one site per mapping keypoint (at its offset); (model, site names, qpos addresses)."""
-    import mujoco
-
     spec = mujoco.MjSpec.from_file(str(robot.mjcf_path))
     names = []
     for k, (b, off) in enumerate(zip(robot.mapping_body_ids, robot.mapping_offsets, strict=True)):
@@ -75,7 +74,7 @@ def mink_ik_per_frame(robot: Any, targets: np.ndarray, *, max_iters: int = 10, t
     Returns:
         (T, N) joint angles [rad].
     """
-    import mink
+    import mink  # noqa: PLC0415 - mink is optional (dev extra): only the baselines need it
 
     model, names, adr = _keypoint_model(robot)
     cfg = mink.Configuration(model)
@@ -155,8 +154,6 @@ def gmr_targets(robot: Any, pose_body_aa: np.ndarray, fit: ShapeFit) -> tuple[np
         quat: (T, K, 4) wxyz, body orientation targets: human joint orientation · offset, where the offset maps the
             arms-down rest pose onto the body orientations of the robot pose the IK reference finds for it.
     """
-    import mujoco
-
     hidx = np.asarray(robot.mapping_human_idx, np.int64)
     pb = np.asarray(pose_body_aa, np.float64).reshape(-1, 21, 3)
     t = pb.shape[0]
@@ -197,7 +194,7 @@ def gmr_ik_per_frame(robot: Any, pos_targets: np.ndarray, quat_targets: np.ndarr
     Returns:
         (T, N) joint angles [rad].
     """
-    import mink
+    import mink  # noqa: PLC0415 - mink is optional (dev extra): only the baselines need it
 
     model, names, adr = _keypoint_model(robot)
     c = gmr_task_costs(robot) if costs is None else np.asarray(costs, np.float64)

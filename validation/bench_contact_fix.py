@@ -25,6 +25,19 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
+
+from gbc_mj.config import PipelineConfig
+from gbc_mj.derivatives import finite_difference
+from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+from gbc_mj.load.amass import motion_from_arrays
+from gbc_mj.pipeline import ClipProcessor
+from gbc_mj.post.contact_fix import ContactFixConfig, fix_contacts, leg_chains
+from gbc_mj.post.human_contacts import human_contacts
+from gbc_mj.post.process import postprocess
+from gbc_mj.retarget.api import human_targets, keypoint_error_stats, keypoint_errors, retarget, shape_fit
+from gbc_mj.samples import SampleSpec, sample_clips
+from gbc_mj.validate.report import evaluate_clip
 
 REPORTS = Path(__file__).resolve().parent / "reports"
 # "fix" = the defaults; "fix_noclear" shows the skating/torque trade-off of the swing clearance lift (a swing foot
@@ -48,26 +61,40 @@ def _time_fix(fix, robot, motion, human, reps: int = 3) -> float:
     return float(np.median(times)) * 1e6 / motion.num_frames
 
 
+def _variant_metrics(cp, cfg, m, *, kp, targets, legs, us) -> dict:
+    """One variant's row: the verdict and check figures of ``m`` replayed, keypoint error against the human
+    targets, the leg joints' largest acceleration and the fix's own time per frame ``us``."""
+    robot = cp.robot
+    kp_after = keypoint_error_stats(keypoint_errors(robot, m.joint_pos, targets))
+    acc = finite_difference(finite_difference(m.joint_pos[:, legs], m.dt), m.dt)
+    mo, rr = cp.replay_and_label(m)
+    rep = evaluate_clip(robot, mo, rr, cfg.checks, retarget_method=cfg.method, keypoint_error_cm=kp,
+                        timings={})
+    c = rep.checks
+    tq = c["torque"]
+    return {
+        "verdict": rep.verdict, "failed": [k for k, v in c.items() if not v.passed],
+        "pen_max_m": c["penetration"].value, "pen_frac": c["penetration"].details["flagged_fraction"],
+        "skate_frac": c["foot_skating"].value, "skate_passed": c["foot_skating"].passed,
+        "torque_ratio": tq.value, "torque_passed": tq.passed,
+        "torque_worst_joint": tq.details["worst_joint"],  # a joint name since issue 19
+        "torque_worst_frame": tq.worst_frame,
+        "cop_outside_frac": tq.details.get("cop_outside_fraction", float("nan")),
+        "balance_s": c["balance"].value, "balance_passed": c["balance"].passed,
+        "flight_s": c["flight"].value, "flight_passed": c["flight"].passed,
+        "kp_mean_cm": kp_after["mean"], "kp_max_cm": kp_after["max"], "us_per_frame": us,
+        "leg_acc_max_rad_s2": float(np.abs(acc).max()),
+        "meta": m.meta.get("contact_fix"),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default="", help="comma-separated sample names (default: all)")
     ap.add_argument("--ckpt", default="", help="PoseTransformer checkpoint")
     args = ap.parse_args()
     os.environ.setdefault("MUJOCO_GL", "disable")
-    import torch
-
     torch.set_num_threads(1)
-    from gbc_mj.config import PipelineConfig
-    from gbc_mj.derivatives import finite_difference
-    from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
-    from gbc_mj.load.amass import motion_from_arrays
-    from gbc_mj.pipeline import ClipProcessor
-    from gbc_mj.post.contact_fix import ContactFixConfig, fix_contacts, leg_chains
-    from gbc_mj.post.human_contacts import human_contacts
-    from gbc_mj.post.process import postprocess
-    from gbc_mj.retarget.api import human_targets, keypoint_error_stats, keypoint_errors, retarget, shape_fit
-    from gbc_mj.samples import SampleSpec, sample_clips
-    from gbc_mj.validate.report import evaluate_clip
 
     ckpt = _ckpt(args.ckpt)
     cfg = PipelineConfig()
@@ -88,10 +115,10 @@ def main() -> None:
         motion, kp = prepare(human)
         targets = human_targets(robot, human, shape_fit(robot, Skeleton.from_motion(human, builtin_skeleton())))
         row = {"clip": name, "frames": motion.num_frames}
-        for label in VARIANTS:
+        for label, variant in VARIANTS.items():
             m, us = motion, 0.0
             if label != "baseline":
-                vcfg = ContactFixConfig(**VARIANTS[label])
+                vcfg = ContactFixConfig(**variant)
                 def fix(r, mo, h, vcfg=vcfg):  # the stage as the pipeline runs it: labels, then the fix
                     labels = human_contacts(h, float(mo.meta["scale"]), vcfg.contacts,
                                             flight_tol_mps2=vcfg.flight_tol_mps2) if vcfg.use_human else None
@@ -99,27 +126,7 @@ def main() -> None:
 
                 us = _time_fix(fix, robot, motion, human)
                 m = fix(robot, motion, human)
-            kp_after = keypoint_error_stats(keypoint_errors(robot, m.joint_pos, targets))
-            acc = finite_difference(finite_difference(m.joint_pos[:, legs], m.dt), m.dt)
-            mo, rr = cp.replay_and_label(m)
-            rep = evaluate_clip(robot, mo, rr, cfg.checks, retarget_method=cfg.method, keypoint_error_cm=kp,
-                                timings={})
-            c = rep.checks
-            tq = c["torque"]
-            row[label] = {
-                "verdict": rep.verdict, "failed": [k for k, v in c.items() if not v.passed],
-                "pen_max_m": c["penetration"].value, "pen_frac": c["penetration"].details["flagged_fraction"],
-                "skate_frac": c["foot_skating"].value, "skate_passed": c["foot_skating"].passed,
-                "torque_ratio": tq.value, "torque_passed": tq.passed,
-                "torque_worst_joint": tq.details["worst_joint"],  # a joint name since issue 19
-                "torque_worst_frame": tq.worst_frame,
-                "cop_outside_frac": tq.details.get("cop_outside_fraction", float("nan")),
-                "balance_s": c["balance"].value, "balance_passed": c["balance"].passed,
-                "flight_s": c["flight"].value, "flight_passed": c["flight"].passed,
-                "kp_mean_cm": kp_after["mean"], "kp_max_cm": kp_after["max"], "us_per_frame": us,
-                "leg_acc_max_rad_s2": float(np.abs(acc).max()),
-                "meta": m.meta.get("contact_fix"),
-            }
+            row[label] = _variant_metrics(cp, cfg, m, kp=kp, targets=targets, legs=legs, us=us)
         rows.append(row)
         print(name, {k: (v["verdict"], round(v["torque_ratio"], 2), v["torque_worst_joint"], round(v["us_per_frame"]))
                      for k, v in row.items() if isinstance(v, dict)}, flush=True)

@@ -26,8 +26,12 @@ from gbc_mj import __version__
 from gbc_mj.human.fk import motion_fk
 from gbc_mj.load.amass import load_amass
 from gbc_mj.load.bvh import load_bvh
+from gbc_mj.load.bvh_frame import UNITS_M
 from gbc_mj.load.motion import load_motion
 from gbc_mj.load.resample import resample_motion
+from gbc_mj.retarget.api import retarget
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import resolve_robot
 from gbc_mj.samples import write_samples
 
 REPO = Path(__file__).resolve().parents[1]
@@ -70,11 +74,6 @@ def bench(paths: list[Path], repeats: int, fps: float = 50.0) -> dict[str, float
 
 def detect_table(paths: list[Path], robots: tuple[str, ...]) -> list[dict[str, object]]:
     """What the loader detected per real clip, the checks of the result, and a retarget per robot."""
-    from gbc_mj.load.bvh_frame import UNITS_M
-    from gbc_mj.retarget.api import retarget
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import resolve_robot
-
     loaded = {r: compile_robot(resolve_robot(r)) for r in robots}
     rows = []
     for p in paths:

@@ -14,10 +14,12 @@ Writes validation/reports/bench_pipeline.{md,json}.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -25,6 +27,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from gbc_mj.samples import DEFAULT_SPECS, sample_clips, varied_specs
 
 REPORTS = Path(__file__).resolve().parent / "reports"
 AMASS_HOURS = 40.0  # AMASS: ~11,000 clips, ~40 h (AMASS paper / project brief)
@@ -44,10 +48,6 @@ def make_dataset(root: Path, hours: float, seed: int = 0, lengths: str = "amass"
     ``lengths="amass"``: clip lengths drawn log-normally around AMASS's mean (12.8 s), as in the dataset the
     projection is for; ``"short"``: the generator's own 3-6 s lengths (per-clip costs weigh ~2x more).
     """
-    import dataclasses
-
-    from gbc_mj.samples import DEFAULT_SPECS, sample_clips, varied_specs
-
     rng = np.random.default_rng(seed)
     total = 0.0
     n = 0
@@ -107,7 +107,7 @@ def run_convert(data: Path, out: Path, workers: int, include: list[str] | None =
     slowdown = contention(workers)
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     t = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t
     if proc.returncode != 0:
         raise SystemExit(f"convert failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
@@ -181,9 +181,8 @@ def main() -> None:
                      f" h of motion, mean clip {d['mean_clip_s']:.1f} s ({what})")
     lines += ["", "| run | dataset | workers | clips | output frames | wall [s] | output frames/s | peak RSS [MiB] | "
               "contention |", "|---|---|---|---|---|---|---|---|---|"]
-    for name, r in runs.items():
-        if name == "full":
-            name = f"full (median of {len(all_fps)})"
+    for key, r in runs.items():
+        name = f"full (median of {len(all_fps)})" if key == "full" else key
         n = sum(r["totals"][k] for k in ("accepted", "rejected", "failed"))
         ds = "short" if name == "short clips" else "amass"
         lines.append(f"| {name} | {ds} | {r['workers']} | {n} | {r['frames']} | {r['wall_s']:.1f} | "
@@ -206,7 +205,6 @@ def main() -> None:
     (REPORTS / "bench_pipeline.md").write_text("\n".join(lines))
     print("\n".join(lines))
     if args.keep is None:  # the generated dataset and outputs are ~0.6 GB per hour of motion
-        import shutil
 
         shutil.rmtree(work, ignore_errors=True)
 

@@ -22,6 +22,9 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos
+from gbc_mj.sim.replay import replay_model
+
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 import mujoco  # noqa: E402
@@ -46,7 +49,8 @@ def make_clip(robot, frames: int, seed: int, dt: float = 0.02) -> RobotMotion:
     hz = 0.8 + 0.2 * rng.random()
     for side, phase in (("left", 0.0), ("right", np.pi)):
         lift = np.clip(np.sin(2 * np.pi * hz * t + phase), 0, None)
-        for j, a in ((f"{side}_hip_pitch_joint", -0.5), (f"{side}_knee_joint", 0.9), (f"{side}_ankle_pitch_joint", -0.4)):
+        for j, a in ((f"{side}_hip_pitch_joint", -0.5), (f"{side}_knee_joint", 0.9),
+                     (f"{side}_ankle_pitch_joint", -0.4)):
             if j in names:
                 jp[:, names.index(j)] += a * lift
         j = f"{side}_shoulder_pitch_joint"
@@ -119,8 +123,6 @@ def main(argv=None) -> int:
     clips = [make_clip(robot, args.frames, s) for s in range(args.clips)]
     finals = [replay(robot, m).qpos for m in clips]
     n = sum(q.shape[0] for q in finals)
-    from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos
-    from gbc_mj.sim.replay import replay_model
 
     margin_model = replay_model(robot, ReplayConfig().geom_margin_m
                                 + ReplayConfig().ground_search_m)
@@ -178,7 +180,8 @@ def main(argv=None) -> int:
               "same plus qvel/qacc writes, mj_comPos, mj_comVel, mj_rne (the inverse dynamics every frame needs; "
               "nothing copied out). replay = simulator grounding + that loop with byte copies of body poses and "
               "contacts + bulk geometry. checks = evaluate_clip on a finished replay: the "
-              "exact contact-wrench computation (gbc_mj.sim.wrench) behind torque and balance, all contract checks (+ body_speed, replay_consistency). replay + all checks = "
+              "exact contact-wrench computation (gbc_mj.sim.wrench) behind torque and balance, all contract checks "
+              "(+ body_speed, replay_consistency). replay + all checks = "
               "replay then evaluate_clip."]
     (REPORTS / "bench_replay.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

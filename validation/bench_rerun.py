@@ -38,6 +38,17 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import torch
+
+from gbc_mj.config import PipelineConfig
+from gbc_mj.load.motion import load_motion
+from gbc_mj.pipeline import ClipJob, ClipProcessor
+from gbc_mj.retarget.api import default_checkpoint
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import resolve_robot
+from gbc_mj.samples import DEFAULT_SPECS, write_samples
+from gbc_mj.viz.overlay import human_overlay, replay_torques
+from gbc_mj.viz.rerun_log import BLUEPRINT_FILE, record_clip, save_clip_blueprint
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -62,10 +73,6 @@ DECISIONS = {"1": "blueprint once per dataset (blueprint.rbl), not in every file
 
 
 def _convert_full(robot_name: str, path: Path, out_dir: Path, method: str) -> tuple[Any, ...]:
-    from gbc_mj.config import PipelineConfig
-    from gbc_mj.load.motion import load_motion
-    from gbc_mj.pipeline import ClipJob, ClipProcessor
-
     cfg = PipelineConfig(method=method)
     proc = _convert_full.cache.get((robot_name, method))  # type: ignore[attr-defined]
     if proc is None:
@@ -85,10 +92,6 @@ _convert_full.cache = {}  # type: ignore[attr-defined]
 
 def _method(robot_name: str) -> str:
     try:
-        from gbc_mj.retarget.api import default_checkpoint
-        from gbc_mj.robot.compile import compile_robot
-        from gbc_mj.robot.registry import resolve_robot
-
         ckpt = Path(default_checkpoint(compile_robot(resolve_robot(robot_name))))
         return "network" if ckpt.is_file() else "ik"
     except Exception:  # no checkpoint machinery yet: the IK reference retargeter
@@ -97,9 +100,6 @@ def _method(robot_name: str) -> str:
 
 def _variant_bytes(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> dict[str, int]:
     """Size [bytes] of the clip's recording in each layout of :data:`VARIANTS` (the timed one's inputs)."""
-    from gbc_mj.viz.overlay import human_overlay, replay_torques  # noqa: PLC0415 (after MUJOCO_GL)
-    from gbc_mj.viz.rerun_log import record_clip  # noqa: PLC0415
-
     human_pos = human_overlay(robot, motion, rep)
     torques = replay_torques(robot, rep)
     sizes = {}
@@ -118,9 +118,6 @@ def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[
         the process, rerun's encoding and file-writing threads included, CPU time [s] of replay_torques:
         the contact-wrench solve the torque check has already made once in the conversion).
     """
-    from gbc_mj.viz.overlay import human_overlay, replay_torques
-    from gbc_mj.viz.rerun_log import record_clip
-
     t0, c0 = time.perf_counter(), time.process_time()
     human_pos = human_overlay(robot, motion, rep)
     c1 = time.process_time()
@@ -507,10 +504,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=5, help="conversions and recordings per clip (best of N)")
     ap.add_argument("--long-s", type=float, default=60.0, help="length of the long walk [s]")
     args = ap.parse_args(argv)
-    import torch
-
-    from gbc_mj.samples import DEFAULT_SPECS, write_samples
-
     torch.set_num_threads(1)  # as the pipeline's workers run it (gbc_mj.pipeline)
     load_before = os.getloadavg()
     method = _method(args.robot)
@@ -525,8 +518,6 @@ def main(argv: list[str] | None = None) -> int:
         # warm-up (network load, model compile, geometry cache): not counted against the first clip
         warm = _convert_full(args.robot, clips[0], tmp_path / "warm", method)
         _record(warm[0], warm[2], warm[3], warm[4], tmp_path / "warm.rrd")
-        from gbc_mj.viz.rerun_log import BLUEPRINT_FILE, save_clip_blueprint  # noqa: PLC0415
-
         rbl = save_clip_blueprint(tmp_path / BLUEPRINT_FILE, warm[0].model)  # what convert --rerun writes
         blueprint = {"bytes": rbl.stat().st_size, "verified": _verify(rbl)}
         for path in clips:

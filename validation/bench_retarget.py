@@ -11,7 +11,8 @@ Gauss-Newton step, ``gbc_mj.retarget.polish``) on ONE core (``torch.set_num_thre
 8192 for comparison), our batched IK, and two per-frame mink IKs on the
 same frames (``baselines``): GMR's own configuration (the issue's "in the style of GMR" baseline)
 and our lean position-only setup.
-Accuracy: keypoint error (cm, root-relative, column 0 excluded) per clip and pooled. Writes ``validation/reports/bench_retarget.{md,json}``.
+Accuracy: keypoint error (cm, root-relative, column 0 excluded) per clip and pooled.
+Writes ``validation/reports/bench_retarget.{md,json}``.
 """
 
 from __future__ import annotations
@@ -27,16 +28,31 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from baselines import gmr_ik_per_frame, gmr_targets, mink_ik_per_frame
+
+from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
+from gbc_mj.load.amass import motion_from_arrays
+from gbc_mj.load.motion import load_motion
+from gbc_mj.retarget.api import (
+    default_checkpoint,
+    human_targets,
+    keypoint_error_stats,
+    keypoint_errors,
+    load_network,
+    retarget,
+    shape_fit,
+)
+from gbc_mj.retarget.network import flops_per_frame, predict
+from gbc_mj.retarget.polish import PolishConfig, polish
+from gbc_mj.robot.compile import compile_robot
+from gbc_mj.robot.registry import get_robot
+from gbc_mj.samples import sample_clips, varied_specs
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 REPO = Path(__file__).resolve().parents[1]
 
 
 def held_out_clips(shared: Path | None) -> list:
-    from gbc_mj.load.amass import motion_from_arrays
-    from gbc_mj.load.motion import load_motion
-    from gbc_mj.samples import sample_clips, varied_specs
-
     clips = [motion_from_arrays(a, source_path=f"procedural/{n}_poses.npz", target_fps=50.0)
              for n, a in sample_clips(seed=7, specs=varied_specs(6, seed=99)).items()]
     if shared is not None and (shared / "motions" / "cmu_bvh").is_dir():
@@ -75,40 +91,9 @@ def _verdicts(res: dict, rows: list[dict]) -> list[str]:
     return [f"- {'PASS' if ok else 'FAIL'}: {name}: {val}" for name, ok, val in items]
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--robot", default="g1")
-    ap.add_argument("--ckpt", default=None, help="checkpoint (default: the robot's shipped one)")
-    ap.add_argument("--shared", default=str(REPO.parent / "shared"))
-    ap.add_argument("--mink-frames", type=int, default=0, help="frames per clip for mink (0 = all, the same frames)")
-    ap.add_argument("--out", default=str(REPO / "validation" / "reports" / "bench_retarget"))
-    args = ap.parse_args()
-
-    from baselines import gmr_ik_per_frame, gmr_targets, mink_ik_per_frame
-
-    from gbc_mj.human.skeleton import Skeleton, builtin_skeleton
-    from gbc_mj.retarget.api import (
-        default_checkpoint,
-        human_targets,
-        keypoint_error_stats,
-        keypoint_errors,
-        load_network,
-        retarget,
-        shape_fit,
-    )
-    from gbc_mj.retarget.network import flops_per_frame, predict
-    from gbc_mj.retarget.polish import PolishConfig, polish
-    from gbc_mj.robot.compile import compile_robot
-    from gbc_mj.robot.registry import get_robot
-
-    robot = compile_robot(get_robot(args.robot))
-    ckpt = Path(args.ckpt) if args.ckpt else default_checkpoint(robot)
-    net, meta = load_network(robot, ckpt)
-    shared = Path(args.shared) if Path(args.shared).is_dir() else None
-    clips = held_out_clips(shared)
-    lim = np.asarray(robot.joint_limits)
-
-    # ---- speed: network on one core, bare and with the Gauss-Newton polish (the shipped method)
+def _speed(robot, net, clips: list) -> tuple[int, float, float, float]:
+    """Network speed on one core, bare, with the Gauss-Newton polish (the shipped method) and traced:
+    (held-out frames, polished frames/s, bare frames/s, traced frames/s)."""
     torch.set_num_threads(1)
     poses = np.concatenate([c.pose_body_aa.reshape(-1, 63) for c in clips])
     targets = np.concatenate([human_targets(robot, c, shape_fit(robot, Skeleton.from_motion(c, builtin_skeleton())))
@@ -135,8 +120,13 @@ def main() -> None:
 
         t_jit = _median_time(run_traced)
     jit_fps = len(big) / t_jit
+    return len(poses), net_fps, bare_fps, jit_fps
 
-    # ---- accuracy + IK speed, per clip
+
+def _per_clip(robot, net, meta: dict, clips: list, frame_limit: int) -> tuple[list, dict, dict, dict]:
+    """Accuracy of every method and the IK speeds, per clip: (rows, pooled keypoint errors, times, joint-limit
+    violations); mink and GMR run on the first ``frame_limit`` frames of each clip (0 = all)."""
+    lim = np.asarray(robot.joint_limits)
     rows = []
     pooled: dict[str, list[np.ndarray]] = {"network": [], "network, bare": [], "ik": [], "network+ik": [],
                                            "mink": [], "gmr": []}
@@ -158,7 +148,7 @@ def main() -> None:
         sk = Skeleton.from_motion(c, builtin_skeleton())
         fit = shape_fit(robot, sk)
         tgt = human_targets(robot, c, fit)
-        nm = min(args.mink_frames, c.num_frames) if args.mink_frames > 0 else c.num_frames
+        nm = min(frame_limit, c.num_frames) if frame_limit > 0 else c.num_frames
         t = time.perf_counter()
         q_mink = mink_ik_per_frame(robot, tgt[:nm], q_init=np.asarray(robot.default_joint_pos))
         mink_time += time.perf_counter() - t
@@ -184,23 +174,45 @@ def main() -> None:
                      "ik": keypoint_error_stats(r_ik.keypoint_error_m),
                      "network+ik": keypoint_error_stats(r_ref.keypoint_error_m),
                      "mink": keypoint_error_stats(e_mink), "gmr": keypoint_error_stats(e_gmr)})
+    times = {"ik_time": ik_time, "ik_frames": ik_frames, "mink_time": mink_time, "mink_frames": mink_frames,
+             "gmr_time": gmr_time, "gmr_steps": gmr_steps}
+    return rows, pooled, times, violations
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robot", default="g1")
+    ap.add_argument("--ckpt", default=None, help="checkpoint (default: the robot's shipped one)")
+    ap.add_argument("--shared", default=str(REPO.parent / "shared"))
+    ap.add_argument("--mink-frames", type=int, default=0, help="frames per clip for mink (0 = all, the same frames)")
+    ap.add_argument("--out", default=str(REPO / "validation" / "reports" / "bench_retarget"))
+    args = ap.parse_args()
+
+    robot = compile_robot(get_robot(args.robot))
+    ckpt = Path(args.ckpt) if args.ckpt else default_checkpoint(robot)
+    net, meta = load_network(robot, ckpt)
+    shared = Path(args.shared) if Path(args.shared).is_dir() else None
+    clips = held_out_clips(shared)
+
+    n_frames, net_fps, bare_fps, jit_fps = _speed(robot, net, clips)
+    rows, pooled, times, violations = _per_clip(robot, net, meta, clips, args.mink_frames)
     stats = {k: keypoint_error_stats(np.concatenate([v.reshape(-1) for v in vs])[:, None], skip_root=False)
              for k, vs in pooled.items()}
-    ik_fps = ik_frames / ik_time
-    mink_fps = mink_frames / mink_time
-    gmr_fps = mink_frames / gmr_time
+    ik_fps = times["ik_frames"] / times["ik_time"]
+    mink_fps = times["mink_frames"] / times["mink_time"]
+    gmr_fps = times["mink_frames"] / times["gmr_time"]
     best_net = net_fps
     res = {
         "robot": robot.name, "checkpoint": str(ckpt.relative_to(REPO) if ckpt.is_relative_to(REPO) else ckpt),
         "machine": f"{platform.machine()} {os.cpu_count()} cores (busy shared machine unless re-run quietly)",
         "torch": torch.__version__, "net_config": meta.get("net_config"),
         "net_mflop_per_frame": flops_per_frame(net.cfg, robot.num_dofs) / 1e6,
-        "frames": int(len(poses)), "clips": [r["clip"] for r in rows],
+        "frames": int(n_frames), "clips": [r["clip"] for r in rows],
         "polish": dataclasses.asdict(PolishConfig()),
         "speed_frames_per_s": {"network_1core": net_fps, "network_bare_1core": bare_fps,
                                "network_bare_1core_jit_trace": jit_fps, "ik_batched": ik_fps,
                                "mink_per_frame": mink_fps, "gmr_per_frame": gmr_fps},
-        "gmr_solve_ik_calls_per_frame": gmr_steps / mink_frames,
+        "gmr_solve_ik_calls_per_frame": times["gmr_steps"] / times["mink_frames"],
         "speed_ratios": {"network_over_gmr": best_net / gmr_fps, "network_over_mink": best_net / mink_fps,
                          "network_over_ik": best_net / ik_fps, "bare_network_over_gmr": bare_fps / gmr_fps},
         "keypoint_error_cm": stats,
@@ -222,7 +234,7 @@ def main() -> None:
         f"# Retargeting benchmark ({robot.name})", "",
         f"Measured by `python validation/bench_retarget.py --robot {robot.name}` on {res['machine']}; "
         "figures from a busy machine are indicative, ratios are from one run.", "",
-        f"Held-out frames: {len(poses)} in {len(rows)} clips (procedural variants never used in training, plus "
+        f"Held-out frames: {n_frames} in {len(rows)} clips (procedural variants never used in training, plus "
         "CMU BVH when present). Checkpoint: "
         f"`{res['checkpoint']}`, {res['net_mflop_per_frame']:.2f} MFLOP/frame.", "",
         "## Speed (frames/s)", "",

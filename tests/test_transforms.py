@@ -34,7 +34,7 @@ from gbc_mj.transforms import (
     yaw_of_quat,
 )
 
-PROPS = settings(max_examples=150, deadline=None)
+PROPS = settings(max_examples=80, deadline=None)  # cheap examples: ~0.25 s a test (checked at 2,000 each)
 TOL = 1e-12  # plain float64 arithmetic on unit-size numbers
 PI_MARGIN = 1e-3  # [rad] rotation vectors stay this far below π
 

@@ -175,6 +175,83 @@ def _stance_intervals(t: np.ndarray, t_a: float, t_b: float, period: float, *, d
     return out
 
 
+@dataclass(frozen=True)
+class _FootShape:
+    """What shapes a foot's path: ankle -> heel-contact and -> ball offsets (foot frame), the ZMP roll points
+    ``zx`` and mid-foot ``xm`` [m], the skeleton's scale ``s``, and the heel/toe rock angles [rad]."""
+
+    heel_off: np.ndarray
+    toe_off: np.ndarray
+    zx: np.ndarray
+    xm: float
+    s: float
+    heel_rad: float
+    toe_rad: float
+
+
+def _stance_phase(tm: np.ndarray, a: float, b: float, plant: tuple[np.ndarray, float], shape: _FootShape, *,
+                  first: bool, last: bool, roll_s: float, side: float) -> tuple[np.ndarray, ...]:
+    """One stance [a, b) at the times ``tm``: ankle (M, 3), pitch (M,), toe-flat flags (M,), ZMP point (M, 2)."""
+    pa, ya = plant
+    heel_off, toe_off, zx, xm, s = shape.heel_off, shape.toe_off, shape.zx, shape.xm, shape.s
+    dur = b - a
+    u = (tm - a) / max(dur, 1e-9)
+    # Heel rock over the first 15 % of stance, toe rock over the last 25 % (Perry, Gait Analysis 1992).
+    # Rocks are timed on a typical stance, so the long first/last (standing) stances do not rock slowly.
+    ref_dur = min(dur, roll_s) if (first or last) else dur
+    uh = (tm - a) / max(ref_dur, 1e-9)
+    ut = 1.0 - (b - tm) / max(ref_dur, 1e-9)
+    th = np.where(uh < 0.15, -shape.heel_rad * (1 - _smooth01(uh / 0.15)), 0.0) if not first else 0.0 * u
+    tt = np.where(ut > 0.75, shape.toe_rad * _smooth01((ut - 0.75) / 0.25), 0.0) if not last else 0.0 * u
+    p = th + tt
+    q = _body_to_world(np.full(u.shape, ya), _rx(p))
+    heel_w = pa + quat_rotate(_body_to_world(np.array(ya), _rx(np.array(0.0))), heel_off)
+    toe_w = pa + quat_rotate(_body_to_world(np.array(ya), _rx(np.array(0.0))), toe_off)
+    an = np.tile(pa, (u.shape[0], 1))
+    hm, tm_ = p < 0, p > 0
+    an[hm] = heel_w - quat_rotate(q[hm], heel_off)
+    an[tm_] = toe_w - quat_rotate(q[tm_], toe_off)
+    # Heel (heel rock) -> mid-foot -> ball at heel rise -> between ball and toe tip at toe-off.
+    x_heel = np.interp(uh, _ROLL_U[:2], zx[:2])
+    x_toe = np.interp(ut, _ROLL_U[2:], zx[2:])
+    x_mid = np.interp(u, _ROLL_U[1:3], zx[1:3]) if not (first or last) else np.full(u.shape, xm)
+    x = np.where(uh < _ROLL_U[1], x_heel, np.where(ut > _ROLL_U[2], x_toe, x_mid)) if not (first or last) \
+        else x_mid
+    if first and not last:
+        x = np.where(ut > _ROLL_U[2], np.interp(ut, _ROLL_U[2:], (xm, zx[3])), x)
+        x = np.where((ut > 0.3) & (ut <= _ROLL_U[2]), xm + (zx[2] - xm) * (ut - 0.3) / 0.45, x)
+    if last and not first:
+        x = np.where(uh < _ROLL_U[1], np.interp(uh, _ROLL_U[:2], (zx[0], xm)), x)
+    fw = np.array([math.cos(ya), math.sin(ya)])
+    lf = np.array([-math.sin(ya), math.cos(ya)])
+    return an, p, tm_, pa[:2] + x[:, None] * fw - side * _ZMP_INSET * s * lf
+
+
+def _swing_phase(u: np.ndarray, plant_a: tuple[np.ndarray, float], plant_b: tuple[np.ndarray, float],
+                 shape: _FootShape, *, clearance: float, early_lift: bool) -> tuple[np.ndarray, ...]:
+    """A swing from the plant ``plant_a`` to ``plant_b`` at the swing fractions ``u``: ankle (M, 3), yaw and
+    pitch (M,)."""
+    heel_off, toe_off = shape.heel_off, shape.toe_off
+    w = _smooth01(u)[:, None]
+    # Lift-off and touch-down states equal the ends of the neighbouring stance phases.
+    p0, p1 = shape.toe_rad, -shape.heel_rad
+    pa, ya = plant_a
+    pb, yb = plant_b
+    q0 = _body_to_world(np.array(ya), _rx(np.array(p0)))
+    q1 = _body_to_world(np.array(yb), _rx(np.array(p1)))
+    base = _body_to_world(np.array(ya), _rx(np.array(0.0)))
+    a0 = pa + quat_rotate(base, toe_off) - quat_rotate(q0, toe_off)
+    base = _body_to_world(np.array(yb), _rx(np.array(0.0)))
+    a1 = pb + quat_rotate(base, heel_off) - quat_rotate(q1, heel_off)
+    an = (1 - w) * a0 + w * a1
+    if early_lift:  # running: the trailing foot rises at once (peak at a third of the swing)
+        an[:, 2] += clearance * 6.75 * u * (1 - u) ** 2
+    else:
+        an[:, 2] += clearance * 16.0 * u**2 * (1 - u) ** 2
+    dyaw = math.remainder(yb - ya, 2 * math.pi)
+    return an, ya + dyaw * w[:, 0], p0 + (p1 - p0) * w[:, 0]
+
+
 def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarray,
                intervals: Sequence[Sequence[tuple[float, float]]], *, clearance: float,
                heel_rad: float, toe_rad: float, width: float,
@@ -201,6 +278,7 @@ def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarr
     zmp_pt = np.zeros((n, 2, 2))
     xm = _MID_FOOT * s
     zx = np.array(zmp_x if len(zmp_x) == 4 else (xm / s,) * 4) * s
+    shape = _FootShape(heel_off=heel_off, toe_off=toe_off, zx=zx, xm=xm, s=s, heel_rad=heel_rad, toe_rad=toe_rad)
     for f, ivs in enumerate(intervals):
         side = 1.0 if f == 0 else -1.0
         plants = []
@@ -215,73 +293,20 @@ def _feet_plan(t: np.ndarray, sk: Skeleton, pelvis_xy: np.ndarray, yaw: np.ndarr
             xy = pelvis_xy[i] + side * width * left
             plants.append((np.array([xy[0], xy[1], ankle_h]), float(yaw[i])))
         for k, (a, b) in enumerate(ivs):
-            (pa, ya) = plants[k]
             m = (t >= a) & (t < b)
             if not m.any():
                 continue
             stance[m, f] = True
-            dur = b - a
-            u = (t[m] - a) / max(dur, 1e-9)
-            first, last = k == 0, k == len(ivs) - 1
-            # Heel rock over the first 15 % of stance, toe rock over the last 25 % (Perry, Gait Analysis 1992).
-            # Rocks are timed on a typical stance, so the long first/last (standing) stances do not rock slowly.
-            ref_dur = min(dur, roll_s) if (first or last) else dur
-            uh = (t[m] - a) / max(ref_dur, 1e-9)
-            ut = 1.0 - (b - t[m]) / max(ref_dur, 1e-9)
-            th = np.where(uh < 0.15, -heel_rad * (1 - _smooth01(uh / 0.15)), 0.0) if not first else 0.0 * u
-            tt = np.where(ut > 0.75, toe_rad * _smooth01((ut - 0.75) / 0.25), 0.0) if not last else 0.0 * u
-            p = th + tt
-            q = _body_to_world(np.full(u.shape, ya), _rx(p))
-            heel_w = pa + quat_rotate(_body_to_world(np.array(ya), _rx(np.array(0.0))), heel_off)
-            toe_w = pa + quat_rotate(_body_to_world(np.array(ya), _rx(np.array(0.0))), toe_off)
-            an = np.tile(pa, (u.shape[0], 1))
-            hm, tm_ = p < 0, p > 0
-            an[hm] = heel_w - quat_rotate(q[hm], heel_off)
-            an[tm_] = toe_w - quat_rotate(q[tm_], toe_off)
-            ankle[m, f] = an
-            fyaw[m, f] = ya
-            pitch[m, f] = p
-            toe_flat[m, f] = tm_
-            # Heel (heel rock) -> mid-foot -> ball at heel rise -> between ball and toe tip at toe-off.
-            x_heel = np.interp(uh, _ROLL_U[:2], zx[:2])
-            x_toe = np.interp(ut, _ROLL_U[2:], zx[2:])
-            x_mid = np.interp(u, _ROLL_U[1:3], zx[1:3]) if not (first or last) else np.full(u.shape, xm)
-            x = np.where(uh < _ROLL_U[1], x_heel, np.where(ut > _ROLL_U[2], x_toe, x_mid)) if not (first or last) \
-                else x_mid
-            if first and not last:
-                x = np.where(ut > _ROLL_U[2], np.interp(ut, _ROLL_U[2:], (xm, zx[3])), x)
-                x = np.where((ut > 0.3) & (ut <= _ROLL_U[2]), xm + (zx[2] - xm) * (ut - 0.3) / 0.45, x)
-            if last and not first:
-                x = np.where(uh < _ROLL_U[1], np.interp(uh, _ROLL_U[:2], (zx[0], xm)), x)
-            fw = np.array([math.cos(ya), math.sin(ya)])
-            lf = np.array([-math.sin(ya), math.cos(ya)])
-            zmp_pt[m, f] = pa[:2] + x[:, None] * fw - side * _ZMP_INSET * s * lf
+            ankle[m, f], pitch[m, f], toe_flat[m, f], zmp_pt[m, f] = _stance_phase(
+                t[m], a, b, plants[k], shape, first=k == 0, last=k == len(ivs) - 1, roll_s=roll_s, side=side)
+            fyaw[m, f] = plants[k][1]
         for k in range(len(ivs) - 1):  # swing from the end of stance k to the start of stance k + 1
             a, b = ivs[k][1], ivs[k + 1][0]
             m = (t >= a) & (t < b)
             if not m.any():
                 continue
-            u = (t[m] - a) / (b - a)
-            w = _smooth01(u)[:, None]
-            # Lift-off and touch-down states equal the ends of the neighbouring stance phases.
-            p0, p1 = toe_rad, -heel_rad
-            pa, ya = plants[k]
-            pb, yb = plants[k + 1]
-            q0 = _body_to_world(np.array(ya), _rx(np.array(p0)))
-            q1 = _body_to_world(np.array(yb), _rx(np.array(p1)))
-            base = _body_to_world(np.array(ya), _rx(np.array(0.0)))
-            a0 = pa + quat_rotate(base, toe_off) - quat_rotate(q0, toe_off)
-            base = _body_to_world(np.array(yb), _rx(np.array(0.0)))
-            a1 = pb + quat_rotate(base, heel_off) - quat_rotate(q1, heel_off)
-            an = (1 - w) * a0 + w * a1
-            if early_lift:  # running: the trailing foot rises at once (peak at a third of the swing)
-                an[:, 2] += clearance * 6.75 * u * (1 - u) ** 2
-            else:
-                an[:, 2] += clearance * 16.0 * u**2 * (1 - u) ** 2
-            ankle[m, f] = an
-            dyaw = math.remainder(yb - ya, 2 * math.pi)
-            fyaw[m, f] = ya + dyaw * w[:, 0]
-            pitch[m, f] = p0 + (p1 - p0) * w[:, 0]
+            ankle[m, f], fyaw[m, f], pitch[m, f] = _swing_phase((t[m] - a) / (b - a), plants[k], plants[k + 1], shape,
+                                                                clearance=clearance, early_lift=early_lift)
     return ankle, fyaw, pitch, toe_flat, stance, zmp_pt
 
 

@@ -71,57 +71,68 @@ def _resolve_args(args: tuple, dt: float | None, cfg: LoopConfig | None,
     return dt, cfg, root_lin_vel_w
 
 
-def find_cyclic_subseq(joint_pos: np.ndarray, *args: object, dt: float | None = None,
-                       cfg: LoopConfig | None = None,
-                       root_lin_vel_w: np.ndarray | None = None) -> tuple[int, int] | None:
-    """The longest loop-closure span of a clip, or None.
+class _PairSearch:
+    """Frame pairs (s, e) whose joint angles (and root velocities, when given) match within the tolerances."""
 
-    Call as ``find_cyclic_subseq(joint_pos, dt, cfg, root_lin_vel_w=None)``; the order of docs/interfaces.md,
-    ``find_cyclic_subseq(joint_pos, root_lin_vel_w, dt, cfg)``, is accepted too.
+    def __init__(self, a: np.ndarray, v: np.ndarray | None, tol2: float, vtol2: float) -> None:
+        self.a, self.v, self.tol2, self.vtol2 = a, v, tol2, vtol2
+        self.t = a.shape[0]
+        self.a_sq = np.einsum("ij,ij->i", a, a)
+        self.v_sq = np.einsum("ij,ij->i", v, v) if v is not None else None
+        # Gram-form distances carry rounding ~1e-12; candidates within this margin are re-checked exactly.
+        self.margin = 1e-9 * (1.0 + float(self.a_sq.max()))
 
-    Args:
-        joint_pos: (T, N) filtered joint angles [rad].
-        dt: frame period [s] (only used in log messages; thresholds are in rad and m/s).
-        cfg: settings (default :class:`LoopConfig`).
-        root_lin_vel_w: (T, 3) root velocity [m/s] or None; with ``cfg.root_vel_tol_mps`` set, both ends must
-            also satisfy ‖v_s − v_e‖ ≤ tol.
-
-    Returns:
-        (start, end) frame indices with end − start ≥ ceil(min_subseq_ratio·T), or None.
-    """
-    dt, cfg, root_lin_vel_w = _resolve_args(args, dt, cfg, root_lin_vel_w)
-    cfg = cfg or LoopConfig()
-    a = np.asarray(joint_pos, dtype=np.float64)
-    if a.ndim != 2:
-        raise InvalidMotion(f"find_cyclic_subseq: joint_pos must be (T, N), got shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise InvalidMotion("find_cyclic_subseq: joint_pos has non-finite values")
-    t = a.shape[0]
-    if not 0.0 <= cfg.min_subseq_ratio <= 1.0:
-        raise ConfigError(f"min_subseq_ratio must be in [0, 1], got {cfg.min_subseq_ratio}")
-    min_gap = max(1, math.ceil(cfg.min_subseq_ratio * t - 1e-9))
-    if t < 2 or min_gap > t - 1:
-        return None
-    tol2 = cfg.joint_tol_rad ** 2
-    v = None
-    if root_lin_vel_w is not None and cfg.root_vel_tol_mps is not None:
-        v = np.asarray(root_lin_vel_w, dtype=np.float64)
-        if v.shape != (t, 3):
-            raise InvalidMotion(f"find_cyclic_subseq: root_lin_vel_w must be ({t}, 3), got {v.shape}")
-        vtol2 = cfg.root_vel_tol_mps ** 2
-    a_sq = np.einsum("ij,ij->i", a, a)
-    v_sq = np.einsum("ij,ij->i", v, v) if v is not None else None
-    # Gram-form distances carry rounding ~1e-12; candidates within this margin are re-checked exactly.
-    margin = 1e-9 * (1.0 + float(a_sq.max()))
-
-    def exact_ok(s: int, e: int) -> bool:
-        ok = float(np.sum((a[s] - a[e]) ** 2)) <= tol2
+    def exact_ok(self, s: int, e: int) -> bool:
+        a, v = self.a, self.v
+        ok = float(np.sum((a[s] - a[e]) ** 2)) <= self.tol2
         if ok and v is not None:
-            ok = float(np.sum((v[s] - v[e]) ** 2)) <= vtol2
+            ok = float(np.sum((v[s] - v[e]) ** 2)) <= self.vtol2
         return ok
 
-    def best_in_rows(r0: int, r1: int, c0: int, stride: int = 1) -> tuple[int, int, int] | None:
+    def coarse(self, min_gap: int, k: int, block_rows: int) -> tuple[int, int, int] | None:
+        """1) Coarse grid (every k-th frame): a real pair, so a valid lower bound; None without a grid."""
+        t = self.t
+        best: tuple[int, int, int] | None = None
+        if k > 1 and t // k >= 2:
+            step_rows = max(1, block_rows)
+            for r0 in range(0, t - min_gap, step_rows * k):
+                r1 = min(t - min_gap, r0 + step_rows * k)
+                got = self.best_in_rows(r0, r1, min_gap, stride=k)
+                if got is not None and (best is None or got[0] > best[0]):
+                    best = got
+        return best
+
+    def refine(self, best: tuple[int, int, int] | None, min_gap: int,
+               block_rows: int) -> tuple[int, int, int] | None:
+        """2) Exact refinement over every start that could still beat the bound ``best``."""
+        t = self.t
+        r0 = 0
+        while r0 < t - min_gap:
+            need = min_gap if best is None else best[0] + 1  # strictly longer than the bound
+            if r0 + need > t - 1:
+                break
+            r1 = min(t - need, r0 + max(1, block_rows))
+            got = self.best_in_rows(r0, r1, need)
+            if got is not None and (best is None or got[0] > best[0] or (got[0] == best[0] and got[1] < best[1])):
+                best = got
+            r0 = r1
+        return best
+
+    def earliest(self, best: tuple[int, int, int]) -> tuple[int, int, int]:
+        """Ties: the same length may exist at an earlier start than the coarse pair; rows before best[1] were
+        scanned for gaps >= best's length only before it was found, so re-scan them for an equal gap."""
+        gap, s_best, e_best = best
+        for s in range(0, s_best):
+            e = s + gap
+            if e < self.t and self.exact_ok(s, e):
+                s_best, e_best = s, e
+                break
+        return gap, s_best, e_best
+
+    def best_in_rows(self, r0: int, r1: int, c0: int, stride: int = 1) -> tuple[int, int, int] | None:
         """Best (gap, s, e) over starts r0..r1-1 (step stride) and ends >= s + c0 (same stride grid)."""
+        a, v, a_sq, v_sq, t = self.a, self.v, self.a_sq, self.v_sq, self.t
+        tol2, vtol2, margin, exact_ok = self.tol2, self.vtol2, self.margin, self.exact_ok
         rows = np.arange(r0, r1, stride)
         cols = np.arange(rows[0] + c0, t, stride) if stride > 1 else None
         if stride > 1:
@@ -158,37 +169,53 @@ def find_cyclic_subseq(joint_pos: np.ndarray, *args: object, dt: float | None = 
                     break
         return best
 
-    best: tuple[int, int, int] | None = None
-    # 1) Coarse grid: a real pair, so a valid lower bound.
-    k = max(1, int(cfg.decimate))
-    if k > 1 and t // k >= 2:
-        step_rows = max(1, cfg.block_rows)
-        for r0 in range(0, t - min_gap, step_rows * k):
-            r1 = min(t - min_gap, r0 + step_rows * k)
-            got = best_in_rows(r0, r1, min_gap, stride=k)
-            if got is not None and (best is None or got[0] > best[0]):
-                best = got
-    # 2) Exact refinement over every start that could still beat the bound.
-    r0 = 0
-    while r0 < t - min_gap:
-        need = min_gap if best is None else best[0] + 1  # strictly longer than the bound
-        if r0 + need > t - 1:
-            break
-        r1 = min(t - need, r0 + max(1, cfg.block_rows))
-        got = best_in_rows(r0, r1, need)
-        if got is not None and (best is None or got[0] > best[0] or (got[0] == best[0] and got[1] < best[1])):
-            best = got
-        r0 = r1
+
+
+def find_cyclic_subseq(joint_pos: np.ndarray, *args: object, dt: float | None = None,
+                       cfg: LoopConfig | None = None,
+                       root_lin_vel_w: np.ndarray | None = None) -> tuple[int, int] | None:
+    """The longest loop-closure span of a clip, or None.
+
+    Call as ``find_cyclic_subseq(joint_pos, dt, cfg, root_lin_vel_w=None)``; the order of docs/interfaces.md,
+    ``find_cyclic_subseq(joint_pos, root_lin_vel_w, dt, cfg)``, is accepted too.
+
+    Args:
+        joint_pos: (T, N) filtered joint angles [rad].
+        dt: frame period [s] (only used in log messages; thresholds are in rad and m/s).
+        cfg: settings (default :class:`LoopConfig`).
+        root_lin_vel_w: (T, 3) root velocity [m/s] or None; with ``cfg.root_vel_tol_mps`` set, both ends must
+            also satisfy ‖v_s − v_e‖ ≤ tol.
+
+    Returns:
+        (start, end) frame indices with end − start ≥ ceil(min_subseq_ratio·T), or None.
+    """
+    dt, cfg, root_lin_vel_w = _resolve_args(args, dt, cfg, root_lin_vel_w)
+    cfg = cfg or LoopConfig()
+    a = np.asarray(joint_pos, dtype=np.float64)
+    if a.ndim != 2:
+        raise InvalidMotion(f"find_cyclic_subseq: joint_pos must be (T, N), got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise InvalidMotion("find_cyclic_subseq: joint_pos has non-finite values")
+    t = a.shape[0]
+    if not 0.0 <= cfg.min_subseq_ratio <= 1.0:
+        raise ConfigError(f"min_subseq_ratio must be in [0, 1], got {cfg.min_subseq_ratio}")
+    min_gap = max(1, math.ceil(cfg.min_subseq_ratio * t - 1e-9))
+    if t < 2 or min_gap > t - 1:
+        return None
+    tol2 = cfg.joint_tol_rad ** 2
+    v = None
+    vtol2 = 0.0  # unused without v
+    if root_lin_vel_w is not None and cfg.root_vel_tol_mps is not None:
+        v = np.asarray(root_lin_vel_w, dtype=np.float64)
+        if v.shape != (t, 3):
+            raise InvalidMotion(f"find_cyclic_subseq: root_lin_vel_w must be ({t}, 3), got {v.shape}")
+        vtol2 = cfg.root_vel_tol_mps ** 2
+    search = _PairSearch(a, v, tol2, vtol2)
+    best = search.coarse(min_gap, max(1, int(cfg.decimate)), cfg.block_rows)
+    best = search.refine(best, min_gap, cfg.block_rows)
     if best is None:
         return None
-    # Ties: the same length may exist at an earlier start than the coarse pair; rows before best[1] were scanned
-    # for gaps >= best's length only before it was found, so re-scan them for an equal gap.
-    gap, s_best, e_best = best
-    for s in range(0, s_best):
-        e = s + gap
-        if e < t and exact_ok(s, e):
-            s_best, e_best = s, e
-            break
+    gap, s_best, e_best = search.earliest(best)
     log.debug("cyclic span [%d, %d] of %d frames (%.2f s)", s_best, e_best, t, gap * (dt or 0.0))
     return (s_best, e_best)
 

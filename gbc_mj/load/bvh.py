@@ -144,6 +144,13 @@ def _parse(path: Path, *, header_only: bool = False) -> BvhData:
     except OSError as exc:
         raise InvalidMotion(f"{path}: cannot read BVH file ({exc})") from None
     lines = text.splitlines()
+    tok, li = _hierarchy_tokens(path, lines)
+    joints = _Hierarchy(path, tok).parse()
+    return _motion(path, lines, li, joints, header_only=header_only)
+
+
+def _hierarchy_tokens(path: Path, lines: list[str]) -> tuple[list[tuple[str, int]], int]:
+    """The HIERARCHY's tokens with their 1-based line numbers, and the index of the MOTION line."""
     tok: list[tuple[str, int]] = []
     li = 0
     while li < len(lines):
@@ -156,71 +163,102 @@ def _parse(path: Path, *, header_only: bool = False) -> BvhData:
         raise InvalidMotion(f"{path}: no MOTION section (not a BVH file?)")
     if not tok or tok[0][0].upper() != "HIERARCHY":
         raise InvalidMotion(f"{path}: does not start with HIERARCHY")
-    joints: list[_Joint] = []
-    stack: list[int] = []
-    i = 1
-    pending_end = False
+    return tok, li
 
-    def need(k: int, what: str) -> list[str]:
-        if i + k > len(tok):
-            raise InvalidMotion(f"{path}: truncated hierarchy (expected {what})")
-        return [t for t, _ in tok[i:i + k]]
 
-    try:
-        while i < len(tok):
-            w, ln = tok[i]
-            u = w.upper()
-            if u in ("ROOT", "JOINT"):
-                need(2, "a joint name")
-                k = i + 1  # the name is the rest of the line: 3ds Max writes "Bip01 L Thigh"
-                while k + 1 < len(tok) and tok[k + 1][1] == ln and tok[k + 1][0] != "{":
-                    k += 1
-                name = " ".join(t for t, _ in tok[i + 1:k + 1])
-                joints.append(_Joint(name, stack[-1] if stack else -1, np.zeros(3), []))
-                if stack:
-                    joints[stack[-1]].children.append(len(joints) - 1)
-                i = k + 1
-                if i >= len(tok):
-                    raise InvalidMotion(f"{path}: truncated hierarchy (expected '{{' after joint {name})")
-                if tok[i][0] != "{":
-                    raise InvalidMotion(f"{path}:{tok[i][1]}: expected '{{' after joint {name}")
-                stack.append(len(joints) - 1)
-                i += 1
-            elif u == "END":
-                pending_end = True
-                i += 2  # "End Site"
-                if tok[i][0] != "{":
-                    raise InvalidMotion(f"{path}:{tok[i][1]}: expected '{{' after End Site")
-                i += 1
-            elif u == "OFFSET":
-                vals = np.array([float(v) for v in need(4, "3 offset values")[1:]])
-                if pending_end:
-                    joints[stack[-1]].end_site = vals
+class _Hierarchy:
+    """The joints of a HIERARCHY token list (after its ``HIERARCHY`` keyword): one method per statement."""
+
+    def __init__(self, path: Path, tok: list[tuple[str, int]]) -> None:
+        self.path, self.tok = path, tok
+        self.joints: list[_Joint] = []
+        self.stack: list[int] = []  # the open joints
+        self.i = 1
+        self.pending_end = False
+
+    def need(self, k: int, what: str) -> list[str]:
+        if self.i + k > len(self.tok):
+            raise InvalidMotion(f"{self.path}: truncated hierarchy (expected {what})")
+        return [t for t, _ in self.tok[self.i:self.i + k]]
+
+    def parse(self) -> list[_Joint]:
+        path, tok = self.path, self.tok
+        try:
+            while self.i < len(tok):
+                w, ln = tok[self.i]
+                u = w.upper()
+                if u in ("ROOT", "JOINT"):
+                    self._joint(ln)
+                elif u == "END":
+                    self._end_site()
+                elif u == "OFFSET":
+                    self._offset()
+                elif u == "CHANNELS":
+                    self._channels(ln)
+                elif w == "}":
+                    self._close()
                 else:
-                    joints[stack[-1]].offset = vals
-                i += 4
-            elif u == "CHANNELS":
-                n = int(need(2, "a channel count")[1])
-                chans = need(2 + n, f"{n} channel names")[2:]
-                for c in chans:
-                    if c.lower() not in ("xposition", "yposition", "zposition", "xrotation", "yrotation",
-                                         "zrotation"):
-                        raise InvalidMotion(f"{path}:{ln}: unknown channel {c!r}; valid: X/Y/Z "
-                                            "position/rotation")
-                joints[stack[-1]].channels = [c.lower() for c in chans]
-                i += 2 + n
-            elif w == "}":
-                if pending_end:
-                    pending_end = False
-                else:
-                    stack.pop()
-                i += 1
-            else:
-                raise InvalidMotion(f"{path}:{ln}: unexpected token {w!r} in HIERARCHY")
-    except (ValueError, IndexError) as exc:
-        raise InvalidMotion(f"{path}: malformed HIERARCHY ({exc})") from None
-    if not joints or stack:
-        raise InvalidMotion(f"{path}: unbalanced braces or no joints in HIERARCHY")
+                    raise InvalidMotion(f"{path}:{ln}: unexpected token {w!r} in HIERARCHY")
+        except (ValueError, IndexError) as exc:
+            raise InvalidMotion(f"{path}: malformed HIERARCHY ({exc})") from None
+        if not self.joints or self.stack:
+            raise InvalidMotion(f"{path}: unbalanced braces or no joints in HIERARCHY")
+        return self.joints
+
+    def _joint(self, ln: int) -> None:
+        path, tok, i, joints, stack = self.path, self.tok, self.i, self.joints, self.stack
+        self.need(2, "a joint name")
+        k = i + 1  # the name is the rest of the line: 3ds Max writes "Bip01 L Thigh"
+        while k + 1 < len(tok) and tok[k + 1][1] == ln and tok[k + 1][0] != "{":
+            k += 1
+        name = " ".join(t for t, _ in tok[i + 1:k + 1])
+        joints.append(_Joint(name, stack[-1] if stack else -1, np.zeros(3), []))
+        if stack:
+            joints[stack[-1]].children.append(len(joints) - 1)
+        i = k + 1
+        if i >= len(tok):
+            raise InvalidMotion(f"{path}: truncated hierarchy (expected '{{' after joint {name})")
+        if tok[i][0] != "{":
+            raise InvalidMotion(f"{path}:{tok[i][1]}: expected '{{' after joint {name}")
+        stack.append(len(joints) - 1)
+        self.i = i + 1
+
+    def _end_site(self) -> None:
+        self.pending_end = True
+        self.i += 2  # "End Site"
+        if self.tok[self.i][0] != "{":
+            raise InvalidMotion(f"{self.path}:{self.tok[self.i][1]}: expected '{{' after End Site")
+        self.i += 1
+
+    def _offset(self) -> None:
+        vals = np.array([float(v) for v in self.need(4, "3 offset values")[1:]])
+        if self.pending_end:
+            self.joints[self.stack[-1]].end_site = vals
+        else:
+            self.joints[self.stack[-1]].offset = vals
+        self.i += 4
+
+    def _channels(self, ln: int) -> None:
+        n = int(self.need(2, "a channel count")[1])
+        chans = self.need(2 + n, f"{n} channel names")[2:]
+        for c in chans:
+            if c.lower() not in ("xposition", "yposition", "zposition", "xrotation", "yrotation",
+                                 "zrotation"):
+                raise InvalidMotion(f"{self.path}:{ln}: unknown channel {c!r}; valid: X/Y/Z "
+                                    "position/rotation")
+        self.joints[self.stack[-1]].channels = [c.lower() for c in chans]
+        self.i += 2 + n
+
+    def _close(self) -> None:
+        if self.pending_end:
+            self.pending_end = False
+        else:
+            self.stack.pop()
+        self.i += 1
+
+
+def _motion(path: Path, lines: list[str], li: int, joints: list[_Joint], *, header_only: bool) -> BvhData:
+    """The MOTION section after line ``li``: frame count, frame time and (unless ``header_only``) the frames."""
     n_ch = sum(len(j.channels) for j in joints)
     head = [lines[k].strip() for k in range(li + 1, min(li + 3, len(lines)))]
     try:
@@ -486,7 +524,32 @@ def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.
     upv = _unit(upv - (upv @ left) * left)
     w = np.column_stack((left, upv, np.cross(left, upv)))
     rest = _smpl_rest(rest_w, bmap, w)
+    glob = _smpl_global_rotations(d, bmap, rot_w, rest_w, w=w, ru=ru, parents_b=parents_b)
+    local = glob.copy()
+    par = np.array(BODY_PARENTS[1:])
+    local[:, 1:] = np.einsum("tkji,tkjl->tkil", glob[:, par], glob[:, 1:])
+    aa = mat_to_rotvec(local)
+    trans = pos_w[:, bmap[0]] - rest[0]
+    fwd_src = ru.T @ w[:, 2]  # the rest body's forward, back in the file's frame
+    toes = [(bmap[a], bmap[t]) for a, t in ((7, 10), (8, 11)) if a in bmap and t in bmap]
+    if toes and smap.sides_from == "names":
+        toe_dir = np.mean([rest_w[t] - rest_w[a] for a, t in toes], axis=0)
+        if float(_unit(toe_dir - (toe_dir @ upv) * upv) @ w[:, 2]) < -0.5:
+            notes.append("the toes point backwards for the sides the names give: left and right may be "
+                         "swapped (a mirrored, left-handed export?); check with --bvh-map")
+    info = SourceSkeleton(
+        skeleton=smap.convention, mapping=tuple(smap.named(d.names).items()), up_axis=up,
+        forward_axis=axis_label(fwd_src), unit_scale_m=scale,
+        height_m=Skeleton(rest, BODY_PARENTS, "bvh").height_m,  # the SMPL skeleton the clip is carried on
+        floor_offset_m=0.0, warnings=tuple(notes))
+    return aa[:, 0], aa[:, 1:], trans, rest, info
 
+
+def _smpl_global_rotations(d: BvhData, bmap: dict[int, int], rot_w: np.ndarray, rest_w: np.ndarray, *,
+                           w: np.ndarray, ru: np.ndarray, parents_b: list[int]) -> np.ndarray:
+    """(T, 22, 3, 3) world rotations of the SMPL joints: each driven by its BVH joint (or, for a bone whose
+    child sits deeper in the BVH chain, the child's BVH parent), its rest bone aligned with SMPL's; a joint
+    without a BVH joint follows its parent."""
     c_off = builtin_skeleton().offsets
     children = {k: [c for c in range(22) if BODY_PARENTS[c] == k] for k in range(22)}
     t = d.frames.shape[0]
@@ -512,24 +575,7 @@ def bvh_to_smpl(d: BvhData, cfg: BvhConfig, path: Path) -> tuple[np.ndarray, np.
             elif not children[k] and k in _LEAF_DIR:
                 a = _align(w @ np.array(_LEAF_DIR[k]), _descendant_dir(d, rest_w, bmap[k], ru))
         glob[:, k] = rot_w[:, drv] @ (a @ w)
-    local = glob.copy()
-    par = np.array(BODY_PARENTS[1:])
-    local[:, 1:] = np.einsum("tkji,tkjl->tkil", glob[:, par], glob[:, 1:])
-    aa = mat_to_rotvec(local)
-    trans = pos_w[:, bmap[0]] - rest[0]
-    fwd_src = ru.T @ w[:, 2]  # the rest body's forward, back in the file's frame
-    toes = [(bmap[a], bmap[t]) for a, t in ((7, 10), (8, 11)) if a in bmap and t in bmap]
-    if toes and smap.sides_from == "names":
-        toe_dir = np.mean([rest_w[t] - rest_w[a] for a, t in toes], axis=0)
-        if float(_unit(toe_dir - (toe_dir @ upv) * upv) @ w[:, 2]) < -0.5:
-            notes.append("the toes point backwards for the sides the names give: left and right may be "
-                         "swapped (a mirrored, left-handed export?); check with --bvh-map")
-    info = SourceSkeleton(
-        skeleton=smap.convention, mapping=tuple(smap.named(d.names).items()), up_axis=up,
-        forward_axis=axis_label(fwd_src), unit_scale_m=scale,
-        height_m=Skeleton(rest, BODY_PARENTS, "bvh").height_m,  # the SMPL skeleton the clip is carried on
-        floor_offset_m=0.0, warnings=tuple(notes))
-    return aa[:, 0], aa[:, 1:], trans, rest, info
+    return glob
 
 
 def _floor_height(m: HumanMotion) -> float:

@@ -542,18 +542,8 @@ def map_skeleton(
     wrists = {s: _side_candidates(reads, "wrist", s) for s in ("L", "R")}
     heads = [j for j, r in enumerate(reads) if r.role == "head" and r.side is None]
     head = min(heads, key=lambda j: tree.depth[j]) if heads else None
-    legs: dict[str, dict[str, int]] = {}
-    arm_end: dict[str, int] = {}
     if ankles["L"] and ankles["R"]:
-        leg_end = {}
-        for s in ("L", "R"):
-            a = min(ankles[s], key=lambda j: tree.depth[j])
-            toes = [j for j in tree.descendants(a) if reads[j].role == "toe"]
-            leg_end[s] = min(toes, key=lambda j: tree.depth[j]) if toes else a
-            if wrists[s]:
-                arm_end[s] = min(wrists[s], key=lambda j: tree.depth[j])
-        pelvis = tree.lca(leg_end["L"], leg_end["R"], *([head] if head is not None else []))
-        legs = {s: _leg_roles(tree, reads, pelvis, leg_end[s]) for s in ("L", "R")}
+        pelvis, legs, arm_end = _named_limbs(tree, reads, ankles, wrists, head)
     else:
         ends, notes = _geometric_limbs(tree, reads)
         warnings += notes
@@ -561,19 +551,7 @@ def map_skeleton(
             return SkeletonMap({}, detect_convention(names), "geometry", tuple(warnings))
         sides_from = "geometry"
         warnings.append("legs and arms found from the hierarchy and rest pose (the joint names do not say)")
-        head = head if head is not None else ends.get("head")
-        pelvis = ends["pelvis"]
-        if head is not None and pelvis not in tree.ancestors(head):
-            head = ends.get("head")
-        legs = {s: _geometric_leg(tree, reads, pelvis, ends[f"{s}_leg"]) for s in ("L", "R")}
-        for s in ("L", "R"):
-            if f"{s}_arm" in ends:
-                arm = [
-                    j
-                    for j in tree.path(ends["chest"], _deep_leaf(tree, reads, ends[f"{s}_arm"]))
-                    if reads[j].role != "extra"
-                ]
-                arm_end[s] = _wrist_on_chain(tree, arm)
+        pelvis, head, legs, arm_end = _limbs_from_ends(tree, reads, ends, head)
     idx: dict[int, int] = {0: pelvis}
     for s, k in (("L", 0), ("R", 1)):
         for role, j in legs[s].items():
@@ -584,31 +562,9 @@ def map_skeleton(
         if chest == pelvis or pelvis not in tree.ancestors(chest):
             chest = None
     if chest is not None:
-        idx[9] = chest
-        for s, k in (("L", 0), ("R", 1)):
-            for role, j in _arm_roles(tree, reads, chest, arm_end[s]).items():
-                idx[_SMPL_ARM[role][k]] = j
-        between = [j for j in tree.path(pelvis, chest)[:-1] if reads[j].role != "extra"]
-        if between:  # SMPL Torso / Spine: the joints nearest 1/3 and 2/3 of the pelvis -> chest path
-            steps = [float(np.linalg.norm(tree.rest[j] - tree.rest[tree.parents[j]])) for j in between]
-            cum = np.cumsum(steps)
-            total = float(cum[-1]) + float(np.linalg.norm(tree.rest[chest] - tree.rest[tree.parents[chest]]))
-            if len(between) <= 2:
-                picks = list(range(len(between)))
-            else:
-                first = int(np.argmin(np.abs(cum[:-1] - total / 3)))
-                picks = [first, first + 1 + int(np.argmin(np.abs(cum[first + 1 :] - 2 * total / 3)))]
-            for smpl, i in zip((3, 6), picks, strict=False):
-                idx[smpl] = between[i]
+        _chest_roles(tree, reads, idx, pelvis=pelvis, chest=chest, arm_end=arm_end)
     if head is not None and pelvis in tree.ancestors(head) and head != pelvis:
-        idx[15] = head
-        if chest is not None and chest in tree.ancestors(head):
-            neck_path = [j for j in tree.path(chest, head)[:-1] if reads[j].role != "extra"]
-            neck = _first(neck_path, reads, ("neck",))
-            if neck is None and neck_path:
-                neck = neck_path[0]
-            if neck is not None:
-                idx[12] = neck
+        _head_roles(tree, reads, idx, chest=chest, head=head)
     _apply_overrides(idx, names, overrides or {})
     used = list(idx.values())
     dup = sorted({names[b] for b in used if used.count(b) > 1})
@@ -618,6 +574,76 @@ def map_skeleton(
     if unmapped:
         warnings.append(f"no source joint for SMPL {', '.join(unmapped)} (follows its parent)")
     return SkeletonMap(idx, detect_convention(names), sides_from, tuple(warnings))
+
+
+def _named_limbs(tree: _Tree, reads: list[JointName], ankles: dict[str, list[int]], wrists: dict[str, list[int]],
+                 head: int | None) -> tuple[int, dict[str, dict[str, int]], dict[str, int]]:
+    """Pelvis, leg roles per side and arm ends (the wrists) of a skeleton whose joint names say the sides."""
+    leg_end = {}
+    arm_end: dict[str, int] = {}
+    for s in ("L", "R"):
+        a = min(ankles[s], key=lambda j: tree.depth[j])
+        toes = [j for j in tree.descendants(a) if reads[j].role == "toe"]
+        leg_end[s] = min(toes, key=lambda j: tree.depth[j]) if toes else a
+        if wrists[s]:
+            arm_end[s] = min(wrists[s], key=lambda j: tree.depth[j])
+    pelvis = tree.lca(leg_end["L"], leg_end["R"], *([head] if head is not None else []))
+    legs = {s: _leg_roles(tree, reads, pelvis, leg_end[s]) for s in ("L", "R")}
+    return pelvis, legs, arm_end
+
+
+def _limbs_from_ends(tree: _Tree, reads: list[JointName], ends: dict[str, int], head: int | None
+                     ) -> tuple[int, int | None, dict[str, dict[str, int]], dict[str, int]]:
+    """Pelvis, head, leg roles per side and arm ends from the limb ends found in the hierarchy and rest pose."""
+    head = head if head is not None else ends.get("head")
+    pelvis = ends["pelvis"]
+    if head is not None and pelvis not in tree.ancestors(head):
+        head = ends.get("head")
+    legs = {s: _geometric_leg(tree, reads, pelvis, ends[f"{s}_leg"]) for s in ("L", "R")}
+    arm_end: dict[str, int] = {}
+    for s in ("L", "R"):
+        if f"{s}_arm" in ends:
+            arm = [
+                j
+                for j in tree.path(ends["chest"], _deep_leaf(tree, reads, ends[f"{s}_arm"]))
+                if reads[j].role != "extra"
+            ]
+            arm_end[s] = _wrist_on_chain(tree, arm)
+    return pelvis, head, legs, arm_end
+
+
+def _chest_roles(tree: _Tree, reads: list[JointName], idx: dict[int, int], *, pelvis: int, chest: int,
+                 arm_end: dict[str, int]) -> None:
+    """Chest, both arms and the SMPL Torso / Spine (the joints nearest 1/3 and 2/3 of the pelvis -> chest
+    path) into ``idx``."""
+    idx[9] = chest
+    for s, k in (("L", 0), ("R", 1)):
+        for role, j in _arm_roles(tree, reads, chest, arm_end[s]).items():
+            idx[_SMPL_ARM[role][k]] = j
+    between = [j for j in tree.path(pelvis, chest)[:-1] if reads[j].role != "extra"]
+    if between:
+        steps = [float(np.linalg.norm(tree.rest[j] - tree.rest[tree.parents[j]])) for j in between]
+        cum = np.cumsum(steps)
+        total = float(cum[-1]) + float(np.linalg.norm(tree.rest[chest] - tree.rest[tree.parents[chest]]))
+        if len(between) <= 2:
+            picks = list(range(len(between)))
+        else:
+            first = int(np.argmin(np.abs(cum[:-1] - total / 3)))
+            picks = [first, first + 1 + int(np.argmin(np.abs(cum[first + 1 :] - 2 * total / 3)))]
+        for smpl, i in zip((3, 6), picks, strict=False):
+            idx[smpl] = between[i]
+
+
+def _head_roles(tree: _Tree, reads: list[JointName], idx: dict[int, int], *, chest: int | None, head: int) -> None:
+    """Head, and the neck on the chest -> head path (a joint named so, else the first), into ``idx``."""
+    idx[15] = head
+    if chest is not None and chest in tree.ancestors(head):
+        neck_path = [j for j in tree.path(chest, head)[:-1] if reads[j].role != "extra"]
+        neck = _first(neck_path, reads, ("neck",))
+        if neck is None and neck_path:
+            neck = neck_path[0]
+        if neck is not None:
+            idx[12] = neck
 
 
 def _apply_overrides(idx: dict[int, int], names: list[str], overrides: dict[str, str]) -> None:

@@ -5,11 +5,11 @@ Usage:
     python validation/identical_outputs.py --compare REF.json [--robots g1 h1] [--export mjlab csv]
 
 Converts the built-in samples and every clip of ``SHARED/motions/real`` and ``SHARED/motions/cmu_bvh`` (those
-present; ``--shared``, default ``../shared``) with ``convert_dataset`` on each robot, with the exports given, into temporary folders, and records the
-SHA-256 of every file written. Files that carry wall-clock figures are digested without them: a report's
-``timings_s`` and the manifest's ``seconds`` / ``frames_per_s``. Everything else, the GBC ``.pkl`` files byte for
-byte, must match. ``--compare`` prints each difference and exits 1 when there is any. Rerun recordings are not
-written (their chunks carry row ids and times that differ between any two runs).
+present; ``--shared``, default ``../shared``) with ``convert_dataset`` on each robot, with the exports given, into
+temporary folders, and records the SHA-256 of every file written. Files that carry wall-clock figures are digested
+without them: a report's ``timings_s`` and the manifest's ``seconds`` / ``frames_per_s``. Everything else, the GBC
+``.pkl`` files byte for byte, must match. ``--compare`` prints each difference and exits 1 when there is any. Rerun
+recordings are not written (their chunks carry row ids and times that differ between any two runs).
 """
 
 from __future__ import annotations

@@ -209,14 +209,7 @@ def train_network(robot: CompiledRobot, clips: Sequence[HumanMotion], cfg: Train
         InvalidMotion: no clips / no frames. ConfigError: bad config.
     """
     t_start = time.perf_counter()
-    if not clips:
-        raise InvalidMotion("train: no motion clips with usable frames were given")
-    if (cfg.epochs is not None and cfg.epochs < 1) or cfg.batch_size < 1:
-        raise ConfigError(f"train: epochs and batch_size must be >= 1 (got {cfg.epochs}, {cfg.batch_size})")
-    if cfg.max_seconds is not None and not (math.isfinite(cfg.max_seconds) and cfg.max_seconds > 0):
-        raise ConfigError(f"train: max_seconds must be a number of seconds > 0 (got {cfg.max_seconds})")
-    if cfg.epochs is None and cfg.max_seconds is None:
-        raise ConfigError("train: epochs=None (no epoch limit) needs max_seconds (a time budget)")
+    _check_train_inputs(clips, cfg)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     base_sk = skeleton or builtin_skeleton()
@@ -236,8 +229,54 @@ def train_network(robot: CompiledRobot, clips: Sequence[HumanMotion], cfg: Train
 
     train_c = [clips[i] for i in tr_idx]
     val_c = [clips[i] for i in va_idx]
-    poses = _poses_of(train_c)
-    tgt = targets_for(train_c)
+    poses, tgt = _training_set(_poses_of(train_c), targets_for(train_c), cfg, rng, fit=fit, hidx=hidx)
+    x_all = torch.as_tensor(poses.reshape(-1, 63), dtype=torch.float32)
+    y_all = torch.as_tensor(tgt, dtype=torch.float32)
+    labels = _ik_labels(robot, tgt, len(poses)) if cfg.distill_weight > 0 else None
+
+    lim = finite_limits(robot.joint_limits)
+    net = PoseTransformer(lim, cfg.net, init_pose=np.asarray(robot.default_joint_pos),
+                          skeleton_rest=fit.skeleton.rest_joints_smpl * fit.scale)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=cfg.weight_decay)
+    run = _Loop(net=net, opt=opt, fk=fk, x_all=x_all, y_all=y_all, terms=_LossTerms.of(robot, labels), cfg=cfg,
+                t_start=t_start)
+    run.fit(robot.name)
+    net.eval()
+    if val_c:
+        stats = evaluate(net, robot, _poses_of(val_c), targets_for(val_c))
+    else:
+        _LOG.warning("train: fewer than 2 clips, no held-out clip; validation error is on the training clip")
+        stats = evaluate(net, robot, _poses_of(train_c), targets_for(train_c))
+    seconds = time.perf_counter() - t_start
+    names = list(clip_names) if clip_names is not None else [c.source_path for c in clips]
+    losses = run.losses
+    meta = make_meta(robot, cfg.net, scale=fit.scale, trans_scale=fit.trans_scale,
+                     skeleton_rest=fit.skeleton.rest_joints_smpl, extra={
+                         "train": {"epochs": run.epochs_run, "max_epochs": cfg.epochs,
+                                   "max_seconds": cfg.max_seconds,
+                                   "stopped_by": "max_seconds" if run.stopped else "epochs", "final_lr": run.lr,
+                                   "seed": cfg.seed, "steps": run.step, "distill_weight": cfg.distill_weight,
+                                   "train_clips": [names[i] for i in tr_idx], "val_clips": [names[i] for i in va_idx],
+                                   "train_poses": int(run.n), "val_keypoint_error_cm": stats,
+                                   "seconds": seconds, "final_loss": losses[-1] if losses else None}})
+    return TrainResult(net, meta, len(tr_idx), len(va_idx), stats, seconds, losses, run.initial_loss)
+
+
+def _check_train_inputs(clips: Sequence[HumanMotion], cfg: TrainConfig) -> None:
+    if not clips:
+        raise InvalidMotion("train: no motion clips with usable frames were given")
+    if (cfg.epochs is not None and cfg.epochs < 1) or cfg.batch_size < 1:
+        raise ConfigError(f"train: epochs and batch_size must be >= 1 (got {cfg.epochs}, {cfg.batch_size})")
+    if cfg.max_seconds is not None and not (math.isfinite(cfg.max_seconds) and cfg.max_seconds > 0):
+        raise ConfigError(f"train: max_seconds must be a number of seconds > 0 (got {cfg.max_seconds})")
+    if cfg.epochs is None and cfg.max_seconds is None:
+        raise ConfigError("train: epochs=None (no epoch limit) needs max_seconds (a time budget)")
+
+
+def _training_set(poses: np.ndarray, tgt: np.ndarray, cfg: TrainConfig, rng: np.random.Generator, *,
+                  fit: ShapeFit, hidx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The training poses (P, 21, 3) and keypoint targets (P, K, 3): the clips' frames, their mirror images
+    (``mirror_data``) and the augmented poses (``augment_factor``)."""
     if cfg.mirror_data:
         mp = mirror_human_pose(poses)
         poses = np.concatenate((poses, mp))
@@ -250,112 +289,133 @@ def train_network(robot: CompiledRobot, clips: Sequence[HumanMotion], cfg: Train
         tgt = np.concatenate((tgt, human_keypoints_robot_frame(ap, fit.skeleton, hidx, fit.scale)))
     if len(poses) == 0:
         raise InvalidMotion("train: the training clips have no frames")
-    x_all = torch.as_tensor(poses.reshape(-1, 63), dtype=torch.float32)
-    y_all = torch.as_tensor(tgt, dtype=torch.float32)
-    labels = None
-    if cfg.distill_weight > 0:
-        _LOG.info("train: computing IK labels for %d poses", len(poses))
-        lab = solve_ik(TorchFK(robot, torch.float64), tgt, weights=np.asarray(robot.mapping_weights),
-                       joint_limits=np.asarray(robot.joint_limits), default_pose=robot.default_joint_pos)
-        labels = torch.as_tensor(lab, dtype=torch.float32)
+    return poses, tgt
 
-    lim = finite_limits(robot.joint_limits)
-    net = PoseTransformer(lim, cfg.net, init_pose=np.asarray(robot.default_joint_pos),
-                          skeleton_rest=fit.skeleton.rest_joints_smpl * fit.scale)
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=cfg.weight_decay)
-    w = torch.as_tensor(np.array(robot.mapping_weights, np.float64), dtype=torch.float32)
-    w = w / w.mean()
-    m_perm = torch.as_tensor(np.array(robot.mirror.perm, np.int64))
-    m_sign = torch.as_tensor(np.array(robot.mirror.sign, np.float64), dtype=torch.float32)
-    q_def = torch.as_tensor(np.array(robot.default_joint_pos), dtype=torch.float32)
-    n = x_all.shape[0]
-    steps_per_epoch = max(1, math.ceil(n / cfg.batch_size))
-    total = None if cfg.epochs is None else cfg.epochs * steps_per_epoch
-    gen = torch.Generator().manual_seed(cfg.seed)
-    losses: list[float] = []
-    bar = None
-    if cfg.progress:
-        bar = tqdm(total=total, desc=f"train {robot.name}", unit="step", file=sys.stderr, leave=False)
-    step = 0
-    initial_loss = float("nan")
-    stopped = False
-    lr = cfg.lr
-    t_loop = time.perf_counter()
-    # The schedule spans the part of the budget left once the data is ready (fit, targets, labels).
-    budget = None if cfg.max_seconds is None else max(cfg.max_seconds - (t_loop - t_start), 1e-9)
-    net.train()
-    epochs_run = 0
-    for _epoch in itertools.count() if cfg.epochs is None else range(cfg.epochs):
-        epochs_run += 1
-        perm = torch.randperm(n, generator=gen)
+
+def _ik_labels(robot: CompiledRobot, tgt: np.ndarray, n_poses: int) -> torch.Tensor:
+    """IK-reference joint angles of every training pose (the distillation labels)."""
+    _LOG.info("train: computing IK labels for %d poses", n_poses)
+    lab = solve_ik(TorchFK(robot, torch.float64), tgt, weights=np.asarray(robot.mapping_weights),
+                   joint_limits=np.asarray(robot.joint_limits), default_pose=robot.default_joint_pos)
+    return torch.as_tensor(lab, dtype=torch.float32)
+
+
+@dataclass(frozen=True)
+class _LossTerms:
+    """The fixed tensors of the loss: keypoint weights (mean 1), the mirror permutation and signs of the dofs,
+    the default pose, the IK labels (None without distillation)."""
+
+    w: torch.Tensor
+    m_perm: torch.Tensor
+    m_sign: torch.Tensor
+    q_def: torch.Tensor
+    labels: torch.Tensor | None
+
+    @staticmethod
+    def of(robot: CompiledRobot, labels: torch.Tensor | None) -> _LossTerms:
+        w = torch.as_tensor(np.array(robot.mapping_weights, np.float64), dtype=torch.float32)
+        w = w / w.mean()
+        m_perm = torch.as_tensor(np.array(robot.mirror.perm, np.int64))
+        m_sign = torch.as_tensor(np.array(robot.mirror.sign, np.float64), dtype=torch.float32)
+        q_def = torch.as_tensor(np.array(robot.default_joint_pos), dtype=torch.float32)
+        return _LossTerms(w, m_perm, m_sign, q_def, labels)
+
+
+class _Loop:
+    """The training loop: epochs of shuffled batches until ``epochs`` or ``max_seconds`` ends it, and what it
+    did (steps, epochs, per-epoch losses, the first batch's loss, the last learning rate, whether time ran out).
+    """
+
+    def __init__(self, *, net: PoseTransformer, opt: torch.optim.Optimizer, fk: TorchFK, x_all: torch.Tensor,
+                 y_all: torch.Tensor, terms: _LossTerms, cfg: TrainConfig, t_start: float) -> None:
+        self.net, self.opt, self.fk, self.x_all, self.y_all, self.terms, self.cfg = net, opt, fk, x_all, y_all, \
+            terms, cfg
+        self.t_start = t_start
+        self.n = x_all.shape[0]
+        self.steps_per_epoch = max(1, math.ceil(self.n / cfg.batch_size))
+        self.total = None if cfg.epochs is None else cfg.epochs * self.steps_per_epoch
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.losses: list[float] = []
+        self.bar: Any = None
+        self.step = 0
+        self.initial_loss = float("nan")
+        self.stopped = False
+        self.lr = cfg.lr
+        self.epochs_run = 0
+        self.t_loop = 0.0
+        self.budget: float | None = None
+
+    def fit(self, robot_name: str) -> None:
+        cfg = self.cfg
+        if cfg.progress:
+            self.bar = tqdm(total=self.total, desc=f"train {robot_name}", unit="step", file=sys.stderr, leave=False)
+        self.t_loop = time.perf_counter()
+        # The schedule spans the part of the budget left once the data is ready (fit, targets, labels).
+        self.budget = None if cfg.max_seconds is None else max(cfg.max_seconds - (self.t_loop - self.t_start), 1e-9)
+        self.net.train()
+        for _epoch in itertools.count() if cfg.epochs is None else range(cfg.epochs):
+            self._epoch()
+            if self.stopped:
+                _LOG.info("train: stopped after %.0f s (max_seconds)", cfg.max_seconds)
+                break
+        if self.bar is not None:
+            self.bar.close()
+
+    def _epoch(self) -> None:
+        cfg, bar = self.cfg, self.bar
+        self.epochs_run += 1
+        perm = torch.randperm(self.n, generator=self.gen)
         ep_loss = 0.0
-        for s in range(steps_per_epoch):
+        for s in range(self.steps_per_epoch):
             bi = perm[s * cfg.batch_size:(s + 1) * cfg.batch_size]
-            x = x_all[bi]
-            y = y_all[bi]
-            b = x.shape[0]
-            n_noise = int(cfg.noise_fraction * b)
-            if n_noise and cfg.noise_sigma > 0:
-                x = torch.cat((x[:n_noise] + cfg.noise_sigma * torch.randn(n_noise, 63, generator=gen),
-                               x[n_noise:]))
-            progress = 0.0 if total is None else step / total
-            if budget is not None:  # anneal on time too, so a run that the budget ends still ends at min_lr
-                progress = max(progress, (time.perf_counter() - t_loop) / budget)
-            lr = _lr_at(progress, cfg)
-            for g in opt.param_groups:
-                g["lr"] = lr
-            q = net(x)
-            kp = fk.keypoints(q)
-            if step == 0:
-                with torch.no_grad():
-                    initial_loss = float((((kp - kp[:, :1]) - y).pow(2).sum(-1) * w).mean())
-            rel = kp - kp[:, :1]
-            loss = ((rel - y).pow(2).sum(-1) * w).mean()
-            if cfg.posture_weight > 0:
-                loss = loss + cfg.posture_weight * (q - q_def).pow(2).mean()
-            n_sym = int(cfg.sym_fraction * b)
-            if cfg.sym_weight > 0 and n_sym:
-                xm = mirror_human_pose(x[-n_sym:].reshape(n_sym, 21, 3)).reshape(n_sym, 63)
-                qm = net(xm)
-                loss = loss + cfg.sym_weight * (q[-n_sym:] - m_sign * qm[:, m_perm]).pow(2).mean()
-            if labels is not None:
-                loss = loss + cfg.distill_weight * (q - labels[bi]).pow(2).mean()
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            ep_loss += float(loss.detach())
-            step += 1
+            ep_loss += self._step(bi)
+            self.step += 1
             if bar is not None:
                 bar.update(1)
-            if cfg.max_seconds is not None and time.perf_counter() - t_start > cfg.max_seconds:
-                stopped = True
+            if cfg.max_seconds is not None and time.perf_counter() - self.t_start > cfg.max_seconds:
+                self.stopped = True
                 break
-        losses.append(ep_loss / max(1, s + 1))
+        self.losses.append(ep_loss / max(1, s + 1))
         if bar is not None:
-            bar.set_postfix(loss=f"{losses[-1]:.2e}")
-        if stopped:
-            _LOG.info("train: stopped after %.0f s (max_seconds)", cfg.max_seconds)
-            break
-    if bar is not None:
-        bar.close()
-    net.eval()
-    if val_c:
-        stats = evaluate(net, robot, _poses_of(val_c), targets_for(val_c))
-    else:
-        _LOG.warning("train: fewer than 2 clips, no held-out clip; validation error is on the training clip")
-        stats = evaluate(net, robot, _poses_of(train_c), targets_for(train_c))
-    seconds = time.perf_counter() - t_start
-    names = list(clip_names) if clip_names is not None else [c.source_path for c in clips]
-    meta = make_meta(robot, cfg.net, scale=fit.scale, trans_scale=fit.trans_scale,
-                     skeleton_rest=fit.skeleton.rest_joints_smpl, extra={
-                         "train": {"epochs": epochs_run, "max_epochs": cfg.epochs,
-                                   "max_seconds": cfg.max_seconds,
-                                   "stopped_by": "max_seconds" if stopped else "epochs", "final_lr": lr,
-                                   "seed": cfg.seed, "steps": step, "distill_weight": cfg.distill_weight,
-                                   "train_clips": [names[i] for i in tr_idx], "val_clips": [names[i] for i in va_idx],
-                                   "train_poses": int(n), "val_keypoint_error_cm": stats,
-                                   "seconds": seconds, "final_loss": losses[-1] if losses else None}})
-    return TrainResult(net, meta, len(tr_idx), len(va_idx), stats, seconds, losses, initial_loss)
+            bar.set_postfix(loss=f"{self.losses[-1]:.2e}")
+
+    def _step(self, bi: torch.Tensor) -> float:
+        """One optimiser step on the batch ``bi``; returns its loss."""
+        cfg, net, terms, gen, step = self.cfg, self.net, self.terms, self.gen, self.step
+        x = self.x_all[bi]
+        y = self.y_all[bi]
+        b = x.shape[0]
+        n_noise = int(cfg.noise_fraction * b)
+        if n_noise and cfg.noise_sigma > 0:
+            x = torch.cat((x[:n_noise] + cfg.noise_sigma * torch.randn(n_noise, 63, generator=gen),
+                           x[n_noise:]))
+        progress = 0.0 if self.total is None else step / self.total
+        if self.budget is not None:  # anneal on time too, so a run that the budget ends still ends at min_lr
+            progress = max(progress, (time.perf_counter() - self.t_loop) / self.budget)
+        self.lr = lr = _lr_at(progress, cfg)
+        for g in self.opt.param_groups:
+            g["lr"] = lr
+        q = net(x)
+        kp = self.fk.keypoints(q)
+        w = terms.w
+        if step == 0:
+            with torch.no_grad():
+                self.initial_loss = float((((kp - kp[:, :1]) - y).pow(2).sum(-1) * w).mean())
+        rel = kp - kp[:, :1]
+        loss = ((rel - y).pow(2).sum(-1) * w).mean()
+        if cfg.posture_weight > 0:
+            loss = loss + cfg.posture_weight * (q - terms.q_def).pow(2).mean()
+        n_sym = int(cfg.sym_fraction * b)
+        if cfg.sym_weight > 0 and n_sym:
+            xm = mirror_human_pose(x[-n_sym:].reshape(n_sym, 21, 3)).reshape(n_sym, 63)
+            qm = net(xm)
+            loss = loss + cfg.sym_weight * (q[-n_sym:] - terms.m_sign * qm[:, terms.m_perm]).pow(2).mean()
+        if terms.labels is not None:
+            loss = loss + cfg.distill_weight * (q - terms.labels[bi]).pow(2).mean()
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        return float(loss.detach())
 
 
 def shape_fit_of(robot: CompiledRobot, skeleton: Skeleton | None = None) -> ShapeFit:

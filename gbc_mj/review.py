@@ -155,7 +155,7 @@ def record_from_source(report_path: str | os.PathLike[str], out: str | os.PathLi
         proc = ClipProcessor(robot_src or old.robot, cfg, out_dir=tmp, robot_options=robot_options)
         human = load_motion(path, target_fps=cfg.fps, cfg=MotionConfig(amass=cfg.amass, bvh=cfg.bvh))
         motion, report, rep = proc.process(human, job, {}, {"source": source})
-    record_clip(out, proc.robot, motion, rep, report, human_overlay(proc.robot, motion, rep),
+    record_clip(out, proc.robot, motion, rep, report, human_pos_w=human_overlay(proc.robot, motion, rep),
                 torques=replay_torques(proc.robot, rep, proc.cfg.checks))
     return {"robot": proc.robot.name, "frames": motion.num_frames, "verdict": report.verdict,
             "reasons": list(report.reasons), "source": str(path)}

@@ -122,9 +122,10 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     w = q[..., :1]
     theta = 2.0 * np.arctan2(s, w)
     small = s < 1e-8
-    # θ/s = 2/w · (1 + s²/(3w²)) for small s (series of atan); w ~ 1 there.
-    k = np.where(small, 2.0 / np.where(w == 0, 1.0, w) * (1.0 + s**2 / (3.0 * w**2 + 1e-300)),
-                 theta / np.where(small, 1.0, s))
+    # θ/s = 2/w · (1 + s²/(3w²)) for small s (series of atan); w ~ 1 there. The series is evaluated on a w that
+    # is 1 outside that branch, so the discarded lanes cannot overflow (w ~ 1e-300 with s ~ 1).
+    ws = np.where(small & (w != 0), w, 1.0)
+    k = np.where(small, 2.0 / ws * (1.0 + s**2 / (3.0 * ws**2)), theta / np.where(small, 1.0, s))
     return v * k
 
 

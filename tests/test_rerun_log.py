@@ -170,7 +170,7 @@ def clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SimpleNamespac
     human = rl.align_human_to_robot(raw, replay.body_pos_w[:, 1], standing_root_height_m=0.6)
     torques = np.tile([30.0, -20.0, 5.0, 1.0], (T, 1))  # joint 0 at 0.6 of its limit, the others below 0.5
     path = tmp_path_factory.mktemp("rrd") / "sub" / "clip.rrd"
-    out = rl.record_clip(path, robot, motion, replay, _report(), human, torques=torques)
+    out = rl.record_clip(path, robot, motion, replay, _report(), human_pos_w=human, torques=torques)
     assert out == path
     return path, robot
 

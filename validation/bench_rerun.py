@@ -104,7 +104,7 @@ def _variant_bytes(robot: Any, motion: Any, rep: Any, report: Any, out: Path) ->
     torques = replay_torques(robot, rep)
     sizes = {}
     for name, layout in VARIANTS.items():
-        record_clip(out, robot, motion, rep, report, human_pos, torques=torques, **layout)
+        record_clip(out, robot, motion, rep, report, human_pos_w=human_pos, torques=torques, **layout)
         sizes[name] = out.stat().st_size
     out.unlink()
     return sizes
@@ -123,7 +123,7 @@ def _record(robot: Any, motion: Any, rep: Any, report: Any, out: Path) -> tuple[
     c1 = time.process_time()
     torques = replay_torques(robot, rep)
     t1, c2 = time.perf_counter(), time.process_time()
-    record_clip(out, robot, motion, rep, report, human_pos, torques=torques)
+    record_clip(out, robot, motion, rep, report, human_pos_w=human_pos, torques=torques)
     return time.perf_counter() - t0, t1 - t0, time.process_time() - c0, c2 - c1
 
 

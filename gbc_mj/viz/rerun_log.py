@@ -226,11 +226,11 @@ def _when_changed(column: Any, per_row: int, rows: int) -> ListColumn:
 # -- per-clip recording --------------------------------------------------------------------------------------
 
 # human_pos_w (6th) stays positional: gbc_mj.review, tests/test_rerun_log.py, validation/bench_rerun.py pass it so
-def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: RobotMotion,  # noqa: PLR0917
-                replay: ReplayResult, report: ClipReport | None = None,
-                human_pos_w: np.ndarray | None = None, *,
-                torques: np.ndarray | None = None, app_id: str = APP_ID, embed_blueprint: bool = False,
-                all_joint_plots: bool = False, deadband: float = POSE_DEADBAND) -> Path:
+def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: RobotMotion,
+                replay: ReplayResult, report: ClipReport | None = None, *,
+                human_pos_w: np.ndarray | None = None, torques: np.ndarray | None = None, app_id: str = APP_ID,
+                embed_blueprint: bool = False, all_joint_plots: bool = False,
+                deadband: float = POSE_DEADBAND) -> Path:
     """Write one clip's review recording (no viewer). It carries no blueprint: the layout is the dataset's
     ``blueprint.rbl`` (:func:`save_clip_blueprint`; ``rerun CLIP.rrd blueprint.rbl`` opens both).
 

@@ -46,11 +46,11 @@ class PipelineConfig:
     rerun: str = "none"  # TITLE.rrd per clip: "all", "rejected" (rejected and failed clips only) or "none"
     export: tuple[str, ...] = ()  # formats written beside each accepted .pkl (gbc_mj.export.formats.FORMATS)
     min_duration_s: float = 1.0  # shorter clips fail with a reason (spec E7: check after resampling)
-    fix_contacts: bool = True  # plant stance feet flat on the floor, keep swing soles above it (retarget/contact_fix)
+    fix_contacts: bool = True  # plant stance feet flat on the floor, keep swing soles above it (post/contact_fix)
     amass: AmassConfig = field(default_factory=AmassConfig)
     post: PostConfig = field(default_factory=PostConfig)
     contact_fix: ContactFixConfig = field(default_factory=ContactFixConfig)
-    # root shift that puts the multibody ZMP inside the support polygon, after self-collision (post/dynamics_fix)
+    # root shift that puts the multibody ZMP inside the support polygon, after self-collision (sim/dynamics_fix)
     dynamics_fix: DynamicsFixConfig = field(default_factory=DynamicsFixConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     checks: CheckConfig = field(default_factory=CheckConfig)

@@ -1,7 +1,9 @@
 """The main job: one clip through every stage (``ClipProcessor.run``) and whole datasets (``convert_dataset``).
 
-Per clip: load -> retarget -> post-process -> replay (simulator grounding + contacts) -> kinematic contacts ->
-loop closure -> feasibility checks -> export (accepted clips only) -> report. Every file is written atomically and
+Per clip, in run order (``ClipProcessor._convert`` and ``ClipProcessor.process`` list the stages in one place):
+load -> retarget -> post-process -> contact fix (human stance labels, planted feet) -> self-collision avoidance ->
+dynamics correction -> replay (simulator grounding, contacts, kinematic contacts, loop) -> checks -> export
+(accepted clips only) -> recording -> report. Every file is written atomically and
 the report last; the report records the fingerprint of everything that decides the outputs (input
 sha256, tool version, config, robot model, checkpoint) and each output's size and sha256. Re-running skips a
 clip only when its report's fingerprint matches and every output is still there with that size and hash, so

@@ -27,7 +27,7 @@ from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.robot.spec import unmapped_limbs, unmapped_message
 
 CONTACT_TOL_M = 1e-4  # [m] deeper robot-robot contacts count (MuJoCo reports touching pairs at dist ~ 0)
-FLOOR_TOL_M = 1e-3  # [m] the compiler's standing tolerance (sim.compile.STAND_TOL_M)
+FLOOR_TOL_M = 1e-3  # [m] the compiler's standing tolerance (robot.compile.STAND_TOL_M)
 FLAT_TOL_M = 2e-3  # [m] sole points this close to the foot's lowest point touch the floor
 FLAT_AREA_FRACTION = 0.5  # touching points must span half the footprint (a flat box sole spans all of it)
 _RIM_SAMPLES = 16  # points per cylinder rim

@@ -1,4 +1,5 @@
-"""Clip verdicts: all checks on a replayed motion -> :class:`ClipReport`; validation of existing GBC files."""
+"""Clip verdicts: all checks on a replayed motion -> :class:`ClipReport` (existing GBC files are judged with it by
+:mod:`gbc_mj.review`)."""
 
 from __future__ import annotations
 

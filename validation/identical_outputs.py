@@ -74,6 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--export", nargs="*", default=["mjlab", "isaaclab-amp", "csv"])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--shared", type=Path, default=REPO.parent / "shared", help="the shared folder (motions/)")
+    ap.add_argument("--report", type=Path, default=None,
+                    help="with --compare: also write this markdown summary (e.g. validation/reports/...md)")
     args = ap.parse_args(argv)
     digests = digest_run(args.robots, args.export, args.workers, args.shared)
     if args.write:
@@ -86,7 +88,30 @@ def main(argv: list[str] | None = None) -> int:
         state = "missing" if k not in digests else "new" if k not in ref else "differs"
         print(f"{state}: {k}")
     print(f"{len(digests)} files, {len(diff)} differ from {args.compare}")
+    if args.report:
+        args.report.write_text(_report(digests, diff, args))
     return 1 if diff else 0
+
+
+def _report(digests: dict[str, str], diff: list[str], args: argparse.Namespace) -> str:
+    """Markdown: files per dataset and robot, by kind, and every difference."""
+    groups: dict[tuple[str, str], dict[str, int]] = {}
+    for k in digests:
+        set_name, robot, rel = k.split("/", 2)
+        kind = "report" if rel.endswith(".report.json") else Path(rel).name.split(".", 1)[-1]
+        g = groups.setdefault((set_name, robot), {})
+        g[kind] = g.get(kind, 0) + 1
+    kinds = sorted({kind for g in groups.values() for kind in g})
+    lines = ["# identical_outputs: every output of a conversion, before vs after", "",
+             f"Reference digests `{args.compare.name}`; robots {', '.join(args.robots)}; exports "
+             f"{', '.join(args.export) or 'none'}; {args.workers} workers. Wall-clock fields (`timings_s`, "
+             "`seconds`, `frames_per_s`) are left out of the digests; everything else byte for byte.", "",
+             "| dataset | robot | " + " | ".join(kinds) + " |", "|---|---|" + "---|" * len(kinds)]
+    for (set_name, robot), g in sorted(groups.items()):
+        lines.append(f"| {set_name} | {robot} | " + " | ".join(str(g.get(kind, 0)) for kind in kinds) + " |")
+    lines += ["", f"**{len(digests)} files, {len(diff)} differ.**", ""]
+    lines += [f"- {k}" for k in diff]
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

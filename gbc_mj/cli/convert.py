@@ -15,6 +15,7 @@ from gbc_mj.cli import emit
 from gbc_mj.cli._motion_args import add_bvh_options, bvh_config
 from gbc_mj.cli._robot_args import add_robot_options, robot_options
 from gbc_mj.errors import ConfigError, GbcError
+from gbc_mj.robot.registry import DEFAULT_ROBOT, resolve_robot
 from gbc_mj.types import ClipReport
 
 _LOG = logging.getLogger(__name__)
@@ -57,14 +58,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     # The command's own imports here: the pipeline pulls in torch and MuJoCo, which `gbc-mj --help` and the
     # other commands must not pay for.
-    from gbc_mj.config import PipelineConfig, load_pipeline_config  # noqa: PLC0415
-    from gbc_mj.pipeline import convert_dataset  # noqa: PLC0415
-    from gbc_mj.robot.registry import DEFAULT_ROBOT  # noqa: PLC0415
+    from gbc_mj.config import PipelineConfig, load_pipeline_config  # noqa: PLC0415 (torch, via the stage configs)
+    from gbc_mj.pipeline import convert_dataset  # noqa: PLC0415 (torch)
 
     overrides = dict(fps=args.fps, method=args.method or "network", flipped=args.flipped, rerun=args.rerun,
                      refine=args.refine, export=tuple(args.export))
     if args.polish_steps is not None:
-        from gbc_mj.retarget.polish import PolishConfig  # noqa: PLC0415
+        from gbc_mj.retarget.polish import PolishConfig  # noqa: PLC0415 (torch)
 
         overrides["polish"] = PolishConfig(steps=args.polish_steps)
     cfg = (load_pipeline_config(args.pipeline_config, **overrides) if args.pipeline_config
@@ -124,7 +124,6 @@ def _summary_recording(out: Path, manifest: dict, robot_src: str, robot_opts: di
     """``summary.rrd`` (every clip, with its own layout) and ``blueprint.rbl``: the layout of the clip
     recordings, once per dataset (they carry none), in the robot's colours."""
     from gbc_mj.robot.compile import compile_robot  # noqa: PLC0415 (MuJoCo: only for the summary)
-    from gbc_mj.robot.registry import resolve_robot  # noqa: PLC0415
     from gbc_mj.viz.rerun_log import (  # noqa: PLC0415 (rerun: only when recording)
         BLUEPRINT_FILE,
         record_dataset_summary,

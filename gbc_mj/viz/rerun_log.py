@@ -62,6 +62,7 @@ renamed into place when complete.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -409,8 +410,12 @@ def _send_sparse(rec: Sink, path: str, t: int, frames: np.ndarray, columns: Any,
         *columns.partition(counts), *([] if style is None else _first_row(style, rows.size))])
 
 
-_STYLE_CACHE: dict[tuple[Any, ...], Any] = {}
-_STYLE_CACHE_SIZE = 512  # static series-style chunks kept (a few dozen per robot)
+@functools.lru_cache(maxsize=512)  # static series-style chunks (a few dozen per robot)
+def _style_chunk(path: str, names: tuple[str, ...], colors: tuple[tuple[int, ...], ...] | None) -> Any:
+    """The static ``SeriesLines`` chunk of a series: the same for every clip of a robot, built once."""
+    tmp = ChunkSink()
+    tmp.log(path, rr.SeriesLines(names=list(names), colors=None if colors is None else list(colors)), static=True)
+    return tmp.chunks[0]
 
 
 def _send_series(rec: ChunkSink, path: str, idx: list[rr.TimeColumn], values: np.ndarray,
@@ -431,16 +436,7 @@ def _send_series(rec: ChunkSink, path: str, idx: list[rr.TimeColumn], values: np
     if not exact:
         with np.errstate(over="ignore"):  # beyond float32's range: inf, as rerun would draw it anyway
             values = values.astype(np.float32).astype(np.float64)
-    colors_l = None if colors is None else [tuple(c) for c in colors]
-    key = (path, tuple(names), None if colors_l is None else tuple(colors_l))
-    style = _STYLE_CACHE.get(key)
-    if style is None:
-        tmp = ChunkSink()
-        tmp.log(path, rr.SeriesLines(names=list(names), colors=colors_l), static=True)
-        style = _STYLE_CACHE[key] = tmp.chunks[0]
-        while len(_STYLE_CACHE) > _STYLE_CACHE_SIZE:
-            del _STYLE_CACHE[next(iter(_STYLE_CACHE))]
-    rec.chunks.append(style)
+    rec.chunks.append(_style_chunk(path, tuple(names), None if colors is None else tuple(tuple(c) for c in colors)))
     width = 1 if values.ndim == 1 else values.shape[1]
     offsets = pa.array(np.arange(values.shape[0] + 1, dtype=np.int32) * width)
     rec.send_columns(path, indexes=idx, columns=[

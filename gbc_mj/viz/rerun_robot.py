@@ -9,6 +9,7 @@ row costs in the file). Quaternions are wxyz everywhere else in gbc_mj; they bec
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -336,18 +337,18 @@ def local_body_poses(model: mujoco.MjModel, bodies: Sequence[int], body_pos_w: n
     return pos, quat_mul(quat_conj(quat_p), body_quat_w[:, b])
 
 
-_TRANSFORM_META: dict[str, tuple[Any, Any]] = {}
-
-
 def _transform_meta(field: str) -> tuple[Any, Any]:
-    """(arrow type, component descriptor) of ``Transform3D:<field>``, taken from rerun once."""
-    if not _TRANSFORM_META:
-        cols = rr.Transform3D.columns(translation=[[0.0, 0.0, 0.0]], quaternion=[[0.0, 0.0, 0.0, 1.0]],
-                                      rotation_axis_angle=rr.RotationAxisAngle(axis=[0, 0, 1], radians=0.0))
-        for col in cols:
-            name = str(col.descriptor).rsplit(":", 1)[-1]
-            _TRANSFORM_META[name] = (col.component_batch.as_arrow_array().type, col.descriptor)
-    return _TRANSFORM_META[field]
+    """(arrow type, component descriptor) of ``Transform3D:<field>``, as rerun builds them."""
+    return _transform_fields()[field]
+
+
+@functools.cache
+def _transform_fields() -> dict[str, tuple[Any, Any]]:
+    """Every ``Transform3D`` field's (arrow type, descriptor): a constant of the installed rerun, read once."""
+    cols = rr.Transform3D.columns(translation=[[0.0, 0.0, 0.0]], quaternion=[[0.0, 0.0, 0.0, 1.0]],
+                                  rotation_axis_angle=rr.RotationAxisAngle(axis=[0, 0, 1], radians=0.0))
+    return {str(col.descriptor).rsplit(":", 1)[-1]: (col.component_batch.as_arrow_array().type, col.descriptor)
+            for col in cols}
 
 
 def _axis_angle_array(axes: np.ndarray, angles: np.ndarray) -> Any:

@@ -391,7 +391,10 @@ class _Loop:
                            x[n_noise:]))
         progress = 0.0 if self.total is None else step / self.total
         if self.budget is not None:  # anneal on time too, so a run that the budget ends still ends at min_lr
-            progress = max(progress, (time.perf_counter() - self.t_loop) / self.budget)
+            # at the time this step will end (one mean step from now): on a loaded machine a step can take a
+            # good part of a short budget, and the last one must not run at mid-schedule
+            used = time.perf_counter() - self.t_loop
+            progress = max(progress, (used + (used / step if step else 0.0)) / self.budget)
         self.lr = lr = _lr_at(progress, cfg)
         for g in self.opt.param_groups:
             g["lr"] = lr

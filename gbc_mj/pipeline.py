@@ -366,7 +366,9 @@ class ClipProcessor:
         here, at the robot's size: the retarget's shape-fit scale)."""
         cfg = self.cfg.contact_fix
         labels = None
-        if cfg.use_human:
+        # the labels are per SMPL foot (left, right), frame for frame: a robot with other feet, or a clip that
+        # post-processing lengthened (loop extension), takes its stance from the robot motion instead
+        if cfg.use_human and len(self.robot.foot_names) == 2 and motion.num_frames == human.num_frames:
             labels = human_contacts(human, _fit_scale(motion), cfg.contacts, flight_tol_mps2=cfg.flight_tol_mps2)
         return fix_contacts(self.robot, motion, labels, cfg)
 
@@ -453,9 +455,9 @@ class _StageTimer:
 def _fit_scale(motion: RobotMotion) -> float:
     """The retarget's human -> robot scale (its shape fit), which the human stance labels are measured at."""
     scale = motion.meta.get("scale")
-    if not isinstance(scale, int | float) or not scale > 0:
-        raise GbcError(f"{motion.title or 'motion'}: the retarget stage recorded no human -> robot scale "
-                       f"(meta['scale'] = {scale!r}); the contact fix needs it")
+    if not isinstance(scale, int | float) or not scale > 0:  # retarget() always records it: a fault of ours
+        raise RuntimeError(f"{motion.title or 'motion'}: the retarget stage recorded no human -> robot scale "
+                           f"(meta['scale'] = {scale!r}); the contact fix needs it")
     return float(scale)
 
 

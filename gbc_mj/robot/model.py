@@ -6,6 +6,7 @@ import logging
 import math
 import re
 import threading
+import weakref
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -184,12 +185,14 @@ class Derived:
     replay models and layouts, recording geometry) is built on first use by the stage's own builder and held
     here, on the robot it belongs to: ``robot.derived.get(build, *key)`` returns ``build(robot, *key)``, made
     once per ``(build, *key)``. Two robots, or a robot and its recompiled twin, never share an entry, and
-    nothing outlives its robot. This module imports no stage: the builders are passed in. Thread-safe (replay
-    threads share the robot); a builder may ask for other entries.
+    nothing outlives its robot (the holder refers to it weakly, so a dropped robot and its entries are freed at
+    once, not by the cycle collector). This module imports no stage: the builders are passed in. Thread-safe
+    (replay threads share the robot); a builder may ask for other entries. A pickled or copied robot starts
+    with an empty holder (entries are rebuilt on use; tensors, MjModel copies and locks are not carried over).
     """
 
     def __init__(self, robot: CompiledRobot) -> None:
-        self._robot = robot
+        self._robot = weakref.ref(robot)
         self._items: dict[tuple[Hashable, ...], Any] = {}
         self._lock = threading.RLock()
 
@@ -202,7 +205,10 @@ class Derived:
             pass
         with self._lock:
             if k not in self._items:
-                self._items[k] = build(self._robot, *key)
+                robot = self._robot()
+                if robot is None:  # pragma: no cover - a holder is reached only through its robot
+                    raise ReferenceError("Derived: its robot is gone")
+                self._items[k] = build(robot, *key)
             return self._items[k]
 
     def __len__(self) -> int:
@@ -243,6 +249,14 @@ class CompiledRobot:
     derived: Derived = field(init=False, repr=False, compare=False)  # per-robot data of the stages
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "derived", Derived(self))
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle / deepcopy state: the fields, without the derived data (rebuilt on use by the copy)."""
+        return {k: v for k, v in self.__dict__.items() if k != "derived"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
         object.__setattr__(self, "derived", Derived(self))
 
     @property

@@ -5,17 +5,15 @@ with a slow per-frame reference built on mj_kinematics, mj_collision and mj_geom
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import mujoco
 import numpy as np
 import pytest
+from _robot_stub import RobotStub
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.retarget import collision as col
 from gbc_mj.retarget.collision import CollisionConfig, avoid_self_collision, collision_pairs, find_contacts
 from gbc_mj.robot.kinematics import kinematics, root_at_origin_qpos
-from gbc_mj.robot.model import Derived
 
 # A torso box with an arm (shoulder roll -> pitch -> a forearm capsule, wrist -> a hand box) that swings into
 # it, and two capsule legs on hip roll joints that cross each other. The arm's first link has no geom (a motor
@@ -60,7 +58,7 @@ def _toy_robot():
     jids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in _DOFS]
     body = {n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)
             for n in ("torso", "arm", "hand", "leg_l", "leg_r")}
-    ns = SimpleNamespace(
+    ns = RobotStub(
         name="toy", model=model, model_hash="test-collision-toy", dof_names=_DOFS,
         qpos_adr=np.array([model.jnt_qposadr[j] for j in jids]), root_qpos_adr=0,
         joint_limits=np.array([model.jnt_range[j] for j in jids]),
@@ -68,7 +66,6 @@ def _toy_robot():
         mapping_body_ids=np.array([body["torso"], body["arm"], body["hand"], body["leg_l"], body["leg_r"]]),
         mapping_offsets=np.array([[0, 0, 0], [0, 0, -0.3], [0, 0, -0.15], [0, 0, -0.45], [0, 0, -0.45]]),
         mapping_weights=np.array([1.0, 1.0, 2.0, 1.5, 1.5]))
-    ns.derived = Derived(ns)  # the per-robot data holder of a CompiledRobot
     return ns
 
 

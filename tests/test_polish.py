@@ -3,18 +3,16 @@ it stays inside the limits; it handles slide joints and a moving root keypoint."
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import mujoco
 import numpy as np
 import pytest
 import torch
+from _robot_stub import RobotStub
 
 from gbc_mj.errors import ConfigError
 from gbc_mj.retarget.api import keypoint_errors, robot_keypoints_rel
 from gbc_mj.retarget.polish import PolishConfig, cholesky_solve, polish
 from gbc_mj.retarget.torch_fk import robot_fk
-from gbc_mj.robot.model import Derived
 
 
 def _inside(robot, rng: np.random.Generator, frames: int, share: float = 0.6) -> np.ndarray:
@@ -117,14 +115,13 @@ def _chain_robot():
     names = ["j0", "s1", "j2", "j3"]
     jids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
     body = {n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("a", "b", "c")}
-    ns = SimpleNamespace(
+    ns = RobotStub(
         name="chain", model=model, model_hash="test-polish-chain", dof_names=tuple(names),
         qpos_adr=np.array([model.jnt_qposadr[j] for j in jids]), root_qpos_adr=0,
         joint_limits=np.array([model.jnt_range[j] for j in jids]),
         mapping_body_ids=np.array([body["a"], body["b"], body["c"], body["c"]]),
         mapping_offsets=np.array([[0.1, 0, 0], [0.0, 0, 0], [0.0, 0, 0], [0.2, 0.1, 0]]),
         mapping_weights=np.array([1.0, 1.0, 1.0, 2.0]))
-    ns.derived = Derived(ns)  # the per-robot data holder of a CompiledRobot
     return ns
 
 

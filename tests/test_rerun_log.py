@@ -15,12 +15,12 @@ import pyarrow as pa
 import pytest
 import rerun as rr
 from _rerun_cli import RERUN_CLI, needs_rerun_cli
+from _robot_stub import RobotStub
 from scipy.spatial.transform import Rotation
 
 from gbc_mj.cli import view
 from gbc_mj.errors import ConfigError
 from gbc_mj.export.gbc import save_gbc
-from gbc_mj.robot.model import Derived
 from gbc_mj.sim.dynamics import inverse_dynamics
 from gbc_mj.sim.replay import ReplayConfig
 from gbc_mj.sim.replay import replay as replay_motion
@@ -75,7 +75,7 @@ DT = 0.02
 def _robot() -> SimpleNamespace:
     """The CompiledRobot attributes the recorder reads, on the inline model."""
     model = mujoco.MjModel.from_xml_string(MJCF)
-    ns = SimpleNamespace(
+    ns = RobotStub(
         name="tiny", model=model, dof_names=DOFS,
         # the left knee (0.8 +- 0.3 rad) comes within 0.1 rad, under 10 % of its range, of its upper limit:
         # the one joint-angle plot; the other joints stay > 0.3 of their range away
@@ -84,7 +84,6 @@ def _robot() -> SimpleNamespace:
         effort_limits=np.array([50.0, 50.0, 50.0, 0.0]),
         foot_names=FEET, root_body_id=1, standing_root_height_m=0.6,
     )
-    ns.derived = Derived(ns)  # the per-robot data holder of a CompiledRobot
     return ns
 
 

@@ -75,7 +75,7 @@ def root_at_origin_qpos(robot: CompiledRobot, joint_pos: np.ndarray) -> np.ndarr
     return qpos
 
 
-def _span(data: mujoco.MjData, *fields: str) -> tuple[int, int, tuple[int, ...]]:
+def mjdata_span(data: mujoco.MjData, *fields: str) -> tuple[int, int, tuple[int, ...]]:
     """(offset from qpos, bytes, offset of each field in the span) of the MjData span ``fields[0]`` ..
     ``fields[-1]`` (MuJoCo lays them out in this order, each aligned, with padding between)."""
     base = buffer_address(data.qpos)
@@ -84,6 +84,22 @@ def _span(data: mujoco.MjData, *fields: str) -> tuple[int, int, tuple[int, ...]]
         raise RuntimeError(f"unexpected MjData layout: {fields} are not in this order")
     hi = offs[-1] + getattr(data, fields[-1]).nbytes
     return offs[0], hi - offs[0], tuple(o - offs[0] for o in offs)
+
+
+def kinematics_bytes(model: mujoco.MjModel, data: mujoco.MjData, qpos: np.ndarray,
+                     spans: tuple[tuple[int, int], ...]) -> list[np.ndarray]:
+    """``mj_kinematics`` of every row of ``qpos`` (T, nq) on ``data``; per span (offset from ``qpos``, bytes)
+    of :func:`mjdata_span`, its (T, bytes) copy out of MjData, one byte copy per frame and span."""
+    base = buffer_address(data.qpos)
+    srcs = [raw_bytes(base + lo, n) for lo, n in spans]
+    outs = [np.empty((qpos.shape[0], n), dtype=np.uint8) for _, n in spans]
+    dq, kin = data.qpos, mujoco.mj_kinematics
+    for i in range(qpos.shape[0]):
+        dq[:] = qpos[i]
+        kin(model, data)
+        for out, src in zip(outs, srcs, strict=True):
+            out[i] = src
+    return outs
 
 
 def kinematics(model: mujoco.MjModel, qpos: np.ndarray) -> KinematicFrames:
@@ -97,18 +113,9 @@ def kinematics(model: mujoco.MjModel, qpos: np.ndarray) -> KinematicFrames:
         raise ValueError(f"qpos must be (T, {model.nq}), got {q.shape}")
     t, nb, nj = q.shape[0], int(model.nbody), int(model.njnt)
     data = scratch_data(model)
-    base = buffer_address(data.qpos)
-    b_lo, b_n, (o_pos, _, o_mat) = _span(data, "xpos", "xquat", "xmat")
-    j_lo, j_n, (o_anc, o_ax) = _span(data, "xanchor", "xaxis")
-    b_src, j_src = raw_bytes(base + b_lo, b_n), raw_bytes(base + j_lo, j_n)
-    b_out = np.empty((t, b_n), dtype=np.uint8)
-    j_out = np.empty((t, j_n), dtype=np.uint8)
-    dq, kin = data.qpos, mujoco.mj_kinematics
-    for i in range(t):
-        dq[:] = q[i]
-        kin(model, data)
-        b_out[i] = b_src
-        j_out[i] = j_src
+    b_lo, b_n, (o_pos, _, o_mat) = mjdata_span(data, "xpos", "xquat", "xmat")
+    j_lo, j_n, (o_anc, o_ax) = mjdata_span(data, "xanchor", "xaxis")
+    b_out, j_out = kinematics_bytes(model, data, q, ((b_lo, b_n), (j_lo, j_n)))
 
     def field(block: np.ndarray, off: int, count: int, width: int) -> np.ndarray:
         return block[:, off:off + count * width * 8].view(np.float64).reshape(t, count, width)

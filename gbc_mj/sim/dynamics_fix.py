@@ -50,7 +50,7 @@ from gbc_mj.post.contact_fix import (
     sole_world,
     solve_leg_restart,
 )
-from gbc_mj.robot.kinematics import _span, buffer_address, raw_bytes, scratch_data
+from gbc_mj.robot.kinematics import buffer_address, kinematics_bytes, mjdata_span, raw_bytes, scratch_data
 from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
 from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos, rne_to_inverse
@@ -213,15 +213,9 @@ def _body_frames(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndarray, n
     """``mj_kinematics`` of every row of ``qpos`` (T, Q): body CoMs (T, B, 3) [m] and inertial frames
     (T, B, 3, 3) (MuJoCo's ``xipos``/``ximat``, world body dropped), one byte copy out per frame."""
     data = scratch_data(model)
-    lo, n, (_, off_mat) = _span(data, "xipos", "ximat")
-    src = raw_bytes(buffer_address(data.qpos) + lo, n)
+    lo, n, (_, off_mat) = mjdata_span(data, "xipos", "ximat")
+    (out,) = kinematics_bytes(model, data, qpos, ((lo, n),))
     t, nb = qpos.shape[0], int(model.nbody)
-    out = np.empty((t, n), dtype=np.uint8)
-    dq, kin = data.qpos, mujoco.mj_kinematics
-    for i in range(t):
-        dq[:] = qpos[i]
-        kin(model, data)
-        out[i] = src
     pos = out[:, :nb * 24].view(np.float64).reshape(t, nb, 3)[:, 1:]
     mat = out[:, off_mat:off_mat + nb * 72].view(np.float64).reshape(t, nb, 3, 3)[:, 1:]
     return np.ascontiguousarray(pos), np.ascontiguousarray(mat)

@@ -282,7 +282,8 @@ class ClipProcessor:
             human = self.load(job, provenance)
         motion, report, replay_result = self.process(human, job, timings, provenance)
         if report.verdict == "accepted":
-            self._export(motion, base, timings, source=job.source)
+            with stage("export"):
+                self._export(motion, base, source=job.source)
         else:
             for p in self.expected_outputs(job, "accepted"):
                 p.unlink(missing_ok=True)
@@ -415,10 +416,8 @@ class ClipProcessor:
                     human_pos_w=human_overlay(self.robot, motion, replay_result),
                     torques=replay_torques(self.robot, replay_result, self.cfg.checks))
 
-    def _export(self, motion: RobotMotion, base: Path, timings: dict[str, float], *,
-                source: str = "") -> None:
+    def _export(self, motion: RobotMotion, base: Path, *, source: str = "") -> None:
         """Stage 9 (accepted clips): the GBC file, its mirror with ``--flipped``, and the ``--export`` formats."""
-        t = time.perf_counter()
         motion = motion.replace(meta=_without_timings(motion.meta))
         meta = {"config_hash": self.config_hash, "tool_version": gbc_mj.__version__,
                 "robot_model_hash": self.robot.model_hash, "retarget_method": self.cfg.method}
@@ -431,7 +430,6 @@ class ClipProcessor:
             flipped = save_gbc(base.with_name(base.name + "_flipped.pkl"), mirrored,
                                robot_name=self.robot.name, extra_meta={**meta, "mirrored": True})
             self._write_exports(flipped, mirrored, source + " (mirrored)")
-        timings["export"] = time.perf_counter() - t
 
     def _write_exports(self, pkl: Path, motion: RobotMotion, source: str) -> None:
         """``convert --export F``: each format beside ``pkl``, from the same motion (gbc_mj.export.formats)."""

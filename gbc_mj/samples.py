@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
+from gbc_mj import rowops
 from gbc_mj._sample_planner import GRAVITY as _GRAVITY
 from gbc_mj._sample_planner import hermite, plan_com_xy, second_difference, segment_com
 from gbc_mj.atomic import atomic_write_bytes
@@ -534,9 +535,8 @@ def _clamp_pelvis_height(plan: _Plan, sk: Skeleton, g0: np.ndarray, dt: float) -
     if not plan.clamp_swing:
         # Flights: the dip is linear in time across each flight, so the CoM parabola stays ballistic (z'' = -g).
         air = ~plan.stance.any(axis=1)
-        d = np.diff(np.concatenate(([0], air.astype(np.int8), [0])))
         n = air.shape[0]
-        for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+        for s0, e0 in rowops.true_runs(air):
             i0, i1 = max(s0 - 1, 0), min(e0, n - 1)
             deficit[s0:e0] = np.interp(np.arange(s0, e0), [i0, i1], [deficit[i0], deficit[i1]])
     plan.pelvis[:, 2] = np.minimum(plan.pelvis[:, 2] - deficit, zmax(_REACH_HARD))
@@ -601,8 +601,7 @@ def _zmp_reference(plan: _Plan, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
         return plan.zmp_ref, np.where(flight, 0.0, 1.0), flight
     wl = np.where(st[:, 0] & ~st[:, 1], 1.0, 0.0)
     both = st.all(axis=1)
-    d = np.diff(np.concatenate(([0], both.astype(np.int8), [0])))
-    for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+    for s0, e0 in rowops.true_runs(both):
         a = wl[s0 - 1] if s0 > 0 else 0.5
         b = wl[e0] if e0 < n else 0.5
         if s0 == 0 and e0 < n:
@@ -621,8 +620,7 @@ def _pose(spec: SampleSpec, plan: _Plan, sk: Skeleton, t: np.ndarray, *, g0: np.
     n = t.shape[0]
     if plan.tuck is not None and flight.any():
         # Flight: the feet move with the pelvis (blend of take-off and landing offsets), with a small tuck.
-        d = np.diff(np.concatenate(([0], flight.astype(np.int8), [0])))
-        for s0, e0 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+        for s0, e0 in rowops.true_runs(flight):
             i0, i1 = max(s0 - 1, 0), min(e0, n - 1)
             r0 = plan.ankle[i0] - plan.pelvis[i0]
             r1 = plan.ankle[i1] - plan.pelvis[i1]

@@ -21,6 +21,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from gbc_mj import rowops
 from gbc_mj.errors import InvalidMotion
 from gbc_mj.load.resample import resample_motion
 from gbc_mj.transforms import quat_slerp, quat_to_rotvec, rotvec_to_quat
@@ -204,12 +205,6 @@ def source_fps(arrays: Mapping[str, np.ndarray], path: str, cfg: AmassConfig = A
     return fps
 
 
-def _bad_runs(bad: np.ndarray) -> list[tuple[int, int]]:
-    """[start, end) runs of True in a (T,) bool array."""
-    d = np.diff(np.concatenate(([0], bad.astype(np.int8), [0])))
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
-
-
 def repair_nonfinite(x: np.ndarray, *, key: str, path: str, fps: float, max_gap_s: float,
                      rotations: bool) -> tuple[np.ndarray, list[str]]:
     """Fill short runs of non-finite frames; SLERP for rotation vectors (T, J*3), linear otherwise.
@@ -230,7 +225,7 @@ def repair_nonfinite(x: np.ndarray, *, key: str, path: str, fps: float, max_gap_
     max_len = max_gap_s * fps
     notes = []
     out = flat.copy()
-    for s, e in _bad_runs(bad):
+    for s, e in rowops.true_runs(bad):
         n = e - s
         if n > max_len:
             raise _fail(path, f"key {key!r} has {n} consecutive non-finite frames ({s}..{e - 1}, "

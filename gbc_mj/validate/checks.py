@@ -82,13 +82,11 @@ class CheckConfig:
 
 def _longest_run(mask: np.ndarray) -> tuple[int, int]:
     """(length, start) of the longest run of True in a (T,) mask (0, -1 when none)."""
-    m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
-    d = np.diff(m.astype(np.int8))
-    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-    if starts.size == 0:
+    runs = rowops.true_runs(mask)
+    if not runs:
         return 0, -1
-    k = int(np.argmax(ends - starts))
-    return int(ends[k] - starts[k]), int(starts[k])
+    start, end = max(runs, key=lambda r: r[1] - r[0])  # the first of equally long runs, as argmax
+    return end - start, start
 
 
 def _longest_runs(mask: np.ndarray) -> np.ndarray:

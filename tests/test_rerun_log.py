@@ -620,9 +620,9 @@ def test_logged_transforms_compose_to_the_replay_poses(which: str, deadband: flo
     m = robot.model
     geometry = rl.robot_geometry(robot)
     drawn = geometry.drawn
+    assert geometry.animated == rl.animated_bodies(m, drawn)
     sink = rl.ChunkSink()
-    rr_robot.log_body_transforms(sink, m, rl.animated_bodies(m, drawn), replay, deadband=deadband,
-                                 geometry=geometry)
+    rr_robot.log_body_transforms(sink, m, replay, geometry=geometry, deadband=deadband)
     t = replay.num_frames
     static, temporal = _logged_transforms(list(geometry.chunks) + sink.chunks)
     frames = _row_frames(sink.chunks)

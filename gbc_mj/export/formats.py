@@ -39,6 +39,7 @@ import gbc_mj
 from gbc_mj.atomic import atomic_write_bytes
 from gbc_mj.derivatives import angular_velocity_world, finite_difference
 from gbc_mj.errors import ConfigError
+from gbc_mj.robot.kinematics import kinematics_bytes, mjdata_span, scratch_data
 from gbc_mj.transforms import quat_continuity
 from gbc_mj.types import RobotMotion
 
@@ -139,14 +140,11 @@ def body_states(robot: CompiledRobot, motion: RobotMotion, *, joint_order: Seque
     model = robot.model
     qpos = robot.qpos_from(motion.root_pos_w, motion.root_quat_w, motion.joint_pos)
     t, nb = qpos.shape[0], model.nbody - 1
-    pos = np.empty((t, nb, 3))
-    quat = np.empty((t, nb, 4))
-    data = mujoco.MjData(model)
-    for k in range(t):
-        data.qpos[:] = qpos[k]
-        mujoco.mj_kinematics(model, data)
-        pos[k] = data.xpos[1:]
-        quat[k] = data.xquat[1:]
+    data = scratch_data(model)
+    lo, n, (_, o_quat) = mjdata_span(data, "xpos", "xquat")
+    (raw,) = kinematics_bytes(model, data, qpos, ((lo, n),))
+    pos = np.ascontiguousarray(raw[:, :(nb + 1) * 24].view(np.float64).reshape(t, nb + 1, 3)[:, 1:])
+    quat = np.ascontiguousarray(raw[:, o_quat:o_quat + (nb + 1) * 32].view(np.float64).reshape(t, nb + 1, 4)[:, 1:])
     quat = quat_continuity(quat, axis=0)
     dt = motion.dt
     ang = np.stack([angular_velocity_world(quat[:, b], dt) for b in range(nb)], axis=1) if nb else pos * 0

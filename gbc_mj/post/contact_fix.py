@@ -572,13 +572,20 @@ def _reach_lowering(chains: tuple[LegChain, ...], hips: list[np.ndarray], feet: 
     the root: no FK needed); max-filtered and smoothed."""
     need = np.zeros(hips[0].shape[0])
     for ch, hip, (p0, _), (pt, _) in zip(chains, hips, feet, targets, strict=True):
-        d = pt - hip
-        lim_len = np.maximum(ch.reach_m * cfg.reach_margin,
-                             np.minimum(rowops.norm(p0 - hip), ch.reach_m * 0.999))
-        rad = lim_len ** 2 - (d[:, :2] ** 2).sum(axis=1)
-        s = np.where(rad > 0, -d[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
-        need = np.maximum(need, np.clip(s, 0.0, cfg.max_root_lowering_m))
+        need = np.maximum(need, reach_deficit(ch, pt - hip, rowops.norm(p0 - hip), reach_margin=cfg.reach_margin,
+                                              max_m=cfg.max_root_lowering_m))
     return smooth_max(need, int(round(cfg.reach_smooth_s / dt)))
+
+
+def reach_deficit(ch: LegChain, to_target: np.ndarray, natural_m: np.ndarray, *, reach_margin: float,
+                  max_m: float) -> np.ndarray:
+    """(T,) how far the hip must come down [m] (capped at ``max_m``) so a foot target ``to_target`` (T, 3) away
+    from it is within ``reach_margin`` of the straight leg, or within the input's own hip-foot distance
+    ``natural_m`` (T,) where that is longer (never beyond 0.999 of the straight leg)."""
+    lim_len = np.maximum(ch.reach_m * reach_margin, np.minimum(natural_m, ch.reach_m * 0.999))
+    rad = lim_len ** 2 - (to_target[:, :2] ** 2).sum(axis=1)
+    s = np.where(rad > 0, -to_target[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
+    return np.clip(s, 0.0, max_m)
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,7 @@ from gbc_mj.post.contact_fix import (
     ContactFixConfig,
     LegChain,
     leg_chains,
+    reach_deficit,
     smooth_max,
     sole_world,
     solve_leg_restart,
@@ -54,10 +55,11 @@ from gbc_mj.robot.kinematics import buffer_address, kinematics_bytes, mjdata_spa
 from gbc_mj.robot.model import CompiledRobot
 from gbc_mj.sim.contacts import SupportPolygons, support_distance, support_polygons
 from gbc_mj.sim.dynamics import qacc_from_qvel, qvel_from_qpos, rne_to_inverse
-from gbc_mj.transforms import quat_rotate, quat_to_mat
+from gbc_mj.transforms import cross3, quat_rotate, quat_to_mat
 from gbc_mj.types import RobotMotion
 
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: no ZMP (as gbc_mj.sim.dynamics: near flight)
+_MAX_LOWERING_M = 0.1  # [m] the most a root shift may lower the root to keep a held foot in reach
 _EDGE_FRAMES = 2  # frames at each clip end without a ZMP constraint (one-sided differences)
 
 
@@ -778,11 +780,7 @@ class _Legs:
                                 for c, (a_w, ax_w, _) in zip(ch.cols, hinges, strict=True)])
             jac = np.zeros(lp.shape + (len(hinges),))  # (T, K, 3, J)
             for h, (a_w, ax_w, kb) in enumerate(hinges):
-                d = lp[:, kb:] - a_w[:, None]
-                ax = ax_w[:, None]
-                jac[:, kb:, 0, h] = ax[..., 1] * d[..., 2] - ax[..., 2] * d[..., 1]
-                jac[:, kb:, 1, h] = ax[..., 2] * d[..., 0] - ax[..., 0] * d[..., 2]
-                jac[:, kb:, 2, h] = ax[..., 0] * d[..., 1] - ax[..., 1] * d[..., 0]
+                jac[:, kb:, :, h] = cross3(ax_w[:, None], lp[:, kb:] - a_w[:, None])
             mov.append(np.eye(3) - jac @ gain[:, None])
             pos.append(lp)
         self.move = np.concatenate(mov, axis=1)  # (T, L, 3, 3)
@@ -864,12 +862,8 @@ def _lowering(clip: _Clip, d_xy: np.ndarray, cfg: DynamicsFixConfig) -> np.ndarr
     for ch, hip, (p, _) in zip(clip.chains, clip.hips, clip.feet, strict=True):
         new_hip = hip.copy()
         new_hip[:, :2] += d_xy
-        d = p - new_hip
-        lim_len = np.maximum(ch.reach_m * cfg.reach_margin,
-                             np.minimum(rowops.norm(p - hip), ch.reach_m * 0.999))
-        rad = lim_len ** 2 - (d[:, :2] ** 2).sum(axis=1)
-        s = np.where(rad > 0, -d[:, 2] - np.sqrt(np.maximum(rad, 0.0)), 0.0)
-        need = np.maximum(need, np.clip(s, 0.0, 0.1))
+        need = np.maximum(need, reach_deficit(ch, p - new_hip, rowops.norm(p - hip), reach_margin=cfg.reach_margin,
+                                              max_m=_MAX_LOWERING_M))
     if not need.any():
         return need
     return smooth_max(need, int(round(cfg.reach_smooth_s / clip.dt)))

@@ -265,8 +265,7 @@ def record_clip(path_rrd: str | os.PathLike[str], robot: CompiledRobot, motion: 
             sink = ChunkSink()  # everything per clip goes out in one send_chunks call
             sink.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             sink.chunks.extend(geometry.chunks)
-            log_body_transforms(sink, robot.model, geometry.animated, replay, geometry=geometry,
-                                deadband=deadband)
+            log_body_transforms(sink, robot.model, replay, geometry=geometry, deadband=deadband)
             if human_pos_w is not None:
                 _log_human(sink, np.asarray(human_pos_w))
             _log_contacts(sink, robot, motion, replay)

@@ -387,12 +387,11 @@ def changed_rows(x: np.ndarray, step: float) -> np.ndarray:
     return keep
 
 
-def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
-                        replay: ReplayResult, *, deadband: float = POSE_DEADBAND,
-                        geometry: RobotGeometry | None = None) -> None:
-    """The per-frame transforms of the animated bodies, each relative to its parent: ONE chunk per body, on
-    the body's own entity, that also carries the body's geometry in its first row (``geometry``, the
-    robot's :func:`robot_geometry`; None: transforms only).
+def log_body_transforms(rec: Sink, model: mujoco.MjModel, replay: ReplayResult, *, geometry: RobotGeometry,
+                        deadband: float = POSE_DEADBAND) -> None:
+    """The per-frame transforms of the robot's animated bodies (``geometry.animated``, of the robot's
+    :func:`robot_geometry`), each relative to its parent: ONE chunk per body, on the body's own entity, that
+    also carries the body's geometry in its first row.
 
     A split hinge (:func:`is_split_hinge`) gets, in every row, its fixed frame as ``translation`` (and
     ``quaternion`` where ``body_quat`` is not the identity) plus a ``rotation_axis_angle`` about the joint
@@ -406,11 +405,10 @@ def log_body_transforms(rec: Sink, model: mujoco.MjModel, bodies: Sequence[int],
     (:func:`changed_rows`: [rad] for angles, [m] and quaternion components for the others); 0 = every frame.
     """
     t = replay.num_frames
-    bodies = [b for b in bodies if int(model.body_jntnum[b]) > 0]
+    bodies = [b for b in geometry.animated if int(model.body_jntnum[b]) > 0]
     if not bodies or t == 0:
         return
-    paths = body_frame_paths(model) if geometry is None else geometry.paths
-    drawing = {} if geometry is None else geometry.per_frame
+    paths, drawing = geometry.paths, geometry.per_frame
 
     def send(b: int, keep: np.ndarray, columns: list[Any]) -> None:
         columns += [first_row_only(desc, values, keep.size) for desc, values in drawing.get(b, [])]

@@ -9,9 +9,12 @@ import threading
 import weakref
 
 import numpy as np
+from _replay_fixtures import clean_motion
 
 from gbc_mj.robot.compile import compile_robot
 from gbc_mj.robot.registry import resolve_robot
+from gbc_mj.sim.replay import replay
+from gbc_mj.validate.checks import CheckConfig, replay_contact_wrench
 
 
 def _count_builds(calls: list[str]):
@@ -54,5 +57,20 @@ def test_a_dropped_robot_is_freed_without_the_cycle_collector() -> None:
     try:
         del robot
         assert ref() is None  # no robot <-> holder reference cycle keeps it (and its MjModel copies) alive
+    finally:
+        gc.enable()
+
+
+def test_the_dynamics_memos_keep_no_robot_alive() -> None:
+    """The per-clip memos of the inverse dynamics and the contact-wrench solve hold their inputs weakly: a
+    robot dropped after a replay and the torque check is freed at once (no memo entry keeps it)."""
+    robot = compile_robot(resolve_robot("g1"))
+    rep = replay(robot, clean_motion(robot, 40))
+    replay_contact_wrench(robot, rep, CheckConfig())
+    ref = weakref.ref(robot)
+    gc.disable()
+    try:
+        del robot
+        assert ref() is None
     finally:
         gc.enable()

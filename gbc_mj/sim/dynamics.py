@@ -187,7 +187,7 @@ def inverse_dynamics(robot: CompiledRobot, qpos: np.ndarray, dt: float, *, body_
             for r, x in zip(hit[0], inputs, strict=True)):
         return hit[2]
     result = _inverse_dynamics(robot, qpos, dt, body_pos_w=body_pos_w, body_quat_w=body_quat_w, qfrc=qfrc)
-    refs = tuple(weakref.ref(x) if isinstance(x, np.ndarray) else x for x in inputs)
+    refs = tuple(x if x is None or isinstance(x, float) else weakref.ref(x) for x in inputs)  # none kept alive
     with _FD_LOCK:
         _DYN_MEMO[id(qpos)] = (refs, digest, result)
         while len(_DYN_MEMO) > _FD_CACHE_SIZE:

@@ -775,18 +775,19 @@ def contact_wrench(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynam
     key = (id(replay), id(dyn))
     with _MEMO_LOCK:
         hit = _MEMO.get(key)
-    if hit is not None and hit[0]() is replay and hit[1]() is dyn and hit[2] == cfg and hit[3] is robot:
+    if hit is not None and hit[0]() is replay and hit[1]() is dyn and hit[2] == cfg and hit[3]() is robot:
         return hit[4]
     out = _contact_wrench(robot, replay, dyn, cfg)
-    with _MEMO_LOCK:
-        _MEMO[key] = (weakref.ref(replay), weakref.ref(dyn), cfg, robot, out)
+    with _MEMO_LOCK:  # every input held weakly: the memo keeps no clip and no robot alive
+        _MEMO[key] = (weakref.ref(replay), weakref.ref(dyn), cfg, weakref.ref(robot), out)
         while len(_MEMO) > _MEMO_SIZE:
             del _MEMO[next(iter(_MEMO))]
     return out
 
 
 # The last results, keyed by the identity of their replay and inverse dynamics (both frozen, their arrays
-# read-only; held by weak reference): the torque check and the recording's torque plots share one solve.
+# read-only; held by weak reference, as the robot): the torque check and the recording's torque plots share one
+# solve.
 _MEMO: dict[tuple[int, int], tuple] = {}
 _MEMO_LOCK = threading.Lock()
 _MEMO_SIZE = 16

@@ -215,8 +215,9 @@ def _frames(robot: CompiledRobot, replay: ReplayResult, dyn: InverseDynamics, cf
         rows = np.concatenate((np.where(hinge, cross3(axis, -anchor), axis), np.where(hinge, axis, 0.0)),
                               axis=2)
         cols = np.array([col_of[int(d)] for d in dofs], dtype=np.int64)
-        feet.append({"body": body, "cols": cols, "rows": rows,
-                     "pts": pts, "act": act, "ax": ax, "ay": ay})
+        foot = {"body": body, "cols": cols, "rows": rows, "pts": pts, "act": act, "ax": ax, "ay": ay}
+        foot["uv_box"] = _uv_box(foot)  # read by both rectangle tests: computed once per foot
+        feet.append(foot)
     weight = float(robot.mass_kg) * float(np.linalg.norm(model.opt.gravity))  # as sim.dynamics
     return _Frames(force, moment, np.asarray(dyn.qfrc, dtype=np.float64)[:, dof], effort, feet, weight)
 
@@ -232,7 +233,7 @@ def _rectangles(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     vertices, or 2 on a diagonal, the longest edge between two of them (or one vertex)."""
     pts, act, ax, ay = foot["pts"], foot["act"], foot["ax"], foot["ay"]
     n = act.sum(axis=1)
-    u, v, umin, umax, vmin, vmax = _uv_box(foot)
+    u, v, umin, umax, vmin, vmax = foot["uv_box"]
     on_u = (np.abs(u - umin[:, None]) <= _RECT_TOL_M) | (np.abs(u - umax[:, None]) <= _RECT_TOL_M)
     on_v = (np.abs(v - vmin[:, None]) <= _RECT_TOL_M) | (np.abs(v - vmax[:, None]) <= _RECT_TOL_M)
     corner = ~act | (on_u & on_v)
@@ -320,7 +321,7 @@ def _outer_rectangle(foot: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cone contains the support's (forces at points inside a rectangle are sums of forces at its corners, in the
     same pyramid), so a wrench outside it has no contact force, exactly."""
     act, ax, ay = foot["act"], foot["ax"], foot["ay"]
-    _, _, umin, umax, vmin, vmax = _uv_box(foot)
+    _, _, umin, umax, vmin, vmax = foot["uv_box"]
     any_ = act.any(axis=1)
     umin, umax = np.where(any_, umin, 0.0), np.where(any_, umax, 0.0)
     vmin, vmax = np.where(any_, vmin, 0.0), np.where(any_, vmax, 0.0)

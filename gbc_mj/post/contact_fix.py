@@ -47,6 +47,7 @@ import functools
 import logging
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import mujoco
@@ -162,26 +163,13 @@ class LegChain:
         Each hinge is R·Rot(axis, θ) = R + sin θ·(R K) + (1 - cos θ)·(R K²) with the constant skew matrix K, so a
         joint costs two constant (3T, 3) x (3, 3) products and element-wise work (no batched 3x3 matmuls).
         """
-        p = np.asarray(root_pos, dtype=np.float64)
-        r = np.ascontiguousarray(root_rot, dtype=np.float64)
         axes, anchors = [], []
-        th_all = np.asarray(q, dtype=np.float64)[:, self._hinge_cols]  # (T, H): sin/cos once for all hinges
-        sin_all = np.sin(th_all)[:, :, None, None]
-        vers_all = (1.0 - np.cos(th_all))[:, :, None, None]
-        h = 0
-        for bp, br, js in self._prepared:
-            p = p + rowops.matvec_const(r, bp)
-            if br is not None:
-                r = rowops.matmul_const(r, br)
-            for _col, axis, anchor, k, kk in js:
-                a_w = p + rowops.matvec_const(r, anchor) if anchor is not None else p
+        p, r = np.asarray(root_pos, dtype=np.float64), np.asarray(root_rot, dtype=np.float64)  # a chain of none
+        for _k, p, r, hinges in self.walk(root_pos, root_rot, q):
+            for a_w, r_before, axis in hinges:
                 anchors.append(a_w)
                 if jac:
-                    axes.append(rowops.matvec_const(r, axis))
-                r = r + sin_all[:, h] * rowops.matmul_const(r, k) + vers_all[:, h] * rowops.matmul_const(r, kk)
-                h += 1
-                if anchor is not None:
-                    p = a_w - rowops.matvec_const(r, anchor)
+                    axes.append(rowops.matvec_const(r_before, axis))
         hip = anchors[0] if anchors else p
         if not jac:
             return p, r, None, hip
@@ -189,6 +177,32 @@ class LegChain:
         an = np.stack(anchors, axis=2)
         jp = rowops.cross_axis1(ax, p[:, :, None] - an)
         return p, r, np.concatenate((jp, ax), axis=1), hip
+
+    def walk(self, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray
+             ) -> Iterator[tuple[int, np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]]:
+        """The chain FK body by body: per chain body k, (k, its world position (T, 3) and rotation (T, 3, 3)
+        after its joints, its hinges as (world anchor (T, 3), the body rotation before the hinge turns it
+        (T, 3, 3), the hinge's local axis (3,))). The one FK loop of :meth:`fk` and of the dynamics fix's
+        per-body frames (:mod:`gbc_mj.sim.dynamics_fix`)."""
+        p = np.asarray(root_pos, dtype=np.float64)
+        r = np.ascontiguousarray(root_rot, dtype=np.float64)
+        th_all = np.asarray(q, dtype=np.float64)[:, self._hinge_cols]  # (T, H): sin/cos once for all hinges
+        sin_all = np.sin(th_all)[:, :, None, None]
+        vers_all = (1.0 - np.cos(th_all))[:, :, None, None]
+        h = 0
+        for body, (bp, br, js) in enumerate(self._prepared):
+            p = p + rowops.matvec_const(r, bp)
+            if br is not None:
+                r = rowops.matmul_const(r, br)
+            hinges = []
+            for _col, axis, anchor, k, kk in js:
+                a_w = p + rowops.matvec_const(r, anchor) if anchor is not None else p
+                hinges.append((a_w, r, axis))
+                r = r + sin_all[:, h] * rowops.matmul_const(r, k) + vers_all[:, h] * rowops.matmul_const(r, kk)
+                h += 1
+                if anchor is not None:
+                    p = a_w - rowops.matvec_const(r, anchor)
+            yield body, p, r, hinges
 
     @functools.cached_property
     def _hinge_cols(self) -> np.ndarray:

@@ -258,24 +258,13 @@ def _ne_sums(mass: np.ndarray, inertia: np.ndarray, pos: np.ndarray, mat: np.nda
 
 def _leg_frames(ch: LegChain, bd: _Bodies, ids: np.ndarray, root_p: np.ndarray, root_r: np.ndarray, *,
                 q: np.ndarray, hinges: list | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """CoMs (T, K, 3) and inertial frames (T, K, 3, 3) of one leg's bodies by the chain FK (the steps of
-    :meth:`LegChain.fk` on its prepared bodies and hinges, every body kept). ``hinges``: a list that gets
+    """CoMs (T, K, 3) and inertial frames (T, K, 3, 3) of one leg's bodies by the chain FK
+    (:meth:`LegChain.walk`, every body kept). ``hinges``: a list that gets
     (anchor (T, 3), axis (T, 3), body index) of every hinge, chain order (= ``ch.cols``)."""
-    p, r = root_p, root_r
     cp, cr = [], []
-    for k, ((bp, br, js), b) in enumerate(zip(ch._prepared, ids, strict=True)):
-        p = p + rowops.matvec_const(r, bp)
-        if br is not None:
-            r = rowops.matmul_const(r, br)
-        for col, axis, anchor, kx, kxx in js:
-            a_w = p + rowops.matvec_const(r, anchor) if anchor is not None else p
-            if hinges is not None:
-                hinges.append((a_w, rowops.matvec_const(r, axis), k))
-            th = q[:, col]
-            r = (r + np.sin(th)[:, None, None] * rowops.matmul_const(r, kx)
-                 + (1.0 - np.cos(th))[:, None, None] * rowops.matmul_const(r, kxx))
-            if anchor is not None:
-                p = a_w - rowops.matvec_const(r, anchor)
+    for (k, p, r, hs), b in zip(ch.walk(root_p, root_r, q), ids, strict=True):
+        if hinges is not None:
+            hinges.extend((a_w, rowops.matvec_const(r_before, axis), k) for a_w, r_before, axis in hs)
         cp.append(p + rowops.matvec_const(r, bd.ipos[b]))
         cr.append(rowops.matmul_const(r, bd.imat[b]))
     return np.stack(cp, axis=1), np.stack(cr, axis=1)

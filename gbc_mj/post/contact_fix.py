@@ -144,6 +144,7 @@ class LegChain:
         cols: (J,) dof columns of the chain's joints, root side first.
         sole_pts: (P, 3) sole points in the foot body frame [m]. heel/toe: (3,) heel and toe edge midpoints.
         reach_m: hip (first joint anchor) -> foot body origin distance with every joint at 0 [m].
+        body_ids: (B,) the model body ids of the chain's bodies, root side first (the foot body last).
     """
 
     body_pos: tuple[np.ndarray, ...]
@@ -154,6 +155,7 @@ class LegChain:
     heel: np.ndarray
     toe: np.ndarray
     reach_m: float
+    body_ids: np.ndarray
 
     def fk(self, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, *, jac: bool = False
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
@@ -257,7 +259,8 @@ def _build_leg_chains(robot: CompiledRobot) -> tuple[LegChain, ...]:
         toe = np.array([bottom[:, 0].max(), bottom[:, 1].mean(), lo])
         ch = LegChain(tuple(np.asarray(model.body_pos[b], np.float64) for b in path),
                       tuple(_mat_of(model.body_quat[b]) for b in path), tuple(joints),
-                      np.array([c for js in joints for c, _, _ in js], dtype=np.int64), pts, heel, toe, 0.0)
+                      np.array([c for js in joints for c, _, _ in js], dtype=np.int64), pts, heel, toe, 0.0,
+                      np.array(path, dtype=np.int64))
         p, _, _, hip = ch.fk(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, len(robot.dof_names))))
         chains.append(dataclasses.replace(ch, reach_m=float(np.linalg.norm(p - hip))))
     return tuple(chains)

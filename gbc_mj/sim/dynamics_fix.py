@@ -149,14 +149,7 @@ def _make_bodies(robot: CompiledRobot) -> _Bodies:
     model = robot.model
     nb = int(model.nbody)
     mass = np.asarray(model.body_mass[1:], dtype=np.float64)
-    legs = []
-    for f in robot.spec.feet:
-        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.body)
-        path = []
-        while b != robot.root_body_id and b > 0:
-            path.append(b - 1)
-            b = int(model.body_parentid[b])
-        legs.append(np.array(path[::-1], dtype=np.int64))
+    legs = [ch.body_ids - 1 for ch in leg_chains(robot)]  # indices into the arrays without the world body
     in_leg = np.zeros(nb - 1, dtype=bool)
     for ids in legs:
         in_leg[ids] = True

@@ -442,14 +442,10 @@ def _send_series(rec: ChunkSink, path: str, idx: list[rr.TimeColumn], values: np
         ListColumn(_scalars_descriptor(), pa.ListArray.from_arrays(offsets, pa.array(values.reshape(-1))))])
 
 
-_SCALARS_DESCRIPTOR: list[Any] = []
-
-
+@functools.cache
 def _scalars_descriptor() -> Any:
     """The ``Scalars:scalars`` component descriptor (taken from rerun itself, once)."""
-    if not _SCALARS_DESCRIPTOR:
-        _SCALARS_DESCRIPTOR.append(next(iter(rr.Scalars.columns(scalars=np.zeros(1)))).descriptor)
-    return _SCALARS_DESCRIPTOR[0]
+    return next(iter(rr.Scalars.columns(scalars=np.zeros(1)))).descriptor
 
 
 def _near_limit(ratio_max: np.ndarray) -> np.ndarray:

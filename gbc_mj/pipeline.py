@@ -332,7 +332,8 @@ class ClipProcessor:
                 motion = avoid_self_collision_motion(self.robot, motion, cfg.collision)
         if cfg.dynamics_fix.enabled:
             with stage("dynamics_fix"):
-                before, motion = motion, correct_dynamics(self.robot, motion, cfg.dynamics_fix)
+                before, motion = motion, correct_dynamics(self.robot, motion, cfg.dynamics_fix,
+                                                          friction_mu=cfg.checks.friction_mu)
             fix = motion.meta.get("dynamics_fix")
             if isinstance(fix, dict) and fix.get("applied"):  # the report's torque ratio before the correction
                 with stage("dynamics_before"):

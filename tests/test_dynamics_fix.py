@@ -16,6 +16,7 @@ from gbc_mj.post.contact_fix import ContactFixConfig, leg_chains, sole_world, so
 from gbc_mj.sim import dynamics_fix as dfx
 from gbc_mj.sim.dynamics import centre_of_pressure, inverse_qfrc, qacc_from_qvel, qvel_from_qpos
 from gbc_mj.sim.dynamics_fix import DynamicsFixConfig, correct_dynamics, multibody_zmp
+from gbc_mj.sim.wrench import cwc_violation
 from gbc_mj.transforms import quat_rotate, quat_to_mat
 from gbc_mj.types import RobotMotion
 
@@ -216,7 +217,7 @@ def test_regulariser_band_matches_dense():
     d1, d2 = np.diff(eye, axis=0) / dt, np.diff(eye, 2, axis=0) / dt ** 2
     dw = np.stack([dfx._wide_acc(eye[:, j], dt) for j in range(t)], axis=1)
     wv = np.full(t - 1, cfg.vel_time_s ** 2)
-    wv[:3] = wv[-3:] = cfg.vel_time_s ** 2 * cfg.flight_weight  # the shift starts and ends at rest
+    wv[:1] = wv[-1:] = cfg.vel_time_s ** 2 * cfg.flight_weight  # the shift starts and ends at rest
     dense = (eye + d1.T @ (wv[:, None] * d1) + cfg.acc_time_s ** 4 * d2.T @ d2
              + cfg.flight_weight * cfg.acc_time_s ** 4 * dw[air].T @ dw[air])
     band = dfx._regulariser_band(t, dt, air, cfg)
@@ -241,6 +242,89 @@ def test_solve_shift_satisfies_constraints(rng):
     zmp = offset + dfx._apply_stencil(stencil, delta)
     assert (np.abs(zmp[:, 0]) <= 0.02 + 1e-4).all() and (np.abs(zmp[:, 1]) <= 0.01 + 1e-4).all()
     assert np.abs(delta).max() < 0.1
+
+
+def _kkt_gradient(band, stencil, rows, offset, delta, *, w):
+    """Gradient of Σ δᵀ·reg·δ + w Σ max(0, n·(offset + Sδ) − h)² at δ (T, 2)."""
+    frame, normal, h = rows
+    t = delta.shape[0]
+    z = offset + dfx._apply_stencil(stencil, delta)
+    v = np.maximum((normal * z[frame]).sum(1) - h, 0.0)
+    per_frame = np.zeros((t, 2))
+    np.add.at(per_frame, frame, (2 * w * v)[:, None] * normal)
+    s_t = np.zeros((t, 2))  # Sᵀ applied to the per-frame ZMP gradient
+    for o in range(-2, 3):
+        lo, hi = max(0, -o), min(t, t - o)
+        s_t[lo + o:hi + o] += stencil[lo:hi, 2 + o, None] * per_frame[lo:hi]
+    return 2 * dfx._band_apply(band, delta) + s_t
+
+
+def test_solve_shift_reaches_the_minimiser_with_opposing_rows():
+    """Rows on opposite sides of one frame (a yaw diamond inside a box): the Newton iterations end at the
+    objective's minimiser (zero gradient), and every row holds to the hinge's stiffness. Rows that could only
+    join the active set, as before, pulled the ZMP onto both sides of the diamond at once."""
+    t, dt = 120, 0.02
+    cfg = DynamicsFixConfig()
+    band = dfx._regulariser_band(t, dt, np.zeros(t, dtype=bool), cfg)
+    stencil = -0.05 * dfx._band_of(lambda e: dfx._wide_acc(e, dt), t, 2)
+    stencil[:, 2] += 0.7
+    # the input ZMP sweeps across the box and out of it, as a walk's does over its stance foot
+    offset = np.column_stack((0.12 * np.sin(np.arange(t) * 0.15), 0.04 * np.cos(np.arange(t) * 0.15)))
+    r2 = 1.0 / np.sqrt(2.0)
+    box = [([1.0, 0.0], 0.10), ([-1.0, 0.0], 0.06), ([0.0, 1.0], 0.035), ([0.0, -1.0], 0.035)]
+    diamond = [([r2 * a, r2 * b], r2 * 0.09) for a in (1.0, -1.0) for b in (1.0, -1.0)]
+    frame = np.repeat(np.arange(t), len(box) + len(diamond))
+    normal = np.tile([n for n, _ in box + diamond], (t, 1))
+    h = np.tile([c for _, c in box + diamond], t)
+    delta, active = dfx._solve_shift(band, stencil, (frame, normal, h), offset=offset, cfg=cfg, active=None)
+    grad = _kkt_gradient(band, stencil, (frame, normal, h), offset, delta, w=cfg.zmp_weight)
+    assert np.abs(grad).max() < 1e-6 * max(1.0, np.abs(2 * dfx._band_apply(band, delta)).max())
+    z = offset + dfx._apply_stencil(stencil, delta)
+    assert ((normal * z[frame]).sum(1) - h).max() < 2e-3  # the squared hinge's give at w = 1e4
+    assert np.array_equal(active, (normal * z[frame]).sum(1) > h)
+
+
+def test_yaw_rows_are_the_cone_of_the_stance_sole(g1, standing, rng):
+    """Single support on a flat sole: a ZMP inside the sole satisfies every yaw row exactly where the
+    closed-form contact wrench cone of the sole's rectangle holds the wrench (friction within the pyramid)."""
+    clip = dfx._clip(g1, standing, DynamicsFixConfig())
+    t = standing.num_frames
+    planted = np.zeros_like(clip.planted)
+    planted[:, 0] = True  # single support on the left foot
+    clip = dataclasses.replace(clip, planted=planted)
+    ch, (p, r) = clip.chains[0], clip.feet[0]
+    sole = sole_world(p, r, ch.sole_pts)
+    ax = r[:, :2, 0] / np.linalg.norm(r[:, :2, 0], axis=1)[:, None]
+    ay = np.stack((-ax[:, 1], ax[:, 0]), axis=1)
+    on = sole[..., 2] <= 0.01
+    assert (on.sum(1) == 4).all()
+    u = np.where(on, (sole[..., :2] * ax[:, None]).sum(-1), np.nan)
+    v = np.where(on, (sole[..., :2] * ay[:, None]).sum(-1), np.nan)
+    hx, hy = 0.5 * (np.nanmax(u, 1) - np.nanmin(u, 1)), 0.5 * (np.nanmax(v, 1) - np.nanmin(v, 1))
+    centre = 0.5 * ((np.nanmax(u, 1) + np.nanmin(u, 1))[:, None] * ax + (np.nanmax(v, 1) + np.nanmin(v, 1))[:, None]
+                    * ay)
+    mu, fz = 0.8, 340.0
+    # a wrench per frame: force F at a ZMP z inside the sole plus a free yaw moment
+    lu, lv = rng.uniform(-0.95, 0.95, t) * hx, rng.uniform(-0.95, 0.95, t) * hy
+    zmp = centre + lu[:, None] * ax + lv[:, None] * ay
+    f_loc = np.column_stack((rng.uniform(-0.5, 0.5, t) * mu * fz, rng.uniform(-0.5, 0.5, t) * mu * fz,
+                             np.full(t, fz)))
+    force = np.column_stack((f_loc[:, 0, None] * ax + f_loc[:, 1, None] * ay, f_loc[:, 2]))
+    yaw = rng.uniform(-1.0, 1.0, t) * mu * (hx + hy) * fz
+    z3 = np.column_stack((zmp, np.zeros(t)))
+    moment = np.cross(z3, force) + np.column_stack((np.zeros((t, 2)), yaw))
+    f, n, h = dfx.yaw_rows(clip, zmp, np.ones(t, dtype=bool), mu=mu, margin=0.0, height_m=0.01, force=force,
+                           moment=moment)
+    assert np.array_equal(np.bincount(f, minlength=t), np.full(t, 8))
+    worst = np.full(t, -np.inf)
+    np.maximum.at(worst, f, (n * zmp[f]).sum(1) - h)
+    # the oracle: the moment about the rectangle's centre in its frame, and the cone's rows
+    c3 = np.column_stack((centre, np.zeros(t)))
+    m_c = np.cross(z3 - c3, force) + np.column_stack((np.zeros((t, 2)), yaw))
+    tau_loc = np.column_stack(((m_c[:, :2] * ax).sum(1), (m_c[:, :2] * ay).sum(1), m_c[:, 2]))
+    inside = cwc_violation(f_loc, tau_loc, hx, hy, mu) <= 1e-9
+    assert 0.2 < inside.mean() < 0.8  # both outcomes are exercised
+    assert np.array_equal(worst <= 1e-12, inside)
 
 
 def test_ankle_rows_bound_the_single_support_zmp(g1, standing):
@@ -272,7 +356,7 @@ def test_config_from_toml(tmp_path):
 
 @pytest.mark.parametrize("kwargs, match", [
     ({"iterations": 0}, "iterations"), ({"zmp_margin_m": -1.0}, "margin"),
-    ({"max_shift_m": 0.0}, "max_shift_m"), ({"acc_time_s": -1.0}, "acc_time")])
+    ({"max_shift_m": 0.0}, "max_shift_m"), ({"acc_time_s": -1.0}, "acc_time"), ({"hold_sole_m": 0.0}, "hold_sole_m")])
 def test_config_validation(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         DynamicsFixConfig(**kwargs)

@@ -12,15 +12,16 @@ replay. Z-up world, SI units, wxyz quaternions, time on axis 0 (:mod:`gbc_mj.con
    of the ZMP moves *exactly* linearly, ΔZMP = a(t)·δ − b(t)·δ̈ with a = m_u(c̈_uz + g)/F_z and
    b = m_u·c_uz/F_z (a cart-table model with time-varying coefficients; the legs' share is the factor ``κ``,
    the mass fraction of each leg body that moves with the hip). δ solves one banded least-squares problem
-   over the whole clip: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² plus a stiff squared-hinge penalty on every support
-   polygon edge (inset by the margin) that the predicted ZMP crosses (opt-in: and in single support on the
-   band the stance ankle's effort limits allow, |τ| = F_z·|n·(z − a)|), by active-set (semi-smooth Newton)
-   iterations, each one banded Cholesky; airborne frames get δ̈ = 0 only (the flight stays ballistic). The
-   legs follow to first order (J·Δq = −δ per foot) while the rounds search and are then re-solved by the
-   contact fix's leg IK with every foot's world pose held; the ZMP after a shift is the input's mj_rne one
-   plus the upper body's exact change plus the change of the legs' own Newton-Euler sums (body trajectories
-   by their chain FK, differenced), and the problem is solved again around the new state until every stance
-   ZMP lies inside by the margin: Yamane & Nakamura's dynamics filter idea on the cart-table model.
+   over the whole clip: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² plus a stiff squared-hinge penalty on every row the
+   predicted ZMP crosses: the support polygon's edges (inset by the margin); in single support on a flat sole
+   the yaw rows of its contact wrench cone (Caron et al. 2015; the ZMP where friction holds the yaw moment,
+   :func:`yaw_rows`); opt-in, the band the stance ankle's effort limits allow, |τ| = F_z·|n·(z − a)|. It is
+   solved by semi-smooth Newton with a line search, each step one banded Cholesky; airborne frames get δ̈ = 0
+   only (the flight stays ballistic). The legs follow to first order (J·Δq = −δ per foot) while the rounds
+   search and are then re-solved by the contact fix's leg IK with every foot's world pose held; the ZMP and
+   the wrench after a shift are the checks' own ``mj_rne`` of the new state, and the problem is solved again
+   around it until every stance ZMP lies inside its rows by the margin: Yamane & Nakamura's dynamics filter
+   idea on the cart-table model.
 4. **Bounded**: a clip whose shift would exceed ``max_shift_m`` gets that shift scaled down to the bound (the
    same smooth shape, a partial correction) and ``converged = False`` with the shift it would need. The reach
    of a leg is kept by lowering the root a little where a held foot would be out of reach.
@@ -32,6 +33,7 @@ their joints, so a clip already inside comes back with identical arrays.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -60,7 +62,6 @@ from gbc_mj.types import RobotMotion
 
 _MIN_FZ_FRAC = 0.05  # |F_z| below 5 % of m·g: no ZMP (as gbc_mj.sim.dynamics: near flight)
 _MAX_LOWERING_M = 0.1  # [m] the most a root shift may lower the root to keep a held foot in reach
-_EDGE_FRAMES = 2  # frames at each clip end without a ZMP constraint (one-sided differences)
 
 
 @dataclass(frozen=True)
@@ -72,9 +73,10 @@ class DynamicsFixConfig:
     # covers the linearised legs' error (~1 mm) and leaves the contact-wrench LP (yaw friction) some room
     zmp_margin_m: float = 0.01
     max_shift_m: float = 0.10  # larger root displacements are not applied (issue 18: max <= 10 cm accepted)
-    # outer rounds (QP -> first-order legs -> ZMP; the leg IK once inside): walks converge in 2-3, and a 4th
-    # round moved the ZMP-outside-margin fraction of the samples by 0.006 for 15 % more time
-    iterations: int = 3
+    # outer rounds (QP -> first-order legs -> ZMP; the leg IK once inside or in the last round): with the yaw
+    # rows a 4th round (it refreshes them from the first exact wrench) took G1 g105_walk_straight's unbalanced
+    # fraction from 0.033 to 0; more rounds changed no real clip (6 tried)
+    iterations: int = 4
     tol_m: float = 1e-3  # converged when every stance ZMP is inside by zmp_margin_m - tol_m
     # regularisation of the shift: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² per frame. τ_a penalises the fast root
     # oscillations that would move the ZMP through -b·δ̈ with a tiny displacement (jerky torques); 0.12 s
@@ -99,6 +101,12 @@ class DynamicsFixConfig:
     # clips tried, 77 mm at the worst frame unguarded); 5 mm instead of 3 let H1's ZMP-outside fraction after
     # fall from 0.21 to 0.17 (G1 unchanged)
     hold_tol_m: float = 3e-3
+    # ... or one of its sole points farther than this up or down [m]: a tilt H1's 5-dof legs trade for the
+    # held position. Judged by the position alone, fair_running's soles went 4.6 cm into the floor (1.9 before
+    # the shift) and pymo_walk_figure8 lost its flight check on H1; 3 mm here also stopped the shift on good
+    # G1 frames (balance fraction 0.02 -> 0.09 on asf_walk_circle), 8 mm keeps a sole point in the 1 cm
+    # contact band
+    hold_sole_m: float = 8e-3
     # opt-in: in single support the ZMP also stays where the stance ankle's effort can hold it, |τ| =
     # F_z·|n·(z − a)| <= ankle_effort_frac·effort for leg hinges within ankle_height_m of the floor (G1:
     # 35 N·m over ~400 N is 8.7 cm from the ankle, its toe edge 13.5 cm ahead). Measured: torque passes on
@@ -110,6 +118,12 @@ class DynamicsFixConfig:
     ankle_limits: bool = False
     ankle_effort_frac: float = 0.85
     ankle_height_m: float = 0.15
+    # in single support on a flat (rectangular) sole the ZMP also stays where friction can hold the yaw moment:
+    # the yaw rows of the rectangle's contact wrench cone (Caron et al. 2015), linear in the ZMP for the input's
+    # horizontal force and yaw moment. Without them the correction parks the ZMP at the polygon's margin,
+    # where the yaw capacity μ·F_z·(X − |u| + Y − |v|) is smallest: G1 g105_walk_straight kept 40 of 151
+    # frames without a contact force, all single support with the yaw moment beyond that capacity
+    yaw_rows: bool = True
     reach_margin: float = 0.985  # a held foot beyond this fraction of the straight leg lowers the root
     reach_smooth_s: float = 0.25  # that lowering is max-filtered and smoothed over this time [s]
 
@@ -119,6 +133,9 @@ class DynamicsFixConfig:
                               f"{self.zmp_margin_m}, {self.max_shift_m}")
         if int(self.iterations) < 1:
             raise ConfigError(f"DynamicsFixConfig.iterations must be >= 1, got {self.iterations}")
+        if not (self.hold_tol_m > 0 and self.hold_sole_m > 0):
+            raise ConfigError(f"DynamicsFixConfig: hold_tol_m and hold_sole_m must be > 0 [m], got "
+                              f"{self.hold_tol_m}, {self.hold_sole_m}")
         if min(self.vel_time_s, self.acc_time_s, self.zmp_weight, self.flight_weight) < 0:
             raise ConfigError(f"DynamicsFixConfig: vel_time_s, acc_time_s, zmp_weight, flight_weight must be "
                               f">= 0, got {self.vel_time_s}, {self.acc_time_s}, {self.zmp_weight}, "
@@ -172,11 +189,13 @@ def _make_bodies(robot: CompiledRobot) -> _Bodies:
                    (m_u + moved) / max(m_u, 1e-9), float(np.linalg.norm(model.opt.gravity)))
 
 
-def _rne_pass(robot: CompiledRobot, qpos: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _rne_pass(robot: CompiledRobot, qpos: np.ndarray, dt: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Inverse dynamics of (T, Q) states as the replay and the checks compute it (finite-difference qvel/qacc,
     ``mj_kinematics`` + ``mj_comPos`` + ``mj_comVel`` + ``mj_rne``, contacts off): the Newton-Euler sums
-    [F_z, N_x, N_y] (T, 3) of the root wrench (:func:`_ne_sums`' convention: ZMP = (N_x, N_y) / F_z) and the
-    body CoMs (T, B, 3) [m] (``xipos``, world body dropped)."""
+    [F_z, N_x, N_y] (T, 3) of the root wrench (:func:`_ne_sums`' convention: ZMP = (N_x, N_y) / F_z), the
+    body CoMs (T, B, 3) [m] (``xipos``, world body dropped), and the root wrench itself: force (T, 3) [N] and
+    moment about the world origin (T, 3) [N·m]."""
     model = robot.model
     qvel = qvel_from_qpos(model, qpos, dt)
     qacc = qacc_from_qvel(qvel, dt)
@@ -201,7 +220,7 @@ def _rne_pass(robot: CompiledRobot, qpos: np.ndarray, dt: float) -> tuple[np.nda
     force = qfrc[:, adr:adr + 3]
     moment = quat_rotate(qpos[:, 3:7], qfrc[:, adr + 3:adr + 6]) + np.cross(qpos[:, :3], force)  # about 0
     sums = np.stack((force[:, 2], -moment[:, 1], moment[:, 0]), axis=1)
-    return sums, xip.view(np.float64).reshape(t, nb, 3)[:, 1:]
+    return sums, xip.view(np.float64).reshape(t, nb, 3)[:, 1:], np.ascontiguousarray(force), moment
 
 
 def _body_frames(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -350,7 +369,7 @@ def _regulariser_band(t: int, dt: float, air: np.ndarray, cfg: DynamicsFixConfig
     # the shift starts and ends at rest: its first and last velocities weigh as much as a flight's δ̈ (free
     # ends would let the QP ride the cart-table's unstable mode: a shift that runs off at the clip ends)
     wv = np.full(t - 1, kv)
-    wv[:_EDGE_FRAMES + 1] = wv[t - 2 - _EDGE_FRAMES:] = kv * cfg.flight_weight
+    wv[:1] = wv[t - 2:] = kv * cfg.flight_weight
 
     def op(e: np.ndarray) -> np.ndarray:
         out = e + d1t(wv * np.diff(e)) + ka * d1t(d1t(np.diff(e, 2)))
@@ -384,10 +403,16 @@ def _solve_shift(reg_band: np.ndarray, stencil: np.ndarray, rows: tuple[np.ndarr
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Shift δ (T, 2) minimising Σ δᵀ·reg·δ + w Σ_rows max(0, n·(offset + ΔZMP(δ))_frame − h)².
 
-    ΔZMP(δ)_t = Σ_o stencil[t, 2 + o]·δ_{t+o} (o = -2..2). Active-set (semi-smooth Newton) iterations on the
-    squared hinge, one banded Cholesky each (frames interleaved x0, y0, x1, ...: half bandwidth 9, LAPACK's
-    upper band storage ``ab[9 + i - j, j] = A[i, j]``); ``active`` warm-starts the set. Returns (δ, the final
-    active rows).
+    ΔZMP(δ)_t = Σ_o stencil[t, 2 + o]·δ_{t+o} (o = -2..2). Semi-smooth Newton on this convex, piecewise
+    quadratic objective: each step solves the quadratic of the current active rows (the rows violated at the
+    current δ) by one banded Cholesky (frames interleaved x0, y0, x1, ...: half bandwidth 9, LAPACK's upper
+    band storage ``ab[9 + i - j, j] = A[i, j]``), then a backtracking line search on the true objective
+    takes as much of the step as lowers it. It stops at the minimiser (a full step whose violated rows are
+    the rows it was solved with). A row that is active is a two-sided spring (n·z = h), so the set must be
+    re-read from the violations each step: letting rows only join (as before) pulled the ZMP onto opposite
+    rows of a frame at once, and with the yaw rows' diamonds the solution missed its own rows by up to 5 cm
+    where a 2 cm shift meets them all (G1 g105_walk_straight). ``active`` warm-starts the first step's set
+    (from δ = 0). Returns (δ, the final active rows).
     """
     frame, normal, h = rows
     t = offset.shape[0]
@@ -400,18 +425,28 @@ def _solve_shift(reg_band: np.ndarray, stencil: np.ndarray, rows: tuple[np.ndarr
             ab_reg[9 - 2 * k, 2 * k + c::2] = reg_band[:t - k, 4 + k]
     pairs = [(o, o2, stencil[:, 2 + o] * stencil[:, 2 + o2]) for o in range(-2, 3) for o2 in range(o, 3)]
     nxx, nxy, nyy = normal[:, 0] ** 2, normal[:, 0] * normal[:, 1], normal[:, 1] ** 2
+
+    def row_lhs(d: np.ndarray) -> np.ndarray:
+        return (normal * _apply_stencil(stencil, d)[frame]).sum(1)
+
+    def hinge(lhs_: np.ndarray) -> float:
+        v = np.maximum(lhs_ - rhs_all, 0.0)
+        return float(w * (v @ v))
+
     delta = np.zeros((t, 2))
-    for it in range(40):
+    lhs = np.zeros(rhs_all.size)
+    f_now = hinge(lhs)
+    for _ in range(60):
         fa = frame[active]
         wts = [np.bincount(fa, weights=w * v[active], minlength=t) for v in (nxx, nxy, nyy)]
         wsym = {(0, 0): wts[0], (0, 1): wts[1], (1, 0): wts[1], (1, 1): wts[2]}
         ut = np.stack([np.bincount(fa, weights=w * rhs_all[active] * normal[active, c], minlength=t)
                        for c in range(2)], axis=1)
-        ab = ab_reg.copy()
         rhs = np.zeros((t, 2))
         for o in range(-2, 3):  # frame t's ZMP row reaches frames t + o
             lo, hi = max(0, -o), min(t, t - o)
             rhs[lo + o:hi + o] += stencil[lo:hi, 2 + o, None] * ut[lo:hi]
+        ab = ab_reg.copy()
         for o, o2, pr in pairs:  # block (t + o, t + o2) += stencil_o·stencil_o2·W_t
             k = o2 - o
             lo, hi = max(0, -o), min(t, t - o2)
@@ -421,14 +456,23 @@ def _solve_shift(reg_band: np.ndarray, stencil: np.ndarray, rows: tuple[np.ndarr
                         continue
                     j0 = 2 * (lo + o2) + c2
                     ab[9 - 2 * k - c2 + c, j0:j0 + 2 * (hi - lo):2] += pr[lo:hi] * wsym[(c, c2)][lo:hi]
-        delta = solveh_banded(ab, rhs.reshape(-1), check_finite=False).reshape(t, 2)
-        lhs = (normal * _apply_stencil(stencil, delta)[frame]).sum(1)
+        cand = solveh_banded(ab, rhs.reshape(-1), check_finite=False).reshape(t, 2)
+        # backtracking on the objective along the step, which is a quadratic plus the hinge there: the
+        # regulariser's terms and the rows' slopes once, then each trial α costs one pass over the rows
+        step, alpha = cand - delta, 1.0
+        r_d, r_s = _band_apply(reg_band, delta), _band_apply(reg_band, step)
+        q0, q1, q2 = float((delta * r_d).sum()), 2.0 * float((delta * r_s).sum()), float((step * r_s).sum())
+        slope = row_lhs(step)
+        while True:  # the step of a wrong active set may overshoot
+            f_trial = q0 + alpha * (q1 + alpha * q2) + hinge(lhs + alpha * slope)
+            if f_trial <= f_now or alpha < 1e-4:
+                break
+            alpha *= 0.5
+        delta, f_now, lhs = delta + alpha * step, f_trial, lhs + alpha * slope
         new = lhs > rhs_all
-        if it >= 3:  # rows may cycle in and out: from here on rows only join (finite: it terminates)
-            new |= active
-        changed = not np.array_equal(new, active)
+        done = alpha == 1.0 and np.array_equal(new, active)
         active = new
-        if not changed:
+        if done:
             break
     return delta, active
 
@@ -474,6 +518,16 @@ def _shift_upper(m_u: float, c_u: np.ndarray, cdd_u: np.ndarray, d: np.ndarray, 
     return out
 
 
+def _shift_wrench(m: float, c: np.ndarray, cdd: np.ndarray, d: np.ndarray, *, dt: float, g: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Change of the root wrench, force (T, 3) [N] and moment about the world origin (T, 3) [N·m], when a rigid
+    body set (mass ``m`` [kg], CoM ``c`` (T, 3), its acceleration ``cdd``) translates by d (T, 3) [m]: the
+    floor supplies m·(c̈ + g) at the CoM, so ΔF = m·d̈ and ΔM = m·(c × d̈ + d × (c̈ + g) + d × d̈), exact."""
+    dd = _wide_acc(d, dt)
+    acc = cdd + np.array([0.0, 0.0, g])
+    return m * dd, m * (cross3(c, dd) + cross3(d, acc) + cross3(d, dd))
+
+
 @dataclass(frozen=True)
 class _Clip:
     """What the rounds of one clip share: the input, its feet and supports, the upper body's Newton-Euler
@@ -494,32 +548,17 @@ class _Clip:
     m_u: float  # the upper body's (everything but the legs) mass [kg]
     c_u: np.ndarray  # (T, 3) its CoM [m]
     cdd_u: np.ndarray  # (T, 3) the CoM's acceleration [m/s²]
-    s_legs: np.ndarray  # (T, 3) the legs' own Newton-Euler sums of the input (chain FK; see _with_legs)
     # per leg of the input (see _with_legs): body CoMs (T, K, 3), inertial frames (T, K, 3, 3) and hinges
     # [(anchor (T, 3), axis (T, 3), body index)] by the chain FK
     legs0: tuple[tuple[np.ndarray, np.ndarray, list], ...] = ()
-
-    def sums(self, delta: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """(T, 3) root-wrench sums after a root shift ``delta`` (T, 3) [m] with legs ``q``: the input's mj_rne
-        sums + the upper body's exact change + the change of the legs' Newton-Euler sums."""
-        up = _shift_upper(self.m_u, self.c_u, self.cdd_u, delta, dt=self.dt, g=self.bd.gravity)
-        return self.s_base + up + self.legs_sums(self.root0 + delta, q) - self.s_legs
+    # the input's root wrench (mj_rne): force (T, 3) [N] and moment about the world origin (T, 3) [N·m]
+    force0: np.ndarray | None = None
+    moment0: np.ndarray | None = None
+    root_q: np.ndarray | None = None  # (T, 4) root orientation, wxyz (kept)
 
     @property
     def weight(self) -> float:
         return float(self.bd.mass.sum()) * self.bd.gravity
-
-    def legs_sums(self, root_p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """(T, 3) the legs' Newton-Euler sums for root positions (T, 3) and joints (T, N)."""
-        return self.legs_sums_of([_leg_frames(ch, self.bd, ids, root_p, self.root_r, q=q) for ch, ids in
-                                  zip(self.chains, self.bd.legs, strict=True)])
-
-    def legs_sums_of(self, frames: Any) -> np.ndarray:
-        """(T, 3) the legs' Newton-Euler sums of :func:`_leg_frames`' (CoMs, inertial frames, ...) per leg."""
-        bd = self.bd
-        legs = np.concatenate(bd.legs)
-        return _ne_sums(bd.mass[legs], bd.inertia[legs], np.concatenate([f[0] for f in frames], axis=1),
-                        np.concatenate([f[1] for f in frames], axis=1), dt=self.dt, g=bd.gravity)
 
     def distance(self, zmp: np.ndarray, stance: np.ndarray) -> np.ndarray:
         """(T,) signed ZMP distance to the support polygon [m] (> 0 outside) in stance frames, else nan."""
@@ -538,32 +577,36 @@ def _clip(robot: CompiledRobot, motion: RobotMotion, cfg: DynamicsFixConfig) -> 
     planted, support = planted_feet(chains, feet, dt, cfg)
     # the input's inverse dynamics exactly as the checks get it; the shift's effect is added to it
     qpos = np.asarray(robot.qpos_from(root0, motion.root_quat_w, q0), dtype=np.float64)
-    s_base, pos = _rne_pass(robot, qpos, dt)
+    s_base, pos, force0, moment0 = _rne_pass(robot, qpos, dt)
     u = bd.upper
     m_u = float(bd.mass[u].sum())
     c_u = (pos[:, u] * bd.mass[u, None]).sum(1) / m_u
     return _Clip(robot, bd, chains, dt, q0, root0, root_r, feet, [h for _, _, _, h in fk0], planted, support,
-                 s_base, m_u, c_u, _wide_acc(c_u, dt), np.zeros((q0.shape[0], 3)))
+                 s_base, m_u, c_u, _wide_acc(c_u, dt), force0=force0, moment0=moment0,
+                 root_q=np.asarray(motion.root_quat_w, dtype=np.float64))
 
 
 def _with_legs(clip: _Clip) -> _Clip:
-    """``clip`` with the input legs' body frames and hinges (one chain FK pass) and their own Newton-Euler
-    sums (only clips that get a shift need them)."""
+    """``clip`` with the input legs' body frames and hinges (one chain FK pass; only clips that get a shift
+    need them)."""
     frames = []
     for ch, ids in zip(clip.chains, clip.bd.legs, strict=True):
         hinges: list = []
         lp, lm = _leg_frames(ch, clip.bd, ids, clip.root0, clip.root_r, q=clip.q0, hinges=hinges)
         frames.append((lp, lm, hinges))
-    return dataclasses.replace(clip, s_legs=clip.legs_sums_of(frames), legs0=tuple(frames))
+    return dataclasses.replace(clip, legs0=tuple(frames))
 
 
-def correct_dynamics(robot: CompiledRobot, motion: RobotMotion, cfg: DynamicsFixConfig | None = None) -> RobotMotion:
+def correct_dynamics(robot: CompiledRobot, motion: RobotMotion, cfg: DynamicsFixConfig | None = None, *,
+                     friction_mu: float = 0.8) -> RobotMotion:
     """Shift the root so the whole-body ZMP lies inside the support polygon by a margin in every stance frame.
 
     Args:
         robot: the ``CompiledRobot`` (hinge legs from the root body to each foot body).
         motion: a motion after the contact fix (planted feet flat and still on z = 0), robot dof order.
         cfg: settings.
+        friction_mu: the friction pyramid's coefficient at each sole vertex, the checks' (``CheckConfig.
+            friction_mu``): the yaw rows' (``DynamicsFixConfig.yaw_rows``).
 
     Returns:
         A new :class:`RobotMotion` with ``root_pos_w`` shifted (x, y; z lowered only where a held foot would
@@ -591,21 +634,19 @@ def correct_dynamics(robot: CompiledRobot, motion: RobotMotion, cfg: DynamicsFix
     sd0 = clip.distance(zmp0, stance)
     info.update(_stats("before", sd0, stance, cfg), stance_fraction=float(clip.planted.any(axis=1).mean()),
                 degenerate_support_fraction=float(clip.support.degenerate.sum() / max(int(stance.sum()), 1)))
-    inner = stance.copy()  # the ends' one-sided differences are not constrained (see _rounds)
-    inner[:_EDGE_FRAMES] = inner[motion.num_frames - _EDGE_FRAMES:] = False
-    if not (inner & (sd0 > -cfg.zmp_margin_m + cfg.tol_m)).any():
+    if not (stance & (sd0 > -cfg.zmp_margin_m + cfg.tol_m)).any():
         info.update(_stats("after", sd0, stance, cfg), converged=True, iterations=0,
                     shift_mean_cm=0.0, shift_max_cm=0.0, needed_shift_max_cm=0.0,
                     root_lowering_max_cm=0.0, max_leg_joint_change_rad=0.0, max_foot_residual_m=0.0)
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
     try:
         clip = _with_legs(clip)
-        legs = _Legs(clip)
-        root_p, q, sd, resid, rounds = _rounds(clip, legs, zmp0, stance, cfg)
+        legs = _Legs(clip, tilt_scale=cfg.hold_tol_m / cfg.hold_sole_m)
+        root_p, q, sd, resid, rounds = _rounds(clip, legs, zmp0, stance, cfg, mu=friction_mu)
         if rounds["needed_shift_max_cm"] > cfg.max_shift_m * 100 and rounds["ankle_rows"]:
             # the ankle-effort band can ask for more than the bound (real clips: 6 of 17 on G1) where the
             # polygon alone does not: then the polygon alone, the torque check's verdict left to the check
-            root_p, q, sd, resid, rounds = _rounds(clip, legs, zmp0, stance, cfg, ankles=False)
+            root_p, q, sd, resid, rounds = _rounds(clip, legs, zmp0, stance, cfg, mu=friction_mu, ankles=False)
     except np.linalg.LinAlgError as exc:  # pragma: no cover - a degenerate clip: leave it as it is, say why
         info.update(_stats("after", sd0, stance, cfg), converged=False, iterations=0, error=str(exc))
         return motion.replace(meta={**motion.meta, "dynamics_fix": info})
@@ -619,30 +660,103 @@ def correct_dynamics(robot: CompiledRobot, motion: RobotMotion, cfg: DynamicsFix
     return motion.replace(joint_pos=q, root_pos_w=root_p, meta={**motion.meta, "dynamics_fix": info})
 
 
+@dataclass
+class _Rows:
+    """The ZMP rows n·z <= h of a clip's judged frames: the support polygon's (inset), the yaw rows of the
+    current root wrench (``DynamicsFixConfig.yaw_rows``) and the ankle-effort rows (bound τ/F_z per round)."""
+
+    clip: _Clip
+    cfg: DynamicsFixConfig
+    judged: np.ndarray  # (T,) the constrained frames
+    base: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ankle: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    mu: float
+    support: tuple[np.ndarray, np.ndarray, np.ndarray] = ()  # type: ignore[assignment]
+    soles: list[_Sole] = dataclasses.field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.support = self.base
+        if self.cfg.yaw_rows:
+            self.soles = _single_soles(self.clip, self.judged, self.cfg.stance_height_m)
+
+    def with_wrench(self, force: np.ndarray | None, moment: np.ndarray | None) -> None:
+        """The polygon's rows, and the yaw rows of the wrench (force, moment about the origin) if asked."""
+        if not self.cfg.yaw_rows or force is None or moment is None:
+            self.support = self.base
+            return
+        yaw = _yaw_rows_of(self.soles, force, moment, mu=self.mu, margin=self.cfg.zmp_margin_m
+                           + self.cfg.extra_margin_m, min_fz=_MIN_FZ_FRAC * self.clip.weight)
+        self.support = tuple(np.concatenate((a, b)) for a, b in zip(self.base, yaw, strict=True))  # type: ignore
+
+    def rows(self, fz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every row for the vertical forces ``fz`` (T,) [N] (the ankle rows' bound is τ_max/F_z)."""
+        af, an, ac, at = self.ankle
+        fz = np.maximum(fz, _MIN_FZ_FRAC * self.clip.weight)
+        return (np.concatenate((self.support[0], af)), np.concatenate((self.support[1], an)),
+                np.concatenate((self.support[2], ac + at / fz[af] - self.cfg.extra_margin_m)))
+
+    def outside(self, zmp: np.ndarray, fz: np.ndarray) -> bool:
+        """Some judged frame's ZMP is inside one of its rows by less than the margin (less ``tol_m``)."""
+        f, n, h = self.rows(fz)
+        v = (n * np.nan_to_num(zmp)[f]).sum(1) - h
+        return bool((v > self.cfg.extra_margin_m + self.cfg.tol_m).any())
+
+    @property
+    def yaw_count(self) -> int:
+        return int(self.support[0].size - self.base[0].size)
+
+
+def _rows(clip: _Clip, legs: _Legs, stance: np.ndarray, cfg: DynamicsFixConfig, *, mu: float, ankles: bool
+          ) -> _Rows:
+    t = clip.q0.shape[0]
+    frame, normal, h = _half_planes(clip.support, cfg.zmp_margin_m + cfg.extra_margin_m)
+    # every stance frame is constrained, the clip's first and last too: their one-sided differences are the
+    # checks' as well, and since the shift QP finds its true minimiser (_solve_shift) they cost millimetres
+    # (G1 g105_walk_straight: 4 of its 13 unbalanced frames were its end frames, left alone until now)
+    judged = stance.copy()
+    sel = judged[frame]
+    ankle = _ankle_rows(clip, legs, judged if ankles and cfg.ankle_limits else np.zeros(t, dtype=bool), cfg)
+    out = _Rows(clip, cfg, judged, (frame[sel], normal[sel], h[sel]), ankle, mu)
+    out.with_wrench(clip.force0, clip.moment0)
+    return out
+
+
+def _held_legs(clip: _Clip, legs: _Legs, delta: np.ndarray, cfg: DynamicsFixConfig
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The leg IK of a root shift with every foot held; frames whose foot it cannot hold (5-dof legs, straight
+    knees) lose their shift, faded in and out. Returns (shift (T, 3), joints (T, N), foot error (T,) [m])."""
+    q, resid = legs.exact(delta)
+    lost = resid > cfg.hold_tol_m
+    if lost.any():
+        near = smooth_max(lost.astype(np.float64), int(round(cfg.reach_smooth_s / clip.dt)))
+        keep = 1.0 - np.clip(2.0 * near, 0.0, 1.0)
+        keep[lost] = 0.0
+        delta = delta * keep[:, None]
+        q, resid = legs.exact(delta)
+    return delta, q, resid
+
+
 def _rounds(clip: _Clip, legs: _Legs, zmp0: np.ndarray, stance: np.ndarray, cfg: DynamicsFixConfig, *,
-            ankles: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, dict[str, Any]]:
+            mu: float, ankles: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, dict[str, Any]]:
     """The outer rounds (QP on the linear model -> legs -> multibody ZMP) until every stance ZMP is inside.
 
     The legs follow the shift to first order (feet held: J·Δq = −δ) while the rounds search; the exact leg IK
-    runs once the ZMP of that is inside (or in the last round), and its ZMP decides. Returns root positions
-    (T, 3), joints (T, N), the final ZMP distances (T,), the largest foot position error [m] of those joints
-    and the round figures.
+    runs once the ZMP of that is inside (or in the last round), and its ZMP and wrench, the checks' own
+    ``mj_rne`` of the new state, decide. The yaw rows of a round take the last exact wrench plus the upper
+    body's exact change under the shift since (:func:`_shift_wrench`). Returns
+    root positions (T, 3), joints (T, N), the final ZMP distances (T,), the largest foot position error [m]
+    of those joints and the round figures.
     """
     t, dt, bd = clip.q0.shape[0], clip.dt, clip.bd
-    frame, normal, h = _half_planes(clip.support, cfg.zmp_margin_m + cfg.extra_margin_m)
-    # the first and last two frames' accelerations are one-sided differences: a constraint there would buy a
-    # large shift for a number that is mostly differencing error (g105_walk_straight: 14 cm for frame 0)
-    judged = stance.copy()  # the constrained frames, which convergence is judged on
-    judged[:_EDGE_FRAMES] = judged[t - _EDGE_FRAMES:] = False
-    sel = judged[frame]
-    polygon = (frame[sel], normal[sel], h[sel])
+    rows = _rows(clip, legs, stance, cfg, mu=mu, ankles=ankles)
     reg_band = _regulariser_band(t, dt, ~clip.planted.any(axis=1), cfg)  # airborne frames: δ̈ = 0
     dw = _band_of(lambda e: _wide_acc(e, dt), t, 2)  # (T, 5): the checks' d²/dt² stencil
-    ankle = _ankle_rows(clip, legs, judged if ankles and cfg.ankle_limits else np.zeros(t, dtype=bool), cfg)
     delta = np.zeros((t, 3))
-    q, zmp, fz = clip.q0, zmp0, clip.s_base[:, 0]
+    q, zmp, fz, resid = clip.q0, zmp0, clip.s_base[:, 0], np.zeros(t)
     corr = np.zeros((t, 2))  # exact − linearised-legs ZMP at the last exact evaluation
     needed, converged, act, it = 0.0, False, None, 0
+    sd = clip.distance(zmp0, stance)
+    exact = (delta, clip.force0, clip.moment0)  # the shift of the last exact evaluation and its root wrench
     for it in range(1, int(cfg.iterations) + 1):
         # F_z at or below the ZMP threshold (a round can take a near-flight frame there): the map of the
         # threshold, not an unbounded one (b ~ 1/F_z would swamp the banded Cholesky)
@@ -650,10 +764,9 @@ def _rounds(clip: _Clip, legs: _Legs, zmp0: np.ndarray, stance: np.ndarray, cfg:
         stencil = -(bd.kappa * clip.m_u * clip.c_u[:, 2] / fz)[:, None] * dw
         stencil[:, 2] += bd.kappa * clip.m_u * (clip.cdd_u[:, 2] + bd.gravity) / fz
         offset = np.nan_to_num(zmp) - _apply_stencil(stencil, delta[:, :2])  # affine model around this shift
-        af, an, ac, at = ankle  # the ankle rows' bound τ_max/F_z moves with this round's F_z
-        rows = (np.concatenate((polygon[0], af)), np.concatenate((polygon[1], an)),
-                np.concatenate((polygon[2], ac + at / fz[af] - cfg.extra_margin_m)))
-        d_xy, act = _solve_shift(reg_band, stencil, rows, offset=offset, cfg=cfg, active=act)
+        now = rows.rows(fz)
+        d_xy, act = _solve_shift(reg_band, stencil, now, offset=offset, cfg=cfg,
+                                 active=act if act is not None and act.size == now[0].size else None)
         needed = max(needed, float(rowops.norm(d_xy).max()))
         bounded = needed > cfg.max_shift_m  # too far: the same shape scaled to the bound, and no more rounds
         delta = _bounded_shift(clip, d_xy, cfg)
@@ -661,27 +774,143 @@ def _rounds(clip: _Clip, legs: _Legs, zmp0: np.ndarray, stance: np.ndarray, cfg:
                                                                     dt=dt, g=bd.gravity)
         zmp, fz = _zmp(s_lin, clip.weight) + corr, s_lin[:, 0]
         sd = clip.distance(zmp, stance)
-        if (judged & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any() and not bounded and it < int(cfg.iterations):
+        if cfg.yaw_rows:  # the yaw rows of this shift's wrench: the last exact one + the upper body's change
+            df, dm = _shift_wrench(bd.kappa * clip.m_u, clip.c_u, clip.cdd_u, delta - exact[0], dt=dt,
+                                   g=bd.gravity)
+            rows.with_wrench(exact[1] + df, exact[2] + dm)
+        if rows.outside(zmp, fz) and not bounded and it < int(cfg.iterations):
             continue
-        q, resid = legs.exact(delta)
-        lost = resid > cfg.hold_tol_m
-        if lost.any():  # feet the legs cannot hold there (5-dof legs, straight knees): no shift around them
-            near = smooth_max(lost.astype(np.float64), int(round(cfg.reach_smooth_s / dt)))
-            keep = 1.0 - np.clip(2.0 * near, 0.0, 1.0)
-            keep[lost] = 0.0
-            delta = delta * keep[:, None]
-            q, resid = legs.exact(delta)
-        s_tot = clip.sums(delta, q)
+        delta, q, resid = _held_legs(clip, legs, delta, cfg)
+        # the exact evaluation: the checks' own inverse dynamics of the new state (one mj_rne pass)
+        qpos = np.asarray(clip.robot.qpos_from(clip.root0 + delta, clip.root_q, q), dtype=np.float64)
+        s_tot, _, force, moment = _rne_pass(clip.robot, qpos, dt)
+        exact = (delta, force, moment)
         zmp_exact = _zmp(s_tot, clip.weight)
         corr = np.nan_to_num(zmp_exact - (zmp - corr))
         zmp, fz = zmp_exact, s_tot[:, 0]
         sd = clip.distance(zmp, stance)
-        converged = not (judged & (sd > -cfg.zmp_margin_m + cfg.tol_m)).any()
+        rows.with_wrench(force, moment)  # the yaw rows of the wrench the shift has now
+        converged = not rows.outside(zmp, fz)
         if converged or bounded:
             break
     figures = {"applied": True, "converged": bool(converged and not bounded), "iterations": int(it),
-               "needed_shift_max_cm": float(needed * 100), "ankle_rows": int(ankle[0].size)}
+               "needed_shift_max_cm": float(needed * 100), "ankle_rows": int(rows.ankle[0].size),
+               "yaw_rows": rows.yaw_count}
     return clip.root0 + delta, q, sd, float(resid.max()), figures
+
+
+def yaw_rows(clip: _Clip, zmp: np.ndarray, frames: np.ndarray, *, mu: float, margin: float, height_m: float,
+             force: np.ndarray, moment: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZMP half-planes n·z <= h (frame (R,), unit normal (R, 2), h (R,) [m]) of the yaw rows of a single
+    support's contact wrench cone.
+
+    With one foot planted and its floor points a rectangle (half sizes X, Y along the foot's heading axes
+    (a_x, a_y), centre c: the wrench module's pyramid axes), the whole root wrench passes through it. With the
+    ZMP at local (u, v) the moment about c is (v·f_z, −u·f_z, τ_z), and the cone's yaw rows (Caron, Pham &
+    Nakamura, RSS 2015: τ_min <= τ_z <= τ_max) become, for s₁, s₂ = ±1,
+
+        s₁(Y·f_x + μ·v·f_z) + s₂(X·f_y − μ·u·f_z) <= μ(X + Y)·f_z − τ_z
+        s₁(Y·f_x − μ·v·f_z) + s₂(X·f_y + μ·u·f_z) <= μ(X + Y)·f_z + τ_z,
+
+    eight lines in (u, v) with normals (∓s₂, ±s₁)/√2: a diamond, moved by the yaw moment and the horizontal
+    force. f and τ_z (about c: unchanged by where the ZMP lies) are those of ``force``/``moment`` (the root
+    wrench, moment about the world origin: the input's in the first round, then each exact evaluation's); the
+    next shift changes them by m·δ̈ and ~m·(c − c_foot) × δ̈, which the next exact evaluation sees. The
+    rectangle's own rows (|u| <= X, |v| <= Y) are the support polygon's. Four floor points that are not a
+    rectangle (a rolled sole) take the rectangle of their middle two u and v values; frames with three floor
+    points, or whose F_z is below the ZMP threshold, get none.
+    """
+    del zmp  # a frame's rows need its F_z above the ZMP threshold, which is the ZMP's own condition
+    return _yaw_rows_of(_single_soles(clip, frames, height_m), force, moment, mu=mu, margin=margin,
+                        min_fz=_MIN_FZ_FRAC * clip.weight)
+
+
+@dataclass(frozen=True)
+class _Sole:
+    """The floor rectangle of one foot in the single-support frames it carries alone (:func:`yaw_rows`)."""
+
+    frames: np.ndarray  # (S,) frame indices
+    ax: np.ndarray  # (S, 2) the foot's heading axis (the wrench module's pyramid x axis)
+    ay: np.ndarray  # (S, 2)
+    hx: np.ndarray  # (S,) half sizes along ax, ay [m]
+    hy: np.ndarray
+    centre: np.ndarray  # (S, 2) [m]
+
+
+def _single_soles(clip: _Clip, frames: np.ndarray, height_m: float) -> list[_Sole]:
+    """Per foot, the :class:`_Sole` of the ``frames`` where it alone is planted (the held feet do not move
+    across the rounds: found once per clip)."""
+    single = clip.planted.sum(axis=1) == 1
+    out: list[_Sole] = []
+    for i, (ch, (p, r)) in enumerate(zip(clip.chains, clip.feet, strict=True)):
+        sel = np.flatnonzero(frames & single & clip.planted[:, i])
+        if not sel.size:
+            continue
+        sole = sole_world(p[sel], r[sel], ch.sole_pts)  # (S, P, 3)
+        on = sole[..., 2] <= height_m
+        ax = r[sel][:, :2, 0]
+        ax = ax / np.maximum(rowops.norm(ax), 1e-12)[:, None]
+        ay = np.stack((-ax[:, 1], ax[:, 0]), axis=1)
+        u = (sole[..., :2] * ax[:, None]).sum(-1)
+        v = (sole[..., :2] * ay[:, None]).sum(-1)
+        big = 1e9
+        lo_u, hi_u = np.where(on, u, big).min(1), np.where(on, u, -big).max(1)
+        lo_v, hi_v = np.where(on, v, big).min(1), np.where(on, v, -big).max(1)
+        tol = 1e-6
+        at_u = (np.abs(u - lo_u[:, None]) <= tol) | (np.abs(u - hi_u[:, None]) <= tol)
+        at_v = (np.abs(v - lo_v[:, None]) <= tol) | (np.abs(v - hi_v[:, None]) <= tol)
+        corners = np.zeros((sel.size, 4), dtype=bool)
+        for c in range(4):
+            cu = np.abs(u - (hi_u if c & 2 else lo_u)[:, None]) <= tol
+            cv = np.abs(v - (hi_v if c & 1 else lo_v)[:, None]) <= tol
+            corners[:, c] = (on & cu & cv).any(1)
+        n_on = on.sum(1)
+        rect = (np.where(on, at_u & at_v, True).all(1) & corners.all(1)) | (
+            (n_on == 2) & ((hi_u - lo_u <= tol) | (hi_v - lo_v <= tol)))
+        # four floor points that are not a rectangle (a rolled sole's projection): the rectangle of their
+        # middle two u and v values, inside their hull (as the wrench module's inner rectangle; its cone is
+        # the smaller one, so its rows are the stricter)
+        quad = ~rect & (n_on == 4)
+        if quad.any():
+            k = np.argsort(~on[quad], axis=1, kind="stable")[:, :4]
+            qu = np.sort(np.take_along_axis(u[quad], k, axis=1), axis=1)
+            qv = np.sort(np.take_along_axis(v[quad], k, axis=1), axis=1)
+            lo_u[quad], hi_u[quad], lo_v[quad], hi_v[quad] = qu[:, 1], qu[:, 2], qv[:, 1], qv[:, 2]
+            rect |= quad
+        if not rect.any():
+            continue
+        sel, ax, ay = sel[rect], ax[rect], ay[rect]
+        hx, hy = 0.5 * (hi_u - lo_u)[rect], 0.5 * (hi_v - lo_v)[rect]
+        centre = 0.5 * ((lo_u + hi_u)[rect, None] * ax + (lo_v + hi_v)[rect, None] * ay)  # (S, 2)
+        out.append(_Sole(sel, ax, ay, hx, hy, centre))
+    return out
+
+
+def _yaw_rows_of(soles: list[_Sole], force: np.ndarray, moment: np.ndarray, *, mu: float, margin: float,
+                 min_fz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The eight yaw rows per frame of :func:`yaw_rows` for the root wrench (force (T, 3), moment about the
+    world origin (T, 3)) on precomputed soles; frames with F_z below ``min_fz`` [N] get none."""
+    out: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for so in soles:
+        ok = force[so.frames, 2] >= min_fz
+        if not ok.any():
+            continue
+        sel, ax, ay, hx, hy, centre = so.frames[ok], so.ax[ok], so.ay[ok], so.hx[ok], so.hy[ok], so.centre[ok]
+        f = force[sel]
+        fx, fy, fz = (f[:, :2] * ax).sum(1), (f[:, :2] * ay).sum(1), f[:, 2]
+        tz = moment[sel, 2] - (centre[:, 0] * f[:, 1] - centre[:, 1] * f[:, 0])  # about the centre
+        cap = hx + hy
+        for s1 in (1.0, -1.0):
+            for s2 in (1.0, -1.0):
+                shift = (s1 * hy * fx + s2 * hx * fy) / (mu * fz)
+                for side, sgn in ((tz, 1.0), (-tz, -1.0)):  # τ_z <= τ_max, then −τ_z <= −τ_min
+                    nu, nv = -sgn * s2, sgn * s1  # local normal (before the 1/√2)
+                    n = (nu * ax + nv * ay) / math.sqrt(2.0)
+                    h = (cap - side / (mu * fz) - shift) / math.sqrt(2.0) + (n * centre).sum(1) - margin
+                    out.append((sel, n, h))
+    if not out:
+        return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0)
+    return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore[return-value]
 
 
 def _ankle_rows(clip: _Clip, legs: _Legs, frames: np.ndarray, cfg: DynamicsFixConfig
@@ -736,8 +965,9 @@ class _Legs:
     """The legs of a shifted root with every foot's world pose held: first order, or by the leg IK (of a clip
     from :func:`_with_legs`)."""
 
-    def __init__(self, clip: _Clip) -> None:
+    def __init__(self, clip: _Clip, *, tilt_scale: float = 1.0) -> None:
         self.clip = clip
+        self.tilt_scale = tilt_scale  # the foot error weighs a sole point's vertical move by this
         self.lims = np.asarray(clip.robot.joint_limits, dtype=np.float64)
         self.q_bent = np.clip(np.asarray(clip.robot.default_joint_pos, dtype=np.float64), self.lims[:, 0],
                               self.lims[:, 1])
@@ -795,7 +1025,7 @@ class _Legs:
 
     def exact(self, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(T, N) joints for root shift ``delta`` (T, 3) by the leg IK from the first-order guess (only the
-        frames that move; the others keep the input joints exactly), and (T,) the largest foot position error
+        frames that move; the others keep the input joints exactly), and (T,) the largest foot error
         [m] of those joints."""
         clip = self.clip
         q = self.linear(delta)
@@ -807,17 +1037,26 @@ class _Legs:
                                          lim=self.lims, cfg=_IK, q_bent=self.q_bent)
             # a nearly straight leg can stall far from its foot (H1 jog: 19 cm): those frames again from the
             # input's own legs, with the contact fix's full step budget, keeping whichever is nearer
-            err = rowops.norm(ch.fk(root_p, clip.root_r, q)[0] - pt)
+            err = _sole_error(ch, ch.fk(root_p, clip.root_r, q)[:2], (pt, rt), tilt_scale=self.tilt_scale)
             off = np.flatnonzero(err > 2.0 * _IK.exact_tol_m)
             if off.size:
                 q2 = solve_leg_restart(ch, (root_p[off], clip.root_r[off]), clip.q0[off], (pt[off], rt[off]),
                                        lim=self.lims, cfg=_IK_FULL, q_bent=self.q_bent)
-                err2 = rowops.norm(ch.fk(root_p[off], clip.root_r[off], q2)[0] - pt[off])
+                err2 = _sole_error(ch, ch.fk(root_p[off], clip.root_r[off], q2)[:2], (pt[off], rt[off]),
+                                   tilt_scale=self.tilt_scale)
                 better = err2 < err[off]
                 q[np.ix_(off[better], ch.cols)] = q2[better][:, ch.cols]
                 err[off[better]] = err2[better]
             errors.append(err)  # this chain's columns only: the later chains leave its error as it is
         return q, np.max(errors, axis=0)
+
+
+def _sole_error(ch: LegChain, got: tuple[np.ndarray, np.ndarray], held: tuple[np.ndarray, np.ndarray], *,
+                tilt_scale: float) -> np.ndarray:
+    """(T,) how far a foot is from its held pose [m]: its origin's displacement, or its sole points' largest
+    vertical one x ``tilt_scale`` if larger (a tilt: the sole into the floor or up out of the contact band)."""
+    dz = sole_world(*got, ch.sole_pts)[..., 2] - sole_world(*held, ch.sole_pts)[..., 2]
+    return np.maximum(rowops.norm(got[0] - held[0]), rowops.amax(np.abs(dz)) * tilt_scale)
 
 
 # the contact fix's leg IK (damped Gauss-Newton) from the first-order legs: one step where a foot is more than
@@ -834,6 +1073,17 @@ def _apply_stencil(stencil: np.ndarray, x: np.ndarray) -> np.ndarray:
     for o in (-2, -1, 1, 2):
         lo, hi = max(0, -o), min(t, t - o)
         out[lo:hi] += stencil[lo:hi, 2 + o, None] * x[lo + o:hi + o]
+    return out
+
+
+def _band_apply(band: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(T, C): Σ_o band[t, 4 + o]·x_{t+o} for a symmetric (T, 9) band over offsets -4..4 (:func:`_band_of`)."""
+    t = x.shape[0]
+    out = band[:, 4, None] * x
+    for o in range(-4, 5):
+        if o:
+            lo, hi = max(0, -o), min(t, t - o)
+            out[lo:hi] += band[lo:hi, 4 + o, None] * x[lo + o:hi + o]
     return out
 
 

@@ -75,8 +75,9 @@ class DynamicsFixConfig:
     max_shift_m: float = 0.10  # larger root displacements are not applied (issue 18: max <= 10 cm accepted)
     # outer rounds (QP -> first-order legs -> ZMP; the leg IK once inside or in the last round): with the yaw
     # rows a 4th round (it refreshes them from the first exact wrench) took G1 g105_walk_straight's unbalanced
-    # fraction from 0.033 to 0; more rounds changed no real clip (6 tried)
-    iterations: int = 4
+    # fraction from 0.033 to 0; with the ankle rows 6 took its torque ratio 1.06 -> 1.00, and 10 changed no
+    # real clip's verdict
+    iterations: int = 6
     tol_m: float = 1e-3  # converged when every stance ZMP is inside by zmp_margin_m - tol_m
     # regularisation of the shift: |δ|² + τ_v²|δ̇|² + τ_a⁴|δ̈|² per frame. τ_a penalises the fast root
     # oscillations that would move the ZMP through -b·δ̈ with a tiny displacement (jerky torques); 0.12 s
@@ -107,16 +108,17 @@ class DynamicsFixConfig:
     # G1 frames (balance fraction 0.02 -> 0.09 on asf_walk_circle), 8 mm keeps a sole point in the 1 cm
     # contact band
     hold_sole_m: float = 8e-3
-    # opt-in: in single support the ZMP also stays where the stance ankle's effort can hold it, |τ| =
+    # in single support the ZMP also stays where the stance ankle's effort can hold it, |τ| =
     # F_z·|n·(z − a)| <= ankle_effort_frac·effort for leg hinges within ankle_height_m of the floor (G1:
-    # 35 N·m over ~400 N is 8.7 cm from the ankle, its toe edge 13.5 cm ahead). Measured: torque passes on
-    # 44 of the 69 bench clips instead of 23 and H1 samples accepted 4 instead of 3, acceptance on the bench
-    # unchanged (17, balance-limited), but on the real clips the shifts grow (G1 g105_walk_straight: 7 cm
-    # mean, exported keypoint error +1.7 cm) and the ZMP-outside fraction after rises 0.15 -> 0.19 (G1), so
-    # it is off by default. 0.85 leaves the horizontal force's lever (anchor height x |F_xy|) and the foot's
-    # own dynamics
-    ankle_limits: bool = False
-    ankle_effort_frac: float = 0.85
+    # 35 N·m over ~400 N is 8.7 cm from the ankle, its toe edge 13.5 cm ahead). With the shift QP solved to
+    # its minimum these rows work (before, with rows that could only join, they asked for 7 cm shifts and
+    # were off by default): real G1 walk/turn clips' torque ratio g105_walk_straight 1.57 -> 0.96 (accepted,
+    # shift 3.5 cm mean), asf_walk_circle 1.44 -> 1.26, g105_walk_turn_left 1.41 -> 1.31, the rest at most
+    # -0.02; H1 unchanged (its 5-dof legs cannot hold a foot under the shift these rows need, so a clip falls
+    # back to the polygon's rows). 0.8 instead of 0.85: g105_walk_straight 1.00 -> 0.96; it leaves the
+    # horizontal force's lever (anchor height x |F_xy|) and the foot's own dynamics
+    ankle_limits: bool = True
+    ankle_effort_frac: float = 0.8
     ankle_height_m: float = 0.15
     # in single support on a flat (rectangular) sole the ZMP also stays where friction can hold the yaw moment:
     # the yaw rows of the rectangle's contact wrench cone (Caron et al. 2015), linear in the ZMP for the input's

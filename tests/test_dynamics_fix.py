@@ -226,14 +226,20 @@ def test_regulariser_band_matches_dense():
         assert np.allclose(band[rows, 4 + o], dense[rows, rows + o], rtol=1e-12, atol=1e-9)
 
 
-def test_solve_shift_satisfies_constraints(rng):
-    """The banded active-set QP puts every constrained ZMP inside its half-planes (up to the hinge's
-    stiffness)."""
+def _toy_qp() -> tuple[int, DynamicsFixConfig, np.ndarray, np.ndarray]:
+    """120 frames at 50 Hz: the default regulariser's band and a cart-table stencil (a = 0.7, b = 0.05 s²)."""
     t, dt = 120, 0.02
     cfg = DynamicsFixConfig()
     band = dfx._regulariser_band(t, dt, np.zeros(t, dtype=bool), cfg)
     stencil = -0.05 * dfx._band_of(lambda e: dfx._wide_acc(e, dt), t, 2)
     stencil[:, 2] += 0.7
+    return t, cfg, band, stencil
+
+
+def test_solve_shift_satisfies_constraints(rng):
+    """The banded active-set QP puts every constrained ZMP inside its half-planes (up to the hinge's
+    stiffness)."""
+    t, cfg, band, stencil = _toy_qp()
     offset = np.column_stack((0.05 * np.sin(np.arange(t) * 0.2), 0.03 * np.cos(np.arange(t) * 0.1)))
     frame = np.repeat(np.arange(t), 4)  # the box |x| <= 0.02, |y| <= 0.01 in every frame
     normal = np.tile([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], (t, 1))
@@ -263,11 +269,7 @@ def test_solve_shift_reaches_the_minimiser_with_opposing_rows():
     """Rows on opposite sides of one frame (a yaw diamond inside a box): the Newton iterations end at the
     objective's minimiser (zero gradient), and every row holds to the hinge's stiffness. Rows that could only
     join the active set, as before, pulled the ZMP onto both sides of the diamond at once."""
-    t, dt = 120, 0.02
-    cfg = DynamicsFixConfig()
-    band = dfx._regulariser_band(t, dt, np.zeros(t, dtype=bool), cfg)
-    stencil = -0.05 * dfx._band_of(lambda e: dfx._wide_acc(e, dt), t, 2)
-    stencil[:, 2] += 0.7
+    t, cfg, band, stencil = _toy_qp()
     # the input ZMP sweeps across the box and out of it, as a walk's does over its stance foot
     offset = np.column_stack((0.12 * np.sin(np.arange(t) * 0.15), 0.04 * np.cos(np.arange(t) * 0.15)))
     r2 = 1.0 / np.sqrt(2.0)

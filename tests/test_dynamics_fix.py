@@ -329,6 +329,38 @@ def test_yaw_rows_are_the_cone_of_the_stance_sole(g1, standing, rng):
     assert np.array_equal(worst <= 1e-12, inside)
 
 
+def test_double_rows_are_the_hull_of_the_ankle_bands(g1, standing):
+    """Double support: the hull of both soles with each foot's floor points moved into its ankle pitch band
+    |u − u_ankle| <= frac·τ/F_z. An effort without bound gives the soles' own hull; a small one the hull of
+    the two bands, which every row then holds inside the soles' hull."""
+    cfg = DynamicsFixConfig()
+    clip = dfx._with_legs(dfx._clip(g1, standing, cfg))
+    legs = dfx._Legs(clip)
+    t = standing.num_frames
+    feet = dfx._double_feet(clip, legs, np.ones(t, dtype=bool), cfg)
+    assert feet is not None and feet.frames.size == t and all(np.isfinite(e) for e in feet.effort)
+    fz = np.full(t, 340.0)
+    full = dfx._half_planes(dfx._support_of(feet), 0.0)
+    free = dataclasses.replace(feet, effort=(np.inf, np.inf))
+    got = dfx._double_rows(free, fz, frac=1.0, margin=0.0, t=t)
+    for a, b in zip(got, full, strict=True):
+        assert np.allclose(a, b)
+    # 35 N·m at 340 N and frac 0.8: each foot's band is ±8.2 cm about its ankle, narrower than G1's sole
+    # (-6.5 .. +13.5 cm): the hull loses the toes and keeps the heels
+    f, n, h = dfx._double_rows(feet, fz, frac=0.8, margin=0.0, t=t)
+    for i, (pts, on, ax, a_u, tau) in enumerate(zip(feet.pts, feet.on, feet.ax, feet.ankle_u, feet.effort,
+                                                   strict=True)):
+        u = (pts * ax[:, None]).sum(-1)
+        toe = np.where(on, u, -np.inf).max(1)
+        assert (toe - a_u > 0.8 * tau / 340.0).all(), i  # the toes are beyond the band
+        # the toe corners violate the rows, the ankle points hold them
+        k = np.where(on, u, -np.inf).argmax(1)
+        toe_xy = pts[np.arange(t), k]
+        worst = np.full(t, -np.inf)
+        np.maximum.at(worst, f, (n * toe_xy[f]).sum(1) - h)
+        assert (worst > 1e-3).all()
+
+
 def test_ankle_rows_bound_the_single_support_zmp(g1, standing):
     """Opt-in ankle rows: one foot down, the rows say F_z·|n·(z − a)| <= frac·effort about its ankle
     hinges."""

@@ -645,7 +645,8 @@ def correct_dynamics(robot: CompiledRobot, motion: RobotMotion, cfg: DynamicsFix
         clip = _with_legs(clip)
         legs = _Legs(clip, tilt_scale=cfg.hold_tol_m / cfg.hold_sole_m)
         root_p, q, sd, resid, rounds = _rounds(clip, legs, zmp0, stance, cfg, mu=friction_mu)
-        if rounds["needed_shift_max_cm"] > cfg.max_shift_m * 100 and rounds["ankle_rows"]:
+        if rounds["needed_shift_max_cm"] > cfg.max_shift_m * 100 and (rounds["ankle_rows"]
+                                                                      or rounds["ankle_double_frames"]):
             # the ankle-effort band can ask for more than the bound (real clips: 6 of 17 on G1) where the
             # polygon alone does not: then the polygon alone, the torque check's verdict left to the check
             root_p, q, sd, resid, rounds = _rounds(clip, legs, zmp0, stance, cfg, mu=friction_mu, ankles=False)
@@ -675,20 +676,32 @@ class _Rows:
     mu: float
     support: tuple[np.ndarray, np.ndarray, np.ndarray] = ()  # type: ignore[assignment]
     soles: list[_Sole] = dataclasses.field(default_factory=list)
+    double: _DoubleFeet | None = None
+    double_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         self.support = self.base
         if self.cfg.yaw_rows:
             self.soles = _single_soles(self.clip, self.judged, self.cfg.stance_height_m)
 
-    def with_wrench(self, force: np.ndarray | None, moment: np.ndarray | None) -> None:
-        """The polygon's rows, and the yaw rows of the wrench (force, moment about the origin) if asked."""
-        if not self.cfg.yaw_rows or force is None or moment is None:
+    def with_wrench(self, force: np.ndarray | None, moment: np.ndarray | None, *, exact: bool = True) -> None:
+        """The polygon's rows, and those of the wrench (force, moment about the origin) if asked: the yaw rows
+        of single support and the ankle rows of double support. The latter (a hull per frame, and only F_z
+        moves them) are rebuilt from ``exact`` wrenches only; the linear rounds' refresh keeps them."""
+        if force is None or moment is None:
             self.support = self.base
             return
-        yaw = _yaw_rows_of(self.soles, force, moment, mu=self.mu, margin=self.cfg.zmp_margin_m
-                           + self.cfg.extra_margin_m, min_fz=_MIN_FZ_FRAC * self.clip.weight)
-        self.support = tuple(np.concatenate((a, b)) for a, b in zip(self.base, yaw, strict=True))  # type: ignore
+        inset = self.cfg.zmp_margin_m + self.cfg.extra_margin_m
+        parts = [self.base]
+        if self.cfg.yaw_rows:
+            parts.append(_yaw_rows_of(self.soles, force, moment, mu=self.mu, margin=inset,
+                                      min_fz=_MIN_FZ_FRAC * self.clip.weight))
+        if self.double is not None:
+            if exact or self.double_rows is None:
+                self.double_rows = _double_rows(self.double, force[:, 2], frac=self.cfg.ankle_effort_frac,
+                                                margin=inset, t=self.clip.q0.shape[0])
+            parts.append(self.double_rows)
+        self.support = tuple(np.concatenate([p[k] for p in parts]) for k in range(3))  # type: ignore
 
     def rows(self, fz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every row for the vertical forces ``fz`` (T,) [N] (the ankle rows' bound is τ_max/F_z)."""
@@ -704,7 +717,8 @@ class _Rows:
         return bool((v > self.cfg.extra_margin_m + self.cfg.tol_m).any())
 
     @property
-    def yaw_count(self) -> int:
+    def extra_count(self) -> int:
+        """Rows beyond the polygon's: the yaw rows and the double-support ankle rows."""
         return int(self.support[0].size - self.base[0].size)
 
 
@@ -718,7 +732,8 @@ def _rows(clip: _Clip, legs: _Legs, stance: np.ndarray, cfg: DynamicsFixConfig, 
     judged = stance.copy()
     sel = judged[frame]
     ankle = _ankle_rows(clip, legs, judged if ankles and cfg.ankle_limits else np.zeros(t, dtype=bool), cfg)
-    out = _Rows(clip, cfg, judged, (frame[sel], normal[sel], h[sel]), ankle, mu)
+    out = _Rows(clip, cfg, judged, (frame[sel], normal[sel], h[sel]), ankle, mu,
+                double=_double_feet(clip, legs, judged, cfg) if ankles and cfg.ankle_limits else None)
     out.with_wrench(clip.force0, clip.moment0)
     return out
 
@@ -779,7 +794,7 @@ def _rounds(clip: _Clip, legs: _Legs, zmp0: np.ndarray, stance: np.ndarray, cfg:
         if cfg.yaw_rows:  # the yaw rows of this shift's wrench: the last exact one + the upper body's change
             df, dm = _shift_wrench(bd.kappa * clip.m_u, clip.c_u, clip.cdd_u, delta - exact[0], dt=dt,
                                    g=bd.gravity)
-            rows.with_wrench(exact[1] + df, exact[2] + dm)
+            rows.with_wrench(exact[1] + df, exact[2] + dm, exact=False)
         if rows.outside(zmp, fz) and not bounded and it < int(cfg.iterations):
             continue
         delta, q, resid = _held_legs(clip, legs, delta, cfg)
@@ -797,7 +812,8 @@ def _rounds(clip: _Clip, legs: _Legs, zmp0: np.ndarray, stance: np.ndarray, cfg:
             break
     figures = {"applied": True, "converged": bool(converged and not bounded), "iterations": int(it),
                "needed_shift_max_cm": float(needed * 100), "ankle_rows": int(rows.ankle[0].size),
-               "yaw_rows": rows.yaw_count}
+               "ankle_double_frames": int(rows.double.frames.size) if rows.double is not None else 0,
+               "wrench_rows": rows.extra_count}
     return clip.root0 + delta, q, sd, float(resid.max()), figures
 
 
@@ -913,6 +929,75 @@ def _yaw_rows_of(soles: list[_Sole], force: np.ndarray, moment: np.ndarray, *, m
     if not out:
         return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0)
     return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class _DoubleFeet:
+    """Both planted feet of the double-support frames, for :func:`_double_rows`: per foot its floor points
+    (S, P, 2) [m] with a mask (S, P), its heading axis (S, 2), and its ankle pitch hinge's position along that
+    axis (S,) [m] and effort [N·m] (nan without one)."""
+
+    frames: np.ndarray
+    pts: tuple[np.ndarray, ...]
+    on: tuple[np.ndarray, ...]
+    ax: tuple[np.ndarray, ...]
+    ankle_u: tuple[np.ndarray, ...]
+    effort: tuple[float, ...]
+
+
+def _double_feet(clip: _Clip, legs: _Legs, frames: np.ndarray, cfg: DynamicsFixConfig) -> _DoubleFeet | None:
+    sel = np.flatnonzero(frames & (clip.planted.sum(axis=1) == 2))
+    if not sel.size or len(clip.chains) != 2:
+        return None
+    eff = np.asarray(clip.robot.effort_limits, dtype=np.float64)
+    pts, on, axs, anchors, efforts = [], [], [], [], []
+    for ch, (p, r), hinges in zip(clip.chains, clip.feet, legs.hinges, strict=True):
+        sole = sole_world(p[sel], r[sel], ch.sole_pts)
+        ax = r[sel][:, :2, 0]
+        ax = ax / np.maximum(rowops.norm(ax), 1e-12)[:, None]
+        best, a_u, tau = 0.5, np.zeros(sel.size), float("nan")
+        for col, a_w, ax_w in hinges:  # the pitch hinge: near the floor, its axis across the foot
+            e = float(eff[col]) if col < eff.size else float("nan")
+            if not (np.isfinite(e) and e > 0) or float(np.median(a_w[sel, 2])) > cfg.ankle_height_m:
+                continue
+            along = float(np.median(np.abs((ax_w[sel, :2] * ax).sum(1))))
+            if along < best:
+                best, a_u, tau = along, (a_w[sel, :2] * ax).sum(1), e
+        pts.append(sole[..., :2])
+        on.append(sole[..., 2] <= cfg.stance_height_m)
+        axs.append(ax)
+        anchors.append(a_u)
+        efforts.append(tau)
+    return _DoubleFeet(sel, tuple(pts), tuple(on), tuple(axs), tuple(anchors), tuple(efforts))
+
+
+def _support_of(feet: _DoubleFeet) -> SupportPolygons:
+    """The hull of both feet's floor points per double-support frame (no ankle bands)."""
+    xy = [pts[np.nonzero(on)] for pts, on in zip(feet.pts, feet.on, strict=True)]
+    fr = [feet.frames[np.nonzero(on)[0]] for on in feet.on]
+    return support_polygons(np.concatenate(xy), np.concatenate(fr), int(feet.frames.max()) + 1)
+
+
+def _double_rows(feet: _DoubleFeet, fz: np.ndarray, *, frac: float, margin: float, t: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZMP rows of double support where the ankles' efforts hold it: the hull of both feet's floor points, each
+    foot's moved along its heading into |u − u_ankle| <= frac·τ/F_z (the lever its ankle pitch effort allows
+    with the whole F_z on it: a foot carrying less may reach farther, so the rows are the stricter). Where
+    the ZMP of a double support lies outside that hull, some foot's ankle must carry more than frac x its
+    effort whatever the split."""
+    lever = frac / np.maximum(fz[feet.frames], 1e-9)
+    xy, fr = [], []
+    for pts, on, ax, a_u, tau in zip(feet.pts, feet.on, feet.ax, feet.ankle_u, feet.effort, strict=True):
+        u = (pts * ax[:, None]).sum(-1)
+        moved = pts
+        if np.isfinite(tau):
+            u_in = np.clip(u, (a_u - tau * lever)[:, None], (a_u + tau * lever)[:, None])
+            moved = pts + (u_in - u)[..., None] * ax[:, None]
+        k, j = np.nonzero(on)
+        xy.append(moved[k, j])
+        fr.append(feet.frames[k])
+    poly = support_polygons(np.concatenate(xy), np.concatenate(fr), t)
+    return _half_planes(poly, margin)
 
 
 def _ankle_rows(clip: _Clip, legs: _Legs, frames: np.ndarray, cfg: DynamicsFixConfig

@@ -315,7 +315,7 @@ def test_yaw_rows_are_the_cone_of_the_stance_sole(g1, standing, rng):
     yaw = rng.uniform(-1.0, 1.0, t) * mu * (hx + hy) * fz
     z3 = np.column_stack((zmp, np.zeros(t)))
     moment = np.cross(z3, force) + np.column_stack((np.zeros((t, 2)), yaw))
-    f, n, h = dfx.yaw_rows(clip, zmp, np.ones(t, dtype=bool), mu=mu, margin=0.0, height_m=0.01, force=force,
+    f, n, h = dfx.yaw_rows(clip, np.ones(t, dtype=bool), mu=mu, margin=0.0, height_m=0.01, force=force,
                            moment=moment)
     assert np.array_equal(np.bincount(f, minlength=t), np.full(t, 8))
     worst = np.full(t, -np.inf)
@@ -340,7 +340,9 @@ def test_double_rows_are_the_hull_of_the_ankle_bands(g1, standing):
     feet = dfx._double_feet(clip, legs, np.ones(t, dtype=bool), cfg)
     assert feet is not None and feet.frames.size == t and all(np.isfinite(e) for e in feet.effort)
     fz = np.full(t, 340.0)
-    full = dfx._half_planes(dfx._support_of(feet), 0.0)
+    xy = [pts[np.nonzero(on)] for pts, on in zip(feet.pts, feet.on, strict=True)]  # the soles' own hull
+    fr = [feet.frames[np.nonzero(on)[0]] for on in feet.on]
+    full = dfx._half_planes(dfx.support_polygons(np.concatenate(xy), np.concatenate(fr), t), 0.0)
     free = dataclasses.replace(feet, effort=(np.inf, np.inf))
     got = dfx._double_rows(free, fz, frac=1.0, margin=0.0, t=t)
     for a, b in zip(got, full, strict=True):

@@ -507,19 +507,6 @@ def _zmp(s: np.ndarray, weight: float) -> np.ndarray:
     return z
 
 
-def _shift_upper(m_u: float, c_u: np.ndarray, cdd_u: np.ndarray, d: np.ndarray, *, dt: float, g: float
-                 ) -> np.ndarray:
-    """Change (T, 3) of the Newton-Euler sums [F_z, N_x, N_y] of a rigid body set (mass ``m_u`` [kg], CoM
-    ``c_u`` (T, 3) and its acceleration ``cdd_u``) translated by d (T, 3) [m]: exact, closed form."""
-    dd = _wide_acc(d, dt)
-    out = np.zeros((d.shape[0], 3))
-    out[:, 0] += m_u * dd[:, 2]
-    for k, i in ((1, 0), (2, 1)):
-        out[:, k] += m_u * (dd[:, 2] * c_u[:, i] + d[:, i] * (cdd_u[:, 2] + g) + d[:, i] * dd[:, 2]
-                            - dd[:, i] * c_u[:, 2] - d[:, 2] * cdd_u[:, i] - d[:, 2] * dd[:, i])
-    return out
-
-
 def _shift_wrench(m: float, c: np.ndarray, cdd: np.ndarray, d: np.ndarray, *, dt: float, g: float
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Change of the root wrench, force (T, 3) [N] and moment about the world origin (T, 3) [N·m], when a rigid
@@ -528,6 +515,15 @@ def _shift_wrench(m: float, c: np.ndarray, cdd: np.ndarray, d: np.ndarray, *, dt
     dd = _wide_acc(d, dt)
     acc = cdd + np.array([0.0, 0.0, g])
     return m * dd, m * (cross3(c, dd) + cross3(d, acc) + cross3(d, dd))
+
+
+def _shift_upper(m_u: float, c_u: np.ndarray, cdd_u: np.ndarray, d: np.ndarray, *, dt: float, g: float
+                 ) -> np.ndarray:
+    """Change (T, 3) of the Newton-Euler sums [F_z, N_x, N_y] of a rigid body set (mass ``m_u`` [kg], CoM
+    ``c_u`` (T, 3) and its acceleration ``cdd_u``) translated by d (T, 3) [m]: exact, closed form (the
+    :func:`_shift_wrench` change in the sums' convention: F_z, −M_y, M_x)."""
+    df, dm = _shift_wrench(m_u, c_u, cdd_u, d, dt=dt, g=g)
+    return np.stack((df[:, 2], -dm[:, 1], dm[:, 0]), axis=1)
 
 
 @dataclass(frozen=True)
@@ -817,8 +813,8 @@ def _rounds(clip: _Clip, legs: _Legs, zmp0: np.ndarray, stance: np.ndarray, cfg:
     return clip.root0 + delta, q, sd, float(resid.max()), figures
 
 
-def yaw_rows(clip: _Clip, zmp: np.ndarray, frames: np.ndarray, *, mu: float, margin: float, height_m: float,
-             force: np.ndarray, moment: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def yaw_rows(clip: _Clip, frames: np.ndarray, *, mu: float, margin: float, height_m: float, force: np.ndarray,
+             moment: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ZMP half-planes n·z <= h (frame (R,), unit normal (R, 2), h (R,) [m]) of the yaw rows of a single
     support's contact wrench cone.
 
@@ -838,9 +834,15 @@ def yaw_rows(clip: _Clip, zmp: np.ndarray, frames: np.ndarray, *, mu: float, mar
     rectangle (a rolled sole) take the rectangle of their middle two u and v values; frames with three floor
     points, or whose F_z is below the ZMP threshold, get none.
     """
-    del zmp  # a frame's rows need its F_z above the ZMP threshold, which is the ZMP's own condition
     return _yaw_rows_of(_single_soles(clip, frames, height_m), force, moment, mu=mu, margin=margin,
                         min_fz=_MIN_FZ_FRAC * clip.weight)
+
+
+def _heading(rot: np.ndarray) -> np.ndarray:
+    """(S, 2) unit heading of feet with orientations (S, 3, 3): their x axis on the floor (the wrench module's
+    pyramid x axis)."""
+    ax = rot[:, :2, 0]
+    return ax / np.maximum(rowops.norm(ax), 1e-12)[:, None]
 
 
 @dataclass(frozen=True)
@@ -866,8 +868,7 @@ def _single_soles(clip: _Clip, frames: np.ndarray, height_m: float) -> list[_Sol
             continue
         sole = sole_world(p[sel], r[sel], ch.sole_pts)  # (S, P, 3)
         on = sole[..., 2] <= height_m
-        ax = r[sel][:, :2, 0]
-        ax = ax / np.maximum(rowops.norm(ax), 1e-12)[:, None]
+        ax = _heading(r[sel])
         ay = np.stack((-ax[:, 1], ax[:, 0]), axis=1)
         u = (sole[..., :2] * ax[:, None]).sum(-1)
         v = (sole[..., :2] * ay[:, None]).sum(-1)
@@ -953,8 +954,7 @@ def _double_feet(clip: _Clip, legs: _Legs, frames: np.ndarray, cfg: DynamicsFixC
     pts, on, axs, anchors, efforts = [], [], [], [], []
     for ch, (p, r), hinges in zip(clip.chains, clip.feet, legs.hinges, strict=True):
         sole = sole_world(p[sel], r[sel], ch.sole_pts)
-        ax = r[sel][:, :2, 0]
-        ax = ax / np.maximum(rowops.norm(ax), 1e-12)[:, None]
+        ax = _heading(r[sel])
         best, a_u, tau = 0.5, np.zeros(sel.size), float("nan")
         for col, a_w, ax_w in hinges:  # the pitch hinge: near the floor, its axis across the foot
             e = float(eff[col]) if col < eff.size else float("nan")
@@ -969,13 +969,6 @@ def _double_feet(clip: _Clip, legs: _Legs, frames: np.ndarray, cfg: DynamicsFixC
         anchors.append(a_u)
         efforts.append(tau)
     return _DoubleFeet(sel, tuple(pts), tuple(on), tuple(axs), tuple(anchors), tuple(efforts))
-
-
-def _support_of(feet: _DoubleFeet) -> SupportPolygons:
-    """The hull of both feet's floor points per double-support frame (no ankle bands)."""
-    xy = [pts[np.nonzero(on)] for pts, on in zip(feet.pts, feet.on, strict=True)]
-    fr = [feet.frames[np.nonzero(on)[0]] for on in feet.on]
-    return support_polygons(np.concatenate(xy), np.concatenate(fr), int(feet.frames.max()) + 1)
 
 
 def _double_rows(feet: _DoubleFeet, fz: np.ndarray, *, frac: float, margin: float, t: int
